@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from mes_bench.actions import build_action_table
-from mes_bench.contract import Budget
+from mes_bench.solving.contract import Budget
 from mes_bench.instance import load_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
@@ -58,7 +58,7 @@ def test_milp_model_build_only(benchmark, case):
     """cvxpy model construction without solving (the 'build' half of the MILP's time)."""
     import cvxpy as cp
 
-    from solvers._setpart import build_data
+    from mes_bench.solvers._setpart import build_data
 
     problem = _problem(CASES[case])
     problem.pruned  # noqa: B018  (pruning is part of the table view, done once)

@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 
 from mes_bench.actions import build_action_table
-from mes_bench.contract import Budget
+from mes_bench.solving.contract import Budget
 from mes_bench.game import Game
 from mes_bench.instance import load_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
 from mes_bench.registry import get_solver, solver_class, solver_names
-from solvers._learner import Learner, sensor_cost_scale
+from mes_bench.problem import sensor_cost_scale
+from mes_bench.solving.learner import Learner
 
 INSTANCE = Path(__file__).resolve().parents[1] / "instances" / "random" / "r10x20_m3.json"
 STEP_LEARNERS = [n for n in solver_names("learner") if issubclass(solver_class(n), Learner)
@@ -58,7 +59,7 @@ def test_one_iteration(benchmark, problem, name):
 
 @pytest.mark.benchmark(group="one iteration, 10 x 7241")
 def test_one_iteration_coalition_br(benchmark, problem):
-    from solvers.coalition_br import _PairPricer
+    from mes_bench.solvers.coalition_br import _PairPricer
 
     pr = problem.pruned
     masks_of_sets = np.zeros(pr.n_sets, dtype=np.int64)
@@ -77,7 +78,7 @@ def test_one_iteration_coalition_br(benchmark, problem):
 
 @pytest.mark.benchmark(group="one iteration, 10 x 7241")
 def test_one_iteration_cbba(benchmark, problem):
-    from solvers.cbba import _Market, insertion_table
+    from mes_bench.solvers.cbba import _Market, insertion_table
 
     ins = insertion_table(problem.table)
     reward = float(problem.energy_j.max() + sensor_cost_scale(problem))

@@ -217,7 +217,7 @@ def cmd_analyze(args) -> int:
     from mes_bench.analysis import equilibrium_report
     from mes_bench.errors import InputError, TooLargeError
     from mes_bench.problem import Problem
-    from solvers._learner import sensor_cost_scale
+    from mes_bench.problem import sensor_cost_scale
 
     try:
         inst, table = _instance_and_table(args)
@@ -297,12 +297,12 @@ def cmd_scale(args) -> int:
 
 
 def cmd_solvers(args) -> int:
-    from mes_bench.registry import solver_class, solver_names
+    from mes_bench.registry import solver_names, solver_spec
 
     for name in solver_names():
-        cls = solver_class(name)
-        opts = ", ".join(f"{k}={v!r}" for k, v in cls.defaults.items()) or "-"
-        print(f"{name:<14} {cls.kind:<10} {cls.description}  [options: {opts}]")
+        spec = solver_spec(name)
+        opts = ", ".join(f"{k}={v!r}" for k, v in spec.defaults.items()) or "-"
+        print(f"{name:<18} {spec.kind:<10} {spec.description}  [options: {opts}]")
     return EXIT_OK
 
 

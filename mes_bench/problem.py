@@ -150,3 +150,17 @@ class Problem:
         if a.min() < 0 or a.max() >= self.n_actions:
             raise ValueError(f"joint action entries must lie in [0, {self.n_actions}), got {a.tolist()}")
         return a.astype(np.int64)
+
+
+def sensor_cost_scale(problem: Problem) -> float:
+    """The dearest sensor to visit alone: ``max_s min_r E_r(home -> s -> home)``, J.
+
+    A penalty ``C`` at least this large makes every lone unvisited sensor worth a
+    single-sensor tour of the robot nearest to it, so the welfare's maximiser visits
+    every sensor whenever a robot is free.
+    """
+    t = problem.table
+    single = np.flatnonzero(t.sizes == 1)
+    if len(single) == 0:
+        return 1.0
+    return float(t.energy_j[:, single].min(axis=0).max())

@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.contract import Budget
+from mes_bench.solving.contract import Budget
 from mes_bench.fileio import atomic_write_text
 from mes_bench.provenance import command_line, git_commit, machine, now_utc, package_versions
-from mes_bench.registry import get_solver, solver_class, solver_names
+from mes_bench.registry import get_solver, solver_class, solver_names, solver_spec
 from mes_bench.runner import Prepared, RunConfig, load_instances, prepare, relative_gap, run_cell
 
 PAPER_LEARNERS = ["best-response", "fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1",
@@ -110,7 +110,7 @@ def time_exact(prep: Prepared, names: list[str]) -> dict:
 def _cells(seeds: list[int]) -> list[tuple[str, str, int]]:
     cells = [(name, u, s) for name in PAPER_LEARNERS for u in READINGS for s in seeds]
     cells += [(name, "marginal", s) for name in OUR_LEARNERS + HEURISTICS for s in seeds
-              if not (solver_class(name).deterministic and s != seeds[0])]
+              if not (get_solver(name).is_deterministic() and s != seeds[0])]
     return cells
 
 
@@ -121,7 +121,7 @@ def run_case(prep: Prepared, seeds: list[int], bar=None) -> CaseResult:
     for name in {c[0] for c in _cells(seeds)}:
         solver_class(name).warmup()
     for name, utility, seed in _cells(seeds):
-        opts = {"utility": utility} if "utility" in solver_class(name).defaults else {}
+        opts = {"utility": utility} if "utility" in solver_spec(name).defaults else {}
         row = run_cell(prep, name, seed, RunConfig(solvers=[name], solver_options=opts, time_limit_s=60))
         trace = row.pop("_trace", None)
         row["utility"] = utility if opts else "-"

@@ -39,14 +39,14 @@ import numpy as np
 import pandas as pd
 
 from mes_bench.actions import build_action_table
-from mes_bench.contract import Budget, Solution
+from mes_bench.solving.contract import Budget, Solution
 from mes_bench.errors import InputError, InputErrors, Issue
 from mes_bench.fileio import atomic_write_text
 from mes_bench.instance import Instance, find_instance_files, load_instance
 from mes_bench.paths import DEFAULT_PLANNER, ENGINES, PLANNERS, make_planner
 from mes_bench.problem import Problem
 from mes_bench.provenance import provenance
-from mes_bench.registry import get_solver, solver_class, solver_names
+from mes_bench.registry import get_solver, solver_class, solver_names, solver_spec
 
 #: Solvers run when ``--solvers`` is not given: :func:`default_solvers`.
 DEFAULT_SOLVERS = None
@@ -54,7 +54,7 @@ DEFAULT_SOLVERS = None
 
 def default_solvers() -> list[str]:
     """Every registered solver except those that opt out of default runs (``in_default_run``)."""
-    return [n for n in solver_names() if getattr(solver_class(n), "in_default_run", True)]
+    return [n for n in solver_names() if solver_spec(n).in_default_run]
 #: The exact solver added as the gap reference when the selection has none.
 REFERENCE_SOLVER = "milp"
 
@@ -195,7 +195,7 @@ def cells_for(prepared: list[Prepared], solvers: list[str], config: RunConfig) -
     out = []
     for i in range(len(prepared)):
         for name in solvers:
-            run_seeds = seeds[:1] if solver_class(name).deterministic else seeds
+            run_seeds = seeds[:1] if solver_for(name, config).is_deterministic() else seeds
             out.extend((i, name, s) for s in run_seeds)
     return out
 
@@ -214,8 +214,8 @@ def _jsonable(value):
 
 def solver_for(name: str, config: RunConfig):
     """The solver ``name`` with the run-wide options that it accepts (e.g. ``utility``)."""
-    cls = solver_class(name)
-    return get_solver(name, **{k: v for k, v in config.solver_options.items() if k in cls.defaults})
+    known = solver_spec(name).defaults
+    return get_solver(name, **{k: v for k, v in config.solver_options.items() if k in known})
 
 
 def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> dict:

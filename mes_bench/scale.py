@@ -25,7 +25,7 @@ from mes_bench.actions import count_actions
 from mes_bench.fileio import atomic_write_text
 from mes_bench.generate import generate_instance
 from mes_bench.provenance import command_line, git_commit, machine, now_utc, package_versions
-from mes_bench.registry import solver_class, solver_names
+from mes_bench.registry import get_solver, solver_class, solver_names
 from mes_bench.runner import RunConfig, prepare, relative_gap, run_cell
 
 DEFAULT_SIZES = (4, 6, 8, 10, 12, 16, 20, 24)
@@ -65,7 +65,7 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
         cells = []
         for prep in preps:
             for name in exact + panel:
-                det = solver_class(name).deterministic
+                det = get_solver(name).is_deterministic()
                 cells.extend((prep, name, s) for s in ([0] if det else range(seeds)))
         bar.start("cells", len(cells))
         for prep, name, seed in cells:

@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mes_bench.actions import build_action_table  # noqa: E402
-from mes_bench.contract import Budget  # noqa: E402
+from mes_bench.solving.contract import Budget  # noqa: E402
 from mes_bench.generate import generate_instance  # noqa: E402
 from mes_bench.instance import load_instance  # noqa: E402
 from mes_bench.paths import make_planner  # noqa: E402

@@ -1,21 +1,9 @@
-"""Solvers, one file each; importing this package registers them all.
+"""The project's solvers, one file each, installed as ``mes_bench.solvers``.
 
-Each solver is a small class behind the contract in :mod:`mes_bench.contract`,
-registered by name with :func:`mes_bench.registry.register`.
+Each is a small class behind the contract in :mod:`mes_bench.solving`; the explicit table
+:data:`mes_bench.registry.BUILTIN` names them. Nothing here imports the registry.
+
+The folder is ``solvers/`` at the top of the repository (the project's layout), but it is
+installed *inside* the ``mes_bench`` package (``package-dir`` in ``pyproject.toml``), so the
+generic top-level name ``solvers`` is never claimed in a user's environment.
 """
-
-from solvers import (  # noqa: F401  (registration)
-    best_response,
-    brute_force,
-    cbba,
-    coalition_br,
-    fictitious_play,
-    greedy,
-    jsfp_inertia,
-    jsfp_marden,
-    log_linear,
-    lp_bound,
-    lp_round,
-    milp,
-    milp_compact,
-)

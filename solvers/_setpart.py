@@ -171,7 +171,7 @@ def exact_solution(solver, problem: Problem, prob, info: dict, decode, build_s: 
     """
     import cvxpy as cp
 
-    from mes_bench.contract import make_solution
+    from mes_bench.solving.contract import make_solution
 
     actions = None
     if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE, cp.USER_LIMIT) and \

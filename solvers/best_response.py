@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mes_bench.registry import register
-from solvers._learner import Learner, argmax_keep
+from mes_bench.solving.learner import Learner, argmax_keep
 
 
-@register
 class BestResponse(Learner):
     name = "best-response"
     description = "simultaneous best response to the last joint action"

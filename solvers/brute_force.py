@@ -11,14 +11,13 @@ import math
 
 import numpy as np
 
-from mes_bench.contract import Budget, SolverBase, Stopwatch, make_solution
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.problem import Problem
-from mes_bench.registry import register
 
 CHUNK = 1 << 20
 
 
-@register
 class BruteForce(SolverBase):
     """Enumerate all joint actions; keep the cheapest acceptable one (first on ties)."""
 

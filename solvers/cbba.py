@@ -20,7 +20,7 @@ bid ``0`` of an unassigned task, so that an agent with spare capacity always wan
 free task and, at a fixed point, every sensor is assigned (``robots x m_max >=
 sensors``). Table energies are non-negative, so an insertion costs at most the new
 tour's energy, at most ``max E``; we take ``R = max E + s`` with ``s`` the instance's
-sensor cost scale (median single-sensor tour energy, :func:`solvers._learner.sensor_cost_scale`),
+sensor cost scale (median single-sensor tour energy, :func:`mes_bench.problem.sensor_cost_scale`),
 so every bid is at least ``s > 0``.
 
 Phase 1, bundle construction (per agent, greedy): while ``|b_i| < m_max``, compute
@@ -97,10 +97,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mes_bench.actions import ActionTable
-from mes_bench.contract import Budget, SolverBase, Stopwatch, make_solution
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.problem import Problem
-from mes_bench.registry import register
-from solvers._learner import sensor_cost_scale
+from mes_bench.problem import sensor_cost_scale
 
 
 def insertion_table(table: ActionTable) -> np.ndarray:
@@ -253,13 +253,11 @@ class _Market:
         return tuple(tuple(b) for b in self.bundles)
 
 
-@register
 class CBBA(SolverBase):
     """Consensus-based bundle algorithm with full communication; see the module docstring."""
 
     name = "cbba"
     kind = "learner"
-    deterministic = True  # with the default restarts = 1; per instance: restarts == 1
     defaults = {"max_iter": 200, "restarts": 1, "bid_warping": True}
     description = "consensus-based bundle algorithm (Choi, Brunet, How 2009), synchronous, full communication"
 
@@ -272,7 +270,10 @@ class CBBA(SolverBase):
                 raise ValueError(f"solver {self.name!r}: {key} must be an integer >= 1, got {value!r}")
         if not isinstance(o["bid_warping"], bool):
             raise ValueError(f"solver {self.name!r}: bid_warping must be True or False")
-        self.deterministic = int(o["restarts"]) == 1
+
+    def is_deterministic(self) -> bool:
+        """With one restart the seed is never used (ties break by index)."""
+        return int(self.options["restarts"]) == 1
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         o = self.options

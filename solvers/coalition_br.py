@@ -19,15 +19,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from mes_bench.contract import Budget, Stopwatch, make_solution
-from mes_bench.registry import register
+from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.game import Game
-from solvers._learner import LEARNER_DEFAULTS, Learner, sensor_cost_scale
+from mes_bench.problem import sensor_cost_scale
+from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner
 
 GAIN_TOL = 1e-9
 
 
-@register
 class CoalitionBR(Learner):
     name = "coalition-br"
     description = "two-robot coalitional best response (pairwise re-split; two-route exchange)"

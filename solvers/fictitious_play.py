@@ -28,8 +28,7 @@ import itertools
 
 import numpy as np
 
-from mes_bench.registry import register
-from solvers._learner import LEARNER_DEFAULTS, Learner, argmax_keep
+from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner, argmax_keep
 
 SUPPORT_EPS = 1e-12
 
@@ -97,27 +96,23 @@ class _FictitiousPlay(Learner):
         return new
 
 
-@register
 class FictitiousPlay(_FictitiousPlay):
     name = "fictitious-play"
     description = "fictitious play: best reply to empirical frequencies"
 
 
-@register
 class GeometricFP03(_FictitiousPlay):
     name = "geometric-fp-0.3"
     gamma = 0.3
     description = "geometric fictitious play, gamma = 0.3"
 
 
-@register
 class GeometricFP01(_FictitiousPlay):
     name = "geometric-fp-0.1"
     gamma = 0.1
     description = "geometric fictitious play, gamma = 0.1"
 
 
-@register
 class GeometricFP005(_FictitiousPlay):
     name = "geometric-fp-0.05"
     gamma = 0.05

@@ -13,12 +13,11 @@ import math
 
 import numpy as np
 
-from mes_bench.contract import Budget, SolverBase, Stopwatch, make_solution
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.problem import Problem
-from mes_bench.registry import register
 
 
-@register
 class GreedyInsertion(SolverBase):
     name = "greedy"
     kind = "heuristic"

@@ -18,12 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from mes_bench.registry import register
-from solvers._learner import LEARNER_DEFAULTS, Learner
-from solvers.jsfp_marden import average_utilities
+from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner
+from mes_bench.solvers.jsfp_marden import average_utilities
 
 
-@register
 class JsfpInertia(Learner):
     name = "jsfp-inertia"
     description = "joint-strategy fictitious play with inertia (the paper's Algorithm 1)"

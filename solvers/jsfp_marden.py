@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mes_bench.registry import register
-from solvers._learner import LEARNER_DEFAULTS, Learner
+from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner
 
 TIE = 1e-12
 
@@ -46,7 +45,6 @@ def average_utilities(game, a, state, weight: float) -> list[np.ndarray]:
     return values
 
 
-@register
 class JsfpMarden(Learner):
     stop_at_equilibrium = True
     name = "jsfp-marden"
@@ -84,7 +82,6 @@ class JsfpMarden(Learner):
         return new
 
 
-@register
 class JsfpMardenFading(JsfpMarden):
     name = "jsfp-marden-fading"
     description = "JSFP with inertia, fading memory (rho = 0.1)"

@@ -4,7 +4,7 @@ An iteration is a sweep: every player revises once, in a seeded random order, ea
 seeing the revisions made before it. The reviser picks ``x`` with probability
 proportional to ``exp(U_i(x, a_{-i}) / T_t)``. Temperature schedule: geometric from
 ``temp_start x s`` to ``temp_end x s`` over ``max_iter`` sweeps, ``s`` the instance's
-sensor cost scale (:func:`solvers._learner.sensor_cost_scale`), over the first 80% of
+sensor cost scale (:func:`mes_bench.problem.sensor_cost_scale`), over the first 80% of
 the sweeps: hot enough early to leave poor partitions; the last 20% are at zero
 temperature (best replies, the current action kept on ties), so the run freezes at a
 pure Nash equilibrium instead of flipping between near-ties. In an exact potential game (the
@@ -17,11 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mes_bench.registry import register
-from solvers._learner import LEARNER_DEFAULTS, Learner, argmax_keep
+from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner, argmax_keep
 
 
-@register
 class LogLinear(Learner):
     stop_at_equilibrium = True
     name = "log-linear"
@@ -29,7 +27,7 @@ class LogLinear(Learner):
     defaults = {**LEARNER_DEFAULTS, "temp_start": 0.05, "temp_end": 0.0005}
 
     def start(self, game, a0, rng):
-        from solvers._learner import sensor_cost_scale
+        from mes_bench.problem import sensor_cost_scale
 
         return {"scale": sensor_cost_scale(game.problem)}
 

@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from mes_bench.contract import Budget, SolverBase, make_solution
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget, make_solution
 from mes_bench.problem import Problem
-from mes_bench.registry import register
-from solvers._setpart import solve_model, warmup_cvxpy_highs
+from mes_bench.solvers._setpart import solve_model, warmup_cvxpy_highs
 
 INTEGRALITY_TOL = 1e-6
 
 
-@register
 class LpBound(SolverBase):
     """LP relaxation of the pruned set-partitioning model: a lower bound, no plan."""
 

@@ -1,7 +1,7 @@
 """LP relaxation and randomized rounding with repair: the convex-relaxation heuristic.
 
 1. Solve the LP relaxation of the pruned set-partitioning model (cvxpy + HiGHS,
-   :func:`solvers._setpart.solve_model`; columns are each robot's cheapest ordering of
+   :func:`mes_bench.solvers._setpart.solve_model`; columns are each robot's cheapest ordering of
    each sensor set). Its value is a lower bound (``lower_bound_j``). If the LP optimum
    is integral it *is* an optimal plan and is returned as is (``info["lp_integral"]``,
    ``info["note"]``).
@@ -50,11 +50,11 @@ import math
 
 import numpy as np
 
-from mes_bench.contract import Budget, SolverBase, Stopwatch, make_solution
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.problem import Problem
-from mes_bench.registry import register
-from solvers._setpart import solve_model, warmup_cvxpy_highs
-from solvers.lp_bound import INTEGRALITY_TOL
+from mes_bench.solvers._setpart import solve_model, warmup_cvxpy_highs
+from mes_bench.solvers.lp_bound import INTEGRALITY_TOL
 
 #: LP values below this are treated as 0 when sampling (interior-point round-off).
 SUPPORT_TOL = 1e-9
@@ -132,7 +132,6 @@ class _Repair:
         return np.array([self.set_of_mask[m] for m in masks], dtype=np.int64), moves
 
 
-@register
 class LpRound(SolverBase):
     """LP relaxation, seeded randomized rounding and a coverage repair; see the module docstring."""
 

@@ -25,10 +25,10 @@ against the constraints; without a valid plan the result is ``no_solution``.
 
 from __future__ import annotations
 
-from mes_bench.contract import Budget, SolverBase
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget
 from mes_bench.problem import Problem
-from mes_bench.registry import register
-from solvers._setpart import exact_solution, solve_model, warmup_cvxpy_highs
+from mes_bench.solvers._setpart import exact_solution, solve_model, warmup_cvxpy_highs
 
 class _SetPartitionMilp(SolverBase):
     kind = "exact"
@@ -47,7 +47,6 @@ class _SetPartitionMilp(SolverBase):
                               m.build_s, m.solve_s)
 
 
-@register
 class Milp(_SetPartitionMilp):
     """Set-partitioning MILP on the pruned table (cheapest ordering per sensor set)."""
 
@@ -56,7 +55,6 @@ class Milp(_SetPartitionMilp):
     description = "exact MILP (HiGHS via cvxpy), pruned to the cheapest ordering per sensor set"
 
 
-@register
 class MilpFull(_SetPartitionMilp):
     """Set-partitioning MILP on the full table (every ordering), as the paper poses it."""
 

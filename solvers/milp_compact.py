@@ -90,10 +90,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from mes_bench.contract import Budget, SolverBase
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget
 from mes_bench.problem import Problem
-from mes_bench.registry import register
-from solvers._setpart import exact_solution, run_highs, warmup_cvxpy_highs
+from mes_bench.solvers._setpart import exact_solution, run_highs, warmup_cvxpy_highs
 
 
 
@@ -274,7 +274,6 @@ def build_data(problem: Problem) -> CompactData:
                        ub_x, ub_z, ub_p, ub_b, N, M, Q)
 
 
-@register
 class MilpCompact(SolverBase):
     """Compact route MILP: arcs, arc pairs and MTZ positions, no enumeration of actions."""
 

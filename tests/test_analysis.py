@@ -20,7 +20,7 @@ from mes_bench.analysis import (
     joint_size,
     pure_nash_equilibria,
 )
-from mes_bench.contract import Budget
+from mes_bench.solving.contract import Budget
 from mes_bench.game import UTILITIES, Game
 from mes_bench.instance import load_instance
 from mes_bench.paths import make_planner

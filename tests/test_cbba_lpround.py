@@ -7,12 +7,10 @@ import time
 import numpy as np
 import pytest
 
-import solvers.cbba  # noqa: F401  (registration)
-import solvers.lp_round  # noqa: F401  (registration)
-from mes_bench.contract import Budget
+from mes_bench.solving.contract import Budget
 from mes_bench.registry import get_solver
-from solvers.cbba import insertion_costs, insertion_table
-from solvers.lp_round import _Repair, sample_columns
+from mes_bench.solvers.cbba import insertion_costs, insertion_table
+from mes_bench.solvers.lp_round import _Repair, sample_columns
 from tests.helpers import make_problem
 
 N_SMALL = 60
@@ -124,7 +122,7 @@ def test_cbba_trace_is_deterministic_and_ends_at_the_plan(seed):
     assert a.trace_energy[-1] == pytest.approx(a.energy_j, rel=1e-12)
     assert a.trace_acceptable[-1] == a.acceptable
     assert a.converged_at < a.iterations
-    assert get_solver("cbba").deterministic and not get_solver("cbba", restarts=2).deterministic
+    assert get_solver("cbba").is_deterministic() and not get_solver("cbba", restarts=2).is_deterministic()
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from mes_bench.analysis import pure_nash_equilibria
-from mes_bench.contract import Budget
+from mes_bench.solving.contract import Budget
 from mes_bench.game import Game
 from mes_bench.registry import get_solver, solver_class, solver_names
-from solvers._learner import sensor_cost_scale
+from mes_bench.problem import sensor_cost_scale
 from tests.helpers import make_problem
 
 LEARNERS = solver_names("learner")
@@ -98,7 +98,7 @@ def test_trace_describes_the_run(name):
 def test_every_utility_runs_for_every_game_learner(utility):
     problem = make_problem(3, 4, 2, seed=8)
     for name in LEARNERS:
-        if "utility" not in solver_class(name).defaults:
+        if "utility" not in get_solver(name).options:
             continue
         sol = get_solver(name, utility=utility).solve(problem, seed=0, budget=Budget(time_limit_s=30))
         assert sol.info["utility"] == utility and sol.actions.shape == (3,)

@@ -8,9 +8,9 @@ import time
 import numpy as np
 import pytest
 
-import solvers.milp_compact as compact  # registers milp-compact
+import mes_bench.solvers.milp_compact as compact
 from mes_bench.actions import build_action_table
-from mes_bench.contract import Budget
+from mes_bench.solving.contract import Budget
 from mes_bench.instance import load_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
@@ -131,7 +131,7 @@ def test_guard_with_a_simulated_user_limit(monkeypatch):
         self._status = cp.USER_LIMIT
         return 0.0
 
-    import solvers._setpart as setpart  # the guard is shared with milp
+    import mes_bench.solvers._setpart as setpart  # the guard is shared with milp
 
     monkeypatch.setattr(cp.Problem, "solve", fake_solve)
     monkeypatch.setattr(setpart, "highs_info", lambda prob: {"primal_solution_status": 0})

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from mes_bench.contract import Budget, Solution
+from mes_bench.solving.contract import Budget, Solution
 from mes_bench.registry import get_solver, solver_class, solver_names
 from tests.helpers import make_problem
 
@@ -142,7 +142,7 @@ def test_greedy_is_acceptable_and_not_below_the_optimum(medium):
 
 def test_milp_never_reports_a_zero_vector_as_a_plan():
     """A time limit that fires before an incumbent must give no_solution, not a plan."""
-    from solvers._setpart import build_data
+    from mes_bench.solvers._setpart import build_data
 
     problem = make_problem(3, 4, 2, seed=0)
     data = build_data(problem, prune=True)
@@ -161,7 +161,7 @@ def test_milp_guard_with_a_simulated_user_limit(monkeypatch):
     """cvxpy's user_limit with an all-zero x and no HiGHS incumbent is reported as no_solution."""
     import cvxpy as cp
 
-    import solvers._setpart as setpart
+    import mes_bench.solvers._setpart as setpart
 
     problem = make_problem(3, 4, 2, seed=0)
 

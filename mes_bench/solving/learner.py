@@ -28,9 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mes_bench.contract import Budget, SolverBase, Stopwatch, make_solution
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.game import UTILITIES, Game
-from mes_bench.problem import Problem
+from mes_bench.problem import Problem, sensor_cost_scale
 
 #: Defaults shared by every learner (a subclass adds its own).
 LEARNER_DEFAULTS = {
@@ -43,20 +44,6 @@ LEARNER_DEFAULTS = {
     "patience": 10,
     "restarts": 1,
 }
-
-
-def sensor_cost_scale(problem: Problem) -> float:
-    """The dearest sensor to visit alone: ``max_s min_r E_r(home -> s -> home)``, J.
-
-    A penalty ``C`` at least this large makes every lone unvisited sensor worth a
-    single-sensor tour of the robot nearest to it, so the welfare's maximiser visits
-    every sensor whenever a robot is free.
-    """
-    t = problem.table
-    single = np.flatnonzero(t.sizes == 1)
-    if len(single) == 0:
-        return 1.0
-    return float(t.energy_j[:, single].min(axis=0).max())
 
 
 @dataclass

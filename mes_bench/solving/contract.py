@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -94,45 +94,6 @@ def make_solution(solver, problem: Problem, status: str, actions=None, **kw) -> 
         energy, acceptable = math.nan, False
     return Solution(solver=solver.name, kind=solver.kind, status=status, actions=actions,
                     energy_j=energy, acceptable=acceptable, **kw)
-
-
-class Solver(Protocol):
-    name: str
-    kind: str
-
-    def solve(self, problem: Problem, *, seed: int, budget: Budget) -> Solution: ...
-
-
-class SolverBase:
-    """Convenience base: options as keyword arguments, a deterministic flag, a timer.
-
-    Subclasses set ``name``, ``kind``, ``deterministic`` (the seed does not change the
-    result) and ``defaults`` (option name -> default value), and implement ``solve``.
-    """
-
-    name: str = ""
-    kind: str = ""
-    deterministic: bool = False
-    defaults: dict[str, Any] = {}
-    description: str = ""
-
-    def __init__(self, **options: Any):
-        unknown = set(options) - set(self.defaults)
-        if unknown:
-            known = ", ".join(sorted(self.defaults)) or "none"
-            raise ValueError(f"solver {self.name!r}: unknown option(s) {', '.join(sorted(unknown))}; "
-                             f"known: {known}")
-        self.options = {**self.defaults, **options}
-
-    def solve(self, problem: Problem, *, seed: int, budget: Budget) -> Solution:  # pragma: no cover
-        raise NotImplementedError
-
-    @classmethod
-    def warmup(cls) -> None:
-        """Pay one-time costs (heavy imports, solver start-up) before any timed solve."""
-
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}({self.options})"
 
 
 class Stopwatch:

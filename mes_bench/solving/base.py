@@ -1,0 +1,90 @@
+"""The solver base: options, declared capabilities, presets and the ``skip`` hook.
+
+Every solver has the shape of :class:`Solver` (``name``, ``kind``, ``solve``). Most derive from
+:class:`SolverBase`, which adds what the runner and the conformance kit
+(:func:`mes_bench.testing.check_solver`) rely on:
+
+``defaults``
+    option name -> default value: exactly the options the solver reads (an unknown option is
+    an error, so the ``options`` column of a results row never holds one that had no effect).
+``describe(preset)``
+    one line for ``mes-bench solvers``.
+``is_deterministic()``
+    whether the seed can change the result *with these options* (a CBBA with one restart is
+    deterministic, with three it is not); the runner runs deterministic cells for one seed only.
+``in_default_run``
+    whether ``mes-bench run`` without ``--solvers`` includes it.
+``needs_table``
+    whether it reads the action table (solvers that do not can run where no table fits).
+``skip(problem) -> reason | None``
+    called by the runner before ``solve``: a reason makes a ``skipped`` row, never an error.
+
+Variants of one algorithm are *presets* (named option sets, :data:`mes_bench.registry.BUILTIN`),
+not subclasses: the registered name is passed to the constructor and becomes ``self.name``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+from mes_bench.problem import Problem
+from mes_bench.solving.contract import Budget, Solution
+
+
+class Solver(Protocol):
+    name: str
+    kind: str
+
+    def solve(self, problem: Problem, *, seed: int, budget: Budget) -> Solution: ...
+
+
+class SolverBase:
+    """Base of the project's solvers (module docstring).
+
+    Subclasses set ``name``, ``kind``, ``defaults`` and ``description``, may override
+    ``deterministic`` (or :meth:`is_deterministic`), ``in_default_run``, ``needs_table`` and
+    :meth:`skip`, and implement :meth:`solve`.
+    """
+
+    name: str = ""
+    kind: str = ""
+    deterministic: bool = False
+    in_default_run: bool = True
+    needs_table: bool = True
+    defaults: dict[str, Any] = {}
+    description: str = ""
+
+    def __init__(self, name: str | None = None, **options: Any):
+        if name is not None:
+            self.name = name
+        unknown = set(options) - set(self.defaults)
+        if unknown:
+            known = ", ".join(sorted(self.defaults)) or "none"
+            raise ValueError(f"solver {self.name!r}: unknown option(s) {', '.join(sorted(unknown))}; "
+                             f"known: {known}")
+        self.options = {**self.defaults, **options}
+
+    @classmethod
+    def describe(cls, preset: dict[str, Any] | None = None) -> str:
+        """One line: the description, with the preset's options if any."""
+        if not preset:
+            return cls.description
+        return f"{cls.description} ({', '.join(f'{k} = {v}' for k, v in preset.items())})"
+
+    def is_deterministic(self) -> bool:
+        """Whether ``solve`` gives the same result for every seed, with these options."""
+        return bool(self.deterministic)
+
+    def skip(self, problem: Problem) -> str | None:
+        """Why this solver declines ``problem`` (``None``: it will solve it)."""
+        return None
+
+    def solve(self, problem: Problem, *, seed: int, budget: Budget) -> Solution:  # pragma: no cover
+        raise NotImplementedError
+
+    @classmethod
+    def warmup(cls) -> None:
+        """Pay one-time costs (heavy imports, solver start-up) before any timed solve."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.options})"
