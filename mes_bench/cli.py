@@ -214,7 +214,7 @@ def cmd_plan(args) -> int:
 
 
 def cmd_analyze(args) -> int:
-    from mes_bench.analysis import equilibrium_report
+    from mes_bench.game.analysis import equilibrium_report
     from mes_bench.errors import InputError, TooLargeError
     from mes_bench.problem import Problem
     from mes_bench.problem import sensor_cost_scale

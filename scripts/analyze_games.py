@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from mes_bench.actions import build_action_table
-from mes_bench.analysis import equilibrium_report
+from mes_bench.game.analysis import equilibrium_report
 from mes_bench.game import Game
 from mes_bench.generate import generate_instance
 from mes_bench.instance import load_instance

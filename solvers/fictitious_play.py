@@ -45,7 +45,7 @@ class _FictitiousPlay(Learner):
         return {"sigma": sigma, "t": 1, "B": B}
 
     def _expected(self, game, i, sigma, B, rng):
-        if game.utility == "marginal":
+        if game.rule.linear:
             p = np.asarray((B.T @ sigma.T).T)  # (N, M): P(opponent j visits s)
             others = np.delete(np.arange(game.N), i)
             q = 1.0 - p[others]                  # (N-1, M)
@@ -76,7 +76,7 @@ class _FictitiousPlay(Learner):
             combo = np.asarray(combo, dtype=np.int64)
             s = game.seqs[combo].reshape(-1)
             c_other = np.bincount(s, minlength=game.M + 1)[: game.M]
-            extra = float(game.ratio[others, combo].sum()) if game.utility == "paper-global" else 0.0
+            extra = float(game.ratio[others, combo].sum()) if game.rule.shared else 0.0
             total += w * game.utilities_given(i, c_other, others_ratio=extra)
         return total / weights.sum()
 

@@ -30,7 +30,7 @@ def average_utilities(game, a, state, weight: float) -> list[np.ndarray]:
     otherwise linger in the average).
     """
     c = game.counts(a)
-    marginal = game.utility == "marginal"
+    marginal = game.rule.linear
     if state["memory"] is None:
         state["memory"] = np.zeros((game.N, game.M if marginal else game.n))
     mem = state["memory"]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from mes_bench.actions import build_action_table
-from mes_bench.analysis import (
+from mes_bench.game.analysis import (
     MAX_JOINT_ACTIONS,
     check_exact_potential,
     check_ordinal_potential,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mes_bench.analysis import pure_nash_equilibria
+from mes_bench.game.analysis import pure_nash_equilibria
 from mes_bench.solving.contract import Budget
 from mes_bench.game import Game
 from mes_bench.registry import get_solver, solver_class, solver_names

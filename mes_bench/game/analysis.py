@@ -40,7 +40,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from mes_bench.game import Game
+from mes_bench.game.game import Game
 from mes_bench.problem import Problem
 
 #: Largest joint action space (``n^N``) that is enumerated.
@@ -210,7 +210,7 @@ class _Enumeration:
             c = c + self.inc.reshape(self._axis_shape(k, others) + (self.M,))
         uniq, inv = np.unique(c.reshape(-1, self.M), axis=0, return_inverse=True)
         g = self.game
-        if g.utility == "paper-global":  # the payoff also depends on the others' tours
+        if g.rule.shared:  # the payoff also depends on the others' tours
             acc = np.stack([g.acceptable_with(u.astype(np.int64)) for u in uniq])[inv.reshape(-1)]
             players = [j for j in range(self.N) if j != i]
             R = np.zeros((1,) * others)
@@ -229,7 +229,7 @@ class _Enumeration:
             if g.utility == "marginal":
                 bad = np.sum(counts == 0, axis=-1) + np.sum(counts > 1, axis=-1)
                 return -self.energy - g.penalty * bad
-            if g.utility == "paper-global":  # identical interests: the common payoff
+            if g.rule.shared:  # identical interests: the common payoff
                 return self.U[0]
             return self.U.sum(axis=0)
         if callable(potential):

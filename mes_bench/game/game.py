@@ -6,32 +6,9 @@ incidence), which is what makes every utility below one vectorised expression ov
 of a player's actions at once (a gather over the ``(n, m_max)`` sequence array, or a
 bitmask test when ``M <= 64``), with no Python loop over actions.
 
-Utilities (``E_i(x)`` the energy of robot ``i``'s action ``x``, ``P_i = max_x E_i(x)``):
-
-``paper``
-    The seed paper's reward as written: ``P_i / E_i(x)`` if the sensors of ``x`` overlap
-    no other robot's, else ``-E_i(x)``. The empty action costs nothing, so ``P_i / 0`` is
-    undefined: we give it utility 0 (it never overlaps anything).
-``paper-gated``
-    The positive reward only when the joint action is acceptable (every sensor visited
-    exactly once): ``P_i / E_i(x)`` then, else ``-E_i(x)``; the empty action again 0
-    when acceptable (a robot idle in an acceptable plan), else ``-0 = 0``.
-``paper-global``
-    Every robot is paid the paper's *global reward* (the paper: "the global reward that
-    players will share"): ``-C`` unless the joint action is acceptable, else the potential
-    ``phi = sum_j r_j = sum_j P_j / E_j(a_j)`` (no overlaps in an acceptable plan; an idle
-    robot contributes 0). A game of identical interests, so an exact potential game with
-    potential ``r`` itself.
-``marginal``
-    Wonderful-life utility ``U_i(a) = W(a) - W(empty_i, a_{-i})`` with welfare
-    ``W = -(total energy) - C (unvisited sensors) - C (sensors visited more than once)``.
-    For one action: ``U_i(x) = -E_i(x) + C sum_{s in x} g(s)`` with ``g(s) = +1`` if no
-    one else visits ``s``, ``-1`` if exactly one other robot does, ``0`` if two or more
-    do. It is an exact potential game with potential ``W``, so its best equilibria are
-    the energy optimum (when ``C`` exceeds every marginal insertion cost).
-
-The paper's *global reward* (for reporting): ``-C`` if the joint action is not
-acceptable, else the potential ``phi = sum_i r_i``.
+The utility readings are strategy objects (:mod:`mes_bench.game.utilities`); the team's
+energy and acceptability are the problem's (:class:`~mes_bench.problem.Problem`), one
+implementation for solvers and games alike.
 """
 
 from __future__ import annotations
@@ -40,9 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mes_bench.game.utilities import UTILITIES, utility_rule
 from mes_bench.problem import Problem
-
-UTILITIES = ("paper", "paper-gated", "paper-global", "marginal")
 
 
 @dataclass
@@ -64,8 +40,7 @@ class Game:
     penalty: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.utility not in UTILITIES:
-            raise ValueError(f"unknown utility {self.utility!r}; known: {', '.join(UTILITIES)}")
+        self.rule = utility_rule(self.utility)
         if not (self.penalty >= 0 and np.isfinite(self.penalty)):
             raise ValueError(f"penalty must be a finite number >= 0, got {self.penalty!r}")
         t = self.problem.table
@@ -81,8 +56,7 @@ class Game:
     # -- counts ------------------------------------------------------------------------------
     def counts(self, a: np.ndarray) -> np.ndarray:
         """``(M,)`` visit count of each sensor under joint action ``a``."""
-        s = self.seqs[np.asarray(a, dtype=np.int64)].reshape(-1)
-        return np.bincount(s, minlength=self.M + 1)[: self.M]
+        return self.problem.visits(a)
 
     def others(self, i: int, a: np.ndarray, counts: np.ndarray | None = None) -> np.ndarray:
         """``c_{-i}``: visit counts without player ``i``."""
@@ -126,19 +100,9 @@ class Game:
         payoff depends on the others' tours and not just on which sensors they visit.
         """
         C = self.penalty if penalty is None else penalty
-        if self.utility == "marginal":
-            return self.marginal_from_terms(i, self.sensor_terms(c_other), C)
-        if self.utility == "paper":
-            overlap = self._overlaps(c_other > 0)
-            return np.where(overlap, -self.E[i], self.ratio[i])
-        # acceptable iff nobody else double-visits and x covers exactly the sensors no one
-        # else visits
-        acceptable = self.acceptable_with(c_other)
-        if self.utility == "paper-global":
-            return np.where(acceptable, others_ratio + self.ratio[i], -C)
-        return np.where(acceptable, self.ratio[i], -self.E[i])
+        return self.rule.values(self, i, c_other, C, others_ratio)
 
-    def _overlaps(self, occupied: np.ndarray) -> np.ndarray:
+    def overlaps(self, occupied: np.ndarray) -> np.ndarray:
         """Whether each action visits a sensor in the boolean set ``occupied`` (bitmask if M <= 64)."""
         if self._bits is not None:
             mask = np.uint64(0)
@@ -152,7 +116,7 @@ class Game:
     def utilities(self, i: int, a: np.ndarray, counts: np.ndarray | None = None,
                   penalty: float | None = None) -> np.ndarray:
         """Utility of every action of player ``i`` when the others play ``a_{-i}``."""
-        extra = self.others_ratio(i, a) if self.utility == "paper-global" else 0.0
+        extra = self.others_ratio(i, a) if self.rule.shared else 0.0
         return self.utilities_given(i, self.others(i, a, counts), penalty, extra)
 
     def player_utility(self, i: int, a: np.ndarray) -> float:
@@ -161,10 +125,10 @@ class Game:
 
     # -- team-level quantities -------------------------------------------------------------------
     def energy(self, a: np.ndarray) -> float:
-        return float(self.E[np.arange(self.N), np.asarray(a, dtype=np.int64)].sum())
+        return self.problem.team_energy(a)
 
     def acceptable(self, a: np.ndarray) -> bool:
-        return bool(np.all(self.counts(a) == 1))
+        return self.problem.is_acceptable(a)
 
     def welfare(self, a: np.ndarray, penalty: float | None = None) -> float:
         """``W(a) = -energy - C (#unvisited + #visited more than once)``."""
@@ -174,12 +138,7 @@ class Game:
 
     def potential(self, a: np.ndarray) -> float:
         """``W`` for marginal; the global reward for paper-global; ``phi = sum_i r_i`` otherwise."""
-        if self.utility == "marginal":
-            return self.welfare(a)
-        if self.utility == "paper-global":
-            return self.global_reward(a)
-        c = self.counts(a)
-        return float(sum(self.utilities(i, a, c)[int(a[i])] for i in range(self.N)))
+        return self.rule.potential(self, a)
 
     def global_reward(self, a: np.ndarray) -> float:
         """The paper's global reward: ``-C`` if not acceptable, else ``phi = sum_i P_i / E_i``."""
