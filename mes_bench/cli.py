@@ -125,9 +125,10 @@ def cmd_actions(args) -> int:
 def cmd_run(args) -> int:
     from mes_bench.errors import InputError, InputErrors, TooLargeError
     from mes_bench.provenance import command_line
-    from mes_bench.runner import DEFAULT_SOLVERS, RunConfig, run
+    from mes_bench.bench.config import RunConfig
+    from mes_bench.bench.runner import run
 
-    solvers = [s.strip() for s in args.solvers.split(",") if s.strip()] if args.solvers else DEFAULT_SOLVERS
+    solvers = [s.strip() for s in args.solvers.split(",") if s.strip()] if args.solvers else None
     options = {k: v for k, v in (("utility", args.utility), ("penalty", args.penalty),
                                   ("restarts", args.restarts)) if v is not None}
     try:
@@ -169,7 +170,7 @@ def cmd_plan(args) -> int:
     from mes_bench.errors import InputError
     from mes_bench.instance import load_instance
     from mes_bench.paths import make_planner
-    from mes_bench.plotting import plan_figure, tour_plans
+    from mes_bench.plotting.maps import plan_figure, tour_plans
 
     try:
         inst = load_instance(args.instance)
@@ -253,7 +254,7 @@ def cmd_analyze(args) -> int:
 
 def cmd_reproduce(args) -> int:
     from mes_bench.errors import InputError, InputErrors
-    from mes_bench.reproduce import reproduce
+    from mes_bench.studies.reproduce import reproduce
 
     try:
         path = reproduce(args.out, seeds=args.seeds, seed0=args.seed, instances=args.instances,
@@ -266,7 +267,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_bench_report(args) -> int:
-    from mes_bench.benchreport import load_benchmarks, render
+    from mes_bench.report.bench import load_benchmarks, render
     from mes_bench.errors import InputError
     from mes_bench.fileio import atomic_write_text
 
@@ -284,7 +285,7 @@ def cmd_bench_report(args) -> int:
 
 
 def cmd_scale(args) -> int:
-    from mes_bench.scale import run_scale
+    from mes_bench.studies.scale import run_scale
 
     sizes = [int(x) for x in args.sizes.split(",")] if args.sizes else None
     if sizes is not None and any(m < 2 for m in sizes):

@@ -22,7 +22,8 @@ from collections import Counter
 
 from mes_bench.actions import MAX_TABLE_ENTRIES, count_actions
 from mes_bench.generate import generate_instance
-from mes_bench.partition import partition_figure, split
+from mes_bench.partition import split
+from mes_bench.plotting.partition import partition_figure
 
 
 def median_seconds(fn, repeats: int = 5) -> float:

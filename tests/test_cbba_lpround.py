@@ -211,7 +211,10 @@ def test_lp_round_time_budget_is_respected():
         make_problem(10, 20, 3, seed=s), seed=0, budget=Budget()).info["integral"])
     problem = make_problem(10, 20, 3, seed=seed)
     get_solver("lp-round").warmup()
-    limit = 0.3
+    # the limit must leave time for the LP itself (slower on a loaded machine), then cut the rounding
+    t0 = time.perf_counter()
+    get_solver("lp-bound").solve(problem, seed=0, budget=Budget())
+    limit = 0.3 + 3 * (time.perf_counter() - t0)
     t0 = time.perf_counter()
     sol = get_solver("lp-round", rounds=500_000).solve(problem, seed=0, budget=Budget(time_limit_s=limit))
     wall = time.perf_counter() - t0

@@ -9,7 +9,8 @@ import pytest
 
 from mes_bench.fileio import atomic_write_text
 from mes_bench.generate import generate_instance
-from mes_bench.runner import RunConfig, run
+from mes_bench.bench.config import RunConfig
+from mes_bench.bench.runner import run
 from tests.helpers import PAPER
 
 SAME = ["instance", "solver", "seed", "status", "energy_j", "acceptable", "gap", "iterations", "routes"]
@@ -47,7 +48,7 @@ def test_dask_local_cluster_gives_the_same_table(tmp_path, reference):
 
 
 def test_an_interrupted_run_resumes_and_equals_an_uninterrupted_one(tmp_path, reference, monkeypatch):
-    import mes_bench.execute as execute
+    import mes_bench.bench.execute as execute
 
     real = execute._job
     calls = {"n": 0}

@@ -22,11 +22,11 @@ from mes_bench.partition import (
     clique_cover_lower_bound,
     communication_graph,
     merge_plans,
-    partition_figure,
     plan_issues,
     rebalance,
     split,
 )
+from mes_bench.plotting.partition import partition_figure
 
 GRID_M = 1.5  # layouts are drawn on a grid of this spacing: collinear robots and exact ties happen
 

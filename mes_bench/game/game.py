@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mes_bench.game.utilities import UTILITIES, utility_rule
+from mes_bench.game.utilities import utility_rule
 from mes_bench.problem import Problem
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
 
 import numpy as np
@@ -18,41 +17,9 @@ import pandas as pd
 from mes_bench.fileio import atomic_write_text
 from mes_bench.paths import make_planner
 from mes_bench.provenance import now_utc
+from mes_bench.report.format import fmt_range, fmt_time, safe_name
 
 SPEEDUP_BASE = "milp"
-
-
-def safe_name(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "instance"
-
-
-def fmt_time(s: float) -> str:
-    """Seconds as us, ms or s, 3-4 significant digits; ``-`` for missing."""
-    if s is None or not math.isfinite(s):
-        return "-"
-    if s < 1e-3:
-        return f"{s * 1e6:.0f} us"
-    if s < 1:
-        return f"{s * 1e3:.1f} ms"
-    return f"{s:.2f} s"
-
-
-def _fmt_num(x, spec=".2f", dash="-") -> str:
-    return dash if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
-
-
-def _fmt_gap(g) -> str:
-    return "-" if g is None or not math.isfinite(g) else f"{100 * g:.2f}%"
-
-
-def _range(values: pd.Series, spec: str = ".2f", pct: bool = False) -> str:
-    v = values.dropna().astype(float)
-    if v.empty:
-        return "-"
-    f = (lambda x: f"{100 * x:.2f}%") if pct else (lambda x: format(x, spec))
-    if len(v) == 1 or v.min() == v.max():
-        return f(v.iloc[0])
-    return f"{f(v.median())} [{f(v.min())}, {f(v.max())}]"
 
 
 def _nash(g: pd.DataFrame) -> str:
@@ -71,12 +38,12 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
             "instance": inst, "solver": solver, "kind": g["kind"].iloc[0], "runs": len(g),
             "status": ", ".join(f"{k} x{v}" if v > 1 else k for k, v in g["status"].value_counts().items()),
             "energy_med": plan["energy_j"].median() if len(plan) else math.nan,
-            "energy": _range(plan["energy_j"]) if len(plan) else "-",
-            "bound": _range(g["lower_bound_j"]) if g["kind"].iloc[0] == "bound" else "",
+            "energy": fmt_range(plan["energy_j"]) if len(plan) else "-",
+            "bound": fmt_range(g["lower_bound_j"]) if g["kind"].iloc[0] == "bound" else "",
             "gap_med": g["gap"].median(),
-            "gap": _range(g["gap"], pct=True),
+            "gap": fmt_range(g["gap"], pct=True),
             "acceptable": f"{int(g['acceptable'].sum())}/{len(g)}",
-            "iterations": _range(g["iterations"], ".0f") if g["iterations"].notna().any() else "-",
+            "iterations": fmt_range(g["iterations"], ".0f") if g["iterations"].notna().any() else "-",
             "wall_med": g["wall_s"].median(),
             "answered": bool((plan.shape[0] > 0) or g["lower_bound_j"].notna().any()),
             "acceptable_rate": float(g["acceptable"].astype(bool).mean()),
@@ -238,7 +205,7 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
         instance = instances.get(inst_name)
         ref = _reference_routes(g)
         if config.figures and instance is not None and ref is not None:
-            from mes_bench.plotting import tour_figure
+            from mes_bench.plotting.maps import tour_figure
 
             solver, routes = ref
             fig_rel = f"figures/{safe_name(inst_name)}.png"
@@ -250,7 +217,8 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
         if part is not None:
             gfig = None
             if config.figures and instance is not None:
-                from mes_bench.partition import partition_figure, split
+                from mes_bench.partition import split
+                from mes_bench.plotting.partition import partition_figure
 
                 gfig = f"figures/{safe_name(inst_name)}_groups.png"
                 partition_figure(instance, split(instance), out_dir / gfig)

@@ -19,11 +19,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Iterable, Iterator
 
+from mes_bench.bench.cell import run_cell
+from mes_bench.registry import solver_class
+
 
 def _job(prep, solver: str, seed: int, config) -> dict:
-    from mes_bench.registry import solver_class
-    from mes_bench.runner import run_cell
-
     solver_class(solver).warmup()  # once per worker process; a no-op afterwards
     return run_cell(prep, solver, seed, config)
 

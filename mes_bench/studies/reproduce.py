@@ -19,7 +19,6 @@ Every number in the report comes from the run that wrote it.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -28,11 +27,18 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.solving.contract import Budget
+from mes_bench.bench.cell import Prepared, run_cell
+from mes_bench.bench.config import RunConfig
+from mes_bench.bench.results import relative_gap
+from mes_bench.bench.runner import load_instances, prepare
 from mes_bench.fileio import atomic_write_text
+from mes_bench.generate import generate_instance
+from mes_bench.partition import split
+from mes_bench.plotting.paper import cost_figure, trajectory_figure
+from mes_bench.plotting.partition import partition_figure
 from mes_bench.provenance import command_line, git_commit, machine, now_utc, package_versions
 from mes_bench.registry import get_solver, solver_class, solver_names, solver_spec
-from mes_bench.runner import Prepared, RunConfig, load_instances, prepare, relative_gap, run_cell
+from mes_bench.solving.contract import Budget
 
 PAPER_LEARNERS = ["best-response", "fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1",
                   "geometric-fp-0.05", "jsfp-inertia"]
@@ -301,63 +307,10 @@ def claims(results: dict[str, CaseResult], summaries: dict[str, pd.DataFrame],
 # -- figures -------------------------------------------------------------------------------
 
 
-def cost_figure(res: CaseResult, path: Path, title: str) -> Path:
-    """Team cost against iteration, median and interquartile band over seeds, per reading."""
-    from mes_bench.plotting import new_figure, save_figure
-
-    fig = new_figure(16.0, 4.2)
-    en = res.enumeration
-    colours = dict(zip(PAPER_LEARNERS, ("tab:red", "tab:blue", "tab:green", "tab:olive", "tab:cyan", "tab:purple")))
-    for k, u in enumerate(READINGS):
-        ax = fig.add_subplot(1, len(READINGS), k + 1)
-        for name in PAPER_LEARNERS:
-            traces = [t for (n, uu, _), t in res.traces.items() if n == name and uu == u and len(t)]
-            if not traces:
-                continue
-            L = max(len(t) for t in traces)
-            M = np.array([np.concatenate([t, np.full(L - len(t), t[-1])]) for t in traces])
-            x = np.arange(1, L + 1)
-            med = np.median(M, axis=0)
-            ax.plot(x, med, color=colours[name], label=PAPER_LABELS[name], linewidth=1.4)
-            ax.fill_between(x, np.quantile(M, 0.25, axis=0), np.quantile(M, 0.75, axis=0),
-                            color=colours[name], alpha=0.15, linewidth=0)
-        ax.axhline(en["best_j"], color="black", linestyle="--", linewidth=0.8, label="best acceptable")
-        ax.axhline(en["worst_well_ordered_j"], color="grey", linestyle=":", linewidth=0.8, label="worst acceptable")
-        ax.set_title(f"utility: {u}", fontsize=10)
-        ax.set_xlabel("iteration")
-        ax.set_ylabel("team cost (J)")
-        ax.grid(True, linewidth=0.3, alpha=0.5)
-        if k == 0:
-            ax.legend(fontsize=7, loc="best")
-    fig.suptitle(title, fontsize=11)
-    return save_figure(fig, path)
-
-
-def trajectory_figure(res: CaseResult, solver: str, utility: str, path: Path, planner) -> Path:
-    from mes_bench.plotting import tour_figure
-
-    df = pd.DataFrame(res.rows)
-    g = df[(df["solver"] == solver) & (df["utility"] == utility)].sort_values("seed")
-    row = g.iloc[0]
-    routes = json.loads(row["routes"])
-    acc = "acceptable" if bool(row["acceptable"]) else "NOT acceptable"
-    return tour_figure(res.prep.instance, routes, planner, path,
-                       title=f"{res.name}: {PAPER_LABELS.get(solver, solver)} ({utility}), seed {int(row['seed'])}: "
-                             f"{row['energy_j']:.1f} J, {acc}")
-
-
 def groups_figure(path: Path, seed: int) -> tuple[Path, str]:
     """Fig. 1: a team split into communication groups with generalized Voronoi regions."""
-    from mes_bench.generate import generate_instance
 
     inst = generate_instance(12, 30, 3, seed=seed, comm_range=9.0, name="fig1_demo")
-    try:
-        from mes_bench.partition import partition_figure, split
-    except ImportError:  # the partition issue has not landed: draw the instance as one group
-        from mes_bench.plotting import tour_figure
-
-        tour_figure(inst, None, None, path, title="fig1_demo: one group (partition not available)")
-        return path, "placeholder: the partition module is not available, so every robot is drawn as one group"
     part = split(inst)
     partition_figure(inst, part, path)
     return path, (f"generated instance (12 robots, 30 sensors, communication range 9 m, seed {seed}) split into "
@@ -391,12 +344,16 @@ def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
     summaries = {c: summary(frames[c], r) for c, r in results.items()}
     figs = out_dir / "figures"
     fig1, fig1_note = groups_figure(figs / "fig1_groups.png", seed0)
-    cost_figure(results["case1"], figs / "fig2_case1_cost.png", "Fig. 2: team cost, case 1 (m_max = 2)")
-    cost_figure(results["case2"], figs / "fig3_case2_cost.png", "Fig. 3: team cost, case 2 (m_max = 3)")
+    cost_figure(results["case1"], figs / "fig2_case1_cost.png", "Fig. 2: team cost, case 1 (m_max = 2)",
+                PAPER_LEARNERS, READINGS, PAPER_LABELS)
+    cost_figure(results["case2"], figs / "fig3_case2_cost.png", "Fig. 3: team cost, case 2 (m_max = 3)",
+                PAPER_LEARNERS, READINGS, PAPER_LABELS)
     planner1 = make_planner("continuous", results["case1"].prep.instance)
     planner2 = make_planner("continuous", results["case2"].prep.instance)
-    trajectory_figure(results["case1"], "fictitious-play", "paper-gated", figs / "fig4_case1_fp.png", planner1)
-    trajectory_figure(results["case2"], "jsfp-inertia", "paper-gated", figs / "fig5_case2_jsfp.png", planner2)
+    trajectory_figure(results["case1"], "fictitious-play", "paper-gated", figs / "fig4_case1_fp.png", planner1,
+                      PAPER_LABELS)
+    trajectory_figure(results["case2"], "jsfp-inertia", "paper-gated", figs / "fig5_case2_jsfp.png", planner2,
+                      PAPER_LABELS)
     all_rows = pd.concat(frames.values(), ignore_index=True)
     atomic_write_text(out_dir / "results.csv", all_rows.to_csv(index=False))
     elapsed = time.perf_counter() - t_start

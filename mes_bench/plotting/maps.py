@@ -1,4 +1,4 @@
-"""Figures: instance maps with tours. Uses matplotlib's object API (no pyplot state)."""
+"""Instance maps with tours, and one tour with its speed and power profiles."""
 
 from __future__ import annotations
 
@@ -7,29 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mes_bench.plotting.figure import ROBOT_COLOURS, new_figure, save_figure
 from mes_bench.tours import tour_segments
-
-ROBOT_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple",
-                 "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
-
-
-def save_figure(fig, path: str | Path) -> Path:
-    """Lay out and write a figure (PNG), creating the folder."""
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    return path
-
-
-def new_figure(width: float = 6.0, height: float = 6.0):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=110)
-    FigureCanvasAgg(fig)
-    return fig
-
 
 def draw_map(ax, instance, routes: dict[str, list[str]] | None = None, planner=None,
              labels: bool = True) -> dict[str, float]:

@@ -26,7 +26,11 @@ from mes_bench.fileio import atomic_write_text
 from mes_bench.generate import generate_instance
 from mes_bench.provenance import command_line, git_commit, machine, now_utc, package_versions
 from mes_bench.registry import get_solver, solver_class, solver_names
-from mes_bench.runner import RunConfig, prepare, relative_gap, run_cell
+from mes_bench.bench.cell import run_cell
+from mes_bench.bench.config import RunConfig
+from mes_bench.bench.results import add_gaps
+from mes_bench.bench.runner import prepare
+from mes_bench.plotting.scale import scale_figure
 
 DEFAULT_SIZES = (4, 6, 8, 10, 12, 16, 20, 24)
 EXACT = ("milp", "milp-full", "milp-compact")
@@ -84,14 +88,11 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
     for col in ("m_max", "n_sensors", "n_robots"):
         df[col] = df[col].astype(int)
     df["wall_s"] = df["wall_s"].astype(float)
-    opt = df[(df["kind"] == "exact") & (df["status"] == "optimal")].groupby("instance")["energy_j"].min()
-    ref = df["instance"].map(opt).to_numpy(dtype=float)
-    value = np.where(df["kind"] == "bound", df["lower_bound_j"],
-                     np.where(df["acceptable"].astype(bool), df["energy_j"], np.nan))
-    df["gap"] = relative_gap(value, ref)
+    df = add_gaps(df)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "results.csv", df.to_csv(index=False))
-    figures(df, exact, panel, out_dir / "figures")
+    scale_figure(_median_table(df, "wall_s"), _median_table(df, "gap"), sorted(df["n_sensors"].unique()),
+                 exact, panel, out_dir / "figures" / "scale.png")
     atomic_write_text(out_dir / "report.md", render(df, exact, panel, dropped, seeds, time_limit_s,
                                                     time.perf_counter() - t_start))
     return out_dir / "report.md"
@@ -99,53 +100,6 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
 
 def _median_table(df: pd.DataFrame, value: str) -> pd.DataFrame:
     return df.groupby(["m_max", "n_sensors", "solver"])[value].median().unstack("solver")
-
-
-def figures(df: pd.DataFrame, exact, panel, fig_dir: Path) -> None:
-    from matplotlib.ticker import NullFormatter
-
-    from mes_bench.plotting import new_figure, save_figure
-
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    wall = _median_table(df, "wall_s")
-    gap = _median_table(df, "gap")
-    names = list(exact) + list(panel)
-    palette = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
-               "tab:gray", "tab:olive", "tab:cyan", "black", "gold"]
-    colour = {n: palette[i % len(palette)] for i, n in enumerate(names)}
-    sizes = sorted(df["n_sensors"].unique())
-    fig = new_figure(12.0, 9.5)
-    for col, k in enumerate(sorted(df["m_max"].unique())):
-        ax = fig.add_subplot(2, 2, col + 1)
-        w = wall.loc[k]
-        for name in names:
-            if name in w:
-                ax.plot(w.index, w[name], "-" if name in exact else "--", marker="o", markersize=3,
-                        color=colour[name], label=name)
-        ax.set_yscale("log")
-        ax.set_xscale("log")
-        ax.set_xticks(sizes)
-        ax.set_xticklabels([str(m) for m in sizes])
-        ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.set_title(f"wall time, m_max = {k} (solid: exact models)", fontsize=10)
-        ax.set_xlabel("sensors (robots = ceil(M / 2))")
-        ax.set_ylabel("median wall time (s)")
-        ax.grid(True, which="both", linewidth=0.3, alpha=0.5)
-        if col == 0:
-            ax.legend(fontsize=7, ncol=2)
-        ax2 = fig.add_subplot(2, 2, col + 3)
-        g = gap.loc[k]
-        for name in panel:
-            if name in g:
-                ax2.plot(g.index, 100 * g[name], "--", marker="o", markersize=3, color=colour[name], label=name)
-        ax2.set_xticks(sizes)
-        ax2.set_title(f"gap to the optimum, m_max = {k}", fontsize=10)
-        ax2.set_xlabel("sensors")
-        ax2.set_ylabel("median gap (%)")
-        ax2.grid(True, linewidth=0.3, alpha=0.5)
-        if col == 0:
-            ax2.legend(fontsize=7, ncol=2)
-    save_figure(fig, fig_dir / "scale.png")
 
 
 def crossings(df: pd.DataFrame, exact, panel) -> list[str]:

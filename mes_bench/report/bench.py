@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from mes_bench.errors import InputError, Issue
-from mes_bench.report import fmt_time
+from mes_bench.report.format import fmt_time
 
 
 def _extra(info: dict) -> str:

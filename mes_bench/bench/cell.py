@@ -1,0 +1,133 @@
+"""One cell: a unit (an instance or one communication group of it) x a solver x a seed.
+
+:func:`run_cell` never raises for a solver's failure: an exception becomes an ``error``
+row, a solver that declines the unit (:meth:`~mes_bench.solving.base.SolverBase.skip`)
+a ``skipped`` row with its reason. :func:`cell_key` is the identity used to resume.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mes_bench.bench.config import RunConfig
+from mes_bench.instance import Instance
+from mes_bench.problem import Problem
+from mes_bench.registry import get_solver, solver_spec
+from mes_bench.solving.contract import Solution
+
+
+@dataclass
+class Prepared:
+    """One unit ready to solve: an instance, or one communication group of it.
+
+    ``parent`` is the instance's name; ``group`` the group index (``None``: the whole
+    instance); ``partition`` the parent's :class:`mes_bench.partition.Partition` if split.
+    """
+
+    instance: Instance
+    file: Path
+    problem: Problem
+    parent: str = ""
+    group: int | None = None
+    partition: object = None
+
+    def __post_init__(self) -> None:
+        self.parent = self.parent or self.instance.name
+
+    @property
+    def name(self) -> str:
+        return self.parent if self.group is None else f"{self.parent}/g{self.group}"
+
+
+def jsonable(value):
+    """``value`` as plain JSON (numpy scalars and arrays converted, non-finite floats -> ``None``)."""
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def solver_for(name: str, config: RunConfig):
+    """The solver ``name`` with the run-wide options that it accepts (e.g. ``utility``)."""
+    known = solver_spec(name).defaults
+    return get_solver(name, **{k: v for k, v in config.solver_options.items() if k in known})
+
+
+def _solution_fields(sol: Solution, problem: Problem) -> dict:
+    return {
+        "status": sol.status,
+        "energy_j": sol.energy_j,
+        "lower_bound_j": sol.lower_bound_j if sol.lower_bound_j is not None else math.nan,
+        "acceptable": bool(sol.acceptable),
+        "iterations": sol.iterations,
+        "converged_at": sol.converged_at,
+        "build_s": sol.build_s,
+        "solve_s": sol.solve_s,
+        "routes": json.dumps(problem.routes(sol.actions)) if sol.actions is not None else "",
+        "info": json.dumps({k: jsonable(v) for k, v in sol.info.items()}, sort_keys=True),
+    }
+
+
+_NO_SOLUTION = {"energy_j": math.nan, "lower_bound_j": math.nan, "acceptable": False, "iterations": None,
+                "converged_at": None, "build_s": math.nan, "solve_s": math.nan, "routes": ""}
+
+
+def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> dict:
+    """Run one cell; return its results row (never raises for solver failures).
+
+    A learner's per-iteration trace travels in the row under ``_trace`` (the runner
+    writes it to ``traces.jsonl`` and drops it from the table).
+    """
+    problem = prep.problem
+    budget = config.budget
+    solver = solver_for(solver_name, config)
+    row = {"instance": prep.name, "parent": prep.parent, "group": prep.group, "file": str(prep.file),
+           "solver": solver_name, "kind": solver.kind, "seed": seed, "error": ""}
+    row["options"] = json.dumps({k: jsonable(v) for k, v in solver.options.items()}, sort_keys=True)
+    t0 = time.perf_counter()
+    sol = None
+    try:
+        reason = solver.skip(problem)
+        if reason is not None:
+            row.update({"status": "skipped", **_NO_SOLUTION, "info": json.dumps({"reason": reason})})
+        else:
+            sol = solver.solve(problem, seed=seed, budget=budget)
+    except Exception as exc:  # a failing solver is a result, not a crash of the run
+        row["error"] = f"{type(exc).__name__}: {exc}"
+        row.update({"status": "error", **_NO_SOLUTION,
+                    "info": json.dumps({"traceback": traceback.format_exc(limit=5)})})
+    wall = time.perf_counter() - t0
+    if sol is not None:
+        row.update(_solution_fields(sol, problem))
+        if sol.trace_energy is not None:
+            row["_trace"] = {"energy_j": jsonable(np.asarray(sol.trace_energy, dtype=float)),
+                             "acceptable": jsonable(np.asarray(sol.trace_acceptable, dtype=bool))}
+    table = problem.table
+    row.update({
+        "wall_s": wall,
+        "n_robots": table.n_robots, "n_sensors": table.n_sensors, "m_max": table.m_max,
+        "actions_per_robot": table.n_actions, "planner": table.planner, "energy_engine": config.energy_engine,
+        "table_build_s": table.build_s, "table_cached": table.cached,
+        "time_limit_s": config.time_limit_s if config.time_limit_s is not None else math.nan,
+    })
+    return row
+
+
+def cell_key(prep: Prepared, solver: str, seed: int, config: RunConfig) -> str:
+    """Identity of a cell for resuming: unit, table key, solver, effective options, seed, budget."""
+    options = solver_for(solver, config).options
+    return json.dumps({"unit": prep.name, "table": prep.problem.table.key, "solver": solver, "seed": seed,
+                       "options": {k: jsonable(v) for k, v in options.items()},
+                       "time_limit_s": config.time_limit_s, "max_iter": config.max_iter}, sort_keys=True)

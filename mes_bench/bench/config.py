@@ -1,0 +1,61 @@
+"""What a run does: :class:`RunConfig` and the run-wide defaults."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mes_bench.paths import DEFAULT_PLANNER, ENGINES, PLANNERS
+from mes_bench.registry import solver_names, solver_spec
+from mes_bench.solving.contract import Budget
+
+#: The exact solver added as the gap reference when the selection has none.
+REFERENCE_SOLVER = "milp"
+#: Ways to treat an instance's communication range (``--partition``).
+PARTITIONS = ("none", "voronoi")
+
+
+def default_solvers() -> list[str]:
+    """Every registered solver except those that opt out of default runs (``in_default_run``)."""
+    return [n for n in solver_names() if solver_spec(n).in_default_run]
+
+
+@dataclass
+class RunConfig:
+    """What to run. ``seeds`` seeds starting at ``seed0``; deterministic solvers run once."""
+
+    solvers: list[str] | None = None
+    solver_options: dict = field(default_factory=dict)
+    seeds: int = 1
+    seed0: int = 0
+    time_limit_s: float | None = 60.0
+    max_iter: int | None = None
+    planner: str = DEFAULT_PLANNER
+    energy_engine: str = "analytic"
+    cache_dir: str | Path | None = None
+    use_cache: bool = True
+    figures: bool = True
+    partition: str = "voronoi"  # applies to instances with a comm_range; "none" ignores it
+    jobs: int = 1
+    scheduler: object = None  # a Dask scheduler address or Client
+
+    def __post_init__(self) -> None:
+        if self.solvers is None:
+            self.solvers = default_solvers()
+        if self.seeds < 1:
+            raise ValueError(f"seeds must be >= 1, got {self.seeds}")
+        if not self.solvers:
+            raise ValueError("no solver selected")
+        Budget(self.time_limit_s, self.max_iter)  # validates
+        if self.planner not in PLANNERS:
+            raise ValueError(f"unknown planner {self.planner!r}; known: {', '.join(PLANNERS)}")
+        if self.energy_engine not in ENGINES:
+            raise ValueError(f"unknown energy engine {self.energy_engine!r}; known: {', '.join(ENGINES)}")
+        if self.partition not in PARTITIONS:
+            raise ValueError(f"unknown partition {self.partition!r}; known: {', '.join(PARTITIONS)}")
+        if int(self.jobs) < 1:
+            raise ValueError(f"jobs must be >= 1, got {self.jobs}")
+
+    @property
+    def budget(self) -> Budget:
+        return Budget(self.time_limit_s, self.max_iter)

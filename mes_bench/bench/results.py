@@ -1,0 +1,136 @@
+"""The tidy results table: gaps against the best proven optimum, team rows, column order.
+
+One row per instance x solver x seed. A partitioned instance's groups are solved as
+separate units; :func:`team_rows` merges each solver's and seed's group rows into the
+team's row (energies and times add up; the plan is acceptable when the union of the
+groups' plans visits every sensor of the team exactly once).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+
+from mes_bench.partition import combine_plans
+from mes_bench.provenance import provenance
+
+RESULT_COLUMNS = [
+    "instance", "file", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j",
+    "acceptable", "gap", "iterations", "converged_at", "build_s", "solve_s", "wall_s",
+    "routes", "options", "n_robots", "n_sensors", "m_max", "actions_per_robot", "planner", "energy_engine",
+    "table_build_s", "table_cached", "time_limit_s", "groups", "workers", "resumed", "info", "error",
+    "mes_bench_version", "git_commit", "python", "machine", "versions",
+]
+
+
+def relative_gap(x, y):
+    """``Delta = |x - y| / max(x, y)`` (the paper's relative difference), elementwise."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = np.abs(x - y) / np.maximum(x, y)
+    return np.where((x == y), 0.0, d)
+
+
+def add_gaps(df: pd.DataFrame) -> pd.DataFrame:
+    """Fill ``gap`` against each instance's best proven optimum (exact rows with status optimal).
+
+    The gap of a plan that does not visit every sensor exactly once is left empty: it
+    would compare the energy of a different task. A bound's gap is that of its value.
+    """
+    df = df.copy()
+    exact = df[(df["kind"] == "exact") & (df["status"] == "optimal")]
+    ref = exact.groupby("instance")["energy_j"].min()
+    reference = df["instance"].map(ref)
+    value = np.where(df["kind"] == "bound", df["lower_bound_j"],
+                     np.where(df["acceptable"].astype(bool), df["energy_j"], np.nan))
+    df["gap"] = relative_gap(value, reference.to_numpy(dtype=float))
+    return df
+
+
+def finish_table(rows: list[dict]) -> pd.DataFrame:
+    """Rows -> the results table: provenance columns, gaps, the fixed column order, sorted."""
+    prov = provenance()
+    df = pd.DataFrame(rows)
+    for k, v in prov.items():
+        df[k] = v
+    df = add_gaps(df)
+    for col in RESULT_COLUMNS:
+        if col not in df:
+            df[col] = None
+    df = df[RESULT_COLUMNS]
+    order = {name: i for i, name in enumerate(dict.fromkeys(df["solver"]))}
+    df = df.assign(_o=df["solver"].map(order)).sort_values(["instance", "_o", "seed"], kind="stable")
+    return df.drop(columns="_o").reset_index(drop=True)
+
+
+def _team_info(parts: list[dict], groups: int, moved: int) -> dict:
+    """The first group's solver info, with the partition's size; ``nash`` only if every group's is."""
+    infos = [json.loads(r.get("info") or "{}") for r in parts]
+    info = {**infos[0], "groups": groups, "moved_sensors": moved}
+    flags = [i.get("nash") for i in infos]
+    if all(f is not None for f in flags):
+        info["nash"] = all(flags)
+    return info
+
+
+def _is_missing(value) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
+
+
+def team_rows(rows: list[dict], units: dict[str, list], parents: dict) -> tuple[list[dict], list[dict]]:
+    """Merge the rows of partitioned instances' groups into one team row per solver and seed.
+
+    Parameters
+    ----------
+    rows
+        Every cell's row.
+    units
+        Parent instance name -> its prepared units (:class:`~mes_bench.bench.cell.Prepared`).
+    parents
+        Parent instance name -> its :class:`~mes_bench.instance.Instance`.
+
+    Returns ``(team rows, group rows)``; unpartitioned rows pass through unchanged.
+    """
+    out, groups = [], []
+    merged: dict[tuple, list[dict]] = {}
+    for row in rows:
+        if _is_missing(row.get("group")):
+            out.append({**row, "groups": 1})
+            continue
+        groups.append(row)
+        merged.setdefault((row["parent"], row["solver"], row["seed"]), []).append(row)
+    for (parent, solver, seed), parts in merged.items():
+        prepared = units[parent]
+        if len(parts) != len(prepared):  # a deterministic solver's single seed, or a failed cell
+            continue
+        part = prepared[0].partition
+        first = parts[0]
+        planned = all(bool(r.get("routes")) for r in parts)
+        plans = [json.loads(r["routes"]) for r in parts if r.get("routes")]
+        routes, issues = combine_plans(parents[parent], plans)
+        acceptable = planned and not issues and all(bool(r["acceptable"]) for r in parts)
+        statuses = {r["status"] for r in parts}
+        status = next((s for s in ("error", "no_solution", "infeasible", "time_limit", "max_iter", "skipped")
+                       if s in statuses), first["status"])
+        lb = [r["lower_bound_j"] for r in parts]
+        team = {**first, "instance": parent, "group": None, "status": status, "groups": len(prepared),
+                "energy_j": float(sum(r["energy_j"] for r in parts)) if planned else math.nan,
+                "lower_bound_j": float(sum(lb)) if all(x is not None and np.isfinite(x) for x in lb) else math.nan,
+                "acceptable": acceptable,
+                "iterations": max((r["iterations"] or 0) for r in parts) if any(r["iterations"] for r in parts) else None,
+                "converged_at": None,
+                "build_s": float(sum(r["build_s"] for r in parts)), "solve_s": float(sum(r["solve_s"] for r in parts)),
+                "wall_s": float(sum(r["wall_s"] for r in parts)),
+                "routes": json.dumps(routes) if planned else "",
+                "n_robots": parents[parent].n_robots, "n_sensors": parents[parent].n_sensors,
+                "actions_per_robot": max(r["actions_per_robot"] for r in parts),
+                "table_build_s": float(sum(r["table_build_s"] for r in parts)),
+                "table_cached": all(bool(r["table_cached"]) for r in parts),
+                "resumed": all(bool(r.get("resumed")) for r in parts),
+                "error": "; ".join(r["error"] for r in parts if r.get("error")),
+                "info": json.dumps(_team_info(parts, len(prepared), len(part.moves)), sort_keys=True)}
+        out.append(team)
+    return out, groups

@@ -1,0 +1,193 @@
+"""Run cells (instance x solver x seed) and collect one tidy results table: orchestration only.
+
+The runner validates every input before it computes anything, builds (or reads
+from the cache) each instance's action table, runs each cell, checks each returned
+solution against the table, and writes, in ``out_dir``:
+
+* ``cells.jsonl``: one line per finished cell, appended as cells finish;
+* ``traces.jsonl``: each learner cell's per-iteration team energy and acceptability;
+* ``results.csv``: the merged table, written only when every cell has run;
+* ``groups.csv``: with ``partition="voronoi"``, the rows of each group's cells;
+* ``report.md`` and ``figures/`` (by :mod:`mes_bench.report`).
+
+**Resuming.** A cell is identified by its instance (and group), the action table's key,
+the solver, its effective options, the seed, the time limit and the iteration cap. Cells
+already in ``cells.jsonl`` with the same identity are not run again, so a rerun of an
+interrupted run (Ctrl-C, a killed worker) picks up where it stopped and loses nothing that
+finished. ``results.csv`` and ``report.md`` of an earlier run are removed before anything
+runs, so a folder never holds a complete-looking table this run did not write.
+
+**Partitioning.** With ``partition="voronoi"`` an instance with a ``comm_range`` is split
+into communication groups (:mod:`mes_bench.partition`); every group with sensors is solved
+on its own (its own action table and cells) and the team's row for a solver and seed is the
+union of its groups' plans: energies and times add up, the plan is acceptable when every
+group's is and the union visits every sensor once. The gap is against the sum of the
+groups' optima (the partitioned problem's optimum).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import pandas as pd
+
+from mes_bench.actions import build_action_table
+from mes_bench.bench.cell import Prepared, cell_key, solver_for
+from mes_bench.bench.config import REFERENCE_SOLVER, RunConfig
+from mes_bench.bench.execute import execute, worker_count
+from mes_bench.bench.results import finish_table, team_rows
+from mes_bench.bench.store import CellLog, clear_outputs, read_done
+from mes_bench.errors import InputError, InputErrors, Issue
+from mes_bench.fileio import atomic_write_text
+from mes_bench.instance import Instance, find_instance_files, load_instance
+from mes_bench.paths import make_planner
+from mes_bench.problem import Problem
+from mes_bench.progress import Progress
+from mes_bench.registry import solver_names, solver_spec
+
+
+def load_instances(paths: list[str | Path]) -> list[tuple[Path, Instance]]:
+    """Validate every file first; raise :class:`InputErrors` listing all problems of all files."""
+    files = find_instance_files(paths)
+    loaded, errors = [], []
+    for f in files:
+        try:
+            loaded.append((f, load_instance(f)))
+        except InputError as exc:
+            errors.append(exc)
+    names: dict[str, Path] = {}
+    for f, inst in loaded:
+        if inst.name in names:
+            errors.append(InputError(f, [Issue("name", f"instance name {inst.name!r} is also used by "
+                                                       f"{names[inst.name]}; names must be unique in a run")]))
+        else:
+            names[inst.name] = f
+    if errors:
+        raise InputErrors(errors)
+    return loaded
+
+
+def resolve_solvers(names: list[str]) -> tuple[list[str], bool]:
+    """Check names; add the reference MILP if no exact solver is selected.
+
+    Returns the list to run and whether the reference was added.
+    """
+    known = set(solver_names())
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise KeyError(f"unknown solver(s) {', '.join(unknown)}; registered: {', '.join(sorted(known))}")
+    seen = list(dict.fromkeys(names))
+    if not any(solver_spec(n).kind == "exact" for n in seen):
+        return [REFERENCE_SOLVER, *seen], True
+    return seen, False
+
+
+def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = None) -> list[Prepared]:
+    """Action tables of every unit: each instance, or each group of a partitioned one."""
+    out = []
+    for f, inst in loaded:
+        units: list[tuple[Instance, int | None, object]] = [(inst, None, None)]
+        if config.partition == "voronoi" and inst.comm_range is not None:
+            from mes_bench.partition import split
+
+            part = split(inst, boundary_cells=None)
+            units = [(g.instance, g.index, part) for g in part.groups if g.instance is not None]
+        for sub, group, part in units:
+            planner = make_planner(config.planner, sub, config.energy_engine)
+            table = build_action_table(sub, planner, cache_dir=config.cache_dir, use_cache=config.use_cache)
+            prep = Prepared(sub, f, None, parent=inst.name, group=group, partition=part)
+            prep.problem = Problem(table, prep.name)
+            out.append(prep)
+            if on_table:
+                on_table(prep.name)
+    return out
+
+
+def cells_for(prepared: list[Prepared], solvers: list[str], config: RunConfig) -> list[tuple[int, str, int]]:
+    """``(unit index, solver, seed)`` of every cell, in a fixed order (deterministic solvers: one seed)."""
+    seeds = list(range(config.seed0, config.seed0 + config.seeds))
+    single = {name: solver_for(name, config).is_deterministic() for name in solvers}
+    out = []
+    for i in range(len(prepared)):
+        for name in solvers:
+            out.extend((i, name, s) for s in (seeds[:1] if single[name] else seeds))
+    return out
+
+
+@dataclass
+class RunResult:
+    out_dir: Path
+    results: pd.DataFrame
+    reference_added: bool
+    errors: int
+
+
+def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, progress: bool = True,
+        command: str = "", fresh: bool = False) -> RunResult:
+    """Validate, prepare, run every cell and write results, report and figures to ``out_dir``.
+
+    Cells already finished in ``out_dir`` (same identity) are reused unless ``fresh``.
+
+    Raises
+    ------
+    InputErrors
+        Bad instance files (nothing is written).
+    KeyError
+        Unknown solver names (nothing is written).
+    TooLargeError
+        An action table over the size limit (nothing is written).
+    """
+    from mes_bench.report.run import write_report
+
+    loaded = load_instances(paths)
+    solvers, added = resolve_solvers(config.solvers)
+    for name in solvers:
+        solver_for(name, config)  # options are valid
+    out_dir = Path(out_dir)
+    with Progress(enabled=progress) as bar:
+        bar.start("action tables", len(loaded))
+        prepared = prepare(loaded, config, on_table=lambda name: bar.advance(name))
+        cells = cells_for(prepared, solvers, config)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        clear_outputs(out_dir, cells=fresh)
+        done, done_traces = read_done(out_dir)
+        keys = {cell: cell_key(prepared[cell[0]], cell[1], cell[2], config) for cell in cells}
+        todo = [c for c in cells if keys[c] not in done]
+        workers = worker_count(config.jobs, config.scheduler) if todo else 1
+        if config.scheduler is None and config.jobs == 1:
+            for name in solvers:
+                solver_spec(name).cls.warmup()
+        results: dict[tuple, dict] = {}
+        for c in cells:
+            if keys[c] in done:
+                results[c] = {**done[keys[c]], "resumed": True}
+        bar.start("cells", len(cells))
+        for _ in range(len(cells) - len(todo)):
+            bar.advance("resumed")
+        with CellLog(out_dir) as log:
+            for cell, row in execute(todo, prepared, config, jobs=config.jobs, scheduler=config.scheduler):
+                trace = row.pop("_trace", None)
+                row.update({"workers": workers, "resumed": False, "_key": keys[cell]})
+                results[cell] = row
+                log.write_row(row)
+                if trace is not None:
+                    log.write_trace({"_key": keys[cell], "instance": row["instance"], "solver": cell[1],
+                                     "seed": cell[2], **trace})
+                bar.advance(f"{prepared[cell[0]].name} / {cell[1]} / seed {cell[2]}")
+    rows = [{k: v for k, v in results[c].items() if k != "_key"} for c in cells]
+    units: dict[str, list[Prepared]] = {}
+    for p in prepared:
+        units.setdefault(p.parent, []).append(p)
+    parents = {inst.name: inst for _, inst in loaded}
+    team, group_rows = team_rows(rows, units, parents)
+    df = finish_table(team)
+    partitions = {p.parent: p.partition for p in prepared if p.partition is not None}
+    write_report(df, out_dir, instances=parents, config=config, reference_added=added, command=command,
+                 partitions=partitions, groups=pd.DataFrame(group_rows) if group_rows else None)
+    if group_rows:
+        atomic_write_text(out_dir / "groups.csv", pd.DataFrame(group_rows).to_csv(index=False))
+    atomic_write_text(out_dir / "results.csv", df.to_csv(index=False))
+    errors = int((df["status"] == "error").sum())
+    return RunResult(out_dir, df, added, errors)

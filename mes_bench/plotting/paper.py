@@ -1,0 +1,58 @@
+"""Figures of the paper's reproduction: learning curves per utility reading, one run's tours."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from mes_bench.plotting.figure import new_figure, save_figure
+from mes_bench.plotting.maps import tour_figure
+
+
+def cost_figure(res, path: Path, title: str, learners, readings, labels: dict) -> Path:
+    """Team cost against iteration, median and interquartile band over seeds, per reading.
+
+    ``res`` is a :class:`mes_bench.studies.reproduce.CaseResult` (its ``traces`` and
+    ``enumeration``); ``learners`` and ``readings`` are drawn, ``labels`` names the learners.
+    """
+    fig = new_figure(16.0, 4.2)
+    en = res.enumeration
+    colours = dict(zip(learners, ("tab:red", "tab:blue", "tab:green", "tab:olive", "tab:cyan", "tab:purple")))
+    for k, u in enumerate(readings):
+        ax = fig.add_subplot(1, len(readings), k + 1)
+        for name in learners:
+            traces = [t for (n, uu, _), t in res.traces.items() if n == name and uu == u and len(t)]
+            if not traces:
+                continue
+            L = max(len(t) for t in traces)
+            M = np.array([np.concatenate([t, np.full(L - len(t), t[-1])]) for t in traces])
+            x = np.arange(1, L + 1)
+            med = np.median(M, axis=0)
+            ax.plot(x, med, color=colours[name], label=labels[name], linewidth=1.4)
+            ax.fill_between(x, np.quantile(M, 0.25, axis=0), np.quantile(M, 0.75, axis=0),
+                            color=colours[name], alpha=0.15, linewidth=0)
+        ax.axhline(en["best_j"], color="black", linestyle="--", linewidth=0.8, label="best acceptable")
+        ax.axhline(en["worst_well_ordered_j"], color="grey", linestyle=":", linewidth=0.8, label="worst acceptable")
+        ax.set_title(f"utility: {u}", fontsize=10)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("team cost (J)")
+        ax.grid(True, linewidth=0.3, alpha=0.5)
+        if k == 0:
+            ax.legend(fontsize=7, loc="best")
+    fig.suptitle(title, fontsize=11)
+    return save_figure(fig, path)
+
+
+def trajectory_figure(res, solver: str, utility: str, path: Path, planner, labels: dict) -> Path:
+    """The tours of one learner run (the first seed's) of a case under one utility reading."""
+    df = pd.DataFrame(res.rows)
+    g = df[(df["solver"] == solver) & (df["utility"] == utility)].sort_values("seed")
+    row = g.iloc[0]
+    routes = json.loads(row["routes"])
+    acc = "acceptable" if bool(row["acceptable"]) else "NOT acceptable"
+    return tour_figure(res.prep.instance, routes, planner, path,
+                       title=f"{res.name}: {labels.get(solver, solver)} ({utility}), seed {int(row['seed'])}: "
+                             f"{row['energy_j']:.1f} J, {acc}")
