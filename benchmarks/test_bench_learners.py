@@ -51,9 +51,8 @@ def test_one_iteration(benchmark, problem, name):
     rng = np.random.default_rng(0)
     scale = sensor_cost_scale(problem)
     game = Game(problem, solver.options["utility"], penalty=solver.options["penalty"] * scale)
-    solver.max_iter_now = int(solver.options["max_iter"])
     a = solver.initial(game, rng)
-    state = solver.start(game, a, rng)
+    state = solver.start(game, a, rng, max_iter=int(solver.options["max_iter"]))
     benchmark(lambda: solver.step(game, a, state, 5, rng))
 
 

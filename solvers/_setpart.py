@@ -137,24 +137,36 @@ class SolvedModel:
 def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_options) -> tuple[float, float, dict]:
     """Solve a built cvxpy problem with HiGHS inside what is left of the time budget.
 
-    Returns ``(run_s, compile_s, info)``: the wall time of ``Problem.solve``, cvxpy's share
-    of it (canonicalisation) and HiGHS' statistics plus the cvxpy status.
+    cvxpy's canonicalisation runs first (``get_problem_data``), so HiGHS is handed the time
+    that is left after model building *and* compilation; if nothing is left, HiGHS is not
+    started and the status is cvxpy's ``user_limit`` with no solution.
+
+    Returns ``(run_s, compile_s, info)``: the wall time of compilation plus solve, the
+    compilation's share, and HiGHS' statistics plus the cvxpy status.
     """
     import cvxpy as cp
 
     silence_highs_banner()
     limit = time_limit_s or DEFAULT_TIME_LIMIT_S
-    opts = {"output_flag": False, "time_limit": max(limit - elapsed_s, 1e-3), **highs_options}
     t1 = time.perf_counter()
+    data, chain, inverse_data = prob.get_problem_data(cp.HIGHS)
+    compile_s = time.perf_counter() - t1
+    left = limit - elapsed_s - compile_s
+    info: dict = {"compile_s": compile_s}
+    if left <= 0:
+        info["cvxpy_status"] = cp.USER_LIMIT
+        info["reason"] = "the time limit ran out while the model was built"
+        prob._status = cp.USER_LIMIT
+        return time.perf_counter() - t1, compile_s, info
+    opts = {"output_flag": False, "time_limit": left, **highs_options}
     with warnings.catch_warnings():
         # cvxpy warns "may be inaccurate" on user_limit; callers decide from HiGHS' own status
         warnings.simplefilter("ignore", UserWarning)
-        prob.solve(solver=cp.HIGHS, **opts)
+        solution = chain.solve_via_data(prob, data, warm_start=False, verbose=False, solver_opts=opts)
+        prob.unpack_results(solution, chain, inverse_data)
     run_s = time.perf_counter() - t1
-    compile_s = float(getattr(prob, "compilation_time", 0.0) or 0.0)
-    info = highs_info(prob)
+    info.update(highs_info(prob))
     info["cvxpy_status"] = prob.status
-    info["compile_s"] = compile_s
     return run_s, compile_s, info
 
 

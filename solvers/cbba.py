@@ -99,6 +99,8 @@ import numpy as np
 from mes_bench.actions import ActionTable
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
+from mes_bench.solving.restarts import best_of_runs, plan_better
+from mes_bench.solving.stop import Deadline
 from mes_bench.problem import Problem
 from mes_bench.problem import sensor_cost_scale
 
@@ -280,27 +282,25 @@ class CBBA(SolverBase):
         max_iter = int(budget.max_iter or o["max_iter"])
         rng = np.random.default_rng(seed)
         N, M = problem.n_robots, problem.n_sensors
+        deadline = Deadline(budget.time_limit_s)
         with Stopwatch() as sw:
             ins = insertion_table(problem.table)
             reward = float(problem.energy_j.max()) + sensor_cost_scale(problem)
             build_s = sw.elapsed()
-            best: _Run | None = None
-            plans = set()
-            runs = 0
-            for k in range(int(o["restarts"])):
+
+            def one_run(k: int) -> _Run:
                 if k == 0:
                     agent_rank, task_rank = np.arange(N), np.arange(M)
                 else:
                     agent_rank, task_rank = rng.permutation(N), rng.permutation(M)
                 market = _Market(problem, ins, reward, o["bid_warping"], agent_rank, task_rank)
-                run = self._run(market, max_iter, budget, sw)
-                runs += 1
-                plans.add(tuple(run.actions.tolist()))
-                if best is None or (run.acceptable, -run.energy) > (best.acceptable, -best.energy):
-                    best = run
-                if budget.time_limit_s is not None and sw.elapsed() > budget.time_limit_s:
-                    break
-        info = {"reward_j": reward, "restarts_run": runs, "restarts_distinct": len(plans),
+                return self._run(market, max_iter, deadline)
+
+            best, runs = best_of_runs(int(o["restarts"]), one_run,
+                                      lambda new, old: plan_better(new.acceptable, new.energy,
+                                                                   old.acceptable, old.energy), deadline)
+            plans = {tuple(run.actions.tolist()) for run in runs}
+        info = {"reward_j": reward, "restarts_run": len(runs), "restarts_distinct": len(plans),
                 "consensus": "synchronous, full communication", "bid_warping": o["bid_warping"],
                 "cycle_period": best.cycle_period}
         return make_solution(self, problem, best.status, best.actions, iterations=best.iterations,
@@ -309,7 +309,7 @@ class CBBA(SolverBase):
                              build_s=build_s, solve_s=sw.s - build_s, info=info)
 
     @staticmethod
-    def _run(market: _Market, max_iter: int, budget: Budget, sw: Stopwatch) -> _Run:
+    def _run(market: _Market, max_iter: int, deadline: Deadline) -> _Run:
         """Iterate bundle and consensus phases from empty bundles until a fixed point or a limit."""
         problem = market.problem
         N = problem.n_robots
@@ -333,7 +333,7 @@ class CBBA(SolverBase):
             if run.cycle_period is None and state in seen:
                 run.cycle_period = t - seen[state]
             seen.setdefault(state, t)
-            if budget.time_limit_s is not None and sw.elapsed() > budget.time_limit_s:
+            if deadline.expired():
                 run.status = "time_limit"
                 break
         run.energy = problem.team_energy(market.rows)

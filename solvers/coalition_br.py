@@ -22,55 +22,71 @@ import numpy as np
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.game import Game
 from mes_bench.problem import sensor_cost_scale
-from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.learner import LEARNER_DEFAULTS
+from mes_bench.solving.restarts import best_of_runs
+from mes_bench.solving.stop import Deadline
 
 GAIN_TOL = 1e-9
+#: Sensor sets are int64 bitmasks.
+MAX_SENSORS = 62
 
 
-class CoalitionBR(Learner):
+class CoalitionBR(SolverBase):
     name = "coalition-br"
+    kind = "learner"
     description = "two-robot coalitional best response (pairwise re-split; two-route exchange)"
-    # pair moves are defined by the pair's energy (their joint marginal utility): no utility option
-    defaults = {**{k: v for k, v in LEARNER_DEFAULTS.items() if k != "utility"}, "restarts": 10}
+    # pair moves are defined by the pair's energy (their joint marginal utility): no utility
+    # option; ``penalty`` (units of the sensor cost scale) only sets the game in which the
+    # returned plan is checked for being a pure Nash equilibrium (``info["nash"]``)
+    defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 10}
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        for key in ("max_iter", "restarts"):
+            if int(self.options[key]) < 1:
+                raise ValueError(f"solver {self.name!r}: {key} must be >= 1, got {self.options[key]}")
+        if not float(self.options["penalty"]) >= 0:
+            raise ValueError(f"solver {self.name!r}: penalty must be >= 0")
+
+    def skip(self, problem):
+        if problem.n_sensors > MAX_SENSORS:
+            return (f"coalition-br handles at most {MAX_SENSORS} sensors per group (64-bit sensor sets), "
+                    f"got {problem.n_sensors}; split the team (--partition)")
+        return None
 
     def solve(self, problem, *, seed: int, budget: Budget):
         o = self.options
         max_iter = int(budget.max_iter or o["max_iter"]) * problem.n_robots
         rng = np.random.default_rng(seed)
-        pr = problem.pruned
+        deadline = Deadline(budget.time_limit_s)
         N, M, K = problem.n_robots, problem.n_sensors, problem.table.m_max
+        reason = self.skip(problem)
+        if reason is not None:
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
+        pr = problem.pruned
         with Stopwatch() as sw:
-            if M > 62:
-                raise ValueError(f"coalition-br handles at most 62 sensors per group, got {M}; "
-                                 "split the team (--partition)")
             set_masks = np.zeros(pr.n_sets, dtype=np.int64)
             for col in range(pr.set_seqs.shape[1]):
                 s = pr.set_seqs[:, col]
                 set_masks |= np.where(s >= 0, np.left_shift(np.int64(1), np.maximum(s, 0).astype(np.int64)), 0)
             pricer = _PairPricer(pr.energy_j, set_masks, K, M)
             build_s = sw.elapsed()
-            best = None
-            runs = 0
-            for _ in range(int(o["restarts"])):
-                sub = np.random.default_rng(rng.integers(2**63))
-                result = self._run(pricer, N, M, K, sub, max_iter, budget, sw)
-                runs += 1
-                if best is None or result[0] < best[0] - 1e-12:
-                    best = result
-                if budget.time_limit_s is not None and sw.elapsed() > budget.time_limit_s:
-                    break
-        energy, masks, trace, iterations, converged = best
+            best, runs = best_of_runs(
+                int(o["restarts"]),
+                lambda k: self._run(pricer, N, M, K, np.random.default_rng(rng.integers(2**63)), max_iter, deadline),
+                lambda new, old: new[0] < old[0] - 1e-12, deadline)
+        energy, masks, trace, iterations, status = best
         sid, _ = pricer.ids(masks)
         actions = pr.best_action[np.arange(N), sid]
-        status = "converged" if converged else "max_iter"
-        scale = sensor_cost_scale(problem)
-        nash = Game(problem, "marginal", penalty=self.penalty_at(max_iter, scale, max_iter)).is_nash(actions)
+        penalty = float(o["penalty"]) * sensor_cost_scale(problem)
+        nash = Game(problem, "marginal", penalty=penalty).is_nash(actions)
         return make_solution(self, problem, status, actions, iterations=iterations, converged_at=iterations,
                              trace_energy=np.array(trace), trace_acceptable=np.ones(len(trace), dtype=bool),
                              build_s=build_s, solve_s=sw.s - build_s,
-                             info={"restarts_run": runs, "moves": iterations, "nash": nash, "utility": "marginal"})
+                             info={"restarts_run": len(runs), "moves": iterations, "nash": nash, "utility": "marginal"})
 
-    def _run(self, pricer, N, M, K, rng, max_iter, budget, sw):
+    def _run(self, pricer, N, M, K, rng, max_iter, deadline):
         # random acceptable start: the sensors take M of the N x K robot slots, uniformly
         owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
         masks = np.zeros(N, dtype=np.int64)
@@ -80,14 +96,14 @@ class CoalitionBR(Learner):
         gain, split_a, split_b = pricer.price(I, J, masks, cost)
         trace: list[float] = []
         moves = 0
-        converged = False
+        status = "max_iter"
         while moves < max_iter:
             if len(I) == 0:  # a single robot has no partner
-                converged = True
+                status = "converged"
                 break
             k = int(np.argmax(gain))
             if gain[k] <= GAIN_TOL * max(1.0, float(cost.sum())):
-                converged = True
+                status = "converged"
                 break
             i, j = int(I[k]), int(J[k])
             masks[i], masks[j] = split_a[k], split_b[k]
@@ -96,9 +112,10 @@ class CoalitionBR(Learner):
             trace.append(float(cost.sum()))
             hit = np.flatnonzero((I == i) | (J == i) | (I == j) | (J == j))
             gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], masks, cost)
-            if budget.time_limit_s is not None and sw.elapsed() > budget.time_limit_s:
+            if deadline.expired():
+                status = "time_limit"
                 break
-        return float(cost.sum()), masks, trace, moves, converged
+        return float(cost.sum()), masks, trace, moves, status
 
 
 class _PairPricer:

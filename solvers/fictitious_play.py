@@ -7,7 +7,7 @@ best reply to the product of the opponents' estimates.
   ``sigma_t = kappa_t / t`` (the paper's eqs. kappa and sigma). The paper's "equal
   initial weights" are taken as zero weights: the random start is the first
   observation, so the first move is a best reply to it.
-* ``geometric-fp-<gamma>``: ``sigma_t = (1 - gamma) sigma_{t-1} + gamma 1[a_j(t)]``;
+* ``geometric-fp-<gamma>`` (presets of the same class, option ``gamma``): ``sigma_t = (1 - gamma) sigma_{t-1} + gamma 1[a_j(t)]``;
   weights below 1e-12 are dropped (they cannot change a best reply).
 
 Expected utilities against ``prod_j sigma_j``:
@@ -33,12 +33,21 @@ from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner, argmax_keep
 SUPPORT_EPS = 1e-12
 
 
-class _FictitiousPlay(Learner):
-    stop_at_equilibrium = True
-    gamma: float | None = None
-    defaults = {**LEARNER_DEFAULTS, "samples": 64, "exact_limit": 256}
+class FictitiousPlay(Learner):
+    """Fictitious play (``gamma = None``) or geometric fictitious play (``0 < gamma < 1``)."""
 
-    def start(self, game, a0, rng):
+    name = "fictitious-play"
+    description = "fictitious play: best reply to empirical (gamma None) or discounted (geometric) beliefs"
+    stop_at_equilibrium = True
+    defaults = {**LEARNER_DEFAULTS, "samples": 64, "exact_limit": 256, "gamma": None}
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        gamma = self.options["gamma"]
+        if gamma is not None and not 0 < float(gamma) < 1:
+            raise ValueError(f"solver {self.name!r}: gamma must lie in (0, 1) or be None, got {gamma!r}")
+
+    def start(self, game, a0, rng, *, max_iter):
         sigma = np.zeros((game.N, game.n))
         sigma[np.arange(game.N), a0] = 1.0
         B = game.problem.incidence  # (n, M) sparse
@@ -87,33 +96,11 @@ class _FictitiousPlay(Learner):
         state["t"] += 1
         played = np.zeros_like(sigma)
         played[np.arange(game.N), new] = 1.0
-        if self.gamma is None:
+        gamma = self.options["gamma"]
+        if gamma is None:
             sigma += (played - sigma) / state["t"]
         else:
-            sigma *= 1.0 - self.gamma
-            sigma += self.gamma * played
+            sigma *= 1.0 - float(gamma)
+            sigma += float(gamma) * played
             sigma[sigma < SUPPORT_EPS] = 0.0
         return new
-
-
-class FictitiousPlay(_FictitiousPlay):
-    name = "fictitious-play"
-    description = "fictitious play: best reply to empirical frequencies"
-
-
-class GeometricFP03(_FictitiousPlay):
-    name = "geometric-fp-0.3"
-    gamma = 0.3
-    description = "geometric fictitious play, gamma = 0.3"
-
-
-class GeometricFP01(_FictitiousPlay):
-    name = "geometric-fp-0.1"
-    gamma = 0.1
-    description = "geometric fictitious play, gamma = 0.1"
-
-
-class GeometricFP005(_FictitiousPlay):
-    name = "geometric-fp-0.05"
-    gamma = 0.05
-    description = "geometric fictitious play, gamma = 0.05"

@@ -27,7 +27,7 @@ class JsfpInertia(Learner):
     description = "joint-strategy fictitious play with inertia (the paper's Algorithm 1)"
     defaults = {**LEARNER_DEFAULTS, "tau": 1.0}
 
-    def start(self, game, a0, rng):
+    def start(self, game, a0, rng, *, max_iter):
         return {"memory": None}
 
     def step(self, game, a, state, t, rng):

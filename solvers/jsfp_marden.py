@@ -48,7 +48,7 @@ def average_utilities(game, a, state, weight: float) -> list[np.ndarray]:
 class JsfpMarden(Learner):
     stop_at_equilibrium = True
     name = "jsfp-marden"
-    description = "JSFP with inertia (Marden, Arslan, Shamma 2009), empirical averages"
+    description = "JSFP with inertia (Marden, Arslan, Shamma 2009); empirical averages, or fading memory rho"
     defaults = {**LEARNER_DEFAULTS, "alpha": 0.5, "rho": None}
 
     def __init__(self, **options):
@@ -59,7 +59,7 @@ class JsfpMarden(Learner):
         if rho is not None and not 0 < float(rho) <= 1:
             raise ValueError(f"solver {self.name!r}: rho must lie in (0, 1]")
 
-    def start(self, game, a0, rng):
+    def start(self, game, a0, rng, *, max_iter):
         return {"memory": None}
 
     def step(self, game, a, state, t, rng):
@@ -80,9 +80,3 @@ class JsfpMarden(Learner):
                 ties = np.flatnonzero(V >= thresh)
                 new[i] = int(ties[0] if len(ties) == 1 else rng.choice(ties))
         return new
-
-
-class JsfpMardenFading(JsfpMarden):
-    name = "jsfp-marden-fading"
-    description = "JSFP with inertia, fading memory (rho = 0.1)"
-    defaults = {**JsfpMarden.defaults, "rho": 0.1}

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mes_bench.problem import sensor_cost_scale
 from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner, argmax_keep
 
 
@@ -26,15 +27,13 @@ class LogLinear(Learner):
     description = "log-linear learning (asynchronous logit revisions, annealed temperature)"
     defaults = {**LEARNER_DEFAULTS, "temp_start": 0.05, "temp_end": 0.0005}
 
-    def start(self, game, a0, rng):
-        from mes_bench.problem import sensor_cost_scale
+    def start(self, game, a0, rng, *, max_iter):
+        return {"scale": sensor_cost_scale(game.problem), "max_iter": max_iter}
 
-        return {"scale": sensor_cost_scale(game.problem)}
-
-    def temperature(self, t: int, scale: float) -> float:
-        """Temperature (J) of sweep ``t``; 0 in the final 20% of the sweeps."""
+    def temperature(self, t: int, scale: float, max_iter: int) -> float:
+        """Temperature (J) of sweep ``t`` of ``max_iter``; 0 in the final 20% of the sweeps."""
         o = self.options
-        anneal = max(int(0.8 * int(getattr(self, "max_iter_now", o["max_iter"]))), 2)
+        anneal = max(int(0.8 * int(max_iter)), 2)
         if t > anneal:
             return 0.0
         frac = (t - 1) / (anneal - 1)
@@ -42,7 +41,7 @@ class LogLinear(Learner):
 
     def step(self, game, a, state, t, rng):
         a = a.copy()
-        T = self.temperature(t, state["scale"])
+        T = self.temperature(t, state["scale"], state["max_iter"])
         for i in rng.permutation(game.N):
             u = game.utilities(i, a)
             if T == 0.0:

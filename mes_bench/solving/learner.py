@@ -8,7 +8,8 @@ paper's Algorithm 1) and iterates until
   game itself has stopped changing (the penalty ramp below is over), giving status
   ``converged``; ``converged_at`` is the iteration at which that final joint action
   was first played; or
-* ``max_iter`` iterations have run (status ``max_iter``), or the time budget is spent.
+* ``max_iter`` iterations have run (status ``max_iter``), or the time budget is spent
+  (status ``time_limit``; :class:`~mes_bench.solving.stop.StoppingRule`).
 
 ``restarts`` independent runs (seeds drawn from the solver's seeded generator) are made
 and the best kept: acceptable before not, then least energy; all their time counts. The
@@ -30,6 +31,8 @@ import numpy as np
 
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
+from mes_bench.solving.restarts import best_of_runs, plan_better
+from mes_bench.solving.stop import Deadline, StoppingRule
 from mes_bench.game import UTILITIES, Game
 from mes_bench.problem import Problem, sensor_cost_scale
 
@@ -54,6 +57,7 @@ class Run:
     iterations: int
     converged_at: int
     converged: bool
+    status: str | None = None
     trace_energy: list = field(default_factory=list)
     trace_acceptable: list = field(default_factory=list)
     energy: float = np.inf
@@ -89,8 +93,8 @@ class Learner(SolverBase):
             raise ValueError(f"solver {self.name!r}: penalty must be >= 0")
 
     # -- to implement ------------------------------------------------------------------------
-    def start(self, game: Game, a0: np.ndarray, rng: np.random.Generator) -> dict:
-        """Learner state for a run starting at joint action ``a0``."""
+    def start(self, game: Game, a0: np.ndarray, rng: np.random.Generator, *, max_iter: int) -> dict:
+        """Learner state for a run starting at joint action ``a0`` (``max_iter``: the run's cap)."""
         return {}
 
     def step(self, game: Game, a: np.ndarray, state: dict, t: int, rng: np.random.Generator) -> np.ndarray:
@@ -116,32 +120,27 @@ class Learner(SolverBase):
         return rng.integers(game.n, size=game.N)
 
     def run_once(self, game: Game, rng: np.random.Generator, max_iter: int, patience: int,
-                 scale: float, deadline: float | None, sw: Stopwatch) -> Run:
-        self.max_iter_now = max_iter  # for schedules that span the run
+                 scale: float, deadline: Deadline) -> Run:
         game.penalty = self.penalty_at(0, scale, max_iter)
         a = self.initial(game, rng)
-        state = self.start(game, a, rng)
+        state = self.start(game, a, rng, max_iter=max_iter)
         run = Run(a.copy(), 0, 0, False)
-        unchanged = 0
-        settled = self.settle_iteration(max_iter)
+        rule = StoppingRule(max_iter, patience, deadline, settle=self.settle_iteration(max_iter),
+                            equilibrium=(lambda: game.is_nash(a)) if self.stop_at_equilibrium else None)
         for t in range(1, max_iter + 1):
             game.penalty = self.penalty_at(t, scale, max_iter)
             new = np.asarray(self.step(game, a, state, t, rng), dtype=np.int64)
             run.trace_energy.append(game.energy(new))
             run.trace_acceptable.append(game.acceptable(new))
-            if np.array_equal(new, a):
-                unchanged += 1
-            else:
-                unchanged = 0
+            changed = not np.array_equal(new, a)
+            if changed:
                 run.converged_at = t
             a = new
             run.iterations = t
-            if unchanged >= patience and t >= settled and (
-                    not self.stop_at_equilibrium or game.is_nash(a)):
-                run.converged = True
+            run.status = rule.update(t, changed)
+            if run.status is not None:
                 break
-            if deadline is not None and sw.elapsed() > deadline:
-                break
+        run.converged = run.status == "converged"
         run.actions = a
         run.energy = game.energy(a)
         run.acceptable = game.acceptable(a)
@@ -151,28 +150,23 @@ class Learner(SolverBase):
         o = self.options
         max_iter = int(budget.max_iter or o["max_iter"])
         rng = np.random.default_rng(seed)
+        deadline = Deadline(budget.time_limit_s)
         with Stopwatch() as sw:
             scale = sensor_cost_scale(problem)
             game = Game(problem, o["utility"], penalty=0.0)
             build_s = sw.elapsed()
-            best: Run | None = None
-            runs = []
-            for _ in range(int(o["restarts"])):
-                sub = np.random.default_rng(rng.integers(2**63))
-                run = self.run_once(game, sub, max_iter, int(o["patience"]), scale, budget.time_limit_s, sw)
-                runs.append(run)
-                if best is None or (not best.acceptable and run.acceptable) or (
-                        best.acceptable == run.acceptable and run.energy < best.energy):
-                    best = run
-                if budget.time_limit_s is not None and sw.elapsed() > budget.time_limit_s:
-                    break
-        status = "converged" if best.converged else "max_iter"
+            best, runs = best_of_runs(
+                int(o["restarts"]),
+                lambda k: self.run_once(game, np.random.default_rng(rng.integers(2**63)), max_iter,
+                                        int(o["patience"]), scale, deadline),
+                lambda new, old: plan_better(new.acceptable, new.energy, old.acceptable, old.energy),
+                deadline)
         game.penalty = self.penalty_at(max_iter, scale, max_iter)
         info = {"utility": o["utility"], "nash": game.is_nash(best.actions), "restarts_run": len(runs),
                 "restarts_acceptable": int(sum(r.acceptable for r in runs)),
                 "penalty_final_j": self.penalty_at(max_iter, scale, max_iter),
                 "sensor_cost_scale_j": scale, "total_iterations": int(sum(r.iterations for r in runs))}
-        return make_solution(self, problem, status, best.actions, iterations=best.iterations,
+        return make_solution(self, problem, best.status, best.actions, iterations=best.iterations,
                              converged_at=best.converged_at, trace_energy=np.array(best.trace_energy),
                              trace_acceptable=np.array(best.trace_acceptable, dtype=bool),
                              build_s=build_s, solve_s=sw.s - build_s, info=info)

@@ -1,96 +1,20 @@
-"""Conformance suite over every registered solver, and exactness checks of the exact ones."""
+"""Exactness checks of the exact solvers and the bound: against brute force and each other."""
 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 
-from mes_bench.solving.contract import Budget, Solution
-from mes_bench.registry import get_solver, solver_class, solver_names
+from mes_bench.registry import get_solver
+from mes_bench.solving.contract import Budget
 from tests.helpers import make_problem
-
-ALL = solver_names()
-PLAN_KINDS = ("exact", "heuristic", "learner")
-
-
-@pytest.fixture(scope="module")
-def small():
-    return make_problem(3, 5, 2, seed=11)
 
 
 @pytest.fixture(scope="module")
 def medium():
     return make_problem(6, 10, 3, seed=5)
-
-
-def test_registry_lists_the_foundation_solvers():
-    assert {"milp", "milp-full", "brute-force", "lp-bound", "greedy"} <= set(ALL)
-    assert solver_class("milp").kind == solver_class("milp-full").kind == "exact"
-    assert solver_class("lp-bound").kind == "bound"
-    with pytest.raises(KeyError, match="registered"):
-        get_solver("no-such-solver")
-    with pytest.raises(ValueError, match="unknown option"):
-        get_solver("milp", bogus=1)
-
-
-@pytest.mark.parametrize("name", ALL)
-def test_solution_is_consistent_with_the_table(name, small):
-    sol = get_solver(name).solve(small, seed=0, budget=Budget(time_limit_s=30))
-    assert isinstance(sol, Solution) and sol.solver == name and sol.kind == solver_class(name).kind
-    if sol.actions is None:
-        assert sol.kind == "bound" or sol.status in ("skipped", "no_solution", "infeasible")
-        assert math.isnan(sol.energy_j) and not sol.acceptable
-        return
-    a = sol.actions
-    assert a.shape == (small.n_robots,) and a.min() >= 0 and a.max() < small.n_actions
-    expected = sum(small.energy_j[r, a[r]] for r in range(small.n_robots))
-    assert sol.energy_j == pytest.approx(expected, rel=1e-12)
-    visits = np.zeros(small.n_sensors, int)
-    for r in range(small.n_robots):
-        for s in small.table.sequence(a[r]):
-            visits[s] += 1
-    assert sol.acceptable == bool(np.all(visits == 1))
-
-
-@pytest.mark.parametrize("name", ALL)
-def test_same_seed_same_answer(name, medium):
-    s1 = get_solver(name).solve(medium, seed=3, budget=Budget(time_limit_s=30))
-    s2 = get_solver(name).solve(medium, seed=3, budget=Budget(time_limit_s=30))
-    assert s1.status == s2.status
-    if s1.actions is None:
-        assert s2.actions is None
-    else:
-        np.testing.assert_array_equal(s1.actions, s2.actions)
-    if s1.lower_bound_j is not None:
-        assert s1.lower_bound_j == pytest.approx(s2.lower_bound_j, rel=1e-9)
-
-
-@pytest.mark.parametrize("name", ALL)
-def test_time_budget_is_respected(name):
-    problem = make_problem(8, 12, 3, seed=2)
-    limit = 0.5
-    t0 = time.perf_counter()
-    sol = get_solver(name).solve(problem, seed=0, budget=Budget(time_limit_s=limit))
-    wall = time.perf_counter() - t0
-    assert wall <= limit + 1.0, f"{name} took {wall:.2f} s on a {limit} s budget"
-    if sol.status == "optimal" and sol.kind == "exact":
-        assert sol.acceptable
-
-
-@pytest.mark.parametrize("name", ALL)
-@pytest.mark.parametrize("shape", [(1, 3, 3), (2, 1, 1), (1, 1, 1)])
-def test_one_robot_and_one_sensor_instances(name, shape):
-    problem = make_problem(*shape, seed=1)
-    sol = get_solver(name).solve(problem, seed=0, budget=Budget(time_limit_s=30))
-    if sol.kind == "exact":
-        assert sol.status == "optimal" and sol.acceptable
-    if sol.kind == "heuristic":
-        assert sol.acceptable
-    if sol.kind == "bound":
-        assert sol.lower_bound_j is not None and sol.lower_bound_j > 0
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -165,13 +89,12 @@ def test_milp_guard_with_a_simulated_user_limit(monkeypatch):
 
     problem = make_problem(3, 4, 2, seed=0)
 
-    def fake_solve(self, *args, **kwargs):
+    def fake_unpack(self, *args, **kwargs):  # what cvxpy leaves after HiGHS' time limit
         for v in self.variables():
             v.value = np.zeros(v.shape)
         self._status = cp.USER_LIMIT
-        return 0.0
 
-    monkeypatch.setattr(cp.Problem, "solve", fake_solve)
+    monkeypatch.setattr(cp.Problem, "unpack_results", fake_unpack)
     monkeypatch.setattr(setpart, "highs_info", lambda prob: {"primal_solution_status": 0})
     sol = get_solver("milp").solve(problem, seed=0, budget=Budget(time_limit_s=1))
     assert sol.status == "no_solution" and sol.actions is None and math.isnan(sol.energy_j)

@@ -125,15 +125,14 @@ def test_guard_with_a_simulated_user_limit(monkeypatch):
     data = compact.build_data(problem)
     incumbent = {"x": np.zeros(len(data.cost_x))}
 
-    def fake_solve(self, *args, **kwargs):
+    def fake_unpack(self, *args, **kwargs):  # what cvxpy leaves after HiGHS' time limit
         for v in self.variables():  # the arcs decide; z and p get any value within their bounds
             v.value = incumbent["x"] if v.attributes["boolean"] else np.ones(v.shape)
         self._status = cp.USER_LIMIT
-        return 0.0
 
     import mes_bench.solvers._setpart as setpart  # the guard is shared with milp
 
-    monkeypatch.setattr(cp.Problem, "solve", fake_solve)
+    monkeypatch.setattr(cp.Problem, "unpack_results", fake_unpack)
     monkeypatch.setattr(setpart, "highs_info", lambda prob: {"primal_solution_status": 0})
     sol = _solve("milp-compact", problem, limit=1)
     assert sol.status == "no_solution" and sol.actions is None and math.isnan(sol.energy_j)

@@ -1,0 +1,36 @@
+"""Independent restarts of a randomised solver: run several times, keep the best run."""
+
+from __future__ import annotations
+
+from typing import Callable, TypeVar
+
+from mes_bench.solving.stop import Deadline
+
+R = TypeVar("R")
+
+
+def plan_better(new_acceptable: bool, new_energy: float, old_acceptable: bool, old_energy: float) -> bool:
+    """The order of plans: acceptable before not, then less energy (strictly)."""
+    if new_acceptable != old_acceptable:
+        return bool(new_acceptable)
+    return new_energy < old_energy
+
+
+def best_of_runs(n_runs: int, run: Callable[[int], R], better: Callable[[R, R], bool],
+                 deadline: Deadline | None = None) -> tuple[R, list[R]]:
+    """Call ``run(k)`` for ``k = 0 .. n_runs - 1`` and keep the best by ``better(new, best)``.
+
+    Each run draws its own randomness (from the caller's seeded generator, in order), so the
+    kept run depends only on the seed. Stops early, after a finished run, once ``deadline``
+    has expired; at least one run is made. Returns the best run and every run made.
+    """
+    best: R | None = None
+    runs: list[R] = []
+    for k in range(max(1, int(n_runs))):
+        result = run(k)
+        runs.append(result)
+        if best is None or better(result, best):
+            best = result
+        if deadline is not None and deadline.expired():
+            break
+    return best, runs
