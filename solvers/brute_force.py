@@ -2,7 +2,7 @@
 
 Independent of the MILP and of pruning (it enumerates every ordering), which is what
 makes it a check on both. It refuses, with a reason, when the joint space exceeds
-``max_joint`` (default 2e7 joint actions, a few seconds on one core).
+``max_joint`` (default 2e7 joint actions).
 """
 
 from __future__ import annotations

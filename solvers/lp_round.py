@@ -28,10 +28,7 @@
 The status is ``done`` even when the LP was integral (the report counts only exact
 solvers as proofs of optimality); ``lower_bound_j`` is the LP value either way.
 
-Measured (turn-line planner, 10 random instances per shape, ``m_max = 3``): the LP was
-integral on 8/10 at 5 x 8, 6/10 at 8 x 12 and 4/10 at 10 x 20; ``lp-round`` (64
-rounds) was optimal on 10/10, 10/10 and 8/10 (largest gap 2.8%), in 6, 15 and 71 ms
-median against ``milp``'s 12, 58 and 237 ms.
+How often the LP is integral and how close the roundings get: ``docs/design-measurements.md``.
 
 The LP gets the whole time budget; roundings stop early (status ``time_limit``) when
 the budget is spent, after at least one. Without an LP optimum there is nothing to

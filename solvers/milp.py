@@ -4,16 +4,15 @@
 strongest baseline); ``milp-full`` solves every ordering, as the paper poses it.
 
 HiGHS is called with ``mip_rel_gap=0`` (its default 1e-4 would call a 0.01% gap
-"optimal") and the budget's time limit. HiGHS options, measured on three random
-10 robot x 20 sensor x m_max 3 instances (2 cores; README "Measured"):
+"optimal") and the budget's time limit. Options (the measurements are in
+``docs/design-measurements.md``):
 
-* pruned model (``milp``): presolve ``off`` 0.16-0.46 s against 1.1-1.4 s with
-  HiGHS' default ``choose`` (the pruned model has nothing left to presolve and the
-  root LP already gives the optimum), so ``milp`` turns presolve off;
-* full model (``milp-full``): presolve removes the dominated orderings, ``choose``
-  1.6-2.6 s against 2.4-9.2 s ``off``, so ``milp-full`` keeps HiGHS' default;
-* ``threads`` 1 or 2 made no difference (the model solves at the root node) and
-  HiGHS fixes its thread pool once per process, so it is not an option here.
+* pruned model (``milp``): presolve ``off`` (the pruned model has nothing left to
+  presolve and the root LP already gives the optimum);
+* full model (``milp-full``): HiGHS' default ``choose`` (presolve removes the dominated
+  orderings);
+* ``threads`` made no difference (the model solves at the root node) and HiGHS fixes
+  its thread pool once per process, so it is not an option here.
 
 ``presolve`` is an option of both solvers, for users measuring their own machine.
 

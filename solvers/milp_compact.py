@@ -57,24 +57,15 @@ Why (C) and (W). Both hold for every tour and are redundant for binary ``x`` giv
 ``Q <= 2`` the absent three-sensor triples imply it, for ``Q >= 5`` each of its four
 sums is at most ``y[r, b]``. For ``Q <= 4`` it alone excludes cycles among sensors
 (every sensor of a cycle has two sensors before and two after), so (MTZ) matters for
-``Q >= 5``. Measured on random instances (continuous planner, presolve off): with
-``Q = 3`` (4 x 8, 6 x 10, 8 x 12) the LP relaxation equals the optimum; without (W) it
-is 1.8-2.0% below and the MILP 5-6x slower. With ``Q = 4`` (3 x 8, 3 x 9, 4 x 10) the LP
-is 3.8-7.6% below the optimum, 8-12% without (W) and 8.5-9.9% without (C). Lifted bounds
-on ``p`` from the home arcs and the arc pairs (``p[j] = 1`` after home, ``p[j] >= 3``
-after two sensors, ...) moved the LP bound by less than 0.01% once (W) was in, so
-they are not part of the model.
+``Q >= 5``. Their effect on the LP bound and the solve
+time is measured in ``docs/design-measurements.md``.
 
 Size: ``N (M^2 + M)`` binaries (``2 N M`` when ``Q = 1``) and, for ``Q >= 3``, about
 ``N M^3`` arc pairs, against ``N sum_{k <= Q} C(M, k)`` columns for the pruned set
-partitioning of ``milp``. Measured (2 cores, continuous planner, 60 s budget): every
-paper and random instance up to 10 x 15 at ``Q = 3`` and 20 x 40 at ``Q = 2`` solved at
-the root node, 1.4-120x slower than ``milp``; at 10 x 20 (``Q = 3``) and 25 x 50
-(``Q = 2``) some instances hit the limit, at 12 x 24 (``Q = 3``) and above all did.
+partitioning of ``milp``. Measured sizes and times: ``docs/design-measurements.md``.
 
 Solved with ``mip_rel_gap=0``, the budget's time limit and output silenced. HiGHS'
-presolve is off by default: on 4 x 8 to 8 x 12 instances (``Q = 3``) the solve took
-0.7-4.0 s with it against 0.09-0.74 s without. The same guards as
+presolve is off by default (measured faster, ``docs/design-measurements.md``). The same guards as
 ``milp``: a plan is taken only when HiGHS' own ``primal_solution_status`` says it has
 one (cvxpy reports ``user_limit`` with an all-zero vector otherwise); the tours are
 decoded from ``x``, checked (:meth:`CompactData.decode`), mapped to table rows with
@@ -280,11 +271,14 @@ class MilpCompact(SolverBase):
     name = "milp-compact"
     kind = "exact"
     deterministic = True
-    #: Slower than ``milp`` on every instance measured and no longer finishing within 60 s at
-    #: 10 robots x 20 sensors x m_max 3, so plain runs leave it out; the scale study and the
-    #: reproduction run it, and ``--solvers milp-compact`` selects it.
+    #: Slower than ``milp`` on every instance measured (docs/design-measurements.md), so plain
+    #: runs leave it out; the scale study and the reproduction run it, and
+    #: ``--solvers milp-compact`` selects it.
     in_default_run = False
-    defaults = {"presolve": "off"}
+    #: HiGHS' feasibility-jump heuristic runs before the first node without checking the time
+    #: limit (1.2 s on an 8 x 12 model given 0.3 s, docs/design-measurements.md), so it is off
+    #: unless asked for; on a full budget it made no consistent difference.
+    defaults = {"presolve": "off", "feasibility_jump": False}
     description = "exact route MILP (HiGHS via cvxpy): arcs, arc pairs, MTZ positions; no action enumeration"
 
     @classmethod
@@ -304,7 +298,8 @@ class MilpCompact(SolverBase):
                            data.ub_x @ x + data.ub_z @ z + data.ub_p @ p <= data.ub_b])
         model_build_s = time.perf_counter() - t0
         run_s, compile_s, info = run_highs(prob, time_limit_s=budget.time_limit_s, elapsed_s=model_build_s,
-                                           mip_rel_gap=0.0, presolve=self.options["presolve"])
+                                           mip_rel_gap=0.0, presolve=self.options["presolve"],
+                                           mip_heuristic_run_feasibility_jump=bool(self.options["feasibility_jump"]))
         info.update({"binaries": int(x.size), "arc_pairs": int(z.size),
                      "rows": int(data.eq_x.shape[0] + data.ub_x.shape[0]), "model_build_s": model_build_s})
 
