@@ -116,6 +116,46 @@ def cells_for(prepared: list[Prepared], solvers: list[str], config: RunConfig) -
     return out
 
 
+def execute_cells(cells: list[tuple[int, str, int]], prepared: list[Prepared], config: RunConfig, out_dir: Path,
+                  *, bar=None) -> tuple[dict[tuple, dict], dict[tuple, dict]]:
+    """Run ``cells`` (those not already finished in ``out_dir``), logging each as it finishes.
+
+    Cells whose identity (:func:`~mes_bench.bench.cell.cell_key`) is in ``out_dir/cells.jsonl``
+    are reused (``resumed = True``); the others run on ``config.jobs`` local processes or
+    ``config.scheduler``. Returns ``(rows, traces)`` by cell; a row keeps its ``_key``.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    done, done_traces = read_done(out_dir)
+    keys = {cell: cell_key(prepared[cell[0]], cell[1], cell[2], config) for cell in cells}
+    todo = [c for c in cells if keys[c] not in done]
+    workers = worker_count(config.jobs, config.scheduler) if todo else 1
+    if todo and config.scheduler is None and config.jobs == 1:
+        for name in dict.fromkeys(c[1] for c in todo):
+            solver_spec(name).cls.warmup()
+    rows: dict[tuple, dict] = {}
+    traces: dict[tuple, dict] = {}
+    for c in cells:
+        if keys[c] in done:
+            rows[c] = {**done[keys[c]], "resumed": True}
+            if keys[c] in done_traces:
+                traces[c] = done_traces[keys[c]]
+            if bar is not None:
+                bar.advance("resumed")
+    with CellLog(out_dir) as log:
+        for cell, row in execute(todo, prepared, config, jobs=config.jobs, scheduler=config.scheduler):
+            trace = row.pop("_trace", None)
+            row.update({"workers": workers, "resumed": False, "_key": keys[cell]})
+            rows[cell] = row
+            log.write_row(row)
+            if trace is not None:
+                item = {"_key": keys[cell], "instance": row["instance"], "solver": cell[1], "seed": cell[2], **trace}
+                traces[cell] = item
+                log.write_trace(item)
+            if bar is not None:
+                bar.advance(f"{prepared[cell[0]].name} / {cell[1]} / seed {cell[2]}")
+    return rows, traces
+
+
 @dataclass
 class RunResult:
     out_dir: Path
@@ -152,30 +192,8 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
         cells = cells_for(prepared, solvers, config)
         out_dir.mkdir(parents=True, exist_ok=True)
         clear_outputs(out_dir, cells=fresh)
-        done, done_traces = read_done(out_dir)
-        keys = {cell: cell_key(prepared[cell[0]], cell[1], cell[2], config) for cell in cells}
-        todo = [c for c in cells if keys[c] not in done]
-        workers = worker_count(config.jobs, config.scheduler) if todo else 1
-        if config.scheduler is None and config.jobs == 1:
-            for name in solvers:
-                solver_spec(name).cls.warmup()
-        results: dict[tuple, dict] = {}
-        for c in cells:
-            if keys[c] in done:
-                results[c] = {**done[keys[c]], "resumed": True}
         bar.start("cells", len(cells))
-        for _ in range(len(cells) - len(todo)):
-            bar.advance("resumed")
-        with CellLog(out_dir) as log:
-            for cell, row in execute(todo, prepared, config, jobs=config.jobs, scheduler=config.scheduler):
-                trace = row.pop("_trace", None)
-                row.update({"workers": workers, "resumed": False, "_key": keys[cell]})
-                results[cell] = row
-                log.write_row(row)
-                if trace is not None:
-                    log.write_trace({"_key": keys[cell], "instance": row["instance"], "solver": cell[1],
-                                     "seed": cell[2], **trace})
-                bar.advance(f"{prepared[cell[0]].name} / {cell[1]} / seed {cell[2]}")
+        results, _ = execute_cells(cells, prepared, config, out_dir, bar=bar)
     rows = [{k: v for k, v in results[c].items() if k != "_key"} for c in cells]
     units: dict[str, list[Prepared]] = {}
     for p in prepared:
