@@ -21,11 +21,44 @@ Rules (each violation is reported with file, field path and reason, all at once)
 * ``theta`` is in radians, ``|theta| <= 2 pi`` (a guard against degrees);
 * ids are non-empty strings without whitespace, ``,`` or ``-`` (``-`` joins sensor ids
   in action names, ``,`` separates them on the command line); robot ids are unique,
-  sensor ids are unique;
+  sensor ids are unique; ids and the name hold no control characters and no lone
+  surrogates (they must be writable as UTF-8 text);
 * no two sensors closer than :data:`SAME_POINT_M`, and no sensor that close to a robot's
   start (the heading rule is undefined on a zero-length segment);
 * ``1 <= m_max <= len(sensors)`` and ``len(robots) * m_max >= len(sensors)`` (else no
   plan can visit every sensor).
+
+Every numeric field has a documented range (also in the JSON Schema):
+
+==============================  ===================  ==========
+field                           range                unit
+==============================  ===================  ==========
+``robots[].x, y``, sensors too  ``[-1e6, 1e6]``      m
+``robots[].theta``              ``[-2 pi, 2 pi]``    rad
+``energy.c1``                   ``[1e-6, 1e6]``      J s^3/m^2
+``energy.c2``                   ``[0, 1e6]``         J s/m^2
+``energy.c3``                   ``[0, 1e6]``         J/m
+``energy.c4``                   ``[0, 1e6]``         W
+``energy.v_max``                ``[1e-3, 100]``      m/s
+``vehicle.min_turn_radius``     ``[1e-3, 1e3]``      m
+``vehicle.max_lateral_accel``   ``[1e-3, 1e3]``      m/s^2
+``comm_range``                  ``(0, 1e7]``         m
+``m_max``                       ``[1, 100000]``      sensors
+``robots``, ``sensors``         1 to 100,000 items
+==============================  ===================  ==========
+
+The ranges hold any wheeled robot from a desk toy to a truck (the defaults sit near
+their geometric middle) and keep every downstream quantity finite in float64: segments
+are shorter than 3e6 m plus a few turning circles, no speed bound is below 1e-3 m/s
+(``v_max`` and ``sqrt(max_lateral_accel R)``), so durations stay below about 3e9 s and a
+segment's energy below about 1e16 J. ``tests/test_instance.py`` builds action tables at
+the corners of this box and checks that every energy is finite.
+
+The file itself is bounded before anything is parsed: a regular file (never a device,
+pipe, socket or folder) of at most :data:`MAX_FILE_BYTES`, UTF-8 (a leading byte-order
+mark is ignored), arrays and objects nested at most :data:`MAX_NESTING_DEPTH` deep, no
+number literal longer than :data:`MAX_NUMBER_CHARS` characters. A file with many
+problems lists the first :data:`MAX_ISSUES_SHOWN` of them.
 
 ``energy`` fields default individually to :data:`mes_bench.energy.DEFAULT_ENERGY`
 (Pioneer 3-DX-class DC-motor constants, see :mod:`mes_bench.energy.model`);
@@ -37,16 +70,20 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
+import reprlib
+import stat
 import types
 import typing
+import unicodedata
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError
 
 from mes_bench.energy.model import DEFAULT_ENERGY, EnergyModel
-from mes_bench.errors import InputError, Issue
+from mes_bench.errors import InputError, InputErrors, Issue
 
 SCHEMA_VERSION = 1
 #: Two points closer than this (metres) are "the same point".
@@ -59,8 +96,51 @@ DEFAULT_MIN_TURN_RADIUS_M = 0.5
 #: bound is ``min(v_max, sqrt(max_lateral_accel R))``: 0.71 m/s at the default 0.5 m.
 DEFAULT_MAX_LATERAL_ACCEL = 1.0
 
+# -- documented limits (see the module docstring) ---------------------------------------
+#: Largest ``|x|`` or ``|y|`` of a robot or sensor, m.
+COORD_LIMIT_M = 1e6
+#: ``energy.c1`` range, J s^3/m^2 (must be > 0: it is the only term that penalises
+#: acceleration).
+C1_RANGE = (1e-6, 1e6)
+#: Upper bound of ``energy.c2`` (J s/m^2), ``c3`` (J/m) and ``c4`` (W); each may be 0.
+C234_MAX = 1e6
+#: ``energy.v_max`` range, m/s.
+V_MAX_RANGE_M_S = (1e-3, 100.0)
+#: ``vehicle.min_turn_radius`` range, m.
+TURN_RADIUS_RANGE_M = (1e-3, 1e3)
+#: ``vehicle.max_lateral_accel`` range, m/s^2.
+LATERAL_ACCEL_RANGE_M_S2 = (1e-3, 1e3)
+#: Largest ``comm_range``, m (beyond the diagonal of the coordinate box: everyone talks).
+COMM_RANGE_MAX_M = 1e7
+#: Most robots and most sensors in one instance (also the largest ``m_max``).
+MAX_ROBOTS = 100_000
+MAX_SENSORS = 100_000
+#: Largest instance file read, bytes (64 MiB; 100,000 sensors take about 6 MB).
+MAX_FILE_BYTES = 64 * 1024 * 1024
+#: Deepest nesting of JSON arrays and objects (an instance needs 3).
+MAX_NESTING_DEPTH = 64
+#: Longest number literal, characters (a float64 needs at most 24).
+MAX_NUMBER_CHARS = 100
+#: At most this many issues are listed per file; the rest are counted.
+MAX_ISSUES_SHOWN = 100
+
 _ID_PATTERN = r"^[^\s,\-]+$"
-Id = Annotated[str, StringConstraints(min_length=1, max_length=64, pattern=_ID_PATTERN)]
+
+
+def _printable(text: str) -> str:
+    """Reject control characters (invisible or harmful in reports, CSV and terminals).
+
+    Lone surrogates never get here: pydantic refuses them as ``string_unicode``.
+    """
+    for ch in text:
+        if unicodedata.category(ch) == "Cc":
+            raise ValueError(f"holds the control character \\u{ord(ch):04x}")
+    return text
+
+
+Id = Annotated[str, StringConstraints(min_length=1, max_length=64, pattern=_ID_PATTERN),
+               AfterValidator(_printable)]
+Coordinate = Annotated[float, Field(ge=-COORD_LIMIT_M, le=COORD_LIMIT_M, description="m")]
 
 
 class _Strict(BaseModel):
@@ -71,27 +151,28 @@ class Robot(_Strict):
     """A robot's start pose: position (m) and heading (rad, counter-clockwise from +x)."""
 
     id: Id
-    x: float
-    y: float
-    theta: Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi)]
+    x: Coordinate
+    y: Coordinate
+    theta: Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi, description="rad")]
 
 
 class Sensor(_Strict):
     """A wireless sensor node at a fixed position (m)."""
 
     id: Id
-    x: float
-    y: float
+    x: Coordinate
+    y: Coordinate
 
 
 class EnergyParams(_Strict):
     """Constants of ``E = integral (c1 a^2 + c2 v^2 + c3 v + c4) dt`` and the speed bound."""
 
-    c1: Annotated[float, Field(gt=0, description="J s^3/m^2")] = DEFAULT_ENERGY.c1
-    c2: Annotated[float, Field(ge=0, description="J s/m^2")] = DEFAULT_ENERGY.c2
-    c3: Annotated[float, Field(ge=0, description="J/m")] = DEFAULT_ENERGY.c3
-    c4: Annotated[float, Field(ge=0, description="W")] = DEFAULT_ENERGY.c4
-    v_max: Annotated[float, Field(gt=0, description="m/s")] = DEFAULT_ENERGY.v_max
+    c1: Annotated[float, Field(ge=C1_RANGE[0], le=C1_RANGE[1], description="J s^3/m^2")] = DEFAULT_ENERGY.c1
+    c2: Annotated[float, Field(ge=0, le=C234_MAX, description="J s/m^2")] = DEFAULT_ENERGY.c2
+    c3: Annotated[float, Field(ge=0, le=C234_MAX, description="J/m")] = DEFAULT_ENERGY.c3
+    c4: Annotated[float, Field(ge=0, le=C234_MAX, description="W")] = DEFAULT_ENERGY.c4
+    v_max: Annotated[float, Field(ge=V_MAX_RANGE_M_S[0], le=V_MAX_RANGE_M_S[1],
+                                  description="m/s")] = DEFAULT_ENERGY.v_max
 
     def model(self) -> EnergyModel:
         return EnergyModel(c1=self.c1, c2=self.c2, c3=self.c3, c4=self.c4, v_max=self.v_max)
@@ -104,8 +185,10 @@ class VehicleParams(_Strict):
     of radius ``R`` the speed is bounded by ``sqrt(max_lateral_accel R)`` (and ``v_max``).
     """
 
-    min_turn_radius: Annotated[float, Field(gt=0, description="m")] = DEFAULT_MIN_TURN_RADIUS_M
-    max_lateral_accel: Annotated[float, Field(gt=0, description="m/s^2")] = DEFAULT_MAX_LATERAL_ACCEL
+    min_turn_radius: Annotated[float, Field(ge=TURN_RADIUS_RANGE_M[0], le=TURN_RADIUS_RANGE_M[1],
+                                            description="m")] = DEFAULT_MIN_TURN_RADIUS_M
+    max_lateral_accel: Annotated[float, Field(ge=LATERAL_ACCEL_RANGE_M_S2[0], le=LATERAL_ACCEL_RANGE_M_S2[1],
+                                              description="m/s^2")] = DEFAULT_MAX_LATERAL_ACCEL
 
     def arc_speed_bound(self, radius_m, v_max: float):
         """``min(v_max, sqrt(max_lateral_accel R))`` in m/s (array-friendly)."""
@@ -118,13 +201,13 @@ class Instance(_Strict):
     """A validated instance (schema version 1)."""
 
     schema_version: Literal[1]
-    name: Annotated[str, StringConstraints(min_length=1, max_length=200)] | None = None
-    robots: Annotated[list[Robot], Field(min_length=1)]
-    sensors: Annotated[list[Sensor], Field(min_length=1)]
-    m_max: Annotated[int, Field(ge=1)]
+    name: Annotated[str, StringConstraints(min_length=1, max_length=200), AfterValidator(_printable)] | None = None
+    robots: Annotated[list[Robot], Field(min_length=1, max_length=MAX_ROBOTS)]
+    sensors: Annotated[list[Sensor], Field(min_length=1, max_length=MAX_SENSORS)]
+    m_max: Annotated[int, Field(ge=1, le=MAX_SENSORS)]
     energy: EnergyParams = EnergyParams()
     vehicle: VehicleParams = VehicleParams()
-    comm_range: Annotated[float, Field(gt=0, description="m")] | None = None
+    comm_range: Annotated[float, Field(gt=0, le=COMM_RANGE_MAX_M, description="m")] | None = None
 
     # -- convenient arrays (cheap, derived) ------------------------------------------
     @property
@@ -165,7 +248,35 @@ class Instance(_Strict):
 
 
 # ---------------------------------------------------------------------------------------
-# Loading and error reporting
+# Error reporting
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxdict, _REPR.maxlist, _REPR.maxtuple = 2, 4, 4, 4
+_REPR.maxstring, _REPR.maxlong, _REPR.maxother = 60, 40, 60
+
+
+def _num(x: float) -> str:
+    """``1e6``, ``0.001``, ``100``: a bound as a reader would write it."""
+    return f"{x:g}".replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
+
+
+def _short(value: Any) -> str:
+    """A repr of a user's value that stays short, however large the value."""
+    return _REPR.repr(value)
+
+
+#: Unit and documented range of each bounded field, by its last name (for messages).
+_RANGES = {
+    "x": f"m, |x| <= {_num(COORD_LIMIT_M)}", "y": f"m, |y| <= {_num(COORD_LIMIT_M)}",
+    "theta": "theta is in radians, |theta| <= 2 pi",
+    "c1": f"J s^3/m^2, {_num(C1_RANGE[0])} to {_num(C1_RANGE[1])}",
+    "c2": f"J s/m^2, 0 to {_num(C234_MAX)}", "c3": f"J/m, 0 to {_num(C234_MAX)}", "c4": f"W, 0 to {_num(C234_MAX)}",
+    "v_max": f"m/s, {_num(V_MAX_RANGE_M_S[0])} to {_num(V_MAX_RANGE_M_S[1])}",
+    "min_turn_radius": f"m, {_num(TURN_RADIUS_RANGE_M[0])} to {_num(TURN_RADIUS_RANGE_M[1])}",
+    "max_lateral_accel": f"m/s^2, {_num(LATERAL_ACCEL_RANGE_M_S2[0])} to {_num(LATERAL_ACCEL_RANGE_M_S2[1])}",
+    "comm_range": f"m, above 0 and at most {_num(COMM_RANGE_MAX_M)}",
+    "m_max": f"sensors per robot, 1 to {MAX_SENSORS:,}",
+}
 
 
 def _fmt_loc(loc: tuple) -> str:
@@ -211,6 +322,7 @@ def _reason(err: dict) -> str:
     kind = err["type"]
     loc = err["loc"]
     value = err.get("input")
+    last = loc[-1] if loc else None
     if kind == "missing":
         return "missing required field"
     if kind == "extra_forbidden":
@@ -218,18 +330,200 @@ def _reason(err: dict) -> str:
         allowed = ", ".join(model.model_fields) if model else "?"
         return f"unknown field (allowed here: {allowed})"
     if kind == "finite_number":
-        return f"must be a finite number, got {value!r}"
+        return f"must be a finite number, got {_short(value)}"
     if kind == "literal_error" and loc == ("schema_version",):
-        return f"unsupported schema_version {value!r}; this version of mes-bench reads {SCHEMA_VERSION}"
+        return (f"unsupported schema_version {_short(value)}; this version of mes-bench reads "
+                f"{SCHEMA_VERSION}")
     if kind == "string_pattern_mismatch":
-        return (f"invalid id {value!r}: ids must be non-empty and contain no whitespace, "
+        return (f"invalid id {_short(value)}: ids must be non-empty and contain no whitespace, "
                 "',' or '-' ('-' joins sensor ids in action names)")
     if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
-        extra = " (theta is in radians)" if loc and loc[-1] == "theta" else ""
-        return f"{err['msg'].lower()}, got {value!r}{extra}"
+        hint = _RANGES.get(last) if isinstance(last, str) else None
+        return f"{err['msg'].lower()}, got {_short(value)}" + (f" ({hint})" if hint else "")
+    if kind == "too_long":
+        ctx = err.get("ctx") or {}
+        have, limit = ctx.get("actual_length"), ctx.get("max_length")
+        if isinstance(have, int) and isinstance(limit, int):
+            return f"has {have:,} items; at most {limit:,} are allowed"
+        return err["msg"].lower()
+    if kind == "string_unicode":
+        return "is not valid Unicode text (it holds a lone surrogate such as \\ud800)"
+    if kind == "value_error":
+        return err["msg"].removeprefix("Value error, ")
     if kind.endswith("_type") or kind in ("model_type", "list_type", "dict_type"):
-        return f"{err['msg'].lower()}, got {type(value).__name__} {value!r}"
-    return f"{err['msg'].lower()} (got {value!r})"
+        if isinstance(value, _LongNumber):
+            return value.reason()
+        return f"{err['msg'].lower()}, got {type(value).__name__} {_short(value)}"
+    return f"{err['msg'].lower()} (got {_short(value)})"
+
+
+def _capped(issues: list[Issue]) -> list[Issue]:
+    """The first :data:`MAX_ISSUES_SHOWN` issues, and a count of the rest."""
+    if len(issues) <= MAX_ISSUES_SHOWN:
+        return issues
+    rest = len(issues) - MAX_ISSUES_SHOWN
+    return [*issues[:MAX_ISSUES_SHOWN], Issue("(file)", f"{rest:,} more issue(s) not shown")]
+
+
+# ---------------------------------------------------------------------------------------
+# Cross-field checks
+
+
+def _coincident_pairs(a: np.ndarray, b: np.ndarray | None) -> tuple[np.ndarray, int]:
+    """Pairs of points closer than :data:`SAME_POINT_M`, by a k-d tree (never all pairs).
+
+    ``b is None``: pairs ``(i, j)``, ``i < j``, within ``a``; else pairs ``(i, j)`` of
+    ``a[i]`` and ``b[j]``. Returns up to :data:`MAX_ISSUES_SHOWN` pairs, sorted, and the
+    total number of pairs. The distance test is ``norm(a[i] - b[j]) < SAME_POINT_M``, the
+    same expression as an all-pairs check; the tree only narrows the candidates (its
+    radius has a little slack so that its own round-off cannot drop a pair).
+    """
+    from scipy.spatial import cKDTree
+
+    radius = SAME_POINT_M * (1 + 1e-6)
+    empty = np.empty((0, 2), dtype=np.intp)
+    tree_a = cKDTree(a)
+    if b is None:
+        if len(a) < 2:
+            return empty, 0
+        n_candidates = (int(tree_a.count_neighbors(tree_a, radius)) - len(a)) // 2
+        if n_candidates <= MAX_ISSUES_SHOWN:
+            pairs = tree_a.query_pairs(radius, output_type="ndarray").astype(np.intp).reshape(-1, 2)
+            pairs = np.sort(pairs, axis=1)
+        else:  # a cluster: list the first points that have an earlier neighbour
+            counts = tree_a.query_ball_point(a, radius, return_length=True)
+            rows = []
+            for j in np.flatnonzero(counts > 1):
+                earlier = [i for i in tree_a.query_ball_point(a[j], radius) if i < j]
+                if earlier:
+                    rows.append((min(earlier), j))
+                if len(rows) >= MAX_ISSUES_SHOWN:
+                    break
+            pairs = np.array(rows, dtype=np.intp).reshape(-1, 2)
+        other = a
+    else:
+        tree_b = cKDTree(b)
+        n_candidates = int(tree_a.count_neighbors(tree_b, radius))
+        if n_candidates <= MAX_ISSUES_SHOWN:
+            near = tree_a.sparse_distance_matrix(tree_b, radius, output_type="ndarray")
+            pairs = np.stack([near["i"], near["j"]], axis=1).astype(np.intp).reshape(-1, 2)
+        else:  # many robots share a sensor's point: list the first pairs
+            counts = tree_b.query_ball_point(a, radius, return_length=True)
+            rows = []
+            for i in np.flatnonzero(counts > 0):
+                hits = sorted(tree_b.query_ball_point(a[i], radius))
+                rows.extend((i, j) for j in hits[:MAX_ISSUES_SHOWN - len(rows)])
+                if len(rows) >= MAX_ISSUES_SHOWN:
+                    break
+            pairs = np.array(rows, dtype=np.intp).reshape(-1, 2)
+        other = b
+    if len(pairs):
+        d = np.linalg.norm(a[pairs[:, 0]] - other[pairs[:, 1]], axis=-1)
+        pairs = pairs[d < SAME_POINT_M]
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    total = n_candidates if n_candidates > MAX_ISSUES_SHOWN else len(pairs)
+    return pairs, total
+
+
+def _semantic_issues(inst: Instance) -> list[Issue]:
+    """Cross-field checks that pydantic's per-field validation cannot express."""
+    issues: list[Issue] = []
+    for kind, items in (("robots", inst.robots), ("sensors", inst.sensors)):
+        first: dict[str, int] = {}
+        for i, item in enumerate(items):
+            if item.id in first:
+                issues.append(Issue(f"{kind}[{i}].id",
+                                    f"duplicate id {item.id!r} (first used by {kind}[{first[item.id]}])"))
+            else:
+                first[item.id] = i
+    sxy = inst.sensor_xy()
+    rxy = inst.robot_poses()[:, :2]
+    pairs, total = _coincident_pairs(sxy, None)
+    for i, j in pairs:
+        issues.append(Issue(f"sensors[{j}]",
+                            f"sensor {inst.sensors[j].id!r} is at the same point as sensor "
+                            f"{inst.sensors[i].id!r} (sensors[{i}]); the heading rule needs distinct points"))
+    if total > len(pairs):
+        issues.append(Issue("sensors", f"about {total:,} pairs of sensors are closer than {SAME_POINT_M:g} m "
+                                       f"(the first {len(pairs)} are listed)"))
+    pairs, total = _coincident_pairs(sxy, rxy)
+    for j, i in pairs:
+        issues.append(Issue(f"sensors[{j}]",
+                            f"sensor {inst.sensors[j].id!r} is on the start of robot "
+                            f"{inst.robots[i].id!r} (robots[{i}]); the heading rule is undefined there"))
+    if total > len(pairs):
+        issues.append(Issue("sensors", f"about {total:,} sensor-robot pairs are closer than {SAME_POINT_M:g} m "
+                                       f"(the first {len(pairs)} are listed)"))
+    n, m, k = inst.n_robots, inst.n_sensors, inst.m_max
+    if k > m:
+        issues.append(Issue("m_max", f"m_max {k} exceeds the number of sensors ({m})"))
+    if n * k < m:
+        issues.append(Issue("m_max", f"infeasible instance: {n} robots x m_max {k} = {n * k} "
+                                     f"sensor visits < {m} sensors"))
+    return issues
+
+
+# ---------------------------------------------------------------------------------------
+# Parsing
+
+
+class _LongNumber:
+    """Stands in for a number literal longer than :data:`MAX_NUMBER_CHARS` (never converted)."""
+
+    __slots__ = ("n_chars",)
+
+    def __init__(self, text: str):
+        self.n_chars = len(text)
+
+    def reason(self) -> str:
+        return (f"number literal of {self.n_chars:,} characters; at most {MAX_NUMBER_CHARS} are allowed "
+                "(no coordinate or constant needs more)")
+
+    def __repr__(self) -> str:
+        return f"<number of {self.n_chars:,} characters>"
+
+
+def _long_numbers(data: Any, loc: tuple = ()) -> list[tuple[tuple, _LongNumber]]:
+    """Where the over-long number literals are (``data`` is at most 64 levels deep)."""
+    if isinstance(data, _LongNumber):
+        return [(loc, data)]
+    out = []
+    if isinstance(data, dict):
+        for key, value in data.items():
+            out.extend(_long_numbers(value, (*loc, key)))
+    elif isinstance(data, list):
+        for i, value in enumerate(data):
+            out.extend(_long_numbers(value, (*loc, i)))
+    return out
+
+
+def parse_instance(data: Any, source: str | Path = "<data>", *, check_number_literals: bool = True) -> Instance:
+    """Validate already-parsed JSON data; raise :class:`InputError` listing every issue.
+
+    Numbers are bounded to the documented ranges (module docstring), so every
+    quantity computed from a returned instance is finite. ``check_number_literals``
+    looks for the placeholders :func:`load_json` leaves for over-long number literals
+    (``False`` skips that walk over the data when it cannot hold any).
+    """
+    if not isinstance(data, dict):
+        got = data.reason() if isinstance(data, _LongNumber) else f"must be a JSON object, got {type(data).__name__}"
+        raise InputError(source, [Issue("(top level)", got)])
+    longs = _long_numbers(data) if check_number_literals else []
+    pre = [Issue(_fmt_loc(loc), number.reason()) for loc, number in longs]
+    try:
+        inst = Instance.model_validate(data)
+    except ValidationError as exc:
+        long_locs = {loc for loc, _ in longs}
+        issues = [Issue(_fmt_loc(e["loc"]), _reason(e)) for e in exc.errors()
+                  if not (tuple(e["loc"]) in long_locs and isinstance(e.get("input"), _LongNumber))]
+        raise InputError(source, _capped(pre + issues)) from None
+    issues = pre + _semantic_issues(inst)
+    if issues:
+        raise InputError(source, _capped(issues))
+    if inst.name is None:
+        stem = Path(str(source)).stem if source != "<data>" else "instance"
+        inst = inst.model_copy(update={"name": stem})
+    return inst
 
 
 def _reject_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict:
@@ -246,56 +540,178 @@ class _DuplicateKey(Exception):
         self.key = key
 
 
-def _semantic_issues(inst: Instance) -> list[Issue]:
-    """Cross-field checks that pydantic's per-field validation cannot express."""
-    issues: list[Issue] = []
-    for kind, items in (("robots", inst.robots), ("sensors", inst.sensors)):
-        first: dict[str, int] = {}
-        for i, item in enumerate(items):
-            if item.id in first:
-                issues.append(Issue(f"{kind}[{i}].id",
-                                    f"duplicate id {item.id!r} (first used by {kind}[{first[item.id]}])"))
-            else:
-                first[item.id] = i
-    sxy = inst.sensor_xy()
-    rxy = inst.robot_poses()[:, :2]
-    if len(sxy) > 1:
-        d = np.linalg.norm(sxy[:, None, :] - sxy[None, :, :], axis=-1)
-        ii, jj = np.nonzero(np.triu(d < SAME_POINT_M, k=1))
-        for i, j in zip(ii, jj):
-            issues.append(Issue(f"sensors[{j}]",
-                                f"sensor {inst.sensors[j].id!r} is at the same point as sensor "
-                                f"{inst.sensors[i].id!r} (sensors[{i}]); the heading rule needs distinct points"))
-    d = np.linalg.norm(sxy[:, None, :] - rxy[None, :, :], axis=-1)
-    for j, i in zip(*np.nonzero(d < SAME_POINT_M)):
-        issues.append(Issue(f"sensors[{j}]",
-                            f"sensor {inst.sensors[j].id!r} is on the start of robot "
-                            f"{inst.robots[i].id!r} (robots[{i}]); the heading rule is undefined there"))
-    n, m, k = inst.n_robots, inst.n_sensors, inst.m_max
-    if k > m:
-        issues.append(Issue("m_max", f"m_max {k} exceeds the number of sensors ({m})"))
-    if n * k < m:
-        issues.append(Issue("m_max", f"infeasible instance: {n} robots x m_max {k} = {n * k} "
-                                     f"sensor visits < {m} sensors"))
-    return issues
+class _NumberParser:
+    """``parse_int`` / ``parse_float`` hooks that never convert an over-long literal."""
+
+    def __init__(self) -> None:
+        self.seen_long = False
+
+    def _long(self, text: str) -> _LongNumber:
+        self.seen_long = True
+        return _LongNumber(text)
+
+    def int(self, text: str) -> int | _LongNumber:
+        return self._long(text) if len(text) > MAX_NUMBER_CHARS else int(text)
+
+    def float(self, text: str) -> float | _LongNumber:
+        return self._long(text) if len(text) > MAX_NUMBER_CHARS else float(text)
 
 
-def parse_instance(data: Any, source: str | Path = "<data>") -> Instance:
-    """Validate already-parsed JSON data; raise :class:`InputError` listing every issue."""
-    if not isinstance(data, dict):
-        raise InputError(source, [Issue("(top level)", f"must be a JSON object, got {type(data).__name__}")])
+def nesting_overflow(data: bytes, limit: int = MAX_NESTING_DEPTH, *, chunk_bytes: int = 1 << 20) -> int | None:
+    """Byte offset of the first ``[`` or ``{`` that opens level ``limit + 1``, or ``None``.
+
+    Brackets inside JSON strings do not count (a ``"`` preceded by an odd number of
+    backslashes does not end a string). Vectorised over chunks of ``chunk_bytes``, so
+    memory stays bounded whatever the size of ``data``.
+    """
+    if data.count(b"[") + data.count(b"{") <= limit:
+        return None
+    depth, in_string, backslashes = 0, 0, 0  # state carried from one chunk to the next
+    for offset in range(0, len(data), chunk_bytes):
+        b = np.frombuffer(data, dtype=np.uint8, count=min(chunk_bytes, len(data) - offset), offset=offset)
+        is_bs = b == 0x5C
+        last_plain = np.maximum.accumulate(np.where(is_bs, -1, np.arange(len(b))))
+        quotes = np.flatnonzero(b == 0x22)
+        before = quotes - 1
+        at = last_plain[np.maximum(before, 0)]
+        run = np.where(before >= 0, before - at, 0)  # backslashes right before each quote
+        run = run + np.where((before < 0) | (at < 0), backslashes, 0)
+        quotes = quotes[run % 2 == 0]
+        brackets = np.flatnonzero((b == 0x5B) | (b == 0x7B) | (b == 0x5D) | (b == 0x7D))
+        outside = (np.searchsorted(quotes, brackets) + in_string) % 2 == 0
+        brackets = brackets[outside]
+        if brackets.size:
+            opening = (b[brackets] == 0x5B) | (b[brackets] == 0x7B)
+            level = depth + np.cumsum(np.where(opening, 1, -1))
+            over = np.flatnonzero(level > limit)
+            if over.size:
+                return offset + int(brackets[over[0]])
+            depth = int(level[-1])
+        in_string = (in_string + len(quotes)) % 2
+        if is_bs[-1]:
+            tail = len(b) - 1 - int(last_plain[-1])
+            backslashes = tail + (backslashes if last_plain[-1] < 0 else 0)
+        else:
+            backslashes = 0
+    return None
+
+
+def _line_col(data: bytes, offset: int) -> tuple[int, int]:
+    line_start = data.rfind(b"\n", 0, offset) + 1
+    column = len(data[line_start:offset].decode("utf-8", errors="replace")) + 1
+    return data.count(b"\n", 0, offset) + 1, column
+
+
+_FILE_KINDS = ((stat.S_ISCHR, "character device"), (stat.S_ISBLK, "block device"),
+               (stat.S_ISFIFO, "named pipe"), (stat.S_ISSOCK, "socket"))
+
+
+def _not_regular(mode: int) -> str | None:
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return "is a directory, expected a JSON file"
+    kind = next((name for test, name in _FILE_KINDS if test(mode)), "special file")
+    return f"is a {kind}, not a regular file; instance files must be regular files"
+
+
+def _os_reason(exc: OSError) -> str:
+    return (exc.strerror or str(exc)).lower()
+
+
+def read_bounded(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes``, checked before reading.
+
+    The path is stat-ed first: folders, devices (``/dev/zero``), named pipes and sockets
+    are refused without being opened, so nothing blocks. The file is then opened
+    non-blocking and checked again (it may have been replaced in between), and at most
+    ``max_bytes + 1`` bytes are read.
+
+    Raises
+    ------
+    InputError
+        Naming the file and the reason.
+    """
+    path = Path(path)
+
+    def fail(reason: str) -> InputError:
+        return InputError(path, [Issue("(file)", reason)])
+
     try:
-        inst = Instance.model_validate(data)
-    except ValidationError as exc:
-        issues = [Issue(_fmt_loc(e["loc"]), _reason(e)) for e in exc.errors()]
-        raise InputError(source, issues) from None
-    issues = _semantic_issues(inst)
-    if issues:
-        raise InputError(source, issues)
-    if inst.name is None:
-        stem = Path(str(source)).stem if source != "<data>" else "instance"
-        inst = inst.model_copy(update={"name": stem})
-    return inst
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise fail("no such file") from None
+    except NotADirectoryError:
+        raise fail("no such file (a part of the path is not a folder)") from None
+    except OSError as exc:
+        raise fail(f"cannot read: {_os_reason(exc)}") from None
+    if (why := _not_regular(st.st_mode)) is not None:
+        raise fail(why)
+    limit_text = f"{max_bytes / 2**20:g} MiB" if max_bytes >= 2**20 else f"{max_bytes:,} bytes"
+    if st.st_size > max_bytes:
+        raise fail(f"is {st.st_size:,} bytes; instance files are limited to {limit_text}")
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise fail(f"cannot read: {_os_reason(exc)}") from None
+    try:
+        with os.fdopen(fd, "rb", buffering=0) as f:
+            if (why := _not_regular(os.fstat(f.fileno()).st_mode)) is not None:
+                raise fail(why)
+            chunks, size = [], 0
+            while size <= max_bytes:
+                chunk = f.read(min(1 << 20, max_bytes + 1 - size))
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                size += len(chunk)
+    except OSError as exc:
+        raise fail(f"cannot read: {_os_reason(exc)}") from None
+    if size > max_bytes:
+        raise fail(f"is larger than {limit_text}, the limit for instance files")
+    return b"".join(chunks)
+
+
+def _load_json(path: Path, max_bytes: int) -> tuple[Any, bool]:
+    def fail(field: str, reason: str) -> InputError:
+        return InputError(path, [Issue(field, reason)])
+
+    raw = read_bounded(path, max_bytes)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line, col = _line_col(raw, exc.start)
+        raise fail("(file)", f"not UTF-8 text: byte 0x{raw[exc.start]:02x} at line {line}, column {col} "
+                             "cannot be decoded (instance files are UTF-8 JSON)") from None
+    text = text.removeprefix("\ufeff")
+    where = nesting_overflow(raw)
+    if where is not None:
+        line, col = _line_col(raw, where)
+        raise fail("(file)", f"arrays and objects nested deeper than {MAX_NESTING_DEPTH} levels "
+                             f"at line {line}, column {col} (an instance needs 3)")
+    numbers = _NumberParser()
+    try:
+        data = json.loads(text, object_pairs_hook=_reject_duplicate_keys, parse_int=numbers.int,
+                          parse_float=numbers.float)
+    except json.JSONDecodeError as exc:
+        raise fail("(file)", f"malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+    except _DuplicateKey as exc:
+        raise fail(exc.key, "duplicate key in a JSON object (the later value would silently win)") from None
+    except RecursionError:  # a backstop: the nesting check above should make it unreachable
+        raise fail("(file)", "arrays and objects nested too deeply") from None
+    return data, numbers.seen_long
+
+
+def load_json(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> Any:
+    """Read one JSON file within the documented bounds; every failure is an InputError.
+
+    Bounds: :func:`read_bounded` (regular file, size), UTF-8 (a leading byte-order mark
+    is dropped), nesting depth :data:`MAX_NESTING_DEPTH`, no duplicate keys. Number
+    literals longer than :data:`MAX_NUMBER_CHARS` are not converted: they come back as
+    placeholders that :func:`parse_instance` reports with their field path.
+    """
+    return _load_json(Path(path), max_bytes)[0]
 
 
 def load_instance(path: str | Path) -> Instance:
@@ -304,26 +720,13 @@ def load_instance(path: str | Path) -> Instance:
     Raises
     ------
     InputError
-        With every issue found, each naming the file, the field path and the reason.
+        With every issue found (the first :data:`MAX_ISSUES_SHOWN`), each naming the
+        file, the field path and the reason; never any other exception, whatever the
+        file holds.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, [Issue("(file)", "no such file")]) from None
-    except IsADirectoryError:
-        raise InputError(path, [Issue("(file)", "is a directory, expected a JSON file")]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, [Issue("(file)", f"cannot read: {exc}")]) from None
-    try:
-        data = json.loads(text, object_pairs_hook=_reject_duplicate_keys)
-    except json.JSONDecodeError as exc:
-        raise InputError(path, [Issue("(file)", f"malformed JSON at line {exc.lineno}, "
-                                                f"column {exc.colno}: {exc.msg}")]) from None
-    except _DuplicateKey as exc:
-        raise InputError(path, [Issue(exc.key, "duplicate key in a JSON object "
-                                               "(the later value would silently win)")]) from None
-    return parse_instance(data, path)
+    data, seen_long = _load_json(path, MAX_FILE_BYTES)
+    return parse_instance(data, path, check_number_literals=seen_long)
 
 
 def json_schema() -> dict:
@@ -334,7 +737,9 @@ def json_schema() -> dict:
     schema["description"] = (
         "mes-bench instance format v1 (SI units: m, rad, J, W, m/s). Cross-field rules "
         "not expressible here are checked by `mes-bench validate`: unique ids, distinct "
-        "sensor points, no sensor on a robot start, m_max <= sensors, robots x m_max >= sensors."
+        "sensor points, no sensor on a robot start, m_max <= sensors, robots x m_max >= sensors. "
+        f"Files are at most {MAX_FILE_BYTES // 2**20} MiB of UTF-8, nested at most "
+        f"{MAX_NESTING_DEPTH} levels, with number literals of at most {MAX_NUMBER_CHARS} characters."
     )
     return schema
 
@@ -342,30 +747,93 @@ def json_schema() -> dict:
 INSTANCE_SCHEMA_FILE = "schema.json"
 
 
-def find_instance_files(paths: list[str | Path]) -> list[Path]:
-    """Expand files and folders (recursively, ``*.json``) into a sorted list of files.
+def _is_instance_name(name: str) -> bool:
+    lower = name.lower()
+    return lower.endswith(".json") and lower != INSTANCE_SCHEMA_FILE
 
-    Files named ``schema.json`` (the JSON Schema) are skipped. A path that does not
-    exist, or a folder holding no instance, raises :class:`InputError`.
+
+def _walk_json_files(root: Path) -> tuple[list[Path], list[InputError]]:
+    """``*.json`` under ``root`` (any case), and one error per folder that cannot be listed.
+
+    Symbolic links to folders are not followed (as ``Path.rglob``); anything else with a
+    matching name is returned, so that loading it reports what it is.
+    """
+    found: list[Path] = []
+    errors: list[InputError] = []
+    stack = [root]
+    while stack:
+        folder = stack.pop()
+        try:
+            with os.scandir(folder) as it:
+                entries = list(it)
+        except OSError as exc:
+            errors.append(InputError(folder, [Issue("(folder)", f"cannot be read ({_os_reason(exc)}); "
+                                                                "its files were not checked")]))
+            continue
+        for entry in entries:
+            path = Path(entry.path)
+            try:
+                is_real_dir = entry.is_dir(follow_symlinks=False)
+                is_dir = is_real_dir or entry.is_dir()
+            except OSError:
+                is_real_dir = is_dir = False
+            if is_real_dir:
+                stack.append(path)
+            elif not is_dir and _is_instance_name(entry.name):
+                found.append(path)
+    return sorted(found), sorted(errors, key=lambda e: e.source)
+
+
+def scan_instance_files(paths: list[str | Path]) -> tuple[list[Path], list[InputError]]:
+    """Expand files and folders into instance files, and the problems found on the way.
+
+    Folders are searched recursively for ``*.json`` in any letter case; ``schema.json``
+    (the JSON Schema) is skipped. A path that does not exist, a folder that holds no
+    instance and a folder that cannot be listed are problems; nothing is skipped in
+    silence. Files are returned sorted per folder, each once.
     """
     out: list[Path] = []
+    errors: list[InputError] = []
     for p in paths:
         p = Path(p)
-        if p.is_dir():
-            found = sorted(f for f in p.rglob("*.json")
-                           if f.is_file() and f.name != INSTANCE_SCHEMA_FILE)
-            if not found:
-                raise InputError(p, [Issue("(folder)", "holds no instance files (*.json)")])
+        try:
+            is_dir = stat.S_ISDIR(os.stat(p).st_mode)
+        except FileNotFoundError:
+            errors.append(InputError(p, [Issue("(file)", "no such file or folder")]))
+            continue
+        except OSError:
+            is_dir = False  # loading it reports why
+        if is_dir:
+            found, unreadable = _walk_json_files(p)
+            errors.extend(unreadable)
+            if not found and not unreadable:
+                errors.append(InputError(p, [Issue("(folder)", "holds no instance files (*.json)")]))
             out.extend(found)
-        elif p.exists():
-            out.append(p)
         else:
-            raise InputError(p, [Issue("(file)", "no such file or folder")])
+            out.append(p)
     seen: set[Path] = set()
     unique = []
     for f in out:
-        r = f.resolve()
+        try:
+            r = f.resolve()
+        except (OSError, RuntimeError):
+            r = f.absolute()
         if r not in seen:
             seen.add(r)
             unique.append(f)
-    return unique
+    return unique, errors
+
+
+def find_instance_files(paths: list[str | Path]) -> list[Path]:
+    """Expand files and folders (recursively, ``*.json`` in any case) into a list of files.
+
+    Files named ``schema.json`` (the JSON Schema) are skipped. A path that does not
+    exist, a folder holding no instance or a folder that cannot be read raises
+    :class:`InputError` (one problem) or :class:`InputErrors` (several).
+    """
+    files, errors = scan_instance_files(paths)
+    if len(errors) == 1:
+        raise errors[0]
+    if errors:
+        raise InputErrors(errors)
+    return files
