@@ -36,8 +36,16 @@ class InputError(ValueError):
         super().__init__(self._format())
 
     def _format(self) -> str:
-        lines = [f"{self.source}: {i.field}: {i.reason}" for i in self.issues]
+        source = _one_line(self.source)
+        lines = [f"{source}: {_one_line(i.field)}: {_one_line(i.reason)}" for i in self.issues]
         return "\n".join(lines)
+
+
+def _one_line(text: str) -> str:
+    """``text`` with control and line-break characters escaped: one issue, one line."""
+    if text.isprintable():
+        return text
+    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text)
 
 
 class TooLargeError(ValueError):

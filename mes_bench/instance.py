@@ -71,6 +71,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import reprlib
 import stat
 import types
@@ -279,13 +280,21 @@ _RANGES = {
 }
 
 
+_PLAIN_KEY = re.compile(r"[A-Za-z0-9_]{1,64}")
+
+
 def _fmt_loc(loc: tuple) -> str:
+    """``robots[1].theta``; a key that is not plain (control characters, spaces, dots,
+    very long) is written as a JSON string in brackets, so every message stays one line."""
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        else:
+        elif _PLAIN_KEY.fullmatch(str(part)):
             out += ("." if out else "") + str(part)
+        else:
+            key = str(part)
+            out += "[" + json.dumps(key[:64] + ("..." if len(key) > 64 else "")) + "]"
     return out or "(top level)"
 
 
@@ -697,7 +706,8 @@ def _load_json(path: Path, max_bytes: int) -> tuple[Any, bool]:
     except json.JSONDecodeError as exc:
         raise fail("(file)", f"malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
     except _DuplicateKey as exc:
-        raise fail(exc.key, "duplicate key in a JSON object (the later value would silently win)") from None
+        raise fail(_fmt_loc((exc.key,)), "duplicate key in a JSON object (the later value would "
+                                         "silently win)") from None
     except RecursionError:  # a backstop: the nesting check above should make it unreachable
         raise fail("(file)", "arrays and objects nested too deeply") from None
     return data, numbers.seen_long

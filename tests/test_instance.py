@@ -2,14 +2,38 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import itertools
 import json
 import math
+import os
+import signal
+import socket
+import stat as stat_module
+import tracemalloc
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from mes_bench.errors import InputError
-from mes_bench.instance import Instance, find_instance_files, json_schema, load_instance
+from mes_bench import instance as instance_module
+from mes_bench.errors import InputError, InputErrors
+from mes_bench.instance import (
+    MAX_ISSUES_SHOWN,
+    MAX_NESTING_DEPTH,
+    MAX_NUMBER_CHARS,
+    MAX_SENSORS,
+    SAME_POINT_M,
+    Instance,
+    find_instance_files,
+    json_schema,
+    load_instance,
+    nesting_overflow,
+    parse_instance,
+    scan_instance_files,
+)
 from tests.helpers import REPO
 
 VALID = {
@@ -240,22 +264,6 @@ def test_content_hash_ignores_name_but_not_geometry():
 # ---------------------------------------------------------------------------------------
 # Bounded reading: size, file kind, encoding, nesting depth, number length
 
-import contextlib  # noqa: E402
-import itertools  # noqa: E402
-import os  # noqa: E402
-import signal  # noqa: E402
-import socket  # noqa: E402
-import stat as stat_module  # noqa: E402
-import tracemalloc  # noqa: E402
-
-import numpy as np  # noqa: E402
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
-from mes_bench import instance as instance_module  # noqa: E402
-from mes_bench.errors import InputErrors  # noqa: E402
-from mes_bench.instance import (MAX_ISSUES_SHOWN, MAX_NESTING_DEPTH, MAX_NUMBER_CHARS, MAX_SENSORS,  # noqa: E402
-                                SAME_POINT_M, nesting_overflow, parse_instance, scan_instance_files)
 
 
 @contextlib.contextmanager
@@ -660,8 +668,8 @@ def test_unreadable_subfolder_is_reported(tmp_path, monkeypatch):
     monkeypatch.setattr(instance_module.os, "scandir", scandir)
     files, problems = scan_instance_files([tmp_path])
     assert [f.name for f in files] == ["a.json"]
-    assert [str(p) for p in problems] == [f"{locked}: (folder): cannot be read (permission denied); "
-                                          "its files were not checked"]
+    assert [str(p) for p in problems] == [(f"{locked}: (folder): cannot be read (permission denied); "
+                                           "its files were not checked")]
     with pytest.raises(InputError, match="cannot be read"):
         find_instance_files([tmp_path])
     with pytest.raises(InputErrors) as info:
@@ -689,3 +697,18 @@ def test_special_files_in_a_folder_are_not_skipped(tmp_path):
     files = find_instance_files([tmp_path])
     assert sorted(f.name for f in files) == ["a.json", "dangling.json", "pipe.json"]
     assert "no such file" in issue_of(tmp_path / "dangling.json")
+
+
+@pytest.mark.parametrize("key, shown", [
+    ("a\nb", '["a\\nb"]'), ("\x1e", '["\\u001e"]'), ("", '[""]'), ("k" * 1000, '["' + "k" * 64 + '..."]'),
+    ("with space", '["with space"]'),
+])
+def test_every_issue_stays_on_one_line(tmp_path, key, shown):
+    msg = errors_of(tmp_path, mutate(**{"robots__0": {**VALID["robots"][0], key: 1}}))
+    assert f"robots[0]{shown}: unknown field" in msg
+    assert len(msg.splitlines()) == 1
+    name = tmp_path / "new\nline.json"
+    name.write_text("{")
+    with pytest.raises(InputError) as info:
+        load_instance(name)
+    assert str(info.value).startswith(f"{tmp_path}/new\\nline.json: (file): malformed JSON")
