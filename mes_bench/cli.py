@@ -40,6 +40,20 @@ def _positive_int(text: str) -> int:
     return value
 
 
+#: Largest seed accepted (seeds are stored as 64-bit integers in results).
+MAX_SEED = 2**63 - 1
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected a seed from 0 to 2^63 - 1, got {value}")
+    return value
+
+
 def _default_out_dir() -> Path:
     import datetime as dt
 
@@ -58,13 +72,11 @@ def _default_out_dir() -> Path:
 
 def cmd_validate(args) -> int:
     from mes_bench.errors import InputError
-    from mes_bench.instance import find_instance_files, load_instance
+    from mes_bench.instance import load_instance, scan_instance_files
 
-    try:
-        files = find_instance_files(args.paths)
-    except InputError as exc:
-        _err(str(exc))
-        return EXIT_BAD_INPUT
+    files, problems = scan_instance_files(args.paths)
+    for exc in problems:
+        print(str(exc), file=sys.stderr)
     bad = 0
     for f in files:
         try:
@@ -74,22 +86,37 @@ def cmd_validate(args) -> int:
             print(str(exc), file=sys.stderr)
             continue
         print(f"ok  {f}: {inst.name} ({inst.n_robots} robots, {inst.n_sensors} sensors, m_max {inst.m_max})")
-    print(f"{len(files) - bad} of {len(files)} file(s) valid", file=sys.stderr)
-    return EXIT_OK if bad == 0 else EXIT_BAD_INPUT
+    print(f"{len(files) - bad} of {len(files)} file(s) valid"
+          + (f"; {len(problems)} path(s) could not be searched" if problems else ""), file=sys.stderr)
+    return EXIT_OK if bad == 0 and not problems else EXIT_BAD_INPUT
 
 
 def cmd_generate(args) -> int:
     from mes_bench.errors import InputError
-    from mes_bench.fileio import atomic_write_text
-    from mes_bench.generate import generate_instance
+    from mes_bench.fileio import atomic_write_text, output_file_problem
+    from mes_bench.generate import check_arguments, generate_instance
 
+    messages = []
+    issues = check_arguments(args.robots, args.sensors, args.m_max, args.side, args.comm_range, args.seed)
+    if issues:
+        messages.append(str(InputError("generate arguments", issues)))
+    why = output_file_problem(args.out)  # before any work
+    if why:
+        messages.append(f"{args.out}: --out: {why}")
+    if messages:
+        _err("\n".join(messages))
+        return EXIT_BAD_INPUT
     try:
         inst = generate_instance(args.robots, args.sensors, args.m_max, args.seed, side=args.side,
                                  comm_range=args.comm_range, name=args.name)
     except InputError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
-    atomic_write_text(args.out, inst.to_json())
+    try:
+        atomic_write_text(args.out, inst.to_json())
+    except OSError as exc:
+        _err(f"{args.out}: --out: cannot write: {(exc.strerror or str(exc)).lower()}; nothing was written")
+        return EXIT_BAD_INPUT
     print(f"wrote {args.out}: {inst.n_robots} robots, {inst.n_sensors} sensors, m_max {inst.m_max}")
     return EXIT_OK
 
@@ -352,7 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--robots", type=int, required=True)
     sp.add_argument("--sensors", type=int, required=True)
     sp.add_argument("--m-max", type=int, required=True)
-    sp.add_argument("--seed", type=int, required=True)
+    sp.add_argument("--seed", type=_seed, required=True, help="integer >= 0")
     sp.add_argument("--side", type=float, default=None, help="square side in metres (default 5 sqrt(N+M))")
     sp.add_argument("--comm-range", type=float, default=None, help="communication range in metres")
     sp.add_argument("--name", default=None)
@@ -369,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("paths", nargs="+", metavar="PATH", help="instance files or folders (recursive)")
     sp.add_argument("--solvers", default=None, help="comma-separated names (see `mes-bench solvers`)")
     sp.add_argument("--seeds", type=_positive_int, default=1, help="number of seeds (default 1)")
-    sp.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    sp.add_argument("--seed", type=_seed, default=0, help="first seed, an integer >= 0 (default 0)")
     sp.add_argument("--time-limit", type=_positive_float_or_none, default=60.0,
                     help="seconds per cell, or 'none' (default 60)")
     sp.add_argument("--max-iter", type=_positive_int, default=None, help="iteration cap for learners")
@@ -409,7 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("reproduce", help="reproduce the seed paper's cases, figures and claims")
     sp.add_argument("--out", default="reports/paper", metavar="DIR")
     sp.add_argument("--seeds", type=_positive_int, default=20, help="runs per learner and utility (default 20)")
-    sp.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    sp.add_argument("--seed", type=_seed, default=0, help="first seed, an integer >= 0 (default 0)")
     sp.add_argument("--instances", default="instances/paper", help="folder holding case1.json and case2.json")
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_reproduce)
