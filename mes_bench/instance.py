@@ -133,6 +133,8 @@ def _printable(text: str) -> str:
 
     Lone surrogates never get here: pydantic refuses them as ``string_unicode``.
     """
+    if text.isprintable():  # fast path: control characters are never printable
+        return text
     for ch in text:
         if unicodedata.category(ch) == "Cc":
             raise ValueError(f"holds the control character \\u{ord(ch):04x}")
@@ -549,6 +551,19 @@ class _DuplicateKey(Exception):
         self.key = key
 
 
+#: Bytes that number literals are made of -> b"1", every other byte -> b"0".
+_NUMBER_BYTES = bytes(0x31 if chr(c) in "-+.eE0123456789" else 0x30 for c in range(256))
+
+
+def _maybe_long_number(raw: bytes) -> bool:
+    """Whether ``raw`` holds a run of number characters longer than any allowed literal.
+
+    The run may also be inside a string; then the hooks run and find nothing long. Two
+    passes in C (``translate``, ``find``), where a regular expression took seconds.
+    """
+    return raw.translate(_NUMBER_BYTES).find(b"1" * (MAX_NUMBER_CHARS + 1)) >= 0
+
+
 class _NumberParser:
     """``parse_int`` / ``parse_float`` hooks that never convert an over-long literal."""
 
@@ -566,7 +581,7 @@ class _NumberParser:
         return self._long(text) if len(text) > MAX_NUMBER_CHARS else float(text)
 
 
-def nesting_overflow(data: bytes, limit: int = MAX_NESTING_DEPTH, *, chunk_bytes: int = 1 << 20) -> int | None:
+def nesting_overflow(data: bytes, limit: int = MAX_NESTING_DEPTH, *, chunk_bytes: int = 1 << 22) -> int | None:
     """Byte offset of the first ``[`` or ``{`` that opens level ``limit + 1``, or ``None``.
 
     Brackets inside JSON strings do not count (a ``"`` preceded by an odd number of
@@ -578,17 +593,20 @@ def nesting_overflow(data: bytes, limit: int = MAX_NESTING_DEPTH, *, chunk_bytes
     depth, in_string, backslashes = 0, 0, 0  # state carried from one chunk to the next
     for offset in range(0, len(data), chunk_bytes):
         b = np.frombuffer(data, dtype=np.uint8, count=min(chunk_bytes, len(data) - offset), offset=offset)
-        is_bs = b == 0x5C
-        last_plain = np.maximum.accumulate(np.where(is_bs, -1, np.arange(len(b))))
         quotes = np.flatnonzero(b == 0x22)
-        before = quotes - 1
-        at = last_plain[np.maximum(before, 0)]
-        run = np.where(before >= 0, before - at, 0)  # backslashes right before each quote
-        run = run + np.where((before < 0) | (at < 0), backslashes, 0)
-        quotes = quotes[run % 2 == 0]
+        escaped = np.zeros(len(quotes), dtype=bool)
+        after_bs = np.where(quotes > 0, b[np.maximum(quotes - 1, 0)] == 0x5C, backslashes > 0)
+        if after_bs.any():  # count the backslash run before each such quote (rare: no pass otherwise)
+            is_bs = b == 0x5C
+            last_plain = np.maximum.accumulate(np.where(is_bs, -1, np.arange(len(b))))
+            q = quotes[after_bs]
+            at = last_plain[np.maximum(q - 1, 0)]
+            run = np.where(q > 0, q - 1 - at, 0) + np.where((q == 0) | (at < 0), backslashes, 0)
+            escaped[after_bs] = run % 2 == 1
+        quotes = quotes[~escaped]
         brackets = np.flatnonzero((b == 0x5B) | (b == 0x7B) | (b == 0x5D) | (b == 0x7D))
-        outside = (np.searchsorted(quotes, brackets) + in_string) % 2 == 0
-        brackets = brackets[outside]
+        if in_string or len(quotes):
+            brackets = brackets[(np.searchsorted(quotes, brackets) + in_string) % 2 == 0]
         if brackets.size:
             opening = (b[brackets] == 0x5B) | (b[brackets] == 0x7B)
             level = depth + np.cumsum(np.where(opening, 1, -1))
@@ -597,9 +615,9 @@ def nesting_overflow(data: bytes, limit: int = MAX_NESTING_DEPTH, *, chunk_bytes
                 return offset + int(brackets[over[0]])
             depth = int(level[-1])
         in_string = (in_string + len(quotes)) % 2
-        if is_bs[-1]:
-            tail = len(b) - 1 - int(last_plain[-1])
-            backslashes = tail + (backslashes if last_plain[-1] < 0 else 0)
+        if b[-1] == 0x5C:
+            plain = np.flatnonzero(b != 0x5C)
+            backslashes = len(b) - 1 - int(plain[-1]) if plain.size else backslashes + len(b)
         else:
             backslashes = 0
     return None
@@ -700,9 +718,11 @@ def _load_json(path: Path, max_bytes: int) -> tuple[Any, bool]:
         raise fail("(file)", f"arrays and objects nested deeper than {MAX_NESTING_DEPTH} levels "
                              f"at line {line}, column {col} (an instance needs 3)")
     numbers = _NumberParser()
+    hooks = {}
+    if _maybe_long_number(raw):  # else the C scanner converts every number at full speed
+        hooks = {"parse_int": numbers.int, "parse_float": numbers.float}
     try:
-        data = json.loads(text, object_pairs_hook=_reject_duplicate_keys, parse_int=numbers.int,
-                          parse_float=numbers.float)
+        data = json.loads(text, object_pairs_hook=_reject_duplicate_keys, **hooks)
     except json.JSONDecodeError as exc:
         raise fail("(file)", f"malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
     except _DuplicateKey as exc:

@@ -704,7 +704,7 @@ def test_special_files_in_a_folder_are_not_skipped(tmp_path):
     ("with space", '["with space"]'),
 ])
 def test_every_issue_stays_on_one_line(tmp_path, key, shown):
-    msg = errors_of(tmp_path, mutate(**{"robots__0": {**VALID["robots"][0], key: 1}}))
+    msg = errors_of(tmp_path, mutate(robots__0={**VALID["robots"][0], key: 1}))
     assert f"robots[0]{shown}: unknown field" in msg
     assert len(msg.splitlines()) == 1
     name = tmp_path / "new\nline.json"
@@ -712,3 +712,8 @@ def test_every_issue_stays_on_one_line(tmp_path, key, shown):
     with pytest.raises(InputError) as info:
         load_instance(name)
     assert str(info.value).startswith(f"{tmp_path}/new\\nline.json: (file): malformed JSON")
+
+
+def test_a_long_run_of_digits_inside_a_string_is_no_number(tmp_path):
+    name = "1" * 150 + "e" + "2" * 40
+    assert load_instance(write(tmp_path, mutate(name=name))).name == name
