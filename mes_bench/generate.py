@@ -174,4 +174,4 @@ def generate_instance(n_robots: int, n_sensors: int, m_max: int, seed: int, *, s
     }
     if comm_range is not None:
         data["comm_range"] = float(comm_range)
-    return parse_instance(data, source="generated instance", check_number_literals=False)
+    return parse_instance(data, source="generated instance")

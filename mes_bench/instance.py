@@ -336,6 +336,8 @@ def _reason(err: dict) -> str:
     last = loc[-1] if loc else None
     if kind == "missing":
         return "missing required field"
+    if isinstance(value, _LongNumber) and kind != "extra_forbidden":
+        return value.reason()
     if kind == "extra_forbidden":
         model = _model_at(loc)
         allowed = ", ".join(model.model_fields) if model else "?"
@@ -362,8 +364,6 @@ def _reason(err: dict) -> str:
     if kind == "value_error":
         return err["msg"].removeprefix("Value error, ")
     if kind.endswith("_type") or kind in ("model_type", "list_type", "dict_type"):
-        if isinstance(value, _LongNumber):
-            return value.reason()
         return f"{err['msg'].lower()}, got {type(value).__name__} {_short(value)}"
     return f"{err['msg'].lower()} (got {_short(value)})"
 
@@ -494,40 +494,31 @@ class _LongNumber:
         return f"<number of {self.n_chars:,} characters>"
 
 
-def _long_numbers(data: Any, loc: tuple = ()) -> list[tuple[tuple, _LongNumber]]:
-    """Where the over-long number literals are (``data`` is at most 64 levels deep)."""
-    if isinstance(data, _LongNumber):
-        return [(loc, data)]
-    out = []
-    if isinstance(data, dict):
-        for key, value in data.items():
-            out.extend(_long_numbers(value, (*loc, key)))
-    elif isinstance(data, list):
-        for i, value in enumerate(data):
-            out.extend(_long_numbers(value, (*loc, i)))
-    return out
-
-
-def parse_instance(data: Any, source: str | Path = "<data>", *, check_number_literals: bool = True) -> Instance:
+def parse_instance(data: Any, source: str | Path = "<data>") -> Instance:
     """Validate already-parsed JSON data; raise :class:`InputError` listing every issue.
 
     Numbers are bounded to the documented ranges (module docstring), so every
-    quantity computed from a returned instance is finite. ``check_number_literals``
-    looks for the placeholders :func:`load_json` leaves for over-long number literals
-    (``False`` skips that walk over the data when it cannot hold any).
+    quantity computed from a returned instance is finite. The placeholders
+    :func:`load_json` leaves for over-long number literals are reported where they are.
     """
     if not isinstance(data, dict):
         got = data.reason() if isinstance(data, _LongNumber) else f"must be a JSON object, got {type(data).__name__}"
         raise InputError(source, [Issue("(top level)", got)])
-    longs = _long_numbers(data) if check_number_literals else []
-    pre = [Issue(_fmt_loc(loc), number.reason()) for loc, number in longs]
+    pre: list[Issue] = []
+    too_many = False
+    for key, limit in (("robots", MAX_ROBOTS), ("sensors", MAX_SENSORS)):
+        items = data.get(key)
+        if isinstance(items, list) and len(items) > limit:  # say so, and validate only the first `limit`
+            pre.append(Issue(key, f"has {len(items):,} items; at most {limit:,} are allowed"))
+            data = {**data, key: items[:limit]}
+            too_many = True
     try:
         inst = Instance.model_validate(data)
     except ValidationError as exc:
-        long_locs = {loc for loc, _ in longs}
-        issues = [Issue(_fmt_loc(e["loc"]), _reason(e)) for e in exc.errors()
-                  if not (tuple(e["loc"]) in long_locs and isinstance(e.get("input"), _LongNumber))]
+        issues = [Issue(_fmt_loc(e["loc"]), _reason(e)) for e in exc.errors()]
         raise InputError(source, _capped(pre + issues)) from None
+    if too_many:  # no cross-field checks on a truncated list
+        raise InputError(source, _capped(pre))
     issues = pre + _semantic_issues(inst)
     if issues:
         raise InputError(source, _capped(issues))
@@ -564,21 +555,12 @@ def _maybe_long_number(raw: bytes) -> bool:
     return raw.translate(_NUMBER_BYTES).find(b"1" * (MAX_NUMBER_CHARS + 1)) >= 0
 
 
-class _NumberParser:
-    """``parse_int`` / ``parse_float`` hooks that never convert an over-long literal."""
+def _parse_int(text: str) -> int | _LongNumber:
+    return _LongNumber(text) if len(text) > MAX_NUMBER_CHARS else int(text)
 
-    def __init__(self) -> None:
-        self.seen_long = False
 
-    def _long(self, text: str) -> _LongNumber:
-        self.seen_long = True
-        return _LongNumber(text)
-
-    def int(self, text: str) -> int | _LongNumber:
-        return self._long(text) if len(text) > MAX_NUMBER_CHARS else int(text)
-
-    def float(self, text: str) -> float | _LongNumber:
-        return self._long(text) if len(text) > MAX_NUMBER_CHARS else float(text)
+def _parse_float(text: str) -> float | _LongNumber:
+    return _LongNumber(text) if len(text) > MAX_NUMBER_CHARS else float(text)
 
 
 def nesting_overflow(data: bytes, limit: int = MAX_NESTING_DEPTH, *, chunk_bytes: int = 1 << 22) -> int | None:
@@ -700,7 +682,21 @@ def read_bounded(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> bytes:
     return b"".join(chunks)
 
 
-def _load_json(path: Path, max_bytes: int) -> tuple[Any, bool]:
+def load_json(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> Any:
+    """Read one JSON file within the documented bounds; every failure is an InputError.
+
+    Bounds: :func:`read_bounded` (regular file, size), UTF-8 (a leading byte-order mark
+    is dropped), nesting depth :data:`MAX_NESTING_DEPTH`, no duplicate keys. Number
+    literals longer than :data:`MAX_NUMBER_CHARS` are not converted: they come back as
+    placeholders that :func:`parse_instance` reports with their field path.
+
+    Raises
+    ------
+    InputError
+        Naming the file, the place (line and column, or the duplicated key) and the reason.
+    """
+    path = Path(path)
+
     def fail(field: str, reason: str) -> InputError:
         return InputError(path, [Issue(field, reason)])
 
@@ -717,10 +713,9 @@ def _load_json(path: Path, max_bytes: int) -> tuple[Any, bool]:
         line, col = _line_col(raw, where)
         raise fail("(file)", f"arrays and objects nested deeper than {MAX_NESTING_DEPTH} levels "
                              f"at line {line}, column {col} (an instance needs 3)")
-    numbers = _NumberParser()
     hooks = {}
     if _maybe_long_number(raw):  # else the C scanner converts every number at full speed
-        hooks = {"parse_int": numbers.int, "parse_float": numbers.float}
+        hooks = {"parse_int": _parse_int, "parse_float": _parse_float}
     try:
         data = json.loads(text, object_pairs_hook=_reject_duplicate_keys, **hooks)
     except json.JSONDecodeError as exc:
@@ -730,18 +725,7 @@ def _load_json(path: Path, max_bytes: int) -> tuple[Any, bool]:
                                          "silently win)") from None
     except RecursionError:  # a backstop: the nesting check above should make it unreachable
         raise fail("(file)", "arrays and objects nested too deeply") from None
-    return data, numbers.seen_long
-
-
-def load_json(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> Any:
-    """Read one JSON file within the documented bounds; every failure is an InputError.
-
-    Bounds: :func:`read_bounded` (regular file, size), UTF-8 (a leading byte-order mark
-    is dropped), nesting depth :data:`MAX_NESTING_DEPTH`, no duplicate keys. Number
-    literals longer than :data:`MAX_NUMBER_CHARS` are not converted: they come back as
-    placeholders that :func:`parse_instance` reports with their field path.
-    """
-    return _load_json(Path(path), max_bytes)[0]
+    return data
 
 
 def load_instance(path: str | Path) -> Instance:
@@ -755,8 +739,7 @@ def load_instance(path: str | Path) -> Instance:
         file holds.
     """
     path = Path(path)
-    data, seen_long = _load_json(path, MAX_FILE_BYTES)
-    return parse_instance(data, path, check_number_literals=seen_long)
+    return parse_instance(load_json(path, MAX_FILE_BYTES), path)
 
 
 def json_schema() -> dict:

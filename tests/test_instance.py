@@ -365,19 +365,22 @@ def test_nesting_scan_agrees_with_a_byte_loop_on_any_text(text, limit, chunk):
     assert nesting_overflow(data, limit, chunk_bytes=chunk) == _reference_overflow(data, limit)
 
 
-@pytest.mark.parametrize("where, literal, field", [
-    ("m_max", "9" * 5000, "m_max"),
-    ("x", "-" + "1" * 300 + ".5", "sensors[0].x"),
-    ("x", "1." + "0" * 200 + "e1", "sensors[0].x"),
+@pytest.mark.parametrize("old, new, field, n_chars", [
+    ('"m_max": 2', '"m_max": ' + "9" * 5000, "m_max", 5000),
+    ('"x": 5.0', '"x": -' + "1" * 300 + ".5", "sensors[0].x", 303),
+    ('"x": 5.0', '"x": 1.' + "0" * 200 + "e1", "sensors[0].x", 204),
+    ('"schema_version": 1', '"schema_version": ' + "1" * 101, "schema_version", 101),
+    ('"name": "tiny"', '"name": ' + "2" * 101, "name", 101),
+    ('"m_max": 2', '"m_max": 2, "comm_range": ' + "3" * 200, "comm_range", 200),
+    ('"robots": [', '"robots": [' + "4" * 101 + ", ", "robots[0]", 101),
 ])
-def test_over_long_number_literals(tmp_path, where, literal, field):
-    text = json.dumps(mutate(robots__0__theta=90.0))
-    text = text.replace('"m_max": 2', f'"m_max": {literal}') if where == "m_max" else \
-        text.replace('"x": 5.0', f'"x": {literal}', 1)
-    msg = issue_of(write(tmp_path, text))
-    assert f"{field}: number literal of {len(literal):,} characters; at most {MAX_NUMBER_CHARS} are allowed" in msg
-    assert "robots[0].theta" in msg  # the other issues are still listed
-    assert len(msg.splitlines()) == 2  # and the long number is reported once, not also as a type error
+def test_over_long_number_literals(tmp_path, old, new, field, n_chars):
+    text = json.dumps(mutate(robots__0__theta=90.0)).replace(old, new, 1)
+    lines = issue_of(write(tmp_path, text)).splitlines()
+    assert any(f"{field}: number literal of {n_chars:,} characters; at most {MAX_NUMBER_CHARS} are allowed" in line
+               for line in lines)
+    # the other issue is still listed, and the long number is reported once, not also as a type error
+    assert len(lines) == 2 and any(".theta: " in line for line in lines)
 
 
 def test_over_long_number_at_the_top_level(tmp_path):
@@ -635,10 +638,15 @@ def test_a_cluster_of_coincident_sensors_is_summarised():
 
 
 def test_too_many_sensors(tmp_path):
-    d = _grid_instance(MAX_SENSORS + 1)
+    d = _grid_instance(3 * MAX_SENSORS)
+    d["sensors"][5]["id"] = "T 5"
+    d["m_max"] = 7
     with pytest.raises(InputError) as info:
         parse_instance(d, "many.json")
-    assert f"sensors: has {MAX_SENSORS + 1:,} items; at most {MAX_SENSORS:,} are allowed" in str(info.value)
+    lines = str(info.value).splitlines()
+    assert lines[0] == f"many.json: sensors: has {3 * MAX_SENSORS:,} items; at most {MAX_SENSORS:,} are allowed"
+    assert "sensors[5].id: invalid id 'T 5'" in lines[1]  # the first items are still checked
+    assert len(lines) == 2  # and the list is not checked any further (nor are cross-field rules)
 
 
 # ---------------------------------------------------------------------------------------
