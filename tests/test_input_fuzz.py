@@ -424,8 +424,10 @@ def mutated_instances(draw):
     for _ in range(draw(st.integers(0, 4))):
         paths = list(_paths(d))
         path = draw(st.sampled_from(paths))
-        kind = draw(st.sampled_from(["drop", "number", "value", "nest", "id", "copy", "extra"]))
-        if kind == "drop":
+        kind = draw(st.sampled_from(["drop", "number", "value", "nest", "id", "copy", "extra", "tweak", "tweak"]))
+        if kind == "tweak":  # a plausible number where a number is: keeps some instances valid
+            d = _set(d, path, draw(st.floats(min_value=-50, max_value=50) | st.integers(0, 6)))
+        elif kind == "drop":
             d = _drop(d, path)
         elif kind == "number":
             d = _set(d, path, draw(hostile_numbers))
