@@ -94,6 +94,34 @@ def cmd_generate(args) -> int:
     return EXIT_OK
 
 
+def cmd_import(args) -> int:
+    from mes_bench.errors import InputError
+    from mes_bench.importers import MissingDependencyError, write_instance
+
+    kw = dict(m_max=args.m_max, heading=args.heading, scale=args.scale, name=args.name, comm_range=args.comm_range)
+    try:
+        if args.format == "cordeau":
+            from mes_bench.importers.cordeau import import_cordeau
+
+            result = import_cordeau(args.file, robots_per_depot=args.robots_per_depot, **kw)
+        else:
+            from mes_bench.importers.vrplib_files import import_vrplib
+
+            result = import_vrplib(args.file, robots=args.robots, **kw)
+        write_instance(result.instance, args.out, source=args.file)
+    except MissingDependencyError as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    except InputError as exc:
+        _err(f"cannot import, nothing was written:\n{exc}")
+        return EXIT_BAD_INPUT
+    inst = result.instance
+    print(f"wrote {args.out}: {inst.name}, {inst.n_robots} robots, {inst.n_sensors} sensors, m_max {inst.m_max}")
+    for note in result.notes:
+        print(f"  {note}")
+    return EXIT_OK
+
+
 def _instance_and_table(args):
     """The instance of ``args.instance`` and its action table under the planner options."""
     from mes_bench.actions import build_action_table
@@ -358,6 +386,28 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--name", default=None)
     sp.add_argument("--out", required=True, metavar="FILE")
     sp.set_defaults(func=cmd_generate)
+
+    sp = sub.add_parser("import", help="convert a standard routing instance file (Cordeau MDVRP, VRPLIB)")
+    fmt = sp.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    for f, help_text in (("cordeau", "Cordeau's multi-depot VRP files (p01-p23, pr01-pr10)"),
+                         ("vrplib", "VRPLIB files through the vrplib package (extra: peers)")):
+        fp = fmt.add_parser(f, help=help_text)
+        fp.add_argument("file", metavar="FILE")
+        fp.add_argument("--m-max", type=_positive_int, required=True, help="most sensors per tour")
+        if f == "cordeau":
+            fp.add_argument("--robots-per-depot", type=_positive_int, default=None, metavar="R",
+                            help="robots at each depot (default: the file's m, capped at ceil(customers / m_max))")
+        else:
+            fp.add_argument("--robots", type=_positive_int, default=None, metavar="R",
+                            help="robots in all, dealt to the depots in turn (default: VEHICLES, "
+                                 "else ceil(customers / m_max))")
+        fp.add_argument("--heading", default="centroid", choices=["centroid", "nearest", "east"],
+                        help="robots face the customers' centroid (default), their nearest customer, or east")
+        fp.add_argument("--scale", type=float, default=1.0, help="metres per file unit (default 1)")
+        fp.add_argument("--comm-range", type=float, default=None, help="robots' communication range in metres")
+        fp.add_argument("--name", default=None, help="instance name (default: the file's)")
+        fp.add_argument("--out", required=True, metavar="FILE")
+        fp.set_defaults(func=cmd_import)
 
     sp = sub.add_parser("actions", help="build an instance's action table")
     sp.add_argument("instance", metavar="INSTANCE")

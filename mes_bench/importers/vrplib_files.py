@@ -1,0 +1,221 @@
+"""VRPLIB files (CVRP and relatives) as mes-bench instances, read with the ``vrplib`` package.
+
+``vrplib`` is optional (``pip install "mes-bench[peers]"``); without it
+:func:`import_vrplib` raises :class:`~mes_bench.importers.common.MissingDependencyError`
+naming the extra.
+
+The mapping: the nodes of ``DEPOT_SECTION`` become robot starts, every other node a sensor;
+``--robots R`` robots in all (default: the ``VEHICLES`` field when the file has one, else
+``ceil(customers / m_max)``, and at least one per depot), dealt to the depots in turn (robot
+``k`` starts at depot ``k mod D``); headings follow
+:data:`~mes_bench.importers.common.HEADING_RULES`; coordinates (``NODE_COORD_SECTION``) are
+kept as metres, times ``--scale``. Capacities, demands, service times and time windows are
+dropped (``m_max`` bounds each tour).
+
+Refused, with file, field and reason: a file ``vrplib`` cannot read; no ``NODE_COORD_SECTION``
+(an ``EXPLICIT`` distance matrix alone gives no positions); coordinates that are not planar
+(``GEO`` latitude/longitude, 3-D); ``DIMENSION`` not matching the coordinates; a missing or
+bad ``DEPOT_SECTION``; no customer; two customers at one point; a customer on a depot;
+fewer robots than depots; ``m_max`` above the number of customers; ``robots x m_max <
+customers``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mes_bench.errors import InputError, Issue
+from mes_bench.importers.common import (
+    ImportResult,
+    MissingDependencyError,
+    build_instance,
+    capacity_issue,
+    check_options,
+    coincidences,
+    default_name,
+    depot_headings,
+)
+
+#: ``EDGE_WEIGHT_TYPE`` values whose coordinates are points of a plane.
+PLANAR_TYPES = ("EUC_2D", "CEIL_2D", "FLOOR_2D", "EXACT_2D", "ATT", "MAN_2D", "MAX_2D")
+EXTRA = "peers"
+
+
+def _vrplib():
+    try:
+        import vrplib
+    except ImportError:
+        raise MissingDependencyError(
+            "import vrplib needs the optional package 'vrplib', which is not installed; "
+            f"install the extra: pip install \"mes-bench[{EXTRA}]\" (or pip install vrplib)") from None
+    return vrplib
+
+
+def read_vrplib(path: str | Path) -> dict:
+    """``vrplib.read_instance(path)`` with every failure turned into an :class:`InputError`."""
+    path = Path(path)
+    vrplib = _vrplib()
+    if not path.exists():
+        raise InputError(path, [Issue("(file)", "no such file")])
+    if path.is_dir():
+        raise InputError(path, [Issue("(file)", "is a folder, expected a VRPLIB file")])
+    try:
+        return vrplib.read_instance(path, compute_edge_weights=False)
+    except UnicodeDecodeError as exc:
+        raise InputError(path, [Issue("(file)", f"cannot read: {exc}")]) from None
+    except Exception as exc:  # noqa: BLE001 - the third-party parser fails in many ways on bad text
+        reason = str(exc) or type(exc).__name__
+        raise InputError(path, [Issue("(file)", f"not a readable VRPLIB file ({type(exc).__name__}: {reason})")]) from None
+
+
+def _int_field(data: dict, key: str, issues: list[Issue]) -> int | None:
+    value = data.get(key)
+    if value is None:
+        return None
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1:
+        return int(value)
+    issues.append(Issue(key.upper(), f"must be an integer >= 1, got {value!r}"))
+    return None
+
+
+def vrplib_to_instance(data: dict, *, source: str | Path, m_max: int, robots: int | None = None,
+                       heading: str = "centroid", scale: float = 1.0, name: str | None = None,
+                       comm_range: float | None = None) -> ImportResult:
+    """Map ``vrplib.read_instance`` output to a validated :class:`~mes_bench.instance.Instance`.
+
+    Parameters
+    ----------
+    data
+        The dictionary ``vrplib.read_instance`` returns (lower-case keys).
+    source
+        The file's path (named in every error).
+    m_max
+        Most sensors per tour.
+    robots
+        Robots in all; ``None``: ``VEHICLES`` if present, else ``ceil(customers / m_max)``,
+        at least the number of depots.
+    heading, scale, name, comm_range
+        As for :func:`mes_bench.importers.cordeau.cordeau_to_instance`.
+
+    Raises
+    ------
+    InputError
+        With the file, the field (a VRPLIB keyword or section, or an option) and the reason.
+    """
+    issues = check_options(source, m_max=m_max, scale=scale, heading=heading, comm_range=comm_range)
+    if robots is not None and robots < 1:
+        issues.append(Issue("--robots", f"must be >= 1, got {robots}"))
+    if issues:
+        raise InputError(source, issues)
+    weight_type = str(data.get("edge_weight_type", "")).strip().upper()
+    coords = data.get("node_coord")
+    if coords is None:
+        if weight_type == "EXPLICIT" or "edge_weight" in data:
+            reason = ("missing: the file gives only an explicit distance matrix (EDGE_WEIGHT_TYPE "
+                      f"{weight_type or '?'}), no positions; robots and sensors need coordinates")
+        else:
+            reason = "missing: robots and sensors need node coordinates"
+        raise InputError(source, [Issue("NODE_COORD_SECTION", reason)])
+    if weight_type == "GEO":
+        raise InputError(source, [Issue("EDGE_WEIGHT_TYPE", "GEO coordinates are latitude/longitude in degrees, "
+                                                            "not points of a plane; convert them to metres first")])
+    coords = np.asarray(coords, dtype=object)
+    if coords.ndim != 2 or coords.shape[1] != 2:
+        shape = "rows of different lengths" if coords.ndim != 2 else f"{coords.shape[1]} coordinates per node"
+        raise InputError(source, [Issue("NODE_COORD_SECTION", f"expected 'node x y' rows (planar), got {shape}")])
+    try:
+        xy = coords.astype(float)
+    except (TypeError, ValueError):
+        raise InputError(source, [Issue("NODE_COORD_SECTION", "coordinates must be numbers")]) from None
+    if not np.isfinite(xy).all():
+        bad = int(np.flatnonzero(~np.isfinite(xy).all(axis=1))[0]) + 1
+        raise InputError(source, [Issue("NODE_COORD_SECTION", f"node {bad}: coordinates must be finite")])
+    n_nodes = len(xy)
+    dim = _int_field(data, "dimension", issues)
+    if dim is not None and dim != n_nodes:
+        issues.append(Issue("DIMENSION", f"says {dim} nodes, NODE_COORD_SECTION has {n_nodes}"))
+    vehicles = _int_field(data, "vehicles", issues)
+    depot = data.get("depot")
+    if depot is None:
+        issues.append(Issue("DEPOT_SECTION", "missing: the depots become the robots' starts"))
+    else:
+        depot = np.asarray(depot).reshape(-1)
+        if depot.size == 0:
+            issues.append(Issue("DEPOT_SECTION", "lists no depot"))
+        elif not np.issubdtype(depot.dtype, np.integer):
+            issues.append(Issue("DEPOT_SECTION", f"depots must be node numbers, got {depot.tolist()!r}"))
+        else:
+            out = [int(d) + 1 for d in depot if not 0 <= d < n_nodes]
+            if out:
+                issues.append(Issue("DEPOT_SECTION", f"node(s) {out} do not exist (nodes 1..{n_nodes})"))
+            if len(set(depot.tolist())) != depot.size:
+                issues.append(Issue("DEPOT_SECTION", "lists a depot twice"))
+    if issues:
+        raise InputError(source, issues)
+    depots = [int(d) for d in depot]
+    is_depot = np.zeros(n_nodes, dtype=bool)
+    is_depot[depots] = True
+    customers = np.flatnonzero(~is_depot)
+    n_cust, n_dep = len(customers), len(depots)
+    if n_cust == 0:
+        raise InputError(source, [Issue("NODE_COORD_SECTION", "every node is a depot; there is no customer")])
+    if robots is not None:
+        n_robots, r_note = robots, f"robots: {robots} (--robots)"
+        if robots < n_dep:
+            raise InputError(source, [Issue("--robots", f"{robots} robot{'s' if robots != 1 else ''} cannot start at {n_dep} depots; "
+                                                        f"give at least {n_dep}")])
+    elif vehicles is not None:
+        n_robots = max(vehicles, n_dep)
+        r_note = f"robots: {n_robots} (the VEHICLES field{'' if n_robots == vehicles else f' {vehicles}, raised to one per depot'})"
+    else:
+        need = math.ceil(n_cust / m_max)
+        n_robots = max(need, n_dep)
+        r_note = (f"robots: {n_robots} = ceil({n_cust} customers / m_max {m_max})"
+                  + ("" if n_robots == need else ", raised to one per depot") + " (the file has no VEHICLES field)")
+    how = ("--robots" if robots is not None else "the VEHICLES field" if vehicles is not None
+           else "ceil(customers / m_max)")
+    cap = capacity_issue(n_robots, m_max, n_cust, how)
+    if cap is not None:
+        raise InputError(source, [cap])
+    xy = xy * scale
+    cxy, dxy = xy[customers], xy[depots]
+    for i, j in coincidences(cxy):
+        issues.append(Issue("NODE_COORD_SECTION", f"node {customers[j] + 1} is at the same point as node "
+                                                  f"{customers[i] + 1}; sensors must be distinct points"))
+    for i, k in coincidences(cxy, dxy):
+        issues.append(Issue("NODE_COORD_SECTION", f"node {customers[i] + 1} is on depot node {depots[k] + 1}; a "
+                                                  "sensor on a robot's start has no heading rule"))
+    if issues:
+        raise InputError(source, issues)
+    theta = depot_headings(dxy, cxy, heading)
+    per_depot = [0] * n_dep
+    robot_rows = []
+    for k in range(n_robots):
+        d = k % n_dep
+        per_depot[d] += 1
+        robot_rows.append({"id": f"D{depots[d] + 1}_{per_depot[d]}", "x": float(dxy[d, 0]), "y": float(dxy[d, 1]),
+                           "theta": float(theta[d])})
+    sensors = [{"id": f"C{j + 1}", "x": float(xy[j, 0]), "y": float(xy[j, 1])} for j in customers]
+    file_name = data.get("name")
+    inst_name = name or (str(file_name).strip() if isinstance(file_name, (str, int)) and str(file_name).strip()
+                         else default_name(source))
+    inst = build_instance(source, name=inst_name, robots=robot_rows, sensors=sensors, m_max=m_max,
+                          comm_range=comm_range)
+    notes = [r_note + (f", dealt to {n_dep} depots in turn" if n_dep > 1 else ""),
+             f"headings: {heading}",
+             f"units: the file's coordinates x {scale:g} = metres" if scale != 1 else
+             "units: the file's coordinates kept as metres (--scale to change)"]
+    dropped = [k.upper() for k in ("capacity", "demand", "service_time", "time_window", "edge_weight") if k in data]
+    if dropped:
+        notes.append(f"dropped: {', '.join(dropped)} (m_max bounds each tour)")
+    return ImportResult(inst, notes)
+
+
+def import_vrplib(path: str | Path, *, m_max: int, robots: int | None = None, heading: str = "centroid",
+                  scale: float = 1.0, name: str | None = None, comm_range: float | None = None) -> ImportResult:
+    """Read a VRPLIB file with ``vrplib`` and map it (:func:`vrplib_to_instance`)."""
+    return vrplib_to_instance(read_vrplib(path), source=path, m_max=m_max, robots=robots, heading=heading,
+                              scale=scale, name=name, comm_range=comm_range)
