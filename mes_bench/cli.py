@@ -98,7 +98,8 @@ def cmd_import(args) -> int:
     from mes_bench.errors import InputError
     from mes_bench.importers import MissingDependencyError, write_instance
 
-    kw = dict(m_max=args.m_max, heading=args.heading, scale=args.scale, name=args.name, comm_range=args.comm_range)
+    kw = {"m_max": args.m_max, "heading": args.heading, "scale": args.scale, "name": args.name,
+          "comm_range": args.comm_range}
     try:
         if args.format == "cordeau":
             from mes_bench.importers.cordeau import import_cordeau

@@ -43,7 +43,8 @@ from mes_bench.importers.common import (
 )
 
 #: Problem types of Cordeau's format; only MDVRP maps onto the benchmark.
-TYPES = {0: "VRP", 1: "PVRP", 2: "MDVRP", 3: "SDVRP", 4: "VRPTW", 5: "PVRPTW", 6: "MDVRPTW", 7: "SDVRPTW"}
+TYPES = {0: "VRP", 1: "PVRP", 2: "MDVRP", 3: "SDVRP", 4: "VRPTW", 5: "PVRPTW", 6: "MDVRPTW", 7: "SDVRPTW",
+         8: "MDPVRP"}
 MDVRP = 2
 #: Fields a customer or depot line holds at least: ``i x y d q``.
 MIN_NODE_FIELDS = 5
@@ -191,7 +192,7 @@ def read_cordeau(path: str | Path) -> CordeauFile:
     return CordeauFile(m, tuple(limits), customers, depots)
 
 
-def robots_per_depot(cf: CordeauFile, m_max: int, requested: int | None) -> tuple[int, str]:
+def choose_robots_per_depot(cf: CordeauFile, m_max: int, requested: int | None) -> tuple[int, str]:
     """``R`` and a sentence saying where it comes from."""
     if requested is not None:
         return requested, f"robots per depot: {requested} (--robots-per-depot; the file's m is {cf.vehicles_per_depot})"
@@ -208,7 +209,7 @@ def robots_per_depot(cf: CordeauFile, m_max: int, requested: int | None) -> tupl
     return m, f"robots per depot: {m} (the file's m)"
 
 
-def cordeau_to_instance(cf: CordeauFile, *, source: str | Path, m_max: int, robots_per_depot_: int | None = None,
+def cordeau_to_instance(cf: CordeauFile, *, source: str | Path, m_max: int, robots_per_depot: int | None = None,
                         heading: str = "centroid", scale: float = 1.0, name: str | None = None,
                         comm_range: float | None = None) -> ImportResult:
     """Map a parsed file to a validated :class:`~mes_bench.instance.Instance`.
@@ -221,8 +222,8 @@ def cordeau_to_instance(cf: CordeauFile, *, source: str | Path, m_max: int, robo
         The file's path (named in every error).
     m_max
         Most sensors per tour.
-    robots_per_depot_
-        ``R``; ``None``: the file's ``m``, capped (see :func:`robots_per_depot`).
+    robots_per_depot
+        ``R``; ``None``: the file's ``m``, capped (see :func:`choose_robots_per_depot`).
     heading
         One of :data:`~mes_bench.importers.common.HEADING_RULES`.
     scale
@@ -238,12 +239,12 @@ def cordeau_to_instance(cf: CordeauFile, *, source: str | Path, m_max: int, robo
         With the file, the field (``--m-max``, ``line N (...)``) and the reason.
     """
     issues = check_options(source, m_max=m_max, scale=scale, heading=heading, comm_range=comm_range)
-    if robots_per_depot_ is not None and robots_per_depot_ < 1:
-        issues.append(Issue("--robots-per-depot", f"must be >= 1, got {robots_per_depot_}"))
+    if robots_per_depot is not None and robots_per_depot < 1:
+        issues.append(Issue("--robots-per-depot", f"must be >= 1, got {robots_per_depot}"))
     if issues:
         raise InputError(source, issues)
     n, t = len(cf.customers), len(cf.depots)
-    r, r_note = robots_per_depot(cf, m_max, robots_per_depot_)
+    r, r_note = choose_robots_per_depot(cf, m_max, robots_per_depot)
     cap = capacity_issue(t * r, m_max, n, f"{t} depots x {r} per depot")
     if cap is not None:
         raise InputError(source, [cap])
@@ -270,13 +271,13 @@ def cordeau_to_instance(cf: CordeauFile, *, source: str | Path, m_max: int, robo
              f"headings: {heading}",
              f"units: the file's coordinates x {scale:g} = metres" if scale != 1 else
              "units: the file's abstract coordinates kept as metres (--scale to change)",
-             "dropped: route durations, vehicle capacities, demands, service times, visit combinations "
-             "(m_max bounds each tour)"]
+             ("dropped: route durations, vehicle capacities, demands, service times, visit combinations "
+              "(m_max bounds each tour)")]
     return ImportResult(inst, notes)
 
 
 def import_cordeau(path: str | Path, *, m_max: int, robots_per_depot: int | None = None, heading: str = "centroid",
                    scale: float = 1.0, name: str | None = None, comm_range: float | None = None) -> ImportResult:
     """Read and map a Cordeau MDVRP file (:func:`read_cordeau`, :func:`cordeau_to_instance`)."""
-    return cordeau_to_instance(read_cordeau(path), source=path, m_max=m_max, robots_per_depot_=robots_per_depot,
+    return cordeau_to_instance(read_cordeau(path), source=path, m_max=m_max, robots_per_depot=robots_per_depot,
                                heading=heading, scale=scale, name=name, comm_range=comm_range)
