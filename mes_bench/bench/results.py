@@ -126,6 +126,7 @@ def team_rows(rows: list[dict], units: dict[str, list], parents: dict) -> tuple[
                 "wall_s": float(sum(r["wall_s"] for r in parts)),
                 "routes": json.dumps(routes) if planned else "",
                 "n_robots": parents[parent].n_robots, "n_sensors": parents[parent].n_sensors,
+                "m_max": parents[parent].m_max,
                 "actions_per_robot": max(r["actions_per_robot"] for r in parts),
                 "table_build_s": float(sum(r["table_build_s"] for r in parts)),
                 "table_cached": all(bool(r["table_cached"]) for r in parts),
