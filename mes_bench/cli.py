@@ -18,8 +18,16 @@ def _err(msg: str) -> None:
     print(f"mes-bench: error: {msg}", file=sys.stderr)
 
 
+def _positive_seconds(text: str) -> float:
+    value = _positive_float_or_none(text)
+    if value is None:
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
+
+
 def _positive_float_or_none(text: str) -> float | None:
-    if text.lower() in ("none", "off", "0"):
+    """Seconds > 0, or ``none``/``off`` for no limit (``0`` is an error, not "unlimited")."""
+    if text.lower() in ("none", "off"):
         return None
     try:
         value = float(text)
@@ -314,7 +322,7 @@ def cmd_reproduce(args) -> int:
 
     try:
         path = reproduce(args.out, seeds=args.seeds, seed0=args.seed, instances=args.instances,
-                         progress=not args.quiet)
+                         progress=not args.quiet, jobs=args.jobs, fresh=args.fresh)
     except (InputError, InputErrors, ValueError) as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
@@ -348,7 +356,8 @@ def cmd_scale(args) -> int:
         _err("--sizes: every size must be at least 2 sensors")
         return EXIT_BAD_INPUT
     kw = {"sizes": sizes} if sizes else {}
-    path = run_scale(args.out, seeds=args.seeds, time_limit_s=args.time_limit, progress=not args.quiet, **kw)
+    path = run_scale(args.out, seeds=args.seeds, time_limit_s=args.time_limit, progress=not args.quiet,
+                     jobs=args.jobs, fresh=args.fresh, **kw)
     print(f"report -> {path}")
     return EXIT_OK
 
@@ -489,6 +498,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seeds", type=_positive_int, default=20, help="runs per learner and utility (default 20)")
     sp.add_argument("--seed", type=_seed, default=0, help="first seed, an integer >= 0 (default 0)")
     sp.add_argument("--instances", default="instances/paper", help="folder holding case1.json and case2.json")
+    sp.add_argument("--jobs", type=_positive_int, default=1, help="cells run at once in local processes (default 1)")
+    sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier reproduction in --out")
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_reproduce)
 
@@ -501,7 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="reports/scale", metavar="DIR")
     sp.add_argument("--sizes", default=None, help="comma-separated sensor counts (default 4,6,8,10,12,16,20,24)")
     sp.add_argument("--seeds", type=_positive_int, default=3)
-    sp.add_argument("--time-limit", type=float, default=60.0, help="seconds per run (default 60)")
+    sp.add_argument("--time-limit", type=_positive_seconds, default=60.0, help="seconds per run (default 60)")
+    sp.add_argument("--jobs", type=_positive_int, default=1, help="cells run at once in local processes (default 1)")
+    sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier study in --out")
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_scale)
 

@@ -27,10 +27,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.bench.cell import Prepared, run_cell
+from mes_bench.bench.cell import Prepared
 from mes_bench.bench.config import RunConfig
 from mes_bench.bench.results import relative_gap
-from mes_bench.bench.runner import load_instances, prepare
+from mes_bench.bench.runner import execute_cells, load_instances, prepare
+from mes_bench.bench.store import clear_outputs
 from mes_bench.fileio import atomic_write_text
 from mes_bench.generate import generate_instance
 from mes_bench.partition import split
@@ -120,23 +121,28 @@ def _cells(seeds: list[int]) -> list[tuple[str, str, int]]:
     return cells
 
 
-def run_case(prep: Prepared, seeds: list[int], bar=None) -> CaseResult:
+def run_case(prep: Prepared, seeds: list[int], cells_dir: Path, *, jobs: int = 1, bar=None) -> CaseResult:
+    """Every learner and heuristic cell of one case, through the bench's cells (resumable, ``jobs``)."""
     problem = prep.problem
     exact = [n for n in EXACT if n in solver_names()]
     res = CaseResult(prep.instance.name, prep, enumerate_allocations(problem), time_exact(prep, exact))
-    for name in {c[0] for c in _cells(seeds)}:
-        solver_class(name).warmup()
+    by_utility: dict[str, list[tuple[str, int]]] = {}
     for name, utility, seed in _cells(seeds):
-        opts = {"utility": utility} if "utility" in solver_spec(name).defaults else {}
-        row = run_cell(prep, name, seed, RunConfig(solvers=[name], solver_options=opts, time_limit_s=60))
-        trace = row.pop("_trace", None)
-        row["utility"] = utility if opts else "-"
-        res.rows.append(row)
-        if trace is not None:
-            res.traces[name, row["utility"], seed] = np.asarray(trace["energy_j"], dtype=float)
-            res.accept[name, row["utility"], seed] = np.asarray(trace["acceptable"], dtype=bool)
-        if bar is not None:
-            bar.advance(f"{res.name} / {name} / {row['utility']} / seed {seed}")
+        by_utility.setdefault(utility, []).append((name, seed))
+    for utility, pairs in by_utility.items():
+        config = RunConfig(solvers=sorted({n for n, _ in pairs}), solver_options={"utility": utility},
+                           time_limit_s=60, jobs=jobs)
+        cells = [(0, name, seed) for name, seed in pairs]
+        rows, traces = execute_cells(cells, [prep], config, cells_dir, bar=bar)
+        for cell in cells:
+            _, name, seed = cell
+            row = {k: v for k, v in rows[cell].items() if k != "_key"}
+            row["utility"] = utility if "utility" in solver_spec(name).defaults else "-"
+            res.rows.append(row)
+            trace = traces.get(cell)
+            if trace is not None:
+                res.traces[name, row["utility"], seed] = np.asarray(trace["energy_j"], dtype=float)
+                res.accept[name, row["utility"], seed] = np.asarray(trace["acceptable"], dtype=bool)
     return res
 
 
@@ -321,8 +327,13 @@ def groups_figure(path: Path, seed: int) -> tuple[Path, str]:
 
 
 def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
-              instances: str | Path = "instances/paper", progress: bool = True) -> Path:
-    """Run the reproduction and write ``out_dir/report.md``, ``results.csv`` and ``figures/``."""
+              instances: str | Path = "instances/paper", progress: bool = True, jobs: int = 1,
+              fresh: bool = False) -> Path:
+    """Run the reproduction and write ``out_dir/report.md``, ``results.csv`` and ``figures/``.
+
+    The learner cells are logged in ``out_dir/cells/`` as they finish, so an interrupted
+    reproduction resumes where it stopped (``fresh`` discards them); ``jobs`` cells run at once.
+    """
     from mes_bench.paths import make_planner
     from mes_bench.progress import Progress
 
@@ -337,9 +348,12 @@ def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
     results: dict[str, CaseResult] = {}
     with Progress(enabled=progress) as bar:
         preps = prepare([loaded["case1"], loaded["case2"]], config)
+        cells_dir = out_dir / "cells"
+        if fresh:
+            clear_outputs(cells_dir, cells=True)
         bar.start("reproduce", 2 * len(_cells(seed_list)))
         for prep in preps:
-            results[prep.instance.name] = run_case(prep, seed_list, bar)
+            results[prep.instance.name] = run_case(prep, seed_list, cells_dir, jobs=jobs, bar=bar)
     frames = {c: case_frame(r) for c, r in results.items()}
     summaries = {c: summary(frames[c], r) for c, r in results.items()}
     figs = out_dir / "figures"

@@ -25,11 +25,12 @@ from mes_bench.actions import count_actions
 from mes_bench.fileio import atomic_write_text
 from mes_bench.generate import generate_instance
 from mes_bench.provenance import command_line, git_commit, machine, now_utc, package_versions
-from mes_bench.registry import get_solver, solver_class, solver_names
-from mes_bench.bench.cell import run_cell
+from mes_bench.registry import get_solver, solver_names
 from mes_bench.bench.config import RunConfig
 from mes_bench.bench.results import add_gaps
-from mes_bench.bench.runner import prepare
+from mes_bench.bench.runner import execute_cells, prepare
+from mes_bench.bench.store import clear_outputs
+from mes_bench.progress import Progress
 from mes_bench.plotting.scale import scale_figure
 
 DEFAULT_SIZES = (4, 6, 8, 10, 12, 16, 20, 24)
@@ -49,41 +50,53 @@ def instances(sizes, m_values=(2, 3), seed: int = 7):
 
 
 def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_limit_s: float = 60.0,
-              progress: bool = True) -> Path:
-    from mes_bench.progress import Progress
+              progress: bool = True, jobs: int = 1, fresh: bool = False) -> Path:
+    """Run the scale study; write ``out_dir/report.md``, ``results.csv`` and ``figures/``.
 
+    Sizes run in increasing order, so an exact model that stopped on the time limit is not
+    tried on larger instances of the same ``m_max``. Cells are logged in ``out_dir/cells/``
+    (resumable; ``fresh`` discards them); ``jobs`` cells of one size run at once.
+    """
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
     exact = [n for n in EXACT if n in solver_names()]
     panel = [n for n in PANEL if n in solver_names()]
     insts = instances(sizes)
-    config = RunConfig(solvers=exact + panel, time_limit_s=time_limit_s)
+    config = RunConfig(solvers=exact + panel, time_limit_s=time_limit_s, jobs=jobs)
+    cells_dir = out_dir / "cells"
+    if fresh:
+        clear_outputs(cells_dir, cells=True)
     rows = []
     dropped: dict[tuple[str, int], int] = {}
     with Progress(enabled=progress) as bar:
         bar.start("tables", len(insts))
         preps = prepare([(Path(f"<generated {i.name}>"), i) for i in insts], config,
                         on_table=lambda name: bar.advance(name))
-        for name in exact + panel:
-            solver_class(name).warmup()
-        cells = []
-        for prep in preps:
-            for name in exact + panel:
-                det = get_solver(name).is_deterministic()
-                cells.extend((prep, name, s) for s in ([0] if det else range(seeds)))
-        bar.start("cells", len(cells))
-        for prep, name, seed in cells:
-            k, M = prep.instance.m_max, prep.instance.n_sensors
-            stop = dropped.get((name, k))
-            if stop is not None and M > stop:
-                bar.advance(f"{prep.instance.name} / {name}: skipped")
-                continue
-            row = run_cell(prep, name, seed, config)
-            row.pop("_trace", None)
-            rows.append(row)
-            if name in exact and row["status"] in ("time_limit", "no_solution"):
-                dropped[(name, k)] = M
-            bar.advance(f"{prep.instance.name} / {name} / seed {seed}")
+        single = {name: get_solver(name).is_deterministic() for name in exact + panel}
+        n_cells = sum(1 if single[n] else seeds for n in exact + panel) * len(preps)
+        bar.start("cells", n_cells)
+        for M in sorted({p.instance.n_sensors for p in preps}):
+            cells = []
+            for i, prep in enumerate(preps):
+                if prep.instance.n_sensors != M:
+                    continue
+                k = prep.instance.m_max
+                for name in exact + panel:
+                    run_seeds = [0] if single[name] else range(seeds)
+                    stop = dropped.get((name, k))
+                    if stop is not None and M > stop:
+                        for _ in run_seeds:
+                            bar.advance(f"{prep.instance.name} / {name}: skipped")
+                        continue
+                    cells.extend((i, name, s) for s in run_seeds)
+            done, _ = execute_cells(cells, preps, config, cells_dir, bar=bar)
+            for cell in cells:
+                row = {k: v for k, v in done[cell].items() if k != "_key"}
+                rows.append(row)
+                name = cell[1]
+                if name in exact and row["status"] in ("time_limit", "no_solution"):
+                    k = preps[cell[0]].instance.m_max
+                    dropped[(name, k)] = min(M, dropped.get((name, k), M))
     df = pd.DataFrame(rows)
     for col in ("m_max", "n_sensors", "n_robots"):
         df[col] = df[col].astype(int)
