@@ -126,6 +126,29 @@ def test_run_seeds_repeat_only_randomised_solvers(tmp_path):
     assert len(df) == 2  # both deterministic: one seed each
 
 
+def test_cbba_with_restarts_runs_every_seed(tmp_path):
+    out = tmp_path / "run"
+    assert run_cli("run", PAPER / "case1.json", "--solvers", "cbba", "--restarts", 3, "--seeds", 3,
+                   "--out", out, "--quiet", "--no-figures") == 0
+    df = pd.read_csv(out / "results.csv")
+    cbba = df[df["solver"] == "cbba"]
+    assert sorted(cbba["seed"]) == [0, 1, 2]  # three restarts draw on the seed: one row per seed
+    assert all(json.loads(o)["restarts"] == 3 for o in cbba["options"])
+
+
+def test_a_solver_that_declines_gives_a_skipped_row(tmp_path):
+    inst = tmp_path / "wide.json"
+    assert run_cli("generate", "--robots", 63, "--sensors", 63, "--m-max", 1, "--seed", 3, "--out", inst) == 0
+    out = tmp_path / "run"
+    assert run_cli("run", inst, "--solvers", "milp,coalition-br", "--planner", "turn-line", "--out", out,
+                   "--quiet", "--no-figures") == 0
+    df = pd.read_csv(out / "results.csv").set_index("solver")
+    assert df.loc["milp", "status"] == "optimal"
+    assert df.loc["coalition-br", "status"] == "skipped"
+    assert "at most 62 sensors" in json.loads(df.loc["coalition-br", "info"])["reason"]
+    assert not isinstance(df.loc["coalition-br", "error"], str) or not df.loc["coalition-br", "error"]
+
+
 def test_run_bad_input_writes_nothing(tmp_path, capsys):
     folder = tmp_path / "in"
     folder.mkdir()
