@@ -75,6 +75,18 @@ def _default_out_dir() -> Path:
     return out
 
 
+def _emit(text: str, out) -> int:
+    """Write ``text`` to the file ``out`` (atomically), or to standard output without one."""
+    from mes_bench.fileio import atomic_write_text
+
+    if out:
+        atomic_write_text(out, text)
+        print(f"wrote {out}")
+    else:
+        sys.stdout.write(text)
+    return EXIT_OK
+
+
 # -- commands ---------------------------------------------------------------------------
 
 
@@ -333,19 +345,13 @@ def cmd_reproduce(args) -> int:
 def cmd_bench_report(args) -> int:
     from mes_bench.report.bench import load_benchmarks, render
     from mes_bench.errors import InputError
-    from mes_bench.fileio import atomic_write_text
 
     try:
         text = render(load_benchmarks(args.json), source=str(args.json))
     except InputError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
-    if args.out:
-        atomic_write_text(args.out, text)
-        print(f"wrote {args.out}")
-    else:
-        sys.stdout.write(text)
-    return EXIT_OK
+    return _emit(text, args.out)
 
 
 def cmd_scale(args) -> int:
@@ -375,16 +381,10 @@ def cmd_solvers(args) -> int:
 def cmd_schema(args) -> int:
     import json
 
-    from mes_bench.fileio import atomic_write_text
     from mes_bench.instance import json_schema
 
     text = json.dumps(json_schema(), indent=2) + "\n"
-    if args.out:
-        atomic_write_text(args.out, text)
-        print(f"wrote {args.out}")
-    else:
-        sys.stdout.write(text)
-    return EXIT_OK
+    return _emit(text, args.out)
 
 
 # -- parser -----------------------------------------------------------------------------
