@@ -4,11 +4,23 @@ Each player keeps an estimate ``sigma_j`` of every opponent's mixed strategy and
 best reply to the product of the opponents' estimates.
 
 * ``fictitious-play``: empirical frequencies, ``kappa_t = kappa_{t-1} + 1[a_j(t)]`` and
-  ``sigma_t = kappa_t / t`` (the paper's eqs. kappa and sigma). The paper's "equal
-  initial weights" are taken as zero weights: the random start is the first
-  observation, so the first move is a best reply to it.
-* ``geometric-fp-<gamma>`` (presets of the same class, option ``gamma``): ``sigma_t = (1 - gamma) sigma_{t-1} + gamma 1[a_j(t)]``;
-  weights below 1e-12 are dropped (they cannot change a best reply).
+  ``sigma_t = (1 - 1/t) sigma_{t-1} + (1/t) 1[a_j(t)]`` (the paper's eqs. kappa and fp).
+* ``geometric-fp-<gamma>`` (presets of the same class, option ``gamma``):
+  ``sigma_t = (1 - gamma) sigma_{t-1} + gamma 1[a_j(t)]``; weights below 1e-12 are dropped
+  (they cannot change a best reply).
+
+The start, option ``prior`` (the paper leaves it open; ``docs/paper-map.md``):
+
+``uniform`` (default)
+    The paper's experiments: "the initial weights ... were chosen to be equal", a uniform
+    belief ``sigma_0`` over each opponent's actions. The first move is every player's best
+    reply to uniform opponents; then the recursions above run from ``t = 1``, so for
+    fictitious play ``sigma_1`` is the first observed play (eq. fp with ``1/t = 1``) and for
+    geometric fictitious play the prior decays as ``(1 - gamma)^t``. The random start joint
+    action only breaks ties of the first best reply.
+``random-play``
+    ``kappa_0 = 0`` and the seeded random start joint action counted as the first
+    observation, so the first move is a best reply to it (the first round's reading).
 
 Expected utilities against ``prod_j sigma_j``:
 
@@ -31,6 +43,8 @@ import numpy as np
 from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner, argmax_keep
 
 SUPPORT_EPS = 1e-12
+#: Initial beliefs (module docstring).
+PRIORS = ("uniform", "random-play")
 
 
 class FictitiousPlay(Learner):
@@ -39,18 +53,23 @@ class FictitiousPlay(Learner):
     name = "fictitious-play"
     description = "fictitious play: best reply to empirical (gamma None) or discounted (geometric) beliefs"
     stop_at_equilibrium = True
-    defaults = {**LEARNER_DEFAULTS, "samples": 64, "exact_limit": 256, "gamma": None}
+    defaults = {**LEARNER_DEFAULTS, "samples": 64, "exact_limit": 256, "gamma": None, "prior": "uniform"}
 
     def __init__(self, **options):
         super().__init__(**options)
         gamma = self.options["gamma"]
         if gamma is not None and not 0 < float(gamma) < 1:
             raise ValueError(f"solver {self.name!r}: gamma must lie in (0, 1) or be None, got {gamma!r}")
+        if self.options["prior"] not in PRIORS:
+            raise ValueError(f"solver {self.name!r}: prior must be one of {', '.join(PRIORS)}, "
+                             f"got {self.options['prior']!r}")
 
     def start(self, game, a0, rng, *, max_iter):
+        B = game.problem.incidence  # (n, M) sparse
+        if self.options["prior"] == "uniform":
+            return {"sigma": np.full((game.N, game.n), 1.0 / game.n), "t": 0, "B": B}
         sigma = np.zeros((game.N, game.n))
         sigma[np.arange(game.N), a0] = 1.0
-        B = game.problem.incidence  # (n, M) sparse
         return {"sigma": sigma, "t": 1, "B": B}
 
     def _expected(self, game, i, sigma, B, rng):

@@ -2,16 +2,30 @@
 
 Each player keeps, for every action ``x``, the running average of the utility ``x``
 would have earned against the others' actual play,
-``r_{t+1}(x) = (1 - 1/(t+1)) r_t(x) + 1/(t+1) U_i(x, a_{-i}(t))`` (all actions at once).
-If the argmax of ``r`` is the player's last action it is kept; otherwise the next
-action is drawn from the softmax ``exp(r / tau) / sum exp(r / tau)``.
+``r_{t+1}(x) = (1 - 1/(t+1)) r_t(x) + 1/(t+1) U_i(x, a_{-i}(t))`` (all actions at once),
+from ``r = 0``. If the argmax of ``r`` is the player's last action it is kept; otherwise the
+next action is drawn from the softmax ``exp(r / tau) / sum exp(r / tau)``.
+
+Readings the paper leaves open (``docs/paper-map.md``), as options:
+
+``t0`` (default 0): the value of ``t`` at the first update
+    ``t0 = 0`` gives the first update the weight ``1/(0 + 1) = 1``: ``r`` is then exactly the
+    mean of the utilities observed so far, the "expected reward" JSFP is defined by (and a
+    loop counter starting at 0). ``t0 = 1`` (the first round's reading) gives it the weight
+    1/2, so the zero initial ``r`` stays in the average and the memory is scaled by
+    ``t / (t + 1)``; under the ``marginal`` utility that rescales the penalty ``C``.
+``tau`` (default 1): the softmax temperature, in the utility's unit
+    The paper's draw ``exp(r) / sum exp(r)`` is ``tau = 1`` with ``r`` in joules (``marginal``)
+    or in multiples of ``P_i / E_i`` (the paper's readings), so how much "inertia" the draw
+    has depends on the utility's scale. ``info["softmax_max_p_median"]`` records the median,
+    over the kept run's draws, of the largest draw probability: near 1 the draw is a
+    near-deterministic switch to the argmax (measured in ``docs/paper-map.md``).
 
 Differences from the paper's pseudo-code, on purpose: Algorithm 1 sorts the softmax
 probabilities and then indexes actions by their *sorted* position, which would pick an
-unrelated action; we sample the softmax itself. ``tau`` (default 1, in the utility's
-unit, J or J/J) is the paper's implicit temperature 1. Because the draw is from the
-whole softmax, an equilibrium is not absorbing: a player whose last action is not the
-argmax may jump to any action.
+unrelated action; we sample the softmax itself. Because the draw is from the whole softmax,
+an equilibrium is not absorbing: a player whose last action is not the argmax may jump to
+any action.
 """
 
 from __future__ import annotations
@@ -25,14 +39,21 @@ from mes_bench.solvers.jsfp_marden import average_utilities
 class JsfpInertia(Learner):
     name = "jsfp-inertia"
     description = "joint-strategy fictitious play with inertia (the paper's Algorithm 1)"
-    defaults = {**LEARNER_DEFAULTS, "tau": 1.0}
+    defaults = {**LEARNER_DEFAULTS, "tau": 1.0, "t0": 0}
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        if self.options["t0"] not in (0, 1) or isinstance(self.options["t0"], bool):
+            raise ValueError(f"solver {self.name!r}: t0 must be 0 or 1, got {self.options['t0']!r}")
+        if not float(self.options["tau"]) > 0:
+            raise ValueError(f"solver {self.name!r}: tau must be > 0, got {self.options['tau']!r}")
 
     def start(self, game, a0, rng, *, max_iter):
-        return {"memory": None}
+        return {"memory": None, "max_p": []}
 
     def step(self, game, a, state, t, rng):
-        # the paper's r_{t+1} = (1 - 1/(t+1)) r_t + 1/(t+1) u, from r_1 = 0
-        r = average_utilities(game, a, state, 1.0 / (t + 1))
+        # update number t = 1, 2, ... is the paper's step at time t0 + t - 1: weight 1/(t0 + t)
+        r = average_utilities(game, a, state, 1.0 / (int(self.options["t0"]) + t))
         new = a.copy()
         tau = float(self.options["tau"])
         for i in range(game.N):
@@ -41,5 +62,12 @@ class JsfpInertia(Learner):
                 continue
             z = (r[i] - r[i].max()) / tau
             p = np.exp(z)
-            new[i] = int(rng.choice(game.n, p=p / p.sum()))
+            p /= p.sum()
+            state["max_p"].append(float(p.max()))
+            new[i] = int(rng.choice(game.n, p=p))
         return new
+
+    def run_stats(self, state):
+        draws = state["max_p"]
+        return {"softmax_draws": len(draws),
+                "softmax_max_p_median": float(np.median(draws)) if draws else None}

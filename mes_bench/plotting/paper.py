@@ -12,11 +12,12 @@ from mes_bench.plotting.figure import new_figure, save_figure
 from mes_bench.plotting.maps import tour_figure
 
 
-def cost_figure(res, path: Path, title: str, learners, readings, labels: dict) -> Path:
+def cost_figure(res, path: Path, title: str, learners, readings, labels: dict, variant_of=None) -> Path:
     """Team cost against iteration, median and interquartile band over seeds, per reading.
 
-    ``res`` is a :class:`mes_bench.studies.reproduce.CaseResult` (its ``traces`` and
-    ``enumeration``); ``learners`` and ``readings`` are drawn, ``labels`` names the learners.
+    ``res`` is a :class:`mes_bench.studies.reproduce.CaseResult` (its ``traces``, keyed
+    ``(solver, utility, variant, seed)``, and ``enumeration``); ``learners`` and ``readings``
+    are drawn, ``labels`` names the learners, ``variant_of(solver)`` picks the variant drawn.
     """
     fig = new_figure(16.0, 4.2)
     en = res.enumeration
@@ -24,7 +25,9 @@ def cost_figure(res, path: Path, title: str, learners, readings, labels: dict) -
     for k, u in enumerate(readings):
         ax = fig.add_subplot(1, len(readings), k + 1)
         for name in learners:
-            traces = [t for (n, uu, _), t in res.traces.items() if n == name and uu == u and len(t)]
+            want = variant_of(name) if variant_of else None
+            traces = [t for (n, uu, v, _), t in res.traces.items()
+                      if n == name and uu == u and (want is None or v == want) and len(t)]
             if not traces:
                 continue
             L = max(len(t) for t in traces)
@@ -46,13 +49,18 @@ def cost_figure(res, path: Path, title: str, learners, readings, labels: dict) -
     return save_figure(fig, path)
 
 
-def trajectory_figure(res, solver: str, utility: str, path: Path, planner, labels: dict) -> Path:
+def trajectory_figure(res, solver: str, utility: str, path: Path, planner, labels: dict,
+                      variant: str | None = None) -> Path:
     """The tours of one learner run (the first seed's) of a case under one utility reading."""
     df = pd.DataFrame(res.rows)
-    g = df[(df["solver"] == solver) & (df["utility"] == utility)].sort_values("seed")
+    g = df[(df["solver"] == solver) & (df["utility"] == utility)]
+    if variant is not None:
+        g = g[g["variant"] == variant]
+    g = g.sort_values("seed")
     row = g.iloc[0]
     routes = json.loads(row["routes"])
     acc = "acceptable" if bool(row["acceptable"]) else "NOT acceptable"
     return tour_figure(res.prep.instance, routes, planner, path,
-                       title=f"{res.name}: {labels.get(solver, solver)} ({utility}), seed {int(row['seed'])}: "
+                       title=f"{res.name}: {labels.get(solver, solver)} ({utility}"
+                             + (f", {variant}" if variant and variant != "-" else "") + f"), seed {int(row['seed'])}: "
                              f"{row['energy_j']:.1f} J, {acc}")

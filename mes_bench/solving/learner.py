@@ -58,6 +58,7 @@ class Run:
     converged_at: int
     converged: bool
     status: str | None = None
+    stats: dict = field(default_factory=dict)
     trace_energy: list = field(default_factory=list)
     trace_acceptable: list = field(default_factory=list)
     energy: float = np.inf
@@ -101,6 +102,10 @@ class Learner(SolverBase):
         """The next joint action (iteration ``t = 1, 2, ...``)."""
         raise NotImplementedError
 
+    def run_stats(self, state: dict) -> dict:
+        """Statistics of a finished run for ``info`` (the kept run's)."""
+        return {}
+
     # -- shared machinery ----------------------------------------------------------------------
     def settle_iteration(self, max_iter: int) -> int:
         """First iteration at which the game stops changing (the penalty ramp has ended)."""
@@ -141,6 +146,7 @@ class Learner(SolverBase):
             if run.status is not None:
                 break
         run.converged = run.status == "converged"
+        run.stats = self.run_stats(state)
         run.actions = a
         run.energy = game.energy(a)
         run.acceptable = game.acceptable(a)
@@ -165,7 +171,8 @@ class Learner(SolverBase):
         info = {"utility": o["utility"], "nash": game.is_nash(best.actions), "restarts_run": len(runs),
                 "restarts_acceptable": int(sum(r.acceptable for r in runs)),
                 "penalty_final_j": self.penalty_at(max_iter, scale, max_iter),
-                "sensor_cost_scale_j": scale, "total_iterations": int(sum(r.iterations for r in runs))}
+                "sensor_cost_scale_j": scale, "total_iterations": int(sum(r.iterations for r in runs)),
+                **best.stats}
         return make_solution(self, problem, best.status, best.actions, iterations=best.iterations,
                              converged_at=best.converged_at, trace_energy=np.array(best.trace_energy),
                              trace_acceptable=np.array(best.trace_acceptable, dtype=bool),

@@ -7,18 +7,21 @@
   well-ordered tours too, each robot flying its cheapest ordering of its set);
 * the exact models (``milp``, ``milp-full`` as the paper poses it, and ``milp-compact``
   when registered), timed over several repetitions;
-* the paper's learners under each reading of its utility (``paper``, ``paper-gated``) and
-  under ``marginal``, and our learners and heuristics under ``marginal``, over ``seeds``
-  seeds each (one run per seed, no restarts, as the paper);
+* the paper's learners under each reading of its utility (``paper``, ``paper-gated``,
+  ``paper-global``) and under ``marginal``, each ambiguity of the paper run both ways
+  (fictitious play's initial beliefs ``prior = uniform | random-play``, JSFP's averaging
+  start ``t0 = 0 | 1``; ``docs/paper-map.md``), and our learners and heuristics under
+  ``marginal``, over ``seeds`` seeds each (one run per seed, no restarts, as the paper);
 
 and writes ``report.md`` (tables in the shape of the paper's, the paper's own numbers beside
-ours, a verdict for each claim), ``results.csv`` (one row per run) and ``figures/`` (Fig. 1
+ours, a verdict for each claim under every reading), ``results.csv`` (one row per run) and ``figures/`` (Fig. 1
 groups and Voronoi regions, Figs. 2-3 team cost against iteration, Figs. 4-5 trajectories).
 Every number in the report comes from the run that wrote it.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -43,6 +46,9 @@ from mes_bench.solving.contract import Budget
 
 PAPER_LEARNERS = ["best-response", "fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1",
                   "geometric-fp-0.05", "jsfp-inertia"]
+FP_FAMILY = ["fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1", "geometric-fp-0.05"]
+#: The ambiguities of the paper each learner is run under: option -> readings, default first.
+AMBIGUITIES = {**{n: ("prior", ("uniform", "random-play")) for n in FP_FAMILY}, "jsfp-inertia": ("t0", (0, 1))}
 OUR_LEARNERS = ["jsfp-marden", "jsfp-marden-fading", "log-linear", "cbba", "coalition-br"]
 HEURISTICS = ["lp-round", "greedy"]
 READINGS = ["paper", "paper-gated", "paper-global", "marginal"]
@@ -54,7 +60,9 @@ PAPER_NUMBERS = {
     "case1": {"best": 493.2, "worst": 728.7, "jsfp-inertia": (660.7, 0.253),
               "fictitious-play": (728.7, None), "geometric-fp-0.3": (728.7, None),
               "geometric-fp-0.1": (728.7, None), "geometric-fp-0.05": (728.7, None)},
-    "case2": {"best": None, "worst": None, "geometric-fp-0.3": (716.4, 0.3116),
+    # the paper's case-2 gaps (31.16%, 22.12%) are relative to 493.2 J: the best allocation of
+    # case 1 is also case 2's (a larger m_max only adds actions)
+    "case2": {"best": 493.2, "worst": None, "geometric-fp-0.3": (716.4, 0.3116),
               "geometric-fp-0.1": (716.4, 0.3116), "jsfp-inertia": (633.3, 0.2212)},
 }
 #: Labels the paper uses.
@@ -69,8 +77,8 @@ class CaseResult:
     enumeration: dict
     exact: dict                     # solver -> {"energy_j", "wall_s"}
     rows: list = field(default_factory=list)
-    traces: dict = field(default_factory=dict)  # (solver, utility, seed) -> per-iteration energies
-    accept: dict = field(default_factory=dict)  # (solver, utility, seed) -> per-iteration acceptability
+    traces: dict = field(default_factory=dict)  # (solver, utility, variant, seed) -> per-iteration energies
+    accept: dict = field(default_factory=dict)  # (solver, utility, variant, seed) -> per-iteration acceptability
 
 
 def enumerate_allocations(problem) -> dict:
@@ -114,9 +122,23 @@ def time_exact(prep: Prepared, names: list[str]) -> dict:
     return out
 
 
-def _cells(seeds: list[int]) -> list[tuple[str, str, int]]:
-    cells = [(name, u, s) for name in PAPER_LEARNERS for u in READINGS for s in seeds]
-    cells += [(name, "marginal", s) for name in OUR_LEARNERS + HEURISTICS for s in seeds
+def variants(name: str) -> list[tuple[str, dict]]:
+    """``(label, options)`` of every reading a learner is run under (``-`` when there is one)."""
+    if name not in AMBIGUITIES:
+        return [("-", {})]
+    option, values = AMBIGUITIES[name]
+    return [(f"{option} {v}", {option: v}) for v in values]
+
+
+def default_variant(name: str) -> str:
+    return variants(name)[0][0]
+
+
+def _cells(seeds: list[int]) -> list[tuple[str, str, str, dict, int]]:
+    """``(solver, utility, variant, options, seed)`` of every learner and heuristic run of a case."""
+    cells = [(name, u, label, opts, s) for name in PAPER_LEARNERS for u in READINGS
+             for label, opts in variants(name) for s in seeds]
+    cells += [(name, "marginal", "-", {}, s) for name in OUR_LEARNERS + HEURISTICS for s in seeds
               if not (get_solver(name).is_deterministic() and s != seeds[0])]
     return cells
 
@@ -126,23 +148,24 @@ def run_case(prep: Prepared, seeds: list[int], cells_dir: Path, *, jobs: int = 1
     problem = prep.problem
     exact = [n for n in EXACT if n in solver_names()]
     res = CaseResult(prep.instance.name, prep, enumerate_allocations(problem), time_exact(prep, exact))
-    by_utility: dict[str, list[tuple[str, int]]] = {}
-    for name, utility, seed in _cells(seeds):
-        by_utility.setdefault(utility, []).append((name, seed))
-    for utility, pairs in by_utility.items():
-        config = RunConfig(solvers=sorted({n for n, _ in pairs}), solver_options={"utility": utility},
-                           time_limit_s=60, jobs=jobs)
-        cells = [(0, name, seed) for name, seed in pairs]
+    groups: dict[tuple, list[tuple[str, str, int]]] = {}
+    for name, utility, label, opts, seed in _cells(seeds):
+        groups.setdefault((utility, tuple(sorted(opts.items()))), []).append((name, label, seed))
+    for (utility, opts), members in groups.items():
+        config = RunConfig(solvers=sorted({n for n, _, _ in members}),
+                           solver_options={"utility": utility, **dict(opts)}, time_limit_s=60, jobs=jobs)
+        cells = [(0, name, seed) for name, _, seed in members]
         rows, traces = execute_cells(cells, [prep], config, cells_dir, bar=bar)
-        for cell in cells:
-            _, name, seed = cell
+        for cell, (name, label, seed) in zip(cells, members):
             row = {k: v for k, v in rows[cell].items() if k != "_key"}
             row["utility"] = utility if "utility" in solver_spec(name).defaults else "-"
+            row["variant"] = label
             res.rows.append(row)
             trace = traces.get(cell)
             if trace is not None:
-                res.traces[name, row["utility"], seed] = np.asarray(trace["energy_j"], dtype=float)
-                res.accept[name, row["utility"], seed] = np.asarray(trace["acceptable"], dtype=bool)
+                key = (name, row["utility"], label, seed)
+                res.traces[key] = np.asarray(trace["energy_j"], dtype=float)
+                res.accept[key] = np.asarray(trace["acceptable"], dtype=bool)
     return res
 
 
@@ -160,9 +183,9 @@ def case_frame(res: CaseResult) -> pd.DataFrame:
 
 def summary(df: pd.DataFrame, res: CaseResult) -> pd.DataFrame:
     rows = []
-    for (solver, utility), g in df.groupby(["solver", "utility"], sort=False):
+    for (solver, utility, variant), g in df.groupby(["solver", "utility", "variant"], sort=False):
         acc = g["acceptable"].astype(bool)
-        row = {"solver": solver, "utility": utility, "runs": len(g), "acceptable": int(acc.sum()),
+        row = {"solver": solver, "utility": utility, "variant": variant, "runs": len(g), "acceptable": int(acc.sum()),
                "energy_med": g["energy_j"].median(), "energy_min": g["energy_j"].min(),
                "energy_max": g["energy_j"].max(),
                "gap_med": g.loc[acc, "gap"].median() if acc.any() else math.nan,
@@ -192,21 +215,21 @@ def _ms(s: float) -> str:
 def case_table(s: pd.DataFrame, res: CaseResult, case: str) -> list[str]:
     paper = PAPER_NUMBERS.get(case, {})
     ex = list(res.exact)
-    head = ["learner", "utility", "acceptable", "energy (J), median [min, max]", "gap, median [IQR]",
+    head = ["learner", "utility", "reading", "acceptable", "energy (J), median [min, max]", "gap, median [IQR]",
             "converged at, median (max)", "wall, median"] + [f"speed-up vs `{n}`" for n in ex] + ["paper"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
     en = res.enumeration
     p_best, p_worst = paper.get("best"), paper.get("worst")
-    lines.append("| best acceptable (enumeration) | - | - | " + _j(en["best_j"]) + " | 0 | - | - | "
+    lines.append("| best acceptable (enumeration) | - | - | - | " + _j(en["best_j"]) + " | 0 | - | - | "
                  + " | ".join("-" for _ in ex) + f" | {_j(p_best) if p_best else '-'} |")
-    lines.append("| worst acceptable, well-ordered tours | - | - | " + _j(en["worst_well_ordered_j"]) + " | "
+    lines.append("| worst acceptable, well-ordered tours | - | - | - | " + _j(en["worst_well_ordered_j"]) + " | "
                  + _pct(relative_gap(en["worst_well_ordered_j"], en["best_j"])) + " | - | - | "
                  + " | ".join("-" for _ in ex) + f" | {_j(p_worst) if p_worst else '-'} |")
-    lines.append("| worst acceptable, any ordering | - | - | " + _j(en["worst_j"]) + " | "
+    lines.append("| worst acceptable, any ordering | - | - | - | " + _j(en["worst_j"]) + " | "
                  + _pct(relative_gap(en["worst_j"], en["best_j"])) + " | - | - | "
                  + " | ".join("-" for _ in ex) + " | - |")
     for name, e in res.exact.items():
-        lines.append(f"| `{name}` (exact) | - | - | {_j(e['energy_j'])} | {_pct(relative_gap(e['energy_j'], en['best_j']))}"
+        lines.append(f"| `{name}` (exact) | - | - | - | {_j(e['energy_j'])} | {_pct(relative_gap(e['energy_j'], en['best_j']))}"
                      f" | - | {_ms(e['wall_s'])} | " + " | ".join(
                          f"{res.exact[n]['wall_s'] / e['wall_s']:.2f}x" for n in ex) + " | - |")
     for _, r in s.iterrows():
@@ -215,7 +238,7 @@ def case_table(s: pd.DataFrame, res: CaseResult, case: str) -> list[str]:
         label = PAPER_LABELS.get(r["solver"])
         name = f"`{r['solver']}`" + (f" ({label})" if label else "")
         lines.append("| " + " | ".join([
-            name, r["utility"], f"{r['acceptable']}/{r['runs']}",
+            name, r["utility"], r["variant"], f"{r['acceptable']}/{r['runs']}",
             f"{_j(r['energy_med'])} [{_j(r['energy_min'])}, {_j(r['energy_max'])}]",
             f"{_pct(r['gap_med'])} [{_pct(r['gap_q1'])}, {_pct(r['gap_q3'])}]",
             f"{r['conv_med']:.0f} ({r['conv_max']:.0f})" if not math.isnan(r["conv_med"]) else "-",
@@ -226,74 +249,129 @@ def case_table(s: pd.DataFrame, res: CaseResult, case: str) -> list[str]:
 # -- claims --------------------------------------------------------------------------------
 
 
-def _get(s: pd.DataFrame, solver: str, utility: str) -> pd.Series:
-    return s[(s["solver"] == solver) & (s["utility"] == utility)].iloc[0]
+def _get(s: pd.DataFrame, solver: str, utility: str, variant: str | None = None) -> pd.Series:
+    variant = default_variant(solver) if variant is None else variant
+    return s[(s["solver"] == solver) & (s["utility"] == utility) & (s["variant"] == variant)].iloc[0]
+
+
+def _runs(df: pd.DataFrame, solver: str, utility: str, variant: str) -> pd.DataFrame:
+    return df[(df["solver"] == solver) & (df["utility"] == utility) & (df["variant"] == variant)]
+
+
+def _readings(prior: bool, t0: bool) -> list[dict]:
+    """Every combination of utility reading and the ambiguities a claim depends on."""
+    out = []
+    for u in READINGS:
+        for pv in (AMBIGUITIES["fictitious-play"][1] if prior else (None,)):
+            for tv in (AMBIGUITIES["jsfp-inertia"][1] if t0 else (None,)):
+                out.append({"utility": u, "prior": pv, "t0": tv})
+    return out
+
+
+def _label(r: dict) -> str:
+    parts = [f"`{r['utility']}`"]
+    if r["prior"] is not None:
+        parts.append(f"prior {r['prior']}")
+    if r["t0"] is not None:
+        parts.append(f"t0 {r['t0']}")
+    return ", ".join(parts)
+
+
+def _fp_variant(r: dict) -> str:
+    return f"prior {r['prior']}" if r["prior"] is not None else default_variant("fictitious-play")
+
+
+def _jsfp_variant(r: dict) -> str:
+    return f"t0 {r['t0']}" if r["t0"] is not None else default_variant("jsfp-inertia")
+
+
+def _claim_table(title: str, paper: str, rows: list[tuple[str, bool, str]]) -> list[str]:
+    """A claim as a table: one row per reading, its verdict and the numbers behind it."""
+    hits = [label for label, ok, _ in rows if ok]
+    lines = [f"### {title}", "", f"The paper: {paper}", "",
+             f"Reproduced under {len(hits)} of {len(rows)} readings" + (f": {'; '.join(hits)}." if hits else "."), "",
+             "| reading | verdict | what we measured |", "|---|---|---|"]
+    lines += [f"| {label} | {'**reproduced**' if ok else 'not reproduced'} | {text} |" for label, ok, text in rows]
+    return lines + [""]
 
 
 def claims(results: dict[str, CaseResult], summaries: dict[str, pd.DataFrame],
            frames: dict[str, pd.DataFrame]) -> list[str]:
-    out = []
-    readings = READINGS
-
-    def verdict(ok: bool) -> str:
-        return "**reproduced**" if ok else "**not reproduced**"
-
+    """Each of the paper's claims checked under every reading (utility and open choices)."""
+    out: list[str] = []
     # 1. BR never reaches an acceptable action (both cases)
-    for u in readings:
-        parts, ok = [], True
+    rows = []
+    for r in _readings(prior=False, t0=False):
+        u, parts, ok = r["utility"], [], True
         for case, s in summaries.items():
-            r = _get(s, "best-response", u)
-            flags = [f for (n, uu, _), f in results[case].accept.items() if n == "best-response" and uu == u]
+            g = _get(s, "best-response", u, "-")
+            flags = [f for (n, uu, _, _), f in results[case].accept.items() if n == "best-response" and uu == u]
             ever = sum(bool(np.any(f)) for f in flags)
-            parts.append(f"{case}: final plan acceptable in {r['acceptable']}/{r['runs']} runs, "
+            parts.append(f"{case}: final plan acceptable in {g['acceptable']}/{g['runs']} runs, "
                          f"an acceptable joint action reached at some iteration in {ever}/{len(flags)}")
             ok &= ever == 0
-        out.append(f"- *Best response never reaches an acceptable action* ({u}): {verdict(ok)}; " + "; ".join(parts) + ".")
+        rows.append((_label(r), ok, "; ".join(parts)))
+    out += _claim_table("1. Best response never reaches an acceptable action", "in both cases.", rows)
     # 2. FP and GFPs settle within 20 iterations on the worst allocation (case 1)
-    s, en = summaries["case1"], results["case1"].enumeration
+    df1, en = frames["case1"], results["case1"].enumeration
     worst = en["worst_well_ordered_j"]
-    for u in readings:
+    rows = []
+    for r in _readings(prior=True, t0=False):
         parts, ok = [], True
-        for name in ["fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1", "geometric-fp-0.05"]:
-            df = frames["case1"]
-            g = df[(df["solver"] == name) & (df["utility"] == u)]
+        for name in FP_FAMILY:
+            g = _runs(df1, name, r["utility"], _fp_variant(r))
             within = int(((g["status"] == "converged") & (g["converged_at"] <= 20)).sum())
             at_worst = int((g["acceptable"].astype(bool) & np.isclose(g["energy_j"], worst, rtol=1e-9)).sum())
-            parts.append(f"{PAPER_LABELS[name]} settles within 20 iterations in {within}/{len(g)} runs, "
-                         f"on the worst well-ordered allocation ({worst:.1f} J) in {at_worst}/{len(g)}")
+            parts.append(f"{PAPER_LABELS[name]} settles within 20 iterations in {within}/{len(g)}, on the worst "
+                         f"well-ordered allocation in {at_worst}/{len(g)}")
             ok &= within > len(g) / 2 and at_worst > len(g) / 2
-        out.append(f"- *FP and the GFPs settle within 20 iterations on the worst allocation, case 1* ({u}): "
-                   f"{verdict(ok)}; " + "; ".join(parts) + ".")
+        rows.append((_label(r), ok, "; ".join(parts)))
+    out += _claim_table("2. FP and the GFPs settle within 20 iterations, on the worst allocation (case 1)",
+                        f"all four converge in less than 20 iterations to the worst acceptable allocation, 728.7 J "
+                        f"(ours: {worst:.1f} J).", rows)
     # 3. JSFP needs more iterations but finds a cheaper allocation (case 1)
-    for u in readings:
-        j = _get(s, "jsfp-inertia", u)
-        fps = [_get(s, n, u) for n in ["fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1", "geometric-fp-0.05"]]
+    s1 = summaries["case1"]
+    rows = []
+    for r in _readings(prior=True, t0=True):
+        u = r["utility"]
+        j = _get(s1, "jsfp-inertia", u, _jsfp_variant(r))
+        fps = [_get(s1, n, u, _fp_variant(r)) for n in FP_FAMILY]
         more = all(j["conv_med"] > f["conv_med"] for f in fps)
         cheaper = all((not math.isnan(j["gap_med"])) and (math.isnan(f["gap_med"]) or j["gap_med"] < f["gap_med"])
                       for f in fps)
-        out.append(f"- *JSFP needs more iterations than FP/GFP but finds a cheaper allocation, case 1* ({u}): "
-                   f"{verdict(more and cheaper)}; JSFP converges at {j['conv_med']:.0f} (median) against "
-                   + ", ".join(f"{PAPER_LABELS[f['solver']]} {f['conv_med']:.0f}" for f in fps)
-                   + f"; median gap {_pct(j['gap_med'])} against "
-                   + ", ".join(f"{PAPER_LABELS[f['solver']]} {_pct(f['gap_med'])}" for f in fps)
-                   + " (paper: JSFP 25.3%, FP/GFP on the worst, 32.3%).")
+        rows.append((_label(r), more and cheaper,
+                     f"JSFP converges at {j['conv_med']:.0f} (median) against "
+                     + ", ".join(f"{PAPER_LABELS[f['solver']]} {f['conv_med']:.0f}" for f in fps)
+                     + f"; median gap JSFP {_pct(j['gap_med'])} against "
+                     + ", ".join(f"{PAPER_LABELS[f['solver']]} {_pct(f['gap_med'])}" for f in fps)))
+    out += _claim_table("3. JSFP needs more iterations than FP and the GFPs, but finds a cheaper allocation (case 1)",
+                        "JSFP 660.7 J, a gap of 25.3%, against the FPs' worst allocation (32.3%).", rows)
     # 4. GFP 0.05, FP and BR fail in case 2; GFP 0.3/0.1 succeed; JSFP cheaper than them
     s2 = summaries["case2"]
-    for u in readings:
-        fail = {n: _get(s2, n, u) for n in ["geometric-fp-0.05", "fictitious-play", "best-response"]}
-        succ = {n: _get(s2, n, u) for n in ["geometric-fp-0.3", "geometric-fp-0.1", "jsfp-inertia"]}
-        ok_fail = all(r["acceptable"] <= r["runs"] / 2 for r in fail.values())
-        ok_succ = all(r["acceptable"] > r["runs"] / 2 for r in succ.values())
+    rows = []
+    for r in _readings(prior=True, t0=True):
+        u = r["utility"]
+        fail = {"geometric-fp-0.05": _get(s2, "geometric-fp-0.05", u, _fp_variant(r)),
+                "fictitious-play": _get(s2, "fictitious-play", u, _fp_variant(r)),
+                "best-response": _get(s2, "best-response", u, "-")}
+        succ = {"geometric-fp-0.3": _get(s2, "geometric-fp-0.3", u, _fp_variant(r)),
+                "geometric-fp-0.1": _get(s2, "geometric-fp-0.1", u, _fp_variant(r)),
+                "jsfp-inertia": _get(s2, "jsfp-inertia", u, _jsfp_variant(r))}
+        ok_fail = all(g["acceptable"] <= g["runs"] / 2 for g in fail.values())
+        ok_succ = all(g["acceptable"] > g["runs"] / 2 for g in succ.values())
         j, g3, g1 = succ["jsfp-inertia"], succ["geometric-fp-0.3"], succ["geometric-fp-0.1"]
         cheaper = not math.isnan(j["gap_med"]) and all(
             math.isnan(g["gap_med"]) or j["gap_med"] < g["gap_med"] for g in (g3, g1))
-        out.append(f"- *GFP 0.05, FP and BR fail in case 2, GFP 0.3 and 0.1 converge, JSFP finds a cheaper plan* "
-                   f"({u}): {verdict(ok_fail and ok_succ and cheaper)}; acceptable runs: "
-                   + ", ".join(f"{PAPER_LABELS[n]} {r['acceptable']}/{r['runs']}" for n, r in {**fail, **succ}.items())
-                   + f"; median gaps JSFP {_pct(j['gap_med'])}, GFP 0.3 {_pct(g3['gap_med'])}, "
-                     f"GFP 0.1 {_pct(g1['gap_med'])} (paper: 22.12%, 31.16%, 31.16%).")
+        rows.append((_label(r), ok_fail and ok_succ and cheaper,
+                     "acceptable runs: " + ", ".join(f"{PAPER_LABELS[n]} {g['acceptable']}/{g['runs']}"
+                                                     for n, g in {**fail, **succ}.items())
+                     + f"; median gaps JSFP {_pct(j['gap_med'])}, GFP 0.3 {_pct(g3['gap_med'])}, "
+                       f"GFP 0.1 {_pct(g1['gap_med'])}"))
+    out += _claim_table("4. In case 2, GFP 0.05, FP and BR fail, GFP 0.3 and 0.1 converge, JSFP finds a cheaper plan",
+                        "GFP 0.3 and 0.1 716.4 J (31.16%), JSFP 633.3 J (22.12%), both relative to 493.2 J.", rows)
     # 5. about ten times faster than the MILP
     classical = "milp-compact" if "milp-compact" in next(iter(results.values())).exact else "milp-full"
+    rows = []
     for case, s in summaries.items():
         paper_rows = s[s["solver"].isin(PAPER_LEARNERS)]
         parts = []
@@ -304,9 +382,10 @@ def claims(results: dict[str, CaseResult], summaries: dict[str, pd.DataFrame],
                          f"{paper_rows[f'speedup_{name}'].max():.1f}x)")
             if name == classical:
                 ok = med >= 10
-        out.append(f"- *The learners are about ten times faster than the classical MILP*, {case} (paper's learners, "
-                   f"all readings): {verdict(ok)} against `{classical}`, the route MILP closest to the paper's "
-                   "\"classical MILP\"; " + "; ".join(parts) + ".")
+        rows.append((f"{case}, every reading", ok, "; ".join(parts)))
+    out += _claim_table("5. The learners are about ten times faster than the classical MILP",
+                        f"\"a typical tenfold reduction of time\"; judged against `{classical}`, the route MILP "
+                        "closest to the paper's \"classical MILP\".", rows)
     return out
 
 
@@ -359,15 +438,15 @@ def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
     figs = out_dir / "figures"
     fig1, fig1_note = groups_figure(figs / "fig1_groups.png", seed0)
     cost_figure(results["case1"], figs / "fig2_case1_cost.png", "Fig. 2: team cost, case 1 (m_max = 2)",
-                PAPER_LEARNERS, READINGS, PAPER_LABELS)
+                PAPER_LEARNERS, READINGS, PAPER_LABELS, default_variant)
     cost_figure(results["case2"], figs / "fig3_case2_cost.png", "Fig. 3: team cost, case 2 (m_max = 3)",
-                PAPER_LEARNERS, READINGS, PAPER_LABELS)
+                PAPER_LEARNERS, READINGS, PAPER_LABELS, default_variant)
     planner1 = make_planner("continuous", results["case1"].prep.instance)
     planner2 = make_planner("continuous", results["case2"].prep.instance)
     trajectory_figure(results["case1"], "fictitious-play", "paper-gated", figs / "fig4_case1_fp.png", planner1,
-                      PAPER_LABELS)
+                      PAPER_LABELS, default_variant("fictitious-play"))
     trajectory_figure(results["case2"], "jsfp-inertia", "paper-gated", figs / "fig5_case2_jsfp.png", planner2,
-                      PAPER_LABELS)
+                      PAPER_LABELS, default_variant("jsfp-inertia"))
     all_rows = pd.concat(frames.values(), ignore_index=True)
     atomic_write_text(out_dir / "results.csv", all_rows.to_csv(index=False))
     elapsed = time.perf_counter() - t_start
@@ -391,11 +470,20 @@ def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float) ->
              "constants, so joules differ from the paper's; the relative gaps are what compare. The paper's "
              "gaps are `Delta = |x - y| / max(x, y)`; ours are the same.")
     L.append("")
-    L.append("Utility readings (`mes_bench/game.py`, analysis in `docs/game-analysis.md`): `paper` is the "
-             "reward as written (positive when a robot's sensors overlap nobody's); `paper-gated` pays the "
+    L.append("Utility readings (`mes_bench/game/utilities.py`, analysis in `docs/game-analysis.md`): `paper` is "
+             "the reward as written (positive when a robot's sensors overlap nobody's); `paper-gated` pays the "
              "positive reward only when the joint action is acceptable; `paper-global` pays every robot the "
              "paper's shared global reward (`-C` unless acceptable, else `sum_i P_i / E_i`); `marginal` is "
              "the wonderful-life utility (an exact potential game). Our learners run under `marginal` only.")
+    L.append("")
+    L.append("What the paper leaves open, run both ways (`docs/paper-map.md`): fictitious play's initial beliefs, "
+             "`prior uniform` (the paper's \"initial weights ... chosen to be equal\": the first move is the best "
+             "reply to uniform opponents; the default) or `prior random-play` (no prior weight, a random first "
+             "joint action counted as the first observation; the first round's reading); JSFP's averaging start "
+             "(Algorithm 1's weight `1/(t+1)` from `r = 0`), `t0 0` (the first update has weight 1: `r` is the "
+             "mean of the observed utilities; the default) or `t0 1` (weight 1/2 first: the zero start stays in "
+             "the average). JSFP's softmax `exp(r)` is taken literally (temperature 1, `r` in the utility's unit); "
+             "the median largest draw probability of each reading is in the tables' notes.")
     L.append("")
     L.append("## The paper's claims, checked")
     L.append("")
@@ -409,15 +497,20 @@ def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float) ->
         L.append("")
         L.append(f"{en['acceptable']} acceptable joint actions, {en['well_ordered']} with well-ordered tours. "
                  f"Best {en['best_j']:.1f} J ({_routes(en['best_routes'])}); worst well-ordered "
-                 f"{en['worst_well_ordered_j']:.1f} J ({_routes(en['worst_routes'])}), "
-                 f"{_pct(relative_gap(en['worst_well_ordered_j'], en['best_j']))} above the best "
-                 + ("(paper: 493.2 J and 728.7 J, 32.3% apart)." if case == "case1" else "."))
+                 f"{en['worst_well_ordered_j']:.1f} J ({_routes(en['worst_routes'])}); Delta between them "
+                 f"{_pct(relative_gap(en['worst_well_ordered_j'], en['best_j']))} (the worst is "
+                 f"{100 * (en['worst_well_ordered_j'] / en['best_j'] - 1):.1f}% above the best)"
+                 + ("; paper: 493.2 J and 728.7 J, Delta 32.3%." if case == "case1" else
+                    "; paper: best 493.2 J (its case-2 gaps are relative to it), worst not given."))
         L.append("")
         L.extend(case_table(summaries[case], res, case))
         L.append("")
-        L.append("Gap: against the best acceptable allocation, over acceptable runs only (median and "
+        L.append("Gap: Delta against the best acceptable allocation, over acceptable runs only (median and "
                  "interquartile range over seeds). Converged at: the iteration at which the final joint action "
                  "was first played. Speed-up: median wall time of the exact model over the learner's.")
+        L.append("")
+        L.append("JSFP's softmax (`tau = 1`): median over runs of the median largest draw probability, "
+                 + "; ".join(_softmax_note(frames[case], u) for u in READINGS) + ".")
         L.append("")
     L.append("## Figures")
     L.append("")
@@ -431,7 +524,8 @@ def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float) ->
         L.append(f"![Fig. {n}](figures/{f})")
         L.append("")
         L.append(f"Fig. {n}, {cap}: median (line) and interquartile band over seeds for each of the paper's "
-                 "learners, one panel per utility reading; runs that stopped early hold their last value.")
+                 "learners (FP and GFPs with the uniform prior, JSFP with t0 0), one panel per utility reading; "
+                 "runs that stopped early hold their last value.")
         L.append("")
     L.append("![Fig. 4](figures/fig4_case1_fp.png)")
     L.append("")
@@ -442,6 +536,16 @@ def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float) ->
     L.append("Fig. 5, trajectories for case 2 with joint-strategy fictitious play (paper-gated reading, first seed).")
     L.append("")
     return "\n".join(L)
+
+
+def _softmax_note(df: pd.DataFrame, utility: str) -> str:
+    g = df[(df["solver"] == "jsfp-inertia") & (df["utility"] == utility)]
+    parts = []
+    for variant, h in g.groupby("variant"):
+        p = [json.loads(i).get("softmax_max_p_median") for i in h["info"]]
+        p = [x for x in p if x is not None]
+        parts.append(f"{variant} {np.median(p):.4f} ({len(p)} runs with draws)" if p else f"{variant} no draws")
+    return f"`{utility}`: " + ", ".join(parts)
 
 
 def _routes(routes: dict) -> str:

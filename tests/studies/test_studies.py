@@ -25,17 +25,24 @@ def test_reproduce_tiny_run(tmp_path):
         assert heading in text
     assert "commit `" in text and "Seeds 0..1" in text
     for claim in ("Best response never reaches an acceptable action", "settle within 20 iterations",
-                  "JSFP needs more iterations", "GFP 0.05, FP and BR fail in case 2", "ten times faster"):
+                  "JSFP needs more iterations", "GFP 0.05, FP and BR fail", "ten times faster"):
         assert claim in text
-    # four claims under each of the four readings, and the speed claim once per case
-    assert text.count("**reproduced**") + text.count("**not reproduced**") == 4 * 4 + 2
+    # a verdict per reading: BR under 4 utilities, the FP claim under 4 x 2 priors, the two JSFP
+    # claims under 4 x 2 priors x 2 averaging starts, and the speed claim once per case
+    verdicts = text.count("| **reproduced** |") + text.count("| not reproduced |")
+    assert verdicts == 4 + 4 * 2 + 2 * (4 * 2 * 2) + 2
+    assert text.count("Reproduced under ") == 5
+    for reading in ("prior uniform", "prior random-play", "t0 0", "t0 1"):
+        assert reading in text
     assert "| best acceptable (enumeration) |" in text and "493.2" in text and "660.7 J, 25.30%" in text
     for fig in ("fig1_groups", "fig2_case1_cost", "fig3_case2_cost", "fig4_case1_fp", "fig5_case2_jsfp"):
         assert png_ok(out / "figures" / f"{fig}.png") and f"figures/{fig}.png" in text
     df = pd.read_csv(out / "results.csv")
     assert set(df["instance"]) == {"case1", "case2"}
     assert {"paper", "paper-gated", "paper-global", "marginal"} <= set(df["utility"])
-    assert (df.loc[df["solver"] == "fictitious-play"].groupby(["instance", "utility"]).size() == 2).all()
+    fp = df.loc[df["solver"] == "fictitious-play"]
+    assert (fp.groupby(["instance", "utility", "variant"]).size() == 2).all()  # two seeds per reading
+    assert set(fp["variant"]) == {"prior uniform", "prior random-play"}
 
 
 def test_reproduce_needs_both_cases(tmp_path, capsys):
