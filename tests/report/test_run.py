@@ -1,0 +1,149 @@
+"""The run report from a hand-made results table: ranking order, optimum line, notes."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import pandas as pd
+import pytest
+
+from mes_bench.bench.config import RunConfig
+from mes_bench.bench.results import RESULT_COLUMNS
+from mes_bench.report.run import write_report
+
+NAN = math.nan
+
+
+def row(instance, solver, kind, status, energy, *, seed=0, acceptable=True, gap=NAN, wall=0.1, bound=NAN,
+        routes=None, info="{}", error="", iterations=None):
+    r = {c: None for c in RESULT_COLUMNS}
+    has_plan = math.isfinite(energy)
+    r.update({
+        "instance": instance, "file": f"instances/{instance}.json", "solver": solver, "kind": kind, "seed": seed,
+        "status": status, "energy_j": energy, "lower_bound_j": bound, "acceptable": acceptable, "gap": gap,
+        "iterations": iterations, "converged_at": None, "build_s": 0.0, "solve_s": wall, "wall_s": wall,
+        "routes": routes if routes is not None else (json.dumps({"A1": ["T1"]}) if has_plan else ""),
+        "options": "{}", "n_robots": 2, "n_sensors": 3, "m_max": 2, "actions_per_robot": 10,
+        "planner": "turn-line", "energy_engine": "analytic", "table_build_s": 0.25, "table_cached": False,
+        "time_limit_s": 60.0, "groups": 1, "workers": 1, "resumed": False, "info": info, "error": error,
+        "mes_bench_version": "0.1.0", "git_commit": "abc123", "python": "3.11.0", "machine": "test box",
+        "versions": "numpy 2.0;cvxpy 1.6",
+    })
+    return r
+
+
+def results_table() -> pd.DataFrame:
+    rows = [
+        # "tiny": the ranking. Three plans tie at 100 J: the exact ones first (by time), then the heuristic.
+        row("tiny", "milp", "exact", "optimal", 100.0, gap=0.0, wall=0.5),
+        row("tiny", "brute-force", "exact", "optimal", 100.0, gap=0.0, wall=2.0),
+        row("tiny", "greedy", "heuristic", "done", 100.0, gap=0.0, wall=0.001),
+        row("tiny", "jsfp-marden", "learner", "converged", 105.0, gap=5 / 105, wall=0.01, info='{"nash": true}',
+            iterations=12),
+        # acceptable in one run of two: after every always-acceptable plan although its median is 100 J
+        row("tiny", "fictitious-play", "learner", "converged", 101.0, seed=0, gap=1 / 101, wall=0.02,
+            info='{"nash": true}', iterations=20),
+        row("tiny", "fictitious-play", "learner", "converged", 99.0, seed=1, acceptable=False, wall=0.02,
+            info='{"nash": false}', iterations=30),
+        # never acceptable, cheapest of all
+        row("tiny", "log-linear", "learner", "max_iter", 90.0, acceptable=False, wall=0.01, iterations=200),
+        # no plan: after every plan, by time
+        row("tiny", "cbba", "learner", "error", NAN, acceptable=False, wall=0.003, error="RuntimeError: boom"),
+        row("tiny", "coalition-br", "learner", "skipped", NAN, acceptable=False, wall=0.001,
+            info='{"reason": "more than 62 sensors"}'),
+        # a bound: always last
+        row("tiny", "lp-bound", "bound", "optimal", NAN, acceptable=False, bound=95.0, gap=5 / 100, wall=0.05),
+        # "other": no proven optimum
+        row("other", "milp", "exact", "time_limit", 48.0, wall=60.0),
+        row("other", "greedy", "heuristic", "done", 50.0, wall=0.002),
+        # "split": two exact solvers that disagree
+        row("split", "milp", "exact", "optimal", 100.0, gap=0.0, wall=0.1),
+        row("split", "milp-full", "exact", "optimal", 100.5, gap=0.5 / 100.5, wall=0.2),
+    ]
+    return pd.DataFrame(rows, columns=RESULT_COLUMNS)
+
+
+@pytest.fixture
+def report(tmp_path) -> str:
+    config = RunConfig(solvers=["greedy"], planner="turn-line", time_limit_s=60.0, figures=False)
+    path = write_report(results_table(), tmp_path, instances={}, config=config, reference_added=True,
+                        command="mes-bench run tiny.json")
+    assert path == tmp_path / "report.md"
+    return path.read_text(encoding="utf-8")
+
+
+def section(text: str, name: str) -> str:
+    parts = re.split(r"^## ", text, flags=re.M)
+    found = [p for p in parts if p.startswith(name + "\n")]
+    assert len(found) == 1, f"no single section {name!r}"
+    return found[0]
+
+
+def ranking(sec: str) -> list[list[str]]:
+    """The ranking table's rows as cells."""
+    out = []
+    for line in sec.splitlines():
+        m = re.match(r"^\| (\d+) \| (.*) \|$", line)
+        if m:
+            out.append([m.group(1)] + m.group(2).split(" | "))
+    return out
+
+
+def test_the_ranking_follows_the_documented_order(report):
+    """Bounds last; plans before no plans; most often acceptable first; then energy, kind, time."""
+    rows = ranking(section(report, "tiny"))
+    assert [r[0] for r in rows] == [str(k) for k in range(1, 10)]
+    assert [r[1] for r in rows] == [f"`{s}`" for s in (
+        "milp", "brute-force", "greedy", "jsfp-marden", "fictitious-play", "log-linear", "coalition-br", "cbba",
+        "lp-bound")]
+
+
+def test_the_ranking_rows_carry_the_table_values(report):
+    by_solver = {r[1].strip("`"): r for r in ranking(section(report, "tiny"))}
+    # rank, solver, kind, status, energy, gap, acceptable, NE, iterations, wall, speed-up
+    assert by_solver["milp"][2:] == ["exact", "optimal", "100.00", "0.00%", "1/1", "-", "-", "500.0 ms", "1.00x"]
+    assert by_solver["greedy"][9:] == ["1.0 ms", "500.00x"]               # 0.5 s / 1 ms
+    assert by_solver["jsfp-marden"][4:9] == ["105.00", "4.76%", "1/1", "1/1", "12"]
+    fp = by_solver["fictitious-play"]
+    assert fp[3] == "converged x2" and fp[4] == "100.00 [99.00, 101.00]"
+    assert fp[5] == "0.99%" and fp[6] == "1/2" and fp[7] == "1/2" and fp[8] == "25 [20, 30]"
+    assert fp[10] == "25.00x"                                                   # 0.5 s / 20 ms
+    assert by_solver["lp-bound"][4] == "bound 95.00" and by_solver["lp-bound"][6] == "-"
+    assert by_solver["cbba"][4] == "-" and by_solver["cbba"][10] == "-"        # no answer, no speed-up
+
+
+def test_the_optimum_line_names_every_solver_that_proved_it(report):
+    assert "Optimum: **100.00 J** (proved by brute-force, milp)." in section(report, "tiny")
+    assert "Warning" not in section(report, "tiny")
+
+
+def test_failures_and_skips_are_listed(report):
+    sec = section(report, "tiny")
+    assert "- `cbba` seed 0 failed: RuntimeError: boom" in sec
+    assert "- `coalition-br` skipped: more than 62 sensors" in sec
+
+
+def test_an_instance_without_a_proven_optimum_says_so(report):
+    sec = section(report, "other")
+    assert "No exact solver proved an optimum here" in sec and "Optimum:" not in sec
+
+
+def test_disagreeing_exact_solvers_are_flagged(report):
+    sec = section(report, "split")
+    assert "Optimum: **100.00 J** (proved by milp)." in sec
+    assert "exact solvers disagree by 0.5 J" in sec
+
+
+def test_header_of_the_report(report):
+    assert report.startswith("# mes-bench run report\n")
+    assert "Command: `mes-bench run tiny.json`" in report
+    assert "`milp` was added to the selection as the exact reference" in report
+    assert "Seeds: 0, 1 (deterministic solvers run once); time limit per cell: 60 s" in report
+    assert "segment planner: `turn-line`" in report and "Versions: numpy 2.0, cvxpy 1.6." in report
+    assert "measured in parallel" not in report and "reused from an earlier" not in report
+    # instance sections in name order
+    heads = re.findall(r"^## (\S+)$", report, flags=re.M)
+    assert heads == ["other", "split", "tiny"]
+    assert "built in 250.0 ms" in section(report, "tiny")
