@@ -47,13 +47,20 @@ class Prepared:
 
 
 def jsonable(value):
-    """``value`` as plain JSON (numpy scalars and arrays converted, non-finite floats -> ``None``)."""
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (np.floating,)):
-        return float(value)
+    """``value`` as plain JSON: numpy scalars and arrays converted (recursively through lists and
+    dicts), non-finite floats -> ``None``."""
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return value.tolist()
+        return jsonable(value.tolist())
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        value = float(value)
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
@@ -110,8 +117,13 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
                     "info": json.dumps({"traceback": traceback.format_exc(limit=5)})})
     wall = time.perf_counter() - t0
     if sol is not None:
-        row.update(_solution_fields(sol, problem))
-        if sol.trace_energy is not None:
+        try:
+            row.update(_solution_fields(sol, problem))
+        except Exception as exc:  # an info value JSON cannot hold is the solver's error, not the run's
+            row["error"] = f"{type(exc).__name__}: {exc}"
+            row.update({"status": "error", **_NO_SOLUTION, "info": json.dumps({"traceback": traceback.format_exc(limit=5)})})
+            sol = None
+        if sol is not None and sol.trace_energy is not None:
             row["_trace"] = {"energy_j": jsonable(np.asarray(sol.trace_energy, dtype=float)),
                              "acceptable": jsonable(np.asarray(sol.trace_acceptable, dtype=bool))}
     table = problem.table

@@ -71,6 +71,7 @@ def _team_info(parts: list[dict], groups: int, moved: int) -> dict:
     infos = [json.loads(r.get("info") or "{}") for r in parts]
     info = {**infos[0], "groups": groups, "moved_sensors": moved}
     flags = [i.get("nash") for i in infos]
+    info.pop("nash", None)
     if all(f is not None for f in flags):
         info["nash"] = all(flags)
     return info

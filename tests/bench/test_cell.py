@@ -150,9 +150,6 @@ def test_a_plan_row_is_priced_from_the_table(fakes, prep):
     assert (row["table_build_s"], row["table_cached"]) == (t.build_s, t.cached)
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError,
-                   reason="jsonable does not convert numpy booleans, so json.dumps of the "
-                          "info raises TypeError outside run_cell's try: the run crashes")
 def test_a_numpy_boolean_in_info_does_not_crash_the_cell(fakes, prep):
     row = run_cell(prep, "test-numpy-flag", 0, config())
     assert json.loads(row["info"]) == {"nash": True}
@@ -215,16 +212,11 @@ def test_jsonable(value, expected, kind):
     json.dumps(out, allow_nan=False)  # plain JSON
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="numpy floats are converted before the non-finite check, so "
-                          "np.float64('nan') stays nan (written as NaN, not JSON)")
 @pytest.mark.parametrize("value", [np.float64("nan"), np.float32("inf")])
 def test_jsonable_numpy_non_finite_is_none(value):
     assert jsonable(value) is None
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="jsonable leaves numpy booleans as np.bool_, which json cannot encode")
 def test_jsonable_numpy_bool():
     out = jsonable(np.bool_(True))
     assert out is True

@@ -212,9 +212,6 @@ def test_team_bound_nash_and_resumed(team):
     assert a["resumed"] is True and b["resumed"] is False
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="_team_info starts from the first group's info, so its nash flag survives when "
-                          "another group's row has none (e.g. an error row): the team claims an equilibrium")
 def test_team_nash_needs_every_groups_flag(team):
     inst, part, units = team
     g0, g2 = (part.groups[u.group] for u in units)
