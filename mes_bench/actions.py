@@ -7,10 +7,11 @@ a table stores one ``(n, m_max)`` sequence array and an ``(N, n)`` energy matrix
 Row 0 is the empty action (energy 0). Rows are ordered by length, then
 lexicographically by sensor index (``itertools.permutations`` order).
 
-Energies are sums of segment energies (:mod:`mes_bench.tours`). Each distinct segment
-(same start and goal pose, whichever robot or action it belongs to) is planned once,
-in one vectorised batch; whole tables are cached on disk, keyed by a hash of the
-instance content and the planner's parameters.
+Energies are sums of segment energies (:mod:`mes_bench.tours`), read from the route
+oracle (:class:`mes_bench.routes.RouteOracle`): a table is the oracle materialised for
+every sequence. Each distinct segment (same start and goal pose, whichever robot or
+action it belongs to) is planned once, in one vectorised batch; whole tables are cached
+on disk, keyed by a hash of the instance content and the planner's parameters.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 from mes_bench import __version__
 from mes_bench.errors import TooLargeError
 from mes_bench.fileio import atomic_write_bytes, atomic_write_text
-from mes_bench.tours import sequence_triples, triple_poses
+from mes_bench.routes import RouteOracle
 
 #: Largest table (robots x actions) built without complaint: 2e7 entries is 160 MB of
 #: energies. Larger instances should be split into groups (``--partition``).
@@ -179,46 +180,27 @@ def default_cache_dir() -> Path:
     return Path(base) / "mes-bench"
 
 
-def compute_energies(instance, planner, seqs: np.ndarray):
+def compute_energies(instance, planner, seqs: np.ndarray, oracle=None):
     """Action energies ``(N, n)``, distinct segments planned, and the segment table.
 
     The segment table is ``(triples (U, 3), energy (N, U))``: every segment triple
     ``(a, b, c)`` used by some action (node codes of :mod:`mes_bench.tours`) and its
-    energy for each robot.
+    energy for each robot. The energies come from ``oracle`` (a new
+    :class:`~mes_bench.routes.RouteOracle` of ``instance`` and ``planner`` if none is
+    given): the segments it does not know yet are planned in one batch.
     """
-    M = instance.n_sensors
-    sensor_xy = instance.sensor_xy()
-    homes = instance.robot_poses()
-    triples, valid = sequence_triples(seqs, M)
-    codes = triples[valid]  # (total_segments, 3)
-    base = M + 2
-    flat = (codes[:, 0] * base + codes[:, 1]) * base + codes[:, 2]
-    uniq_codes, inv = np.unique(flat, return_inverse=True)
-    uniq = np.stack([uniq_codes // (base * base), (uniq_codes // base) % base, uniq_codes % base], axis=1)
-    # poses of every distinct triple for every robot; identical poses planned once
-    starts, goals = [], []
-    for home in homes:
-        s, g = triple_poses(uniq, home, sensor_xy)
-        starts.append(s)
-        goals.append(g)
-    rows = np.hstack([np.vstack(starts), np.vstack(goals)])
-    uniq_rows, row_inv = np.unique(rows, axis=0, return_inverse=True)
-    seg_energy, _, _ = planner.batch(uniq_rows[:, :3], uniq_rows[:, 3:])
-    per_robot = seg_energy[row_inv.reshape(-1)].reshape(len(homes), len(uniq))  # (N, U)
-    # scatter back into (n, m_max + 1) per robot, then sum
-    n = len(seqs)
-    seg_index = np.zeros(valid.shape, dtype=np.int64)
-    seg_index[valid] = inv.reshape(-1)
-    energy = np.zeros((len(homes), n))
-    for r in range(len(homes)):
-        e = per_robot[r][seg_index]
-        energy[r] = np.where(valid, e, 0.0).sum(axis=1)
-    return energy, len(uniq_rows), (uniq.astype(np.int32), per_robot)
+    if oracle is None:
+        oracle = RouteOracle(instance, planner)
+    return oracle.materialise(seqs)
 
 
 def build_action_table(instance, planner, *, cache_dir: str | Path | None = None,
-                       use_cache: bool = True, max_entries: int | None = None) -> ActionTable:
+                       use_cache: bool = True, max_entries: int | None = None, oracle=None) -> ActionTable:
     """The action table of ``instance`` under ``planner``, from the cache when possible.
+
+    ``oracle``, a :class:`~mes_bench.routes.RouteOracle` of the same instance and planner,
+    supplies (and keeps) the segment energies when the table is computed; segments it
+    already knows are not planned again.
 
     Raises
     ------
@@ -240,7 +222,7 @@ def build_action_table(instance, planner, *, cache_dir: str | Path | None = None
             return table
     t0 = time.perf_counter()
     seqs = enumerate_sequences(M, K)
-    energy, n_segments, (triples, seg_energy) = compute_energies(instance, planner, seqs)
+    energy, n_segments, (triples, seg_energy) = compute_energies(instance, planner, seqs, oracle)
     build_s = time.perf_counter() - t0
     table = ActionTable(instance.robot_ids, instance.sensor_ids, K, seqs, energy, key=key,
                         planner=planner.name, build_s=build_s, cached=False, n_segments=n_segments,

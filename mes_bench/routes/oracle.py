@@ -1,0 +1,416 @@
+"""The route oracle: one per instance, the only place that knows segments.
+
+Everything a solver asks about tours goes through :class:`RouteOracle`: a segment's
+energy (planned on first use, memoised), an admissible bound on it, a tour's energy, the
+cheapest ordering of a sensor set, and the best routes under node prizes. The action
+table is one client (:func:`mes_bench.actions.build_action_table` materialises the
+oracle for every sequence); branch-and-price and learners' best responses are others.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable
+
+import numpy as np
+
+from mes_bench.routes import orders as _orders
+from mes_bench.routes import pricing as _pricing
+from mes_bench.routes.bounds import SegmentBounds, resolve_mode, resolve_slack
+from mes_bench.routes.segments import DENSE_LIMIT, KINDS, SegmentMemo, possible_segments, segment_poses
+from mes_bench.tours import sequence_triples
+
+
+class RouteOracle:
+    """Segments, tours, orderings and prize-collecting routes of one instance under one planner.
+
+    Parameters
+    ----------
+    instance
+        The :class:`~mes_bench.instance.Instance`.
+    planner
+        A segment planner (``batch(starts, goals) -> (energy_j, length_m, duration_s)``,
+        :mod:`mes_bench.paths`). Segments are planned only through :meth:`batch`, one call
+        per request, identical poses once.
+    bound
+        The path-length bound behind :meth:`segment_bound`: ``"auto"`` (by planner:
+        Dubins for ``continuous`` and ``lattice``, the turn-then-line length for
+        ``turn-line``, Euclidean otherwise), ``"dubins"``, ``"turn-line"`` or ``"euclid"``
+        (:mod:`mes_bench.routes.bounds`).
+    dense_limit
+        Largest memo table kept as a dense array (entries); larger ones are hash maps.
+
+    Notes
+    -----
+    Node codes are those of :mod:`mes_bench.tours`: sensors ``0..M-1``, home ``M``, none
+    ``M + 1``; a segment ``(a, b, c)`` goes from ``a`` to ``b`` with the heading rule.
+    """
+
+    def __init__(self, instance, planner, *, bound: str = "auto", dense_limit: int = DENSE_LIMIT):
+        self.instance = instance
+        self.planner = planner
+        self.n_robots = instance.n_robots
+        self.n_sensors = instance.n_sensors
+        self.m_max = instance.m_max
+        self.homes = instance.robot_poses()
+        self.sensor_xy = instance.sensor_xy()
+        self.memo = SegmentMemo(self.n_robots, self.n_sensors, dense_limit)
+        model = getattr(planner, "energy", None) or instance.energy_model()
+        radius = float(instance.vehicle.min_turn_radius)
+        for attr in ("min_turn_radius", "radius"):  # a planner built with a smaller radius lowers the bound
+            if isinstance(getattr(planner, attr, None), (int, float)):
+                radius = min(radius, float(getattr(planner, attr)))
+        self.bounds = SegmentBounds(model, self.homes, self.sensor_xy, radius, resolve_mode(planner, bound),
+                                    resolve_slack(planner))
+        self._planned = 0          # distinct poses sent to the planner
+        self._planning_s = 0.0
+        self._batches = 0
+        self._lookups = 0
+        self._bounds = 0
+        self._pricing = {"calls": 0, "seconds": 0.0, "labels": 0, "labels_pruned": 0, "labels_dominated": 0,
+                         "candidates": 0, "pruned_pair_bound": 0, "pruned_segment_bound": 0, "pruned_exact": 0,
+                         "closings": 0, "closings_pruned": 0}
+        self.last_pricing: dict = {}
+
+    # -- construction from a cached table ---------------------------------------------------
+    @classmethod
+    def from_table(cls, instance, planner, table, **kwargs) -> "RouteOracle":
+        """An oracle whose memo already holds every segment of ``table`` (no planning for them).
+
+        ``table`` must be the :class:`~mes_bench.actions.ActionTable` of the same instance
+        and planner (as :func:`~mes_bench.actions.build_action_table` returns it, from the
+        cache or not).
+        """
+        oracle = cls(instance, planner, **kwargs)
+        oracle.seed(table)
+        return oracle
+
+    def seed(self, table) -> int:
+        """Store the segment table of an action table in the memo; returns the triples added."""
+        if table.segment_triples is None or table.segment_energy_j is None:
+            raise ValueError("the action table carries no segment table (built before cache format 2?)")
+        if list(table.robot_ids) != list(self.instance.robot_ids) or list(table.sensor_ids) != list(
+                self.instance.sensor_ids):
+            raise ValueError("the action table belongs to another instance (robot or sensor ids differ)")
+        trip = np.asarray(table.segment_triples, dtype=np.int64)
+        energy = np.asarray(table.segment_energy_j, dtype=float)
+        if energy.shape != (self.n_robots, len(trip)):
+            raise ValueError(f"segment energies have shape {energy.shape}, expected {(self.n_robots, len(trip))}")
+        robot = np.repeat(np.arange(self.n_robots), len(trip))
+        kind, idx = self.memo.keys(robot, np.tile(trip[:, 0], self.n_robots), np.tile(trip[:, 1], self.n_robots),
+                                   np.tile(trip[:, 2], self.n_robots))
+        values = energy.reshape(-1)
+        key = kind.astype(np.int64) * (1 << 56) + idx
+        _, first = np.unique(key, return_index=True)  # interior triples repeat for every robot
+        kind, idx, values = kind[first], idx[first], values[first]
+        new = np.isnan(self.memo.get(kind, idx))
+        self.memo.set(kind[new], idx[new], values[new])
+        return int(new.sum())
+
+    # -- segments -----------------------------------------------------------------------------
+    def segment_energy(self, robot, a, b, c) -> np.ndarray:
+        """Energy (J) of segments ``(a, b, c)`` of ``robot``, broadcast together.
+
+        Segments not yet known are planned first, all in one :meth:`planner.batch` call
+        (identical poses once), and memoised.
+
+        Raises
+        ------
+        ValueError
+            If a triple is not a tour segment or a robot index is out of range.
+        """
+        shape = np.broadcast_shapes(*(np.shape(x) for x in (robot, a, b, c)))
+        kind, idx = self.memo.keys(robot, a, b, c)
+        return self._lookup(kind, idx).reshape(shape)
+
+    def segment_bound(self, robot, a, b, c) -> np.ndarray:
+        """Admissible lower bound (J) on :meth:`segment_energy`, without planning (broadcast)."""
+        shape = np.broadcast_shapes(*(np.shape(x) for x in (robot, a, b, c)))
+        robot, a, b, c = (np.asarray(x) for x in np.broadcast_arrays(robot, a, b, c))
+        self.memo.keys(robot, a, b, c)  # validates
+        return self._bound(robot.reshape(-1), a.reshape(-1), b.reshape(-1), c.reshape(-1)).reshape(shape)
+
+    def _bound(self, robot, a, b, c) -> np.ndarray:
+        self._bounds += len(a)
+        if len(a) == 0:
+            return np.zeros(0)
+        starts, goals = segment_poses(robot, a, b, c, self.homes, self.sensor_xy)
+        return self.bounds.segments(starts, goals)
+
+    def _energy(self, robot, a, b, c) -> np.ndarray:
+        kind, idx = self.memo.keys(robot, a, b, c)
+        return self._lookup(kind, idx)
+
+    def _lookup(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        self._lookups += len(idx)
+        values = self.memo.get(kind, idx)
+        missing = np.isnan(values)
+        if missing.any():
+            self._plan(kind[missing], idx[missing])
+            values[missing] = self.memo.get(kind[missing], idx[missing])
+        return values
+
+    def _plan(self, kind: np.ndarray, idx: np.ndarray) -> None:
+        key = kind.astype(np.int64) * (1 << 56) + idx
+        _, first = np.unique(key, return_index=True)
+        kind, idx = kind[first], idx[first]
+        robot, a, b, c = self.memo.decode(kind, idx)
+        starts, goals = segment_poses(robot, a, b, c, self.homes, self.sensor_xy)
+        rows = np.hstack([starts, goals])
+        uniq, inv = np.unique(rows, axis=0, return_inverse=True)
+        t0 = time.perf_counter()
+        energy, _, _ = self.planner.batch(uniq[:, :3], uniq[:, 3:])
+        self._planning_s += time.perf_counter() - t0
+        self._batches += 1
+        self._planned += len(uniq)
+        energy = np.asarray(energy, dtype=float)
+        if energy.shape != (len(uniq),) or not np.all(np.isfinite(energy)):
+            raise ValueError(f"planner {getattr(self.planner, 'name', '?')!r} returned invalid energies")
+        self.memo.set(kind, idx, energy[inv.reshape(-1)])
+
+    # -- tours ----------------------------------------------------------------------------------
+    def tour_energies(self, robot, seqs) -> np.ndarray:
+        """Energies (J) of tours ``seqs`` (``(n, m)`` sensor indices, ``-1``-padded) of ``robot``.
+
+        ``robot`` is an index or an ``(n,)`` array. Segment energies are added left to
+        right exactly as :func:`mes_bench.actions.compute_energies` adds them, so a tour's
+        energy equals its action-table entry bit for bit when both come from the same
+        planned segments.
+        """
+        seqs = np.asarray(seqs)
+        if seqs.ndim != 2:
+            raise ValueError(f"tours must be a 2-D array (n, m) padded with -1, got shape {seqs.shape}")
+        if seqs.size and not np.issubdtype(seqs.dtype, np.integer):
+            raise ValueError(f"tours must hold integer sensor indices, got dtype {seqs.dtype}")
+        n, width = seqs.shape
+        M = self.n_sensors
+        robot = np.broadcast_to(np.asarray(robot), (n,)).astype(np.int64)
+        if n == 0:
+            return np.zeros(0)
+        seqs = seqs.astype(np.int64)
+        if seqs.min() < -1 or seqs.max() >= M:
+            raise ValueError(f"tour entries must be sensor indices in [0, {M}) or -1 (padding)")
+        used = seqs >= 0
+        if width > 1 and np.any(~used[:, :-1] & used[:, 1:]):
+            raise ValueError("tours must be padded with -1 after their last sensor only")
+        srt = np.sort(np.where(used, seqs, -1 - np.arange(width)), axis=1)
+        if width > 1 and np.any(srt[:, 1:] == srt[:, :-1]):
+            raise ValueError("a tour visits each sensor at most once")
+        w = max(width, self.m_max)  # the table's width: same summation
+        padded = np.full((n, w), -1, dtype=np.int64)
+        padded[:, :width] = seqs
+        triples, valid = sequence_triples(padded, M)
+        rows = np.nonzero(valid)[0]
+        codes = triples[valid]
+        seg = np.zeros(valid.shape)
+        seg[valid] = self._energy(robot[rows], codes[:, 0], codes[:, 1], codes[:, 2])
+        return seg.sum(axis=1)
+
+    def tour_energy(self, robot: int, seq) -> float:
+        """Energy (J) of one tour: sensor indices in visiting order (0 for the empty tour)."""
+        seq = [int(s) for s in seq]
+        if not seq:
+            return 0.0
+        return float(self.tour_energies(int(robot), np.array([seq], dtype=np.int64))[0])
+
+    def cheapest_orders(self, robot, sets, method: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+        """The least-energy ordering of each sensor set (exact).
+
+        Parameters
+        ----------
+        robot
+            Robot index, or an ``(n,)`` array (one per set).
+        sets
+            ``(n, m)`` sensor indices, ``-1``-padded; the order within a row is ignored.
+        method
+            ``"auto"`` (enumeration up to 6 sensors, else the Held-Karp DP), ``"enumerate"``
+            or ``"dp"`` (:mod:`mes_bench.routes.orders`).
+
+        Returns
+        -------
+        energy_j
+            ``(n,)`` least tour energies, J (0 for an empty set).
+        orders
+            ``(n, m)`` the orderings, ``-1``-padded.
+        """
+        return _orders.cheapest_orders(self, robot, sets, method)
+
+    def cheapest_order(self, robot: int, sensors) -> tuple[float, tuple[int, ...]]:
+        """``(energy_j, order)``: the least-energy ordering of one set of sensors (exact)."""
+        members = [int(s) for s in sensors]
+        if not members:
+            return 0.0, ()
+        e, o = self.cheapest_orders(int(robot), np.array([members], dtype=np.int64))
+        return float(e[0]), tuple(int(s) for s in o[0] if s >= 0)
+
+    # -- prize-collecting routes ------------------------------------------------------------------
+    def best_routes(self, robot, prizes, k: int = 1, forbidden=None, required=None, max_len: int | None = None,
+                    min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS):
+        """The ``k`` best routes of ``robot`` under node prizes (exact).
+
+        Maximises ``sum of prizes[s] over the route - its energy`` over elementary routes of
+        ``0..min(m_max, max_len)`` sensors from the robot's start and back, never visiting a
+        forbidden sensor and visiting every required one; labelling with dominance and
+        bound-based pruning (:mod:`mes_bench.routes.pricing`).
+
+        Parameters
+        ----------
+        robot
+            A robot index, or a sequence of them: all are priced together, with one
+            planner batch per level for all (what column generation wants).
+        prizes
+            ``(M,)`` prizes (J, any sign; finite), or ``(R, M)``, one row per robot.
+        k
+            Routes wanted (per robot).
+        forbidden, required
+            Sensor indices (an iterable) or ``(M,)`` boolean masks; for several robots
+            one shared, or one per robot (a sequence of R of them, or ``(R, M)`` masks).
+        max_len
+            Most sensors on a route (default and at most ``m_max``).
+        min_value
+            Routes worth less are not returned (scalar, or one per robot).
+        max_labels
+            Raise :class:`~mes_bench.routes.LabelLimitError` when one level of the search
+            holds more labels or candidate extensions than this.
+
+        Returns
+        -------
+        list of Route
+            Best first: by value descending, then fewer sensors, then the sequence of
+            sensor indices lexicographically. The empty route (value 0) is a candidate
+            unless ``required`` is non-empty. A list of such lists for several robots.
+        """
+        many = np.ndim(robot) > 0
+        robots = np.atleast_1d(np.asarray(robot))
+        if robots.size and not np.issubdtype(robots.dtype, np.integer):
+            raise ValueError(f"robot must be an integer index or indices, got {robot!r}")
+        robots = robots.astype(np.int64).reshape(-1)
+        R, M = len(robots), self.n_sensors
+        if R and (robots.min() < 0 or robots.max() >= self.n_robots):
+            raise ValueError(f"robot indices must lie in [0, {self.n_robots}), got {robots.tolist()}")
+        if not (isinstance(k, (int, np.integer)) and k >= 1):
+            raise ValueError(f"k must be an integer >= 1, got {k!r}")
+        cap = self.m_max if max_len is None else int(max_len)
+        if max_len is not None and not (isinstance(max_len, (int, np.integer)) and max_len >= 0):
+            raise ValueError(f"max_len must be an integer >= 0, got {max_len!r}")
+        cap = min(cap, self.m_max)
+        p = np.asarray(prizes, dtype=float)
+        if p.shape == (M,):
+            p = np.broadcast_to(p, (R, M))
+        if p.shape != (R, M):
+            raise ValueError(f"prizes must have shape ({M},) or ({R}, {M}), got {np.shape(prizes)}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("prizes must be finite numbers")
+        p = np.ascontiguousarray(p)
+        mv = np.broadcast_to(np.asarray(min_value, dtype=float), (R,)).copy()
+        if np.any(np.isnan(mv)):
+            raise ValueError("min_value must be a number (or -inf)")
+        allowed = ~_masks(forbidden, R, M, "forbidden", many)
+        req = _masks(required, R, M, "required", many)
+        routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels))
+        self.last_pricing = st
+        self._pricing["calls"] += 1
+        for key in self._pricing:
+            if key in st and key != "calls":
+                self._pricing[key] += st[key]
+        return routes if many else routes[0]
+
+    # -- materialisation for the action table --------------------------------------------------
+    def materialise(self, seqs: np.ndarray):
+        """Every robot's energy of every sequence, and the segment table behind it.
+
+        Returns
+        -------
+        energy
+            ``(N, n)`` tour energies, J.
+        n_planned
+            Distinct segment poses planned by this call.
+        segment_table
+            ``(triples (U, 3) int32, energy (N, U))``: every distinct triple used by
+            some sequence and its energy for each robot.
+        """
+        N, M = self.n_robots, self.n_sensors
+        planned0 = self._planned
+        triples, valid = sequence_triples(np.asarray(seqs), M)
+        codes = triples[valid]
+        base = M + 2
+        flat = (codes[:, 0] * base + codes[:, 1]) * base + codes[:, 2]
+        uniq_codes, inv = np.unique(flat, return_inverse=True)
+        uniq = np.stack([uniq_codes // (base * base), (uniq_codes // base) % base, uniq_codes % base], axis=1)
+        per_robot = self.segment_energy(np.arange(N)[:, None], uniq[None, :, 0], uniq[None, :, 1],
+                                        uniq[None, :, 2])  # (N, U), one planner batch
+        seg_index = np.zeros(valid.shape, dtype=np.int64)
+        seg_index[valid] = inv.reshape(-1)
+        energy = np.zeros((N, len(seqs)))
+        for r in range(N):
+            e = per_robot[r][seg_index]
+            energy[r] = np.where(valid, e, 0.0).sum(axis=1)
+        return energy, self._planned - planned0, (uniq.astype(np.int32), per_robot)
+
+    # -- introspection ----------------------------------------------------------------------------
+    @property
+    def n_possible(self) -> int:
+        """Distinct segments some tour of at most ``m_max`` sensors uses (interior ones once)."""
+        return possible_segments(self.n_robots, self.n_sensors, self.m_max)
+
+    def stats(self) -> dict:
+        """Counters since construction.
+
+        Keys: ``segments_planned`` (distinct poses sent to the planner),
+        ``segments_stored`` (triples in the memo) and per kind, ``segments_possible``,
+        ``share_of_possible``, ``planning_s``, ``planner_batches``, ``lookups`` (segment
+        energies read), ``bounds`` (segment bounds computed), ``pricing`` (cumulative
+        counters of :meth:`best_routes`: calls, seconds, labels kept, labels pruned by
+        their bound, labels dominated, candidate extensions, extensions pruned by the pair
+        bound, by the segment bound and with the exact energy, closings planned and
+        pruned) and ``last_pricing`` (the same for the last call, with its levels,
+        segments planned and planning seconds).
+        """
+        stored = self.memo.stored
+        possible = self.n_possible
+        return {
+            "segments_planned": self._planned,
+            "segments_stored": stored,
+            "segments_stored_by_kind": {name: t.count for name, t in zip(KINDS, self.memo.tables)},
+            "segments_possible": possible,
+            "share_of_possible": stored / possible if possible else 0.0,
+            "planning_s": self._planning_s,
+            "planner_batches": self._batches,
+            "lookups": self._lookups,
+            "bounds": self._bounds,
+            "bound": self.bounds.mode,
+            "pricing": dict(self._pricing),
+            "last_pricing": dict(self.last_pricing),
+        }
+
+
+def _masks(value, R: int, M: int, name: str, many: bool) -> np.ndarray:
+    """``(R, M)`` boolean masks from None, sensor indices, a mask, or one of those per robot."""
+    out = np.zeros((R, M), dtype=bool)
+    if value is None:
+        return out
+    if isinstance(value, np.ndarray) and value.dtype == bool:
+        if value.shape == (M,):
+            out[:] = value
+            return out
+        if many and value.shape == (R, M):
+            return value.copy()
+        raise ValueError(f"{name} mask must have shape ({M},)" + (f" or ({R}, {M})" if many else "")
+                         + f", got {value.shape}")
+    items = list(value) if isinstance(value, Iterable) else None
+    if items is None:
+        raise ValueError(f"{name} must be sensor indices or a boolean mask, got {value!r}")
+    per_robot = many and len(items) == R and all(isinstance(x, Iterable) and not isinstance(x, str) for x in items)
+    rows = items if per_robot else [items] * R
+    for i, row in enumerate(rows):
+        if isinstance(row, np.ndarray) and row.dtype == bool:
+            if row.shape != (M,):
+                raise ValueError(f"{name} mask must have shape ({M},), got {row.shape}")
+            out[i] = row
+            continue
+        for s in row:
+            if not isinstance(s, (int, np.integer)) or isinstance(s, bool) or not 0 <= s < M:
+                raise ValueError(f"{name} sensors must be indices in [0, {M}), got {s!r}")
+            out[i, int(s)] = True
+    return out

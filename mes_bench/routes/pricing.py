@@ -1,0 +1,422 @@
+"""Best routes under node prizes: exact labelling with dominance and bound-based pruning.
+
+The problem, for robot ``i`` with prizes ``p`` (any sign), forbidden sensors ``F`` and
+required sensors ``Q``: over the elementary routes ``home -> s_1 -> ... -> s_j -> home``,
+``0 <= j <= cap`` (``cap = min(m_max, max_len)``), ``s`` not in ``F``, ``Q`` within
+``{s_1..s_j}``, maximise::
+
+    value = sum of p[s_t] - energy,   energy = sum of the j + 1 segment energies
+
+and return the ``k`` best with value ``>= min_value``. The empty route (value 0) is a
+candidate when ``Q`` is empty.
+
+Labels
+------
+A label is a prefix ``s_1..s_j`` with its prize sum and the energy of its *determined*
+segments: a segment's energy depends on three consecutive nodes, so after ``s_j`` the
+segments ``1..j-1`` are known and the segment into ``s_j`` is pending until the next node
+(or home) is chosen. Equivalently a label sits on the arc-state ``(s_{j-1} -> s_j)``.
+Labels are extended level by level (all labels of ``j`` sensors at once, vectorised):
+at each level every label is *closed* (the route ends: ``E(s_{j-1}, s_j, H) +
+E(s_j, H, none)``) and *extended* by every admissible next sensor ``n``
+(``E(s_{j-1}, s_j, n)``).
+
+Dominance. Two labels of the same robot with the same visited set and the same last two
+nodes have the same completions, with the same energies; so only the best ``k`` of
+them (by value, then by the tie rule below) can lead to one of the ``k`` best routes.
+Their first ``j - 2`` sensors may come in any order, so this merges labels from
+``j = 4`` on.
+
+Pruning. ``tau`` is the ``k``-th best value among the routes closed so far (at least
+``min_value``); a label or candidate whose **upper bound** on any route through it is
+below ``tau`` cannot enter the answer and is dropped. The bounds use admissible lower
+bounds on segment energies (:mod:`mes_bench.routes.bounds`):
+
+* the completion bound ``g_r(b | a)``: the best value of the rest of a route standing at
+  ``b`` (arrived from ``a``) with at most ``r`` more sensors, relaxed to *non-elementary*
+  walks that never return at once to the node they came from (2-cycle elimination),
+  priced with the heading-free pair bounds ``P``: a backward dynamic programme over
+  ``(node, remaining capacity)``, ``O(cap M^2)`` per call::
+
+      g_0(b | a) = -P(b, home)
+      g_r(b | a) = max(-P(b, home),  max over n != a of  p[n] - P(b, n) + g_{r-1}(n | b))
+
+  (kept as the best and second-best successor per node, so excluding ``n = a`` is
+  exact). Forbidden sensors are left out; required ones are not enforced (a
+  relaxation).
+* a label ``(a -> b)`` with prize sum ``psum`` and determined energy ``e`` is kept if
+  ``psum - e - P(a, b) + g_r(b | a) >= tau``;
+* a candidate extension by ``n``, before planning its segment ``(a, b, n)``: first with
+  the pair bound ``P(a, b)``, then with the heading-aware segment bound ``SB(a, b, n)``;
+  only survivors are planned (one planner batch per level, with the closings), and the
+  new label is kept if its bound with the *exact* energy still reaches ``tau``;
+* a closing is planned only if ``psum - e - SB(a, b, H) - P(b, H) >= tau``.
+
+Every pruned route has value ``< tau`` and ``tau`` only grows, so the answer is exact.
+Required sensors prune a label that cannot visit the missing ones within its remaining
+capacity, and a route closes only once all are visited.
+
+Ties: routes are sorted by value descending, then by length ascending, then by the
+sequence of sensor indices lexicographically ascending (dominance keeps labels in
+the same order); routes whose values differ only by round-off (``~1e-12`` relative)
+may come in either order.
+
+Size. The labels of level ``j`` are at most ``M! / (M - j)!`` before dominance and
+pruning (dominance divides level ``j`` by up to ``(j - 2)!``); what the bounds leave
+depends on the prizes. With prizes like LP duals (most routes worth less than the
+threshold) a few thousand labels a level at ``M = 200``, ``cap = 5``; with large
+positive prizes on many sensors, far more. Each label costs about 100 bytes; a level
+holding more than ``max_labels`` labels or candidates raises
+:class:`LabelLimitError` rather than exhausting memory.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mes_bench.errors import TooLargeError
+
+#: Default cap on the labels (or candidate extensions) of one level.
+MAX_LABELS = 2_000_000
+#: Candidate matrix entries evaluated at once (labels x sensors).
+_CHUNK = 1 << 21
+
+
+class LabelLimitError(TooLargeError):
+    """The label search of :meth:`~mes_bench.routes.RouteOracle.best_routes` outgrew ``max_labels``."""
+
+
+@dataclass(frozen=True)
+class Route:
+    """One robot's route and its worth under the prizes it was priced with.
+
+    Attributes
+    ----------
+    robot
+        Robot index.
+    seq
+        Sensor indices in visiting order (empty for the empty route).
+    energy_j
+        Tour energy, J (the sum of its segment energies, as the action table adds them).
+    value
+        Sum of the prizes of ``seq`` minus ``energy_j``.
+    """
+
+    robot: int
+    seq: tuple[int, ...]
+    energy_j: float
+    value: float
+
+
+def _eps(tau: np.ndarray) -> np.ndarray:
+    """Pruning threshold ``tau - eps``: a margin of 1e-9 relative against round-off."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(tau), tau - 1e-9 * np.maximum(1.0, np.abs(tau)), -np.inf)
+
+
+def completion_bounds(prizes: np.ndarray, allowed: np.ndarray, p_ss: np.ndarray, p_home: np.ndarray,
+                      cap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Backward 2-cycle-free completion bounds (module docstring).
+
+    Parameters
+    ----------
+    prizes, allowed
+        ``(R, M)`` prizes and allowed (not forbidden) sensors of each priced robot.
+    p_ss, p_home
+        ``(M, M)`` and ``(R, M)`` pair bounds (``p_ss`` with an infinite diagonal).
+    cap
+        Most sensors on a route.
+
+    Returns
+    -------
+    f1, s1, f2
+        ``(cap, R, M)``: for ``r`` sensors still allowed after ``b``, the best completion
+        value from ``b``, its first successor (``-1``: go home) and the best completion
+        whose first successor differs from ``s1``.
+    """
+    R, M = prizes.shape
+    f1 = np.empty((max(cap, 1), R, M))
+    s1 = np.full((max(cap, 1), R, M), -1, dtype=np.int64)
+    f2 = np.full((max(cap, 1), R, M), -np.inf)
+    stop = -p_home
+    f1[0] = stop
+    if cap <= 1:
+        return f1, s1, f2
+    nodes = np.arange(M)
+    chunk = max(1, (1 << 22) // (M * M))
+    for r in range(1, cap):
+        for lo in range(0, R, chunk):
+            sl = slice(lo, lo + chunk)
+            G = _rows(prizes[sl], allowed[sl], p_ss, f1[r - 1, sl], s1[r - 1, sl], f2[r - 1, sl], nodes)
+            best_n = np.argmax(G, axis=2)
+            best = np.take_along_axis(G, best_n[..., None], axis=2)[..., 0]
+            np.put_along_axis(G, best_n[..., None], -np.inf, axis=2)
+            second = G.max(axis=2)
+            st = stop[sl]
+            go = best > st
+            f1[r, sl] = np.where(go, best, st)
+            s1[r, sl] = np.where(go, best_n, -1)
+            f2[r, sl] = np.where(go, np.maximum(second, st), best)
+    return f1, s1, f2
+
+
+def _rows(prizes, allowed, p_ss, f1, s1, f2, b):
+    """``G[., b, n] = p[n] - P(b, n) + g(n | b)`` for robots ``(R', M)`` and rows ``b``."""
+    after = np.where(s1[:, None, :] == b[None, :, None], f2[:, None, :], f1[:, None, :])
+    G = prizes[:, None, :] - p_ss[None, b, :] + after
+    return np.where(allowed[:, None, :], G, -np.inf)
+
+
+class _Pool:
+    """The best ``k`` closed routes of each robot, in the tie order."""
+
+    def __init__(self, n: int, k: int, width: int):
+        self.n, self.k, self.width = n, k, width
+        self.robot = np.zeros(0, dtype=np.int64)
+        self.seq = np.zeros((0, width), dtype=np.int64)
+        self.psum = np.zeros(0)
+        self.energy = np.zeros(0)
+        self.tau = np.full(n, -np.inf)
+
+    def add(self, robot, seq, psum, energy) -> None:
+        if len(robot) == 0:
+            return
+        pad = np.full((len(seq), self.width), -1, dtype=np.int64)
+        pad[:, :seq.shape[1]] = seq
+        robot = np.concatenate([self.robot, robot])
+        seq = np.concatenate([self.seq, pad])
+        psum = np.concatenate([self.psum, psum])
+        energy = np.concatenate([self.energy, energy])
+        value = psum - energy
+        length = (seq >= 0).sum(axis=1)
+        order = np.lexsort(tuple(seq[:, c] for c in range(self.width - 1, -1, -1)) + (length, -value, robot))
+        robot = robot[order]
+        first = np.r_[0, np.flatnonzero(robot[1:] != robot[:-1]) + 1]
+        rank = np.arange(len(robot)) - np.repeat(first, np.diff(np.r_[first, len(robot)]))
+        keep = order[rank < self.k]
+        self.robot, self.seq, self.psum, self.energy = robot[rank < self.k], seq[keep], psum[keep], energy[keep]
+        value = self.psum - self.energy
+        full = np.bincount(self.robot, minlength=self.n) >= self.k
+        self.tau = np.full(self.n, -np.inf)
+        last = np.r_[np.flatnonzero(self.robot[1:] != self.robot[:-1]), len(self.robot) - 1]
+        self.tau[self.robot[last]] = np.where(full[self.robot[last]], value[last], -np.inf)
+
+
+def _dominance(rob, nodes, psum, e, k):
+    """Keep the best ``k`` labels per (robot, visited set, last two nodes) (module docstring)."""
+    n, L = nodes.shape
+    if L < 4 or n == 0:
+        return np.arange(n)
+    prefix = np.sort(nodes[:, :L - 2], axis=1)
+    key = np.concatenate([prefix, nodes[:, L - 2:]], axis=1)
+    order = np.lexsort(tuple(nodes[:, c] for c in range(L - 1, -1, -1)) + (-(psum - e),)
+                       + tuple(key[:, c] for c in range(L - 1, -1, -1)) + (rob,))
+    ks = key[order]
+    rs = rob[order]
+    new = np.r_[True, np.any(ks[1:] != ks[:-1], axis=1) | (rs[1:] != rs[:-1])]
+    first = np.flatnonzero(new)
+    rank = np.arange(n) - np.repeat(first, np.diff(np.r_[first, n]))
+    return np.sort(order[rank < k])
+
+
+def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndarray, required: np.ndarray,
+                k: int, cap: int, min_value: np.ndarray, max_labels: int = MAX_LABELS):
+    """The ``k`` best routes of each robot (module docstring); arguments already validated.
+
+    Parameters
+    ----------
+    oracle
+        The :class:`~mes_bench.routes.RouteOracle`.
+    robots
+        ``(R,)`` robot indices priced together (one planner batch per level for all).
+    prizes, allowed, required
+        ``(R, M)`` float prizes and boolean masks.
+    k, cap
+        Routes wanted per robot, most sensors per route.
+    min_value
+        ``(R,)`` least value of a returned route.
+
+    Returns
+    -------
+    routes
+        One list of :class:`Route` per robot, best first.
+    stats
+        Counters of this search.
+    """
+    t0 = time.perf_counter()
+    R, M = prizes.shape
+    H, NONE = M, M + 1
+    planned0, plan_s0 = oracle._planned, oracle._planning_s
+    st = {"levels": 0, "labels": 0, "labels_pruned": 0, "labels_dominated": 0, "candidates": 0,
+          "pruned_pair_bound": 0, "pruned_segment_bound": 0, "pruned_exact": 0, "closings": 0,
+          "closings_pruned": 0, "max_level_labels": 0}
+    p_ss, p_home_all = oracle.bounds.pairs()
+    p_home = p_home_all[robots]
+    need = required.sum(axis=1)
+    pool = _Pool(R, k, max(cap, 1))
+    empty_ok = (need == 0) & (min_value <= 0)
+    pool.add(np.flatnonzero(empty_ok), np.zeros((int(empty_ok.sum()), 0), dtype=np.int64),
+             np.zeros(int(empty_ok.sum())), np.zeros(int(empty_ok.sum())))
+
+    def threshold():
+        return _eps(np.maximum(pool.tau, min_value))
+
+    cap_eff = min(cap, int(allowed.sum(axis=1).max()) if R else 0)
+    if cap_eff >= 1:
+        f1, s1, f2 = completion_bounds(prizes, allowed, p_ss, p_home, cap_eff)
+        rob, s = np.nonzero(allowed)
+        nodes = s[:, None].astype(np.int64)
+        psum = prizes[rob, s]
+        e = np.zeros(len(rob))
+        st["labels"] = st["max_level_labels"] = len(rob)
+        level = 1
+    else:
+        rob = np.zeros(0, dtype=np.int64)
+        level = cap_eff + 1
+    while len(rob) and level <= cap_eff:
+        st["levels"] = level
+        r_rem = cap_eff - level
+        b = nodes[:, -1]
+        if level >= 2:
+            a = nodes[:, -2]
+            pend = p_ss[a, b]
+        else:
+            a = np.full(len(rob), H)
+            pend = p_home[rob, b]
+        g = np.where(s1[r_rem, rob, b] == a, f2[r_rem, rob, b], f1[r_rem, rob, b])
+        have = required[rob[:, None], nodes].sum(axis=1)
+        missing = need[rob] - have
+        thr = threshold()
+        keep = (psum - e - pend + g >= thr[rob]) & (missing <= r_rem)
+        st["labels_pruned"] += int((~keep).sum())
+        rob, nodes, psum, e, a, b, missing, pend = (x[keep] for x in (rob, nodes, psum, e, a, b, missing, pend))
+        if not len(rob):
+            break
+        gr = robots[rob]
+        # closings: bound first
+        cl = np.flatnonzero(missing == 0)
+        if len(cl):
+            ub = (psum[cl] - e[cl] - oracle._bound(gr[cl], a[cl], b[cl], np.full(len(cl), H))
+                  - p_home[rob[cl], b[cl]])
+            ok = ub >= thr[rob[cl]]
+            st["closings_pruned"] += int((~ok).sum())
+            cl = cl[ok]
+        # extensions: pair bound, then segment bound
+        if r_rem >= 1:
+            lab, nn, G = _extensions(rob, nodes, psum - e - pend, missing, r_rem, thr, prizes, allowed, required,
+                                     p_ss, f1, s1, f2, max_labels, st)
+            if len(lab):
+                sb = oracle._bound(gr[lab], a[lab], b[lab], nn)
+                ok = psum[lab] - e[lab] - sb + G >= thr[rob[lab]]
+                st["pruned_segment_bound"] += int((~ok).sum())
+                lab, nn, G = lab[ok], nn[ok], G[ok]
+        else:
+            lab = nn = np.zeros(0, dtype=np.int64)
+            G = np.zeros(0)
+        # one planner batch for the level: closings and extensions
+        nc = len(cl)
+        req_r = np.concatenate([gr[cl], gr[cl], gr[lab]])
+        req_a = np.concatenate([a[cl], b[cl], a[lab]])
+        req_b = np.concatenate([b[cl], np.full(nc, H), b[lab]])
+        req_c = np.concatenate([np.full(nc, H), np.full(nc, NONE), nn])
+        energy = oracle._energy(req_r, req_a, req_b, req_c)
+        if nc:
+            st["closings"] += nc
+            total = (e[cl] + energy[:nc]) + energy[nc:2 * nc]
+            pool.add(rob[cl], nodes[cl], psum[cl], total)
+        if not len(lab) or level == cap_eff:
+            break
+        e_ext = energy[2 * nc:]
+        thr = threshold()
+        ok = psum[lab] - e[lab] - e_ext + G >= thr[rob[lab]]
+        st["pruned_exact"] += int((~ok).sum())
+        lab, nn, e_ext = lab[ok], nn[ok], e_ext[ok]
+        new_rob = rob[lab]
+        new_nodes = np.concatenate([nodes[lab], nn[:, None]], axis=1)
+        new_psum = psum[lab] + prizes[new_rob, nn]
+        new_e = e[lab] + e_ext
+        keep = _dominance(new_rob, new_nodes, new_psum, new_e, k)
+        st["labels_dominated"] += len(new_rob) - len(keep)
+        rob, nodes, psum, e = new_rob[keep], new_nodes[keep], new_psum[keep], new_e[keep]
+        if len(rob) > max_labels:
+            raise LabelLimitError(
+                f"best_routes: level {level + 1} holds {len(rob):,} labels (max_labels {max_labels:,}); "
+                "raise max_labels, lower max_len or price with smaller prizes")
+        st["labels"] += len(rob)
+        st["max_level_labels"] = max(st["max_level_labels"], len(rob))
+        level += 1
+    out = _finish(oracle, robots, prizes, pool, k, min_value)
+    st["segments_planned"] = oracle._planned - planned0
+    st["planning_s"] = oracle._planning_s - plan_s0
+    st["seconds"] = time.perf_counter() - t0
+    return out, st
+
+
+def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required, p_ss, f1, s1, f2,
+                max_labels, st):
+    """Candidate extensions ``(label, n)`` whose pair bound reaches the threshold, and their ``G``."""
+    M = prizes.shape[1]
+    b = nodes[:, -1]
+    L = len(rob)
+    # rows G[robot, b, :] for the distinct (robot, b) of the labels
+    ub, inv = np.unique(rob * M + b, return_inverse=True)
+    ur, ubn = ub // M, ub % M
+    G_rows = np.empty((len(ub), M))
+    chunk = max(1, _CHUNK // M)
+    for lo in range(0, len(ub), chunk):
+        r_, b_ = ur[lo:lo + chunk], ubn[lo:lo + chunk]
+        after = np.where(s1[r_rem - 1, r_] == b_[:, None], f2[r_rem - 1, r_], f1[r_rem - 1, r_])
+        G = prizes[r_] - p_ss[b_] + after
+        G_rows[lo:lo + chunk] = np.where(allowed[r_], G, -np.inf)
+    labs, ns, Gs = [], [], []
+    n_cand = 0
+    for lo in range(0, L, chunk):
+        sl = slice(lo, lo + chunk)
+        rows = G_rows[inv[sl]]
+        U = base[sl, None] + rows
+        np.put_along_axis(U, nodes[sl], -np.inf, axis=1)  # elementary
+        ok = np.isfinite(U) & (U >= thr[rob[sl], None])
+        tight = missing[sl] >= r_rem  # must take a required sensor now
+        if tight.any():
+            ok[tight] &= required[rob[sl][tight]]
+        st["pruned_pair_bound"] += int(np.isfinite(U).sum() - ok.sum())
+        li, ni = np.nonzero(ok)
+        labs.append(li + lo)
+        ns.append(ni)
+        Gs.append(rows[li, ni])
+        n_cand += len(li)
+        if n_cand > max_labels:
+            raise LabelLimitError(
+                f"best_routes: more than {max_labels:,} candidate extensions at one level (max_labels); "
+                "raise max_labels, lower max_len or price with smaller prizes")
+    st["candidates"] += n_cand
+    if not labs:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0)
+    return np.concatenate(labs), np.concatenate(ns).astype(np.int64), np.concatenate(Gs)
+
+
+def _finish(oracle, robots, prizes, pool, k, min_value) -> list[list[Route]]:
+    """Re-price the pool's routes exactly as the action table adds them; sort; filter."""
+    R = len(robots)
+    out: list[list[Route]] = [[] for _ in range(R)]
+    if not len(pool.robot):
+        return out
+    energy = oracle.tour_energies(robots[pool.robot], pool.seq)
+    length = (pool.seq >= 0).sum(axis=1)
+    psum = np.zeros(len(pool.robot))
+    for c in range(pool.seq.shape[1]):  # prizes in visiting order
+        s = pool.seq[:, c]
+        psum = np.where(s >= 0, psum + prizes[pool.robot, np.maximum(s, 0)], psum)
+    value = psum - energy
+    order = np.lexsort(tuple(pool.seq[:, c] for c in range(pool.seq.shape[1] - 1, -1, -1))
+                       + (length, -value, pool.robot))
+    for i in order:
+        r = int(pool.robot[i])
+        if value[i] >= min_value[r] and len(out[r]) < k:
+            seq = tuple(int(x) for x in pool.seq[i, :length[i]])
+            out[r].append(Route(int(robots[r]), seq, float(energy[i]), float(value[i])))
+    return out

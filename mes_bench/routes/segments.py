@@ -1,0 +1,197 @@
+"""Segment keys, poses and the memo of planned segment energies.
+
+A segment is a node triple ``(a, b, c)`` of one robot (node codes of
+:mod:`mes_bench.tours`: sensors ``0..M-1``, home ``H = M``, none ``M + 1``). Only five
+shapes occur in a tour, and each is stored in its own table:
+
+========== ===================== ========================= =====================
+kind       triple                where in a tour           entries
+========== ===================== ========================= =====================
+interior   ``(s, t, u)``         between two sensors       ``M^3`` (shared)
+first      ``(H, s, t)``,        leaving home              ``N M (M + 1)``
+           ``(H, s, H)``
+last       ``(s, t, H)``         into the last sensor      ``N M^2``
+back       ``(s, H, none)``      the straight line home    ``N M``
+========== ===================== ========================= =====================
+
+Interior triples are the same for every robot (no home pose enters them); the other
+kinds are per robot. A table is a dense ``float64`` array with ``nan`` for "not planned
+yet" while it holds at most :data:`DENSE_LIMIT` entries, and a hash map beyond.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: Largest table (entries) kept as a dense array (2^24 float64 = 128 MiB).
+DENSE_LIMIT = 1 << 24
+
+KINDS = ("interior", "first", "last", "back")
+INTERIOR, FIRST, LAST, BACK = range(4)
+
+
+class _Table:
+    """One kind's energies: dense ``nan``-filled array, or a dict beyond :data:`DENSE_LIMIT`."""
+
+    def __init__(self, size: int, dense_limit: int):
+        self.size = int(size)
+        self.dense = self.size <= dense_limit
+        self._array: np.ndarray | None = None
+        self._map: dict[int, float] = {}
+        self.count = 0
+
+    def get(self, idx: np.ndarray) -> np.ndarray:
+        if self.dense:
+            if self._array is None:
+                return np.full(idx.shape, np.nan)
+            return self._array[idx]
+        get = self._map.get
+        return np.fromiter((get(i, math.nan) for i in idx.tolist()), dtype=float, count=idx.size).reshape(idx.shape)
+
+    def set(self, idx: np.ndarray, values: np.ndarray) -> None:
+        """Store values at distinct, previously unset indices."""
+        if self.dense:
+            if self._array is None:
+                self._array = np.full(self.size, np.nan)
+            self._array[idx] = values
+        else:
+            self._map.update(zip(idx.tolist(), values.tolist()))
+        self.count += len(idx)
+
+
+class SegmentMemo:
+    """Planned energies of segment triples, per kind (see the module docstring).
+
+    Parameters
+    ----------
+    n_robots, n_sensors
+        ``N`` and ``M``.
+    dense_limit
+        Largest table kept dense (entries).
+    """
+
+    def __init__(self, n_robots: int, n_sensors: int, dense_limit: int = DENSE_LIMIT):
+        N, M = int(n_robots), int(n_sensors)
+        self.n_robots, self.n_sensors = N, M
+        sizes = (M ** 3, N * M * (M + 1), N * M * M, N * M)
+        self.tables = [_Table(s, dense_limit) for s in sizes]
+
+    @property
+    def stored(self) -> int:
+        """Triples with a stored energy (interior counted once, not per robot)."""
+        return sum(t.count for t in self.tables)
+
+    def keys(self, robot, a, b, c) -> tuple[np.ndarray, np.ndarray]:
+        """Kind and index of each ``(robot, a, b, c)`` (broadcast, flattened); ``ValueError`` if invalid."""
+        M, N = self.n_sensors, self.n_robots
+        H, NONE = M, M + 1
+        robot, a, b, c = (np.asarray(x) for x in np.broadcast_arrays(robot, a, b, c))
+        for name, x in (("robot", robot), ("a", a), ("b", b), ("c", c)):
+            if x.size and not np.issubdtype(x.dtype, np.integer):
+                raise ValueError(f"segment {name} must be integer node codes, got dtype {x.dtype}")
+        robot, a, b, c = (x.reshape(-1).astype(np.int64) for x in (robot, a, b, c))
+        if robot.size and (robot.min() < 0 or robot.max() >= N):
+            raise ValueError(f"robot indices must lie in [0, {N}), got {sorted(set(robot.tolist()))[:5]}")
+        sa, sb, sc = a < M, b < M, c < M
+        for name, x in (("a", a), ("b", b), ("c", c)):
+            if x.size and x.min() < 0:
+                raise ValueError(f"segment node {name} must be >= 0, got {int(x.min())}")
+        kind = np.full(a.shape, -1, dtype=np.int8)
+        interior = sa & sb & sc & (a != b) & (b != c) & (a != c)
+        first = (a == H) & sb & (sc | (c == H)) & (b != c)
+        last = sa & sb & (c == H) & (a != b)
+        back = sa & (b == H) & (c == NONE)
+        kind[interior], kind[first], kind[last], kind[back] = INTERIOR, FIRST, LAST, BACK
+        if np.any(kind < 0):
+            i = int(np.flatnonzero(kind < 0)[0])
+            raise ValueError(
+                f"({int(a[i])}, {int(b[i])}, {int(c[i])}) is not a tour segment of {M} sensors (home = {H}, "
+                f"none = {NONE}): expected (s, t, u), (H, s, t), (H, s, H), (s, t, H) or (s, H, none) "
+                "with distinct sensors")
+        idx = np.zeros(a.shape, dtype=np.int64)
+        idx[interior] = (a[interior] * M + b[interior]) * M + c[interior]
+        r = robot
+        idx[first] = (r[first] * M + b[first]) * (M + 1) + c[first]  # c = H is column M
+        idx[last] = (r[last] * M + a[last]) * M + b[last]
+        idx[back] = r[back] * M + a[back]
+        return kind, idx
+
+    def get(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        out = np.empty(idx.shape)
+        for k, table in enumerate(self.tables):
+            sel = kind == k
+            if sel.any():
+                out[sel] = table.get(idx[sel])
+        return out
+
+    def set(self, kind: np.ndarray, idx: np.ndarray, values: np.ndarray) -> None:
+        for k, table in enumerate(self.tables):
+            sel = kind == k
+            if sel.any():
+                table.set(idx[sel], values[sel])
+
+    def decode(self, kind: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(robot, a, b, c)`` of keys (robot 0 for interior triples)."""
+        M = self.n_sensors
+        H, NONE = M, M + 1
+        robot = np.zeros(idx.shape, dtype=np.int64)
+        a, b, c = (np.zeros(idx.shape, dtype=np.int64) for _ in range(3))
+        s = kind == INTERIOR
+        a[s], b[s], c[s] = idx[s] // (M * M), (idx[s] // M) % M, idx[s] % M
+        s = kind == FIRST
+        robot[s], b[s], c[s] = idx[s] // (M * (M + 1)), (idx[s] // (M + 1)) % M, idx[s] % (M + 1)
+        a[s] = H
+        s = kind == LAST
+        robot[s], a[s], b[s] = idx[s] // (M * M), (idx[s] // M) % M, idx[s] % M
+        c[s] = H
+        s = kind == BACK
+        robot[s], a[s] = idx[s] // M, idx[s] % M
+        b[s], c[s] = H, NONE
+        return robot, a, b, c
+
+
+def possible_segments(n_robots: int, n_sensors: int, m_max: int) -> int:
+    """Number of distinct segments some tour of at most ``m_max`` sensors uses.
+
+    Interior triples are counted once (they are shared); the others once per robot:
+    ``(H, s, H)`` and ``(s, H, none)`` always, ``(H, s, t)`` and ``(s, t, H)`` from
+    ``m_max = 2``, ``(s, t, u)`` from ``m_max = 3``.
+    """
+    N, M, k = n_robots, n_sensors, min(m_max, n_sensors)
+    total = 2 * N * M if k >= 1 else 0
+    if k >= 2:
+        total += 2 * N * M * (M - 1)
+    if k >= 3:
+        total += M * (M - 1) * (M - 2)
+    return total
+
+
+def segment_poses(robot, a, b, c, homes: np.ndarray, sensor_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and goal poses ``(n, 3)`` of segments ``(robot, a, b, c)`` (1-D arrays).
+
+    The heading rule of :func:`mes_bench.tours.triple_poses`, with the same floating-point
+    operations (so the same poses, bit for bit), for many robots at once.
+    """
+    M = len(sensor_xy)
+    H = M
+    robot = np.asarray(robot, dtype=np.int64)
+    home_xy = homes[robot, :2]
+
+    def position(x):
+        x = np.asarray(x, dtype=np.int64)
+        out = np.full((len(x), 2), np.nan)
+        s = x < M
+        out[s] = sensor_xy[x[s]]
+        h = x == H
+        out[h] = home_xy[h]
+        return out
+
+    pa, pb, pc = position(a), position(b), position(c)
+    with np.errstate(invalid="ignore"):
+        th_ab = np.arctan2(pb[:, 1] - pa[:, 1], pb[:, 0] - pa[:, 0])
+        th_bc = np.arctan2(pc[:, 1] - pb[:, 1], pc[:, 0] - pb[:, 0])
+    start_th = np.where(np.asarray(a) == H, homes[robot, 2], th_ab)
+    goal_th = np.where(np.asarray(b) == H, th_ab, th_bc)
+    return np.column_stack([pa, start_th]), np.column_stack([pb, goal_th])
