@@ -84,6 +84,10 @@ from mes_bench.errors import TooLargeError
 MAX_LABELS = 2_000_000
 #: Candidate matrix entries evaluated at once (labels x sensors).
 _CHUNK = 1 << 21
+#: Seed beam (:func:`_seeds`): labels kept per robot and level, extensions per label.
+BEAM_WIDTH, BEAM_FAN = 64, 8
+#: Seed routes priced per robot beyond the ``k`` wanted.
+SEED_EXTRA = 2
 
 
 class LabelLimitError(TooLargeError):
@@ -194,6 +198,9 @@ class _Pool:
         value = psum - energy
         length = (seq >= 0).sum(axis=1)
         order = np.lexsort(tuple(seq[:, c] for c in range(self.width - 1, -1, -1)) + (length, -value, robot))
+        # a route found twice (a seed found again by the search) is kept once
+        _, once = np.unique(np.column_stack([robot[order], seq[order]]), axis=0, return_index=True)
+        order = order[np.sort(once)]
         robot = robot[order]
         first = np.r_[0, np.flatnonzero(robot[1:] != robot[:-1]) + 1]
         rank = np.arange(len(robot)) - np.repeat(first, np.diff(np.r_[first, len(robot)]))
@@ -253,7 +260,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
     planned0, plan_s0 = oracle._planned, oracle._planning_s
     st = {"levels": 0, "labels": 0, "labels_pruned": 0, "labels_dominated": 0, "candidates": 0,
           "pruned_pair_bound": 0, "pruned_segment_bound": 0, "pruned_exact": 0, "closings": 0,
-          "closings_pruned": 0, "max_level_labels": 0}
+          "closings_pruned": 0, "closings_ahead": 0, "max_level_labels": 0}
     p_ss, p_home_all = oracle.bounds.pairs()
     p_home = p_home_all[robots]
     need = required.sum(axis=1)
@@ -273,6 +280,14 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         psum = prizes[rob, s]
         e = np.zeros(len(rob))
         st["labels"] = st["max_level_labels"] = len(rob)
+        if len(rob) > max_labels:
+            raise LabelLimitError(f"best_routes: level 1 holds {len(rob):,} labels (max_labels {max_labels:,})")
+        seed_rob, seed_seq = _seeds(oracle, robots, prizes, allowed, required, need, cap_eff, f1, s1, f2, p_ss,
+                                    p_home, n_keep=k + SEED_EXTRA)
+        st["seeds"] = len(seed_rob)
+        if len(seed_rob):  # batch 0: the seeds, so that tau is a real value from the first level on
+            pool.add(seed_rob, seed_seq, _prize_sums(prizes, seed_rob, seed_seq),
+                     oracle.tour_energies(robots[seed_rob], seed_seq))
         level = 1
     else:
         rob = np.zeros(0, dtype=np.int64)
@@ -288,16 +303,17 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
             a = np.full(len(rob), H)
             pend = p_home[rob, b]
         g = np.where(s1[r_rem, rob, b] == a, f2[r_rem, rob, b], f1[r_rem, rob, b])
-        have = required[rob[:, None], nodes].sum(axis=1)
-        missing = need[rob] - have
+        missing = need[rob] - required[rob[:, None], nodes].sum(axis=1)
         thr = threshold()
         keep = (psum - e - pend + g >= thr[rob]) & (missing <= r_rem)
         st["labels_pruned"] += int((~keep).sum())
-        rob, nodes, psum, e, a, b, missing, pend = (x[keep] for x in (rob, nodes, psum, e, a, b, missing, pend))
+        rob, nodes, psum, e, a, b, missing, pend, g = (
+            x[keep] for x in (rob, nodes, psum, e, a, b, missing, pend, g))
         if not len(rob):
             break
         gr = robots[rob]
-        # closings: bound first
+        # closings: bound first; from level 2 on their segments were planned with the previous
+        # level's batch, at level 1 they join this level's batch (or are planned alone at cap 1)
         cl = np.flatnonzero(missing == 0)
         if len(cl):
             ub = (psum[cl] - e[cl] - oracle._bound(gr[cl], a[cl], b[cl], np.full(len(cl), H))
@@ -305,33 +321,45 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
             ok = ub >= thr[rob[cl]]
             st["closings_pruned"] += int((~ok).sum())
             cl = cl[ok]
-        # extensions: pair bound, then segment bound
-        if r_rem >= 1:
-            lab, nn, G = _extensions(rob, nodes, psum - e - pend, missing, r_rem, thr, prizes, allowed, required,
-                                     p_ss, f1, s1, f2, max_labels, st)
-            if len(lab):
-                sb = oracle._bound(gr[lab], a[lab], b[lab], nn)
-                ok = psum[lab] - e[lab] - sb + G >= thr[rob[lab]]
-                st["pruned_segment_bound"] += int((~ok).sum())
-                lab, nn, G = lab[ok], nn[ok], G[ok]
-        else:
-            lab = nn = np.zeros(0, dtype=np.int64)
-            G = np.zeros(0)
-        # one planner batch for the level: closings and extensions
         nc = len(cl)
-        req_r = np.concatenate([gr[cl], gr[cl], gr[lab]])
-        req_a = np.concatenate([a[cl], b[cl], a[lab]])
-        req_b = np.concatenate([b[cl], np.full(nc, H), b[lab]])
-        req_c = np.concatenate([np.full(nc, H), np.full(nc, NONE), nn])
-        energy = oracle._energy(req_r, req_a, req_b, req_c)
-        if nc:
-            st["closings"] += nc
-            total = (e[cl] + energy[:nc]) + energy[nc:2 * nc]
-            pool.add(rob[cl], nodes[cl], psum[cl], total)
-        if not len(lab) or level == cap_eff:
+        st["closings"] += nc
+        cl_req = (np.concatenate([gr[cl], gr[cl]]), np.concatenate([a[cl], b[cl]]),
+                  np.concatenate([b[cl], np.full(nc, H)]), np.concatenate([np.full(nc, H), np.full(nc, NONE)]))
+        deferred = level == 1 and level < cap_eff
+        if nc and not deferred:
+            energy = oracle._energy(*cl_req)
+            pool.add(rob[cl], nodes[cl], psum[cl], (e[cl] + energy[:nc]) + energy[nc:])
+            thr = threshold()
+        if level == cap_eff:
             break
-        e_ext = energy[2 * nc:]
-        thr = threshold()
+        # extensions: pair bound, then segment bound
+        lab, nn, G = _extensions(rob, nodes, psum - e - pend, missing, r_rem, thr, prizes, allowed, required,
+                                 p_ss, f1, s1, f2, max_labels, st)
+        sb = oracle._bound(gr[lab], a[lab], b[lab], nn)
+        ok = psum[lab] - e[lab] - sb + G >= thr[rob[lab]]
+        st["pruned_segment_bound"] += int((~ok).sum())
+        lab, nn, G, sb = lab[ok], nn[ok], G[ok], sb[ok]
+        # closings of the new labels, planned ahead in the same batch if their bound passes
+        bl = b[lab]
+        ahead = np.flatnonzero(missing[lab] - required[rob[lab], nn] == 0)
+        if len(ahead):
+            la = lab[ahead]
+            ub = (psum[la] + prizes[rob[la], nn[ahead]] - e[la] - sb[ahead]
+                  - oracle._bound(gr[la], bl[ahead], nn[ahead], np.full(len(ahead), H)) - p_home[rob[la], nn[ahead]])
+            ahead = ahead[ub >= thr[rob[la]]]
+        na = len(ahead)
+        st["closings_ahead"] += na
+        ra = gr[lab[ahead]]
+        nd = 2 * nc if deferred else 0
+        req = [np.concatenate([gr[lab], ra, ra]), np.concatenate([a[lab], bl[ahead], nn[ahead]]),
+               np.concatenate([bl, nn[ahead], np.full(na, H)]), np.concatenate([nn, np.full(na, H), np.full(na, NONE)])]
+        if deferred:
+            req = [np.concatenate([c, x]) for c, x in zip(cl_req, req)]
+        energy = oracle._energy(*req)  # the level's one planner batch
+        if deferred and nc:
+            pool.add(rob[cl], nodes[cl], psum[cl], (e[cl] + energy[:nc]) + energy[nc:nd])
+            thr = threshold()
+        e_ext = energy[nd:nd + len(lab)]
         ok = psum[lab] - e[lab] - e_ext + G >= thr[rob[lab]]
         st["pruned_exact"] += int((~ok).sum())
         lab, nn, e_ext = lab[ok], nn[ok], e_ext[ok]
@@ -356,22 +384,37 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
     return out, st
 
 
-def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required, p_ss, f1, s1, f2,
-                max_labels, st):
-    """Candidate extensions ``(label, n)`` whose pair bound reaches the threshold, and their ``G``."""
+def _g_rows(rob, b, r_rem, prizes, allowed, p_ss, f1, s1, f2):
+    """``G[robot, b, n] = p[n] - P(b, n) + g_{r-1}(n | b)`` for the distinct (robot, b); rows and inverse."""
     M = prizes.shape[1]
-    b = nodes[:, -1]
-    L = len(rob)
-    # rows G[robot, b, :] for the distinct (robot, b) of the labels
     ub, inv = np.unique(rob * M + b, return_inverse=True)
     ur, ubn = ub // M, ub % M
-    G_rows = np.empty((len(ub), M))
+    rows = np.empty((len(ub), M))
     chunk = max(1, _CHUNK // M)
     for lo in range(0, len(ub), chunk):
         r_, b_ = ur[lo:lo + chunk], ubn[lo:lo + chunk]
         after = np.where(s1[r_rem - 1, r_] == b_[:, None], f2[r_rem - 1, r_], f1[r_rem - 1, r_])
         G = prizes[r_] - p_ss[b_] + after
-        G_rows[lo:lo + chunk] = np.where(allowed[r_], G, -np.inf)
+        rows[lo:lo + chunk] = np.where(allowed[r_], G, -np.inf)
+    return rows, inv.reshape(-1)
+
+
+def _prize_sums(prizes, rob, seqs):
+    """Prize sums of ``-1``-padded sequences, added in visiting order."""
+    psum = np.zeros(len(rob))
+    for c in range(seqs.shape[1]):
+        s = seqs[:, c]
+        psum = np.where(s >= 0, psum + prizes[rob, np.maximum(s, 0)], psum)
+    return psum
+
+
+def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required, p_ss, f1, s1, f2,
+                max_labels, st):
+    """Candidate extensions ``(label, n)`` whose pair bound reaches the threshold, and their ``G``."""
+    M = prizes.shape[1]
+    L = len(rob)
+    G_rows, inv = _g_rows(rob, nodes[:, -1], r_rem, prizes, allowed, p_ss, f1, s1, f2)
+    chunk = max(1, _CHUNK // M)
     labs, ns, Gs = [], [], []
     n_cand = 0
     for lo in range(0, L, chunk):
@@ -399,6 +442,76 @@ def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required
     return np.concatenate(labs), np.concatenate(ns).astype(np.int64), np.concatenate(Gs)
 
 
+def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_ss, p_home, n_keep,
+           width: int = BEAM_WIDTH, fan: int = BEAM_FAN):
+    """Promising routes found without planning, to give ``tau`` a real value from the first level.
+
+    A beam search over the same labels, with every segment energy replaced by its
+    lower bound: per level the ``width`` labels of each robot with the best upper bound,
+    each extended by its ``fan`` best next sensors. Returns the ``n_keep`` routes of each
+    robot with the best optimistic value, as ``(robot, seqs)``; their exact energies are
+    planned with the first level's closings, and as real routes they make a valid ``tau``.
+    """
+    R, M = prizes.shape
+    H = M
+    rob, s = np.nonzero(allowed)
+    nodes = s[:, None].astype(np.int64)
+    psum = prizes[rob, s]
+    lb = np.zeros(len(rob))
+    found = []  # (robot, nodes padded, optimistic value)
+    for level in range(1, cap + 1):
+        if not len(rob):
+            break
+        r_rem = cap - level
+        b = nodes[:, -1]
+        a = nodes[:, -2] if level >= 2 else np.full(len(rob), H)
+        pend = p_ss[a, b] if level >= 2 else p_home[rob, b]
+        g = np.where(s1[r_rem, rob, b] == a, f2[r_rem, rob, b], f1[r_rem, rob, b])
+        missing = need[rob] - required[rob[:, None], nodes].sum(axis=1)
+        U = np.where(missing <= r_rem, psum - lb - pend + g, -np.inf)
+        order = np.lexsort((-U, rob))
+        first = np.r_[0, np.flatnonzero(rob[order][1:] != rob[order][:-1]) + 1]
+        rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
+        keep = order[(rank < width) & np.isfinite(U[order])]
+        rob, nodes, psum, lb, a, b, missing, pend = (x[keep] for x in (rob, nodes, psum, lb, a, b, missing, pend))
+        if not len(rob):
+            break
+        gr = robots[rob]
+        cl = np.flatnonzero(missing == 0)
+        if len(cl):
+            val = psum[cl] - lb[cl] - oracle._bound(gr[cl], a[cl], b[cl], np.full(len(cl), H)) - p_home[rob[cl], b[cl]]
+            pad = np.full((len(cl), cap), -1, dtype=np.int64)
+            pad[:, :level] = nodes[cl]
+            found.append((rob[cl], pad, val))
+        if level == cap:
+            break
+        rows, inv = _g_rows(rob, b, r_rem, prizes, allowed, p_ss, f1, s1, f2)
+        U = (psum - lb - pend)[:, None] + rows[inv]
+        np.put_along_axis(U, nodes, -np.inf, axis=1)
+        tight = missing >= r_rem
+        if tight.any():
+            U[tight] = np.where(required[rob[tight]], U[tight], -np.inf)
+        f = min(fan, M)
+        top = np.argpartition(-U, f - 1, axis=1)[:, :f] if f < M else np.tile(np.arange(M), (len(rob), 1))
+        li = np.repeat(np.arange(len(rob)), top.shape[1])
+        ni = top.reshape(-1)
+        ok = np.isfinite(U[li, ni])
+        li, ni = li[ok], ni[ok]
+        sb = oracle._bound(gr[li], a[li], b[li], ni)
+        rob, nodes = rob[li], np.concatenate([nodes[li], ni[:, None]], axis=1)
+        psum, lb = psum[li] + prizes[rob, ni], lb[li] + sb
+    if not found:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, cap), dtype=np.int64)
+    frob = np.concatenate([f[0] for f in found])
+    fseq = np.concatenate([f[1] for f in found])
+    fval = np.concatenate([f[2] for f in found])
+    order = np.lexsort((-fval, frob))
+    first = np.r_[0, np.flatnonzero(frob[order][1:] != frob[order][:-1]) + 1]
+    rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
+    keep = order[rank < n_keep]
+    return frob[keep], fseq[keep]
+
+
 def _finish(oracle, robots, prizes, pool, k, min_value) -> list[list[Route]]:
     """Re-price the pool's routes exactly as the action table adds them; sort; filter."""
     R = len(robots)
@@ -407,11 +520,7 @@ def _finish(oracle, robots, prizes, pool, k, min_value) -> list[list[Route]]:
         return out
     energy = oracle.tour_energies(robots[pool.robot], pool.seq)
     length = (pool.seq >= 0).sum(axis=1)
-    psum = np.zeros(len(pool.robot))
-    for c in range(pool.seq.shape[1]):  # prizes in visiting order
-        s = pool.seq[:, c]
-        psum = np.where(s >= 0, psum + prizes[pool.robot, np.maximum(s, 0)], psum)
-    value = psum - energy
+    value = _prize_sums(prizes, pool.robot, pool.seq) - energy
     order = np.lexsort(tuple(pool.seq[:, c] for c in range(pool.seq.shape[1] - 1, -1, -1))
                        + (length, -value, pool.robot))
     for i in order:

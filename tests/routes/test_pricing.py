@@ -139,7 +139,8 @@ def test_label_limit_raises_its_own_error():
     inst = make_instance(3, 9, 4, 2)
     oracle = RouteOracle(inst, make_planner("turn-line", inst))
     with pytest.raises(LabelLimitError, match="max_labels"):
-        oracle.best_routes(0, np.full(9, 1e4), k=1, max_labels=50)
+        oracle.best_routes(0, np.full(9, 1e4), k=1, max_labels=8)
+    assert oracle.best_routes(0, np.full(9, 1e4), k=1)[0].value > 0
     assert isinstance(LabelLimitError("x"), ValueError)
 
 
