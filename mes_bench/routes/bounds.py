@@ -33,7 +33,9 @@ Why they are admissible (never above the planner's energy):
    length ``L`` whose every term ``c1 a^2, c2 v^2, c3 v`` is no larger and ``c4`` the same.
    So ``E_line(L) >= E_line(D) >= E_line(|p - q|)``.
 
-Both bounds are multiplied by ``1 - slack`` against floating-point round-off
+For speed, ``E_line`` of many lengths is read from a geometric grid of lengths, at the
+largest grid length not above ``L`` (admissible by 3., at most ``GRID_STEP`` = 0.05%
+below). Both bounds are multiplied by ``1 - slack`` against floating-point round-off
 (``slack = 1e-9``); with the CasADi engine, whose energies are numerical optimal-control
 solutions with a relative error of about ``1e-4``, ``slack = 1e-3``.
 ``tests/routes/test_bounds.py`` checks admissibility on thousands of random poses for
@@ -53,6 +55,9 @@ MODES = ("auto", "dubins", "turn-line", "euclid")
 #: Relative slack against round-off, and for numerically solved energies.
 SLACK = 1e-9
 CASADI_SLACK = 1e-3
+#: Line-energy lookup (:meth:`SegmentBounds.line`): relative grid step and shortest grid length, m.
+GRID_STEP = 5e-4
+GRID_MIN_M = 1e-3
 
 
 def resolve_mode(planner, mode: str = "auto") -> str:
@@ -120,13 +125,38 @@ class SegmentBounds:
         self.mode = mode
         self.scale = 1.0 - float(slack)
         self._pairs: tuple[np.ndarray, np.ndarray] | None = None
+        self._table: tuple[np.ndarray, np.ndarray] | None = None
 
     def line(self, length_m) -> np.ndarray:
-        """``E_line(L) (1 - slack)``, J (vectorised)."""
+        """A lower bound on ``E_line(L) (1 - slack)``, J (vectorised).
+
+        Lengths are looked up on a geometric grid (ratio ``1 + GRID_STEP``): the energy at
+        the largest grid length ``<= L``, admissible because ``E_line`` increases with
+        ``L`` (module docstring) and at most about ``GRID_STEP`` relative below
+        ``E_line(L)``; lengths beyond the grid are computed directly. One rule for all
+        lengths keeps the bounds ordered like the lengths (pair bounds below segment
+        bounds).
+        """
         L = np.asarray(length_m, dtype=float)
         if L.size == 0:
             return np.zeros(L.shape)
-        return line_energy(self.model, L.reshape(-1))[0].reshape(L.shape) * self.scale
+        flat = L.reshape(-1)
+        grid, energy = self._grid()
+        i = np.searchsorted(grid, flat, side="right") - 1
+        out = energy[np.maximum(i, 0)]
+        beyond = flat > grid[-1]
+        if beyond.any():
+            out[beyond] = line_energy(self.model, flat[beyond])[0] * self.scale
+        return out.reshape(L.shape)
+
+    def _grid(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._table is None:
+            pts = np.vstack([self.homes[:, :2], self.sensor_xy])
+            span = float(np.hypot(*(pts.max(axis=0) - pts.min(axis=0)))) + 8 * np.pi * self.radius
+            n = int(np.ceil(np.log(span / GRID_MIN_M) / np.log1p(GRID_STEP))) + 1
+            grid = np.concatenate([[0.0], GRID_MIN_M * np.exp(np.arange(n) * np.log1p(GRID_STEP))])
+            self._table = (grid, line_energy(self.model, grid)[0] * self.scale)
+        return self._table
 
     def lengths(self, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """The length bound (m) of each segment ``starts[i] -> goals[i]``."""

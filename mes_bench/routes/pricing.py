@@ -85,7 +85,7 @@ MAX_LABELS = 2_000_000
 #: Candidate matrix entries evaluated at once (labels x sensors).
 _CHUNK = 1 << 21
 #: Seed beam (:func:`_seeds`): labels kept per robot and level, extensions per label.
-BEAM_WIDTH, BEAM_FAN = 64, 8
+BEAM_WIDTH, BEAM_FAN = 32, 4
 #: Seed routes priced per robot beyond the ``k`` wanted.
 SEED_EXTRA = 2
 
@@ -150,29 +150,27 @@ def completion_bounds(prizes: np.ndarray, allowed: np.ndarray, p_ss: np.ndarray,
     f1[0] = stop
     if cap <= 1:
         return f1, s1, f2
-    nodes = np.arange(M)
-    chunk = max(1, (1 << 22) // (M * M))
-    for r in range(1, cap):
-        for lo in range(0, R, chunk):
-            sl = slice(lo, lo + chunk)
-            G = _rows(prizes[sl], allowed[sl], p_ss, f1[r - 1, sl], s1[r - 1, sl], f2[r - 1, sl], nodes)
+    chunk = max(1, (1 << 14) // (M * M))
+    for lo in range(0, R, chunk):
+        sl = slice(lo, lo + chunk)
+        W = np.where(allowed[sl, None, :], prizes[sl, None, :] - p_ss[None, :, :], -np.inf)  # (R', b, n)
+        rr, nn = np.meshgrid(np.arange(W.shape[0]), np.arange(M), indexing="ij")
+        st = stop[sl]
+        for r in range(1, cap):
+            # G[., b, n] = W[., b, n] + g_{r-1}(n | b): f1 unless n's best successor is b itself
+            G = W + f1[r - 1, sl][:, None, :]
+            back = s1[r - 1, sl] >= 0
+            i, n = rr[back], nn[back]
+            G[i, s1[r - 1, sl][back], n] = W[i, s1[r - 1, sl][back], n] + f2[r - 1, sl][back]
             best_n = np.argmax(G, axis=2)
             best = np.take_along_axis(G, best_n[..., None], axis=2)[..., 0]
             np.put_along_axis(G, best_n[..., None], -np.inf, axis=2)
             second = G.max(axis=2)
-            st = stop[sl]
             go = best > st
             f1[r, sl] = np.where(go, best, st)
             s1[r, sl] = np.where(go, best_n, -1)
             f2[r, sl] = np.where(go, np.maximum(second, st), best)
     return f1, s1, f2
-
-
-def _rows(prizes, allowed, p_ss, f1, s1, f2, b):
-    """``G[., b, n] = p[n] - P(b, n) + g(n | b)`` for robots ``(R', M)`` and rows ``b``."""
-    after = np.where(s1[:, None, :] == b[None, :, None], f2[:, None, :], f1[:, None, :])
-    G = prizes[:, None, :] - p_ss[None, b, :] + after
-    return np.where(allowed[:, None, :], G, -np.inf)
 
 
 class _Pool:
@@ -442,8 +440,7 @@ def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required
     return np.concatenate(labs), np.concatenate(ns).astype(np.int64), np.concatenate(Gs)
 
 
-def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_ss, p_home, n_keep,
-           width: int = BEAM_WIDTH, fan: int = BEAM_FAN):
+def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_ss, p_home, n_keep):
     """Promising routes found without planning, to give ``tau`` a real value from the first level.
 
     A beam search over the same labels, with every segment energy replaced by its
@@ -454,6 +451,7 @@ def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_s
     """
     R, M = prizes.shape
     H = M
+    width, fan = BEAM_WIDTH, BEAM_FAN
     rob, s = np.nonzero(allowed)
     nodes = s[:, None].astype(np.int64)
     psum = prizes[rob, s]

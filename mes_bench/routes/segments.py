@@ -177,21 +177,16 @@ def segment_poses(robot, a, b, c, homes: np.ndarray, sensor_xy: np.ndarray) -> t
     M = len(sensor_xy)
     H = M
     robot = np.asarray(robot, dtype=np.int64)
-    home_xy = homes[robot, :2]
-
-    def position(x):
-        x = np.asarray(x, dtype=np.int64)
-        out = np.full((len(x), 2), np.nan)
-        s = x < M
-        out[s] = sensor_xy[x[s]]
-        h = x == H
-        out[h] = home_xy[h]
-        return out
-
-    pa, pb, pc = position(a), position(b), position(c)
+    a, b, c = (np.asarray(x, dtype=np.int64) for x in (a, b, c))
+    # node positions per robot: sensors, its home, none (nan)
+    table = np.empty((len(homes), M + 2, 2))
+    table[:, :M] = sensor_xy[None]
+    table[:, M] = homes[:, :2]
+    table[:, M + 1] = np.nan
+    pa, pb, pc = table[robot, a], table[robot, b], table[robot, c]
     with np.errstate(invalid="ignore"):
         th_ab = np.arctan2(pb[:, 1] - pa[:, 1], pb[:, 0] - pa[:, 0])
         th_bc = np.arctan2(pc[:, 1] - pb[:, 1], pc[:, 0] - pb[:, 0])
-    start_th = np.where(np.asarray(a) == H, homes[robot, 2], th_ab)
-    goal_th = np.where(np.asarray(b) == H, th_ab, th_bc)
+    start_th = np.where(a == H, homes[robot, 2], th_ab)
+    goal_th = np.where(b == H, th_ab, th_bc)
     return np.column_stack([pa, start_th]), np.column_stack([pb, goal_th])

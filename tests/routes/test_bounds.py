@@ -15,7 +15,7 @@ from mes_bench.paths.continuous import ContinuousPlanner
 from mes_bench.paths.lattice import LatticePlanner
 from mes_bench.paths.turn_line import TurnLinePlanner
 from mes_bench.routes import RouteOracle
-from mes_bench.routes.bounds import SegmentBounds, resolve_mode
+from mes_bench.routes.bounds import GRID_STEP, SegmentBounds, resolve_mode
 from tests.helpers import make_instance
 
 R_MIN, A_LAT = 0.5, 1.0
@@ -66,7 +66,7 @@ def test_turn_line_bound_is_its_own_energy():
     starts, goals = random_poses(5000, seed=2)
     energy = TurnLinePlanner(DEFAULT_ENERGY, R_MIN).batch(starts, goals)[0]
     lb = _bounds("turn-line").segments(starts, goals)
-    assert np.all(lb <= energy) and np.all(lb >= energy * (1 - 1e-8))
+    assert np.all(lb <= energy) and np.all(lb >= energy * (1 - GRID_STEP - 1e-8))
 
 
 def test_lattice_planner_never_below_the_bound():
