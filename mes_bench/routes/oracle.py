@@ -139,7 +139,8 @@ class RouteOracle:
         return self.bounds.segments(starts, goals)
 
     def _energy(self, robot, a, b, c) -> np.ndarray:
-        kind, idx = self.memo.keys(robot, a, b, c)
+        """Energies of trusted triples (built by the oracle itself), 1-D."""
+        kind, idx = self.memo.keys(robot, a, b, c, check=False)
         return self._lookup(kind, idx)
 
     def _lookup(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -185,7 +186,9 @@ class RouteOracle:
             raise ValueError(f"tours must hold integer sensor indices, got dtype {seqs.dtype}")
         n, width = seqs.shape
         M = self.n_sensors
-        robot = np.broadcast_to(np.asarray(robot), (n,)).astype(np.int64)
+        robot = np.broadcast_to(np.asarray(robot), (n,))
+        if n and (not np.issubdtype(robot.dtype, np.integer) or robot.min() < 0 or robot.max() >= self.n_robots):
+            raise ValueError(f"robot indices must be integers in [0, {self.n_robots})")
         if n == 0:
             return np.zeros(0)
         seqs = seqs.astype(np.int64)
@@ -197,10 +200,15 @@ class RouteOracle:
         srt = np.sort(np.where(used, seqs, -1 - np.arange(width)), axis=1)
         if width > 1 and np.any(srt[:, 1:] == srt[:, :-1]):
             raise ValueError("a tour visits each sensor at most once")
+        return self._tour_energies(robot.astype(np.int64), seqs)
+
+    def _tour_energies(self, robot: np.ndarray, seqs: np.ndarray) -> np.ndarray:
+        """:meth:`tour_energies` of tours known to be valid."""
+        n, width = seqs.shape
         w = max(width, self.m_max)  # the table's width: same summation
         padded = np.full((n, w), -1, dtype=np.int64)
         padded[:, :width] = seqs
-        triples, valid = sequence_triples(padded, M)
+        triples, valid = sequence_triples(padded, self.n_sensors)
         rows = np.nonzero(valid)[0]
         codes = triples[valid]
         seg = np.zeros(valid.shape)

@@ -47,7 +47,7 @@ def enumerate_orders(oracle, robot: np.ndarray, sets: np.ndarray) -> tuple[np.nd
     n, k = sets.shape
     perms = _permutations(k)
     seqs = sets[:, perms].reshape(-1, k)  # (n k!, k), each set's orderings in lexicographic order
-    energy = oracle.tour_energies(np.repeat(robot, len(perms)), seqs).reshape(n, len(perms))
+    energy = oracle._tour_energies(np.repeat(robot, len(perms)), seqs).reshape(n, len(perms))
     best = np.argmin(energy, axis=1)  # first minimum: lexicographically smallest
     return energy[np.arange(n), best], sets[np.arange(n)[:, None], perms[best]]
 
@@ -62,7 +62,7 @@ def dp_orders(oracle, robot: np.ndarray, sets: np.ndarray) -> tuple[np.ndarray, 
     orders = np.empty_like(sets)
     for lo in range(0, n, chunk):
         orders[lo:lo + chunk] = _dp_chunk(oracle, robot[lo:lo + chunk], sets[lo:lo + chunk])
-    return oracle.tour_energies(robot, orders), orders
+    return oracle._tour_energies(robot, orders), orders
 
 
 def _dp_chunk(oracle, robot: np.ndarray, sets: np.ndarray) -> np.ndarray:
@@ -83,7 +83,8 @@ def _dp_chunk(oracle, robot: np.ndarray, sets: np.ndarray) -> np.ndarray:
     trip_a = np.concatenate([code[:, ia], code[:, ja], code[:, jb]], axis=1)
     trip_b = np.concatenate([code[:, ib], code[:, jb], np.full((n, len(jb)), H)], axis=1)
     trip_c = np.concatenate([code[:, ic], np.full((n, len(ja)), H), np.full((n, len(jb)), NONE)], axis=1)
-    e = oracle.segment_energy(np.broadcast_to(robot[:, None], trip_a.shape), trip_a, trip_b, trip_c)
+    e = oracle._energy(np.broadcast_to(robot[:, None], trip_a.shape).reshape(-1), trip_a.reshape(-1),
+                       trip_b.reshape(-1), trip_c.reshape(-1)).reshape(trip_a.shape)
     n3, n2 = len(ia), len(ja)
     E3 = np.full((n, k + 1, k, k), np.inf)
     E3[:, ia, ib, ic] = e[:, :n3]
@@ -135,7 +136,10 @@ def cheapest_orders(oracle, robot, sets, method: str = "auto") -> tuple[np.ndarr
     if sets.size and (sets.max() >= M or sets.min() < -1):
         raise ValueError(f"set entries must be sensor indices in [0, {M}) or -1 (padding)")
     n, width = sets.shape
-    robot = np.broadcast_to(np.asarray(robot), (n,)).astype(np.int64)
+    robot = np.broadcast_to(np.asarray(robot), (n,))
+    if n and (not np.issubdtype(robot.dtype, np.integer) or robot.min() < 0 or robot.max() >= oracle.n_robots):
+        raise ValueError(f"robot indices must be integers in [0, {oracle.n_robots})")
+    robot = robot.astype(np.int64)
     keyed = np.sort(np.where(sets >= 0, sets, M), axis=1)  # members first, ascending; padding last
     if width > 1 and np.any((keyed[:, 1:] == keyed[:, :-1]) & (keyed[:, 1:] < M)):
         row = int(np.flatnonzero(((keyed[:, 1:] == keyed[:, :-1]) & (keyed[:, 1:] < M)).any(axis=1))[0])

@@ -285,7 +285,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         st["seeds"] = len(seed_rob)
         if len(seed_rob):  # batch 0: the seeds, so that tau is a real value from the first level on
             pool.add(seed_rob, seed_seq, _prize_sums(prizes, seed_rob, seed_seq),
-                     oracle.tour_energies(robots[seed_rob], seed_seq))
+                     oracle._tour_energies(robots[seed_rob], seed_seq))
         level = 1
     else:
         rob = np.zeros(0, dtype=np.int64)
@@ -516,7 +516,7 @@ def _finish(oracle, robots, prizes, pool, k, min_value) -> list[list[Route]]:
     out: list[list[Route]] = [[] for _ in range(R)]
     if not len(pool.robot):
         return out
-    energy = oracle.tour_energies(robots[pool.robot], pool.seq)
+    energy = oracle._tour_energies(robots[pool.robot], pool.seq)
     length = (pool.seq >= 0).sum(axis=1)
     value = _prize_sums(prizes, pool.robot, pool.seq) - energy
     order = np.lexsort(tuple(pool.seq[:, c] for c in range(pool.seq.shape[1] - 1, -1, -1))

@@ -83,39 +83,40 @@ class SegmentMemo:
         """Triples with a stored energy (interior counted once, not per robot)."""
         return sum(t.count for t in self.tables)
 
-    def keys(self, robot, a, b, c) -> tuple[np.ndarray, np.ndarray]:
-        """Kind and index of each ``(robot, a, b, c)`` (broadcast, flattened); ``ValueError`` if invalid."""
+    def keys(self, robot, a, b, c, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Kind and index of each ``(robot, a, b, c)`` (broadcast, flattened).
+
+        Raises ``ValueError`` naming the first triple that is not a tour segment; with
+        ``check=False`` (callers that built the triples from validated tours) nothing is
+        checked.
+        """
         M, N = self.n_sensors, self.n_robots
         H, NONE = M, M + 1
         robot, a, b, c = (np.asarray(x) for x in np.broadcast_arrays(robot, a, b, c))
-        for name, x in (("robot", robot), ("a", a), ("b", b), ("c", c)):
-            if x.size and not np.issubdtype(x.dtype, np.integer):
-                raise ValueError(f"segment {name} must be integer node codes, got dtype {x.dtype}")
-        robot, a, b, c = (x.reshape(-1).astype(np.int64) for x in (robot, a, b, c))
-        if robot.size and (robot.min() < 0 or robot.max() >= N):
-            raise ValueError(f"robot indices must lie in [0, {N}), got {sorted(set(robot.tolist()))[:5]}")
-        sa, sb, sc = a < M, b < M, c < M
-        for name, x in (("a", a), ("b", b), ("c", c)):
-            if x.size and x.min() < 0:
-                raise ValueError(f"segment node {name} must be >= 0, got {int(x.min())}")
-        kind = np.full(a.shape, -1, dtype=np.int8)
-        interior = sa & sb & sc & (a != b) & (b != c) & (a != c)
-        first = (a == H) & sb & (sc | (c == H)) & (b != c)
-        last = sa & sb & (c == H) & (a != b)
-        back = sa & (b == H) & (c == NONE)
-        kind[interior], kind[first], kind[last], kind[back] = INTERIOR, FIRST, LAST, BACK
-        if np.any(kind < 0):
-            i = int(np.flatnonzero(kind < 0)[0])
-            raise ValueError(
-                f"({int(a[i])}, {int(b[i])}, {int(c[i])}) is not a tour segment of {M} sensors (home = {H}, "
-                f"none = {NONE}): expected (s, t, u), (H, s, t), (H, s, H), (s, t, H) or (s, H, none) "
-                "with distinct sensors")
-        idx = np.zeros(a.shape, dtype=np.int64)
-        idx[interior] = (a[interior] * M + b[interior]) * M + c[interior]
+        if check:
+            for name, x in (("robot", robot), ("a", a), ("b", b), ("c", c)):
+                if x.size and not np.issubdtype(x.dtype, np.integer):
+                    raise ValueError(f"segment {name} must be integer node codes, got dtype {x.dtype}")
+        robot, a, b, c = (x.reshape(-1).astype(np.int64, copy=False) for x in (robot, a, b, c))
+        kind = np.where(a == H, FIRST, np.where(b == H, BACK, np.where(c == H, LAST, INTERIOR))).astype(np.int8)
+        if check and a.size:
+            if robot.min() < 0 or robot.max() >= N:
+                raise ValueError(f"robot indices must lie in [0, {N}), got {sorted(set(robot.tolist()))[:5]}")
+            sa, sb, sc = (a >= 0) & (a < M), (b >= 0) & (b < M), (c >= 0) & (c < M)
+            ok = np.select([kind == INTERIOR, kind == FIRST, kind == LAST],
+                           [sa & sb & sc & (a != b) & (b != c) & (a != c), sb & (sc | (c == H)) & (b != c),
+                            sa & sb & (a != b)],
+                           sa & (c == NONE))
+            if not ok.all():
+                i = int(np.flatnonzero(~ok)[0])
+                raise ValueError(
+                    f"({int(a[i])}, {int(b[i])}, {int(c[i])}) is not a tour segment of {M} sensors (home = {H}, "
+                    f"none = {NONE}): expected (s, t, u), (H, s, t), (H, s, H), (s, t, H) or (s, H, none) "
+                    "with distinct sensors")
         r = robot
-        idx[first] = (r[first] * M + b[first]) * (M + 1) + c[first]  # c = H is column M
-        idx[last] = (r[last] * M + a[last]) * M + b[last]
-        idx[back] = r[back] * M + a[back]
+        idx = np.where(kind == INTERIOR, (a * M + b) * M + c,
+                       np.where(kind == FIRST, (r * M + b) * (M + 1) + c,  # c = H is column M
+                                np.where(kind == LAST, (r * M + a) * M + b, r * M + a)))
         return kind, idx
 
     def get(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
