@@ -48,7 +48,6 @@ import numpy as np
 
 from mes_bench.energy.analytic import line_energy
 
-
 #: Planner name -> the path-length bound that holds for it (module docstring).
 LENGTH_BOUNDS = {"continuous": "dubins", "lattice": "dubins", "turn-line": "turn-line"}
 MODES = ("auto", "dubins", "turn-line", "euclid")

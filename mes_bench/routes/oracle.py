@@ -57,12 +57,14 @@ class RouteOracle:
         self.sensor_xy = instance.sensor_xy()
         self.memo = SegmentMemo(self.n_robots, self.n_sensors, dense_limit)
         model = getattr(planner, "energy", None) or instance.energy_model()
+        mode = resolve_mode(planner, bound)
         radius = float(instance.vehicle.min_turn_radius)
-        for attr in ("min_turn_radius", "radius"):  # a planner built with a smaller radius lowers the bound
-            if isinstance(getattr(planner, attr, None), (int, float)):
-                radius = min(radius, float(getattr(planner, attr)))
-        self.bounds = SegmentBounds(model, self.homes, self.sensor_xy, radius, resolve_mode(planner, bound),
-                                    resolve_slack(planner))
+        if mode == "turn-line" and isinstance(getattr(planner, "radius", None), (int, float)):
+            radius = float(planner.radius)  # the turn-line planner's own path: its own radius
+        elif isinstance(getattr(planner, "min_turn_radius", None), (int, float)):
+            # the Dubins distance only shrinks with the radius: the smaller one is safe
+            radius = min(radius, float(planner.min_turn_radius))
+        self.bounds = SegmentBounds(model, self.homes, self.sensor_xy, radius, mode, resolve_slack(planner))
         self._planned = 0          # distinct poses sent to the planner
         self._planning_s = 0.0
         self._batches = 0
@@ -70,12 +72,12 @@ class RouteOracle:
         self._bounds = 0
         self._pricing = {"calls": 0, "seconds": 0.0, "labels": 0, "labels_pruned": 0, "labels_dominated": 0,
                          "candidates": 0, "pruned_pair_bound": 0, "pruned_segment_bound": 0, "pruned_exact": 0,
-                         "closings": 0, "closings_pruned": 0}
+                         "closings": 0, "closings_pruned": 0, "closings_ahead": 0, "seeds": 0}
         self.last_pricing: dict = {}
 
     # -- construction from a cached table ---------------------------------------------------
     @classmethod
-    def from_table(cls, instance, planner, table, **kwargs) -> "RouteOracle":
+    def from_table(cls, instance, planner, table, **kwargs) -> RouteOracle:
         """An oracle whose memo already holds every segment of ``table`` (no planning for them).
 
         ``table`` must be the :class:`~mes_bench.actions.ActionTable` of the same instance
@@ -371,9 +373,9 @@ class RouteOracle:
         energies read), ``bounds`` (segment bounds computed), ``pricing`` (cumulative
         counters of :meth:`best_routes`: calls, seconds, labels kept, labels pruned by
         their bound, labels dominated, candidate extensions, extensions pruned by the pair
-        bound, by the segment bound and with the exact energy, closings planned and
-        pruned) and ``last_pricing`` (the same for the last call, with its levels,
-        segments planned and planning seconds).
+        bound, by the segment bound and with the exact energy, closings evaluated, pruned
+        and planned ahead, seed routes) and ``last_pricing`` (the same for the last call,
+        with its levels, largest level, segments planned and planning seconds).
         """
         stored = self.memo.stored
         possible = self.n_possible

@@ -94,7 +94,7 @@ def _dp_chunk(oracle, robot: np.ndarray, sets: np.ndarray) -> np.ndarray:
     J = np.full((n, 1 << k, k + 1, k), np.inf)
     J[:, full] = end
     masks = np.arange(1 << k)
-    pop = np.array([bin(m).count("1") for m in masks])
+    pop = np.array([m.bit_count() for m in range(1 << k)])
     bits = 1 << loc
     for c in range(k - 1, 0, -1):
         ms = masks[pop == c]

@@ -48,13 +48,26 @@ bounds on segment energies (:mod:`mes_bench.routes.bounds`):
   ``psum - e - P(a, b) + g_r(b | a) >= tau``;
 * a candidate extension by ``n``, before planning its segment ``(a, b, n)``: first with
   the pair bound ``P(a, b)``, then with the heading-aware segment bound ``SB(a, b, n)``;
-  only survivors are planned (one planner batch per level, with the closings), and the
-  new label is kept if its bound with the *exact* energy still reaches ``tau``;
+  only survivors are planned, and the new label is kept if its bound with the *exact*
+  energy still reaches ``tau``;
 * a closing is planned only if ``psum - e - SB(a, b, H) - P(b, H) >= tau``.
 
 Every pruned route has value ``< tau`` and ``tau`` only grows, so the answer is exact.
 Required sensors prune a label that cannot visit the missing ones within its remaining
 capacity, and a route closes only once all are visited.
+
+Seeds. Level by level, ``tau`` would stay weak until the longest routes close (with
+large prizes, the best routes are the longest). So before the search a beam over the
+same labels, with every energy replaced by its bound (nothing planned), proposes
+``k + 2`` promising routes per robot; they are priced exactly first and enter the pool
+as real routes, so ``tau`` is a true ``k``-th best value from the first level on (the
+search finds them again; the pool keeps each route once).
+
+Planner batches. The seeds' segments are one batch; then each level plans its
+surviving extensions in one batch, together with the closing segments of the labels
+they create (when the closing bound passes), so that a level's closings need no
+batch of their own and raise ``tau`` before that level's extensions are planned. The
+level-1 closings join the first extension batch. A call makes ``cap`` batches (2 when ``cap`` is 1).
 
 Ties: routes are sorted by value descending, then by length ascending, then by the
 sequence of sensor indices lexicographically ascending (dominance keeps labels in
@@ -62,17 +75,16 @@ the same order); routes whose values differ only by round-off (``~1e-12`` relati
 may come in either order.
 
 Size. The labels of level ``j`` are at most ``M! / (M - j)!`` before dominance and
-pruning (dominance divides level ``j`` by up to ``(j - 2)!``); what the bounds leave
-depends on the prizes. With prizes like LP duals (most routes worth less than the
-threshold) a few thousand labels a level at ``M = 200``, ``cap = 5``; with large
-positive prizes on many sensors, far more. Each label costs about 100 bytes; a level
-holding more than ``max_labels`` labels or candidates raises
-:class:`LabelLimitError` rather than exhausting memory.
+pruning (dominance divides level ``j`` by up to ``(j - 2)!``); how many the bounds leave
+depends on how many routes come close to ``tau``: few with prizes like LP duals (most
+routes worth less than the threshold) or with a strong seed, many when a large share of
+the routes are worth nearly the same. Each label costs about 100 bytes; a level holding
+more than ``max_labels`` labels or candidate extensions raises :class:`LabelLimitError`
+rather than exhausting memory.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -449,7 +461,7 @@ def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_s
     robot with the best optimistic value, as ``(robot, seqs)``; their exact energies are
     planned with the first level's closings, and as real routes they make a valid ``tau``.
     """
-    R, M = prizes.shape
+    M = prizes.shape[1]
     H = M
     width, fan = BEAM_WIDTH, BEAM_FAN
     rob, s = np.nonzero(allowed)

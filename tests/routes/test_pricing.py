@@ -192,3 +192,16 @@ def test_pricing_counters_and_warm_memo():
     stats = oracle.stats()
     assert stats["pricing"]["calls"] == 2 and stats["pricing"]["labels"] >= 2 * oracle.last_pricing["labels"] > 0
     assert 0 < stats["share_of_possible"] <= 1
+
+
+def test_pricing_plans_a_small_share_of_all_segments():
+    """Dual-like prizes at 5 x 15: the bounds leave most segments unplanned (exactness is tested above)."""
+    inst = make_instance(5, 15, 3, 0)
+    oracle = RouteOracle(inst, make_planner("turn-line", inst))
+    H, robots = 15, np.arange(5)
+    r, s = np.repeat(robots, 15), np.tile(np.arange(15), 5)
+    single = (oracle.segment_energy(r, H, s, H) + oracle.segment_energy(r, s, H, H + 1)).reshape(5, 15).min(axis=0)
+    for lam in (0.5, 0.8, 1.0):
+        routes = oracle.best_routes(robots, lam * single, k=5)
+        assert all(len(x) == 5 for x in routes)
+    assert oracle.stats()["share_of_possible"] < 0.25
