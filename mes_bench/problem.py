@@ -12,7 +12,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from mes_bench.actions import ActionTable
+from mes_bench.actions import ActionTable, count_actions
 
 
 @dataclass(frozen=True)
@@ -41,38 +41,129 @@ class PrunedTable:
         return len(self.set_seqs)
 
 
+class NoTableError(RuntimeError):
+    """A solver asked for the action table of a problem that has none (too large, or not built)."""
+
+
 class Problem:
-    """An instance as solvers see it: its action table plus derived views.
+    """An instance as solvers see it: its route oracle and, where it fits, its action table.
+
+    A plan is one tour per robot (sensor indices in visiting order); where a table exists it
+    is also one table row per robot (a *joint action*). Energies of tours come from the
+    oracle (the table is the oracle materialised, so both agree bit for bit), or from the
+    table when the problem was built from a table alone.
 
     Parameters
     ----------
     table
-        The action table.
+        The action table, or ``None``.
     name
         Instance name (for messages and results).
+    oracle
+        The :class:`~mes_bench.routes.RouteOracle` of the instance (required without a table).
+    table_factory
+        Called (once) the first time :attr:`table` is read when no table was given; it may
+        raise :class:`~mes_bench.errors.TooLargeError`.
     """
 
-    def __init__(self, table: ActionTable, name: str = "instance"):
-        self.table = table
+    def __init__(self, table: ActionTable | None = None, name: str = "instance", *, oracle=None,
+                 table_factory=None):
+        if table is None and oracle is None:
+            raise ValueError("a problem needs an action table or a route oracle")
+        self._table = table
+        self._table_factory = table_factory
+        self.oracle = oracle
         self.name = name
+        src = table if table is not None else oracle
+        self.robot_ids = list(table.robot_ids if table is not None else oracle.instance.robot_ids)
+        self.sensor_ids = list(table.sensor_ids if table is not None else oracle.instance.sensor_ids)
+        self.m_max = int(src.m_max)
+
+    # -- the table ----------------------------------------------------------------------
+    @property
+    def table(self) -> ActionTable:
+        """The action table (built on first use by the factory); :class:`NoTableError` if none."""
+        if self._table is None:
+            if self._table_factory is None:
+                raise NoTableError(f"{self.name}: no action table (this problem is solved through its route oracle)")
+            self._table = self._table_factory()
+            self._table_factory = None
+        return self._table
+
+    @property
+    def has_table(self) -> bool:
+        """Whether the table is built (or can be, by the factory)."""
+        return self._table is not None or self._table_factory is not None
+
+    @property
+    def table_built(self) -> bool:
+        return self._table is not None
 
     # -- sizes ----------------------------------------------------------------------
     @property
     def n_robots(self) -> int:
-        return self.table.n_robots
+        return len(self.robot_ids)
 
     @property
     def n_sensors(self) -> int:
-        return self.table.n_sensors
+        return len(self.sensor_ids)
 
     @property
     def n_actions(self) -> int:
-        return self.table.n_actions
+        """Actions per robot, ``1 + sum_k M!/(M-k)!`` (whether or not the table exists)."""
+        return self._table.n_actions if self._table is not None else count_actions(self.n_sensors, self.m_max)
 
     @property
     def energy_j(self) -> np.ndarray:
         """``(N, n)`` energies of the full table."""
         return self.table.energy_j
+
+    # -- plans as tours --------------------------------------------------------------------
+    def tours_of(self, actions) -> list[tuple[int, ...]]:
+        """The tours (sensor indices in visiting order) of a joint action of table rows."""
+        return [tuple(self.table.sequence(int(a))) for a in actions]
+
+    def check_tours(self, tours) -> list[tuple[int, ...]]:
+        """Validate a plan given as one tour per robot; return it as tuples of ints."""
+        if len(tours) != self.n_robots:
+            raise ValueError(f"a plan has one tour per robot ({self.n_robots}), got {len(tours)}")
+        out = []
+        for r, tour in enumerate(tours):
+            t = tuple(int(s) for s in tour)
+            if len(t) > self.m_max:
+                raise ValueError(f"robot {self.robot_ids[r]}: {len(t)} sensors exceed m_max {self.m_max}")
+            if len(set(t)) != len(t) or any(s < 0 or s >= self.n_sensors for s in t):
+                raise ValueError(f"robot {self.robot_ids[r]}: a tour visits distinct sensors in "
+                                 f"[0, {self.n_sensors}), got {list(t)}")
+            out.append(t)
+        return out
+
+    def tour_visits(self, tours) -> np.ndarray:
+        """``(M,)`` number of robots visiting each sensor."""
+        flat = [s for t in tours for s in t]
+        return np.bincount(np.asarray(flat, dtype=np.int64), minlength=self.n_sensors)
+
+    def tours_acceptable(self, tours) -> bool:
+        return bool(np.all(self.tour_visits(tours) == 1))
+
+    def tours_energy(self, tours) -> float:
+        """Team energy (J) of a plan: the oracle's tour energies (the table's without an oracle)."""
+        if self.oracle is None:
+            t = self.table
+            return float(sum(t.energy_j[r, t.index_of(tour)] for r, tour in enumerate(tours)))
+        width = max([len(t) for t in tours] + [1])
+        seqs = np.full((len(tours), width), -1, dtype=np.int64)
+        for r, t in enumerate(tours):
+            seqs[r, :len(t)] = t
+        return float(self.oracle.tour_energies(np.arange(len(tours)), seqs).sum())
+
+    def rows_of(self, tours) -> np.ndarray:
+        """Table rows of a plan's tours (the table must exist)."""
+        return np.array([self.table.index_of(t) for t in tours], dtype=np.int64)
+
+    def routes_of(self, tours) -> dict[str, list[str]]:
+        """Robot id -> sensor ids, in visiting order."""
+        return {rid: [self.sensor_ids[s] for s in t] for rid, t in zip(self.robot_ids, tours)}
 
     # -- derived views ----------------------------------------------------------------
     @cached_property
@@ -157,10 +248,19 @@ def sensor_cost_scale(problem: Problem) -> float:
 
     A penalty ``C`` at least this large makes every lone unvisited sensor worth a
     single-sensor tour of the robot nearest to it, so the welfare's maximiser visits
-    every sensor whenever a robot is free.
+    every sensor whenever a robot is free. Read from the table when it is built, else from
+    the oracle's single-sensor tours (the same numbers).
     """
-    t = problem.table
-    single = np.flatnonzero(t.sizes == 1)
-    if len(single) == 0:
+    if problem.table_built or problem.oracle is None:
+        t = problem.table
+        single = np.flatnonzero(t.sizes == 1)
+        if len(single) == 0:
+            return 1.0
+        return float(t.energy_j[:, single].min(axis=0).max())
+    N, M = problem.n_robots, problem.n_sensors
+    if M == 0:
         return 1.0
-    return float(t.energy_j[:, single].min(axis=0).max())
+    robots = np.repeat(np.arange(N), M)
+    seqs = np.tile(np.arange(M), N)[:, None]
+    single = problem.oracle.tour_energies(robots, seqs).reshape(N, M)
+    return float(single.min(axis=0).max())

@@ -24,6 +24,7 @@ from mes_bench.solving.contract import KINDS
 #: name -> (``module:Class``, preset options).
 BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
     "best-response": ("mes_bench.solvers.best_response:BestResponse", {}),
+    "branch-price": ("mes_bench.solvers.branch_price:BranchPrice", {}),
     "brute-force": ("mes_bench.solvers.brute_force:BruteForce", {}),
     "cbba": ("mes_bench.solvers.cbba:CBBA", {}),
     "coalition-br": ("mes_bench.solvers.coalition_br:CoalitionBR", {}),

@@ -25,6 +25,7 @@ from mes_bench.actions import build_action_table
 from mes_bench.generate import generate_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
+from mes_bench.routes import RouteOracle
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import KINDS, STATUSES, Budget, Solution
 
@@ -37,10 +38,26 @@ KIND_STATUSES = {
 }
 
 
-def small_problem(n_robots: int, n_sensors: int, m_max: int, seed: int) -> Problem:
-    """A random instance's problem with the fast ``turn-line`` planner, never cached."""
+def small_problem(n_robots: int, n_sensors: int, m_max: int, seed: int, *, table: bool = True) -> Problem:
+    """A random instance's problem with the fast ``turn-line`` planner, never cached.
+
+    With ``table`` the problem has its action table and an oracle seeded from it; without,
+    only a fresh oracle (what solvers see where no table fits).
+    """
     inst = generate_instance(n_robots, n_sensors, m_max, seed)
-    return Problem(build_action_table(inst, make_planner("turn-line", inst), use_cache=False), inst.name)
+    planner = make_planner("turn-line", inst)
+    if not table:
+        return Problem(None, inst.name, oracle=RouteOracle(inst, planner))
+    t = build_action_table(inst, planner, use_cache=False)
+    return Problem(t, inst.name, oracle=RouteOracle.from_table(inst, planner, t))
+
+
+def reference_table(problem: Problem):
+    """The problem's action table, or one built independently of its oracle when it has none."""
+    if problem.has_table:
+        return problem.table
+    inst = problem.oracle.instance
+    return build_action_table(inst, make_planner("turn-line", inst), use_cache=False)
 
 
 def _factory(name_or_class) -> tuple[str, Callable[..., SolverBase]]:
@@ -79,19 +96,26 @@ def check_solution_matches_table(name: str, make, problem: Problem) -> None:
     assert sol.status in STATUSES, f"{name}: unknown status {sol.status!r}"
     allowed = KIND_STATUSES[sol.kind] | {"skipped", "error"}
     assert sol.status in allowed, f"{name}: status {sol.status!r} for a {sol.kind} solver"
-    if sol.actions is None:
+    if sol.tours is None:
+        assert sol.actions is None, f"{name}: table rows without tours"
         assert sol.kind == "bound" or sol.status in ("skipped", "no_solution", "infeasible"), \
             f"{name}: no plan with status {sol.status!r}"
         assert math.isnan(sol.energy_j) and not sol.acceptable, f"{name}: energy or acceptability without a plan"
         return
-    a = sol.actions
-    assert a.shape == (problem.n_robots,) and a.min() >= 0 and a.max() < problem.n_actions, \
-        f"{name}: the plan is not one action row per robot"
-    expected = float(sum(problem.energy_j[r, a[r]] for r in range(problem.n_robots)))
+    tours = sol.tours
+    assert len(tours) == problem.n_robots, f"{name}: the plan is not one tour per robot"
+    table = reference_table(problem)
+    expected = float(sum(table.energy_j[r, table.index_of(t)] for r, t in enumerate(tours)))
     assert abs(sol.energy_j - expected) <= 1e-9 * max(1.0, expected), f"{name}: energy {sol.energy_j} != {expected}"
+    if sol.actions is not None:
+        a = sol.actions
+        assert a.shape == (problem.n_robots,) and a.min() >= 0 and a.max() < problem.n_actions, \
+            f"{name}: the plan is not one action row per robot"
+        assert [tuple(table.sequence(int(x))) for x in a] == [tuple(t) for t in tours], \
+            f"{name}: table rows and tours disagree"
     visits = np.zeros(problem.n_sensors, int)
-    for r in range(problem.n_robots):
-        for s in problem.table.sequence(a[r]):
+    for t in tours:
+        for s in t:
             visits[s] += 1
     assert sol.acceptable == bool(np.all(visits == 1)), f"{name}: acceptable flag disagrees with the plan"
     if sol.kind == "exact" and sol.status == "optimal":
@@ -104,14 +128,10 @@ def check_reproducible(name: str, make, problem: Problem) -> None:
     """The same seed gives the same answer; a deterministic solver gives it for every seed."""
     s1, s2 = _solve(make, problem, seed=3), _solve(make, problem, seed=3)
     assert s1.status == s2.status, f"{name}: same seed, statuses {s1.status} and {s2.status}"
-    if s1.actions is None:
-        assert s2.actions is None, f"{name}: same seed, a plan once and none once"
-    else:
-        assert np.array_equal(s1.actions, s2.actions), f"{name}: same seed, different plans"
+    assert s1.tours == s2.tours, f"{name}: same seed, different plans"
     if make().is_deterministic():
         s3 = _solve(make, problem, seed=4)
-        same = (s3.actions is None and s1.actions is None) or (
-            s3.actions is not None and s1.actions is not None and np.array_equal(s1.actions, s3.actions))
+        same = s3.tours == s1.tours
         assert same and s3.status == s1.status, f"{name}: declared deterministic, but seeds 3 and 4 differ"
 
 
@@ -174,6 +194,8 @@ def check_solver(name_or_class) -> None:
     small, medium = small_problem(3, 5, 2, seed=11), small_problem(6, 10, 3, seed=5)
     check_skip(name, make, small)
     check_solution_matches_table(name, make, small)
+    if not make().needs_table:  # where no table exists, energies come from the oracle alone
+        check_solution_matches_table(name, make, small_problem(3, 5, 2, seed=11, table=False))
     check_reproducible(name, make, medium)
     check_time_limit(name, make, small_problem(8, 12, 3, seed=2))
     check_degenerate_instances(name, make)

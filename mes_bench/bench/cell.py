@@ -37,9 +37,13 @@ class Prepared:
     parent: str = ""
     group: int | None = None
     partition: object = None
+    key: str = ""               # what the unit's energies depend on (instance content, planner)
+    no_table_reason: str = ""   # why there is no action table, if there is none
 
     def __post_init__(self) -> None:
         self.parent = self.parent or self.instance.name
+        if not self.key and self.problem is not None and self.problem.table_built:
+            self.key = self.problem.table.key
 
     @property
     def name(self) -> str:
@@ -82,7 +86,7 @@ def _solution_fields(sol: Solution, problem: Problem) -> dict:
         "converged_at": sol.converged_at,
         "build_s": sol.build_s,
         "solve_s": sol.solve_s,
-        "routes": json.dumps(problem.routes(sol.actions)) if sol.actions is not None else "",
+        "routes": json.dumps(problem.routes_of(sol.tours)) if sol.tours is not None else "",
         "info": json.dumps({k: jsonable(v) for k, v in sol.info.items()}, sort_keys=True),
     }
 
@@ -107,6 +111,8 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
     sol = None
     try:
         reason = solver.skip(problem)
+        if reason is None and solver.needs_table and not problem.has_table:
+            reason = prep.no_table_reason or f"{solver_name} needs the action table, which this instance does not have"
         if reason is not None:
             row.update({"status": "skipped", **_NO_SOLUTION, "info": json.dumps({"reason": reason})})
         else:
@@ -126,20 +132,25 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
         if sol is not None and sol.trace_energy is not None:
             row["_trace"] = {"energy_j": jsonable(np.asarray(sol.trace_energy, dtype=float)),
                              "acceptable": jsonable(np.asarray(sol.trace_acceptable, dtype=bool))}
-    table = problem.table
+    table = problem.table if problem.table_built else None
+    planner = problem.oracle.planner.name if problem.oracle is not None else table.planner
     row.update({
         "wall_s": wall,
-        "n_robots": table.n_robots, "n_sensors": table.n_sensors, "m_max": table.m_max,
-        "actions_per_robot": table.n_actions, "planner": table.planner, "energy_engine": config.energy_engine,
-        "table_build_s": table.build_s, "table_cached": table.cached,
+        "n_robots": problem.n_robots, "n_sensors": problem.n_sensors, "m_max": problem.m_max,
+        "actions_per_robot": problem.n_actions, "planner": planner, "energy_engine": config.energy_engine,
+        "table_build_s": table.build_s if table is not None else math.nan,
+        "table_cached": table.cached if table is not None else None,
         "time_limit_s": config.time_limit_s if config.time_limit_s is not None else math.nan,
     })
+    if problem.oracle is not None:
+        st = problem.oracle.stats()
+        row["segments_planned"] = st["segments_planned"]
     return row
 
 
 def cell_key(prep: Prepared, solver: str, seed: int, config: RunConfig) -> str:
-    """Identity of a cell for resuming: unit, table key, solver, effective options, seed, budget."""
+    """Identity of a cell for resuming: unit, instance and planner key, solver, effective options, seed, budget."""
     options = solver_for(solver, config).options
-    return json.dumps({"unit": prep.name, "table": prep.problem.table.key, "solver": solver, "seed": seed,
+    return json.dumps({"unit": prep.name, "table": prep.key, "solver": solver, "seed": seed,
                        "options": {k: jsonable(v) for k, v in options.items()},
                        "time_limit_s": config.time_limit_s, "max_iter": config.max_iter}, sort_keys=True)

@@ -33,19 +33,20 @@ from typing import Callable
 
 import pandas as pd
 
-from mes_bench.actions import build_action_table
+from mes_bench.actions import build_action_table, table_key
 from mes_bench.bench.cell import Prepared, cell_key, solver_for
 from mes_bench.bench.config import REFERENCE_SOLVER, RunConfig
 from mes_bench.bench.execute import execute, worker_count
 from mes_bench.bench.results import finish_table, team_rows
 from mes_bench.bench.store import CellLog, clear_outputs, read_done
-from mes_bench.errors import InputError, InputErrors, Issue
+from mes_bench.errors import InputError, InputErrors, Issue, TooLargeError
 from mes_bench.fileio import atomic_write_text
 from mes_bench.instance import Instance, find_instance_files, load_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
 from mes_bench.progress import Progress
 from mes_bench.registry import solver_names, solver_spec
+from mes_bench.routes import RouteOracle
 
 
 def load_instances(paths: list[str | Path]) -> list[tuple[Path, Instance]]:
@@ -84,8 +85,15 @@ def resolve_solvers(names: list[str]) -> tuple[list[str], bool]:
     return seen, False
 
 
-def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = None) -> list[Prepared]:
-    """Action tables of every unit: each instance, or each group of a partitioned one."""
+def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = None, *,
+            need_table: bool = True) -> list[Prepared]:
+    """Every unit (each instance, or each group of a partitioned one) with its route oracle.
+
+    With ``need_table`` (some selected solver reads the action table), each unit's table is
+    built (or read from the cache, which then seeds the oracle) where it fits within the size
+    limit; a unit whose table would not fit gets none, and the solvers that need it are
+    skipped there with the reason.
+    """
     out = []
     for f, inst in loaded:
         units: list[tuple[Instance, int | None, object]] = [(inst, None, None)]
@@ -96,9 +104,19 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
             units = [(g.instance, g.index, part) for g in part.groups if g.instance is not None]
         for sub, group, part in units:
             planner = make_planner(config.planner, sub, config.energy_engine)
-            table = build_action_table(sub, planner, cache_dir=config.cache_dir, use_cache=config.use_cache)
-            prep = Prepared(sub, f, None, parent=inst.name, group=group, partition=part)
-            prep.problem = Problem(table, prep.name)
+            oracle = RouteOracle(sub, planner)
+            table, reason = None, ""
+            if need_table:
+                try:
+                    table = build_action_table(sub, planner, cache_dir=config.cache_dir, use_cache=config.use_cache,
+                                               oracle=oracle)
+                except TooLargeError as exc:
+                    reason = f"no action table: {exc}"
+                if table is not None and table.cached:
+                    oracle.seed(table)
+            prep = Prepared(sub, f, None, parent=inst.name, group=group, partition=part,
+                            key=table_key(sub, planner), no_table_reason=reason)
+            prep.problem = Problem(table, prep.name, oracle=oracle)
             out.append(prep)
             if on_table:
                 on_table(prep.name)
@@ -176,8 +194,6 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
         Bad instance files (nothing is written).
     KeyError
         Unknown solver names (nothing is written).
-    TooLargeError
-        An action table over the size limit (nothing is written).
     """
     from mes_bench.report.run import write_report
 
@@ -187,8 +203,9 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
         solver_for(name, config)  # options are valid
     out_dir = Path(out_dir)
     with Progress(enabled=progress) as bar:
-        bar.start("action tables", len(loaded))
-        prepared = prepare(loaded, config, on_table=lambda name: bar.advance(name))
+        need_table = any(solver_spec(n).cls.needs_table for n in solvers)
+        bar.start("action tables" if need_table else "instances", len(loaded))
+        prepared = prepare(loaded, config, on_table=lambda name: bar.advance(name), need_table=need_table)
         cells = cells_for(prepared, solvers, config)
         out_dir.mkdir(parents=True, exist_ok=True)
         clear_outputs(out_dir, cells=fresh)

@@ -58,8 +58,10 @@ class Budget:
 class Solution:
     """What a solver returns.
 
-    ``energy_j`` and ``acceptable`` are always computed from the action table by
-    :func:`make_solution`, never reported by the solver itself.
+    The plan is ``tours`` (one tuple of sensor indices per robot, in visiting order) and,
+    where the problem has an action table, ``actions`` (the same plan as table rows).
+    ``energy_j`` and ``acceptable`` are always computed by :func:`make_solution` from the
+    problem (its oracle or table), never reported by the solver itself.
     """
 
     solver: str
@@ -76,24 +78,38 @@ class Solution:
     build_s: float = 0.0
     solve_s: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
+    tours: list | None = None
 
     @property
     def has_plan(self) -> bool:
-        return self.actions is not None
+        return self.tours is not None
 
 
-def make_solution(solver, problem: Problem, status: str, actions=None, **kw) -> Solution:
-    """Build a :class:`Solution`, computing energy and acceptability from the table."""
+def make_solution(solver, problem: Problem, status: str, actions=None, *, tours=None, **kw) -> Solution:
+    """Build a :class:`Solution` from a plan given as table rows (``actions``) or ``tours``.
+
+    Energy and acceptability are computed from the problem. A plan given as tours also gets
+    its table rows when the problem's table is built; one given as rows gets its tours.
+    """
     if status not in STATUSES:
         raise ValueError(f"unknown status {status!r}")
+    if actions is not None and tours is not None:
+        raise ValueError("give a plan as table rows or as tours, not both")
     if actions is not None:
         actions = problem.check_actions(actions)
-        energy = problem.team_energy(actions)
-        acceptable = problem.is_acceptable(actions)
+        tours = problem.tours_of(actions)
+    elif tours is not None:
+        tours = problem.check_tours(tours)
+        if problem.table_built:
+            actions = problem.rows_of(tours)
+    if tours is not None:
+        # the table is the oracle materialised: a table lookup where the rows are known
+        energy = problem.team_energy(actions) if actions is not None else problem.tours_energy(tours)
+        acceptable = problem.tours_acceptable(tours)
     else:
         energy, acceptable = math.nan, False
     return Solution(solver=solver.name, kind=solver.kind, status=status, actions=actions,
-                    energy_j=energy, acceptable=acceptable, **kw)
+                    energy_j=energy, acceptable=acceptable, tours=tours, **kw)
 
 
 class Stopwatch:

@@ -1,0 +1,405 @@
+"""Exact branch-and-price over routes: no action table, segments planned only where pricing looks.
+
+The model is the set partitioning of ``milp``, over *routes* instead of table rows: a column
+is one robot's route (the cheapest ordering of a sensor set), every robot flies exactly one
+column (the empty route is a column of cost 0) and every sensor is in exactly one::
+
+    min  sum_p c_p x_p   s.t.   sum_{p of robot r} x_p = 1  (dual mu_r),
+                                sum_{p visits s} x_p = 1    (dual pi_s),   x >= 0 (LP), binary.
+
+**Column generation.** The restricted master LP holds the columns generated so far and is
+solved with HiGHS through ``highspy`` directly (columns are added with ``addCols``, which
+keeps the basis). A route ``p`` of robot ``r`` has reduced cost ``c_p - mu_r - sum_{s in p}
+pi_s``, so pricing robot ``r`` is the route oracle's best routes under the node prizes
+``pi`` with the threshold ``mu_r`` (:meth:`mes_bench.routes.RouteOracle.best_routes`,
+exact labelling; all robots in one call, so each level of the search is one planner batch).
+Every round gives a valid lower bound on the node's LP optimum (Lasdon; Farley)::
+
+    z_LB = z_RMP + sum_r min(0, min reduced cost of robot r)
+
+and column generation at a node stops when no route has a negative reduced cost
+(``z_LB = z_RMP``). Every sensor row also has an artificial column of cost ``big`` so that
+the master stays feasible under branching; its cost grows (x1000) while a converged LP still
+uses it, and a node whose LP needs artificials at a cost above the incumbent is pruned.
+The lower bound is valid whatever ``big`` is (artificials only relax the master).
+
+**Integer solutions.** A start plan (each sensor to its nearest robot with room, each robot
+its cheapest ordering: :func:`nearest_start`) gives an incumbent before the first LP; the
+restricted master is solved as a MIP over the generated columns (HiGHS) at the root and then
+every ``mip_every`` nodes, improving the incumbent.
+
+**Branching** on robot-sensor assignments ``y_rs = sum_{p of r visits s} x_p``: the most
+fractional one (closest to 1/2; ties by index) gives a child where robot ``r`` must visit ``s``
+(other robots may not) and one where it may not. Pricing enforces it through the oracle's
+``required``/``forbidden`` sensors, the master by fixing the columns that violate it to 0.
+When every ``y`` is integral each robot's columns in the LP share one sensor set, so the
+LP solution is a plan. Nodes are taken best bound first; the search ends when no open node's
+bound is below the incumbent (status ``optimal``) or on the time limit (status
+``time_limit``, with the incumbent, ``lower_bound_j`` the smallest open bound, and the proven
+gap in ``info``).
+
+The action table is never built; ``--time-limit`` bounds the whole solve, segment planning
+included (the deadline is checked between pricing calls, LPs and nodes).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mes_bench.problem import Problem
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget, make_solution
+from mes_bench.solving.stop import Deadline
+
+#: Relative tolerance on reduced costs and bounds (of the incumbent's energy).
+TOL = 1e-9
+#: Largest artificial cost tried before a node is called infeasible (times the start cost).
+BIG_CAP = 1e9
+
+
+def nearest_start(problem: Problem) -> list[tuple[int, ...]]:
+    """A feasible plan fast: sensors to their nearest robot with room, each set in its cheapest order.
+
+    Sensors are taken in order of their distance to the nearest robot (closest first) and
+    given to the nearest robot with spare capacity (``m_max``); each robot then flies the
+    exact cheapest ordering of its set (:meth:`~mes_bench.routes.RouteOracle.cheapest_orders`).
+    """
+    oracle = problem.oracle
+    homes = oracle.instance.robot_poses()[:, :2]
+    xy = oracle.instance.sensor_xy()
+    d = np.hypot(xy[:, None, 0] - homes[None, :, 0], xy[:, None, 1] - homes[None, :, 1])  # (M, N)
+    room = np.full(problem.n_robots, problem.m_max)
+    sets: list[list[int]] = [[] for _ in range(problem.n_robots)]
+    for s in np.argsort(d.min(axis=1), kind="stable"):
+        for r in np.argsort(d[s], kind="stable"):
+            if room[r] > 0:
+                sets[r].append(int(s))
+                room[r] -= 1
+                break
+    tours: list[tuple[int, ...]] = [()] * problem.n_robots
+    busy = [r for r in range(problem.n_robots) if sets[r]]
+    if busy:
+        width = max(len(sets[r]) for r in busy)
+        arr = np.full((len(busy), width), -1, dtype=np.int64)
+        for i, r in enumerate(busy):
+            arr[i, :len(sets[r])] = sets[r]
+        _, orders = oracle.cheapest_orders(np.array(busy), arr)
+        for i, r in enumerate(busy):
+            tours[r] = tuple(int(s) for s in orders[i] if s >= 0)
+    return tours
+
+
+@dataclass
+class _Node:
+    bound: float
+    decisions: tuple  # ((robot, sensor, must_visit), ...)
+    depth: int = 0
+
+
+@dataclass
+class _Master:
+    """The restricted master in HiGHS: rows robots then sensors, columns artificials then routes."""
+
+    N: int
+    M: int
+    big: float
+    robots: list = field(default_factory=list)     # robot of each route column
+    sets: list = field(default_factory=list)       # frozenset of sensors of each route column
+    orders: list = field(default_factory=list)     # the ordering
+    costs: list = field(default_factory=list)
+    index: dict = field(default_factory=dict)      # (robot, frozenset) -> column
+
+    def __post_init__(self):
+        import highspy
+
+        from mes_bench.solvers._setpart import silence_highs_banner
+
+        silence_highs_banner()
+        self.h = h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        self.inf = highspy.kHighsInf
+        n = self.N + self.M
+        empty_i = np.array([], dtype=np.int32)
+        h.addRows(n, np.ones(n), np.ones(n), 0, empty_i, empty_i, np.array([], dtype=float))
+        # artificials: one per row (robot rows need them when a branch forbids a robot's empty route)
+        idx = np.arange(n, dtype=np.int32)
+        h.addCols(n, np.full(n, self.big), np.zeros(n), np.full(n, self.inf), n, idx, idx, np.ones(n))
+        self.n_art = n
+
+    def add(self, robot: int, order: tuple, cost: float) -> bool:
+        key = (robot, frozenset(order))
+        j = self.index.get(key)
+        if j is not None:
+            if cost < self.costs[j] - 1e-12:
+                self.costs[j], self.orders[j] = cost, order
+                self.h.changeColCost(self.n_art + j, cost)
+            return False
+        self.index[key] = len(self.robots)
+        self.robots.append(robot)
+        self.sets.append(key[1])
+        self.orders.append(tuple(order))
+        self.costs.append(float(cost))
+        rows = np.array([robot] + [self.N + s for s in sorted(order)], dtype=np.int32)
+        self.h.addCol(float(cost), 0.0, self.inf, len(rows), rows, np.ones(len(rows)))
+        return True
+
+    def set_big(self, big: float) -> None:
+        self.big = big
+        idx = np.arange(self.n_art, dtype=np.int32)
+        self.h.changeColsCost(self.n_art, idx, np.full(self.n_art, big))
+
+    def apply(self, decisions) -> None:
+        """Fix to 0 the route columns a node's decisions exclude; free the others."""
+        n = len(self.robots)
+        if n == 0:
+            return
+        ok = self.allowed(decisions, np.arange(n))
+        idx = (self.n_art + np.arange(n)).astype(np.int32)
+        self.h.changeColsBounds(n, idx, np.zeros(n), np.where(ok, self.inf, 0.0))
+
+    def allowed(self, decisions, cols) -> np.ndarray:
+        ok = np.ones(len(cols), dtype=bool)
+        for r, s, must in decisions:
+            for k, j in enumerate(cols):
+                if not ok[k]:
+                    continue
+                has = s in self.sets[j]
+                if must:
+                    ok[k] = has if self.robots[j] == r else not has
+                elif self.robots[j] == r and has:
+                    ok[k] = False
+        return ok
+
+    def solve(self, time_left: float):
+        """LP: ``(status, value, x routes, art, mu, pi)``."""
+        h = self.h
+        h.setOptionValue("time_limit", max(float(time_left), 1e-3))
+        h.run()
+        status = h.modelStatusToString(h.getModelStatus())
+        sol = h.getSolution()
+        x = np.asarray(sol.col_value, dtype=float)
+        y = np.asarray(sol.row_dual, dtype=float)
+        value = float(h.getInfo().objective_function_value)
+        return status, value, x[self.n_art:], x[: self.n_art], y[: self.N], y[self.N:]
+
+
+class BranchPrice(SolverBase):
+    """Branch-and-price over routes priced by the route oracle (module docstring)."""
+
+    name = "branch-price"
+    kind = "exact"
+    deterministic = True
+    needs_table = False
+    defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2}
+    description = "exact branch-and-price over routes (column generation by the route oracle, HiGHS), no action table"
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        o = self.options
+        if int(o["columns"]) < 1 or int(o["mip_every"]) < 1 or not 0 < float(o["mip_time_share"]) <= 1:
+            raise ValueError(f"solver {self.name!r}: columns and mip_every must be >= 1, "
+                             f"0 < mip_time_share <= 1")
+
+    @classmethod
+    def warmup(cls) -> None:
+        from mes_bench.solvers._setpart import silence_highs_banner
+
+        silence_highs_banner()
+
+    def skip(self, problem: Problem) -> str | None:
+        if problem.oracle is None:
+            return "branch-price prices routes through the route oracle, and this problem has none"
+        return None
+
+    # -- the search --------------------------------------------------------------------------
+    def solve(self, problem: Problem, *, seed: int, budget: Budget):
+        deadline = Deadline(budget.time_limit_s)
+        t0 = time.perf_counter()
+        oracle = problem.oracle
+        st0 = oracle.stats()
+        N, M = problem.n_robots, problem.n_sensors
+        clock = {"pricing_s": 0.0, "lp_s": 0.0, "mip_s": 0.0}
+        start = nearest_start(problem)
+        inc_tours = start
+        inc_cost = problem.tours_energy(start)
+        master = _Master(N, M, big=10.0 * max(inc_cost, 1.0))
+        for r in range(N):
+            master.add(r, (), 0.0)
+            if start[r]:
+                master.add(r, start[r], oracle.tour_energy(r, start[r]))
+        build_s = time.perf_counter() - t0
+        counters = {"rounds": 0, "nodes": 0, "mips": 0}
+        heap: list = [(0.0, 0, _Node(-math.inf, ()))]
+        serial = 1
+        best_open = -math.inf
+        stopped = False
+        while heap:
+            bound, _, node = heapq.heappop(heap)
+            if bound >= inc_cost * (1 - TOL):
+                continue  # cannot improve the incumbent
+            if deadline.expired():
+                heapq.heappush(heap, (bound, 0, node))
+                stopped = True
+                break
+            counters["nodes"] += 1
+            res = self._column_generation(problem, master, node.decisions, inc_cost, deadline, clock, counters)
+            if res is None:  # the time limit cut the node short: it stays open with its parent's bound
+                heapq.heappush(heap, (node.bound, serial, node))
+                stopped = True
+                break
+            lb, value, x, art = res
+            if lb >= inc_cost * (1 - TOL):
+                continue
+            tours = self._integral(master, x, art, N)
+            if tours is not None:
+                cost = problem.tours_energy(tours)
+                if cost < inc_cost:
+                    inc_cost, inc_tours = cost, tours
+                continue
+            if counters["nodes"] == 1 or counters["nodes"] % int(self.options["mip_every"]) == 0:
+                found = self._restricted_mip(problem, master, inc_cost, deadline, clock, counters)
+                if found is not None and found[0] < inc_cost:
+                    inc_cost, inc_tours = found
+                if lb >= inc_cost * (1 - TOL):
+                    continue
+            r, s = self._branching(master, x, N, M)
+            for must in (True, False):
+                heapq.heappush(heap, (lb, serial, _Node(lb, node.decisions + ((r, s, must),), node.depth + 1)))
+                serial += 1
+        open_bounds = [b for b, _, _ in heap if b < inc_cost * (1 - TOL)]
+        if stopped and open_bounds:
+            lower = min(open_bounds)
+            status = "time_limit"
+        else:
+            lower = inc_cost
+            status = "optimal"
+        lower = min(lower, inc_cost) if math.isfinite(lower) else None
+        st = oracle.stats()
+        gap = (inc_cost - lower) / inc_cost if lower is not None and inc_cost > 0 else None
+        info = {**counters, "columns": len(master.robots), "open_nodes": len(open_bounds),
+                "proven_gap": gap, "start_energy_j": problem.tours_energy(start),
+                "segments_planned": st["segments_planned"] - st0["segments_planned"],
+                "share_of_possible_segments": st["share_of_possible"],
+                "planning_s": st["planning_s"] - st0["planning_s"], **clock}
+        return make_solution(self, problem, status, tours=inc_tours, lower_bound_j=lower, build_s=build_s,
+                             solve_s=time.perf_counter() - t0 - build_s, info=info)
+
+    def _column_generation(self, problem, master: _Master, decisions, inc_cost, deadline, clock, counters):
+        """Column generation at one node: ``(lower bound, LP value, x, artificials)``, or ``None`` on timeout."""
+        oracle = problem.oracle
+        N, M = problem.n_robots, problem.n_sensors
+        forbidden = np.zeros((N, M), dtype=bool)
+        required = np.zeros((N, M), dtype=bool)
+        for r, s, must in decisions:
+            if must:
+                required[r, s] = True
+                forbidden[np.arange(N) != r, s] = True
+            else:
+                forbidden[r, s] = True
+        master.apply(decisions)
+        scale = max(inc_cost, 1.0)
+        best_lb = -math.inf
+        while True:
+            if deadline.expired():
+                return None
+            t = time.perf_counter()
+            status, value, x, art, mu, pi = master.solve(deadline.remaining())
+            clock["lp_s"] += time.perf_counter() - t
+            if status != "Optimal":
+                if deadline.expired():
+                    return None
+                raise RuntimeError(f"branch-price: the restricted master LP ended with status {status!r}")
+            counters["rounds"] += 1
+            t = time.perf_counter()
+            found = oracle.best_routes(np.arange(N), pi, k=int(self.options["columns"]), forbidden=forbidden,
+                                       required=required, min_value=mu + TOL * scale)
+            clock["pricing_s"] += time.perf_counter() - t
+            added = 0
+            min_rc = np.zeros(N)
+            for r, routes in enumerate(found):
+                for route in routes:
+                    min_rc[r] = min(min_rc[r], mu[r] - route.value)
+                    added += master.add(r, tuple(route.seq), route.energy_j)
+            # robots with no route above mu_r + tol have reduced costs of at least -tol
+            lb = value + float(min_rc.sum()) - TOL * scale * int(np.sum(min_rc == 0))
+            best_lb = max(best_lb, lb)
+            if added == 0:
+                if art.sum() > 1e-9 and master.big < BIG_CAP * scale:
+                    master.set_big(master.big * 1e3)  # converged with artificials: make them dearer
+                    continue
+                return max(best_lb, value - TOL * scale * N), value, x, art
+
+    def _integral(self, master: _Master, x, art, N) -> list[tuple[int, ...]] | None:
+        """The plan of an integral LP solution without artificials, else ``None``."""
+        if art.sum() > 1e-9:
+            return None
+        used = np.flatnonzero(x > 1e-9)
+        if np.any(np.abs(x[used] - 1.0) > 1e-6):
+            return None
+        tours: list = [None] * N
+        for j in used:
+            r = master.robots[j]
+            if tours[r] is not None:
+                return None
+            tours[r] = master.orders[j]
+        if any(t is None for t in tours):
+            return None
+        return tours
+
+    def _branching(self, master: _Master, x, N, M) -> tuple[int, int]:
+        y = np.zeros((N, M))
+        for j in np.flatnonzero(x > 1e-9):
+            r = master.robots[j]
+            for s in master.sets[j]:
+                y[r, s] += x[j]
+        frac = np.abs(y - 0.5)
+        frac[(y < 1e-6) | (y > 1 - 1e-6)] = np.inf
+        k = int(np.argmin(frac))
+        if not np.isfinite(frac.flat[k]):  # y integral but x not (same set twice): cannot happen with dedupe
+            raise RuntimeError("branch-price: no fractional assignment to branch on")
+        return divmod(k, M)
+
+    def _restricted_mip(self, problem, master: _Master, inc_cost, deadline, clock, counters):
+        """The master as a MIP over the generated columns: a better incumbent, or ``None``."""
+        import highspy
+
+        left = deadline.remaining() * float(self.options["mip_time_share"])
+        if left < 0.05:
+            return None
+        t = time.perf_counter()
+        n = len(master.robots)
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("time_limit", float(min(left, 3600.0)))
+        h.setOptionValue("mip_rel_gap", 0.0)
+        h.setOptionValue("objective_bound", float(inc_cost))
+        N, M = master.N, master.M
+        rows = N + M
+        empty = np.array([], dtype=np.int32)
+        h.addRows(rows, np.ones(rows), np.ones(rows), 0, empty, empty, np.array([], dtype=float))
+        starts, index = [], []
+        for j in range(n):
+            starts.append(len(index))
+            index.append(master.robots[j])
+            index.extend(N + s for s in sorted(master.sets[j]))
+        h.addCols(n, np.asarray(master.costs, dtype=float), np.zeros(n), np.ones(n), len(index),
+                  np.asarray(starts, dtype=np.int32), np.asarray(index, dtype=np.int32), np.ones(len(index)))
+        h.changeColsIntegrality(n, np.arange(n, dtype=np.int32),
+                                np.array([highspy.HighsVarType.kInteger] * n))
+        h.run()
+        clock["mip_s"] += time.perf_counter() - t
+        counters["mips"] += 1
+        if h.getInfo().primal_solution_status != 2:
+            return None
+        x = np.asarray(h.getSolution().col_value)
+        tours: list = [()] * N
+        for j in np.flatnonzero(x > 0.5):
+            tours[master.robots[j]] = master.orders[j]
+        if not problem.tours_acceptable(tours):
+            return None
+        return problem.tours_energy(tours), tours

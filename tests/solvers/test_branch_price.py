@@ -1,0 +1,108 @@
+"""branch-price: the same optimum as milp and brute force, valid bounds, honest statuses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mes_bench.actions import build_action_table
+from mes_bench.generate import generate_instance
+from mes_bench.instance import parse_instance
+from mes_bench.paths import make_planner
+from mes_bench.problem import Problem
+from mes_bench.registry import get_solver
+from mes_bench.routes import RouteOracle
+from mes_bench.solving.contract import Budget
+from mes_bench.solvers.branch_price import nearest_start
+
+
+def _pair(inst, planner="turn-line"):
+    """(table problem, oracle-only problem) of one instance."""
+    pl = make_planner(planner, inst)
+    table = build_action_table(inst, pl, use_cache=False)
+    return Problem(table, inst.name), Problem(None, inst.name, oracle=RouteOracle(inst, pl))
+
+
+def _shapes():
+    """At least 30 small instances: m_max 1 to 4, one robot, more robots than sensors, a line."""
+    rng = np.random.default_rng(2024)
+    out = []
+    while len(out) < 30:
+        n = int(rng.integers(1, 5))
+        m = int(rng.integers(1, 8))
+        lo = -(-m // n)
+        if lo > 4:
+            continue
+        k = int(rng.integers(lo, min(m, 4) + 1))
+        out.append((n, m, k, int(rng.integers(10_000))))
+    out += [(1, 4, 4, 7), (1, 3, 3, 8), (5, 2, 1, 9), (6, 3, 2, 10), (3, 6, 2, 11), (2, 6, 4, 12)]
+    return out
+
+
+def _line(n_sensors: int, m_max: int, robots: int = 2):
+    data = {"schema_version": 1, "name": "line",
+            "robots": [{"id": f"A{i}", "x": 0.0, "y": 3.0 * i, "theta": 0.0} for i in range(robots)],
+            "sensors": [{"id": f"T{j}", "x": 2.0 + 2.5 * j, "y": 1.0} for j in range(n_sensors)],
+            "m_max": m_max}
+    return parse_instance(data, "line.json")
+
+
+@pytest.mark.parametrize("n,m,k,seed", _shapes())
+def test_branch_price_equals_milp_and_brute_force(n, m, k, seed):
+    inst = generate_instance(n, m, k, seed)
+    with_table, oracle_only = _pair(inst)
+    milp = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60))
+    bp = get_solver("branch-price").solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
+    assert milp.status == "optimal" and bp.status == "optimal" and bp.acceptable
+    assert bp.energy_j == pytest.approx(milp.energy_j, rel=1e-9)
+    assert bp.lower_bound_j <= bp.energy_j * (1 + 1e-12)
+    assert bp.lower_bound_j == pytest.approx(milp.energy_j, rel=1e-6)
+    brute = get_solver("brute-force", max_joint=3_000_000).solve(with_table, seed=0, budget=Budget())
+    if brute.status == "optimal":
+        assert bp.energy_j == pytest.approx(brute.energy_j, rel=1e-9)
+    # the plan's energy is the table's: tours priced by the oracle agree with the enumeration
+    table = with_table.table
+    assert bp.energy_j == pytest.approx(sum(table.energy_j[r, table.index_of(t)] for r, t in enumerate(bp.tours)),
+                                        rel=1e-12)
+
+
+@pytest.mark.parametrize("m_max", [1, 2, 3])
+def test_sensors_in_a_line(m_max):
+    inst = _line(5, m_max, robots=5 if m_max == 1 else 3)
+    with_table, oracle_only = _pair(inst, "continuous")
+    milp = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60))
+    bp = get_solver("branch-price").solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
+    assert bp.status == "optimal" and bp.energy_j == pytest.approx(milp.energy_j, rel=1e-9)
+
+
+def test_it_never_builds_the_table_and_plans_a_share_of_the_segments():
+    inst = generate_instance(5, 9, 3, seed=4)
+    _, problem = _pair(inst)
+    sol = get_solver("branch-price").solve(problem, seed=0, budget=Budget(time_limit_s=60))
+    assert sol.status == "optimal" and not problem.table_built
+    assert 0 < sol.info["segments_planned"] and sol.info["share_of_possible_segments"] < 1
+    for key in ("rounds", "columns", "nodes", "pricing_s", "lp_s", "mip_s", "planning_s", "proven_gap"):
+        assert key in sol.info
+    assert sol.info["proven_gap"] == 0.0
+
+
+def test_a_time_limited_run_never_calls_an_unproven_plan_optimal():
+    inst = generate_instance(8, 16, 3, seed=21)
+    for limit in (0.2, 0.6, 1.5):
+        _, problem = _pair(inst)
+        sol = get_solver("branch-price").solve(problem, seed=0, budget=Budget(time_limit_s=limit))
+        assert sol.acceptable  # the start plan is an incumbent from the first second
+        assert sol.lower_bound_j is None or sol.lower_bound_j <= sol.energy_j * (1 + 1e-12)
+        if sol.status == "optimal":
+            assert sol.lower_bound_j == pytest.approx(sol.energy_j, rel=1e-9)
+        else:
+            assert sol.status == "time_limit"
+            assert sol.info["proven_gap"] is None or sol.info["proven_gap"] >= 0
+
+
+def test_the_start_plan_is_feasible():
+    for seed in range(5):
+        inst = generate_instance(4, 9, 3, seed)
+        _, problem = _pair(inst)
+        tours = nearest_start(problem)
+        assert problem.tours_acceptable(tours) and all(len(t) <= inst.m_max for t in tours)
