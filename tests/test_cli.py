@@ -188,9 +188,13 @@ def test_run_missing_path_and_oversized_table(tmp_path, capsys, monkeypatch):
     import mes_bench.actions as actions
 
     monkeypatch.setattr(actions, "MAX_TABLE_ENTRIES", 10)
-    assert run_cli("run", PAPER / "case1.json", "--out", tmp_path / "o3", "--quiet") == 2
-    assert "split the team" in capsys.readouterr().err
-    assert not (tmp_path / "o3" / "results.csv").exists()
+    # a table over the limit: the solvers that need it are skipped with the reason, the others run
+    out = tmp_path / "o3"
+    assert run_cli("run", PAPER / "case1.json", "--solvers", "milp,branch-price", "--out", out, "--quiet",
+                   "--no-figures") == 0
+    df = pd.read_csv(out / "results.csv").set_index("solver")
+    assert df.loc["milp", "status"] == "skipped" and "split the team" in json.loads(df.loc["milp", "info"])["reason"]
+    assert df.loc["branch-price", "status"] == "optimal" and bool(df.loc["branch-price", "acceptable"])
 
 
 def test_analyze_command(capsys):

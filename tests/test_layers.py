@@ -39,7 +39,9 @@ def _imports(path: Path, module: str, known: set[str]) -> set[str]:
                 anchor = package.split(".")
                 anchor = anchor[: len(anchor) - (node.level - 1)]
                 base = ".".join(anchor + ([base] if base else []))
-            names = [base] + [f"{base}.{a.name}" for a in node.names]
+            # ``from pkg import submodule`` imports the submodule (import-linter's reading);
+            # ``from module import name`` imports the module
+            names = [f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names]
         for name in names:
             while name and name not in known:
                 name = name.rpartition(".")[0]
