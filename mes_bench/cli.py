@@ -392,6 +392,7 @@ def cmd_schema(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from mes_bench import __version__
+    from mes_bench.bench.config import PARTITIONS
 
     p = argparse.ArgumentParser(prog="mes-bench", description=(
         "Benchmark suite for energy-aware multi-robot data collection: game-theoretic "
@@ -467,9 +468,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--restarts", type=_positive_int, default=None, help="independent runs per learner cell")
     sp.add_argument("--out", default=None, metavar="DIR", help="output folder (default: reports/runs/<time>)")
     sp.add_argument("--no-figures", action="store_true")
-    sp.add_argument("--partition", default="voronoi", choices=["none", "voronoi"],
-                    help="split teams that have a comm_range into communication groups (default voronoi; "
-                         "none: one problem whatever the range)")
+    sp.add_argument("--partition", default="voronoi", choices=list(PARTITIONS),
+                    help="teams with a comm_range: voronoi solves each communication group alone (default), "
+                         "none the whole team, both both (the report gives the price of partitioning)")
     sp.add_argument("--jobs", type=_positive_int, default=1, help="cells run at once in local processes (default 1)")
     sp.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run cells on a Dask scheduler")
     sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier run in --out")

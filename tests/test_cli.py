@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -95,7 +96,10 @@ def test_run_end_to_end(tmp_path):
         assert (plans.loc[acc, "gap"] >= 0).all()
         assert plans.loc[~acc, "gap"].isna().all()  # no gap for a plan that misses sensors
     report = (out / "report.md").read_text()
-    assert "## case1" in report and "## case2" in report and "speed-up vs milp" in report
+    assert "## case1" in report and "## case2" in report
+    # speed-ups are against the strongest exact method: the exact solver that proved the optimum fastest
+    refs = set(re.findall(r"speed-up vs `([^`]+)`", report))
+    assert refs and refs <= set(df.loc[df["kind"] == "exact", "solver"])
     for name in ("case1", "case2"):
         png = out / "figures" / f"{name}.png"
         assert png.read_bytes()[:8] == PNG and png.stat().st_size > 5000

@@ -105,6 +105,7 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
     budget = config.budget
     solver = solver_for(solver_name, config)
     row = {"instance": prep.name, "parent": prep.parent, "group": prep.group, "file": str(prep.file),
+           "partition": "none" if prep.group is None else "voronoi",
            "solver": solver_name, "kind": solver.kind, "seed": seed, "error": ""}
     row["options"] = json.dumps({k: jsonable(v) for k, v in solver.options.items()}, sort_keys=True)
     t0 = time.perf_counter()

@@ -12,7 +12,7 @@ from mes_bench.solving.contract import Budget
 #: The exact solver added as the gap reference when the selection has none.
 REFERENCE_SOLVER = "milp"
 #: Ways to treat an instance's communication range (``--partition``).
-PARTITIONS = ("none", "voronoi")
+PARTITIONS = ("none", "voronoi", "both")
 
 
 def default_solvers() -> list[str]:
@@ -35,7 +35,9 @@ class RunConfig:
     cache_dir: str | Path | None = None
     use_cache: bool = True
     figures: bool = True
-    partition: str = "voronoi"  # applies to instances with a comm_range; "none" ignores it
+    #: applies to instances with a comm_range: "voronoi" solves each communication group alone,
+    #: "none" the whole team, "both" both (the report gives the price of partitioning)
+    partition: str = "voronoi"
     jobs: int = 1
     scheduler: object = None  # a Dask scheduler address or Client
 

@@ -18,10 +18,11 @@ from mes_bench.partition import combine_plans
 from mes_bench.provenance import provenance
 
 RESULT_COLUMNS = [
-    "instance", "file", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j",
-    "acceptable", "gap", "iterations", "converged_at", "build_s", "solve_s", "wall_s",
+    "instance", "file", "partition", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j",
+    "acceptable", "gap", "reference", "iterations", "converged_at", "build_s", "solve_s", "wall_s",
     "routes", "options", "n_robots", "n_sensors", "m_max", "actions_per_robot", "planner", "energy_engine",
-    "table_build_s", "table_cached", "time_limit_s", "groups", "workers", "resumed", "info", "error",
+    "table_build_s", "table_cached", "segments_planned", "time_limit_s", "groups", "workers", "resumed", "info",
+    "error",
     "mes_bench_version", "git_commit", "python", "machine", "versions",
 ]
 
@@ -35,18 +36,33 @@ def relative_gap(x, y):
 
 
 def add_gaps(df: pd.DataFrame) -> pd.DataFrame:
-    """Fill ``gap`` against each instance's best proven optimum (exact rows with status optimal).
+    """Fill ``gap`` against each instance's best proven optimum, and say which optimum (``reference``).
 
-    The gap of a plan that does not visit every sensor exactly once is left empty: it
-    would compare the energy of a different task. A bound's gap is that of its value.
+    The reference is the whole team's optimum (exact rows with status optimal and
+    ``partition = none``) where one was proved; partitioned rows without it are compared with
+    the best plan within the partition (the sum of the groups' optima); ``reference`` names
+    which, and is empty where nothing was proved. The gap of a plan that does not visit every sensor
+    exactly once is left empty: it would compare the energy of a different task. A bound's
+    gap is that of its value, and a partitioned bound is not compared with the team optimum
+    (it bounds the partitioned problem only).
     """
     df = df.copy()
-    exact = df[(df["kind"] == "exact") & (df["status"] == "optimal")]
-    ref = exact.groupby("instance")["energy_j"].min()
-    reference = df["instance"].map(ref)
-    value = np.where(df["kind"] == "bound", df["lower_bound_j"],
+    part = df["partition"].fillna("none") if "partition" in df else pd.Series("none", index=df.index)
+    proved = (df["kind"] == "exact") & (df["status"] == "optimal")
+    team = df[proved & (part == "none")].groupby("instance")["energy_j"].min()
+    within = df[proved & (part == "voronoi")].groupby("instance")["energy_j"].min()
+    ref = df["instance"].map(team)
+    label = pd.Series(np.where(ref.notna(), "team optimum", ""), index=df.index)
+    fallback = df["instance"].map(within)
+    use_within = ref.isna() & fallback.notna() & (part == "voronoi")
+    ref = ref.where(~use_within, fallback)
+    label = label.where(~use_within, "partition optimum")
+    bound_rows = df["kind"] == "bound"
+    value = np.where(bound_rows, df["lower_bound_j"],
                      np.where(df["acceptable"].astype(bool), df["energy_j"], np.nan))
-    df["gap"] = relative_gap(value, reference.to_numpy(dtype=float))
+    value = np.where(bound_rows & (part == "voronoi") & (label == "team optimum"), np.nan, value)
+    df["gap"] = relative_gap(value, ref.to_numpy(dtype=float))
+    df["reference"] = label
     return df
 
 
@@ -62,7 +78,8 @@ def finish_table(rows: list[dict]) -> pd.DataFrame:
             df[col] = None
     df = df[RESULT_COLUMNS]
     order = {name: i for i, name in enumerate(dict.fromkeys(df["solver"]))}
-    df = df.assign(_o=df["solver"].map(order)).sort_values(["instance", "_o", "seed"], kind="stable")
+    df["partition"] = df["partition"].fillna("none")
+    df = df.assign(_o=df["solver"].map(order)).sort_values(["instance", "partition", "_o", "seed"], kind="stable")
     return df.drop(columns="_o").reset_index(drop=True)
 
 
@@ -117,7 +134,8 @@ def team_rows(rows: list[dict], units: dict[str, list], parents: dict) -> tuple[
         status = next((s for s in ("error", "no_solution", "infeasible", "time_limit", "max_iter", "skipped")
                        if s in statuses), first["status"])
         lb = [r["lower_bound_j"] for r in parts]
-        team = {**first, "instance": parent, "group": None, "status": status, "groups": len(prepared),
+        team = {**first, "instance": parent, "group": None, "partition": "voronoi", "status": status,
+                "groups": len(prepared),
                 "energy_j": float(sum(r["energy_j"] for r in parts)) if planned else math.nan,
                 "lower_bound_j": float(sum(lb)) if all(x is not None and np.isfinite(x) for x in lb) else math.nan,
                 "acceptable": acceptable,

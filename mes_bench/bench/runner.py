@@ -19,10 +19,13 @@ runs, so a folder never holds a complete-looking table this run did not write.
 
 **Partitioning.** With ``partition="voronoi"`` an instance with a ``comm_range`` is split
 into communication groups (:mod:`mes_bench.partition`); every group with sensors is solved
-on its own (its own action table and cells) and the team's row for a solver and seed is the
-union of its groups' plans: energies and times add up, the plan is acceptable when every
-group's is and the union visits every sensor once. The gap is against the sum of the
-groups' optima (the partitioned problem's optimum).
+on its own (its own oracle, table and cells) and the team's row for a solver and seed is the
+union of its groups' plans (column ``partition = voronoi``): energies and times add up, the
+plan is acceptable when every group's is and the union visits every sensor once. With
+``partition="both"`` the whole team is solved too (``partition = none``), and gaps are
+against the whole team's optimum, so the report can say what the split costs; with
+``voronoi`` alone the reference is the sum of the groups' optima, the best plan within the
+partition, which the report never calls the team optimum.
 """
 
 from __future__ import annotations
@@ -97,11 +100,12 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
     out = []
     for f, inst in loaded:
         units: list[tuple[Instance, int | None, object]] = [(inst, None, None)]
-        if config.partition == "voronoi" and inst.comm_range is not None:
+        if config.partition in ("voronoi", "both") and inst.comm_range is not None:
             from mes_bench.partition import split
 
             part = split(inst, boundary_cells=None)
-            units = [(g.instance, g.index, part) for g in part.groups if g.instance is not None]
+            groups = [(g.instance, g.index, part) for g in part.groups if g.instance is not None]
+            units = groups if config.partition == "voronoi" else units + groups
         for sub, group, part in units:
             planner = make_planner(config.planner, sub, config.energy_engine)
             oracle = RouteOracle(sub, planner)

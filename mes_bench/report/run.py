@@ -17,9 +17,10 @@ import pandas as pd
 from mes_bench.fileio import atomic_write_text
 from mes_bench.paths import make_planner
 from mes_bench.provenance import now_utc
+from mes_bench.bench.config import REFERENCE_SOLVER
+from mes_bench.bench.results import relative_gap
 from mes_bench.report.format import fmt_range, fmt_time, safe_name
 
-SPEEDUP_BASE = "milp"
 
 
 def _nash(g: pd.DataFrame) -> str:
@@ -30,12 +31,20 @@ def _nash(g: pd.DataFrame) -> str:
 
 
 def summarise(df: pd.DataFrame) -> pd.DataFrame:
-    """One row per instance x solver: medians over seeds, counts, speed-up."""
+    """One row per instance x partition x solver: medians over seeds, counts, speed-up.
+
+    The speed-up is over the *strongest exact method* of that instance and partition: the
+    exact solver that proved the optimum fastest (median wall time); ``reference_solver``
+    names it.
+    """
+    df = df.copy()
+    df["partition"] = df["partition"].fillna("none") if "partition" in df else "none"
     rows = []
-    for (inst, solver), g in df.groupby(["instance", "solver"], sort=False):
+    for (inst, part, solver), g in df.groupby(["instance", "partition", "solver"], sort=False):
         plan = g[g["routes"].fillna("") != ""]
+        proved = (g["kind"] == "exact") & (g["status"] == "optimal")
         rows.append({
-            "instance": inst, "solver": solver, "kind": g["kind"].iloc[0], "runs": len(g),
+            "instance": inst, "partition": part, "solver": solver, "kind": g["kind"].iloc[0], "runs": len(g),
             "status": ", ".join(f"{k} x{v}" if v > 1 else k for k, v in g["status"].value_counts().items()),
             "energy_med": plan["energy_j"].median() if len(plan) else math.nan,
             "energy": fmt_range(plan["energy_j"]) if len(plan) else "-",
@@ -48,10 +57,15 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
             "answered": bool((plan.shape[0] > 0) or g["lower_bound_j"].notna().any()),
             "acceptable_rate": float(g["acceptable"].astype(bool).mean()),
             "nash": _nash(g),
+            "proved_all": bool(proved.all()),
         })
     out = pd.DataFrame(rows)
-    base = out[out["solver"] == SPEEDUP_BASE].set_index("instance")["wall_med"]
-    out["speedup"] = out["instance"].map(base) / out["wall_med"]
+    strongest = out[(out["kind"] == "exact") & out["proved_all"]].sort_values("wall_med", kind="stable")
+    strongest = strongest.drop_duplicates(["instance", "partition"]).set_index(["instance", "partition"])
+    keys = list(zip(out["instance"], out["partition"]))
+    out["reference_solver"] = [strongest["solver"].get(k, "") for k in keys]
+    base = np.array([strongest["wall_med"].get(k, math.nan) for k in keys], dtype=float)
+    out["speedup"] = base / out["wall_med"].to_numpy(dtype=float)
     return out
 
 
@@ -68,50 +82,107 @@ def _rank_key(row) -> tuple:
             _KIND_ORDER.get(row["kind"], 9), row["wall_med"], row["solver"])
 
 
-def _reference_routes(g: pd.DataFrame) -> tuple[str, dict] | None:
-    exact = g[(g["kind"] == "exact") & (g["status"] == "optimal") & (g["routes"].fillna("") != "")]
-    if exact.empty:
-        return None
-    best = exact.loc[exact["energy_j"].idxmin()]
-    return best["solver"], json.loads(best["routes"])
+def _reference_routes(g: pd.DataFrame) -> tuple[str, dict, float, str] | None:
+    """The plan to draw: the proven team optimum, else the best acceptable plan (whole team first).
+
+    Returns ``(solver, routes, energy, what)`` with ``what`` saying which it is.
+    """
+    part = g["partition"].fillna("none")
+    planned = g[(g["routes"].fillna("") != "") & g["acceptable"].astype(bool)]
+    for p, label in (("none", "optimal tours of the whole team"), ("voronoi", "best tours within the partition")):
+        exact = planned[(planned["kind"] == "exact") & (planned["status"] == "optimal") & (part[planned.index] == p)]
+        if len(exact):
+            best = exact.loc[exact["energy_j"].idxmin()]
+            return best["solver"], json.loads(best["routes"]), float(best["energy_j"]), label
+    if len(planned):
+        best = planned.loc[planned["energy_j"].idxmin()]
+        return best["solver"], json.loads(best["routes"]), float(best["energy_j"]), "best plan found (not proven optimal)"
+    return None
+
+
+def _optimum_lines(g: pd.DataFrame) -> list[str]:
+    """What was proved about an instance: the team optimum, the best within the partition, the price."""
+    part = g["partition"].fillna("none")
+    proved = (g["kind"] == "exact") & (g["status"] == "optimal")
+    lines = []
+    team, within = g[proved & (part == "none")], g[proved & (part == "voronoi")]
+    has_team_rows, has_part_rows = bool((part == "none").any()), bool((part == "voronoi").any())
+    team_best = team_lb = None
+    if len(team):
+        team_best = float(team["energy_j"].min())
+        who = ", ".join(sorted(team.loc[np.isclose(team["energy_j"], team_best, rtol=1e-9, atol=1e-9), "solver"].unique()))
+        lines.append(f"Optimum of the whole team: **{team_best:.2f} J** (proved by {who}).")
+        spread = team["energy_j"].max() - team_best
+        if spread > 1e-6 * max(team_best, 1.0):
+            lines.append(f"**Warning: exact solvers disagree by {spread:.6g} J on this instance.**")
+    elif has_team_rows:
+        plans = g[(part == "none") & g["acceptable"].astype(bool)]
+        bounds = g[(part == "none") & g["kind"].isin(["exact", "bound"])]["lower_bound_j"].dropna()
+        team_lb = float(bounds.max()) if len(bounds) else None
+        if len(plans):
+            best = plans.loc[plans["energy_j"].idxmin()]
+            text = f"No optimum of the whole team was proved. Best plan: **{best['energy_j']:.2f} J** (`{best['solver']}`)"
+            if team_lb is not None:
+                text += (f"; best proven bound: {team_lb:.2f} J, so the best plan is within "
+                         f"{100 * relative_gap(best['energy_j'], team_lb):.2f}% of the optimum")
+            lines.append(text + ".")
+        else:
+            lines.append("**No exact solver proved an optimum of the whole team, and no plan visits every sensor once.**")
+    if has_part_rows:
+        if len(within):
+            w = float(within["energy_j"].min())
+            who = ", ".join(sorted(within.loc[np.isclose(within["energy_j"], w, rtol=1e-9, atol=1e-9), "solver"].unique()))
+            lines.append(f"Best plan within the partition: **{w:.2f} J** (the sum of the communication groups' optima, "
+                         f"proved by {who}); it is not the team's optimum, which the split may exclude.")
+            if team_best is not None:
+                lines.append(f"Price of partitioning: the partition's best plan is {100 * relative_gap(w, team_best):.2f}% "
+                             f"(Delta) from the team's optimum ({w - team_best:+.2f} J).")
+            elif team_lb is not None:
+                lines.append(f"Price of partitioning: at most {100 * relative_gap(w, team_lb):.2f}% (Delta against the "
+                             "whole team's best proven bound).")
+        else:
+            lines.append("No exact solver proved the optimum of every communication group.")
+    if not lines:
+        lines.append("**No exact solver proved an optimum here, so gaps are not available.**")
+    return lines
 
 
 def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: str | None) -> str:
     r0 = g.iloc[0]
     lines = [f"## {r0['instance']}", ""]
-    table_note = "read from the cache" if bool(r0["table_cached"]) else f"built in {fmt_time(float(r0['table_build_s']))}"
+    cached = r0["table_cached"]
+    if isinstance(cached, (bool, np.bool_)) or cached in ("True", "False"):
+        table_note = ("action table read from the cache" if str(cached) == "True"
+                      else f"action table built in {fmt_time(float(r0['table_build_s']))}")
+    else:
+        table_note = "no action table (route oracle only)"
     lines.append(f"`{r0['file']}`: {int(r0['n_robots'])} robots, {int(r0['n_sensors'])} sensors, "
                  f"m_max {int(r0['m_max'])}, {int(r0['actions_per_robot']):,} actions per robot; "
-                 f"action table ({r0['planner']} planner) {table_note}.")
+                 f"{r0['planner']} planner, {table_note}.")
     lines.append("")
-    exact = g[(g["kind"] == "exact") & (g["status"] == "optimal")]
-    if exact.empty:
-        lines.append("**No exact solver proved an optimum here, so gaps are not available.**")
-    else:
-        best = exact["energy_j"].min()
-        who = ", ".join(sorted(exact.loc[np.isclose(exact["energy_j"], best, rtol=1e-9, atol=1e-9), "solver"].unique()))
-        lines.append(f"Optimum: **{best:.2f} J** (proved by {who}).")
-        spread = exact["energy_j"].max() - best
-        if spread > 1e-6 * max(best, 1.0):
+    lines.extend(_optimum_lines(g))
+    lines.append("")
+    inst_summary = summary[summary["instance"] == r0["instance"]]
+    parts = [p for p in ("none", "voronoi") if (inst_summary["partition"] == p).any()]
+    for part in parts:
+        s = inst_summary[inst_summary["partition"] == part].copy()
+        s = s.iloc[sorted(range(len(s)), key=lambda i: _rank_key(s.iloc[i]))]
+        if len(parts) > 1:
+            lines.append("Whole team:" if part == "none" else "Within the partition (each group solved alone):")
             lines.append("")
-            lines.append(f"**Warning: exact solvers disagree by {spread:.6g} J on this instance.**")
-    lines.append("")
-    s = summary[summary["instance"] == r0["instance"]].copy()
-    s = s.iloc[sorted(range(len(s)), key=lambda i: _rank_key(s.iloc[i]))]
-    has_base = s["solver"].eq(SPEEDUP_BASE).any()
-    head = ["rank", "solver", "kind", "status", "energy (J)", "gap", "acceptable", "NE", "iterations",
-            "wall", f"speed-up vs {SPEEDUP_BASE}" if has_base else "speed-up"]
-    lines.append("| " + " | ".join(head) + " |")
-    lines.append("|" + "|".join(["---"] * len(head)) + "|")
-    for rank, (_, row) in enumerate(s.iterrows(), start=1):
-        energy = row["energy"] if row["kind"] != "bound" else f"bound {row['bound']}"
-        speed = (f"{row['speedup']:.2f}x" if has_base and row["answered"] and math.isfinite(row["speedup"])
-                 else "-")
-        acceptable = "-" if row["kind"] == "bound" else row["acceptable"]
-        lines.append("| " + " | ".join([
-            str(rank), f"`{row['solver']}`", row["kind"], row["status"], energy, row["gap"],
-            acceptable, row["nash"], row["iterations"], fmt_time(row["wall_med"]), speed]) + " |")
-    lines.append("")
+        ref = next((x for x in s["reference_solver"] if x), "")
+        head = ["rank", "solver", "kind", "status", "energy (J)", "gap", "acceptable", "NE", "iterations",
+                "wall", f"speed-up vs `{ref}`" if ref else "speed-up"]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "|".join(["---"] * len(head)) + "|")
+        for rank, (_, row) in enumerate(s.iterrows(), start=1):
+            energy = row["energy"] if row["kind"] != "bound" else f"bound {row['bound']}"
+            speed = (f"{row['speedup']:.2f}x" if ref and row["answered"] and math.isfinite(row["speedup"]) else "-")
+            acceptable = "-" if row["kind"] == "bound" else row["acceptable"]
+            lines.append("| " + " | ".join([
+                str(rank), f"`{row['solver']}`", row["kind"], row["status"], energy, row["gap"],
+                acceptable, row["nash"], row["iterations"], fmt_time(row["wall_med"]), speed]) + " |")
+        lines.append("")
     errs = g[g["error"].fillna("") != ""]
     for _, e in errs.iterrows():
         lines.append(f"- `{e['solver']}` seed {e['seed']} failed: {e['error']}")
@@ -122,7 +193,7 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
     if len(errs) or len(skipped):
         lines.append("")
     if fig_rel:
-        lines.append(f"![{r0['instance']}: optimal tours]({fig_rel})")
+        lines.append(f"![{r0['instance']}: tours]({fig_rel})")
         lines.append("")
     return "\n".join(lines)
 
@@ -180,14 +251,16 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
     lines.append("")
     lines.append("How to read it: energy is the team's total energy (J) of the returned plan; "
                  "gap is Delta = |x - y| / max(x, y) against the best proven optimum, for plans that "
-                 "visit every sensor exactly once (acceptable) and for bounds; wall is the median wall-clock time of `Solver.solve` (the action "
-                 "table is shared by all solvers and timed separately); speed-up is the MILP's "
-                 "median wall time over the solver's; NE counts the learner runs that ended at a "
+                 "visit every sensor exactly once (acceptable) and for bounds; wall is the median wall-clock time of "
+                 "`Solver.solve` (the action table, where one is needed, is shared by all solvers and timed "
+                 "separately); speed-up is the median wall time of the strongest exact method (the exact solver "
+                 "that proved the optimum fastest, named in the column) over the solver's; NE counts the learner "
+                 "runs that ended at a "
                  "pure Nash equilibrium of their own game (utility and final penalty). Over "
                  "several seeds: median [min, max].")
     if reference_added:
         lines.append("")
-        lines.append("`milp` was added to the selection as the exact reference for gaps.")
+        lines.append(f"`{REFERENCE_SOLVER}` was added to the selection as the exact reference for gaps.")
     lines.append("")
     if "workers" in df and pd.to_numeric(df["workers"], errors="coerce").max() > 1:
         lines.append(f"**Timings were measured in parallel** (up to {int(pd.to_numeric(df['workers']).max())} cells "
@@ -207,11 +280,10 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
         if config.figures and instance is not None and ref is not None:
             from mes_bench.plotting.maps import tour_figure
 
-            solver, routes = ref
+            solver, routes, energy, what = ref
             fig_rel = f"figures/{safe_name(inst_name)}.png"
-            energy = g.loc[g["solver"] == solver, "energy_j"].iloc[0]
             tour_figure(instance, routes, make_planner(config.planner, instance, config.energy_engine), out_dir / fig_rel,
-                        title=f"{inst_name}: optimal tours ({solver}, {energy:.1f} J)")
+                        title=f"{inst_name}: {what} ({solver}, {energy:.1f} J)")
         lines.append(instance_section(g, summary, instance, fig_rel))
         part = partitions.get(inst_name)
         if part is not None:

@@ -61,6 +61,13 @@ def results_table() -> pd.DataFrame:
         # "split": two exact solvers that disagree
         row("split", "milp", "exact", "optimal", 100.0, gap=0.0, wall=0.1),
         row("split", "milp-full", "exact", "optimal", 100.5, gap=0.5 / 100.5, wall=0.2),
+        # "part": solved whole (branch-price) and within its partition (milp on the groups)
+        dict(row("part", "branch-price", "exact", "optimal", 100.0, gap=0.0, wall=3.0), partition="none"),
+        dict(row("part", "milp", "exact", "optimal", 110.0, gap=10 / 110, wall=0.2), partition="voronoi"),
+        dict(row("part", "greedy", "heuristic", "done", 120.0, gap=20 / 120, wall=0.01), partition="voronoi"),
+        # "hard": no team optimum, a team bound; the partition's optimum
+        dict(row("hard", "branch-price", "exact", "time_limit", 105.0, bound=98.0, wall=60.0), partition="none"),
+        dict(row("hard", "milp", "exact", "optimal", 110.0, wall=0.2), partition="voronoi"),
     ]
     return pd.DataFrame(rows, columns=RESULT_COLUMNS)
 
@@ -115,7 +122,7 @@ def test_the_ranking_rows_carry_the_table_values(report):
 
 
 def test_the_optimum_line_names_every_solver_that_proved_it(report):
-    assert "Optimum: **100.00 J** (proved by brute-force, milp)." in section(report, "tiny")
+    assert "Optimum of the whole team: **100.00 J** (proved by brute-force, milp)." in section(report, "tiny")
     assert "Warning" not in section(report, "tiny")
 
 
@@ -127,12 +134,13 @@ def test_failures_and_skips_are_listed(report):
 
 def test_an_instance_without_a_proven_optimum_says_so(report):
     sec = section(report, "other")
-    assert "No exact solver proved an optimum here" in sec and "Optimum:" not in sec
+    assert "No optimum of the whole team was proved. Best plan: **48.00 J** (`milp`)" in sec
+    assert "Optimum of" not in sec
 
 
 def test_disagreeing_exact_solvers_are_flagged(report):
     sec = section(report, "split")
-    assert "Optimum: **100.00 J** (proved by milp)." in sec
+    assert "Optimum of the whole team: **100.00 J** (proved by milp)." in sec
     assert "exact solvers disagree by 0.5 J" in sec
 
 
@@ -145,5 +153,23 @@ def test_header_of_the_report(report):
     assert "measured in parallel" not in report and "reused from an earlier" not in report
     # instance sections in name order
     heads = re.findall(r"^## (\S+)$", report, flags=re.M)
-    assert heads == ["other", "split", "tiny"]
+    assert heads == ["hard", "other", "part", "split", "tiny"]
     assert "built in 250.0 ms" in section(report, "tiny")
+
+
+def test_partitioned_and_whole_team_results_are_told_apart(report):
+    sec = section(report, "part")
+    assert "Optimum of the whole team: **100.00 J** (proved by branch-price)." in sec
+    assert "Best plan within the partition: **110.00 J**" in sec and "it is not the team's optimum" in sec
+    assert "Price of partitioning: the partition's best plan is 9.09% (Delta) from the team's optimum (+10.00 J)." in sec
+    assert "Whole team:" in sec and "Within the partition (each group solved alone):" in sec
+    # each table's speed-up is against its own strongest exact method
+    assert "speed-up vs `branch-price`" in sec and "speed-up vs `milp`" in sec
+
+
+def test_without_a_team_optimum_the_price_is_a_bound(report):
+    sec = section(report, "hard")
+    assert "No optimum of the whole team was proved. Best plan: **105.00 J** (`branch-price`); best proven bound: 98.00 J" in sec
+    assert "within 6.67% of the optimum" in sec
+    assert "Price of partitioning: at most 10.91% (Delta against the whole team's best proven bound)." in sec
+    assert "Optimum of" not in sec
