@@ -123,7 +123,10 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
         row.update({"status": "error", **_NO_SOLUTION,
                     "info": json.dumps({"traceback": traceback.format_exc(limit=5)})})
     wall = time.perf_counter() - t0
+    row["actions"] = ""
     if sol is not None:
+        # what the solver read: its own word (learners that can do both), else by its kind of access
+        row["actions"] = str(sol.info.get("actions") or ("table" if solver.needs_table else "oracle"))
         try:
             row.update(_solution_fields(sol, problem))
         except Exception as exc:  # an info value JSON cannot hold is the solver's error, not the run's

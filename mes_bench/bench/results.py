@@ -19,7 +19,7 @@ from mes_bench.provenance import provenance
 
 RESULT_COLUMNS = [
     "instance", "file", "partition", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j",
-    "acceptable", "gap", "reference", "iterations", "converged_at", "build_s", "solve_s", "wall_s",
+    "acceptable", "gap", "reference", "actions", "iterations", "converged_at", "build_s", "solve_s", "wall_s",
     "routes", "options", "n_robots", "n_sensors", "m_max", "actions_per_robot", "planner", "energy_engine",
     "table_build_s", "table_cached", "segments_planned", "time_limit_s", "groups", "workers", "resumed", "info",
     "error",

@@ -207,7 +207,7 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
         solver_for(name, config)  # options are valid
     out_dir = Path(out_dir)
     with Progress(enabled=progress) as bar:
-        need_table = any(solver_spec(n).cls.needs_table for n in solvers)
+        need_table = any(s.needs_table or s.prefers_table for s in (solver_for(n, config) for n in solvers))
         bar.start("action tables" if need_table else "instances", len(loaded))
         prepared = prepare(loaded, config, on_table=lambda name: bar.advance(name), need_table=need_table)
         cells = cells_for(prepared, solvers, config)

@@ -15,7 +15,9 @@ Every solver has the shape of :class:`Solver` (``name``, ``kind``, ``solve``). M
 ``in_default_run``
     whether ``mes-bench run`` without ``--solvers`` includes it.
 ``needs_table``
-    whether it reads the action table (solvers that do not can run where no table fits).
+    whether it cannot run without the action table (it is skipped, with the reason, where the
+    table would not fit); ``prefers_table``: it can run either way and uses the table where one
+    was built (its rows report which in ``info["actions"]``, ``table`` or ``oracle``).
 ``skip(problem) -> reason | None``
     called by the runner before ``solve``: a reason makes a ``skipped`` row, never an error.
 
@@ -51,6 +53,7 @@ class SolverBase:
     deterministic: bool = False
     in_default_run: bool = True
     needs_table: bool = True
+    prefers_table: bool = False
     defaults: dict[str, Any] = {}
     description: str = ""
 

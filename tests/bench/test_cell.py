@@ -22,7 +22,7 @@ from mes_bench.solving.contract import make_solution
 
 #: The columns of a cell's row, typed out from the runner's documentation.
 ROW_COLUMNS = {
-    "instance", "parent", "group", "file", "partition", "solver", "kind", "seed", "error", "options", "status",
+    "instance", "parent", "group", "file", "partition", "actions", "solver", "kind", "seed", "error", "options", "status",
     "energy_j",
     "lower_bound_j", "acceptable", "iterations", "converged_at", "build_s", "solve_s", "routes", "info",
     "wall_s", "n_robots", "n_sensors", "m_max", "actions_per_robot", "planner", "energy_engine",
