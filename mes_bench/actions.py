@@ -37,7 +37,7 @@ from mes_bench.routes import RouteOracle
 #: energies. Larger instances should be split into groups (``--partition``).
 MAX_TABLE_ENTRIES = 20_000_000
 #: Bump when the table layout or the energy pipeline changes (invalidates caches).
-TABLE_FORMAT = 2
+TABLE_FORMAT = 3
 
 
 def count_actions(n_sensors: int, m_max: int) -> int:
@@ -216,7 +216,7 @@ def build_action_table(instance, planner, *, cache_dir: str | Path | None = None
             f"entries (limit {max_entries:,}); lower m_max or split the team (--partition)")
     key = table_key(instance, planner)
     cache_file = Path(cache_dir or default_cache_dir()) / "tables" / f"{key}.npz"
-    if use_cache and cache_file.exists():
+    if use_cache and (cache_file.exists() or cache_file.is_symlink()):
         table = _read_cache(cache_file, key, instance, planner)
         if table is not None:
             return table
@@ -232,31 +232,133 @@ def build_action_table(instance, planner, *, cache_dir: str | Path | None = None
     return table
 
 
+class CacheWarning(UserWarning):
+    """A cached action table could not be used (unreadable, damaged, for another key) and is rebuilt."""
+
+
+#: Arrays of a cache file, in the order the checksum reads them.
+_CACHE_ARRAYS = ("seqs", "energy_j", "segment_triples", "segment_energy_j")
+#: Segments (robot, triple) re-planned from scratch when a cached table is read (a spot check).
+CACHE_SPOT_SEGMENTS = 4
+#: Actions whose cached energies are re-added from the cached segment table when it is read.
+CACHE_SPOT_ACTIONS = 256
+
+
+def content_checksum(arrays: dict) -> str:
+    """SHA-256 of the table's arrays: dtype, shape and bytes of each, in a fixed order."""
+    h = hashlib.sha256()
+    for name in _CACHE_ARRAYS:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{a.dtype.str}:{a.shape};".encode())
+        h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
+
+
+def _warn(path: Path, reason: str) -> None:
+    import warnings
+
+    warnings.warn(f"{path}: {reason}; the action table is rebuilt and the cache file replaced",
+                  CacheWarning, stacklevel=3)
+
+
 def _read_cache(path: Path, key: str, instance, planner) -> ActionTable | None:
+    """The cached table at ``path``, or ``None`` (with a :class:`CacheWarning`) if it cannot be trusted.
+
+    Checked, in order: the file reads as an ``.npz`` without pickles; its metadata names
+    ``key``; the SHA-256 of its arrays equals the one stored when it was written; the arrays
+    have the shapes and types of this instance's table; a sample of action energies equals
+    the sums of their segments' energies; and a few segments re-planned now give the stored
+    energies. Any failure, of any kind, is a warning and a rebuild, never an error.
+    """
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            if meta.get("key") != key:
-                return None
-            seqs, energy = z["seqs"], z["energy_j"]
-            triples, seg_energy = z["segment_triples"], z["segment_energy_j"]
-    except (OSError, ValueError, KeyError):
-        return None  # unreadable cache entry: recompute
-    if energy.shape != (instance.n_robots, len(seqs)):
+            arrays = {name: np.array(z[name]) for name in _CACHE_ARRAYS}
+    except Exception as exc:  # truncated, empty, not a zip, bit-flipped, a folder: rebuild
+        _warn(path, f"unreadable cached action table ({type(exc).__name__}: {exc})")
         return None
-    return ActionTable(instance.robot_ids, instance.sensor_ids, instance.m_max, seqs, energy,
+    reason = _cache_problem(meta, arrays, key, instance, planner)
+    if reason is not None:
+        _warn(path, reason)
+        return None
+    return ActionTable(instance.robot_ids, instance.sensor_ids, instance.m_max, arrays["seqs"], arrays["energy_j"],
                        key=key, planner=planner.name, build_s=0.0, cached=True,
                        n_segments=int(meta.get("n_segments", 0)),
-                       segment_triples=triples, segment_energy_j=seg_energy)
+                       segment_triples=arrays["segment_triples"], segment_energy_j=arrays["segment_energy_j"])
+
+
+def _cache_problem(meta, arrays: dict, key: str, instance, planner) -> str | None:
+    """Why a cache file's content cannot be used for ``key`` (``None``: it can)."""
+    if not isinstance(meta, dict):
+        return "cache metadata is not an object"
+    if meta.get("key") != key:
+        return f"cached table was built for key {meta.get('key')!r}, not {key!r}"
+    if meta.get("checksum") != content_checksum(arrays):
+        return "cached table's content does not match its checksum (damaged or edited)"
+    N, M, K = instance.n_robots, instance.n_sensors, instance.m_max
+    n = count_actions(M, K)
+    seqs, energy = arrays["seqs"], arrays["energy_j"]
+    triples, seg = arrays["segment_triples"], arrays["segment_energy_j"]
+    expected = {"seqs": ((n, K), np.int32), "energy_j": ((N, n), np.float64),
+                "segment_triples": ((len(triples), 3), np.int32), "segment_energy_j": ((N, len(triples)), np.float64)}
+    for name, (shape, dtype) in expected.items():
+        a = arrays[name]
+        if a.shape != shape or a.dtype != dtype:
+            return f"cached {name} has shape {a.shape} and type {a.dtype}, expected {shape} and {np.dtype(dtype)}"
+    if not (np.all(np.isfinite(energy)) and np.all(np.isfinite(seg))):
+        return "cached energies are not all finite"
+    return _spot_check(seqs, energy, triples, seg, instance, planner)
+
+
+def _spot_check(seqs, energy, triples, seg, instance, planner) -> str | None:
+    """Re-add a sample of action energies from the segment table; re-plan a few segments."""
+    from mes_bench.tours import sequence_triples
+
+    N, M = instance.n_robots, instance.n_sensors
+    rng = np.random.default_rng(0)  # the same sample every time: a check, not an experiment
+    n = len(seqs)
+    rows = np.unique(np.concatenate([[n - 1], rng.integers(0, n, size=min(n, CACHE_SPOT_ACTIONS))]))
+    base = M + 2
+    codes = (triples[:, 0].astype(np.int64) * base + triples[:, 1]) * base + triples[:, 2]
+    order = np.argsort(codes)
+    trip, valid = sequence_triples(seqs[rows], M)
+    flat = (trip[..., 0] * base + trip[..., 1]) * base + trip[..., 2]
+    pos = np.searchsorted(codes[order], flat[valid])
+    pos = np.minimum(pos, len(codes) - 1)
+    if len(codes) == 0 and valid.any() or not np.all(codes[order][pos] == flat[valid]):
+        return "cached segment table lacks a segment of some action"
+    index = np.zeros(valid.shape, dtype=np.int64)
+    index[valid] = order[pos]
+    for r in range(N):
+        sums = np.where(valid, seg[r][index], 0.0).sum(axis=1)
+        if not np.array_equal(sums, energy[r, rows]):
+            return "cached action energies differ from the sums of their segments' energies"
+    if len(triples) == 0:
+        return None
+    picks = rng.choice(len(triples), size=min(len(triples), CACHE_SPOT_SEGMENTS), replace=False)
+    robot = rng.integers(0, N, size=len(picks))
+    t = triples[picks].astype(np.int64)
+    planned = RouteOracle(instance, planner).segment_energy(robot, t[:, 0], t[:, 1], t[:, 2])
+    stored = seg[robot, picks]
+    if not np.allclose(planned, stored, rtol=1e-9, atol=1e-9):
+        worst = int(np.argmax(np.abs(planned - stored)))
+        return (f"cached segment energy {stored[worst]:.6g} J differs from the planner's {planned[worst]:.6g} J "
+                f"(robot {instance.robot_ids[robot[worst]]}, segment {t[worst].tolist()})")
+    return None
 
 
 def _write_cache(path: Path, table: ActionTable) -> None:
+    """Write ``table`` to ``path`` atomically, with its key and a checksum of its content."""
+    arrays = {"seqs": table.seqs, "energy_j": table.energy_j, "segment_triples": table.segment_triples,
+              "segment_energy_j": table.segment_energy_j}
     meta = {"key": table.key, "planner": table.planner, "mes_bench": __version__,
-            "n_segments": table.n_segments, "build_s": table.build_s}
+            "n_segments": table.n_segments, "build_s": table.build_s, "checksum": content_checksum(arrays)}
     buf = io.BytesIO()
-    np.savez(buf, seqs=table.seqs, energy_j=table.energy_j, segment_triples=table.segment_triples,
-             segment_energy_j=table.segment_energy_j, meta=np.array(json.dumps(meta)))
+    np.savez(buf, **arrays, meta=np.array(json.dumps(meta)))
     try:
         atomic_write_bytes(path, buf.getvalue())
-    except OSError:
-        pass  # a cache that cannot be written is not an error
+    except OSError as exc:  # a cache that cannot be written is not an error, but say so
+        import warnings
+
+        warnings.warn(f"{path}: action table not cached: {(exc.strerror or str(exc)).lower()}", CacheWarning,
+                      stacklevel=3)

@@ -1,4 +1,9 @@
-"""Small file helpers: writes that never leave a half-written file behind."""
+"""Small file helpers: writes that never leave a half-written file behind, and output checks.
+
+:func:`output_file_problem` and :func:`output_dir_problem` say why an output location cannot
+be used, before any work is done; :class:`OutputWriteError` is a write that failed on the
+way (a full disk, an I/O error), with a message that says what was kept.
+"""
 
 from __future__ import annotations
 
@@ -71,6 +76,61 @@ def output_file_problem(path: str | Path) -> str | None:
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".probe")
     except OSError as exc:
         return f"cannot write in folder {folder}: {(exc.strerror or str(exc)).lower()}"
+    os.close(fd)
+    Path(tmp).unlink(missing_ok=True)
+    return None
+
+
+class OutputWriteError(RuntimeError):
+    """An output could not be written (or a log read); the message says what was kept."""
+
+    def __init__(self, path: str | Path, message: str):
+        self.path = Path(path)
+        super().__init__(message)
+
+
+def _reason(exc: OSError) -> str:
+    return (exc.strerror or str(exc)).lower()
+
+
+#: Entries of a run folder that must be regular files if they exist, and folders that must be folders.
+RUN_FILES = ("cells.jsonl", "traces.jsonl", "results.csv", "groups.csv", "report.md")
+RUN_FOLDERS = ("figures",)
+
+
+def output_dir_problem(path: str | Path, files: tuple[str, ...] = RUN_FILES,
+                       folders: tuple[str, ...] = RUN_FOLDERS) -> str | None:
+    """Why ``path`` cannot be a run's output folder (checked before any work), or ``None``.
+
+    It must be a folder or not exist yet; if it does not, its nearest existing ancestor must
+    be a folder where a new one can be made. Inside, ``files`` that exist must be regular
+    files and ``folders`` that exist must be folders. Writing is probed with a temporary file
+    (created and removed), the only test that holds for every user, root included.
+    """
+    path = Path(path)
+    try:
+        if path.exists() or path.is_symlink():
+            if not path.is_dir():
+                kind = "a file" if path.is_file() else "not a folder (a device, pipe or socket)"
+                return f"is {kind}; expected a folder"
+            for name in files:
+                p = path / name
+                if (p.exists() or p.is_symlink()) and not p.is_file():
+                    return f"{p} is not a regular file (a folder?); move it away"
+            for name in folders:
+                p = path / name
+                if p.exists() and not p.is_dir():
+                    return f"{p} is not a folder; move it away"
+            probe_in = path
+        else:
+            probe_in = path.parent
+            while not probe_in.exists() and probe_in != probe_in.parent:
+                probe_in = probe_in.parent
+            if not probe_in.is_dir():
+                return f"{probe_in} is a file, so no folder can be made under it"
+        fd, tmp = tempfile.mkstemp(dir=probe_in, prefix=".mes-bench-", suffix=".probe")
+    except OSError as exc:
+        return f"cannot write in folder {probe_in if 'probe_in' in locals() else path}: {_reason(exc)}"
     os.close(fd)
     Path(tmp).unlink(missing_ok=True)
     return None

@@ -2,7 +2,10 @@
 
 :func:`run_cell` never raises for a solver's failure: an exception becomes an ``error``
 row, a solver that declines the unit (:meth:`~mes_bench.solving.base.SolverBase.skip`)
-a ``skipped`` row with its reason. :func:`cell_key` is the identity used to resume.
+or whose memory estimate exceeds the run's limit (:mod:`mes_bench.bench.memory`) a
+``skipped`` row with its reason. :func:`failed_row` is the ``error`` row of a cell whose
+process died or was killed (:mod:`mes_bench.bench.workers`). :func:`cell_key` is the
+identity used to resume.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mes_bench.bench.config import RunConfig
+from mes_bench.bench.memory import Sizes, skip_reason, solver_bytes
 from mes_bench.instance import Instance
 from mes_bench.problem import Problem
 from mes_bench.registry import get_solver, solver_spec
@@ -39,6 +43,8 @@ class Prepared:
     partition: object = None
     key: str = ""               # what the unit's energies depend on (instance content, planner)
     no_table_reason: str = ""   # why there is no action table, if there is none
+    #: the memory limit that kept the table from being built (``None``: it was not memory)
+    no_table_limit: int | None = None
 
     def __post_init__(self) -> None:
         self.parent = self.parent or self.instance.name
@@ -95,6 +101,42 @@ _NO_SOLUTION = {"energy_j": math.nan, "lower_bound_j": math.nan, "acceptable": F
                 "converged_at": None, "build_s": math.nan, "solve_s": math.nan, "routes": ""}
 
 
+def memory_skip(solver, prep: Prepared, config: RunConfig) -> tuple[str, dict] | None:
+    """``(reason, info)`` when the cell's memory estimate exceeds the run's limit, else ``None``."""
+    limit = config.memory_limit_bytes
+    if limit is None:
+        return None
+    problem = prep.problem
+    need = solver_bytes(solver, Sizes.of(problem), has_table=problem.has_table)
+    reason = skip_reason(need, limit, f"{solver.name} on {Sizes.of(problem).describe()}")
+    if reason is None:
+        return None
+    return reason, {"memory_estimate_bytes": int(need), "memory_limit_bytes": int(limit)}
+
+
+def _head(prep: Prepared, solver_name: str, kind: str, seed: int) -> dict:
+    return {"instance": prep.name, "parent": prep.parent, "group": prep.group, "file": str(prep.file),
+            "partition": "none" if prep.group is None else "voronoi",
+            "solver": solver_name, "kind": kind, "seed": seed, "error": ""}
+
+
+def _tail(prep: Prepared, config: RunConfig, wall: float) -> dict:
+    problem = prep.problem
+    table = problem.table if problem.table_built else None
+    planner = problem.oracle.planner.name if problem.oracle is not None else table.planner
+    out = {
+        "wall_s": wall,
+        "n_robots": problem.n_robots, "n_sensors": problem.n_sensors, "m_max": problem.m_max,
+        "actions_per_robot": problem.n_actions, "planner": planner, "energy_engine": config.energy_engine,
+        "table_build_s": table.build_s if table is not None else math.nan,
+        "table_cached": table.cached if table is not None else None,
+        "time_limit_s": config.time_limit_s if config.time_limit_s is not None else math.nan,
+    }
+    if problem.oracle is not None:
+        out["segments_planned"] = problem.oracle.stats()["segments_planned"]
+    return out
+
+
 def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> dict:
     """Run one cell; return its results row (never raises for solver failures).
 
@@ -104,18 +146,22 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
     problem = prep.problem
     budget = config.budget
     solver = solver_for(solver_name, config)
-    row = {"instance": prep.name, "parent": prep.parent, "group": prep.group, "file": str(prep.file),
-           "partition": "none" if prep.group is None else "voronoi",
-           "solver": solver_name, "kind": solver.kind, "seed": seed, "error": ""}
+    row = _head(prep, solver_name, solver.kind, seed)
     row["options"] = json.dumps({k: jsonable(v) for k, v in solver.options.items()}, sort_keys=True)
     t0 = time.perf_counter()
     sol = None
     try:
-        reason = solver.skip(problem)
+        reason, extra = solver.skip(problem), {}
+        if reason is None:
+            too_big = memory_skip(solver, prep, config)
+            if too_big is not None:
+                reason, extra = too_big
         if reason is None and solver.needs_table and not problem.has_table:
             reason = prep.no_table_reason or f"{solver_name} needs the action table, which this instance does not have"
+            if prep.no_table_limit is not None:
+                extra = {"memory_limit_bytes": int(prep.no_table_limit)}
         if reason is not None:
-            row.update({"status": "skipped", **_NO_SOLUTION, "info": json.dumps({"reason": reason})})
+            row.update({"status": "skipped", **_NO_SOLUTION, "info": json.dumps({"reason": reason, **extra})})
         else:
             sol = solver.solve(problem, seed=seed, budget=budget)
     except Exception as exc:  # a failing solver is a result, not a crash of the run
@@ -136,19 +182,19 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
         if sol is not None and sol.trace_energy is not None:
             row["_trace"] = {"energy_j": jsonable(np.asarray(sol.trace_energy, dtype=float)),
                              "acceptable": jsonable(np.asarray(sol.trace_acceptable, dtype=bool))}
-    table = problem.table if problem.table_built else None
-    planner = problem.oracle.planner.name if problem.oracle is not None else table.planner
-    row.update({
-        "wall_s": wall,
-        "n_robots": problem.n_robots, "n_sensors": problem.n_sensors, "m_max": problem.m_max,
-        "actions_per_robot": problem.n_actions, "planner": planner, "energy_engine": config.energy_engine,
-        "table_build_s": table.build_s if table is not None else math.nan,
-        "table_cached": table.cached if table is not None else None,
-        "time_limit_s": config.time_limit_s if config.time_limit_s is not None else math.nan,
-    })
-    if problem.oracle is not None:
-        st = problem.oracle.stats()
-        row["segments_planned"] = st["segments_planned"]
+    row.update(_tail(prep, config, wall))
+    return row
+
+
+def failed_row(prep: Prepared, solver_name: str, seed: int, config: RunConfig, *, error: str, info: dict,
+               wall_s: float = math.nan) -> dict:
+    """The ``error`` row of a cell that produced no row of its own (its process died or was killed)."""
+    solver = solver_for(solver_name, config)
+    row = _head(prep, solver_name, solver.kind, seed)
+    row["options"] = json.dumps({k: jsonable(v) for k, v in solver.options.items()}, sort_keys=True)
+    row.update({"status": "error", **_NO_SOLUTION, "error": error, "actions": "",
+                "info": json.dumps(jsonable(info), sort_keys=True)})
+    row.update(_tail(prep, config, wall_s))
     return row
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mes_bench.bench.memory import DEFAULT_MEMORY_LIMIT
 from mes_bench.paths import DEFAULT_PLANNER, ENGINES, PLANNERS
 from mes_bench.registry import solver_names, solver_spec
 from mes_bench.solving.contract import Budget
@@ -13,6 +14,9 @@ from mes_bench.solving.contract import Budget
 REFERENCE_SOLVER = "milp"
 #: Ways to treat an instance's communication range (``--partition``).
 PARTITIONS = ("none", "voronoi", "both")
+#: Where cells run (``--isolate``): "auto" runs a cell in a child process when its memory
+#: estimate is large or it crashed its process before, "always" every cell, "never" none.
+ISOLATION = ("auto", "always", "never")
 
 
 def default_solvers() -> list[str]:
@@ -40,6 +44,9 @@ class RunConfig:
     partition: str = "voronoi"
     jobs: int = 1
     scheduler: object = None  # a Dask scheduler address or Client
+    #: a cell whose estimated memory exceeds this (bytes) is skipped; ``None``: no limit
+    memory_limit_bytes: int | None = DEFAULT_MEMORY_LIMIT
+    isolate: str = "auto"
 
     def __post_init__(self) -> None:
         if self.solvers is None:
@@ -57,6 +64,11 @@ class RunConfig:
             raise ValueError(f"unknown partition {self.partition!r}; known: {', '.join(PARTITIONS)}")
         if int(self.jobs) < 1:
             raise ValueError(f"jobs must be >= 1, got {self.jobs}")
+        if self.memory_limit_bytes is not None and not int(self.memory_limit_bytes) >= 1:
+            raise ValueError(f"memory_limit_bytes must be a positive number of bytes or None, "
+                             f"got {self.memory_limit_bytes!r}")
+        if self.isolate not in ISOLATION:
+            raise ValueError(f"unknown isolation {self.isolate!r}; known: {', '.join(ISOLATION)}")
 
     @property
     def budget(self) -> Budget:

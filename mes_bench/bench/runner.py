@@ -12,10 +12,24 @@ solution against the table, and writes, in ``out_dir``:
 
 **Resuming.** A cell is identified by its instance (and group), the action table's key,
 the solver, its effective options, the seed, the time limit and the iteration cap. Cells
-already in ``cells.jsonl`` with the same identity are not run again, so a rerun of an
-interrupted run (Ctrl-C, a killed worker) picks up where it stopped and loses nothing that
-finished. ``results.csv`` and ``report.md`` of an earlier run are removed before anything
-runs, so a folder never holds a complete-looking table this run did not write.
+already in ``cells.jsonl`` with the same identity are not run again if their stored row is
+sound (:func:`mes_bench.bench.store.row_problem`: the row schema, the identity, and here the
+plan priced again on the instance to the stored energy; a learner's trace present); any other
+is run again, with a warning. A cell skipped or killed under a lower memory limit runs again
+when the limit is raised. So a rerun of an interrupted run (Ctrl-C, a killed worker) picks up
+where it stopped and loses nothing that finished. ``results.csv`` and ``report.md`` of an
+earlier run are removed before anything runs, so a folder never holds a complete-looking
+table this run did not write.
+
+**Limits.** Before any work the output folder is checked (:func:`mes_bench.fileio.output_dir_problem`)
+and locked (:class:`~mes_bench.bench.store.RunLock`: a second run into it refuses). A unit's
+action table is built only if building it fits the memory limit and some selected solver
+that reads it fits too (:mod:`mes_bench.bench.memory`); each cell whose estimate exceeds the
+limit is skipped with the reason. Cells with large estimates (and every cell with
+``--jobs N`` or ``--isolate always``) run in worker processes that are killed when they
+overrun their time or memory (:mod:`mes_bench.bench.workers`), so a crash in one cell is
+that cell's ``error`` row, never the end of the run. A cell that was running in the
+runner's own process when that process died is run in a worker the next time.
 
 **Partitioning.** With ``partition="voronoi"`` an instance with a ``comm_range`` is split
 into communication groups (:mod:`mes_bench.partition`); every group with sensors is solved
@@ -30,6 +44,9 @@ partition, which the report never calls the team optimum.
 
 from __future__ import annotations
 
+import json
+import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -39,17 +56,27 @@ import pandas as pd
 from mes_bench.actions import build_action_table, table_key
 from mes_bench.bench.cell import Prepared, cell_key, solver_for
 from mes_bench.bench.config import REFERENCE_SOLVER, RunConfig
-from mes_bench.bench.execute import execute, worker_count
+from mes_bench.bench.execute import execute, wants_isolation, worker_count
+from mes_bench.bench.memory import Sizes, fmt_bytes, reads_table, skip_reason, solver_bytes, table_build_bytes
 from mes_bench.bench.results import finish_table, team_rows
-from mes_bench.bench.store import CellLog, clear_outputs, read_done
+from mes_bench.bench.store import (CellLog, RunLock, clear_outputs, mark_running, read_log, read_running,
+                                   row_problem, trace_problem)
 from mes_bench.errors import InputError, InputErrors, Issue, TooLargeError
-from mes_bench.fileio import atomic_write_text
+from mes_bench.fileio import OutputWriteError, atomic_write_text, output_dir_problem
 from mes_bench.instance import Instance, find_instance_files, load_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
 from mes_bench.progress import Progress
 from mes_bench.registry import solver_names, solver_spec
 from mes_bench.routes import RouteOracle
+
+
+class ResumeWarning(UserWarning):
+    """Stored cells that could not be reused (damaged lines, rows failing validation): they run again."""
+
+
+class OutputPathError(ValueError):
+    """The output folder cannot be used (checked before any work)."""
 
 
 def load_instances(paths: list[str | Path]) -> list[tuple[Path, Instance]]:
@@ -89,14 +116,18 @@ def resolve_solvers(names: list[str]) -> tuple[list[str], bool]:
 
 
 def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = None, *,
-            need_table: bool = True) -> list[Prepared]:
+            need_table: bool = True, solvers: list | None = None) -> list[Prepared]:
     """Every unit (each instance, or each group of a partitioned one) with its route oracle.
 
     With ``need_table`` (some selected solver reads the action table), each unit's table is
-    built (or read from the cache, which then seeds the oracle) where it fits within the size
-    limit; a unit whose table would not fit gets none, and the solvers that need it are
-    skipped there with the reason.
+    built (or read from the cache, which then seeds the oracle) where it fits: within the size
+    limit, building it within ``config.memory_limit_bytes``, and with at least one of
+    ``solvers`` (solver objects; ``None``: any) that reads it fitting the limit too. A unit
+    whose table is not built gets none, and the solvers that need it are skipped there with
+    the reason.
     """
+    limit = config.memory_limit_bytes
+    readers = [s for s in (solvers or []) if reads_table(s, True)]
     out = []
     for f, inst in loaded:
         units: list[tuple[Instance, int | None, object]] = [(inst, None, None)]
@@ -109,17 +140,26 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
         for sub, group, part in units:
             planner = make_planner(config.planner, sub, config.energy_engine)
             oracle = RouteOracle(sub, planner)
-            table, reason = None, ""
+            table, reason, no_limit = None, "", None
             if need_table:
-                try:
-                    table = build_action_table(sub, planner, cache_dir=config.cache_dir, use_cache=config.use_cache,
-                                               oracle=oracle)
-                except TooLargeError as exc:
-                    reason = f"no action table: {exc}"
+                sizes = Sizes.of(sub)
+                why = skip_reason(table_build_bytes(sizes), limit, f"building the action table ({sizes.describe()})")
+                if why is None and limit is not None and readers and all(
+                        solver_bytes(s, sizes, has_table=True) > limit for s in readers):
+                    why = (f"no selected solver that reads it fits the memory limit of {fmt_bytes(limit)} "
+                           "(each row gives its estimate)")
+                if why is not None:
+                    reason, no_limit = f"no action table: {why}", limit
+                else:
+                    try:
+                        table = build_action_table(sub, planner, cache_dir=config.cache_dir,
+                                                   use_cache=config.use_cache, oracle=oracle)
+                    except TooLargeError as exc:
+                        reason = f"no action table: {exc}"
                 if table is not None and table.cached:
                     oracle.seed(table)
             prep = Prepared(sub, f, None, parent=inst.name, group=group, partition=part,
-                            key=table_key(sub, planner), no_table_reason=reason)
+                            key=table_key(sub, planner), no_table_reason=reason, no_table_limit=no_limit)
             prep.problem = Problem(table, prep.name, oracle=oracle)
             out.append(prep)
             if on_table:
@@ -138,43 +178,145 @@ def cells_for(prepared: list[Prepared], solvers: list[str], config: RunConfig) -
     return out
 
 
+def _plan_problem(row: dict, prep: Prepared) -> str | None:
+    """Why a stored row's plan does not price to its energy on the unit (``None``: it does)."""
+    if not row["routes"]:
+        return None
+    problem = prep.problem
+    routes = json.loads(row["routes"])
+    if set(routes) != set(problem.robot_ids):
+        return "its routes name other robots than the instance's"
+    index = {s: i for i, s in enumerate(problem.sensor_ids)}
+    try:
+        tours = problem.check_tours([[index[s] for s in routes[r]] for r in problem.robot_ids])
+    except KeyError as exc:
+        return f"its routes name an unknown sensor {exc.args[0]!r}"
+    except ValueError as exc:
+        return f"its routes are not a plan: {exc}"
+    energy = problem.team_energy(problem.rows_of(tours)) if problem.table_built else problem.tours_energy(tours)
+    if not math.isclose(energy, row["energy_j"], rel_tol=1e-9, abs_tol=1e-9):
+        return f"its plan costs {energy:.9g} J, not the stored {row['energy_j']:.9g} J"
+    if problem.tours_acceptable(tours) != row["acceptable"]:
+        return "its acceptable flag disagrees with its plan"
+    return None
+
+
+def stored_problem(row: dict, cell: tuple, prep: Prepared, key: str, config: RunConfig,
+                   trace: dict | None) -> tuple[str, bool] | None:
+    """Why a stored row is not reused for ``cell``: ``(reason, damaged)``, or ``None`` to reuse it.
+
+    ``damaged`` is false for a row that is sound but stale (skipped or killed under a lower
+    memory limit than this run's).
+    """
+    solver = solver_for(cell[1], config)
+    problem = prep.problem
+    why = row_problem(row, key=key, instance=prep.name, solver=cell[1], seed=cell[2], options=solver.options,
+                      n_robots=problem.n_robots, n_sensors=problem.n_sensors, m_max=problem.m_max)
+    if why is None and row.get("_traced"):
+        why = trace_problem(trace)
+    if why is None:
+        try:
+            why = _plan_problem(row, prep)
+        except Exception as exc:  # a row that cannot even be priced is not a result
+            why = f"its plan cannot be priced ({type(exc).__name__}: {exc})"
+    if why is not None:
+        return why, True
+    limit = json.loads(row["info"]).get("memory_limit_bytes")
+    if isinstance(limit, (int, float)) and (config.memory_limit_bytes is None or config.memory_limit_bytes > limit):
+        return "it was skipped or stopped under a lower memory limit", False
+    return None
+
+
 def execute_cells(cells: list[tuple[int, str, int]], prepared: list[Prepared], config: RunConfig, out_dir: Path,
                   *, bar=None) -> tuple[dict[tuple, dict], dict[tuple, dict]]:
     """Run ``cells`` (those not already finished in ``out_dir``), logging each as it finishes.
 
     Cells whose identity (:func:`~mes_bench.bench.cell.cell_key`) is in ``out_dir/cells.jsonl``
-    are reused (``resumed = True``); the others run on ``config.jobs`` local processes or
-    ``config.scheduler``. Returns ``(rows, traces)`` by cell; a row keeps its ``_key``.
+    with a sound row (:func:`stored_problem`) are reused (``resumed = True``); the others run
+    on ``config.jobs`` processes or ``config.scheduler``, those with large memory estimates
+    (or that crashed the runner's process before) in a worker process
+    (:func:`~mes_bench.bench.execute.wants_isolation`). Returns ``(rows, traces)`` by cell; a
+    row keeps its ``_key``.
+
+    Raises
+    ------
+    OutputWriteError
+        When the logs cannot be read or written (the message says what was kept).
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    done, done_traces = read_done(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputWriteError(out_dir, f"{out_dir}: cannot make the folder: {(exc.strerror or str(exc)).lower()}")
+    with RunLock(out_dir):
+        return _execute_locked(cells, prepared, config, out_dir, bar)
+
+
+def _execute_locked(cells, prepared, config, out_dir, bar):
+    stored = read_log(out_dir)
     keys = {cell: cell_key(prepared[cell[0]], cell[1], cell[2], config) for cell in cells}
-    todo = [c for c in cells if keys[c] not in done]
+    done: dict[tuple, dict] = {}
+    rejected: list[str] = []
+    for c in cells:
+        row = stored.rows.get(keys[c])
+        if row is None:
+            continue
+        why = stored_problem(row, c, prepared[c[0]], keys[c], config, stored.traces.get(keys[c]))
+        if why is None:
+            done[c] = row
+        elif why[1]:
+            rejected.append(f"line {stored.lines.get(keys[c], '?')} ({prepared[c[0]].name} / {c[1]} / seed {c[2]}): "
+                            f"{why[0]}")
+    log_path = out_dir / "cells.jsonl"
+    if stored.damaged:
+        warnings.warn(f"{log_path.parent}: {len(stored.damaged)} stored line(s) could not be read and were skipped "
+                      f"(first: {stored.damaged[0]}); their cells run again", ResumeWarning, stacklevel=3)
+    if rejected:
+        warnings.warn(f"{log_path}: {len(rejected)} stored cell(s) failed validation and run again "
+                      f"(first: {rejected[0]})", ResumeWarning, stacklevel=3)
+    todo = [c for c in cells if c not in done]
+    suspect = read_running(out_dir)
+    isolated = {c for c in todo if keys[c] == suspect
+                or wants_isolation(prepared[c[0]], solver_for(c[1], config), config)}
     workers = worker_count(config.jobs, config.scheduler) if todo else 1
     if todo and config.scheduler is None and config.jobs == 1:
-        for name in dict.fromkeys(c[1] for c in todo):
+        for name in dict.fromkeys(c[1] for c in todo if c not in isolated):
             solver_spec(name).cls.warmup()
     rows: dict[tuple, dict] = {}
     traces: dict[tuple, dict] = {}
     for c in cells:
-        if keys[c] in done:
-            rows[c] = {**done[keys[c]], "resumed": True}
-            if keys[c] in done_traces:
-                traces[c] = done_traces[keys[c]]
+        if c in done:
+            rows[c] = {**done[c], "resumed": True}
+            if keys[c] in stored.traces:
+                traces[c] = stored.traces[keys[c]]
             if bar is not None:
                 bar.advance("resumed")
+
+    def started(cell):
+        mark_running(out_dir, keys[cell])
+
+    def ended(cell):
+        mark_running(out_dir, None)
+
     with CellLog(out_dir) as log:
-        for cell, row in execute(todo, prepared, config, jobs=config.jobs, scheduler=config.scheduler):
-            trace = row.pop("_trace", None)
-            row.update({"workers": workers, "resumed": False, "_key": keys[cell]})
-            rows[cell] = row
-            log.write_row(row)
-            if trace is not None:
-                item = {"_key": keys[cell], "instance": row["instance"], "solver": cell[1], "seed": cell[2], **trace}
-                traces[cell] = item
-                log.write_trace(item)
-            if bar is not None:
-                bar.advance(f"{prepared[cell[0]].name} / {cell[1]} / seed {cell[2]}")
+        try:
+            for cell, row in execute(todo, prepared, config, jobs=config.jobs, scheduler=config.scheduler,
+                                     isolated=isolated, on_start=started, on_end=ended):
+                trace = row.pop("_trace", None)
+                row.update({"workers": workers, "resumed": False, "_key": keys[cell]})
+                row.setdefault("isolated", False)
+                if trace is not None:  # the trace first: a logged learner cell always has its trace
+                    item = {"_key": keys[cell], "instance": row["instance"], "solver": cell[1], "seed": cell[2],
+                            **trace}
+                    log.write_trace(item)
+                    traces[cell] = item
+                    row["_traced"] = True
+                rows[cell] = row
+                log.write_row(row)
+                if bar is not None:
+                    bar.advance(f"{prepared[cell[0]].name} / {cell[1]} / seed {cell[2]}")
+        finally:  # a crash suspect that has not run yet stays marked: it runs in a worker next time
+            unfinished = [c for c in todo if keys[c] == suspect and c not in rows]
+            mark_running(out_dir, suspect if unfinished else None)
     return rows, traces
 
 
@@ -190,43 +332,70 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
         command: str = "", fresh: bool = False) -> RunResult:
     """Validate, prepare, run every cell and write results, report and figures to ``out_dir``.
 
-    Cells already finished in ``out_dir`` (same identity) are reused unless ``fresh``.
+    Cells already finished in ``out_dir`` (same identity, sound rows) are reused unless ``fresh``.
 
     Raises
     ------
+    OutputPathError
+        ``out_dir`` cannot be a run folder (checked before anything else; nothing is written).
     InputErrors
         Bad instance files (nothing is written).
     KeyError
         Unknown solver names (nothing is written).
+    FolderBusyError
+        Another run is writing to ``out_dir``.
+    OutputWriteError
+        A log or report could not be written (a full disk): the message says what was kept.
     """
     from mes_bench.report.run import write_report
 
+    out_dir = Path(out_dir)
+    why = output_dir_problem(out_dir)
+    if why is not None:
+        raise OutputPathError(f"{out_dir}: --out: {why}; nothing was run")
     loaded = load_instances(paths)
     solvers, added = resolve_solvers(config.solvers)
-    for name in solvers:
-        solver_for(name, config)  # options are valid
-    out_dir = Path(out_dir)
-    with Progress(enabled=progress) as bar:
-        need_table = any(s.needs_table or s.prefers_table for s in (solver_for(n, config) for n in solvers))
-        bar.start("action tables" if need_table else "instances", len(loaded))
-        prepared = prepare(loaded, config, on_table=lambda name: bar.advance(name), need_table=need_table)
-        cells = cells_for(prepared, solvers, config)
+    chosen = [solver_for(name, config) for name in solvers]  # options are valid
+    try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        clear_outputs(out_dir, cells=fresh)
+    except OSError as exc:
+        raise OutputPathError(f"{out_dir}: --out: cannot make the folder: {(exc.strerror or str(exc)).lower()}; "
+                              "nothing was run") from None
+    with RunLock(out_dir), Progress(enabled=progress) as bar:
+        need_table = any(s.needs_table or s.prefers_table for s in chosen)
+        bar.start("action tables" if need_table else "instances", len(loaded))
+        prepared = prepare(loaded, config, on_table=lambda name: bar.advance(name), need_table=need_table,
+                           solvers=chosen)
+        cells = cells_for(prepared, solvers, config)
+        try:
+            clear_outputs(out_dir, cells=fresh)
+        except OSError as exc:
+            raise OutputWriteError(out_dir, f"{out_dir}: cannot remove an earlier run's files: "
+                                            f"{(exc.strerror or str(exc)).lower()}; nothing was run") from None
         bar.start("cells", len(cells))
         results, _ = execute_cells(cells, prepared, config, out_dir, bar=bar)
-    rows = [{k: v for k, v in results[c].items() if k != "_key"} for c in cells]
-    units: dict[str, list[Prepared]] = {}
-    for p in prepared:
-        units.setdefault(p.parent, []).append(p)
-    parents = {inst.name: inst for _, inst in loaded}
-    team, group_rows = team_rows(rows, units, parents)
-    df = finish_table(team)
-    partitions = {p.parent: p.partition for p in prepared if p.partition is not None}
-    write_report(df, out_dir, instances=parents, config=config, reference_added=added, command=command,
-                 partitions=partitions, groups=pd.DataFrame(group_rows) if group_rows else None)
-    if group_rows:
-        atomic_write_text(out_dir / "groups.csv", pd.DataFrame(group_rows).to_csv(index=False))
-    atomic_write_text(out_dir / "results.csv", df.to_csv(index=False))
+        rows = [{k: v for k, v in results[c].items() if k not in ("_key", "_traced")} for c in cells]
+        units: dict[str, list[Prepared]] = {}
+        for p in prepared:
+            units.setdefault(p.parent, []).append(p)
+        parents = {inst.name: inst for _, inst in loaded}
+        team, group_rows = team_rows(rows, units, parents)
+        df = finish_table(team)
+        partitions = {p.parent: p.partition for p in prepared if p.partition is not None}
+        written = []
+        try:
+            write_report(df, out_dir, instances=parents, config=config, reference_added=added, command=command,
+                         partitions=partitions, groups=pd.DataFrame(group_rows) if group_rows else None)
+            written.append("report.md")
+            if group_rows:
+                atomic_write_text(out_dir / "groups.csv", pd.DataFrame(group_rows).to_csv(index=False))
+                written.append("groups.csv")
+            atomic_write_text(out_dir / "results.csv", df.to_csv(index=False))
+        except OSError as exc:
+            done = f"{', '.join(written)} written, " if written else ""
+            raise OutputWriteError(
+                out_dir, f"{out_dir}: cannot write the results: {(exc.strerror or str(exc)).lower()}; {done}no "
+                         f"results.csv; kept: every cell in {out_dir / 'cells.jsonl'}; free some space and run the "
+                         "same command again to write them (no cell runs again)") from None
     errors = int((df["status"] == "error").sum())
     return RunResult(out_dir, df, added, errors)

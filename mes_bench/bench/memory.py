@@ -1,0 +1,242 @@
+"""Memory: what a cell will need, estimated before it runs, and what a process holds.
+
+A cell that would need more than the run's memory limit (``RunConfig.memory_limit_bytes``,
+``--memory-limit``, default :data:`DEFAULT_MEMORY_LIMIT`) is not run: its row is ``skipped``
+with the estimate and the limit in the reason. An action table that would not fit is not
+built (the solvers that need it are skipped with the reason).
+
+Estimates are upper bounds fitted to peak resident memory measured in fresh processes
+(``/proc/self/status`` ``VmHWM``) on instances from 3 x 4 to 3 x 14 with ``m_max`` 5 and
+2 x 11 with ``m_max`` 6 (``docs/design-measurements.md``), with a margin; they depend only on
+the sizes (robots ``N``, sensors ``M``, ``m_max`` ``K``), so they are known before anything
+is built:
+
+* building the action table: the heading rule's segment triples of every action
+  (``n (K + 1)`` of them, with their codes, sort and index arrays) dominate;
+* a built table: sequences ``n K`` int32 and energies ``N n`` float64, plus the segment
+  table and the oracle's memo;
+* a solver: its hook ``memory_bytes(sizes, table=...)`` where it has one (the MILPs, the LP
+  bound, brute force), else a rule by what it reads: the table and the views the learners
+  and heuristics build on it (bitmasks, incidence, utilities of all actions), or the route
+  oracle only.
+
+The estimate of a cell counts what the cell's process holds for it: the table if the solver
+reads it, and the solver's working memory. Native libraries (HiGHS through cvxpy) allocate
+outside Python's view, which is why the figures are measured peaks, not sums of array sizes.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass
+
+#: Default per-cell memory limit: 4 GiB, well under a 16-32 GiB machine running two cells.
+DEFAULT_MEMORY_LIMIT = 4 * 1024 ** 3
+
+GiB, MiB = 1024 ** 3, 1024 ** 2
+
+# Fitted constants (bytes); measured peaks in docs/design-measurements.md, with margins.
+#: table build: per segment slot ``n (K + 1)`` (triples, codes, unique, index, per-robot sums)
+BUILD_PER_SLOT = 160
+#: table build: per energy entry ``N n`` (the energy matrix and one robot's temporaries)
+BUILD_PER_ENTRY = 24
+#: segment planning: per segment planned in one batch (poses, profiles, unique rows)
+PLAN_PER_SEGMENT = 4096
+#: a table-reading learner or heuristic: per segment slot (bitmasks, incidence, sets)
+VIEWS_PER_SLOT = 64
+#: a table-reading learner or heuristic: per energy entry (utilities, best replies)
+WORK_PER_ENTRY = 48
+#: a process's fixed share for one cell (solver state, small arrays, allocator slack)
+CELL_FIXED = 64 * MiB
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """The sizes every estimate depends on: robots, sensors and ``m_max`` of one unit."""
+
+    n_robots: int
+    n_sensors: int
+    m_max: int
+
+    @classmethod
+    def of(cls, problem) -> "Sizes":
+        """The sizes of a :class:`~mes_bench.problem.Problem` or an instance."""
+        return cls(int(problem.n_robots), int(problem.n_sensors), int(problem.m_max))
+
+    @property
+    def k(self) -> int:
+        """Longest tour that can occur: ``min(m_max, M)``."""
+        return min(self.m_max, self.n_sensors)
+
+    @property
+    def n_actions(self) -> int:
+        """``1 + sum_{k <= K} M! / (M - k)!``: actions per robot."""
+        return 1 + sum(math.perm(self.n_sensors, k) for k in range(1, self.k + 1))
+
+    @property
+    def n_sets(self) -> int:
+        """``sum_{k <= K} C(M, k)``: sensor sets per robot (the pruned table's columns)."""
+        return sum(math.comb(self.n_sensors, k) for k in range(0, self.k + 1))
+
+    @property
+    def action_sensors(self) -> int:
+        """Total sensors over all actions: ``sum_k k M! / (M - k)!`` (nonzeros of the incidence)."""
+        return sum(k * math.perm(self.n_sensors, k) for k in range(1, self.k + 1))
+
+    @property
+    def set_sensors(self) -> int:
+        """Total sensors over all sets: ``sum_k k C(M, k)``."""
+        return sum(k * math.comb(self.n_sensors, k) for k in range(1, self.k + 1))
+
+    @property
+    def words(self) -> int:
+        """64-bit words of a sensor bitmask."""
+        return max(1, -(-self.n_sensors // 64))
+
+    @property
+    def slots(self) -> int:
+        """Segment slots of the whole table, ``n (m_max + 1)``."""
+        return self.n_actions * (self.m_max + 1)
+
+    @property
+    def segments(self) -> int:
+        """Distinct segments the table's tours use (interior ones once)."""
+        from mes_bench.routes.segments import possible_segments
+
+        return possible_segments(self.n_robots, self.n_sensors, self.m_max)
+
+    def describe(self) -> str:
+        return (f"{self.n_robots} robots x {self.n_actions:,} actions "
+                f"({self.n_sensors} sensors, m_max {self.m_max})")
+
+
+def memo_bytes(s: Sizes) -> int:
+    """The route oracle's segment memo, dense tables of ``float64`` (at most 128 MiB each)."""
+    from mes_bench.routes.segments import DENSE_LIMIT
+
+    N, M = s.n_robots, s.n_sensors
+    tables = (M ** 3, N * M * (M + 1), N * M * M, N * M)
+    return int(sum(8 * min(t, DENSE_LIMIT) if t <= DENSE_LIMIT else 64 * s.segments for t in tables))
+
+
+def table_bytes(s: Sizes) -> int:
+    """A built action table held in memory: sequences, energies, segment table, memo."""
+    return int(4 * s.n_actions * s.m_max + 8 * s.n_robots * s.n_actions
+               + s.segments * (12 + 8 * s.n_robots) + memo_bytes(s))
+
+
+def table_build_bytes(s: Sizes) -> int:
+    """Peak memory of building the action table (and what it holds afterwards)."""
+    return int(BUILD_PER_SLOT * s.slots + BUILD_PER_ENTRY * s.n_robots * s.n_actions
+               + PLAN_PER_SEGMENT * s.segments + table_bytes(s) + CELL_FIXED)
+
+
+def table_views_bytes(s: Sizes) -> int:
+    """Working memory of a learner or heuristic on the table (views and utilities)."""
+    return int(VIEWS_PER_SLOT * s.slots + WORK_PER_ENTRY * s.n_robots * s.n_actions
+               + 16 * s.n_actions * s.words)
+
+
+def oracle_bytes(s: Sizes) -> int:
+    """A solver that reads only the route oracle (memo, labels, small per-robot arrays)."""
+    return int(memo_bytes(s) + PLAN_PER_SEGMENT * min(s.segments, 1 << 16) + CELL_FIXED)
+
+
+def reads_table(solver, has_table: bool) -> bool:
+    """Whether ``solver`` will read the action table (it needs it, or prefers it and it is there)."""
+    return bool(getattr(solver, "needs_table", True) or (getattr(solver, "prefers_table", False) and has_table))
+
+
+def solver_bytes(solver, s: Sizes, *, has_table: bool = True) -> int:
+    """Estimated peak memory of one cell of ``solver`` on a unit of sizes ``s``.
+
+    A solver may define ``memory_bytes(sizes, table=bool) -> int`` (its working memory
+    beyond a table it reads, which this function adds); otherwise table-reading solvers get
+    :func:`table_views_bytes` and the others :func:`oracle_bytes`.
+    """
+    table = reads_table(solver, has_table)
+    hook = getattr(solver, "memory_bytes", None)
+    if hook is not None:
+        own = int(hook(s, table=table))
+    elif table:
+        own = table_views_bytes(s)
+    else:
+        own = oracle_bytes(s)
+    return int((table_bytes(s) if table else memo_bytes(s)) + own + CELL_FIXED)
+
+
+def fmt_bytes(n: float | None) -> str:
+    """``n`` bytes as KiB/MiB/GiB with 3 significant digits (``unlimited`` for ``None``)."""
+    if n is None:
+        return "unlimited"
+    n = float(n)
+    for unit, size in (("GiB", GiB), ("MiB", MiB), ("KiB", 1024)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+_UNITS = {"": 1, "b": 1, "k": 1024, "kb": 1000, "kib": 1024, "m": MiB, "mb": 1000 ** 2, "mib": MiB,
+          "g": GiB, "gb": 1000 ** 3, "gib": GiB, "t": 1024 ** 4, "tb": 1000 ** 4, "tib": 1024 ** 4}
+
+
+def parse_bytes(text: str) -> int | None:
+    """``"4G"``, ``"512MiB"``, ``"1.5GB"``, ``"2000000"`` -> bytes; ``none``/``off`` -> ``None``.
+
+    Raises
+    ------
+    ValueError
+        Anything else, zero, negative or not finite.
+    """
+    t = str(text).strip().lower()
+    if t in ("none", "off", "unlimited"):
+        return None
+    m = re.fullmatch(r"([0-9]*\.?[0-9]+(?:e[0-9]+)?)\s*([a-z]*)", t)
+    if not m or m.group(2) not in _UNITS:
+        raise ValueError(f"expected a size such as 4G, 512M or 'none', got {text!r}")
+    value = float(m.group(1)) * _UNITS[m.group(2)]
+    if not (math.isfinite(value) and value >= 1):
+        raise ValueError(f"expected a positive size, got {text!r}")
+    return int(value)
+
+
+def skip_reason(need: int, limit: int | None, what: str) -> str | None:
+    """The ``skipped`` reason when ``need`` bytes exceed ``limit`` (``None`` when it fits)."""
+    if limit is None or need <= limit:
+        return None
+    return (f"{what} needs about {fmt_bytes(need)}, above the memory limit of {fmt_bytes(limit)} "
+            f"(--memory-limit); lower m_max, split the team (--partition) or raise the limit")
+
+
+# -- what a process holds ------------------------------------------------------------------------
+def rss_bytes(pid: int | None = None) -> int | None:
+    """Resident memory of process ``pid`` (this one by default), or ``None`` where unknown."""
+    try:
+        with open(f"/proc/{pid or 'self'}/statm", encoding="ascii") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def peak_rss_bytes() -> int | None:
+    """Peak resident memory of this process (``VmHWM``), or ``None`` where unknown."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def reset_peak_rss() -> bool:
+    """Reset this process's ``VmHWM`` (Linux); whether it could."""
+    try:
+        with open("/proc/self/clear_refs", "w", encoding="ascii") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
