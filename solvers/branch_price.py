@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mes_bench.problem import Problem
+from mes_bench.routes import PricingTimeout
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, make_solution
 from mes_bench.solving.stop import Deadline
@@ -234,9 +235,15 @@ class BranchPrice(SolverBase):
                 master.add(r, start[r], oracle.tour_energy(r, start[r]))
         build_s = time.perf_counter() - t0
         counters = {"rounds": 0, "nodes": 0, "mips": 0}
-        heap: list = [(0.0, 0, _Node(-math.inf, ()))]
+        heap: list = [(-math.inf, 0, _Node(-math.inf, ()))]
         serial = 1
-        best_open = -math.inf
+        trace: list[tuple[float, float, float]] = []  # (seconds, incumbent, global lower bound)
+        root_lb = -math.inf
+
+        def record(lower: float) -> None:
+            if not trace or trace[-1][1] != inc_cost or trace[-1][2] != lower:
+                trace.append((time.perf_counter() - t0, inc_cost, lower))
+
         stopped = False
         while heap:
             bound, _, node = heapq.heappop(heap)
@@ -247,30 +254,33 @@ class BranchPrice(SolverBase):
                 stopped = True
                 break
             counters["nodes"] += 1
-            res = self._column_generation(problem, master, node.decisions, inc_cost, deadline, clock, counters)
-            if res is None:  # the time limit cut the node short: it stays open with its parent's bound
-                heapq.heappush(heap, (node.bound, serial, node))
+            done, lb, value, x, art = self._column_generation(problem, master, node.decisions, inc_cost, deadline,
+                                                               clock, counters)
+            lb = max(lb, node.bound)
+            if node.depth == 0:
+                root_lb = lb
+            if not done:  # the time limit cut the node short: it stays open with the bound it proved
+                heapq.heappush(heap, (lb, serial, _Node(lb, node.decisions, node.depth)))
                 stopped = True
                 break
-            lb, value, x, art = res
-            if lb >= inc_cost * (1 - TOL):
-                continue
-            tours = self._integral(master, x, art, N)
-            if tours is not None:
-                cost = problem.tours_energy(tours)
-                if cost < inc_cost:
-                    inc_cost, inc_tours = cost, tours
-                continue
-            if counters["nodes"] == 1 or counters["nodes"] % int(self.options["mip_every"]) == 0:
-                found = self._restricted_mip(problem, master, inc_cost, deadline, clock, counters)
-                if found is not None and found[0] < inc_cost:
-                    inc_cost, inc_tours = found
-                if lb >= inc_cost * (1 - TOL):
-                    continue
-            r, s = self._branching(master, x, N, M)
-            for must in (True, False):
-                heapq.heappush(heap, (lb, serial, _Node(lb, node.decisions + ((r, s, must),), node.depth + 1)))
-                serial += 1
+            if lb < inc_cost * (1 - TOL):
+                tours = self._integral(master, x, art, N)
+                if tours is not None:
+                    cost = problem.tours_energy(tours)
+                    if cost < inc_cost:
+                        inc_cost, inc_tours = cost, tours
+                else:
+                    if counters["nodes"] == 1 or counters["nodes"] % int(self.options["mip_every"]) == 0:
+                        found = self._restricted_mip(problem, master, inc_cost, deadline, clock, counters)
+                        if found is not None and found[0] < inc_cost:
+                            inc_cost, inc_tours = found
+                    if lb < inc_cost * (1 - TOL):
+                        r, s = self._branching(master, x, N, M)
+                        for must in (True, False):
+                            child = _Node(lb, node.decisions + ((r, s, must),), node.depth + 1)
+                            heapq.heappush(heap, (lb, serial, child))
+                            serial += 1
+            record(min([inc_cost] + [b for b, _, _ in heap]))
         open_bounds = [b for b, _, _ in heap if b < inc_cost * (1 - TOL)]
         if stopped and open_bounds:
             lower = min(open_bounds)
@@ -279,10 +289,15 @@ class BranchPrice(SolverBase):
             lower = inc_cost
             status = "optimal"
         lower = min(lower, inc_cost) if math.isfinite(lower) else None
+        record(lower if lower is not None else -math.inf)
         st = oracle.stats()
         gap = (inc_cost - lower) / inc_cost if lower is not None and inc_cost > 0 else None
+        within = [t for t, inc, lb in trace if inc > 0 and math.isfinite(lb) and (inc - lb) / inc <= 0.01]
         info = {**counters, "columns": len(master.robots), "open_nodes": len(open_bounds),
-                "proven_gap": gap, "start_energy_j": problem.tours_energy(start),
+                "proven_gap": gap, "root_lower_bound_j": root_lb if math.isfinite(root_lb) else None,
+                "start_energy_j": problem.tours_energy(start),
+                "time_to_1pct_s": within[0] if within else None,
+                "gap_trace": [[round(t, 4), inc, lb if math.isfinite(lb) else None] for t, inc, lb in trace],
                 "segments_planned": st["segments_planned"] - st0["segments_planned"],
                 "share_of_possible_segments": st["share_of_possible"],
                 "planning_s": st["planning_s"] - st0["planning_s"], **clock}
@@ -290,7 +305,11 @@ class BranchPrice(SolverBase):
                              solve_s=time.perf_counter() - t0 - build_s, info=info)
 
     def _column_generation(self, problem, master: _Master, decisions, inc_cost, deadline, clock, counters):
-        """Column generation at one node: ``(lower bound, LP value, x, artificials)``, or ``None`` on timeout."""
+        """Column generation at one node: ``(done, lower bound, LP value, x, artificials)``.
+
+        ``done`` is False when the time limit stopped it; the lower bound is then the best
+        Lagrangian bound of the rounds that finished (``-inf`` if none did).
+        """
         oracle = problem.oracle
         N, M = problem.n_robots, problem.n_sensors
         forbidden = np.zeros((N, M), dtype=bool)
@@ -306,19 +325,23 @@ class BranchPrice(SolverBase):
         best_lb = -math.inf
         while True:
             if deadline.expired():
-                return None
+                return False, best_lb, math.nan, None, None
             t = time.perf_counter()
             status, value, x, art, mu, pi = master.solve(deadline.remaining())
             clock["lp_s"] += time.perf_counter() - t
             if status != "Optimal":
                 if deadline.expired():
-                    return None
+                    return False, best_lb, math.nan, None, None
                 raise RuntimeError(f"branch-price: the restricted master LP ended with status {status!r}")
             counters["rounds"] += 1
             t = time.perf_counter()
-            found = oracle.best_routes(np.arange(N), pi, k=int(self.options["columns"]), forbidden=forbidden,
-                                       required=required, min_value=mu + TOL * scale)
-            clock["pricing_s"] += time.perf_counter() - t
+            try:
+                found = oracle.best_routes(np.arange(N), pi, k=int(self.options["columns"]), forbidden=forbidden,
+                                           required=required, min_value=mu + TOL * scale, deadline=deadline)
+            except PricingTimeout:
+                return False, best_lb, math.nan, None, None
+            finally:
+                clock["pricing_s"] += time.perf_counter() - t
             added = 0
             min_rc = np.zeros(N)
             for r, routes in enumerate(found):
@@ -332,7 +355,7 @@ class BranchPrice(SolverBase):
                 if art.sum() > 1e-9 and master.big < BIG_CAP * scale:
                     master.set_big(master.big * 1e3)  # converged with artificials: make them dearer
                     continue
-                return max(best_lb, value - TOL * scale * N), value, x, art
+                return True, max(best_lb, value - TOL * scale * N), value, x, art
 
     def _integral(self, master: _Master, x, art, N) -> list[tuple[int, ...]] | None:
         """The plan of an integral LP solution without artificials, else ``None``."""

@@ -256,7 +256,7 @@ class RouteOracle:
 
     # -- prize-collecting routes ------------------------------------------------------------------
     def best_routes(self, robot, prizes, k: int = 1, forbidden=None, required=None, max_len: int | None = None,
-                    min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS):
+                    min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS, deadline=None):
         """The ``k`` best routes of ``robot`` under node prizes (exact).
 
         Maximises ``sum of prizes[s] over the route - its energy`` over elementary routes of
@@ -283,6 +283,9 @@ class RouteOracle:
         max_labels
             Raise :class:`~mes_bench.routes.LabelLimitError` when one level of the search
             holds more labels or candidate extensions than this.
+        deadline
+            A :class:`~mes_bench.solving.stop.Deadline` (anything with ``expired()``): checked
+            before each level, :class:`~mes_bench.routes.PricingTimeout` when it has expired.
 
         Returns
         -------
@@ -318,7 +321,7 @@ class RouteOracle:
             raise ValueError("min_value must be a number (or -inf)")
         allowed = ~_masks(forbidden, R, M, "forbidden", many)
         req = _masks(required, R, M, "required", many)
-        routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels))
+        routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels), deadline)
         self.last_pricing = st
         self._pricing["calls"] += 1
         for key in self._pricing:

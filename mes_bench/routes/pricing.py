@@ -106,6 +106,10 @@ class LabelLimitError(TooLargeError):
     """The label search of :meth:`~mes_bench.routes.RouteOracle.best_routes` outgrew ``max_labels``."""
 
 
+class PricingTimeout(TimeoutError):
+    """The deadline given to :meth:`~mes_bench.routes.RouteOracle.best_routes` expired between two levels."""
+
+
 @dataclass(frozen=True)
 class Route:
     """One robot's route and its worth under the prizes it was priced with.
@@ -241,7 +245,7 @@ def _dominance(rob, nodes, psum, e, k):
 
 
 def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndarray, required: np.ndarray,
-                k: int, cap: int, min_value: np.ndarray, max_labels: int = MAX_LABELS):
+                k: int, cap: int, min_value: np.ndarray, max_labels: int = MAX_LABELS, deadline=None):
     """The ``k`` best routes of each robot (module docstring); arguments already validated.
 
     Parameters
@@ -303,6 +307,8 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         rob = np.zeros(0, dtype=np.int64)
         level = cap_eff + 1
     while len(rob) and level <= cap_eff:
+        if deadline is not None and deadline.expired():
+            raise PricingTimeout(f"best_routes: the deadline expired before level {level}")
         st["levels"] = level
         r_rem = cap_eff - level
         b = nodes[:, -1]
