@@ -14,6 +14,7 @@ from mes_bench.energy.analytic import line_energy, line_profile
 from mes_bench.energy.path import arc_speed_bound, path_free_time
 from mes_bench.paths import ContinuousPlanner, Pose
 from mes_bench.paths.continuous import WORDS, dubins_words, word_pieces
+from mes_bench.paths.dubins import dubins_length
 
 PLANNER = ContinuousPlanner(DEFAULT_ENERGY, 0.5, 1.0)
 angles = st.floats(-math.pi, math.pi)
@@ -32,6 +33,22 @@ def test_every_word_ends_at_the_goal_pose(x, y, th, gx, gy, gth, r):
         end = pieces[-1].end if pieces else Pose(x, y, th)
         assert math.hypot(end.x - gx, end.y - gy) < 1e-7
         assert abs(math.remainder(end.theta - gth, 2 * math.pi)) < 1e-7
+
+
+def test_shortest_word_is_the_dubins_distance():
+    """Both consumers of the one set of word formulas agree: the lattice's guarded length is the shortest word."""
+    rng = np.random.default_rng(11)
+    n = 5000
+    for r in (0.3, 0.5, 2.0):
+        S = np.column_stack([rng.uniform(-8, 8, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
+        goal = (rng.uniform(-8, 8), rng.uniform(-8, 8), rng.uniform(-math.pi, math.pi))
+        shortest = np.nanmin(dubins_words(S, np.tile(goal, (n, 1)), r).sum(axis=2), axis=1) * r
+        length = dubins_length(S[:, 0], S[:, 1], S[:, 2], goal, r)
+        assert np.all(length <= shortest + 1e-12)  # guarded: round-off only shortens
+        np.testing.assert_allclose(length, shortest, rtol=0, atol=1e-9)
+    from mes_bench.paths import lattice
+
+    assert lattice.dubins_length is dubins_length  # still importable from the lattice module
 
 
 def test_straight_ahead_is_the_closed_form_line():

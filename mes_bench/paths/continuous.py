@@ -40,91 +40,10 @@ import numpy as np
 from mes_bench.energy.analytic import line_energy
 from mes_bench.energy.model import EnergyModel
 from mes_bench.energy.path import arc_speed_bound, path_free_time, path_profile
-from mes_bench.paths.geometry import TWO_PI, Arc, Line, PathPlan, Pose
-
-WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
+from mes_bench.paths.dubins import WORDS, dubins_words, word_pieces
+from mes_bench.paths.geometry import TWO_PI, PathPlan, Pose
 #: Documented tolerance against the lattice planner (module docstring).
 LATTICE_TOLERANCE = 0.01
-
-
-def _mod2pi(x):
-    out = np.mod(x, TWO_PI)
-    return np.where(out > TWO_PI - 1e-10, 0.0, out)
-
-
-def dubins_words(starts: np.ndarray, goals: np.ndarray, radius: float) -> np.ndarray:
-    """Normalised piece lengths ``(n, 6, 3)`` of the six words (``nan`` where a word does not exist).
-
-    For arcs the entry is the turning angle (rad), for the straight piece its length
-    divided by ``radius``; multiply by ``radius`` for metres. Formulas of Shkel and
-    Lumelsky (2001), in the form of A. Walker's ``dubins`` library.
-    """
-    dx = goals[:, 0] - starts[:, 0]
-    dy = goals[:, 1] - starts[:, 1]
-    d = np.hypot(dx, dy) / radius
-    phi = np.arctan2(dy, dx)
-    a = _mod2pi(starts[:, 2] - phi)
-    b = _mod2pi(goals[:, 2] - phi)
-    sa, sb, ca, cb = np.sin(a), np.sin(b), np.cos(a), np.cos(b)
-    cab = np.cos(a - b)
-    out = np.full((len(d), 6, 3), np.nan)
-    with np.errstate(invalid="ignore"):
-        # LSL
-        p2 = 2 + d * d - 2 * cab + 2 * d * (sa - sb)
-        t1 = np.arctan2(cb - ca, d + sa - sb)
-        ok = p2 >= -1e-12
-        out[ok, 0] = np.column_stack([_mod2pi(t1 - a), np.sqrt(np.maximum(p2, 0)), _mod2pi(b - t1)])[ok]
-        # RSR
-        p2 = 2 + d * d - 2 * cab + 2 * d * (sb - sa)
-        t1 = np.arctan2(ca - cb, d - sa + sb)
-        ok = p2 >= -1e-12
-        out[ok, 1] = np.column_stack([_mod2pi(a - t1), np.sqrt(np.maximum(p2, 0)), _mod2pi(t1 - b)])[ok]
-        # LSR
-        p2 = -2 + d * d + 2 * cab + 2 * d * (sa + sb)
-        ok = p2 >= -1e-12
-        p = np.sqrt(np.maximum(p2, 0))
-        t0 = np.arctan2(-ca - cb, d + sa + sb) - np.arctan2(-2.0, p)
-        out[ok, 2] = np.column_stack([_mod2pi(t0 - a), p, _mod2pi(t0 - b)])[ok]
-        # RSL
-        p2 = -2 + d * d + 2 * cab - 2 * d * (sa + sb)
-        ok = p2 >= -1e-12
-        p = np.sqrt(np.maximum(p2, 0))
-        t0 = np.arctan2(ca + cb, d - sa - sb) - np.arctan2(2.0, p)
-        out[ok, 3] = np.column_stack([_mod2pi(a - t0), p, _mod2pi(b - t0)])[ok]
-        # RLR
-        tmp = (6 - d * d + 2 * cab + 2 * d * (sa - sb)) / 8
-        ok = np.abs(tmp) <= 1
-        p = _mod2pi(TWO_PI - np.arccos(np.clip(tmp, -1, 1)))
-        ph = np.arctan2(ca - cb, d - sa + sb)
-        t = _mod2pi(a - ph + _mod2pi(p / 2))
-        q = _mod2pi(a - b - t + p)
-        out[ok, 4] = np.column_stack([t, p, q])[ok]
-        # LRL
-        tmp = (6 - d * d + 2 * cab + 2 * d * (sb - sa)) / 8
-        ok = np.abs(tmp) <= 1
-        p = _mod2pi(TWO_PI - np.arccos(np.clip(tmp, -1, 1)))
-        ph = np.arctan2(ca - cb, d + sa - sb)
-        t = _mod2pi(-a - ph + p / 2)
-        q = _mod2pi(b - a - t + p)
-        out[ok, 5] = np.column_stack([t, p, q])[ok]
-    return out
-
-
-def word_pieces(start: Pose, word: str, radius: float, params) -> list:
-    """The ``Line``/``Arc`` pieces of one word from ``start`` (``params``: normalised lengths)."""
-    pieces = []
-    pose = Pose(*map(float, start))
-    for letter, value in zip(word, params):
-        length = float(value) * radius
-        if length <= 1e-12:
-            continue
-        if letter == "S":
-            piece = Line(pose, length)
-        else:
-            piece = Arc(pose, radius, float(value) if letter == "L" else -float(value))
-        pieces.append(piece)
-        pose = piece.end
-    return pieces
 
 
 class ContinuousPlanner:

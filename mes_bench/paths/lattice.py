@@ -77,7 +77,7 @@ adaptive quadrature). The heuristic of a vertex with pose ``p`` and speed ``v`` 
     h = (c3 + kappa) D(p) + Phi(v),
 
 where ``D(p)`` is the **Dubins distance** from ``p`` to the goal pose with radius
-``min_turn_radius`` (:func:`dubins_length`; at least the Euclidean distance). Every
+``min_turn_radius`` (:func:`~mes_bench.paths.dubins.dubins_length`; at least the Euclidean distance). Every
 edge is a forward path with curvature ``<= 1 / min_turn_radius``, so an edge of length
 ``L`` from pose ``p`` to ``q`` followed by a shortest path from ``q`` is such a path
 from ``p`` to the goal: ``D(p) <= L + D(q)``. Hence, for an edge from ``(p, v_1)`` to
@@ -131,6 +131,7 @@ from mes_bench.energy.model import EnergyModel
 from mes_bench.energy.path import arc_speed_bound
 from mes_bench.energy.piece import piece_free_time, piece_profile
 from mes_bench.energy.profile import Profile
+from mes_bench.paths.dubins import dubins_length  # its home; importable from here too, for a transition
 from mes_bench.paths.geometry import TWO_PI, Arc, Line, PathPlan, Pose, wrap_angle
 
 #: Angle (rad) and distance (m) below which the goal counts as straight ahead of a vertex.
@@ -303,82 +304,6 @@ def lower_bound_terms(model: EnergyModel, speeds: np.ndarray) -> tuple[float, np
     phi = np.array([quad(integrand, 0.0, float(v), epsabs=1e-13, epsrel=1e-12, limit=200)[0] if v > 0 else 0.0
                     for v in np.asarray(speeds, dtype=float)])
     return model.c3 + kappa, phi * (1 - 1e-9)
-
-
-def dubins_length(x, y, theta, goal: tuple[float, float, float], radius: float) -> np.ndarray:
-    """Length (m) of the shortest forward path with curvature ``<= 1 / radius`` to ``goal``.
-
-    The Dubins distance (Shkel and Lumelsky's closed forms for the six words LSL, RSR,
-    LSR, RSL, RLR, LRL), vectorised over the start poses ``(x, y, theta)``. Every lattice
-    path is such a path, so it bounds the remaining path length from below; the closed
-    forms are guarded so that round-off can only shorten a word, never lengthen it:
-
-    * turn angles within ``1e-6`` rad below a full turn count as (slightly negative)
-      zero turns, so a path leaving or arriving straight along its line is not charged a
-      spurious loop;
-    * LSL and RSR with a straight piece below ``1e-6`` radii (coincident turning
-      circles, where the tangent direction is ill-conditioned) are the single arc
-      ``mod(beta - alpha)`` resp. ``mod(alpha - beta)``, and existence tests are relaxed
-      by ``1e-9`` (``p^2`` of a single arc rounds to about ``-1e-16``).
-
-    Parameters
-    ----------
-    x, y, theta
-        Start poses (m, m, rad), broadcast together.
-    goal
-        Goal pose ``(x, y, theta)``.
-    radius
-        Smallest turning radius, m.
-
-    Returns
-    -------
-    numpy.ndarray
-        The lengths, m, in the broadcast shape of the start poses.
-    """
-    gx, gy, gth = goal
-    x, y, theta = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (x, y, theta)))
-    dx, dy = gx - x, gy - y
-    d = np.hypot(dx, dy) / radius
-    phi = np.where(d > 0, np.arctan2(dy, dx), 0.0)
-    alpha, beta = np.mod(theta - phi, TWO_PI), np.mod(gth - phi, TWO_PI)
-    sa, sb, ca, cb = np.sin(alpha), np.sin(beta), np.cos(alpha), np.cos(beta)
-    cab, d2 = np.cos(alpha - beta), d * d
-    exists, tiny = 1e-9, 1e-6
-
-    def turn(a):  # mod 2 pi into [-tiny, 2 pi - tiny)
-        return np.mod(a + tiny, TWO_PI) - tiny
-
-    def same_side(p2, first, second, single):  # LSL or RSR
-        p = np.sqrt(np.maximum(p2, 0.0))
-        length = np.where(p < tiny, turn(single) + p, turn(first) + p + turn(second))
-        return np.where(p2 >= -exists, length, np.inf)
-
-    def opposite(p2, first, second):  # LSR or RSL
-        return np.where(p2 >= -exists, turn(first) + np.sqrt(np.maximum(p2, 0.0)) + turn(second), np.inf)
-
-    def three_turns(c, sign):  # RLR (sign 1) or LRL (sign -1)
-        p = turn(TWO_PI - np.arccos(np.clip(c, -1.0, 1.0)))
-        if sign > 0:
-            t = turn(alpha - np.arctan2(ca - cb, d - sa + sb) + p / 2)
-            q = turn(alpha - beta - t + p)
-        else:
-            t = turn(-alpha - np.arctan2(ca - cb, d + sa - sb) + p / 2)
-            q = turn(beta - alpha - t + p)
-        return np.where(np.abs(c) <= 1 + exists, t + p + q, np.inf)
-
-    t1 = np.arctan2(cb - ca, d + sa - sb)
-    best = same_side(2 + d2 - 2 * cab + 2 * d * (sa - sb), t1 - alpha, beta - t1, beta - alpha)
-    t1 = np.arctan2(ca - cb, d - sa + sb)
-    best = np.fmin(best, same_side(2 + d2 - 2 * cab + 2 * d * (sb - sa), alpha - t1, t1 - beta, alpha - beta))
-    p2 = -2 + d2 + 2 * cab + 2 * d * (sa + sb)
-    t0 = np.arctan2(-ca - cb, d + sa + sb) - np.arctan2(-2.0, np.sqrt(np.maximum(p2, 0.0)))
-    best = np.fmin(best, opposite(p2, t0 - alpha, t0 - beta))
-    p2 = -2 + d2 + 2 * cab - 2 * d * (sa + sb)
-    t0 = np.arctan2(ca + cb, d - sa - sb) - np.arctan2(2.0, np.sqrt(np.maximum(p2, 0.0)))
-    best = np.fmin(best, opposite(p2, alpha - t0, beta - t0))
-    best = np.fmin(best, three_turns((6 - d2 + 2 * cab + 2 * d * (sa - sb)) / 8, 1))
-    best = np.fmin(best, three_turns((6 - d2 + 2 * cab + 2 * d * (sb - sa)) / 8, -1))
-    return np.maximum(best, 0.0) * radius
 
 
 # -- search result ------------------------------------------------------------------------------
