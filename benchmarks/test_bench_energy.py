@@ -19,6 +19,7 @@ from mes_bench.energy import DEFAULT_ENERGY
 from mes_bench.energy.analytic import line_energy
 from mes_bench.energy.casadi_engine import solve_path_casadi
 from mes_bench.energy.convex import line_qp
+from mes_bench.energy.engines import solve_line
 from mes_bench.energy.path import arc_speed_bound, path_profile
 from mes_bench.instance import DEFAULT_MAX_LATERAL_ACCEL
 
@@ -40,7 +41,7 @@ def _record(benchmark, prof, exact_j: float) -> None:
 
 @pytest.mark.benchmark(group="energy: line 5 m, rest to rest")
 def test_line_closed_form(benchmark):
-    prof = benchmark(MODEL.line, LINE_M)
+    prof = benchmark(solve_line, MODEL, LINE_M)
     _record(benchmark, prof, prof.energy_j)
 
 
@@ -55,7 +56,7 @@ def test_line_closed_form_vectorised_per_1000(benchmark):
 
 @pytest.mark.benchmark(group="energy: line 5 m, rest to rest")
 def test_line_casadi(benchmark):
-    exact = MODEL.line(LINE_M).energy_j
+    exact = solve_line(MODEL, LINE_M).energy_j
     prof = benchmark.pedantic(solve_path_casadi, args=(MODEL, [LINE_M], [MODEL.v_max]),
                               rounds=10, iterations=1, warmup_rounds=1)
     _record(benchmark, prof, exact)
@@ -63,7 +64,7 @@ def test_line_casadi(benchmark):
 
 @pytest.mark.benchmark(group="energy: line 5 m, rest to rest")
 def test_line_qp(benchmark):
-    exact = MODEL.line(LINE_M).energy_j
+    exact = solve_line(MODEL, LINE_M).energy_j
     prof = benchmark.pedantic(line_qp, args=(MODEL, LINE_M), rounds=3, iterations=1, warmup_rounds=1)
     _record(benchmark, prof, exact)
 

@@ -11,6 +11,8 @@ not too low).
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -18,7 +20,11 @@ import pytest
 from mes_bench.energy import DEFAULT_ENERGY, EnergyModel
 from mes_bench.energy.casadi_engine import solve_path_casadi
 from mes_bench.energy.convex import line_qp
+from mes_bench.energy.analytic import line_energy
+from mes_bench.energy.engines import ENGINES, solve, solve_line
 from mes_bench.energy.path import arc_speed_bound, path_free_time, path_profile
+from mes_bench.energy.piece import piece_profile
+from tests.helpers import REPO
 
 MODELS = {
     "default": DEFAULT_ENERGY,
@@ -51,7 +57,7 @@ def line_case(name: str, L: float, ends: str, timing: str):
     v0, vf = (f * model.v_max for f in ENDS[ends])
     if timing == "free":
         return model, v0, vf, None
-    T_free = model.line(L, v0=v0, vf=vf).duration_s
+    T_free = solve_line(model, L, v0=v0, vf=vf).duration_s
     if timing == "fast":
         return model, v0, vf, L / model.v_max + min(0.1 * L / model.v_max, 0.5 * (T_free - L / model.v_max))
     return model, v0, vf, 1.3 * T_free
@@ -72,7 +78,7 @@ def test_line_cases_cover_both_bound_regimes():
         active = set()
         for _, L, ends, timing in (c for c in LINE_CASES if c[0] == name):
             model, v0, vf, T = line_case(name, L, ends, timing)
-            prof = model.line(L, duration_s=T, v0=v0, vf=vf)
+            prof = solve_line(model, L, duration_s=T, v0=v0, vf=vf)
             active.add(bool(prof.peak_speed >= model.v_max * (1 - 1e-9)))
         assert active == {True, False}, name
 
@@ -82,9 +88,9 @@ def test_line_cases_cover_both_bound_regimes():
 @pytest.mark.parametrize("name, L, ends, timing", LINE_CASES, ids=[f"{n}-{L}m-{e}-{t}" for n, L, e, t in LINE_CASES])
 def test_line_closed_form_matches_casadi_and_qp(name, L, ends, timing):
     model, v0, vf, T = line_case(name, L, ends, timing)
-    exact = model.line(L, duration_s=T, v0=v0, vf=vf)
-    casadi = model.line(L, duration_s=T, v0=v0, vf=vf, engine="casadi")
-    qp = model.line(L, duration_s=T, v0=v0, vf=vf, engine="cvxpy")
+    exact = solve_line(model, L, duration_s=T, v0=v0, vf=vf)
+    casadi = solve_line(model, L, duration_s=T, v0=v0, vf=vf, engine="casadi")
+    qp = solve_line(model, L, duration_s=T, v0=v0, vf=vf, engine="cvxpy")
     assert_close_above(casadi.energy_j, exact.energy_j, 1e-3)
     assert_close_above(qp.energy_j, exact.energy_j, 1e-3)
     for prof in (casadi, qp):
@@ -95,9 +101,9 @@ def test_line_closed_form_matches_casadi_and_qp(name, L, ends, timing):
 def test_qp_fixed_time_without_idle_power():
     """``c4 = 0`` has no free-time optimum, but fixed-time problems are ordinary."""
     model = EnergyModel(c1=1.0, c2=0.5, c3=2.0, c4=0.0, v_max=1.0)
-    exact = model.line(3.0, duration_s=6.0, v0=0.3)
-    assert_close_above(model.line(3.0, duration_s=6.0, v0=0.3, engine="cvxpy").energy_j, exact.energy_j, 1e-3)
-    assert_close_above(model.line(3.0, duration_s=6.0, v0=0.3, engine="casadi").energy_j, exact.energy_j, 1e-3)
+    exact = solve_line(model, 3.0, duration_s=6.0, v0=0.3)
+    assert_close_above(solve_line(model, 3.0, duration_s=6.0, v0=0.3, engine="cvxpy").energy_j, exact.energy_j, 1e-3)
+    assert_close_above(solve_line(model, 3.0, duration_s=6.0, v0=0.3, engine="casadi").energy_j, exact.energy_j, 1e-3)
 
 
 def test_stop_and_go_casadi_agrees_with_qp():
@@ -108,7 +114,7 @@ def test_stop_and_go_casadi_agrees_with_qp():
     """
     model = DEFAULT_ENERGY
     L, v0, vf = 0.05, 0.6, 0.24
-    T = 3.0 * model.line(L, v0=v0, vf=vf).duration_s
+    T = 3.0 * solve_line(model, L, v0=v0, vf=vf).duration_s
     casadi = solve_path_casadi(model, [L], [model.v_max], duration_s=T, v0=v0, vf=vf)
     qp = line_qp(model, L, duration_s=T, v0=v0, vf=vf)
     assert casadi.energy_j == pytest.approx(qp.energy_j, rel=1e-3)  # observed 5e-5
@@ -227,3 +233,60 @@ def test_zero_length_paths():
     assert prof.energy_j == 0.0 and prof.duration_s == 0.0 and prof.boundaries == (0.0, 0.0)
     with pytest.raises(ValueError, match="zero length"):
         solve_path_casadi(DEFAULT_ENERGY, [0.0], [1.2], v0=0.3)
+
+
+# -- the engine table and its dispatch ------------------------------------------------------
+
+
+def test_dispatch_calls_the_engine_the_table_names():
+    model = DEFAULT_ENERGY
+    path = ([0.4, 3.0, 0.6], [0.7, model.v_max, 0.7])
+    assert solve(model, *path).energy_j == path_profile(model, *path).energy_j
+    assert solve_line(model, 2.0).energy_j == line_energy(model, 2.0)[0][0]
+    assert solve_line(model, 2.0, v0=0.3, engine="analytic").energy_j == piece_profile(model, 2.0, 0.3, 0.0,
+                                                                                        model.v_max).energy_j
+    assert solve_line(model, 2.0, engine="cvxpy").energy_j == line_qp(model, 2.0).energy_j
+    assert solve(model, *path, engine="casadi").energy_j == solve_path_casadi(model, *path).energy_j
+
+
+@pytest.mark.parametrize("engine, pieces, kw, message", [
+    ("analytic", 3, {"duration_s": 20.0}, "free time only; not with a fixed duration"),
+    ("analytic", 2, {"v0": 0.3}, "not with non-zero boundary speeds"),
+    ("cvxpy", 2, {}, "one straight piece, not 2"),
+    ("nope", 1, {}, "unknown energy engine 'nope'; known: analytic, casadi, cvxpy"),
+])
+def test_dispatch_refuses_what_the_table_does_not_support(engine, pieces, kw, message):
+    with pytest.raises(ValueError, match=message):
+        solve(DEFAULT_ENERGY, [1.0] * pieces, [1.0] * pieces, engine=engine, **kw)
+    if engine in ENGINES:  # and the table says so
+        eng = ENGINES[engine]
+        assert eng.refusal(pieces, kw.get("duration_s"), kw.get("v0", 0.0), 0.0) is not None
+        assert eng.refusal(1, None, 0.0, 0.0) is None  # one piece rest to rest: every engine
+
+
+def test_planners_read_the_engine_table():
+    from mes_bench.paths import ENGINES as PLANNER_ENGINES
+    from mes_bench.paths import PLANNERS, make_planner
+    from tests.helpers import make_instance
+
+    assert PLANNER_ENGINES == tuple(n for n, e in ENGINES.items() if e.many_pieces is not None)
+    assert "cvxpy" not in PLANNER_ENGINES  # one piece only: cannot price a segment
+    inst = make_instance(2, 3, 2, 0)
+    for name in PLANNERS:
+        for engine in ENGINES:
+            if engine in PLANNER_ENGINES and (name == "continuous" or engine == "analytic"):
+                planner = make_planner(name, inst, engine)
+                assert engine in planner.engines and set(planner.engines) <= set(PLANNER_ENGINES)
+            else:
+                with pytest.raises(ValueError, match=engine):
+                    make_planner(name, inst, engine)
+
+
+def test_the_model_is_plain_data_and_heavy_solvers_load_lazily():
+    """``energy.model`` imports no engine; planners and engines load CasADi and cvxpy only to solve."""
+    code = ("import sys, mes_bench.energy.model; "
+            "assert not [m for m in sys.modules if m.startswith('mes_bench.energy.') and m != 'mes_bench.energy.model'], "
+            "sorted(m for m in sys.modules if m.startswith('mes_bench')); "
+            "import mes_bench.paths, mes_bench.energy.engines; "
+            "heavy = [m for m in ('casadi', 'cvxpy') if m in sys.modules]; assert not heavy, heavy")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)

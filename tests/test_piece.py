@@ -7,6 +7,7 @@ import pytest
 
 from mes_bench.energy import DEFAULT_ENERGY, EnergyModel
 from mes_bench.energy.analytic import line_energy
+from mes_bench.energy.engines import solve_line
 from mes_bench.energy.piece import piece_fixed_time, piece_free_time, piece_profile
 
 MODELS = {
@@ -93,12 +94,13 @@ def test_infeasible_requests():
         piece_free_time(m, -1.0, 0.0, 0.0, 1.0)
 
 
-def test_energy_model_line_api():
+def test_solve_line_api():
     m = DEFAULT_ENERGY
-    free = m.line(4.0)
-    fixed = m.line(4.0, duration_s=free.duration_s * 1.5)
+    free = solve_line(m, 4.0)
+    fixed = solve_line(m, 4.0, duration_s=free.duration_s * 1.5)
     assert fixed.energy_j > free.energy_j and fixed.duration_s == pytest.approx(free.duration_s * 1.5)
-    moving = m.line(4.0, v0=0.5, vf=0.5)
+    moving = solve_line(m, 4.0, v0=0.5, vf=0.5)
     assert moving.energy_j < free.energy_j  # starting and ending in motion saves the ramps
     with pytest.raises(ValueError, match="unknown energy engine"):
-        m.line(1.0, engine="nope")
+        solve_line(m, 1.0, engine="nope")
+

@@ -248,7 +248,7 @@ def _energy(model: EnergyModel, t: np.ndarray, v: np.ndarray) -> float:
 def _solve(model: EnergyModel, L: np.ndarray, u: np.ndarray, duration_s: float | None, v0: float, vf: float,
            counts: list[int], start):
     """Build and solve the multi-phase NLP; node times, speeds, accelerations, phase ends, info."""
-    import casadi as ca
+    import casadi as ca  # heavy: imported on the first solve only
 
     c1, c2, c3, c4 = model.c1, model.c2, model.c3, model.c4
     P = L.size

@@ -65,7 +65,7 @@ class _LineQP:
     """The fixed-``T`` QP on ``n`` intervals, compiled once and re-solved for any ``T``."""
 
     def __init__(self, model: EnergyModel, L: float, v0: float, vf: float, u: float, n: int):
-        import cvxpy as cp
+        import cvxpy as cp  # heavy: imported on the first solve only
 
         self.model, self.L, self.v0, self.vf, self.u, self.n = model, L, v0, vf, u, n
         self.v = cp.Variable(n + 1)
@@ -93,7 +93,7 @@ class _LineQP:
 
     def solve(self, T: float) -> np.ndarray | None:
         """Node speeds (m/s) of the optimum for duration ``T`` (s); ``None`` if infeasible."""
-        import cvxpy as cp
+        import cvxpy as cp  # heavy: imported on the first solve only
 
         dt = T / self.n
         self.w_acc.value = self.model.c1 / dt
@@ -159,7 +159,7 @@ def line_qp(model: EnergyModel, L: float, *, duration_s: float | None = None, v0
         ``c4 = 0`` (no finite optimum), a zero-length line asked to change speed, or a
         solver failure.
     """
-    from scipy.optimize import minimize_scalar
+    from scipy.optimize import minimize_scalar  # heavy: imported on the first solve only
 
     u = model.v_max if u is None else float(u)
     L, v0, vf = float(L), float(v0), float(vf)

@@ -5,8 +5,9 @@ with acceleration ``a(t)``, the energy
 
     E = integral_0^T (c1 a^2 + c2 v^2 + c3 v + c4) dt        [J]
 
-This module holds the constants and their derivation from motor parameters; the
-optimal velocity profiles live in :mod:`mes_bench.energy.analytic`.
+This module holds the constants and their derivation from motor parameters, as plain
+data: it imports no engine. The optimal velocity profiles are computed by the engines
+(:mod:`mes_bench.energy.engines`: ``solve(model, lengths, bounds, engine=...)``).
 """
 
 from __future__ import annotations
@@ -171,65 +172,6 @@ class EnergyModel:
     def power_w(self, v, a):
         """Instantaneous power ``c1 a^2 + c2 v^2 + c3 v + c4`` in W (array-friendly)."""
         return self.c1 * a * a + self.c2 * v * v + self.c3 * v + self.c4
-
-    def line(self, length_m: float, duration_s: float | None = None, engine: str = "analytic",
-             v0: float = 0.0, vf: float = 0.0):
-        """Energy-optimal profile along a straight line of ``length_m`` metres.
-
-        Parameters
-        ----------
-        duration_s
-            ``None``: free final time (the energy optimum); else the fixed duration.
-        engine
-            ``"analytic"`` (closed forms), ``"casadi"`` (optimal control, Ipopt) or
-            ``"cvxpy"`` (convex QP on sampled speeds; free time by a 1-D search).
-        v0, vf
-            Boundary speeds (m/s); every tour segment has ``0, 0``.
-
-        Returns
-        -------
-        An object with ``energy_j``, ``duration_s`` and ``sample(n) -> (t, v, a)``.
-        """
-        return self.path([length_m], [self.v_max], duration_s=duration_s, engine=engine, v0=v0, vf=vf)
-
-    def path(self, lengths, bounds, duration_s: float | None = None, engine: str = "analytic",
-             v0: float = 0.0, vf: float = 0.0):
-        """Energy-optimal profile along consecutive pieces (lines and arcs).
-
-        ``lengths`` (m) and ``bounds`` (m/s, each piece's speed bound) are sequences of
-        equal length. The analytic engine solves one piece exactly (any boundary speeds,
-        free or fixed time) and several pieces rest to rest with free time by optimising
-        the junction speeds (:mod:`mes_bench.energy.path`).
-        """
-        lengths = [float(x) for x in lengths]
-        bounds = [float(x) for x in bounds]
-        if len(lengths) != len(bounds) or not lengths:
-            raise ValueError("lengths and bounds must be non-empty and of equal length")
-        if engine == "analytic":
-            if len(lengths) == 1 and duration_s is None and v0 == 0 and vf == 0 and bounds[0] == self.v_max:
-                from mes_bench.energy.analytic import line_profile  # fast rest-to-rest closed form
-
-                return line_profile(self, lengths[0])
-            if len(lengths) == 1:
-                from mes_bench.energy.piece import piece_profile
-
-                return piece_profile(self, lengths[0], v0, vf, bounds[0], duration_s)
-            if duration_s is not None or v0 or vf:
-                raise ValueError("the analytic engine solves multi-piece paths rest to rest with free time")
-            from mes_bench.energy.path import path_profile
-
-            return path_profile(self, lengths, bounds)
-        if engine == "casadi":
-            from mes_bench.energy.casadi_engine import solve_path_casadi
-
-            return solve_path_casadi(self, lengths, bounds, duration_s=duration_s, v0=v0, vf=vf)
-        if engine == "cvxpy":
-            if len(lengths) != 1:
-                raise ValueError("the cvxpy engine handles one straight piece")
-            from mes_bench.energy.convex import line_qp
-
-            return line_qp(self, lengths[0], duration_s=duration_s, v0=v0, vf=vf, u=bounds[0])
-        raise ValueError(f"unknown energy engine {engine!r}; known: analytic, casadi, cvxpy")
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mes_bench.energy.analytic import _G, _solve_h
 from mes_bench.energy.model import EnergyModel
 from mes_bench.energy.profile import (Phase, Profile, acosh1p_over_sqrt2y, anchored_eval, artanh_over_x, basis,
                                       symmetric_eval)
@@ -184,8 +185,6 @@ def _check(L, v0, vf, u):
 
 def _rest_to_rest_T(model: EnergyModel, L):
     """Free-time optimum duration of the unconstrained rest-to-rest extremal (closed form)."""
-    from mes_bench.energy.analytic import _G, _solve_h
-
     q = model.c2 * L / (2.0 * np.sqrt(model.c1 * model.c4))
     rho = 2.0 * L * np.sqrt(model.c1 / model.c4)
     return np.sqrt(rho / _G(_solve_h(q)))

@@ -38,6 +38,7 @@ import math
 import numpy as np
 
 from mes_bench.energy.analytic import line_energy
+from mes_bench.energy.engines import DEFAULT_ENGINE, SEGMENT_ENGINES, get_engine, solve
 from mes_bench.energy.model import EnergyModel
 from mes_bench.energy.path import arc_speed_bound, path_free_time, path_profile
 from mes_bench.paths.dubins import WORDS, dubins_words, word_pieces
@@ -59,9 +60,9 @@ class ContinuousPlanner:
         Radii to try (m, each ``>= min_turn_radius``); default: five, geometrically
         spaced from ``min_turn_radius`` to ``2 v_max^2 / max_lateral_accel``.
     engine
-        ``"analytic"`` (default) or ``"casadi"``: the path is always chosen with the
-        closed forms; with ``"casadi"`` the chosen path's energy is then recomputed by
-        the CasADi optimal-control engine.
+        One of :data:`engines` (``"analytic"``, the default, or ``"casadi"``): the path
+        is always chosen with the closed forms; with another engine the chosen path's
+        energy is then recomputed by it (:func:`mes_bench.energy.engines.solve`).
     grid, probe, refine_margin
         Junction-speed grid levels, candidates probed per segment, and the relative
         margin within which grid-priced candidates are refined (module docstring).
@@ -69,16 +70,20 @@ class ContinuousPlanner:
 
     name = "continuous"
     version = "1"
+    #: Energy engines it prices segments with: those of the engine table that can.
+    engines = SEGMENT_ENGINES
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float, max_lateral_accel: float, *,
-                 radii=None, engine: str = "analytic", grid: int = 5, probe: int = 3,
+                 radii=None, engine: str = DEFAULT_ENGINE, grid: int = 5, probe: int = 3,
                  refine_margin: float = 0.01):
         if not (min_turn_radius > 0 and math.isfinite(min_turn_radius)):
             raise ValueError(f"min_turn_radius must be positive and finite, got {min_turn_radius!r}")
         if not (max_lateral_accel > 0 and math.isfinite(max_lateral_accel)):
             raise ValueError(f"max_lateral_accel must be positive and finite, got {max_lateral_accel!r}")
-        if engine not in ("analytic", "casadi"):
-            raise ValueError(f"unknown energy engine {engine!r}; known: analytic, casadi")
+        get_engine(engine)  # a clear error for an unknown name
+        if engine not in self.engines:
+            raise ValueError(f"the {engine} energy engine cannot price a planner's segments; use one of "
+                             f"{', '.join(self.engines)}")
         self.energy = energy
         self.min_turn_radius = float(min_turn_radius)
         self.max_lateral_accel = float(max_lateral_accel)
@@ -163,12 +168,10 @@ class ContinuousPlanner:
             return np.zeros(0), np.zeros(0), np.zeros(0)
         _, energy, duration, L, U = self._choose(starts, goals)
         length = L.sum(axis=1)
-        if self.engine == "casadi":
-            from mes_bench.energy.casadi_engine import solve_path_casadi
-
+        if self.engine != "analytic":
             for i in range(len(starts)):
                 keep = L[i] > 1e-12
-                prof = solve_path_casadi(self.energy, L[i][keep].tolist(), U[i][keep].tolist())
+                prof = solve(self.energy, L[i][keep], U[i][keep], engine=self.engine)
                 energy[i], duration[i] = prof.energy_j, prof.duration_s
         return energy, length, duration
 
@@ -184,10 +187,8 @@ class ContinuousPlanner:
         word = WORDS[k % len(WORDS)]
         pieces = word_pieces(start, word, radius, L[0] / radius)
         keep = L[0] > 1e-12
-        if self.engine == "casadi":
-            from mes_bench.energy.casadi_engine import solve_path_casadi
-
-            profile = solve_path_casadi(self.energy, L[0][keep].tolist(), U[0][keep].tolist())
+        if self.engine != "analytic":
+            profile = solve(self.energy, L[0][keep], U[0][keep], engine=self.engine)
         else:
             profile = path_profile(self.energy, L[0][keep], U[0][keep], grid=self.grid)
         return PathPlan(start, goal, tuple(pieces), float(profile.energy_j), float(profile.duration_s), profile)

@@ -391,6 +391,8 @@ class LatticePlanner:
 
     name = "lattice"
     version = "1"
+    #: Energy engines it prices segments with (it is built on the closed forms).
+    engines = ("analytic",)
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float, max_lateral_accel: float, *,
                  grid_m: float = 0.25, n_headings: int = 20, n_speeds: int = 4, arc_chord_max_m: float = 3.0,

@@ -65,6 +65,8 @@ class TurnLinePlanner:
 
     name = "turn-line"
     version = "1"
+    #: Energy engines it prices segments with (it is built on the closed forms).
+    engines = ("analytic",)
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float):
         if not (min_turn_radius > 0 and math.isfinite(min_turn_radius)):
