@@ -97,6 +97,36 @@ def test_the_winner_is_the_cheapest_candidate():
     assert np.all(energy >= lb * (1 - 1e-12))
 
 
+def _reference():
+    from tests.reference_continuous import REFERENCE
+
+    return np.load(REFERENCE)
+
+
+def test_energies_match_the_reference_on_random_segments():
+    """Within 1e-12 of the energies the numpy-only code (before the compiled kernels) returned."""
+    from tests.reference_continuous import random_batch
+
+    ref = _reference()
+    key, energy = random_batch()
+    assert key == str(ref["random/sha256"]), "the random segments changed: regenerate the reference"
+    np.testing.assert_allclose(energy, ref["random/energy"], rtol=1e-12, atol=0)
+
+
+def test_energies_match_the_reference_on_every_table_of_instances():
+    """Every ``batch`` call of every action table under ``instances/``, against the reference."""
+    from tests.reference_continuous import table_batches
+
+    ref = _reference()
+    names = sorted({k.split("/", 1)[1].rsplit("/", 1)[0] for k in ref.files if k.startswith("table/")})
+    got = table_batches()
+    assert sorted(got) == names, "the instances or their groups changed: regenerate the reference"
+    for name in names:
+        key, energy = got[name]
+        assert key == str(ref[f"table/{name}/sha256"]), f"{name}: the segments changed: regenerate the reference"
+        np.testing.assert_allclose(energy, ref[f"table/{name}/energy"], rtol=1e-12, atol=0, err_msg=name)
+
+
 def test_bad_parameters():
     with pytest.raises(ValueError):
         ContinuousPlanner(DEFAULT_ENERGY, 0.0, 1.0)

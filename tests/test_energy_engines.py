@@ -283,10 +283,10 @@ def test_planners_read_the_engine_table():
 
 
 def test_the_model_is_plain_data_and_heavy_solvers_load_lazily():
-    """``energy.model`` imports no engine; planners and engines load CasADi and cvxpy only to solve."""
+    """``energy.model`` imports no engine; planners and engines load CasADi, cvxpy and numba only to solve."""
     code = ("import sys, mes_bench.energy.model; "
             "assert not [m for m in sys.modules if m.startswith('mes_bench.energy.') and m != 'mes_bench.energy.model'], "
             "sorted(m for m in sys.modules if m.startswith('mes_bench')); "
             "import mes_bench.paths, mes_bench.energy.engines; "
-            "heavy = [m for m in ('casadi', 'cvxpy') if m in sys.modules]; assert not heavy, heavy")
+            "heavy = [m for m in ('casadi', 'cvxpy', 'numba') if m in sys.modules]; assert not heavy, heavy")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)

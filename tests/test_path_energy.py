@@ -78,3 +78,28 @@ def test_grid_only_is_an_upper_bound_close_to_the_optimum():
     grid = path_free_time(DEFAULT_ENERGY, L, U, newton_iters=0)["energy"]
     assert np.all(grid >= full * (1 - 1e-12))
     assert np.max(grid / full - 1) < 0.01
+
+
+def test_a_start_from_the_grid_gives_the_same_result_as_one_call():
+    """Newton started from a grid call's junction speeds is exactly the one-call result."""
+    m = DEFAULT_ENERGY
+    L, U = arc_line_arc(m, 300, seed=7)
+    one = path_free_time(m, L, U)
+    grid = path_free_time(m, L, U, newton_iters=0)
+    two = path_free_time(m, L, U, start=grid["speeds"])
+    assert np.array_equal(one["energy"], two["energy"]) and np.array_equal(one["duration"], two["duration"])
+    assert np.all(one["energy"] <= grid["energy"] * (1 + 1e-12))  # Newton never makes it worse
+
+
+def test_each_path_is_solved_on_its_own():
+    """A path's result does not depend on the batch it is in (each path iterates by itself)."""
+    m = DEFAULT_ENERGY
+    L, U = arc_line_arc(m, 60, seed=8)
+    together = path_free_time(m, L, U)
+    for i in range(0, len(L), 7):
+        alone = path_free_time(m, L[i:i + 1], U[i:i + 1])
+        assert alone["energy"][0] == together["energy"][i] and alone["duration"][0] == together["duration"][i]
+    pieces = together["pieces"]
+    for i in range(len(L)):  # the junction speeds are those of the pieces reported
+        speeds = [p[3] for p in pieces[i][:-1]]
+        assert np.allclose(speeds, together["speeds"][i, :len(speeds)], rtol=0, atol=0)

@@ -104,3 +104,29 @@ def test_solve_line_api():
     with pytest.raises(ValueError, match="unknown energy engine"):
         solve_line(m, 1.0, engine="nope")
 
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_compiled_free_time_agrees_with_the_numpy_fixed_time_closed_form(name):
+    """The compiled free-time optimum, re-priced at its own duration by the numpy fixed-time code.
+
+    The two share no code: the kernel solves ``H(T) = 0`` in scalar compiled code, the
+    fixed-time path is the numpy extremal (or ramps). At the free optimum the energies
+    agree and, where the bound is not active, the Hamiltonian ``dE/dT`` is zero.
+    """
+    from mes_bench.energy.piece import _extremal
+
+    model = MODELS[name]
+    L, v0, vf, u = random_pieces(model, 3000, seed=5)
+    r = piece_free_time(model, L, v0, vf, u)
+    ok = np.isfinite(r["energy"])
+    assert ok.mean() > 0.99
+    fixed = piece_fixed_time(model, L, v0, vf, u, np.where(ok, r["duration"], 1.0))
+    # pieces kept from reversing are priced at a duration where E(T) is not stationary, by
+    # the short-piece (anchored) closed form, whose 2 x 2 determinant cancels: there the
+    # two implementations' round-off differs by up to a few 1e-12 (observed 2.5e-12)
+    tight = ok & ~r["fixed"]
+    np.testing.assert_allclose(fixed["energy"][tight], r["energy"][tight], rtol=1e-12)
+    np.testing.assert_allclose(fixed["energy"][r["fixed"]], r["energy"][r["fixed"]], rtol=1e-10)
+    free = ok & ~r["bound"] & ~r["fixed"]
+    H = _extremal(model, L[free], v0[free], vf[free], r["duration"][free])["H"]
+    assert np.all(np.abs(H) <= 1e-8 * (model.c4 + model.c1 * (r["a0"][free] ** 2)))

@@ -12,8 +12,9 @@ The primitive has length ``L``, entry speed ``v0``, exit speed ``vf`` and speed 
 ``dE/dT``.
 
 **Free T, bound inactive.** The optimum has ``H = 0``: a 1-D root in ``T``
-(``H -> -inf`` as ``T -> 0``, ``H -> c4 > 0`` as ``T -> inf``), found by a vectorised
-Illinois (regula falsi) iteration in ``log T``.
+(``H -> -inf`` as ``T -> 0``, ``H -> c4 > 0`` as ``T -> inf``), found by an Illinois
+(regula falsi) iteration in ``log T`` from a bracket around the rest-to-rest optimum,
+widened by factors of 4 until it holds the sign change.
 
 **Bound active** (only if ``u < v*``). Accelerate on a ramp that ends with ``a = 0``
 at ``u``, cruise at ``u``, decelerate on the mirror ramp. A ramp with Hamiltonian
@@ -24,7 +25,9 @@ active exactly when both ramps fit in ``L``.
 
 **No reverse.** A very short piece entered and left fast has a free-time extremal that
 dips below ``v = 0``; it then gets the best fixed-time profile that stays in
-``[0, u]`` (a 1-D search over ``T``, :func:`_no_reverse_extremal`).
+``[0, u]`` (a 1-D search over ``T``: a log-spaced grid, then golden-section search
+between the best point's neighbours; profiles that touch ``v = 0`` or ``u`` mid-piece
+are not searched).
 
 Infeasible requests (``v0`` or ``vf`` above ``u``; a fixed ``T <= L / u``) give
 ``energy = inf``.
@@ -34,12 +37,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from mes_bench.energy.analytic import _G, _solve_h
 from mes_bench.energy.model import EnergyModel
 from mes_bench.energy.profile import (Phase, Profile, acosh1p_over_sqrt2y, anchored_eval, artanh_over_x, basis,
                                       symmetric_eval)
 
 _TOL = 1e-9
+
+
+def _kernels():
+    """The compiled kernels. Heavy (numba, and compiling or loading the kernels): imported on first use only."""
+    from mes_bench.energy import _kernels
+
+    return _kernels
 
 
 # -- unconstrained extremal for a fixed duration ------------------------------------------
@@ -183,66 +192,11 @@ def _check(L, v0, vf, u):
         raise ValueError("speed bounds must be > 0")
 
 
-def _rest_to_rest_T(model: EnergyModel, L):
-    """Free-time optimum duration of the unconstrained rest-to-rest extremal (closed form)."""
-    q = model.c2 * L / (2.0 * np.sqrt(model.c1 * model.c4))
-    rho = 2.0 * L * np.sqrt(model.c1 / model.c4)
-    return np.sqrt(rho / _G(_solve_h(q)))
-
-
-def _free_unconstrained_T(model: EnergyModel, L, v0, vf, iters: int = 60):
-    """Root of ``H(T) = dE/dT = 0`` (vectorised Illinois iteration on ``log T``).
-
-    ``H`` rises from ``-inf`` (``T -> 0``) to ``c4`` (``T -> inf``). The bracket starts
-    around a guess (the rest-to-rest optimum, or the coasting time ``2 L / (v0 + vf)``
-    if shorter) and widens by factors of 4 until it holds the sign change; converged
-    entries leave the active set.
-    """
-    n = L.shape[0]
-    T0 = _rest_to_rest_T(model, L)
-    with np.errstate(divide="ignore"):
-        coast = np.where(v0 + vf > 0, 2 * L / (v0 + vf), np.inf)
-    T0 = np.minimum(T0, coast)
-    lo, hi = np.log(T0) - 1.0, np.log(T0) + 1.0
-    Hlo = _extremal(model, L, v0, vf, np.exp(lo))["H"]
-    Hhi = _extremal(model, L, v0, vf, np.exp(hi))["H"]
-    for _ in range(40):  # widen until the bracket holds the sign change
-        bad_lo, bad_hi = ~(Hlo <= 0), ~(Hhi >= 0)
-        if not (bad_lo.any() or bad_hi.any()):
-            break
-        if bad_lo.any():
-            lo[bad_lo] -= np.log(4.0)
-            Hlo[bad_lo] = _extremal(model, L[bad_lo], v0[bad_lo], vf[bad_lo], np.exp(lo[bad_lo]))["H"]
-        if bad_hi.any():
-            hi[bad_hi] += np.log(4.0)
-            Hhi[bad_hi] = _extremal(model, L[bad_hi], v0[bad_hi], vf[bad_hi], np.exp(hi[bad_hi]))["H"]
-    x = (lo + hi) / 2
-    side = np.zeros(n, dtype=np.int8)
-    act = np.arange(n)
-    for _ in range(iters):
-        if len(act) == 0:
-            break
-        l, h, Hl, Hh = lo[act], hi[act], Hlo[act], Hhi[act]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            xa = np.where(np.isfinite(Hl) & np.isfinite(Hh) & (Hh != Hl), (l * Hh - h * Hl) / (Hh - Hl), (l + h) / 2)
-        xa = np.clip(xa, np.minimum(l, h), np.maximum(l, h))
-        Hx = _extremal(model, L[act], v0[act], vf[act], np.exp(xa))["H"]
-        pos = Hx > 0
-        sd = side[act]
-        # Illinois: halve the retained end's value when the same side is kept twice
-        hi[act] = np.where(pos, xa, h)
-        Hhi[act] = np.where(pos, Hx, np.where(sd == -1, Hh / 2, Hh))
-        lo[act] = np.where(pos, l, xa)
-        Hlo[act] = np.where(pos, np.where(sd == 1, Hl / 2, Hl), Hx)
-        side[act] = np.where(pos, 1, -1)
-        moved = np.abs(xa - x[act])
-        x[act] = xa
-        act = act[(moved > 1e-12) & (np.abs(hi[act] - lo[act]) > 1e-12)]
-    return np.exp(x)
-
-
 def piece_free_time(model: EnergyModel, L, v0, vf, u) -> dict:
     """Energy-optimal free-time profile on one primitive, vectorised.
+
+    The iterations (module docstring) run per entry in compiled code
+    (:func:`mes_bench.energy._kernels.piece`).
 
     Parameters
     ----------
@@ -253,64 +207,17 @@ def piece_free_time(model: EnergyModel, L, v0, vf, u) -> dict:
     -------
     dict
         ``energy`` (J, ``inf`` where infeasible), ``duration`` (s), ``bound`` (bool:
-        cruises at ``u``), ``a0`` and ``aT`` (accelerations at the ends, m/s^2: the
-        energy's sensitivities are ``dE/dv0 = -2 c1 a0`` and ``dE/dvf = 2 c1 aT``), and
-        what :func:`piece_profile` needs to rebuild the profile.
+        cruises at ``u``), ``fixed`` (bool: the best fixed-time extremal of a piece whose
+        free-time extremal would reverse), ``a0`` and ``aT`` (accelerations at the ends,
+        m/s^2: the energy's sensitivities are ``dE/dv0 = -2 c1 a0`` and
+        ``dE/dvf = 2 c1 aT``), and the inputs ``L, v0, vf, u`` that
+        :func:`piece_profile` needs to rebuild the profile.
     """
     L, v0, vf, u = _as_arrays(L, v0, vf, u)
     _check(L, v0, vf, u)
-    c2, c4 = model.c2, model.c4
-    n = L.shape
-    energy, duration = np.full(n, np.inf), np.full(n, np.inf)
-    bound = np.zeros(n, dtype=bool)
-    feasible = (v0 <= u * (1 + _TOL)) & (vf <= u * (1 + _TOL))
-    zero = feasible & (L <= 0)
-    # a zero-length piece is only consistent with equal boundary speeds
-    same = zero & (np.abs(v0 - vf) <= _TOL * np.maximum(1.0, u))
-    energy[same], duration[same] = 0.0, 0.0
-    if c4 == 0.0:
-        # no time cost: energy decreases towards c3 L as the piece is crawled ever slower
-        pos = feasible & (L > 0)
-        energy[pos], duration[pos] = model.c3 * L[pos], np.inf
-        return {"energy": energy, "duration": duration, "bound": bound, "L": L, "v0": v0, "vf": vf, "u": u,
-                "fixed": np.zeros(n, dtype=bool), "a0": np.zeros(n), "aT": np.zeros(n)}
-    todo = feasible & (L > 0)
-    # bound active?
-    a0, aT = np.zeros(n), np.zeros(n)
-    t0, d0, e0, Cr0, ok0 = _ramp(model, v0, u, 0.0)
-    tf, df, ef, Crf, okf = _ramp(model, vf, u, 0.0)
-    under = np.sqrt(c2 / c4) * u < 1.0 if c2 > 0 else np.ones(n, dtype=bool)
-    act = todo & under & ok0 & okf & (d0 + df <= L)
-    if act.any():
-        cruise = (L[act] - d0[act] - df[act]) / u[act]
-        energy[act] = e0[act] + ef[act] + (c2 * u[act] ** 2 + model.c3 * u[act] + c4) * cruise
-        duration[act] = t0[act] + tf[act] + cruise
-        bound[act] = True
-        a0[act], aT[act] = _ramp_end_accels(model, Cr0[act], t0[act], Crf[act], tf[act])
-    free = todo & ~act
-    out = {"energy": energy, "duration": duration, "bound": bound, "L": L, "v0": v0, "vf": vf, "u": u,
-           "fixed": np.zeros(n, dtype=bool),  # fixed: best fixed-T profile (no-reverse fallback)
-           "a0": a0, "aT": aT}
-    if free.any():
-        idx = np.flatnonzero(free)
-        T = _free_unconstrained_T(model, L[idx], v0[idx], vf[idx])
-        ex = _extremal(model, L[idx], v0[idx], vf[idx], T)
-        vmin, vmax = _extremal_range(ex)
-        good = (vmin >= -_TOL) & (vmax <= u[idx] * (1 + 1e-7))
-        energy[idx[good]] = ex["E"][good]
-        duration[idx[good]] = T[good]
-        a0[idx[good]], aT[idx[good]] = ex["a0"][good], ex["aT"][good]
-        dip = (vmin < -_TOL) & (vmax <= u[idx] * (1 + 1e-7))
-        if dip.any():
-            j = idx[dip]
-            Tj, Ej = _no_reverse_extremal(model, L[j], v0[j], vf[j], u[j], T[dip])
-            energy[j], duration[j] = Ej, Tj
-            out["fixed"][j] = True
-            ok = np.isfinite(Tj)
-            if ok.any():
-                fx = piece_fixed_time(model, L[j[ok]], v0[j[ok]], vf[j[ok]], u[j[ok]], Tj[ok])
-                a0[j[ok]], aT[j[ok]] = fx["a0"], fx["aT"]
-    return out
+    energy, duration, bound, fixed, a0, aT = _kernels().pieces(model.c1, model.c2, model.c3, model.c4, L, v0, vf, u)
+    return {"energy": energy, "duration": duration, "bound": bound, "L": L, "v0": v0, "vf": vf, "u": u,
+            "fixed": fixed, "a0": a0, "aT": aT}
 
 
 def _ramp_end_accels(model: EnergyModel, Cr_up, tau_up, Cr_down, tau_down):
@@ -319,50 +226,6 @@ def _ramp_end_accels(model: EnergyModel, Cr_up, tau_up, Cr_down, tau_down):
     S_up, _, _ = basis(w, tau_up)
     S_dn, _, _ = basis(w, tau_down)
     return -Cr_up * S_up, Cr_down * S_dn
-
-
-def _no_reverse_extremal(model: EnergyModel, L, v0, vf, u, T_free, grid: int = 24, iters: int = 30):
-    """Short pieces entered and left fast: the free-time extremal would reverse (``v < 0``).
-
-    ``E(T)`` over fixed-time extremals that stay in ``[0, u]`` is then not unimodal (a
-    near-coasting optimum close to ``L / v`` competes with slower ones), so minimise it
-    over ``T`` in ``(L / u, T_free]``: a log-spaced grid, then golden-section search
-    between the best point's neighbours. The result is feasible and the best single
-    extremal; profiles that touch ``v = 0`` or ``u`` mid-piece are not searched.
-    """
-    k = len(L)
-
-    def energy(logT):  # extremal energy, inf where it leaves [0, u]
-        ex = _extremal(model, L_r, v0_r, vf_r, np.exp(logT))
-        vmin, vmax = _extremal_range(ex)
-        return np.where((vmin >= -_TOL) & (vmax <= u_r * (1 + 1e-9)), ex["E"], np.inf)
-
-    lo = np.log(L / u * (1 + 1e-6))
-    hi = np.log(T_free)
-    frac = np.linspace(0.0, 1.0, grid)
-    logT = lo[:, None] + (hi - lo)[:, None] * frac[None, :]
-    L_r, v0_r, vf_r, u_r = (np.repeat(x, grid) for x in (L, v0, vf, u))
-    E = energy(logT.reshape(-1)).reshape(k, grid)
-    best = np.argmin(E, axis=1)
-    rows = np.arange(k)
-    a = logT[rows, np.maximum(best - 1, 0)]
-    b = logT[rows, np.minimum(best + 1, grid - 1)]
-    L_r, v0_r, vf_r, u_r = L, v0, vf, u
-    g = (np.sqrt(5) - 1) / 2
-    c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = energy(c), energy(d)
-    for _ in range(iters):
-        left = fc < fd
-        a, b = np.where(left, a, c), np.where(left, d, b)
-        c, d = np.where(left, b - g * (b - a), d), np.where(left, c, a + g * (b - a))
-        fnew = energy(np.where(left, c, d))
-        fc, fd = np.where(left, fnew, fd), np.where(left, fc, fnew)
-    x, Ex = np.where(fc < fd, c, d), np.minimum(fc, fd)
-    grid_best = E[rows, best]
-    use_grid = grid_best < Ex
-    T = np.exp(np.where(use_grid, logT[rows, best], x))
-    Ebest = np.where(use_grid, grid_best, Ex)
-    return np.where(np.isfinite(Ebest), T, np.inf), Ebest
 
 
 def piece_profile(model: EnergyModel, L: float, v0: float, vf: float, u: float,

@@ -104,17 +104,15 @@ class ContinuousPlanner:
 
     # -- candidates ------------------------------------------------------------------------
     def _candidates(self, starts: np.ndarray, goals: np.ndarray):
-        """Piece lengths and bounds of every (segment, radius, word): ``(n, C, 3)`` each."""
-        n = len(starts)
-        Ls, Us = [], []
+        """Piece lengths and bounds of every (segment, radius, word): ``(n, C, 3)`` each, radius-major."""
+        n, K = len(starts), len(self.radii)
         vmax = self.energy.v_max
-        for R in self.radii:
-            w = dubins_words(starts, goals, R) * R  # (n, 6, 3) metres
-            u_arc = float(arc_speed_bound(R, vmax, self.max_lateral_accel))
-            bounds = np.array([[vmax if c == "S" else u_arc for c in word] for word in WORDS])
-            Ls.append(w)
-            Us.append(np.broadcast_to(bounds, (n, 6, 3)))
-        return np.concatenate(Ls, axis=1), np.concatenate(Us, axis=1)
+        radius = np.repeat(self.radii, n)  # every segment at every radius, in one call
+        L = dubins_words(np.tile(starts, (K, 1)), np.tile(goals, (K, 1)), radius) * radius[:, None, None]
+        L = L.reshape(K, n, len(WORDS), 3).transpose(1, 0, 2, 3).reshape(n, K * len(WORDS), 3)
+        u_arc = arc_speed_bound(self.radii, vmax, self.max_lateral_accel)
+        bounds = np.array([[[vmax if c == "S" else ua for c in word] for word in WORDS] for ua in u_arc])
+        return L, np.broadcast_to(bounds.reshape(1, K * len(WORDS), 3), L.shape)
 
     def _choose(self, starts: np.ndarray, goals: np.ndarray):
         """Index of the best candidate per segment, its energy and duration."""
@@ -126,24 +124,25 @@ class ContinuousPlanner:
         lb = np.full((n, C), np.inf)
         lb[exists] = line_energy(self.energy, total[exists])[0]
         price = np.full((n, C), np.inf)  # grid (upper-bound) prices
+        speeds = np.full((n, C, L.shape[2] - 1), np.nan)  # and the grid's junction speeds, Newton's start
         order = np.argsort(lb, axis=1, kind="stable")
         probe = order[:, : self.probe]
         rows = np.repeat(np.arange(n), probe.shape[1])
-        self._price(L, U, rows, probe.reshape(-1), price)
+        self._price(L, U, rows, probe.reshape(-1), price, speeds)
         while True:  # price every candidate whose lower bound beats the best upper bound
             best_ub = price.min(axis=1)
             todo = np.isfinite(lb) & ~np.isfinite(price) & (lb < best_ub[:, None])
             if not todo.any():
                 break
             r, c = np.nonzero(todo)
-            self._price(L, U, r, c, price)
+            self._price(L, U, r, c, price, speeds)
         best_grid = price.min(axis=1)
         if not np.all(np.isfinite(best_grid)):
             bad = int(np.flatnonzero(~np.isfinite(best_grid))[0])
             raise ValueError(f"no feasible path from {starts[bad].tolist()} to {goals[bad].tolist()}")
         near = price <= best_grid[:, None] * (1 + self.refine_margin)
         r, c = np.nonzero(near)
-        res = path_free_time(self.energy, L[r, c], U[r, c], grid=self.grid)
+        res = path_free_time(self.energy, L[r, c], U[r, c], grid=self.grid, start=speeds[r, c], with_pieces=False)
         refined = np.full((n, C), np.inf)
         dur = np.full((n, C), np.inf)
         refined[r, c] = res["energy"]
@@ -152,12 +151,14 @@ class ContinuousPlanner:
         idx = np.arange(n)
         return best, refined[idx, best], dur[idx, best], L[idx, best], U[idx, best]
 
-    def _price(self, L, U, rows, cols, price) -> None:
+    def _price(self, L, U, rows, cols, price, speeds) -> None:
         ok = np.all(np.isfinite(L[rows, cols]), axis=1)
         rows, cols = rows[ok], cols[ok]
         if len(rows):
-            res = path_free_time(self.energy, L[rows, cols], U[rows, cols], grid=self.grid, newton_iters=0)
+            res = path_free_time(self.energy, L[rows, cols], U[rows, cols], grid=self.grid, newton_iters=0,
+                                 with_pieces=False)
             price[rows, cols] = res["energy"]
+            speeds[rows, cols] = res["speeds"]
 
     # -- public API --------------------------------------------------------------------------
     def batch(self, starts, goals) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

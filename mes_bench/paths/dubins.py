@@ -94,7 +94,7 @@ def dubins_words(starts: np.ndarray, goals: np.ndarray, radius: float) -> np.nda
     starts, goals
         ``(n, 3)`` poses ``(x, y, theta)`` (m, m, rad).
     radius
-        Turning radius of the arcs, m.
+        Turning radius of the arcs, m: one for all, or ``(n,)``, one per segment.
 
     Returns
     -------
