@@ -11,6 +11,10 @@ energy and its relative difference to the closed form.
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -80,3 +84,32 @@ def test_path_casadi(benchmark):
     exact = path_profile(MODEL, *PATH).energy_j
     prof = benchmark.pedantic(solve_path_casadi, args=(MODEL, *PATH), rounds=10, iterations=1, warmup_rounds=1)
     _record(benchmark, prof, exact)
+
+
+_FIRST_USE = ("from mes_bench.energy import DEFAULT_ENERGY as m; from mes_bench.energy.path import path_free_time; "
+              "from mes_bench.energy.piece import piece_free_time; piece_free_time(m, [1.0], 0.2, 0.1, 1.2); "
+              "path_free_time(m, [[0.4, 3.0, 0.6]], [[0.7, 1.2, 0.7]])")
+
+
+@pytest.mark.benchmark(group="energy: compiled kernels, first use in a new process")
+@pytest.mark.parametrize("cache", ["cold", "warm"])
+def test_compiled_kernels_first_use(benchmark, cache, tmp_path):
+    """A new Python process pricing its first piece and path (imports included).
+
+    ``cold``: an empty numba cache (a fresh environment), so the kernels are compiled;
+    ``warm``: the cache that run left, so they are loaded. ``NUMBA_CACHE_DIR`` points at a
+    temporary folder, so the repository's own cache is neither used nor disturbed.
+    """
+    cache_dir = tmp_path / "numba"
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir)}
+
+    def run():
+        subprocess.run([sys.executable, "-c", _FIRST_USE], env=env, check=True)
+
+    def setup():
+        if cache == "cold":
+            shutil.rmtree(cache_dir, ignore_errors=True)
+
+    if cache == "warm":
+        run()
+    benchmark.pedantic(run, setup=setup, rounds=1 if cache == "cold" else 3, iterations=1)
