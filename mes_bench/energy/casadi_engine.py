@@ -31,8 +31,7 @@ With the default interval counts (:func:`default_intervals`: 100 to 1000 per pha
 the energy is above the closed forms by ``1e-7`` to ``7e-5`` relative on lines of
 0.05..30 m (free and fixed time, at rest or moving at the ends, four coefficient sets;
 ``1.2e-4`` for a fixed duration only 2% above ``L / u``) and by ``3e-6`` to ``7e-5`` on
-random line/arc paths; the error falls as ``1 / N^2``. Measured on a 2-core machine, a
-5 m line takes about 12 ms, an arc-line-arc path about 26 ms.
+random line/arc paths; the error falls as ``1 / N^2``.
 
 Zero-length pieces are dropped (they impose nothing, as in
 :func:`mes_bench.energy.path.path_profile`); their boundary time repeats the previous one.

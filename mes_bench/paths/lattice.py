@@ -109,13 +109,12 @@ Bounded by the region: ``n_states = cells * n_headings * (n_speeds + 1)`` with
 ``max_states``); each vertex is expanded at most once and relaxes at most
 ``P_k * (n_speeds + 1)`` edges, ``P_k`` the arcs of its heading (51 to 80 at the
 defaults, 1,216 in all) plus one line per grid point on its ray, and queues at most
-three goal connections. Measured at the defaults (``grid_m`` 0.25 m, 20 headings, 4
-speed levels, chords up to 3 m, margin 2 m; one core of a 2-core Xeon): an 8 m straight
-segment has 83,300 states, expands 158, relaxes 47,000 edges and plans in 0.06 s (a
-fresh planner, edge energies included); a 90-degree turn over 6 m expands 491 (0.12 s);
-a U-turn into the lane 3 m to the left expands 265 (0.17 s); arriving reversed 8-15 m
-ahead expands 11,000-17,000 and relaxes 2-3 million edges (0.7-0.8 s).
-:class:`LatticeSearch` reports these counts for every search.
+three goal connections. At the defaults (``grid_m`` 0.25 m, 20 headings, 4 speed
+levels, chords up to 3 m, margin 2 m) an 8 m straight segment has 83,300 states,
+expands 158 and relaxes 47,000 edges; a 90-degree turn over 6 m expands 491; a U-turn
+into the lane 3 m to the left expands 265; arriving reversed 8 m ahead expands 11,106
+and relaxes 2.0 million edges (15 m ahead: 30,598 and 5.3 million). :class:`LatticeSearch`
+reports these counts for every search (``benchmarks/test_bench_planners.py`` times them).
 """
 
 from __future__ import annotations
