@@ -92,7 +92,7 @@ def coshc2(x):
 def sinhc3(x):
     if abs(x) < SMALL:
         return 1 / 6 + x * x / 120 + x ** 4.0 / 5040 + x ** 6.0 / 362880
-    return (math.sinh(x) - x) / x ** 3.0
+    return (math.sinh(x) - x) / (x * x * x)
 
 
 @njit(**_JIT)
@@ -126,9 +126,9 @@ def basis(w, t):
     """
     x = w * t
     if abs(x) < SMALL:
-        return t * sinhc(x), (t * t) * coshc2(x), t ** 3.0 * sinhc3(x)
+        return t * sinhc(x), (t * t) * coshc2(x), (t * t * t) * sinhc3(x)
     sh = _sinh(x)
-    return t * (sh / x), (t * t) * ((math.cosh(x) - 1.0) / (x * x)), t ** 3.0 * ((sh - x) / x ** 3.0)
+    return t * (sh / x), (t * t) * ((math.cosh(x) - 1.0) / (x * x)), (t * t * t) * ((sh - x) / (x * x * x))
 
 
 @njit(**_JIT)
