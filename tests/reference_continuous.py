@@ -1,8 +1,8 @@
 """Reference energies of the continuous planner, computed by the code before the speed-up.
 
-``tests/data/continuous_reference.npz`` holds the energies that commit 24dfab0 (the
-junction-speed optimisation in numpy only, before :mod:`mes_bench.energy._kernels`)
-returned for
+``tests/data/continuous_reference.npz`` holds the energies that commit b9a1051 (the
+free-time pieces and the junction-speed optimisation in numpy, before
+:mod:`mes_bench.energy._kernels`) returned for
 
 * ``random``: :data:`N_RANDOM` random segments (:func:`random_segments`) in one
   ``batch`` call of the default continuous planner;

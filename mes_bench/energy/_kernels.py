@@ -1,27 +1,39 @@
 """Compiled kernels of the free-time closed forms and the junction-speed optimisation (numba).
 
-Why compiled: the closed forms of :mod:`mes_bench.energy.piece` end in 1-D iterations
-per piece (a Newton root for the rest-to-rest optimum, an Illinois root for the free
-duration, a grid and golden-section search for pieces that would reverse), and the
-junction speeds of a path are found by a grid dynamic programme and projected Newton
-steps (:mod:`mes_bench.energy.path`). Written over numpy arrays, every iteration pays
-for masks, fancy indexing and small temporaries over the active entries, and a batch
-runs as long as its slowest entry: profiling the continuous planner showed those loops
-taking nearly all of its time, and a call with one segment as long as one with
-hundreds. Here each piece and each path iterates on its own, in scalar code.
+What runs here: the free-time optimum of one primitive (:mod:`mes_bench.energy.piece`:
+the bound-active ramps and cruise; otherwise the root of the Hamiltonian ``H(T) = 0``
+by an Illinois iteration in ``log T``, bracketed around the rest-to-rest optimum, whose
+duration is a Newton root of ``h coth h - 1 = q``; for pieces whose free extremal would
+reverse, a 24-point grid and 30 golden-section steps over fixed-time extremals), and the
+junction speeds of a path (:mod:`mes_bench.energy.path`: a dynamic programme over
+``grid`` levels per junction, then projected Newton with the exact gradient and a
+finite-difference Hessian). :func:`pieces` and :func:`paths` are the entry points
+(:func:`mes_bench.energy.piece.piece_free_time` and
+:func:`mes_bench.energy.path.path_free_time` wrap them).
 
-The kernels follow the numpy formulation operation for operation (the same series
-cut-offs, the same iteration caps and stopping tests, the same order of floating-point
-operations where it matters), so results agree with it to round-off. Two differences,
-both per path instead of per batch: Newton stops when *its* path has converged (a numpy
-batch iterated until every path had), and a singular Newton system falls back to the
-diagonal step for that path only (numpy's batched solve failed, and fell back, for the
-whole batch).
+Why compiled: those are 1-D iterations per piece and small iterations per path. Over
+numpy arrays every iteration paid for masks, fancy indexing and temporaries over the
+active entries, and a batch ran as long as its slowest entry (profiling the continuous
+planner showed those loops taking nearly all of its time, and a call with one segment
+as long as one with hundreds). Here each piece and each path iterates on its own, in
+scalar code, with the same series cut-offs, iteration caps and stopping tests as the
+numpy formulation they replace (``tests/reference_continuous.py`` keeps that code's
+results: the planner's energies agree to round-off). Per path, as opposed to per batch:
+Newton stops when its own path has converged, and a singular Newton system falls back
+to the diagonal step for that path only. Work that gave the same numbers twice is done
+once: a piece's rest-to-rest duration and ramps (functions of its length, or of one end
+speed) are shared by the transitions that use them, and the grid programme's transitions
+price the path it chooses.
 
-Compiled with ``cache=True``: the first call in a fresh environment compiles them and
-writes the machine code next to this file (or to ``NUMBA_CACHE_DIR``); later processes
-load it (``benchmarks/test_bench_energy.py`` times both). ``error_model="numpy"``: division by zero gives ``inf`` or
-``nan`` as in numpy instead of raising.
+The numpy closed forms of :mod:`mes_bench.energy.piece` (``_extremal``, ``_ramp``,
+``_extremal_range``) remain for fixed-time pieces and for rebuilding profiles; the tests
+compare the two implementations (``tests/test_piece.py``).
+
+Compiled with ``cache=True``: the first call in a fresh environment compiles the kernels
+and writes the machine code next to this file (or to ``NUMBA_CACHE_DIR``); later
+processes load it (``benchmarks/test_bench_energy.py`` times both).
+``error_model="numpy"``: division by zero gives ``inf`` or ``nan``, as in numpy, instead
+of raising.
 """
 
 from __future__ import annotations
@@ -33,13 +45,13 @@ from numba import njit
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 
-#: Series cut-off (:data:`mes_bench.energy.profile._SMALL`) and feasibility tolerance (``piece._TOL``).
+#: Series cut-off (as :data:`mes_bench.energy.profile._SMALL`) and feasibility tolerance (``piece._TOL``).
 SMALL = 1e-2
 TOL = 1e-9
-#: Relative step below which a junction speed counts as converged (``path._newton``).
+#: Step (relative to the largest junction bound, at least 1 m/s) below which Newton has converged.
 NEWTON_TOL = 1e-9
 _LOG4 = math.log(4.0)
-#: Grid of the no-reverse search (``piece._no_reverse_extremal``: 24 points).
+#: Grid of the no-reverse search over ``log T`` (24 points).
 _FRAC = np.linspace(0.0, 1.0, 24)
 
 
@@ -155,7 +167,7 @@ def _G(h):
 
 @njit(**_JIT)
 def solve_h(q):
-    """Root of ``h coth h - 1 = q`` (``analytic._solve_h``: monotone Newton, at most 100 steps)."""
+    """Root of ``h coth h - 1 = q`` (as ``analytic._solve_h``: monotone Newton, at most 100 steps)."""
     if not q > 0:
         return 0.0
     h = q + 1.0 if q >= 1.0 else 1.5 * math.sqrt(3.0 * q)
@@ -170,7 +182,7 @@ def solve_h(q):
 
 @njit(**_JIT)
 def rest_to_rest_T(c1, c2, c4, L):
-    """Free-time duration of the unconstrained rest-to-rest extremal (``piece._rest_to_rest_T``)."""
+    """Free-time duration of the unconstrained rest-to-rest extremal: ``sqrt(rho / G(h))`` (:mod:`~mes_bench.energy.analytic`)."""
     q = c2 * L / (2.0 * math.sqrt(c1 * c4))
     rho = 2.0 * L * math.sqrt(c1 / c4)
     return math.sqrt(rho / _G(solve_h(q)))
@@ -286,7 +298,13 @@ def ramp(c1, c2, c3, c4, w, v_start, u, h):
 
 @njit(**_JIT)
 def free_unconstrained_T(c1, c2, c3, c4, w, L, v0, vf, T_rest):
-    """Root of ``H(T) = 0`` (``piece._free_unconstrained_T``); ``T_rest`` is :func:`rest_to_rest_T` of ``L``."""
+    """Root of ``H(T) = dE/dT = 0`` by Illinois in ``log T``; ``T_rest`` is :func:`rest_to_rest_T` of ``L``.
+
+    ``H`` rises from ``-inf`` (``T -> 0``) to ``c4`` (``T -> inf``). The bracket starts
+    around a guess (the rest-to-rest optimum, or the coasting time ``2 L / (v0 + vf)`` if
+    shorter), widens by factors of 4 until it holds the sign change, and Illinois steps
+    (at most 60) stop when a step or the bracket is below ``1e-12``.
+    """
     T0 = T_rest
     if v0 + vf > 0:
         T0 = _nmin(T0, 2 * L / (v0 + vf))
@@ -331,7 +349,7 @@ def free_unconstrained_T(c1, c2, c3, c4, w, L, v0, vf, T_rest):
 
 @njit(**_JIT)
 def _inside_energy(c1, c2, c3, c4, w, L, v0, vf, u, logT, above):
-    """Extremal energy at ``exp(logT)``, ``inf`` where it leaves ``[0, u]`` (``piece._no_reverse_extremal``).
+    """Extremal energy at ``exp(logT)``, ``inf`` where it leaves ``[0, u]``.
 
     An energy ``>= above`` is returned unchecked (the caller only needs to know it is no
     better than ``above``; pass ``nan`` to always check).
@@ -493,7 +511,7 @@ def _load_ramp(R, i, k):
 
 @njit(**_JIT)
 def _dp_start(c, w, L, u, T_rest, lev):
-    """Best junction speeds on a grid of ``len(lev)`` levels per junction (``path._dp_start``).
+    """Best junction speeds on a grid of ``len(lev)`` levels per junction (fractions of its bound).
 
     Returns the speeds and the energy and duration of the path at them (its pieces are
     among the transitions priced here, so they are not priced again).
@@ -612,7 +630,7 @@ def _evaluate(c, w, L, u, T_rest, s, lo, hi, E, a0, aT, dur):
 
 @njit(**_JIT)
 def _newton(c, w, L, u, T_rest, v, iters):
-    """Projected Newton on one path's junction speeds (``path._newton``), in place.
+    """Projected Newton on one path's junction speeds, in place (:mod:`mes_bench.energy.path`).
 
     Returns the energy and duration of the path at the final speeds.
     """
