@@ -1,7 +1,10 @@
 """The ``mes-bench`` command line (thin: parsing, messages and exit codes).
 
-Exit codes: 0 success; 1 the run finished but some cell raised an error (see the
-report); 2 bad input or usage (nothing, or nothing complete, was written).
+Exit codes: 0 success; 1 the run finished but some cell raised an error, died or was
+killed (see the report); 2 bad input or usage, an output location that cannot be used or a
+run folder another run holds (checked before any work: nothing was run); 3 an output could
+not be written on the way (a full disk, an I/O error: the message says what was kept);
+130 interrupted.
 """
 
 from __future__ import annotations
@@ -11,7 +14,7 @@ import math
 import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_CELL_ERRORS, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_CELL_ERRORS, EXIT_BAD_INPUT, EXIT_WRITE_FAILED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 def _err(msg: str) -> None:
@@ -36,6 +39,16 @@ def _positive_float_or_none(text: str) -> float | None:
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
     return value
+
+
+def _memory_limit(text: str) -> int | None:
+    """A size such as ``4G`` or ``512M``, or ``none`` for no limit."""
+    from mes_bench.bench.memory import parse_bytes
+
+    try:
+        return parse_bytes(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _positive_int(text: str) -> int:
@@ -80,7 +93,18 @@ def _emit(text: str, out) -> int:
     from mes_bench.fileio import atomic_write_text
 
     if out:
-        atomic_write_text(out, text)
+        from mes_bench.fileio import output_file_problem
+
+        why = output_file_problem(out)
+        if why:
+            _err(f"{out}: --out: {why}")
+            return EXIT_BAD_INPUT
+        try:
+            atomic_write_text(out, text)
+        except OSError as exc:
+            _err(f"{out}: --out: cannot write: {(exc.strerror or str(exc)).lower()}; "
+                 "any earlier file there is unchanged")
+            return EXIT_WRITE_FAILED
         print(f"wrote {out}")
     else:
         sys.stdout.write(text)
@@ -135,8 +159,9 @@ def cmd_generate(args) -> int:
     try:
         atomic_write_text(args.out, inst.to_json())
     except OSError as exc:
-        _err(f"{args.out}: --out: cannot write: {(exc.strerror or str(exc)).lower()}; nothing was written")
-        return EXIT_BAD_INPUT
+        _err(f"{args.out}: --out: cannot write: {(exc.strerror or str(exc)).lower()}; nothing was written "
+             "(any earlier file there is unchanged)")
+        return EXIT_WRITE_FAILED
     print(f"wrote {args.out}: {inst.n_robots} robots, {inst.n_sensors} sensors, m_max {inst.m_max}")
     return EXIT_OK
 
@@ -184,7 +209,13 @@ def _instance_and_table(args):
 
 def cmd_actions(args) -> int:
     from mes_bench.errors import InputError, TooLargeError
+    from mes_bench.fileio import output_file_problem
 
+    if args.csv:
+        why = output_file_problem(args.csv)  # before the table is built
+        if why:
+            _err(f"{args.csv}: --csv: {why}")
+            return EXIT_BAD_INPUT
     try:
         inst, table = _instance_and_table(args)
     except (InputError, TooLargeError, ValueError) as exc:
@@ -193,7 +224,12 @@ def cmd_actions(args) -> int:
     how = "from the cache" if table.cached else f"built in {table.build_s * 1e3:.1f} ms ({table.n_segments} distinct segments)"
     print(f"{inst.name}: {table.n_robots} robots x {table.n_actions} actions, {how}")
     if args.csv:
-        table.write_csv(args.csv)
+        try:
+            table.write_csv(args.csv)
+        except OSError as exc:
+            _err(f"{args.csv}: --csv: cannot write: {(exc.strerror or str(exc)).lower()}; "
+                 "any earlier file there is unchanged")
+            return EXIT_WRITE_FAILED
         print(f"wrote {args.csv}")
     return EXIT_OK
 
@@ -203,6 +239,8 @@ def cmd_run(args) -> int:
     from mes_bench.provenance import command_line
     from mes_bench.bench.config import RunConfig
     from mes_bench.bench.runner import run
+    from mes_bench.bench.store import FolderBusyError
+    from mes_bench.fileio import OutputWriteError
 
     solvers = [s.strip() for s in args.solvers.split(",") if s.strip()] if args.solvers else None
     options = {k: v for k, v in (("utility", args.utility), ("penalty", args.penalty),
@@ -213,7 +251,8 @@ def cmd_run(args) -> int:
                            max_iter=args.max_iter, planner=args.planner, energy_engine=args.energy_engine,
                            cache_dir=args.cache_dir,
                            use_cache=not args.no_cache, figures=not args.no_figures,
-                           partition=args.partition, jobs=args.jobs, scheduler=args.scheduler)
+                           partition=args.partition, jobs=args.jobs, scheduler=args.scheduler,
+                           memory_limit_bytes=args.memory_limit, isolate=args.isolate)
     except ValueError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
@@ -226,13 +265,16 @@ def cmd_run(args) -> int:
     except KeyError as exc:
         _err(exc.args[0] if exc.args else str(exc))
         return EXIT_BAD_INPUT
-    except ValueError as exc:
+    except (ValueError, FolderBusyError) as exc:  # ValueError includes OutputPathError
         _err(str(exc))
         return EXIT_BAD_INPUT
+    except OutputWriteError as exc:
+        _err(str(exc))
+        return EXIT_WRITE_FAILED
     except KeyboardInterrupt:
         _err(f"interrupted; finished cells are in {out_dir / 'cells.jsonl'}, no results.csv was written; "
              "run the same command again to resume")
-        return 130
+        return EXIT_INTERRUPTED
     n = len(result.results)
     print(f"{n} cells -> {result.out_dir / 'results.csv'}")
     print(f"report   -> {result.out_dir / 'report.md'}")
@@ -392,7 +434,8 @@ def cmd_schema(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from mes_bench import __version__
-    from mes_bench.bench.config import PARTITIONS
+    from mes_bench.bench.config import ISOLATION, PARTITIONS
+    from mes_bench.bench.memory import DEFAULT_MEMORY_LIMIT
 
     p = argparse.ArgumentParser(prog="mes-bench", description=(
         "Benchmark suite for energy-aware multi-robot data collection: game-theoretic "
@@ -473,6 +516,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "none the whole team, both both (the report gives the price of partitioning)")
     sp.add_argument("--jobs", type=_positive_int, default=1, help="cells run at once in local processes (default 1)")
     sp.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run cells on a Dask scheduler")
+    sp.add_argument("--memory-limit", type=_memory_limit, default=DEFAULT_MEMORY_LIMIT, metavar="SIZE",
+                    help="skip a cell whose estimated memory exceeds SIZE and kill one that grows past it "
+                         f"(e.g. 2G, 512M, none; default {DEFAULT_MEMORY_LIMIT // 1024 ** 3}G)")
+    sp.add_argument("--isolate", default="auto", choices=list(ISOLATION),
+                    help="run cells in a watched child process: auto (large memory estimates, cells that "
+                         "crashed before), always, never (default auto)")
     sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier run in --out")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     planner_args(sp)

@@ -138,8 +138,9 @@ def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_opt
     """Solve a built cvxpy problem with HiGHS inside what is left of the time budget.
 
     cvxpy's canonicalisation runs first (``get_problem_data``), so HiGHS is handed the time
-    that is left after model building *and* compilation; if nothing is left, HiGHS is not
-    started and the status is cvxpy's ``user_limit`` with no solution.
+    that is left after model building *and* compilation; if nothing is left (after building,
+    the model is not even compiled; after compiling, HiGHS is not started) the status is
+    cvxpy's ``user_limit`` with no solution.
 
     Returns ``(run_s, compile_s, info)``: the wall time of compilation plus solve, the
     compilation's share, and HiGHS' statistics plus the cvxpy status.
@@ -148,11 +149,17 @@ def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_opt
 
     silence_highs_banner()
     limit = time_limit_s or DEFAULT_TIME_LIMIT_S
+    info: dict = {"compile_s": 0.0}
+    if limit - elapsed_s <= 0:  # building the model used the whole budget: do not compile it
+        info["cvxpy_status"] = cp.USER_LIMIT
+        info["reason"] = "the time limit ran out while the model was built"
+        prob._status = cp.USER_LIMIT
+        return 0.0, 0.0, info
     t1 = time.perf_counter()
     data, chain, inverse_data = prob.get_problem_data(cp.HIGHS)
     compile_s = time.perf_counter() - t1
     left = limit - elapsed_s - compile_s
-    info: dict = {"compile_s": compile_s}
+    info["compile_s"] = compile_s
     if left <= 0:
         info["cvxpy_status"] = cp.USER_LIMIT
         info["reason"] = "the time limit ran out while the model was built"

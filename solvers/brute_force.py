@@ -27,6 +27,11 @@ class BruteForce(SolverBase):
     defaults = {"max_joint": 20_000_000}
     description = "exhaustive enumeration of the joint action space (small instances only)"
 
+    def memory_bytes(self, sizes, *, table: bool = True) -> int:
+        """Working memory: one chunk's digits, sizes, masks and energies (not the table's size)."""
+        n, w = sizes.n_robots, sizes.words
+        return int(CHUNK * (8 * n * 3 + 8 * n * w + 32) + 16 * sizes.n_actions * w)
+
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         N, n, M = problem.n_robots, problem.n_actions, problem.n_sensors
         joint = n ** N

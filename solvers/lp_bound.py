@@ -31,6 +31,12 @@ class LpBound(SolverBase):
     def warmup(cls) -> None:
         warmup_cvxpy_highs()
 
+    def memory_bytes(self, sizes, *, table: bool = True) -> int:
+        """Working memory of the pruned model (:func:`mes_bench.bench.memory.setpart_bytes`)."""
+        from mes_bench.bench.memory import setpart_bytes
+
+        return setpart_bytes(sizes, prune=True)
+
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         import cvxpy as cp
 

@@ -39,6 +39,12 @@ class _SetPartitionMilp(SolverBase):
     def warmup(cls) -> None:
         warmup_cvxpy_highs()
 
+    def memory_bytes(self, sizes, *, table: bool = True) -> int:
+        """Working memory of the model (:func:`mes_bench.bench.memory.setpart_bytes`)."""
+        from mes_bench.bench.memory import setpart_bytes
+
+        return setpart_bytes(sizes, prune=self.prune)
+
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         m = solve_model(problem, prune=self.prune, integer=True, time_limit_s=budget.time_limit_s,
                         mip_rel_gap=0.0, presolve=self.options["presolve"])

@@ -285,6 +285,12 @@ class MilpCompact(SolverBase):
     def warmup(cls) -> None:
         warmup_cvxpy_highs()
 
+    def memory_bytes(self, sizes, *, table: bool = True) -> int:
+        """Working memory of the model (:func:`mes_bench.bench.memory.compact_bytes`)."""
+        from mes_bench.bench.memory import compact_bytes
+
+        return compact_bytes(sizes)
+
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         import cvxpy as cp
 

@@ -5,11 +5,11 @@ A cell that would need more than the run's memory limit (``RunConfig.memory_limi
 with the estimate and the limit in the reason. An action table that would not fit is not
 built (the solvers that need it are skipped with the reason).
 
-Estimates are upper bounds fitted to peak resident memory measured in fresh processes
-(``/proc/self/status`` ``VmHWM``) on instances from 3 x 4 to 3 x 14 with ``m_max`` 5 and
-2 x 11 with ``m_max`` 6 (``docs/design-measurements.md``), with a margin; they depend only on
-the sizes (robots ``N``, sensors ``M``, ``m_max`` ``K``), so they are known before anything
-is built:
+Estimates are meant as upper bounds: per-element costs with margins, compared with the
+peak resident memory (``/proc/self/status`` ``VmHWM``) of fresh processes on small
+instances (``tests/test_reliability.py`` checks the estimate stays above the measured peak
+of a small table build). They depend only on the sizes (robots ``N``, sensors ``M``,
+``m_max`` ``K``), so they are known before anything is built:
 
 * building the action table: the heading rule's segment triples of every action
   (``n (K + 1)`` of them, with their codes, sort and index arrays) dominate;
@@ -39,17 +39,22 @@ GiB, MiB = 1024 ** 3, 1024 ** 2
 
 # Fitted constants (bytes); measured peaks in docs/design-measurements.md, with margins.
 #: table build: per segment slot ``n (K + 1)`` (triples, codes, unique, index, per-robot sums)
-BUILD_PER_SLOT = 160
+BUILD_PER_SLOT = 400
 #: table build: per energy entry ``N n`` (the energy matrix and one robot's temporaries)
 BUILD_PER_ENTRY = 24
 #: segment planning: per segment planned in one batch (poses, profiles, unique rows)
 PLAN_PER_SEGMENT = 4096
 #: a table-reading learner or heuristic: per segment slot (bitmasks, incidence, sets)
-VIEWS_PER_SLOT = 64
+VIEWS_PER_SLOT = 160
 #: a table-reading learner or heuristic: per energy entry (utilities, best replies)
-WORK_PER_ENTRY = 48
+WORK_PER_ENTRY = 128
 #: a process's fixed share for one cell (solver state, small arrays, allocator slack)
 CELL_FIXED = 64 * MiB
+#: a MILP through cvxpy and HiGHS: per column (cvxpy's variable, HiGHS' bounds, costs, basis)
+MILP_PER_COLUMN = 256
+#: a MILP through cvxpy and HiGHS: per constraint nonzero (scipy's matrix, cvxpy's
+#: canonicalised copies, HiGHS' column- and row-wise copies and presolve)
+MILP_PER_NONZERO = 400
 
 
 @dataclass(frozen=True)
@@ -142,6 +147,29 @@ def table_views_bytes(s: Sizes) -> int:
 def oracle_bytes(s: Sizes) -> int:
     """A solver that reads only the route oracle (memo, labels, small per-robot arrays)."""
     return int(memo_bytes(s) + PLAN_PER_SEGMENT * min(s.segments, 1 << 16) + CELL_FIXED)
+
+
+def setpart_bytes(s: Sizes, *, prune: bool) -> int:
+    """Working memory of the set-partitioning model (``milp``, ``milp-full``, ``lp-bound``).
+
+    Columns: one per robot and sensor set (``prune``) or ordering; nonzeros: one per
+    column in its robot's row and one per sensor it visits.
+    """
+    per_robot = s.n_sets if prune else s.n_actions
+    sensors = s.set_sensors if prune else s.action_sensors
+    cols = s.n_robots * per_robot
+    nnz = cols + s.n_robots * sensors
+    pruning = (16 * s.n_actions + 8 * cols + 4 * per_robot * s.m_max) if prune else 0
+    return int(MILP_PER_COLUMN * cols + MILP_PER_NONZERO * nnz + pruning)
+
+
+def compact_bytes(s: Sizes) -> int:
+    """Working memory of the compact route MILP (``milp-compact``): arcs and arc pairs per robot."""
+    arcs = s.n_sensors * (s.n_sensors + 2)
+    pairs = s.segments
+    cols = s.n_robots * (arcs + pairs) + s.n_sensors
+    nnz = s.n_robots * (3 * arcs + 4 * pairs) + 4 * arcs
+    return int(MILP_PER_COLUMN * cols + MILP_PER_NONZERO * nnz)
 
 
 def reads_table(solver, has_table: bool) -> bool:

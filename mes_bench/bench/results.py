@@ -21,7 +21,8 @@ RESULT_COLUMNS = [
     "instance", "file", "partition", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j",
     "acceptable", "gap", "reference", "actions", "iterations", "converged_at", "build_s", "solve_s", "wall_s",
     "routes", "options", "n_robots", "n_sensors", "m_max", "actions_per_robot", "planner", "energy_engine",
-    "table_build_s", "table_cached", "segments_planned", "time_limit_s", "groups", "workers", "resumed", "info",
+    "table_build_s", "table_cached", "segments_planned", "time_limit_s", "groups", "workers", "isolated", "resumed",
+    "info",
     "error",
     "mes_bench_version", "git_commit", "python", "machine", "versions",
 ]

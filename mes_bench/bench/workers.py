@@ -80,9 +80,40 @@ def _die_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="mes-bench-parent-watch", daemon=True).start()
 
 
+def runtime_registration(name: str) -> tuple | None:
+    """``(name, module, qualname, preset)`` of a solver registered at run time (not a built-in
+    or an entry point), which a fresh worker process must register too; ``None`` otherwise."""
+    from mes_bench.registry import BUILTIN, solver_spec
+
+    if name in BUILTIN:
+        return None
+    spec = solver_spec(name)
+    module = spec.cls.__module__
+    if module == "__main__":  # a spawned process cannot import the runner's main script by name
+        return None
+    return name, module, spec.cls.__qualname__, dict(spec.preset)
+
+
+def _register(name: str, module: str, qualname: str, preset: dict) -> None:
+    """Register, in a worker, a solver the runner registered at run time (errors: its cell says so)."""
+    from importlib import import_module
+
+    from mes_bench.registry import register, solver_names
+
+    try:
+        if name in solver_names():
+            return
+        obj = import_module(module)
+        for part in qualname.split("."):
+            obj = getattr(obj, part)
+        register(obj, name, **preset)
+    except Exception:
+        traceback.print_exc(limit=4)
+
+
 def worker_main(conn, parent_pid: int, stderr_path: str, warm: tuple[str, ...] = ()) -> None:
-    """A worker's loop: ``("unit", token, prep)``, ``("keep", tokens)``, ``("cell", token, cell, config)``,
-    ``("stop",)``.
+    """A worker's loop: ``("unit", token, prep)``, ``("keep", tokens)``, ``("register", name, module,
+    qualname, preset)``, ``("cell", token, cell, config)``, ``("stop",)``.
 
     The solvers named in ``warm`` are warmed up (imports, solver start-up) before the worker
     says it is ready, so no cell's clock counts them.
@@ -98,7 +129,10 @@ def worker_main(conn, parent_pid: int, stderr_path: str, warm: tuple[str, ...] =
     from mes_bench.registry import solver_class
 
     for name in warm:
-        solver_class(name).warmup()
+        try:
+            solver_class(name).warmup()
+        except Exception:  # not registered here yet, or a failing warm-up: its cell says so
+            pass
 
     units: dict = {}
     conn.send(("ready", os.getpid(), rss_bytes()))
@@ -114,6 +148,9 @@ def worker_main(conn, parent_pid: int, stderr_path: str, warm: tuple[str, ...] =
             continue
         if msg[0] == "keep":
             units = {k: v for k, v in units.items() if k in msg[1]}
+            continue
+        if msg[0] == "register":
+            _register(*msg[1:])
             continue
         token, cell, config = msg[1], msg[2], msg[3]
         try:
@@ -145,6 +182,7 @@ class _Worker:
         self.ready = False
         self.baseline: int | None = None
         self.units: set[str] = set()
+        self.registered: set[str] = set()
         self.cell: tuple | None = None
         self.cell_start = 0.0
         self.cell_rss0: int | None = None
@@ -272,6 +310,11 @@ class WorkerPool:
         if token not in w.units:
             w.conn.send(("unit", token, preps[cell[0]]))
             w.units.add(token)
+        if cell[1] not in w.registered:
+            reg = runtime_registration(cell[1])
+            if reg is not None:
+                w.conn.send(("register", *reg))
+            w.registered.add(cell[1])
         w.cell = cell
         w.cell_err_offset = w.err_offset
         w.cell_rss0 = rss_bytes(w.pid) or w.baseline

@@ -19,7 +19,7 @@ from mes_bench.paths import make_planner
 from mes_bench.provenance import now_utc
 from mes_bench.bench.config import REFERENCE_SOLVER
 from mes_bench.bench.results import relative_gap
-from mes_bench.report.format import fmt_range, fmt_time, safe_name
+from mes_bench.report.format import fmt_range, fmt_time, unique_stems
 
 
 
@@ -273,6 +273,7 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
         lines.append("")
     lines.append(f"Versions: {r0['versions'].replace(';', ', ')}.")
     lines.append("")
+    stems = unique_stems(sorted(df["instance"].unique()))  # x/evil and x_evil: two files
     for inst_name, g in df.groupby("instance", sort=True):
         fig_rel = None
         instance = instances.get(inst_name)
@@ -281,7 +282,7 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
             from mes_bench.plotting.maps import tour_figure
 
             solver, routes, energy, what = ref
-            fig_rel = f"figures/{safe_name(inst_name)}.png"
+            fig_rel = f"figures/{stems[inst_name]}.png"
             tour_figure(instance, routes, make_planner(config.planner, instance, config.energy_engine), out_dir / fig_rel,
                         title=f"{inst_name}: {what} ({solver}, {energy:.1f} J)")
         lines.append(instance_section(g, summary, instance, fig_rel))
@@ -292,7 +293,7 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
                 from mes_bench.partition import split
                 from mes_bench.plotting.partition import partition_figure
 
-                gfig = f"figures/{safe_name(inst_name)}_groups.png"
+                gfig = f"figures/{stems[inst_name]}_groups.png"
                 partition_figure(instance, split(instance), out_dir / gfig)
             lines.append(group_section(inst_name, part, groups, gfig))
     path = out_dir / "report.md"
