@@ -30,7 +30,8 @@ class BruteForce(SolverBase):
     def memory_bytes(self, sizes, *, table: bool = True) -> int:
         """Working memory: one chunk's digits, sizes, masks and energies (not the table's size)."""
         n, w = sizes.n_robots, sizes.words
-        return int(CHUNK * (8 * n * 3 + 8 * n * w + 32) + 16 * sizes.n_actions * w)
+        chunk = min(CHUNK, sizes.n_actions ** n)
+        return int(chunk * (8 * n * 3 + 8 * n * w + 32) + 16 * sizes.n_actions * w)
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         N, n, M = problem.n_robots, problem.n_actions, problem.n_sensors

@@ -33,7 +33,7 @@ from mes_bench.generate import generate_instance
 from mes_bench.paths import make_planner
 from mes_bench.registry import get_solver
 from mes_bench.report.format import unique_stems
-from tests.bench import misbehave  # noqa: F401  (registers the test-* solvers)
+from tests.bench import misbehave
 
 ROOT = os.geteuid() == 0
 
@@ -52,6 +52,19 @@ def config(**kw) -> RunConfig:
 
 def tables(cache: Path) -> list[Path]:
     return sorted((cache / "tables").glob("*.npz")) if (cache / "tables").exists() else []
+
+
+@pytest.fixture
+def misbehaving():
+    """The test-* solvers of :mod:`tests.bench.misbehave`, registered for one test only."""
+    from mes_bench import registry
+
+    registry.solver_names()  # the built-ins first
+    for cls in misbehave.SOLVERS:
+        registry.register(cls)
+    yield
+    for cls in misbehave.SOLVERS:
+        registry._SPECS.pop(cls.name, None)
 
 
 # -- 1. memory -------------------------------------------------------------------------------------------
@@ -123,18 +136,19 @@ def test_no_table_is_built_when_building_it_would_exceed_the_limit(tmp_path):
 
 # -- 1 and 3: cells in worker processes --------------------------------------------------------------------
 def test_cells_that_crash_overrun_or_outgrow_are_error_rows_the_run_finishes_and_a_resume_reruns_none(
-        tmp_path, monkeypatch):
+        tmp_path, monkeypatch, misbehaving):
     """Essential and the slowest here (a few seconds): real processes die and are killed."""
-    monkeypatch.setattr(workers, "HARD_STOP_GRACE_S", 2.0)
+    monkeypatch.setattr(workers, "HARD_STOP_GRACE_S", 4.0)
+    monkeypatch.setattr(workers, "MEMORY_SLACK", 0)  # the hog grows by 256 MiB, past 160 MiB
     f = write_instance(tmp_path)
     out = tmp_path / "out"
-    solvers = ["test-segfault", "test-sleeper", "test-hog", "milp"]
-    cfg = config(solvers=solvers, time_limit_s=0.5, memory_limit_bytes=192 * MiB, jobs=2)
+    solvers = ["test-segfault", "test-sleeper", "test-hog", "brute-force"]  # brute force: no warm-up to pay
+    cfg = config(solvers=solvers, time_limit_s=0.5, memory_limit_bytes=160 * MiB, jobs=2)
     t0 = time.perf_counter()
     df = run([f], cfg, out, progress=False).results.set_index("solver")
     assert time.perf_counter() - t0 < 60
     assert set(df.index) == set(solvers)
-    assert df.loc["milp", "status"] in ("optimal", "time_limit")
+    assert df.loc["brute-force", "status"] == "optimal"
     for name in ("test-segfault", "test-sleeper", "test-hog"):
         assert df.loc[name, "status"] == "error" and df.loc[name, "routes"] == ""
     assert "SIGSEGV" in df.loc["test-segfault", "error"]

@@ -7,7 +7,8 @@ each cell's row; the pool outlives one call, so studies that run cells in many b
 the workers' start-up (imports, solver warm-up) once. The runner waits on the workers' pipes and process handles together and,
 every :data:`POLL_S`:
 
-* a worker whose cell has run past :func:`hard_stop_s` (the time limit x
+* a worker whose cell has run (from the moment the worker starts it, after reading its unit)
+  past :func:`hard_stop_s` (the time limit x
   :data:`HARD_STOP_FACTOR` + :data:`HARD_STOP_GRACE_S`) is killed: the solver ignored its
   time limit; the cell's row is ``error`` ("killed: ran ... past its time limit"), with no
   plan. ``error``, not ``time_limit``: ``time_limit`` promises the best plan found within the
@@ -154,6 +155,7 @@ def worker_main(conn, parent_pid: int, stderr_path: str, warm: tuple[str, ...] =
             continue
         token, cell, config = msg[1], msg[2], msg[3]
         try:
+            conn.send(("start", cell))  # the cell's clock starts now, not while its messages were read
             row = _job(units[token], cell[1], cell[2], config)
             reply = ("row", cell, row)
         except BaseException:  # run_cell catches solver errors; this is anything else
@@ -183,8 +185,10 @@ class _Worker:
         self.baseline: int | None = None
         self.units: set[str] = set()
         self.registered: set[str] = set()
+        self.eof = False  # its pipe was closed (a closed pipe polls readable for ever)
         self.cell: tuple | None = None
         self.cell_start = 0.0
+        self.cell_running = False  # the worker said it started the cell (its clock runs)
         self.cell_rss0: int | None = None
         self.err_offset = 0
         self.cell_err_offset = 0
@@ -229,6 +233,13 @@ class _Worker:
         else:
             self.conn.close()
         Path(self.stderr_path).unlink(missing_ok=True)
+
+
+def _readable(conn) -> bool:
+    try:
+        return conn.poll()
+    except (OSError, EOFError, ValueError):
+        return False
 
 
 def _death_reason(exitcode: int | None) -> str:
@@ -320,6 +331,7 @@ class WorkerPool:
         w.cell_rss0 = rss_bytes(w.pid) or w.baseline
         w.conn.send(("cell", token, cell, config))
         w.cell_start = time.perf_counter()
+        w.cell_running = False
 
     def _dead_row(self, w: _Worker, failed, error: str, info: dict) -> tuple[tuple, dict]:
         cell = w.cell
@@ -379,8 +391,12 @@ class WorkerPool:
                     try:
                         msg = w.conn.recv()
                     except (EOFError, OSError):
-                        continue  # its sentinel says why
-                    if msg[0] == "ready":
+                        w.eof = True  # nothing more will come: its sentinel says why
+                        continue
+                    if msg[0] == "start" and w.cell is not None:
+                        w.cell_start, w.cell_running = time.perf_counter(), True
+                        w.cell_rss0 = rss_bytes(w.pid) or w.cell_rss0
+                    elif msg[0] == "ready":
                         w.ready, w.baseline = True, msg[2]
                     elif msg[0] in ("row", "fail") and w.cell is not None:
                         cell = w.cell
@@ -394,7 +410,7 @@ class WorkerPool:
                         yield cell, row
                 for w in list(self.workers):
                     if not w.process.is_alive():
-                        if w.cell is not None and w.conn.poll():
+                        if w.cell is not None and not w.eof and _readable(w.conn):
                             continue  # a row sent just before exiting: read it first
                         w.process.join(1)
                         why = _death_reason(w.process.exitcode)
@@ -415,6 +431,12 @@ class WorkerPool:
                                                             f"{START_TIMEOUT_S:.0f} s", {"killed": "start"})
                         continue
                     elapsed = now - w.cell_start
+                    if not w.cell_running:  # still reading its unit or registering its solver
+                        if elapsed > START_TIMEOUT_S:
+                            self._drop(w, kill=True)
+                            yield self._dead_row(w, failed, f"killed: its process did not start the cell "
+                                                            f"within {START_TIMEOUT_S:.0f} s", {"killed": "start"})
+                        continue
                     if limit_s is not None and elapsed > limit_s:
                         self._drop(w, kill=True)
                         yield self._dead_row(

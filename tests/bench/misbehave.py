@@ -1,7 +1,8 @@
 """Solvers that misbehave, for the reliability tests (not a test module).
 
-Kept in a module that imports little: a worker process imports it to register them, and
-that import counts against the cell's clock.
+Never registered at import (a test running every registered solver in its own process
+would die with them): the ``misbehaving`` fixture of ``tests/test_reliability.py`` registers
+them for one test, and a worker process registers them from the runner's message.
 """
 
 from __future__ import annotations
@@ -12,16 +13,18 @@ import time
 
 import numpy as np
 
-from mes_bench.registry import register
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import make_solution
 
 MiB = 1024 ** 2
+#: what :class:`Hog` holds
+HOG_BYTES = 256 * MiB
 
 
 class _Oracle(SolverBase):
     kind = "heuristic"
     deterministic = True
+    in_default_run = False
     needs_table = False
     defaults = {}
 
@@ -48,15 +51,14 @@ class Sleeper(_Oracle):
 
 
 class Hog(_Oracle):
-    """Claims to need nothing, then holds 640 MiB."""
+    """Claims to need nothing, then holds :data:`HOG_BYTES`."""
 
     name = "test-hog"
 
     def solve(self, problem, *, seed, budget):
-        held = np.ones(640 * MiB // 8)
+        held = np.ones(HOG_BYTES // 8)
         time.sleep(120)
         return make_solution(self, problem, "no_solution", None, info={"held": float(held[0])})
 
 
-for _cls in (Segfault, Sleeper, Hog):
-    register(_cls)
+SOLVERS = (Segfault, Sleeper, Hog)
