@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from mes_bench.actions import CacheWarning, build_action_table, content_checksum
-from mes_bench.bench import memory, workers
+from mes_bench.bench import workers
 from mes_bench.bench.config import RunConfig
 from mes_bench.bench.memory import GiB, MiB, Sizes, parse_bytes, solver_bytes, table_build_bytes
 from mes_bench.bench.runner import OutputPathError, ResumeWarning, run
@@ -77,17 +77,6 @@ def test_estimates_catch_the_instances_that_passed_the_entry_count_and_needed_10
     assert solver_bytes(get_solver("milp"), Sizes(4, 8, 3)) < 256 * MiB
     # m_max counts: the same team and sensors, longer tours, much more memory
     assert table_build_bytes(Sizes(3, 16, 6)) > 50 * table_build_bytes(Sizes(3, 16, 4))
-
-
-def test_the_build_estimate_stays_above_the_measured_peak_of_a_small_build():
-    if not memory.reset_peak_rss():
-        pytest.skip("no /proc/self/clear_refs")
-    inst = generate_instance(2, 7, 4, 1)
-    before = memory.rss_bytes()
-    memory.reset_peak_rss()
-    build_action_table(inst, make_planner("turn-line", inst), use_cache=False)
-    grown = memory.peak_rss_bytes() - before
-    assert 0 < grown <= table_build_bytes(Sizes.of(inst))
 
 
 @pytest.mark.parametrize("text, expected", [("4G", 4 * GiB), ("512M", 512 * MiB), ("1.5GB", 1_500_000_000),

@@ -7,9 +7,9 @@ built (the solvers that need it are skipped with the reason).
 
 Estimates are meant as upper bounds: per-element costs with margins, compared with the
 peak resident memory (``/proc/self/status`` ``VmHWM``) of fresh processes on small
-instances (``tests/test_reliability.py`` checks the estimate stays above the measured peak
-of a small table build). They depend only on the sizes (robots ``N``, sensors ``M``,
-``m_max`` ``K``), so they are known before anything is built:
+instances (``benchmarks/test_bench_limits.py`` measures them). They depend only on the
+sizes (robots ``N``, sensors ``M``, ``m_max`` ``K``), so they are known before anything is
+built:
 
 * building the action table: the heading rule's segment triples of every action
   (``n (K + 1)`` of them, with their codes, sort and index arrays) dominate;
