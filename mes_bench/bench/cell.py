@@ -137,6 +137,14 @@ def _tail(prep: Prepared, config: RunConfig, wall: float) -> dict:
     return out
 
 
+def run_job(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> dict:
+    """:func:`run_cell` after the solver's warm-up (once per process; a no-op afterwards)."""
+    from mes_bench.registry import solver_class
+
+    solver_class(solver_name).warmup()
+    return run_cell(prep, solver_name, seed, config)
+
+
 def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> dict:
     """Run one cell; return its results row (never raises for solver failures).
 

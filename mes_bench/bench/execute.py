@@ -25,17 +25,14 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable, Iterable, Iterator
 
-from mes_bench.bench.cell import failed_row, run_cell
+from mes_bench.bench.cell import failed_row, run_job
 from mes_bench.bench.memory import MiB, Sizes, solver_bytes
-from mes_bench.registry import solver_class
 
 #: With ``isolate = "auto"``, cells estimated to need at least this much memory run in a worker.
 ISOLATE_ABOVE_BYTES = 256 * MiB
 
 
-def _job(prep, solver: str, seed: int, config) -> dict:
-    solver_class(solver).warmup()  # once per worker process; a no-op afterwards
-    return run_cell(prep, solver, seed, config)
+_job = run_job  # the name workers and tests have used
 
 
 def wants_isolation(prep, solver, config) -> bool:

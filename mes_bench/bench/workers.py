@@ -126,7 +126,7 @@ def worker_main(conn, parent_pid: int, stderr_path: str, warm: tuple[str, ...] =
         os.close(fd)
     except OSError:
         pass
-    from mes_bench.bench.execute import _job
+    from mes_bench.bench.cell import run_job as _job
     from mes_bench.registry import solver_class
 
     for name in warm:
