@@ -114,6 +114,7 @@ class _Master:
     orders: list = field(default_factory=list)     # the ordering
     costs: list = field(default_factory=list)
     index: dict = field(default_factory=dict)      # (robot, frozenset) -> column
+    ok: np.ndarray | None = None                   # columns the current node allows
 
     def __post_init__(self):
         import highspy
@@ -145,9 +146,32 @@ class _Master:
         self.sets.append(key[1])
         self.orders.append(tuple(order))
         self.costs.append(float(cost))
+        if self.ok is not None:  # generated at the current node, so allowed there
+            self.ok = np.append(self.ok, True)
         rows = np.array([robot] + [self.N + s for s in sorted(order)], dtype=np.int32)
         self.h.addCol(float(cost), 0.0, self.inf, len(rows), rows, np.ones(len(rows)))
         return True
+
+    def hints(self, pi: np.ndarray, per_robot: int) -> list[list[tuple[int, ...]]]:
+        """Each robot's ``per_robot`` best allowed columns under the prizes ``pi`` (seeds for pricing)."""
+        n = len(self.robots)
+        out: list[list[tuple[int, ...]]] = [[] for _ in range(self.N)]
+        if n == 0:
+            return out
+        width = max(len(o) for o in self.orders) or 1
+        seq = np.full((n, width), self.M, dtype=np.int64)
+        for j, o in enumerate(self.orders):
+            seq[j, :len(o)] = o
+        value = np.append(pi, 0.0)[seq].sum(axis=1) - np.asarray(self.costs)
+        rob = np.asarray(self.robots)
+        ok = self.ok if self.ok is not None and len(self.ok) == n else np.ones(n, dtype=bool)
+        ok = ok & (seq[:, 0] < self.M)  # not the empty route
+        order = np.lexsort((-value, rob))
+        for j in order[ok[order]]:
+            r = rob[j]
+            if len(out[r]) < per_robot:
+                out[r].append(self.orders[j])
+        return out
 
     def set_big(self, big: float) -> None:
         self.big = big
@@ -160,6 +184,7 @@ class _Master:
         if n == 0:
             return
         ok = self.allowed(decisions, np.arange(n))
+        self.ok = ok
         idx = (self.n_art + np.arange(n)).astype(np.int32)
         self.h.changeColsBounds(n, idx, np.zeros(n), np.where(ok, self.inf, 0.0))
 
@@ -179,7 +204,8 @@ class _Master:
     def solve(self, time_left: float):
         """LP: ``(status, value, x routes, art, mu, pi)``."""
         h = self.h
-        h.setOptionValue("time_limit", max(float(time_left), 1e-3))
+        # HiGHS compares its limit with the run time accumulated over every run of this object
+        h.setOptionValue("time_limit", float(h.getRunTime()) + max(float(time_left), 1e-3))
         h.run()
         status = h.modelStatusToString(h.getModelStatus())
         sol = h.getSolution()
@@ -332,12 +358,15 @@ class BranchPrice(SolverBase):
             if status != "Optimal":
                 if deadline.expired():
                     return False, best_lb, math.nan, None, None
-                raise RuntimeError(f"branch-price: the restricted master LP ended with status {status!r}")
+                raise RuntimeError(f"branch-price: the restricted master LP ended with status {status!r} "
+                                   f"({deadline.remaining():.1f} s left)")
             counters["rounds"] += 1
             t = time.perf_counter()
             try:
-                found = oracle.best_routes(np.arange(N), pi, k=int(self.options["columns"]), forbidden=forbidden,
-                                           required=required, min_value=mu + TOL * scale, deadline=deadline)
+                k = int(self.options["columns"])
+                found = oracle.best_routes(np.arange(N), pi, k=k, forbidden=forbidden, required=required,
+                                           min_value=mu + TOL * scale, deadline=deadline,
+                                           hints=master.hints(pi, k + 2))
             except PricingTimeout:
                 return False, best_lb, math.nan, None, None
             finally:

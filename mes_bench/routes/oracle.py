@@ -256,7 +256,7 @@ class RouteOracle:
 
     # -- prize-collecting routes ------------------------------------------------------------------
     def best_routes(self, robot, prizes, k: int = 1, forbidden=None, required=None, max_len: int | None = None,
-                    min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS, deadline=None):
+                    min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS, deadline=None, hints=None):
         """The ``k`` best routes of ``robot`` under node prizes (exact).
 
         Maximises ``sum of prizes[s] over the route - its energy`` over elementary routes of
@@ -286,6 +286,10 @@ class RouteOracle:
         deadline
             A :class:`~mes_bench.solving.stop.Deadline` (anything with ``expired()``): checked
             before each level, :class:`~mes_bench.routes.PricingTimeout` when it has expired.
+        hints
+            Routes expected to be good, one sequence of sequences per priced robot (or
+            ``None``): the valid ones seed the search beside its planning-free beam (a good
+            seed only speeds the search; the answer is the same).
 
         Returns
         -------
@@ -321,7 +325,24 @@ class RouteOracle:
             raise ValueError("min_value must be a number (or -inf)")
         allowed = ~_masks(forbidden, R, M, "forbidden", many)
         req = _masks(required, R, M, "required", many)
-        routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels), deadline)
+        hint_arrays = None
+        if hints is not None:
+            hint_list = [hints] if not many else list(hints)
+            if len(hint_list) != R:
+                raise ValueError(f"hints: one list of routes per robot ({R}), got {len(hint_list)}")
+            pos = [i for i, hs in enumerate(hint_list) for h in hs if len(h)]
+            seqs = [tuple(int(x) for x in h) for hs in hint_list for h in hs if len(h)]
+            if any(len(set(h)) != len(h) for h in seqs):
+                raise ValueError("hints: a route visits each sensor at most once")
+            width = max([len(h) for h in seqs] + [1])
+            arr = np.full((len(seqs), width), -1, dtype=np.int64)
+            for j, h in enumerate(seqs):
+                arr[j, :len(h)] = h
+            if len(seqs) and (arr.max() >= M or arr.min() < -1):
+                raise ValueError("hints: sensor indices out of range")
+            hint_arrays = (np.asarray(pos, dtype=np.int64), arr)
+        routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels), deadline,
+                                          hint_arrays)
         self.last_pricing = st
         self._pricing["calls"] += 1
         for key in self._pricing:

@@ -245,7 +245,8 @@ def _dominance(rob, nodes, psum, e, k):
 
 
 def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndarray, required: np.ndarray,
-                k: int, cap: int, min_value: np.ndarray, max_labels: int = MAX_LABELS, deadline=None):
+                k: int, cap: int, min_value: np.ndarray, max_labels: int = MAX_LABELS, deadline=None,
+                hints=None):
     """The ``k`` best routes of each robot (module docstring); arguments already validated.
 
     Parameters
@@ -260,6 +261,11 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         Routes wanted per robot, most sensors per route.
     min_value
         ``(R,)`` least value of a returned route.
+    hints
+        ``(robot positions (h,), sequences (h, m))``, ``-1``-padded: real routes the caller
+        expects to be good (column generation: its best columns under the new prizes). Those
+        that respect ``allowed``, ``required`` and ``cap`` join the planning-free beam's seeds
+        (they are priced exactly, so ``tau`` stays a true k-th best value).
 
     Returns
     -------
@@ -298,6 +304,9 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
             raise LabelLimitError(f"best_routes: level 1 holds {len(rob):,} labels (max_labels {max_labels:,})")
         seed_rob, seed_seq = _seeds(oracle, robots, prizes, allowed, required, need, cap_eff, f1, s1, f2, p_ss,
                                     p_home, n_keep=k + SEED_EXTRA)
+        hint_rob, hint_seq = _valid_hints(hints, allowed, required, cap_eff)
+        if len(hint_rob):
+            seed_rob, seed_seq = np.concatenate([seed_rob, hint_rob]), np.concatenate([seed_seq, hint_seq])
         st["seeds"] = len(seed_rob)
         if len(seed_rob):  # batch 0: the seeds, so that tau is a real value from the first level on
             pool.add(seed_rob, seed_seq, _prize_sums(prizes, seed_rob, seed_seq),
@@ -526,6 +535,28 @@ def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_s
     rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
     keep = order[rank < n_keep]
     return frob[keep], fseq[keep]
+
+
+def _valid_hints(hints, allowed: np.ndarray, required: np.ndarray, cap: int):
+    """The hinted routes that are routes of this search: allowed sensors, every required one, at most ``cap``."""
+    empty = (np.zeros(0, dtype=np.int64), np.zeros((0, max(cap, 1)), dtype=np.int64))
+    if hints is None:
+        return empty
+    rob, seq = np.asarray(hints[0], dtype=np.int64), np.asarray(hints[1], dtype=np.int64)
+    if len(rob) == 0:
+        return empty
+    used = seq >= 0
+    length = used.sum(axis=1)
+    pad = np.where(used, seq, 0)
+    ok = (length >= 1) & (length <= cap)
+    ok &= np.all(np.where(used, allowed[rob[:, None], pad], True), axis=1)
+    covered = np.where(used, required[rob[:, None], pad], False).sum(axis=1)
+    ok &= covered == required[rob].sum(axis=1)
+    width = max(cap, 1)
+    out = np.full((int(ok.sum()), width), -1, dtype=np.int64)
+    w = min(width, seq.shape[1])
+    out[:, :w] = seq[ok][:, :w]
+    return rob[ok], out
 
 
 def _finish(oracle, robots, prizes, pool, k, min_value) -> list[list[Route]]:

@@ -122,6 +122,42 @@ def test_several_robots_at_once_equal_one_at_a_time():
         assert together[r] and together[r] == sorted(together[r], key=lambda x: -x.value)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_hints_never_change_the_answer(seed):
+    """Hinted routes (good, bad, forbidden or too long for the query) only seed the search."""
+    N, M, K = _sizes(seed)
+    inst = make_instance(N, M, K, 40 + seed)
+    planner = make_planner("turn-line", inst)
+    table = build_action_table(inst, planner, use_cache=False)
+    oracle = RouteOracle(inst, planner)
+    rng = np.random.default_rng(seed)
+    scale = float(table.energy_j[:, 1:].mean())
+    for q in range(6):
+        robot = int(rng.integers(N))
+        prizes = _prizes(rng, scale, M, ["normal", "tied", "negative", "large"][q % 4])
+        forbidden = [int(s) for s in rng.choice(M, size=int(rng.integers(0, 2)), replace=False)]
+        required = [int(rng.integers(M))] if q % 3 == 2 else []
+        max_len = int(rng.integers(1, K + 1)) if q % 2 else None
+        hints = [tuple(int(x) for x in rng.choice(M, size=int(rng.integers(1, K + 1)), replace=False))
+                 for _ in range(4)]
+        hints += [r.seq for r in oracle.best_routes(robot, prizes, k=2) if r.seq]  # good ones, unconstrained
+        got = oracle.best_routes(robot, prizes, k=3, forbidden=forbidden, required=required, max_len=max_len,
+                                 hints=hints)
+        expected = brute_best(table, robot, prizes, 3, forbidden, required, max_len, -math.inf)
+        _check(got, expected, table, robot, 1e-9 * scale)
+
+
+@pytest.mark.parametrize("hints, match", [
+    ([(0, 0)], "at most once"), ([(7,)], "out of range"), ([[(0,)], [(1,)]], "one list of routes per robot")])
+def test_bad_hints_are_named(hints, match):
+    inst = make_instance(3, 5, 2, 1)
+    oracle = RouteOracle(inst, make_planner("turn-line", inst))
+    robots = [0, 1, 2] if match.startswith("one list") else 0
+    prizes = np.zeros((3, 5)) if match.startswith("one list") else np.zeros(5)
+    with pytest.raises(ValueError, match=match):
+        oracle.best_routes(robots, prizes, hints=hints)
+
+
 def test_empty_route_and_impossible_requirements():
     inst = make_instance(3, 5, 2, 1)
     oracle = RouteOracle(inst, make_planner("turn-line", inst))
