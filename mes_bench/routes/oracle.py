@@ -56,6 +56,9 @@ class RouteOracle:
         self.homes = instance.robot_poses()
         self.sensor_xy = instance.sensor_xy()
         self.memo = SegmentMemo(self.n_robots, self.n_sensors, dense_limit)
+        # segment bounds, memoised like the energies: pricing asks for the same triples' bounds
+        # round after round (a Dubins distance costs about as much as reading a thousand bounds)
+        self.bound_memo = SegmentMemo(self.n_robots, self.n_sensors, dense_limit)
         model = getattr(planner, "energy", None) or instance.energy_model()
         mode = resolve_mode(planner, bound)
         radius = float(instance.vehicle.min_turn_radius)
@@ -134,11 +137,21 @@ class RouteOracle:
         return self._bound(robot.reshape(-1), a.reshape(-1), b.reshape(-1), c.reshape(-1)).reshape(shape)
 
     def _bound(self, robot, a, b, c) -> np.ndarray:
-        self._bounds += len(a)
         if len(a) == 0:
             return np.zeros(0)
-        starts, goals = segment_poses(robot, a, b, c, self.homes, self.sensor_xy)
-        return self.bounds.segments(starts, goals)
+        kind, idx = self.bound_memo.keys(robot, a, b, c, check=False)
+        values = self.bound_memo.get(kind, idx)
+        missing = np.isnan(values)
+        if missing.any():
+            key = kind[missing].astype(np.int64) * (1 << 56) + idx[missing]
+            _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+            k_new, i_new = kind[missing][first], idx[missing][first]
+            starts, goals = segment_poses(*self.bound_memo.decode(k_new, i_new), self.homes, self.sensor_xy)
+            fresh = self.bounds.segments(starts, goals)
+            self._bounds += len(fresh)
+            self.bound_memo.set(k_new, i_new, fresh)
+            values[missing] = fresh[inv.reshape(-1)]
+        return values
 
     def _energy(self, robot, a, b, c) -> np.ndarray:
         """Energies of trusted triples (built by the oracle itself), 1-D."""
@@ -394,7 +407,7 @@ class RouteOracle:
         Keys: ``segments_planned`` (distinct poses sent to the planner),
         ``segments_stored`` (triples in the memo) and per kind, ``segments_possible``,
         ``share_of_possible``, ``planning_s``, ``planner_batches``, ``lookups`` (segment
-        energies read), ``bounds`` (segment bounds computed), ``pricing`` (cumulative
+        energies read), ``bounds`` (distinct segment bounds computed; they are memoised), ``pricing`` (cumulative
         counters of :meth:`best_routes`: calls, seconds, labels kept, labels pruned by
         their bound, labels dominated, candidate extensions, extensions pruned by the pair
         bound, by the segment bound and with the exact energy, closings evaluated, pruned

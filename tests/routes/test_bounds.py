@@ -114,3 +114,28 @@ def test_unknown_planner_falls_back_to_the_euclidean_bound_and_casadi_gets_slack
     assert oracle.bounds.mode == "euclid" and oracle.bounds.scale == 1 - 1e-3
     with pytest.raises(ValueError, match="unknown bound"):
         RouteOracle(inst, make_planner("turn-line", inst), bound="tight")
+
+
+def test_memoised_bounds_equal_fresh_ones_in_any_order():
+    """The oracle memoises segment bounds: repeated, shuffled and mixed-kind queries read the same values."""
+    from mes_bench.routes.segments import segment_poses
+
+    inst = make_instance(3, 6, 3, 5)
+    oracle = RouteOracle(inst, make_planner("continuous", inst))
+    M, H, NONE = 6, 6, 7
+    rng = np.random.default_rng(0)
+    trip = []
+    for _ in range(300):
+        s, t, u = (int(x) for x in rng.choice(M, size=3, replace=False))
+        trip.append([(s, t, u), (H, s, t), (H, s, H), (s, t, H), (s, H, NONE)][int(rng.integers(5))])
+    trip = np.array(trip)
+    robot = rng.integers(0, 3, len(trip))
+    first = oracle.segment_bound(robot, *trip.T)
+    computed = oracle.stats()["bounds"]
+    assert computed <= len(np.unique(np.column_stack([robot, trip]), axis=0))
+    perm = rng.permutation(len(trip))
+    again = oracle.segment_bound(robot[perm], *trip[perm].T)
+    assert oracle.stats()["bounds"] == computed  # nothing recomputed
+    np.testing.assert_array_equal(again, first[perm])
+    starts, goals = segment_poses(robot, *trip.T, oracle.homes, oracle.sensor_xy)
+    np.testing.assert_array_equal(first, oracle.bounds.segments(starts, goals))
