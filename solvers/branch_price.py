@@ -39,7 +39,10 @@ bound is below the incumbent (status ``optimal``) or on the time limit (status
 gap in ``info``).
 
 The action table is never built; ``--time-limit`` bounds the whole solve, segment planning
-included (the deadline is checked between pricing calls, LPs and nodes).
+included (the deadline is checked between pricing calls, LPs and nodes). Pricing also has a
+memory budget (option ``max_labels``, the labels of one level of the oracle's search): when a level would exceed it, the
+search stops as on the clock (status ``time_limit``, the incumbent and the bound proved so
+far) and ``info["stopped_by"]`` says which limit stopped it.
 """
 
 from __future__ import annotations
@@ -52,7 +55,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mes_bench.problem import Problem
-from mes_bench.routes import PricingTimeout
+from mes_bench.routes import LabelLimitError, PricingTimeout
+from mes_bench.routes.pricing import MAX_LABELS
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, make_solution
 from mes_bench.solving.stop import Deadline
@@ -222,14 +226,15 @@ class BranchPrice(SolverBase):
     kind = "exact"
     deterministic = True
     needs_table = False
-    defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2}
+    defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2, "max_labels": MAX_LABELS}
     description = "exact branch-and-price over routes (column generation by the route oracle, HiGHS), no action table"
 
     def __init__(self, **options):
         super().__init__(**options)
         o = self.options
-        if int(o["columns"]) < 1 or int(o["mip_every"]) < 1 or not 0 < float(o["mip_time_share"]) <= 1:
-            raise ValueError(f"solver {self.name!r}: columns and mip_every must be >= 1, "
+        if (int(o["columns"]) < 1 or int(o["mip_every"]) < 1 or not 0 < float(o["mip_time_share"]) <= 1
+                or int(o["max_labels"]) < 1):
+            raise ValueError(f"solver {self.name!r}: columns, mip_every and max_labels must be >= 1, "
                              f"0 < mip_time_share <= 1")
 
     @classmethod
@@ -260,7 +265,7 @@ class BranchPrice(SolverBase):
             if start[r]:
                 master.add(r, start[r], oracle.tour_energy(r, start[r]))
         build_s = time.perf_counter() - t0
-        counters = {"rounds": 0, "nodes": 0, "mips": 0}
+        counters = {"rounds": 0, "nodes": 0, "mips": 0, "stopped_by": None}
         heap: list = [(-math.inf, 0, _Node(-math.inf, ()))]
         serial = 1
         trace: list[tuple[float, float, float]] = []  # (seconds, incumbent, global lower bound)
@@ -311,6 +316,7 @@ class BranchPrice(SolverBase):
         if stopped and open_bounds:
             lower = min(open_bounds)
             status = "time_limit"
+            counters["stopped_by"] = counters["stopped_by"] or "time limit"
         else:
             lower = inc_cost
             status = "optimal"
@@ -366,8 +372,12 @@ class BranchPrice(SolverBase):
                 k = int(self.options["columns"])
                 found = oracle.best_routes(np.arange(N), pi, k=k, forbidden=forbidden, required=required,
                                            min_value=mu + TOL * scale, deadline=deadline,
+                                           max_labels=int(self.options["max_labels"]),
                                            hints=master.hints(pi, k + 2))
             except PricingTimeout:
+                return False, best_lb, math.nan, None, None
+            except LabelLimitError as exc:  # the memory budget of pricing: stop as on the clock, say why
+                counters["stopped_by"] = f"label limit: {exc}"
                 return False, best_lb, math.nan, None, None
             finally:
                 clock["pricing_s"] += time.perf_counter() - t

@@ -106,3 +106,16 @@ def test_the_start_plan_is_feasible():
         _, problem = _pair(inst)
         tours = nearest_start(problem)
         assert problem.tours_acceptable(tours) and all(len(t) <= inst.m_max for t in tours)
+
+
+def test_the_label_limit_stops_the_search_honestly():
+    """Pricing's memory budget stops branch-price like the clock: an incumbent, never 'optimal'."""
+    inst = generate_instance(4, 9, 4, seed=3)
+    _, problem = _pair(inst)
+    sol = get_solver("branch-price", max_labels=5).solve(problem, seed=0, budget=Budget(time_limit_s=60))
+    assert sol.status == "time_limit" and sol.acceptable
+    assert sol.info["stopped_by"].startswith("label limit")
+    assert sol.lower_bound_j is None or sol.lower_bound_j <= sol.energy_j * (1 + 1e-12)
+    ok = get_solver("branch-price").solve(_pair(inst)[1], seed=0, budget=Budget(time_limit_s=60))
+    assert ok.status == "optimal" and ok.info["stopped_by"] is None
+    assert ok.energy_j <= sol.energy_j * (1 + 1e-12)
