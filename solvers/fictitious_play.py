@@ -40,7 +40,8 @@ import itertools
 
 import numpy as np
 
-from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner, argmax_keep
+from mes_bench.game.routes import expected_sensor_terms, uniform_visit_probability
+from mes_bench.solving.learner import LEARNER_DEFAULTS, Learner, argmax_keep, keep_or_switch
 
 SUPPORT_EPS = 1e-12
 #: Initial beliefs (module docstring).
@@ -54,6 +55,9 @@ class FictitiousPlay(Learner):
     description = "fictitious play: best reply to empirical (gamma None) or discounted (geometric) beliefs"
     stop_at_equilibrium = True
     defaults = {**LEARNER_DEFAULTS, "samples": 64, "exact_limit": 256, "gamma": None, "prior": "uniform"}
+    oracle_utilities = ("marginal",)
+    oracle_reason = ("expected utilities under the paper's readings are not linear in the sensors "
+                     "(the table mode enumerates or samples the opponents' joint support)")
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -123,3 +127,67 @@ class FictitiousPlay(Learner):
             sigma += float(gamma) * played
             sigma[sigma < SUPPORT_EPS] = 0.0
         return new
+
+    # -- oracle mode ---------------------------------------------------------------------------
+    def start_routes(self, game, a0, rng, *, max_iter):
+        if self.options["prior"] == "uniform":
+            q = uniform_visit_probability(game.M, game.m_max)
+            return {"p": np.full((game.N, game.M), q), "q": q, "w0": 1.0, "t": 0,
+                    "weights": [{} for _ in range(game.N)]}
+        return {"p": game.own(a0).astype(float), "q": 0.0, "w0": 0.0, "t": 1,
+                "weights": [{tuple(r): 1.0} for r in a0]}
+
+    def step_routes(self, game, a, state, t, rng):
+        terms = expected_sensor_terms(state["p"])
+        new = tuple(keep_or_switch(a[i], cur, best, value)
+                    for i, (best, value, cur) in enumerate(game.best_linear(a, terms, game.penalty)))
+        self._update_routes(game, state, new)
+        return new
+
+    def _update_routes(self, game, state, new) -> None:
+        """The belief recursions of :meth:`step` on ``p`` and the sparse weights (module docstring)."""
+        state["t"] += 1
+        p, weights = state["p"], state["weights"]
+        played = game.own(new).astype(float)
+        gamma = self.options["gamma"]
+        if gamma is None:
+            t = state["t"]
+            p += (played - p) / t
+            state["w0"] += (0.0 - state["w0"]) / t
+            for j, route in enumerate(new):
+                w = weights[j]
+                for r in w:
+                    w[r] += ((r == route) - w[r]) / t
+                w.setdefault(route, 1.0 / t)
+            return
+        g = float(gamma)
+        p *= 1.0 - g
+        p += g * played
+        state["w0"] *= 1.0 - g
+        for j, route in enumerate(new):
+            w = weights[j]
+            for r in w:
+                w[r] *= 1.0 - g
+            w[route] = w.get(route, 0.0) + g
+        u = state["w0"] / game.n  # the prior's weight per action
+        if state["w0"] > 0 and u >= SUPPORT_EPS:
+            return  # every entry holds at least the prior's share: nothing is dropped
+        if state["w0"] > 0:  # unplayed entries vanish; played ones keep the prior's share
+            for j in range(game.N):
+                p[j] -= state["w0"] * state["q"]
+                for r in weights[j]:
+                    weights[j][r] += u
+                    if r:
+                        p[j, list(r)] += u
+            state["w0"] = 0.0
+        for j in range(game.N):
+            for r in [r for r, w in weights[j].items() if w < SUPPORT_EPS]:
+                if r:
+                    p[j, list(r)] -= weights[j][r]
+                del weights[j][r]
+        np.clip(p, 0.0, 1.0, out=p)
+
+    def run_stats(self, state):
+        if "weights" not in state:
+            return {}
+        return {"belief_support_max": max((len(w) for w in state["weights"]), default=0)}

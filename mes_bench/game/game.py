@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mes_bench.game.utilities import utility_rule
+from mes_bench.game.utilities import sensor_terms, utility_rule
 from mes_bench.problem import Problem
 
 
@@ -68,7 +68,7 @@ class Game:
     # -- utilities ------------------------------------------------------------------------------
     def sensor_terms(self, c_other: np.ndarray) -> np.ndarray:
         """``g(s)`` of the marginal utility: +1 if no one else visits ``s``, -1 if exactly one does."""
-        return np.where(c_other == 0, 1.0, np.where(c_other == 1, -1.0, 0.0))
+        return sensor_terms(c_other)
 
     def marginal_from_terms(self, i: int, g: np.ndarray, penalty: float | None = None) -> np.ndarray:
         """``-E_i(x) + C sum_{s in x} g(s)`` for every action ``x`` (``g`` may be an average)."""

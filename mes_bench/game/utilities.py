@@ -30,6 +30,12 @@ from __future__ import annotations
 import numpy as np
 
 
+def sensor_terms(c_other: np.ndarray) -> np.ndarray:
+    """``g(s)`` of the marginal utility: +1 if no one else visits ``s``, -1 if exactly one does, else 0."""
+    c_other = np.asarray(c_other)
+    return np.where(c_other == 0, 1.0, np.where(c_other == 1, -1.0, 0.0))
+
+
 class Utility:
     """One reading of the players' payoff.
 

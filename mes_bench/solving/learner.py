@@ -21,10 +21,21 @@ cheapest single-sensor tour), so it means the same on small and large maps. ``pe
 ``penalty_start x s`` to ``penalty x s`` over the first ``penalty_ramp`` iterations (at
 most half of ``max_iter``); a large final ``C`` keeps coverage while a small early one
 lets robots trade sensors.
+
+Actions, option ``actions`` (``auto``, ``table``, ``oracle``): every learner plays the game over
+table rows (:class:`~mes_bench.game.Game`) or over routes (:class:`~mes_bench.game.RouteGame`,
+each robot's move a query to the route oracle, where no table could exist); ``auto`` takes the
+table when the problem's is built, else the oracle; ``info["actions"]`` records which. In oracle
+mode the joint action is one route per robot and the solution is given as tours. The random
+start is the same in both modes: the same seeded table rows, unranked into routes without the
+table (:func:`mes_bench.game.routes.unrank`). The learners implement :meth:`Learner.step`
+(table) and :meth:`Learner.step_routes` (oracle); where the two can differ is said in each
+learner's docstring and in ``docs/paper-map.md``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,8 +44,8 @@ from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.restarts import best_of_runs, plan_better
 from mes_bench.solving.stop import Deadline, StoppingRule
-from mes_bench.game import UTILITIES, Game
-from mes_bench.problem import Problem, sensor_cost_scale
+from mes_bench.game import UTILITIES, Game, OutOfTime, RouteGame
+from mes_bench.problem import NoTableError, Problem, sensor_cost_scale
 
 #: Defaults shared by every learner (a subclass adds its own).
 LEARNER_DEFAULTS = {
@@ -46,7 +57,10 @@ LEARNER_DEFAULTS = {
     "max_iter": 200,
     "patience": 10,
     "restarts": 1,
+    "actions": "auto",
 }
+#: Values of the ``actions`` option.
+ACTION_MODES = ("auto", "table", "oracle")
 
 
 @dataclass
@@ -78,11 +92,21 @@ class Learner(SolverBase):
     kind = "learner"
     deterministic = False
     stop_at_equilibrium = False
+    needs_table = False
+    prefers_table = True
     defaults = dict(LEARNER_DEFAULTS)
+    #: Utilities the oracle mode handles (a subclass narrows it; :meth:`skip` gives the reason).
+    oracle_utilities = UTILITIES
 
     def __init__(self, **options):
         super().__init__(**options)
         o = self.options
+        if o["actions"] not in ACTION_MODES:
+            raise ValueError(f"solver {self.name!r}: actions must be one of {', '.join(ACTION_MODES)}, "
+                             f"got {o['actions']!r}")
+        # what the runner reads: whether a table must (or should) be built for this solver
+        self.needs_table = o["actions"] == "table"
+        self.prefers_table = o["actions"] == "auto"
         if o.get("utility", "marginal") not in UTILITIES:
             raise ValueError(f"solver {self.name!r}: unknown utility {o['utility']!r}; known: {', '.join(UTILITIES)}")
         if o["penalty_schedule"] not in ("anneal", "fixed"):
@@ -102,9 +126,43 @@ class Learner(SolverBase):
         """The next joint action (iteration ``t = 1, 2, ...``)."""
         raise NotImplementedError
 
+    def start_routes(self, game: RouteGame, a0: tuple, rng: np.random.Generator, *, max_iter: int) -> dict:
+        """:meth:`start` in oracle mode (``a0``: one route per robot)."""
+        return self.start(game, a0, rng, max_iter=max_iter)
+
+    def step_routes(self, game: RouteGame, a: tuple, state: dict, t: int, rng: np.random.Generator) -> tuple:
+        """:meth:`step` in oracle mode: the next joint action, one route (tuple of sensors) per robot."""
+        raise NotImplementedError
+
     def run_stats(self, state: dict) -> dict:
         """Statistics of a finished run for ``info`` (the kept run's)."""
         return {}
+
+    # -- table or oracle -----------------------------------------------------------------------
+    def mode(self, problem: Problem) -> str:
+        """``table`` or ``oracle`` for this problem (option ``actions``; ``auto``: module docstring)."""
+        want = self.options["actions"]
+        if want == "auto":
+            return "table" if problem.table_built or problem.oracle is None else "oracle"
+        if want == "table" and not problem.has_table:
+            raise NoTableError(f"solver {self.name!r}: actions='table' but {problem.name} has no action table")
+        if want == "oracle" and problem.oracle is None:
+            raise ValueError(f"solver {self.name!r}: actions='oracle' but {problem.name} has no route oracle")
+        return want
+
+    def skip(self, problem: Problem) -> str | None:
+        """A reason where oracle mode would be needed for a utility it does not handle."""
+        try:
+            mode = self.mode(problem)
+        except (NoTableError, ValueError) as exc:
+            return str(exc)
+        if mode == "oracle" and self.options.get("utility", "marginal") not in self.oracle_utilities:
+            return (f"{self.name} has no oracle mode for the {self.options['utility']!r} utility "
+                    f"(handled: {', '.join(self.oracle_utilities)}): {self.oracle_reason}")
+        return None
+
+    #: Why :attr:`oracle_utilities` is narrower than every utility (a subclass says).
+    oracle_reason = ""
 
     # -- shared machinery ----------------------------------------------------------------------
     def settle_iteration(self, max_iter: int) -> int:
@@ -121,28 +179,51 @@ class Learner(SolverBase):
         start = float(o["penalty_start"]) * scale
         return start + (final - start) * min(1.0, t / self.settle_iteration(max_iter))
 
-    def initial(self, game: Game, rng: np.random.Generator) -> np.ndarray:
-        return rng.integers(game.n, size=game.N)
+    def initial(self, game, rng: np.random.Generator):
+        """A uniformly random action per robot: table rows, unranked into routes in oracle mode.
 
-    def run_once(self, game: Game, rng: np.random.Generator, max_iter: int, patience: int,
+        Both modes draw the same integers (``rng.integers(n, size=N)``), so for one seed they
+        start from the same joint action. Beyond ``2^63`` actions per robot (no table could
+        exist) a length is drawn with weight ``M!/(M-k)!``, then the sensors in random order.
+        """
+        if not getattr(game, "over_routes", False):
+            return rng.integers(game.n, size=game.N)
+        if game.n < 2**63:
+            return game.initial(rng.integers(game.n, size=game.N))
+        weights = np.array([math.perm(game.M, k) for k in range(min(game.m_max, game.M) + 1)], dtype=float)
+        lengths = rng.choice(len(weights), size=game.N, p=weights / weights.sum())
+        return tuple(tuple(int(s) for s in rng.choice(game.M, size=k, replace=False)) for k in lengths)
+
+    def run_once(self, game, rng: np.random.Generator, max_iter: int, patience: int,
                  scale: float, deadline: Deadline) -> Run:
+        routes = getattr(game, "over_routes", False)
         game.penalty = self.penalty_at(0, scale, max_iter)
         a = self.initial(game, rng)
-        state = self.start(game, a, rng, max_iter=max_iter)
-        run = Run(a.copy(), 0, 0, False)
+        state = (self.start_routes if routes else self.start)(game, a, rng, max_iter=max_iter)
+        run = Run(a if routes else a.copy(), 0, 0, False)
         rule = StoppingRule(max_iter, patience, deadline, settle=self.settle_iteration(max_iter),
                             equilibrium=(lambda: game.is_nash(a)) if self.stop_at_equilibrium else None)
         for t in range(1, max_iter + 1):
             game.penalty = self.penalty_at(t, scale, max_iter)
-            new = np.asarray(self.step(game, a, state, t, rng), dtype=np.int64)
-            run.trace_energy.append(game.energy(new))
-            run.trace_acceptable.append(game.acceptable(new))
-            changed = not np.array_equal(new, a)
+            try:
+                if routes:
+                    new = tuple(tuple(int(s) for s in r) for r in self.step_routes(game, a, state, t, rng))
+                else:
+                    new = np.asarray(self.step(game, a, state, t, rng), dtype=np.int64)
+                energy, acceptable = game.energy(new), game.acceptable(new)
+                changed = (new != a) if routes else not np.array_equal(new, a)
+                # the equilibrium check (is_nash(a)) only runs after an unchanged iteration: a == new
+                status = rule.update(t, changed)
+            except OutOfTime:  # oracle mode: the iteration could not finish; keep the last joint action
+                run.status = "time_limit"
+                break
+            run.trace_energy.append(energy)
+            run.trace_acceptable.append(acceptable)
             if changed:
                 run.converged_at = t
             a = new
             run.iterations = t
-            run.status = rule.update(t, changed)
+            run.status = status
             if run.status is not None:
                 break
         run.converged = run.status == "converged"
@@ -157,9 +238,17 @@ class Learner(SolverBase):
         max_iter = int(budget.max_iter or o["max_iter"])
         rng = np.random.default_rng(seed)
         deadline = Deadline(budget.time_limit_s)
+        mode = self.mode(problem)
+        reason = self.skip(problem)
+        if mode == "oracle" and reason is not None:
+            raise ValueError(reason)
+        planned0 = problem.oracle.stats()["segments_planned"] if mode == "oracle" else 0
         with Stopwatch() as sw:
             scale = sensor_cost_scale(problem)
-            game = Game(problem, o["utility"], penalty=0.0)
+            if mode == "table":
+                game = Game(problem, o["utility"], penalty=0.0)
+            else:
+                game = RouteGame(problem, o["utility"], penalty=0.0, deadline=deadline)
             build_s = sw.elapsed()
             best, runs = best_of_runs(
                 int(o["restarts"]),
@@ -168,15 +257,23 @@ class Learner(SolverBase):
                 lambda new, old: plan_better(new.acceptable, new.energy, old.acceptable, old.energy),
                 deadline)
         game.penalty = self.penalty_at(max_iter, scale, max_iter)
-        info = {"utility": o["utility"], "nash": game.is_nash(best.actions), "restarts_run": len(runs),
+        try:
+            nash = game.is_nash(best.actions)
+        except OutOfTime:  # oracle mode past the deadline, answers not cached: not checked
+            nash = None
+        info = {"utility": o["utility"], "actions": mode, "nash": nash, "restarts_run": len(runs),
                 "restarts_acceptable": int(sum(r.acceptable for r in runs)),
                 "penalty_final_j": self.penalty_at(max_iter, scale, max_iter),
                 "sensor_cost_scale_j": scale, "total_iterations": int(sum(r.iterations for r in runs)),
                 **best.stats}
-        return make_solution(self, problem, best.status, best.actions, iterations=best.iterations,
+        plan = {"actions": best.actions} if mode == "table" else {"tours": list(best.actions)}
+        if mode == "oracle":
+            info["oracle"] = {**game.stats(),
+                              "segments_planned": problem.oracle.stats()["segments_planned"] - planned0}
+        return make_solution(self, problem, best.status, iterations=best.iterations,
                              converged_at=best.converged_at, trace_energy=np.array(best.trace_energy),
                              trace_acceptable=np.array(best.trace_acceptable, dtype=bool),
-                             build_s=build_s, solve_s=sw.s - build_s, info=info)
+                             build_s=build_s, solve_s=sw.s - build_s, info=info, **plan)
 
 
 def argmax_keep(u: np.ndarray, current: int, rng: np.random.Generator, tol: float = 1e-12) -> int:
@@ -187,3 +284,13 @@ def argmax_keep(u: np.ndarray, current: int, rng: np.random.Generator, tol: floa
         return int(current)
     ties = np.flatnonzero(u >= thresh)
     return int(ties[0] if len(ties) == 1 else rng.choice(ties))
+
+
+def keep_or_switch(current, current_value: float, best, best_value: float, tol: float = 1e-12):
+    """Oracle mode's :func:`argmax_keep`: keep ``current`` if its value is within ``tol`` of the best.
+
+    The relative tolerance is ``argmax_keep``'s; the best route comes from the oracle, whose tie
+    order (value, then fewer sensors, then sensor indices) replaces the table's random choice.
+    """
+    thresh = best_value - tol * max(1.0, abs(best_value))
+    return tuple(current) if current_value >= thresh else tuple(best)

@@ -1,0 +1,221 @@
+"""The learners in oracle mode (no action table) against table mode, on the same seeds.
+
+Deterministic learners (best response under every reading, fictitious play and the geometric
+FPs under ``marginal``) and JSFP of Marden et al. (whose draws are the same in both modes) must
+follow the same trajectory: the same trace of team energies, iteration for iteration, the same
+final plan and status. The softmax learners (``jsfp-inertia``, ``log-linear``) draw over the
+``top_k`` best routes in oracle mode: with ``top_k`` covering every action they too follow the
+table mode's trajectory, which checks the candidates' order and the draw. Each learner's first
+move is also checked against brute force over the table.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from mes_bench.actions import build_action_table
+from mes_bench.game import Game, RouteGame
+from mes_bench.instance import load_instance
+from mes_bench.paths import make_planner
+from mes_bench.problem import NoTableError, Problem, sensor_cost_scale
+from mes_bench.registry import get_solver, solver_names
+from mes_bench.routes import RouteOracle
+from mes_bench.solving.contract import Budget
+from mes_bench.solving.learner import Learner
+from mes_bench.testing import small_problem
+from tests.helpers import PAPER
+
+LEARNERS = [n for n in solver_names("learner") if n not in ("cbba", "coalition-br")]
+DETERMINISTIC = ["best-response", "fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1", "geometric-fp-0.05"]
+SAME_DRAWS = ["jsfp-marden", "jsfp-marden-fading"]
+SOFTMAX = ["jsfp-inertia", "log-linear"]
+SHAPES = [(3, 5, 2, 21), (4, 7, 2, 22), (3, 6, 3, 23)]
+
+
+@pytest.fixture(scope="module")
+def problems():
+    return [small_problem(*s[:3], seed=s[3]) for s in SHAPES]
+
+
+@pytest.fixture(scope="module")
+def paper_cases():
+    out = []
+    for case in ("case1", "case2"):
+        inst = load_instance(PAPER / f"{case}.json")
+        planner = make_planner("continuous", inst)
+        oracle = RouteOracle(inst, planner)
+        out.append(Problem(build_action_table(inst, planner, use_cache=False, oracle=oracle), inst.name, oracle=oracle))
+    return out
+
+
+def _both(name, problem, seed, **options):
+    budget = Budget(time_limit_s=120)
+    table = get_solver(name, actions="table", **options).solve(problem, seed=seed, budget=budget)
+    oracle = get_solver(name, actions="oracle", **options).solve(problem, seed=seed, budget=budget)
+    return table, oracle
+
+
+def _assert_same_run(table, oracle):
+    assert table.info["actions"] == "table" and oracle.info["actions"] == "oracle"
+    np.testing.assert_array_equal(oracle.trace_energy, table.trace_energy)
+    np.testing.assert_array_equal(oracle.trace_acceptable, table.trace_acceptable)
+    assert oracle.tours == table.tours
+    assert (oracle.status, oracle.iterations, oracle.converged_at) == (table.status, table.iterations, table.converged_at)
+    assert oracle.energy_j == table.energy_j and oracle.info["nash"] == table.info["nash"]
+
+
+@pytest.mark.parametrize("name", DETERMINISTIC + SAME_DRAWS)
+def test_oracle_mode_follows_the_table_modes_trajectory(name, problems):
+    for k, problem in enumerate(problems):
+        _assert_same_run(*_both(name, problem, seed=k))
+
+
+@pytest.mark.parametrize("utility", ["paper", "paper-gated", "paper-global"])
+def test_best_response_follows_the_table_under_the_papers_readings(utility, problems):
+    for k, problem in enumerate(problems):
+        _assert_same_run(*_both("best-response", problem, seed=k, utility=utility))
+
+
+@pytest.mark.parametrize("name", ["fictitious-play", "geometric-fp-0.1"])
+def test_fictitious_play_with_the_random_play_prior_follows_the_table(name, problems):
+    for k, problem in enumerate(problems[:2]):
+        _assert_same_run(*_both(name, problem, seed=k, prior="random-play"))
+
+
+@pytest.mark.parametrize("name", DETERMINISTIC + SAME_DRAWS)
+def test_the_paper_cases_give_the_same_runs_in_both_modes(name, paper_cases):
+    for seed, problem in enumerate(paper_cases):
+        _assert_same_run(*_both(name, problem, seed=seed))
+
+
+@pytest.mark.parametrize("name", SOFTMAX)
+def test_softmax_learners_over_every_action_draw_as_the_table_does(name, problems):
+    """``top_k`` at least the number of actions: the candidates are every action, in row order."""
+    for k, problem in enumerate(problems[:2]):
+        _assert_same_run(*_both(name, problem, seed=k, top_k=problem.n_actions))
+
+
+@pytest.mark.parametrize("name", SOFTMAX)
+def test_softmax_learners_with_few_candidates_still_return_valid_runs(name, problems):
+    """The default ``top_k`` is an approximation: a valid, reproducible run, its own energy right."""
+    problem = problems[2]
+    a = get_solver(name, actions="oracle").solve(problem, seed=5, budget=Budget(time_limit_s=60))
+    b = get_solver(name, actions="oracle").solve(problem, seed=5, budget=Budget(time_limit_s=60))
+    assert a.tours == b.tours and np.array_equal(a.trace_energy, b.trace_energy)
+    assert a.energy_j == pytest.approx(problem.tours_energy(a.tours), rel=1e-12)
+    assert len(a.trace_energy) == a.iterations and a.status in ("converged", "max_iter")
+
+
+@pytest.mark.parametrize("utility", ["marginal", "paper", "paper-gated", "paper-global"])
+def test_the_first_best_response_is_a_brute_force_maximiser(utility, problems):
+    """One step in oracle mode: each robot's new route maximises its utility over the whole table."""
+    solver = get_solver("best-response", utility=utility)
+    for problem in problems:
+        scale = sensor_cost_scale(problem)
+        table_game = Game(problem, utility, penalty=solver.penalty_at(1, scale, 200))
+        game = RouteGame(problem, utility, penalty=table_game.penalty)
+        rng = np.random.default_rng(0)
+        a = rng.integers(problem.n_actions, size=problem.n_robots)
+        new = solver.step_routes(game, game.initial(a), {}, 1, rng)
+        for i, route in enumerate(new):
+            u = table_game.utilities(i, a)
+            assert u[problem.table.index_of(route)] >= u.max() - 1e-12 * max(1.0, abs(u.max()))
+
+
+def test_the_first_fictitious_play_move_is_the_best_reply_to_uniform_opponents(problems):
+    """Against a brute-force expectation over every joint action of uniformly playing opponents."""
+    problem = problems[0]
+    solver = get_solver("fictitious-play", penalty_schedule="fixed")
+    C = solver.options["penalty"] * sensor_cost_scale(problem)
+    t = problem.table
+    n, N, M = problem.n_actions, problem.n_robots, problem.n_sensors
+    visits = np.zeros((n, M))
+    for x in range(n):
+        visits[x, t.sequence(x)] = 1
+    expected = []
+    for i in range(N):  # E[g(s)] over every joint action of the others, each of weight n^-(N-1)
+        g = np.zeros(M)
+        for combo in itertools.product(range(n), repeat=N - 1):
+            c = visits[list(combo)].sum(axis=0)
+            g += np.where(c == 0, 1.0, np.where(c == 1, -1.0, 0.0))
+        g /= n ** (N - 1)
+        u = -t.energy_j[i] + C * (visits @ g)
+        expected.append(tuple(t.sequence(int(np.argmax(u)))))
+    sol = solver.solve(Problem(None, problem.name, oracle=problem.oracle), seed=0, budget=Budget(max_iter=1))
+    assert sol.info["actions"] == "oracle" and sol.tours == expected
+
+
+def test_modes_flags_and_reasons(problems):
+    problem = problems[0]
+    bare = Problem(None, problem.name, oracle=problem.oracle)
+    auto, table, oracle = (get_solver("jsfp-marden", actions=m) for m in ("auto", "table", "oracle"))
+    assert (auto.needs_table, auto.prefers_table) == (False, True)
+    assert (table.needs_table, table.prefers_table) == (True, False)
+    assert (oracle.needs_table, oracle.prefers_table) == (False, False)
+    assert auto.mode(problem) == "table" and auto.mode(bare) == "oracle" and oracle.mode(problem) == "oracle"
+    with pytest.raises(NoTableError):
+        table.mode(bare)
+    assert "no action table" in table.skip(bare)
+    with pytest.raises(ValueError, match="actions must be one of"):
+        get_solver("log-linear", actions="rows")
+    with pytest.raises(ValueError, match="top_k"):
+        get_solver("jsfp-inertia", top_k=0)
+    for name in ("fictitious-play", "jsfp-marden", "jsfp-inertia"):
+        solver = get_solver(name, utility="paper")
+        assert solver.skip(problem) is None  # the table handles every reading
+        reason = solver.skip(bare)
+        assert reason and "not linear" in reason
+        with pytest.raises(ValueError, match="no oracle mode"):
+            solver.solve(bare, seed=0, budget=Budget(max_iter=2))
+    for name in ("best-response", "log-linear"):
+        assert get_solver(name, utility="paper-gated").skip(bare) is None
+
+
+@pytest.mark.parametrize("name", LEARNERS)
+def test_every_learner_runs_without_a_table_and_reports_its_oracle_use(name):
+    problem = small_problem(4, 9, 3, seed=31, table=False)
+    sol = get_solver(name).solve(problem, seed=2, budget=Budget(time_limit_s=60))
+    assert not problem.table_built and sol.actions is None and len(sol.tours) == problem.n_robots
+    assert sol.info["actions"] == "oracle"
+    assert sol.energy_j == pytest.approx(problem.tours_energy(sol.tours), rel=1e-12)
+    assert sol.acceptable == problem.tours_acceptable(sol.tours)
+    use = sol.info["oracle"]
+    assert use["robots_priced"] >= 1 and use["oracle_s"] >= 0 and use["segments_planned"] > 0
+    assert isinstance(sol.info["nash"], bool)
+    if sol.info["nash"]:  # an independent check of the claim: brute force over the table
+        table = build_action_table(problem.oracle.instance, make_planner("turn-line", problem.oracle.instance),
+                                   use_cache=False)
+        full = Problem(table, problem.name)
+        solver = get_solver(name)
+        penalty = solver.penalty_at(solver.options["max_iter"], sensor_cost_scale(full), solver.options["max_iter"])
+        assert Game(full, solver.options["utility"], penalty).is_nash(full.rows_of(sol.tours))
+
+
+@pytest.mark.parametrize("name", ["best-response", "log-linear", "jsfp-marden"])
+def test_oracle_mode_respects_the_time_limit(name):
+    """A cold oracle at 8 x 24 (m_max 4): the run stops at the limit with the last whole iteration."""
+    import time
+
+    problem = small_problem(8, 24, 4, seed=3, table=False)
+    t0 = time.perf_counter()
+    sol = get_solver(name).solve(problem, seed=0, budget=Budget(time_limit_s=0.5))
+    wall = time.perf_counter() - t0
+    assert sol.status in ("time_limit", "converged") and len(sol.trace_energy) == sol.iterations
+    # the sensor cost scale and the iteration under way are not interruptible
+    assert wall < 0.5 + 10.0, wall
+    assert sol.energy_j == pytest.approx(problem.tours_energy(sol.tours), rel=1e-12)
+
+
+def test_learner_subclasses_without_an_oracle_step_say_so():
+    class TableOnly(Learner):
+        name = "table-only"
+
+        def step(self, game, a, state, t, rng):
+            return a
+
+    problem = small_problem(2, 3, 2, seed=1, table=False)
+    with pytest.raises(NotImplementedError):
+        TableOnly().solve(problem, seed=0, budget=Budget(max_iter=2))
