@@ -206,7 +206,7 @@ def cmd_run(args) -> int:
 
     solvers = [s.strip() for s in args.solvers.split(",") if s.strip()] if args.solvers else None
     options = {k: v for k, v in (("utility", args.utility), ("penalty", args.penalty),
-                                  ("restarts", args.restarts)) if v is not None}
+                                  ("restarts", args.restarts), ("actions", args.actions)) if v is not None}
     try:
         config = RunConfig(solvers=solvers, solver_options=options, seeds=args.seeds, seed0=args.seed,
                            time_limit_s=args.time_limit,
@@ -466,6 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--penalty", type=float, default=None,
                     help="marginal utility's penalty C, in units of the median single-sensor tour energy")
     sp.add_argument("--restarts", type=_positive_int, default=None, help="independent runs per learner cell")
+    sp.add_argument("--actions", default=None, choices=["auto", "table", "oracle"],
+                    help="learners: play over action-table rows or over routes through the route oracle "
+                         "(default auto: the table where it is built, else the oracle)")
     sp.add_argument("--out", default=None, metavar="DIR", help="output folder (default: reports/runs/<time>)")
     sp.add_argument("--no-figures", action="store_true")
     sp.add_argument("--partition", default="voronoi", choices=list(PARTITIONS),
