@@ -38,93 +38,13 @@ import math
 import numpy as np
 
 from mes_bench.energy.analytic import line_energy
+from mes_bench.energy.engines import DEFAULT_ENGINE, SEGMENT_ENGINES, get_engine, solve
 from mes_bench.energy.model import EnergyModel
 from mes_bench.energy.path import arc_speed_bound, path_free_time, path_profile
-from mes_bench.paths.geometry import TWO_PI, Arc, Line, PathPlan, Pose
-
-WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
+from mes_bench.paths.dubins import WORDS, dubins_words, word_pieces
+from mes_bench.paths.geometry import TWO_PI, PathPlan, Pose
 #: Documented tolerance against the lattice planner (module docstring).
 LATTICE_TOLERANCE = 0.01
-
-
-def _mod2pi(x):
-    out = np.mod(x, TWO_PI)
-    return np.where(out > TWO_PI - 1e-10, 0.0, out)
-
-
-def dubins_words(starts: np.ndarray, goals: np.ndarray, radius: float) -> np.ndarray:
-    """Normalised piece lengths ``(n, 6, 3)`` of the six words (``nan`` where a word does not exist).
-
-    For arcs the entry is the turning angle (rad), for the straight piece its length
-    divided by ``radius``; multiply by ``radius`` for metres. Formulas of Shkel and
-    Lumelsky (2001), in the form of A. Walker's ``dubins`` library.
-    """
-    dx = goals[:, 0] - starts[:, 0]
-    dy = goals[:, 1] - starts[:, 1]
-    d = np.hypot(dx, dy) / radius
-    phi = np.arctan2(dy, dx)
-    a = _mod2pi(starts[:, 2] - phi)
-    b = _mod2pi(goals[:, 2] - phi)
-    sa, sb, ca, cb = np.sin(a), np.sin(b), np.cos(a), np.cos(b)
-    cab = np.cos(a - b)
-    out = np.full((len(d), 6, 3), np.nan)
-    with np.errstate(invalid="ignore"):
-        # LSL
-        p2 = 2 + d * d - 2 * cab + 2 * d * (sa - sb)
-        t1 = np.arctan2(cb - ca, d + sa - sb)
-        ok = p2 >= -1e-12
-        out[ok, 0] = np.column_stack([_mod2pi(t1 - a), np.sqrt(np.maximum(p2, 0)), _mod2pi(b - t1)])[ok]
-        # RSR
-        p2 = 2 + d * d - 2 * cab + 2 * d * (sb - sa)
-        t1 = np.arctan2(ca - cb, d - sa + sb)
-        ok = p2 >= -1e-12
-        out[ok, 1] = np.column_stack([_mod2pi(a - t1), np.sqrt(np.maximum(p2, 0)), _mod2pi(t1 - b)])[ok]
-        # LSR
-        p2 = -2 + d * d + 2 * cab + 2 * d * (sa + sb)
-        ok = p2 >= -1e-12
-        p = np.sqrt(np.maximum(p2, 0))
-        t0 = np.arctan2(-ca - cb, d + sa + sb) - np.arctan2(-2.0, p)
-        out[ok, 2] = np.column_stack([_mod2pi(t0 - a), p, _mod2pi(t0 - b)])[ok]
-        # RSL
-        p2 = -2 + d * d + 2 * cab - 2 * d * (sa + sb)
-        ok = p2 >= -1e-12
-        p = np.sqrt(np.maximum(p2, 0))
-        t0 = np.arctan2(ca + cb, d - sa - sb) - np.arctan2(2.0, p)
-        out[ok, 3] = np.column_stack([_mod2pi(a - t0), p, _mod2pi(b - t0)])[ok]
-        # RLR
-        tmp = (6 - d * d + 2 * cab + 2 * d * (sa - sb)) / 8
-        ok = np.abs(tmp) <= 1
-        p = _mod2pi(TWO_PI - np.arccos(np.clip(tmp, -1, 1)))
-        ph = np.arctan2(ca - cb, d - sa + sb)
-        t = _mod2pi(a - ph + _mod2pi(p / 2))
-        q = _mod2pi(a - b - t + p)
-        out[ok, 4] = np.column_stack([t, p, q])[ok]
-        # LRL
-        tmp = (6 - d * d + 2 * cab + 2 * d * (sb - sa)) / 8
-        ok = np.abs(tmp) <= 1
-        p = _mod2pi(TWO_PI - np.arccos(np.clip(tmp, -1, 1)))
-        ph = np.arctan2(ca - cb, d + sa - sb)
-        t = _mod2pi(-a - ph + p / 2)
-        q = _mod2pi(b - a - t + p)
-        out[ok, 5] = np.column_stack([t, p, q])[ok]
-    return out
-
-
-def word_pieces(start: Pose, word: str, radius: float, params) -> list:
-    """The ``Line``/``Arc`` pieces of one word from ``start`` (``params``: normalised lengths)."""
-    pieces = []
-    pose = Pose(*map(float, start))
-    for letter, value in zip(word, params):
-        length = float(value) * radius
-        if length <= 1e-12:
-            continue
-        if letter == "S":
-            piece = Line(pose, length)
-        else:
-            piece = Arc(pose, radius, float(value) if letter == "L" else -float(value))
-        pieces.append(piece)
-        pose = piece.end
-    return pieces
 
 
 class ContinuousPlanner:
@@ -140,9 +60,9 @@ class ContinuousPlanner:
         Radii to try (m, each ``>= min_turn_radius``); default: five, geometrically
         spaced from ``min_turn_radius`` to ``2 v_max^2 / max_lateral_accel``.
     engine
-        ``"analytic"`` (default) or ``"casadi"``: the path is always chosen with the
-        closed forms; with ``"casadi"`` the chosen path's energy is then recomputed by
-        the CasADi optimal-control engine.
+        One of :data:`engines` (``"analytic"``, the default, or ``"casadi"``): the path
+        is always chosen with the closed forms; with another engine the chosen path's
+        energy is then recomputed by it (:func:`mes_bench.energy.engines.solve`).
     grid, probe, refine_margin
         Junction-speed grid levels, candidates probed per segment, and the relative
         margin within which grid-priced candidates are refined (module docstring).
@@ -150,16 +70,20 @@ class ContinuousPlanner:
 
     name = "continuous"
     version = "1"
+    #: Energy engines it prices segments with: those of the engine table that can.
+    engines = SEGMENT_ENGINES
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float, max_lateral_accel: float, *,
-                 radii=None, engine: str = "analytic", grid: int = 5, probe: int = 3,
+                 radii=None, engine: str = DEFAULT_ENGINE, grid: int = 5, probe: int = 3,
                  refine_margin: float = 0.01):
         if not (min_turn_radius > 0 and math.isfinite(min_turn_radius)):
             raise ValueError(f"min_turn_radius must be positive and finite, got {min_turn_radius!r}")
         if not (max_lateral_accel > 0 and math.isfinite(max_lateral_accel)):
             raise ValueError(f"max_lateral_accel must be positive and finite, got {max_lateral_accel!r}")
-        if engine not in ("analytic", "casadi"):
-            raise ValueError(f"unknown energy engine {engine!r}; known: analytic, casadi")
+        get_engine(engine)  # a clear error for an unknown name
+        if engine not in self.engines:
+            raise ValueError(f"the {engine} energy engine cannot price a planner's segments; use one of "
+                             f"{', '.join(self.engines)}")
         self.energy = energy
         self.min_turn_radius = float(min_turn_radius)
         self.max_lateral_accel = float(max_lateral_accel)
@@ -180,17 +104,15 @@ class ContinuousPlanner:
 
     # -- candidates ------------------------------------------------------------------------
     def _candidates(self, starts: np.ndarray, goals: np.ndarray):
-        """Piece lengths and bounds of every (segment, radius, word): ``(n, C, 3)`` each."""
-        n = len(starts)
-        Ls, Us = [], []
+        """Piece lengths and bounds of every (segment, radius, word): ``(n, C, 3)`` each, radius-major."""
+        n, K = len(starts), len(self.radii)
         vmax = self.energy.v_max
-        for R in self.radii:
-            w = dubins_words(starts, goals, R) * R  # (n, 6, 3) metres
-            u_arc = float(arc_speed_bound(R, vmax, self.max_lateral_accel))
-            bounds = np.array([[vmax if c == "S" else u_arc for c in word] for word in WORDS])
-            Ls.append(w)
-            Us.append(np.broadcast_to(bounds, (n, 6, 3)))
-        return np.concatenate(Ls, axis=1), np.concatenate(Us, axis=1)
+        radius = np.repeat(self.radii, n)  # every segment at every radius, in one call
+        L = dubins_words(np.tile(starts, (K, 1)), np.tile(goals, (K, 1)), radius) * radius[:, None, None]
+        L = L.reshape(K, n, len(WORDS), 3).transpose(1, 0, 2, 3).reshape(n, K * len(WORDS), 3)
+        u_arc = arc_speed_bound(self.radii, vmax, self.max_lateral_accel)
+        bounds = np.array([[[vmax if c == "S" else ua for c in word] for word in WORDS] for ua in u_arc])
+        return L, np.broadcast_to(bounds.reshape(1, K * len(WORDS), 3), L.shape)
 
     def _choose(self, starts: np.ndarray, goals: np.ndarray):
         """Index of the best candidate per segment, its energy and duration."""
@@ -202,24 +124,25 @@ class ContinuousPlanner:
         lb = np.full((n, C), np.inf)
         lb[exists] = line_energy(self.energy, total[exists])[0]
         price = np.full((n, C), np.inf)  # grid (upper-bound) prices
+        speeds = np.full((n, C, L.shape[2] - 1), np.nan)  # and the grid's junction speeds, Newton's start
         order = np.argsort(lb, axis=1, kind="stable")
         probe = order[:, : self.probe]
         rows = np.repeat(np.arange(n), probe.shape[1])
-        self._price(L, U, rows, probe.reshape(-1), price)
+        self._price(L, U, rows, probe.reshape(-1), price, speeds)
         while True:  # price every candidate whose lower bound beats the best upper bound
             best_ub = price.min(axis=1)
             todo = np.isfinite(lb) & ~np.isfinite(price) & (lb < best_ub[:, None])
             if not todo.any():
                 break
             r, c = np.nonzero(todo)
-            self._price(L, U, r, c, price)
+            self._price(L, U, r, c, price, speeds)
         best_grid = price.min(axis=1)
         if not np.all(np.isfinite(best_grid)):
             bad = int(np.flatnonzero(~np.isfinite(best_grid))[0])
             raise ValueError(f"no feasible path from {starts[bad].tolist()} to {goals[bad].tolist()}")
         near = price <= best_grid[:, None] * (1 + self.refine_margin)
         r, c = np.nonzero(near)
-        res = path_free_time(self.energy, L[r, c], U[r, c], grid=self.grid)
+        res = path_free_time(self.energy, L[r, c], U[r, c], grid=self.grid, start=speeds[r, c], with_pieces=False)
         refined = np.full((n, C), np.inf)
         dur = np.full((n, C), np.inf)
         refined[r, c] = res["energy"]
@@ -228,12 +151,14 @@ class ContinuousPlanner:
         idx = np.arange(n)
         return best, refined[idx, best], dur[idx, best], L[idx, best], U[idx, best]
 
-    def _price(self, L, U, rows, cols, price) -> None:
+    def _price(self, L, U, rows, cols, price, speeds) -> None:
         ok = np.all(np.isfinite(L[rows, cols]), axis=1)
         rows, cols = rows[ok], cols[ok]
         if len(rows):
-            res = path_free_time(self.energy, L[rows, cols], U[rows, cols], grid=self.grid, newton_iters=0)
+            res = path_free_time(self.energy, L[rows, cols], U[rows, cols], grid=self.grid, newton_iters=0,
+                                 with_pieces=False)
             price[rows, cols] = res["energy"]
+            speeds[rows, cols] = res["speeds"]
 
     # -- public API --------------------------------------------------------------------------
     def batch(self, starts, goals) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -244,12 +169,10 @@ class ContinuousPlanner:
             return np.zeros(0), np.zeros(0), np.zeros(0)
         _, energy, duration, L, U = self._choose(starts, goals)
         length = L.sum(axis=1)
-        if self.engine == "casadi":
-            from mes_bench.energy.casadi_engine import solve_path_casadi
-
+        if self.engine != "analytic":
             for i in range(len(starts)):
                 keep = L[i] > 1e-12
-                prof = solve_path_casadi(self.energy, L[i][keep].tolist(), U[i][keep].tolist())
+                prof = solve(self.energy, L[i][keep], U[i][keep], engine=self.engine)
                 energy[i], duration[i] = prof.energy_j, prof.duration_s
         return energy, length, duration
 
@@ -265,10 +188,8 @@ class ContinuousPlanner:
         word = WORDS[k % len(WORDS)]
         pieces = word_pieces(start, word, radius, L[0] / radius)
         keep = L[0] > 1e-12
-        if self.engine == "casadi":
-            from mes_bench.energy.casadi_engine import solve_path_casadi
-
-            profile = solve_path_casadi(self.energy, L[0][keep].tolist(), U[0][keep].tolist())
+        if self.engine != "analytic":
+            profile = solve(self.energy, L[0][keep], U[0][keep], engine=self.engine)
         else:
             profile = path_profile(self.energy, L[0][keep], U[0][keep], grid=self.grid)
         return PathPlan(start, goal, tuple(pieces), float(profile.energy_j), float(profile.duration_s), profile)
