@@ -20,7 +20,8 @@ Best replies, exact under every reading (``U_i``, ``E_i``, ``P_i``, ``r_i`` and 
     ``r_i(x) = P_i / E_i(x) >= 1`` for a non-empty route avoiding the others' sensors, ``0`` for
     the empty route, ``-E_i(x) < 0`` for an overlapping one: the best reply is the *cheapest*
     non-empty route with the others' sensors forbidden (``best_routes`` with zero prizes, the
-    empty route and the next one), else the empty route. ``P_i`` only scales the values.
+    empty route and the next one, no dearer than the cheapest free single-sensor tour: the
+    search's threshold), else the empty route. ``P_i`` only scales the values.
 ``paper-gated``
     Only an action completing an acceptable joint action is paid ``r_i > 0``: when no sensor is
     visited twice by the others and the ``u`` sensors nobody else visits number ``1 <= u <=
@@ -494,9 +495,7 @@ class RouteGame:
         cur = self.utility_of(i, a[i], a, c_other)
         name = self.rule.name
         if name == "paper":
-            occupied = (c_other > 0)[None, :]
-            found = self.best_prized([i], np.zeros((1, self.M)), k=2, forbidden=occupied)[0]
-            best = found[1][0] if len(found) > 1 else ()
+            best = self._cheapest_avoiding(i, c_other > 0)
         else:
             free = self._completion(c_other)
             if free is None:  # nothing completes an acceptable joint action
@@ -506,6 +505,21 @@ class RouteGame:
             else:
                 best = self.oracle.cheapest_order(i, free.tolist())[1]
         return best, self.utility_of(i, best, a, c_other), cur
+
+    def _cheapest_avoiding(self, i: int, occupied: np.ndarray) -> Route:
+        """Robot ``i``'s cheapest non-empty route avoiding ``occupied`` sensors (``()`` if none is free).
+
+        The cheapest single-sensor tour's energy bounds the answer from above, so the oracle is
+        asked (zero prizes: a route's value is ``-E``) only for routes at least that cheap: the
+        empty route and the cheapest non-empty one, exact, with a pruning threshold from the start.
+        """
+        free = np.flatnonzero(~occupied)
+        if len(free) == 0:
+            return ()
+        cap = float(self.route_energies([i] * len(free), [(int(s),) for s in free]).min())
+        mv = np.array([-cap - MIN_VALUE_MARGIN * max(1.0, cap)])
+        found = self.best_prized([i], np.zeros((1, self.M)), k=2, min_value=mv, forbidden=occupied[None, :])[0]
+        return next(seq for seq, _, _ in found if seq)
 
     def best_replies(self, a, robots=None) -> list[tuple[Route, float, float]]:
         """:meth:`best_reply` of every robot in ``robots`` (default all) to the joint action ``a``."""

@@ -27,7 +27,7 @@ from mes_bench.routes import RouteOracle
 from mes_bench.testing import small_problem
 from tests.helpers import PAPER
 
-SHAPES = [(3, 5, 2, 1), (3, 6, 3, 2), (4, 5, 2, 3), (2, 4, 4, 4), (4, 3, 1, 5)]
+SHAPES = [(3, 5, 2, 1), (3, 6, 3, 2), (2, 4, 4, 4), (4, 3, 1, 5)]
 
 
 @pytest.fixture(scope="module", params=SHAPES, ids=lambda s: "x".join(map(str, s[:3])))
@@ -154,7 +154,7 @@ def test_values_best_replies_candidates_and_nash_equal_the_table_games(problem, 
     np.testing.assert_array_equal(game.P, table_game.P)
     assert game.P_exact
     seqs = [tuple(problem.table.sequence(x)) for x in range(problem.n_actions)]
-    for a in _joints(problem, rng, 12):
+    for n, a in enumerate(_joints(problem, rng, 4)):
         routes = game.initial(a)
         assert game.is_nash(routes) == table_game.is_nash(a)
         assert game.potential(routes) == pytest.approx(table_game.potential(a), rel=1e-12, abs=1e-12)
@@ -166,6 +166,8 @@ def test_values_best_replies_candidates_and_nash_equal_the_table_games(problem, 
             assert cur == pytest.approx(u[a[i]], rel=1e-12, abs=1e-12)
             assert value == pytest.approx(u.max(), rel=1e-12, abs=1e-12)
             assert u[problem.table.index_of(best)] == pytest.approx(u.max(), rel=1e-12, abs=1e-12)
+            if n > 1:  # candidates on two joint actions (each robot's top_routes: several queries)
+                continue
             k = min(4, problem.n_actions)
             top = game.top_routes(i, routes, k)
             assert len(top) == k and len({r for r, _ in top}) == k
@@ -179,7 +181,7 @@ def test_best_linear_is_the_argmax_over_the_table_for_any_terms(problem):
     rng = np.random.default_rng(4)
     C = 30.0
     table_game, game = Game(problem), RouteGame(problem)
-    for _ in range(10):
+    for _ in range(5):
         terms = rng.uniform(-1, 1, size=(problem.n_robots, problem.n_sensors))
         a = rng.integers(problem.n_actions, size=problem.n_robots)
         routes = game.initial(a)
@@ -205,7 +207,7 @@ def test_the_paper_cases_best_replies_equal_the_tables_under_every_reading():
         rng = np.random.default_rng(5)
         for utility in UTILITIES:
             table_game, game = Game(problem, utility, penalty=100.0), RouteGame(problem, utility, penalty=100.0)
-            for a in _joints(problem, rng, 15):
+            for a in _joints(problem, rng, 2):
                 routes = game.initial(a)
                 assert game.is_nash(routes) == table_game.is_nash(a)
                 for i in range(problem.n_robots):

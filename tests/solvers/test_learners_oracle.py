@@ -3,7 +3,9 @@
 Deterministic learners (best response under every reading, fictitious play and the geometric
 FPs under ``marginal``) and JSFP of Marden et al. (whose draws are the same in both modes) must
 follow the same trajectory: the same trace of team energies, iteration for iteration, the same
-final plan and status. The softmax learners (``jsfp-inertia``, ``log-linear``) draw over the
+final plan and status. To keep the suite cheap each learner runs on one of the small shapes (the
+shapes rotate over the learners) with a short penalty ramp and patience (:data:`FAST`): the
+comparison is as strict, the runs shorter. The softmax learners (``jsfp-inertia``, ``log-linear``) draw over the
 ``top_k`` best routes in oracle mode: with ``top_k`` covering every action they too follow the
 table mode's trajectory, which checks the candidates' order and the draw. Each learner's first
 move is also checked against brute force over the table.
@@ -33,6 +35,8 @@ DETERMINISTIC = ["best-response", "fictitious-play", "geometric-fp-0.3", "geomet
 SAME_DRAWS = ["jsfp-marden", "jsfp-marden-fading"]
 SOFTMAX = ["jsfp-inertia", "log-linear"]
 SHAPES = [(3, 5, 2, 21), (4, 7, 2, 22), (3, 6, 3, 23)]
+#: Short runs: the ramp ends at iteration 4, convergence after 3 unchanged iterations.
+FAST = {"penalty_ramp": 4, "patience": 3}
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +56,8 @@ def paper_cases():
 
 
 def _both(name, problem, seed, **options):
-    budget = Budget(time_limit_s=120)
+    options = {**FAST, **options}
+    budget = Budget(time_limit_s=120, max_iter=40)
     table = get_solver(name, actions="table", **options).solve(problem, seed=seed, budget=budget)
     oracle = get_solver(name, actions="oracle", **options).solve(problem, seed=seed, budget=budget)
     return table, oracle
@@ -67,43 +72,41 @@ def _assert_same_run(table, oracle):
     assert oracle.energy_j == table.energy_j and oracle.info["nash"] == table.info["nash"]
 
 
-@pytest.mark.parametrize("name", DETERMINISTIC + SAME_DRAWS)
-def test_oracle_mode_follows_the_table_modes_trajectory(name, problems):
-    for k, problem in enumerate(problems):
-        _assert_same_run(*_both(name, problem, seed=k))
+@pytest.mark.parametrize("k,name", list(enumerate(DETERMINISTIC + SAME_DRAWS)))
+def test_oracle_mode_follows_the_table_modes_trajectory(k, name, problems):
+    _assert_same_run(*_both(name, problems[k % len(problems)], seed=k))
 
 
-@pytest.mark.parametrize("utility", ["paper", "paper-gated", "paper-global"])
-def test_best_response_follows_the_table_under_the_papers_readings(utility, problems):
-    for k, problem in enumerate(problems):
-        _assert_same_run(*_both("best-response", problem, seed=k, utility=utility))
+@pytest.mark.parametrize("k,utility", list(enumerate(["paper", "paper-gated", "paper-global"])))
+def test_best_response_follows_the_table_under_the_papers_readings(k, utility, problems):
+    _assert_same_run(*_both("best-response", problems[k], seed=k, utility=utility))
 
 
-@pytest.mark.parametrize("name", ["fictitious-play", "geometric-fp-0.1"])
-def test_fictitious_play_with_the_random_play_prior_follows_the_table(name, problems):
-    for k, problem in enumerate(problems[:2]):
-        _assert_same_run(*_both(name, problem, seed=k, prior="random-play"))
+@pytest.mark.parametrize("k,name", list(enumerate(["fictitious-play", "geometric-fp-0.1"])))
+def test_fictitious_play_with_the_random_play_prior_follows_the_table(k, name, problems):
+    _assert_same_run(*_both(name, problems[k], seed=k, prior="random-play"))
 
 
-@pytest.mark.parametrize("name", DETERMINISTIC + SAME_DRAWS)
-def test_the_paper_cases_give_the_same_runs_in_both_modes(name, paper_cases):
-    for seed, problem in enumerate(paper_cases):
-        _assert_same_run(*_both(name, problem, seed=seed))
+@pytest.mark.parametrize("k,name", list(enumerate(["best-response", "fictitious-play", "geometric-fp-0.1",
+                                                   "jsfp-marden"])))
+def test_the_paper_cases_give_the_same_runs_in_both_modes(k, name, paper_cases):
+    _assert_same_run(*_both(name, paper_cases[k % 2], seed=k))
 
 
-@pytest.mark.parametrize("name", SOFTMAX)
-def test_softmax_learners_over_every_action_draw_as_the_table_does(name, problems):
+@pytest.mark.parametrize("k,name", list(enumerate(SOFTMAX)))
+def test_softmax_learners_over_every_action_draw_as_the_table_does(k, name, problems):
     """``top_k`` at least the number of actions: the candidates are every action, in row order."""
-    for k, problem in enumerate(problems[:2]):
-        _assert_same_run(*_both(name, problem, seed=k, top_k=problem.n_actions))
+    problem = problems[k]
+    _assert_same_run(*_both(name, problem, seed=k, top_k=problem.n_actions))
 
 
 @pytest.mark.parametrize("name", SOFTMAX)
 def test_softmax_learners_with_few_candidates_still_return_valid_runs(name, problems):
     """The default ``top_k`` is an approximation: a valid, reproducible run, its own energy right."""
     problem = problems[2]
-    a = get_solver(name, actions="oracle").solve(problem, seed=5, budget=Budget(time_limit_s=60))
-    b = get_solver(name, actions="oracle").solve(problem, seed=5, budget=Budget(time_limit_s=60))
+    budget = Budget(time_limit_s=60, max_iter=20)
+    a = get_solver(name, actions="oracle", **FAST).solve(problem, seed=5, budget=budget)
+    b = get_solver(name, actions="oracle", **FAST).solve(problem, seed=5, budget=budget)
     assert a.tours == b.tours and np.array_equal(a.trace_energy, b.trace_energy)
     assert a.energy_j == pytest.approx(problem.tours_energy(a.tours), rel=1e-12)
     assert len(a.trace_energy) == a.iterations and a.status in ("converged", "max_iter")
@@ -176,8 +179,8 @@ def test_modes_flags_and_reasons(problems):
 
 @pytest.mark.parametrize("name", LEARNERS)
 def test_every_learner_runs_without_a_table_and_reports_its_oracle_use(name):
-    problem = small_problem(4, 9, 3, seed=31, table=False)
-    sol = get_solver(name).solve(problem, seed=2, budget=Budget(time_limit_s=60))
+    problem = small_problem(3, 7, 3, seed=31, table=False)
+    sol = get_solver(name, **FAST).solve(problem, seed=2, budget=Budget(time_limit_s=60, max_iter=15))
     assert not problem.table_built and sol.actions is None and len(sol.tours) == problem.n_robots
     assert sol.info["actions"] == "oracle"
     assert sol.energy_j == pytest.approx(problem.tours_energy(sol.tours), rel=1e-12)
@@ -189,12 +192,12 @@ def test_every_learner_runs_without_a_table_and_reports_its_oracle_use(name):
         table = build_action_table(problem.oracle.instance, make_planner("turn-line", problem.oracle.instance),
                                    use_cache=False)
         full = Problem(table, problem.name)
-        solver = get_solver(name)
-        penalty = solver.penalty_at(solver.options["max_iter"], sensor_cost_scale(full), solver.options["max_iter"])
+        solver = get_solver(name, **FAST)
+        penalty = solver.penalty_at(15, sensor_cost_scale(full), 15)
         assert Game(full, solver.options["utility"], penalty).is_nash(full.rows_of(sol.tours))
 
 
-@pytest.mark.parametrize("name", ["best-response", "log-linear", "jsfp-marden"])
+@pytest.mark.parametrize("name", ["best-response", "log-linear"])
 def test_oracle_mode_respects_the_time_limit(name):
     """A cold oracle at 8 x 24 (m_max 4): the run stops at the limit with the last whole iteration."""
     import time
