@@ -234,7 +234,7 @@ def cmd_run(args) -> int:
              "run the same command again to resume")
         return 130
     n = len(result.results)
-    print(f"{n} cells -> {result.out_dir / 'results.csv'}")
+    print(f"{n} rows -> {result.out_dir / 'results.csv'}")
     print(f"report   -> {result.out_dir / 'report.md'}")
     if result.errors:
         _err(f"{result.errors} cell(s) raised an error; see the report")
@@ -352,6 +352,80 @@ def cmd_bench_report(args) -> int:
         _err(str(exc))
         return EXIT_BAD_INPUT
     return _emit(text, args.out)
+
+
+def cmd_summary(args) -> int:
+    from mes_bench.errors import InputError
+    from mes_bench.fileio import output_file_problem
+    from mes_bench.provenance import command_line
+    from mes_bench.report.summary import write_summary
+
+    if args.out:
+        why = output_file_problem(args.out)
+        if why:
+            _err(f"{args.out}: --out: {why}")
+            return EXIT_BAD_INPUT
+    try:
+        path = write_summary(args.run_dir, args.out, draw=not args.no_figures, target_gap=args.target_gap,
+                             command=command_line())
+    except InputError as exc:
+        _err(f"cannot summarise, nothing was written:\n{exc}")
+        return EXIT_BAD_INPUT
+    print(f"summary -> {path}")
+    return EXIT_OK
+
+
+def cmd_compare(args) -> int:
+    from mes_bench.errors import InputError
+    from mes_bench.fileio import output_file_problem
+    from mes_bench.provenance import command_line
+    from mes_bench.report.compare import compare_runs, render
+
+    if args.out:
+        why = output_file_problem(args.out)
+        if why:
+            _err(f"{args.out}: --out: {why}")
+            return EXIT_BAD_INPUT
+    try:
+        c, a, b, fa, fb = compare_runs(args.run_a, args.run_b, time_band=args.time_band, min_time_s=args.min_time,
+                                       gap_band=args.gap_band)
+    except InputError as exc:
+        _err(f"cannot compare:\n{exc}")
+        return EXIT_BAD_INPUT
+    _emit(render(c, fa, fb, a, b, command=command_line()), args.out)
+    if c.errors:
+        _err(f"{len(c.errors)} proven optimum/optima changed between the runs (see the Errors table)")
+    return c.exit_code
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text.rstrip("%")) / (100.0 if text.endswith("%") else 1.0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number (0.01 or 1%), got {text!r}") from None
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return value
+
+
+def _band(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a factor > 1, got {text!r}") from None
+    if not (value > 1 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a factor > 1, got {text!r}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text!r}") from None
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text!r}")
+    return value
 
 
 def cmd_scale(args) -> int:
@@ -508,6 +582,28 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("json", metavar="BENCH.json")
     sp.add_argument("--out", default=None, metavar="FILE.md")
     sp.set_defaults(func=cmd_bench_report)
+
+    sp = sub.add_parser("summary", help="a finished run across its instances: performance and gap profiles, "
+                                        "a table per solver")
+    sp.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (its results.csv is read)")
+    sp.add_argument("--out", default=None, metavar="FILE.md", help="default RUN_DIR/summary.md; figures/ beside it")
+    sp.add_argument("--target-gap", type=_fraction, default=0.01, metavar="GAP",
+                    help="an acceptable plan within this gap of the best bound solves (default 0.01, or 1%%)")
+    sp.add_argument("--no-figures", action="store_true")
+    sp.set_defaults(func=cmd_summary)
+
+    sp = sub.add_parser("compare", help="the same cells in two runs: changed optima (exit 1), regressions, "
+                                        "improvements")
+    sp.add_argument("run_a", metavar="RUN_A", help="the earlier run's folder (or results.csv)")
+    sp.add_argument("run_b", metavar="RUN_B", help="the later run's folder (or results.csv)")
+    sp.add_argument("--out", default=None, metavar="FILE.md", help="write the markdown here (default: stdout)")
+    sp.add_argument("--time-band", type=_band, default=2.0, metavar="FACTOR",
+                    help="wall-time ratios within 1/FACTOR..FACTOR are noise (default 2)")
+    sp.add_argument("--min-time", type=_seconds, default=0.05, metavar="S",
+                    help="wall-time changes under S seconds are noise (default 0.05)")
+    sp.add_argument("--gap-band", type=_fraction, default=0.001, metavar="GAP",
+                    help="gap changes up to GAP (Delta; relative energy where no gap) are noise (default 0.001)")
+    sp.set_defaults(func=cmd_compare)
 
     sp = sub.add_parser("scale", help="scale study: learners against the exact models as instances grow")
     sp.add_argument("--out", default="reports/scale", metavar="DIR")

@@ -89,15 +89,17 @@ def resolve_solvers(names: list[str]) -> tuple[list[str], bool]:
 
 
 def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = None, *,
-            need_table: bool = True) -> list[Prepared]:
+            need_table: bool = True, on_units: Callable[[int], None] | None = None) -> list[Prepared]:
     """Every unit (each instance, or each group of a partitioned one) with its route oracle.
 
     With ``need_table`` (some selected solver reads the action table), each unit's table is
     built (or read from the cache, which then seeds the oracle) where it fits within the size
     limit; a unit whose table would not fit gets none, and the solvers that need it are
-    skipped there with the reason.
+    skipped there with the reason. ``on_units(n)`` is told the number of units once the
+    instances are split, before any is prepared; ``on_table(name)`` after each unit.
     """
     out = []
+    planned = []
     for f, inst in loaded:
         units: list[tuple[Instance, int | None, object]] = [(inst, None, None)]
         if config.partition in ("voronoi", "both") and inst.comm_range is not None:
@@ -106,6 +108,10 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
             part = split(inst, boundary_cells=None)
             groups = [(g.instance, g.index, part) for g in part.groups if g.instance is not None]
             units = groups if config.partition == "voronoi" else units + groups
+        planned.append((f, inst, units))
+    if on_units:
+        on_units(sum(len(units) for _, _, units in planned))
+    for f, inst, units in planned:
         for sub, group, part in units:
             planner = make_planner(config.planner, sub, config.energy_engine)
             oracle = RouteOracle(sub, planner)
@@ -178,6 +184,19 @@ def execute_cells(cells: list[tuple[int, str, int]], prepared: list[Prepared], c
     return rows, traces
 
 
+def units_note(units: int, instances: int, partition: str = "voronoi") -> str:
+    """What the preparation stage counts when it is not one item per instance."""
+    if units == instances:
+        return ""
+    return f"{'teams + ' if partition == 'both' else ''}groups of {instances} inst."
+
+
+def cells_note(cells: list[tuple[int, str, int]], prepared: list[Prepared]) -> str:
+    """What the cells stage counts in terms of ``results.csv``: group cells merge into team rows."""
+    rows = {(prepared[i].parent, prepared[i].group is not None, name, seed) for i, name, seed in cells}
+    return "" if len(rows) == len(cells) else f"-> {len(rows)} rows"
+
+
 @dataclass
 class RunResult:
     out_dir: Path
@@ -208,17 +227,19 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
     out_dir = Path(out_dir)
     with Progress(enabled=progress) as bar:
         need_table = any(s.needs_table or s.prefers_table for s in (solver_for(n, config) for n in solvers))
-        bar.start("action tables" if need_table else "instances", len(loaded))
-        prepared = prepare(loaded, config, on_table=lambda name: bar.advance(name), need_table=need_table)
+        prepared = prepare(loaded, config, on_table=lambda name: bar.advance(name), need_table=need_table,
+                           on_units=lambda n: bar.start("action tables" if need_table else "route oracles", n,
+                                                        note=units_note(n, len(loaded), config.partition)))
         cells = cells_for(prepared, solvers, config)
         out_dir.mkdir(parents=True, exist_ok=True)
         clear_outputs(out_dir, cells=fresh)
-        bar.start("cells", len(cells))
+        bar.start("cells", len(cells), note=cells_note(cells, prepared))
         results, _ = execute_cells(cells, prepared, config, out_dir, bar=bar)
     rows = [{k: v for k, v in results[c].items() if k != "_key"} for c in cells]
     units: dict[str, list[Prepared]] = {}
     for p in prepared:
-        units.setdefault(p.parent, []).append(p)
+        if p.group is not None:  # team_rows merges the groups (with "both", not the whole-team unit)
+            units.setdefault(p.parent, []).append(p)
     parents = {inst.name: inst for _, inst in loaded}
     team, group_rows = team_rows(rows, units, parents)
     df = finish_table(team)

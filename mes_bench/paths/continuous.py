@@ -244,14 +244,44 @@ class ContinuousPlanner:
             return np.zeros(0), np.zeros(0), np.zeros(0)
         _, energy, duration, L, U = self._choose(starts, goals)
         length = L.sum(axis=1)
+        self._engine_energies(L, U, energy, duration)
+        return energy, length, duration
+
+    def _engine_energies(self, L, U, energy, duration) -> None:
+        """With the ``casadi`` engine, recompute the chosen paths' energies and durations in place."""
         if self.engine == "casadi":
             from mes_bench.energy.casadi_engine import solve_path_casadi
 
-            for i in range(len(starts)):
+            for i in range(len(L)):
                 keep = L[i] > 1e-12
                 prof = solve_path_casadi(self.energy, L[i][keep].tolist(), U[i][keep].tolist())
                 energy[i], duration[i] = prof.energy_j, prof.duration_s
-        return energy, length, duration
+
+    def plan_many(self, starts, goals) -> list[PathPlan]:
+        """The best path of each segment, its geometry and energy without the profile (``None``).
+
+        One batched search for all segments (as :meth:`batch`, whose energies and durations
+        these are) instead of one search per :meth:`plan` call: for drawing many tours.
+        """
+        starts = np.asarray(starts, dtype=float).reshape(-1, 3)
+        goals = np.asarray(goals, dtype=float).reshape(-1, 3)
+        same = (np.hypot(*(goals[:, :2] - starts[:, :2]).T) < 1e-12) & (
+            np.abs(np.remainder(goals[:, 2] - starts[:, 2] + math.pi, TWO_PI) - math.pi) < 1e-12)
+        out: list[PathPlan | None] = [None] * len(starts)
+        for i in np.flatnonzero(same):
+            out[i] = self.plan(Pose(*starts[i]), Pose(*goals[i]))
+        todo = np.flatnonzero(~same)
+        if len(todo):
+            best, energy, duration, L, U = self._choose(starts[todo], goals[todo])
+            self._engine_energies(L, U, energy, duration)
+            for j, i in enumerate(todo):
+                k = int(best[j])
+                radius = float(self.radii[k // len(WORDS)])
+                start = Pose(*map(float, starts[i]))
+                pieces = word_pieces(start, WORDS[k % len(WORDS)], radius, L[j] / radius)
+                out[i] = PathPlan(start, Pose(*map(float, goals[i])), tuple(pieces), float(energy[j]),
+                                  float(duration[j]), None)
+        return out
 
     def plan(self, start: Pose, goal: Pose) -> PathPlan:
         """The best path between two poses, with its geometry and velocity profile."""

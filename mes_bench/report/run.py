@@ -1,8 +1,12 @@
 """The markdown report of a run: it reads the results table, never a solver.
 
-Per instance: its size, the action table's cost, and the solvers ranked by energy
-with their gap to the best proven optimum, time, and speed-up over the MILP; a
-figure of the optimal tours. Over several seeds, medians with the range.
+Per instance: its size, the action table's cost, what was proved (the whole team's
+optimum, or the best plan within the partition and the best proven bound), and the
+solvers ranked by energy with their gap to that proven value, time, and speed-up over the
+strongest exact method; a map of the best proven (else best found) tours, titled with
+which it is. With at least :data:`~mes_bench.report.summary.MIN_INSTANCES` instances, a
+section across instances (:mod:`mes_bench.report.summary`). Over several seeds, medians
+with the range.
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from mes_bench.paths import make_planner
 from mes_bench.provenance import now_utc
 from mes_bench.bench.config import REFERENCE_SOLVER
 from mes_bench.bench.results import relative_gap
-from mes_bench.report.format import fmt_range, fmt_time, safe_name
+from mes_bench.report.format import figure_stems, fmt_range, fmt_time
+from mes_bench.report.summary import RESERVED_FIGURE_STEMS, report_section
 
 
 
@@ -51,6 +56,8 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
             "bound": fmt_range(g["lower_bound_j"]) if g["kind"].iloc[0] == "bound" else "",
             "gap_med": g["gap"].median(),
             "gap": fmt_range(g["gap"], pct=True),
+            "reference": ", ".join(sorted({str(x) for x in g["reference"].dropna() if str(x)}))
+                         if "reference" in g else "",
             "acceptable": f"{int(g['acceptable'].sum())}/{len(g)}",
             "iterations": fmt_range(g["iterations"], ".0f") if g["iterations"].notna().any() else "-",
             "wall_med": g["wall_s"].median(),
@@ -147,6 +154,18 @@ def _optimum_lines(g: pd.DataFrame) -> list[str]:
     return lines
 
 
+_GAP_HEADERS = {"team optimum": "gap to the team optimum",
+                "partition optimum": "gap to the best plan within the partition"}
+
+
+def _gap_header(s: pd.DataFrame) -> str:
+    """The gap column's header: which proven value the gaps of this table are against."""
+    refs = {r for r in s["reference"] if r} if "reference" in s else set()
+    if len(refs) == 1:
+        return _GAP_HEADERS.get(next(iter(refs)), f"gap to the {next(iter(refs))}")
+    return "gap"
+
+
 def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: str | None) -> str:
     r0 = g.iloc[0]
     lines = [f"## {r0['instance']}", ""]
@@ -171,7 +190,7 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
             lines.append("Whole team:" if part == "none" else "Within the partition (each group solved alone):")
             lines.append("")
         ref = next((x for x in s["reference_solver"] if x), "")
-        head = ["rank", "solver", "kind", "status", "energy (J)", "gap", "acceptable", "NE", "iterations",
+        head = ["rank", "solver", "kind", "status", "energy (J)", _gap_header(s), "acceptable", "NE", "iterations",
                 "wall", f"speed-up vs `{ref}`" if ref else "speed-up"]
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "|".join(["---"] * len(head)) + "|")
@@ -198,20 +217,45 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
     return "\n".join(lines)
 
 
+def _group_result(gr: pd.DataFrame) -> tuple[str, str]:
+    """One group's row of the group table: what was proved (or the best plan and bound) and by whom."""
+    if gr is None or not len(gr):
+        return "-", "-"
+    proved = gr[(gr["kind"] == "exact") & (gr["status"] == "optimal")]
+    if len(proved):
+        best = proved.loc[proved["energy_j"].idxmin()]
+        who = ", ".join(sorted(proved.loc[np.isclose(proved["energy_j"], best["energy_j"], rtol=1e-9, atol=1e-9),
+                                          "solver"].unique()))
+        return f"{best['energy_j']:.2f} (optimum)", who
+    plans = gr[gr["acceptable"].fillna(False).astype(bool) & gr["energy_j"].notna()]
+    bounds = gr[gr["kind"].isin(["exact", "bound"])]["lower_bound_j"].dropna()
+    parts = []
+    if len(plans):
+        best = plans.loc[plans["energy_j"].idxmin()]
+        parts.append(f"best plan {best['energy_j']:.2f} (`{best['solver']}`)")
+    if len(bounds):
+        parts.append(f"bound {bounds.max():.2f}")
+    return ("not proved" + (": " + ", ".join(parts) if parts else "")), "-"
+
+
 def group_section(name: str, part, groups: pd.DataFrame | None, fig_rel: str | None) -> str:
-    """The partition of one instance: its groups, moved sensors, each group's optimum."""
+    """The partition of one instance: its groups, moved sensors, what was proved about each group.
+
+    A group's optimum is the optimum of that group's own problem (its robots, its sensors);
+    their sum is the best plan within the partition, never the team's optimum.
+    """
     lines = [f"Split into {len(part.groups)} fully connected communication groups (clique cover, lower bound "
-             f"{part.cover_lower_bound}); each group with sensors was solved on its own.", ""]
-    lines.append("| group | robots | sensors | capacity | optimum (J) | best exact |")
+             f"{part.cover_lower_bound}); each group with sensors was solved on its own. A group's optimum is "
+             "that of its own robots and sensors; their sum is the best plan within the partition, not the "
+             "whole team's optimum.", ""]
+    lines.append("| group | robots | sensors | capacity | the group's optimum (J) | proved by |")
     lines.append("|---|---|---|---|---|---|")
     for g in part.groups:
-        opt, who = "-", "-"
+        gr = None
         if groups is not None and len(groups):
-            gr = groups[(groups["parent"] == name) & (groups["group"] == g.index) & (groups["kind"] == "exact")
-                        & (groups["status"] == "optimal")]
-            if len(gr):
-                best = gr.loc[gr["energy_j"].idxmin()]
-                opt, who = f"{best['energy_j']:.2f}", f"`{best['solver']}`"
+            gr = groups[(groups["parent"] == name) & (groups["group"] == g.index)]
+        opt, who = _group_result(gr) if g.sensor_ids else ("no sensors", "-")
+        who = who if who == "-" else ", ".join(f"`{w}`" for w in who.split(", "))
         lines.append(f"| {g.index} | {', '.join(g.robot_ids)} | {len(g.sensor_ids)} | {g.capacity} | {opt} | {who} |")
     lines.append("")
     if part.moves:
@@ -250,14 +294,16 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
                  f"energy engine: `{config.energy_engine}`.")
     lines.append("")
     lines.append("How to read it: energy is the team's total energy (J) of the returned plan; "
-                 "gap is Delta = |x - y| / max(x, y) against the best proven optimum, for plans that "
-                 "visit every sensor exactly once (acceptable) and for bounds; wall is the median wall-clock time of "
-                 "`Solver.solve` (the action table, where one is needed, is shared by all solvers and timed "
-                 "separately); speed-up is the median wall time of the strongest exact method (the exact solver "
-                 "that proved the optimum fastest, named in the column) over the solver's; NE counts the learner "
-                 "runs that ended at a "
-                 "pure Nash equilibrium of their own game (utility and final penalty). Over "
-                 "several seeds: median [min, max].")
+                 "gap is Delta = |x - y| / max(x, y) against a proven value, for plans that visit every sensor "
+                 "exactly once (acceptable) and for bounds: the whole team's optimum where an exact solver proved "
+                 "it, else, for plans made within the communication groups, the best plan within the partition "
+                 "(the sum of the groups' optima, which is not the team's optimum); each table's gap column says "
+                 "which, and an instance where nothing was proved has no gaps. Wall is the median wall-clock time "
+                 "of `Solver.solve` (the action table, where one is needed, is shared by all solvers and timed "
+                 "separately); speed-up is the median wall time of the strongest exact method of that table (the "
+                 "exact solver that proved its optimum fastest, named in the column) over the solver's; NE counts "
+                 "the learner runs that ended at a pure Nash equilibrium of their own game (utility and final "
+                 "penalty). Over several seeds: median [min, max].")
     if reference_added:
         lines.append("")
         lines.append(f"`{REFERENCE_SOLVER}` was added to the selection as the exact reference for gaps.")
@@ -273,6 +319,10 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
         lines.append("")
     lines.append(f"Versions: {r0['versions'].replace(';', ', ')}.")
     lines.append("")
+    across = report_section(df, out_dir, draw=config.figures)
+    if across is not None:
+        lines.append(across)
+    stems = figure_stems(df["instance"].unique(), reserved=RESERVED_FIGURE_STEMS)
     for inst_name, g in df.groupby("instance", sort=True):
         fig_rel = None
         instance = instances.get(inst_name)
@@ -281,7 +331,7 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
             from mes_bench.plotting.maps import tour_figure
 
             solver, routes, energy, what = ref
-            fig_rel = f"figures/{safe_name(inst_name)}.png"
+            fig_rel = f"figures/{stems[inst_name]}.png"
             tour_figure(instance, routes, make_planner(config.planner, instance, config.energy_engine), out_dir / fig_rel,
                         title=f"{inst_name}: {what} ({solver}, {energy:.1f} J)")
         lines.append(instance_section(g, summary, instance, fig_rel))
@@ -292,7 +342,7 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
                 from mes_bench.partition import split
                 from mes_bench.plotting.partition import partition_figure
 
-                gfig = f"figures/{safe_name(inst_name)}_groups.png"
+                gfig = f"figures/{stems[inst_name]}_groups.png"
                 partition_figure(instance, split(instance), out_dir / gfig)
             lines.append(group_section(inst_name, part, groups, gfig))
     path = out_dir / "report.md"

@@ -430,7 +430,7 @@ def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
         cells_dir = out_dir / "cells"
         if fresh:
             clear_outputs(cells_dir, cells=True)
-        bar.start("reproduce", 2 * len(_cells(seed_list)))
+        bar.start("cells", 2 * len(_cells(seed_list)), note="both cases")
         for prep in preps:
             results[prep.instance.name] = run_case(prep, seed_list, cells_dir, jobs=jobs, bar=bar)
     frames = {c: case_frame(r) for c, r in results.items()}

@@ -69,12 +69,12 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
     rows = []
     dropped: dict[tuple[str, int], int] = {}
     with Progress(enabled=progress) as bar:
-        bar.start("tables", len(insts))
         preps = prepare([(Path(f"<generated {i.name}>"), i) for i in insts], config,
-                        on_table=lambda name: bar.advance(name))
+                        on_table=lambda name: bar.advance(name), on_units=lambda n: bar.start("action tables", n))
         single = {name: get_solver(name).is_deterministic() for name in exact + panel}
         n_cells = sum(1 if single[n] else seeds for n in exact + panel) * len(preps)
         bar.start("cells", n_cells)
+        not_run = 0
         for M in sorted({p.instance.n_sensors for p in preps}):
             cells = []
             for i, prep in enumerate(preps):
@@ -86,7 +86,9 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
                     stop = dropped.get((name, k))
                     if stop is not None and M > stop:
                         for _ in run_seeds:
-                            bar.advance(f"{prep.instance.name} / {name}: skipped")
+                            not_run += 1
+                            bar.advance(f"{prep.instance.name} / {name}: not run")
+                        bar.note(f"{not_run} not run (timed out smaller)")
                         continue
                     cells.extend((i, name, s) for s in run_seeds)
             done, _ = execute_cells(cells, preps, config, cells_dir, bar=bar)

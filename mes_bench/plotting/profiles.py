@@ -1,0 +1,61 @@
+"""Performance and gap profiles (Dolan and More 2002) across the instances of a run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from mes_bench.plotting.figure import new_figure, save_figure
+from mes_bench.plotting.maps import TOUR_PALETTE
+
+_STYLES = ("-", "--", "-.", ":")
+
+
+def profile_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path, *, xlabel: str,
+                   ylabel: str, title: str, log_x: bool = False, percent_x: bool = False) -> Path:
+    """Write one profile figure: a step curve per solver.
+
+    Parameters
+    ----------
+    curves
+        Solver -> ``(x, rho)`` from :func:`mes_bench.report.summary.profile_curve` (legend order).
+    path
+        The PNG file.
+    xlabel, ylabel, title
+        Axis labels and title.
+    log_x
+        Logarithmic x axis (base 2; performance ratios).
+    percent_x
+        ``x`` is a fraction drawn in percent (gaps).
+
+    Each curve is extended flat to the right edge. Curves drawn first are wider, so a curve
+    that another covers still shows as its outline; colours cycle through the tour palette and,
+    beyond six solvers, line styles through four. The legend sits outside the axes.
+    """
+    fig = new_figure(9.5, 4.8)
+    ax = fig.add_subplot(111)
+    finite = [x[np.isfinite(x)] for x, _ in curves.values()]
+    top = max((float(f.max()) for f in finite if f.size), default=1.0)
+    lo = 1.0 if log_x else 0.0
+    right = max(top * (1.25 if log_x else 1.05), lo * 2 if log_x else 1e-3)
+    if not log_x and top == 0:
+        right = 0.01
+    scale = 100.0 if percent_x else 1.0
+    for k, (name, (x, rho)) in enumerate(curves.items()):
+        xs = np.append(x, right) * scale
+        ys = np.append(rho, rho[-1] if len(rho) else 0.0)
+        ax.step(xs, ys, where="post", color=TOUR_PALETTE[k % len(TOUR_PALETTE)],
+                linestyle=_STYLES[k % len(_STYLES)] if len(curves) > 6 else "-",
+                linewidth=max(3.2 - 2.0 * k / max(len(curves) - 1, 1), 1.2), label=name, alpha=0.9)
+    if log_x:
+        ax.set_xscale("log", base=2)
+    ax.set_xlim(lo * scale, right * scale)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, which="both", linewidth=0.3, alpha=0.5)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), ncol=1 if len(curves) <= 16 else 2,
+              frameon=False)
+    return save_figure(fig, path)
