@@ -81,7 +81,8 @@ def map_style(sensor_xy: np.ndarray, robot_xy: np.ndarray, *, labels: bool | Non
     """The sizes of a map of these sensors and robots.
 
     The figure's longer side grows with the square root of the number of points (6 in up to
-    about 40 points, at most 16 in) and follows the aspect of the area (at most 2:1); marker,
+    about 40 points, at most 16 in) and follows the aspect of the area (at most 2:1; the
+    shorter side at least 4.5 in); marker,
     font and arrow sizes follow the median nearest-neighbour spacing of the points on paper.
 
     Parameters
@@ -104,7 +105,8 @@ def map_style(sensor_xy: np.ndarray, robot_xy: np.ndarray, *, labels: bool | Non
     aspect = min(max(w_m / h_m, 0.5), 2.0)
     side = min(max(6.0, 0.95 * math.sqrt(len(pts))), 16.0)
     width, height = (side, side / aspect) if aspect >= 1 else (side * aspect, side)
-    width, height = max(width, 4.5), max(height, 4.5)
+    grow = max(1.0, 4.5 / min(width, height))  # at least 4.5 in each way, aspect kept
+    width, height = width * grow, height * grow
     # points (1/72 in) per metre on paper: the axes take about 80% of the figure
     pt_per_m = 0.8 * 72.0 * min(width / w_m, height / h_m)
     gap_pt = (_spacing(pts) or span / 4) * pt_per_m

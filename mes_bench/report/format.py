@@ -42,8 +42,9 @@ def figure_stems(names, suffixes=("", "_groups"), reserved=()) -> dict[str, str]
     ``a``'s ``a_groups.png`` is the map of an instance named ``a_groups``. Here a name that
     ``safe_name`` changes gets a short hash of the name itself (``x_evil-3f2a9c1b``); and if any
     ``stem + suffix`` would still meet another (compared case-insensitively, as on macOS and
-    Windows file systems) or a ``reserved`` stem, ``-2``, ``-3``, ... is appended. Names are
-    taken in sorted order, so the result depends only on the set of names.
+    Windows file systems) or a ``reserved`` stem, ``-2``, ``-3``, ... is appended. Names that
+    ``safe_name`` keeps are served first (they keep their own stem where they can), lower case
+    before upper case among names equal up to case; the result depends only on the set of names.
 
     Parameters
     ----------
@@ -63,7 +64,8 @@ def figure_stems(names, suffixes=("", "_groups"), reserved=()) -> dict[str, str]
 
     taken = {r.casefold() for r in reserved}
     out: dict[str, str] = {}
-    for name in sorted(set(names)):
+    order = sorted(set(names), key=lambda n: (safe_name(n) != n, n.casefold(), n.swapcase()))
+    for name in order:
         stem = safe_name(name)
         if stem != name:
             stem = f"{stem}-{hashlib.sha1(name.encode('utf-8')).hexdigest()[:8]}"

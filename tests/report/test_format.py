@@ -67,3 +67,45 @@ def test_fmt_range_percent_and_spec():
 ])
 def test_safe_name(name, stem):
     assert safe_name(name) == stem
+
+
+# -- figure file names -----------------------------------------------------------------------
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+from mes_bench.report.format import figure_stems  # noqa: E402
+
+
+def _files(stems: dict, suffixes=("", "_groups")) -> list[str]:
+    return [(stem + s + ".png").casefold() for stem in stems.values() for s in suffixes]
+
+
+def test_figure_stems_never_collide_where_safe_name_does():
+    names = ["x/evil", "x_evil", "x?evil", "x evil", "X_EVIL", "a", "a_groups", "é-1", "-1", "..x_evil.."]
+    assert len({safe_name(n) for n in names}) < len(names)  # safe_name alone collides
+    stems = figure_stems(names)
+    files = _files(stems)
+    assert len(files) == len(set(files)) == 2 * len(names)
+    assert all(safe_name(s) == s for s in stems.values())  # every stem is a safe file name
+    assert stems["x_evil"] == "x_evil" and stems["a"] == "a"  # safe names keep their own stem
+    assert stems["x/evil"].startswith("x_evil-") and stems["a_groups"] != "a_groups"
+
+
+def test_figure_stems_depend_only_on_the_set_of_names():
+    names = ["x/evil", "x_evil", "b", "a_groups", "a"]
+    assert figure_stems(names) == figure_stems(list(reversed(names))) == figure_stems(names + names)
+
+
+def test_figure_stems_keep_clear_of_reserved_stems():
+    stems = figure_stems(["profile_time", "Profile_Gap", "z"], reserved=("profile_time", "profile_gap"))
+    assert stems["profile_time"] != "profile_time" and stems["Profile_Gap"].casefold() != "profile_gap"
+    assert not {"profile_time.png", "profile_gap.png"} & set(_files(stems))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.text(alphabet="aA_/. -?é1", min_size=0, max_size=6), min_size=1, max_size=12))
+def test_figure_stems_are_unique_for_any_names(names):
+    stems = figure_stems(names)
+    files = _files(stems)
+    assert len(files) == len(set(files))
+    assert set(stems) == set(names)

@@ -173,3 +173,30 @@ def test_without_a_team_optimum_the_price_is_a_bound(report):
     assert "within 6.67% of the optimum" in sec
     assert "Price of partitioning: at most 10.91% (Delta against the whole team's best proven bound)." in sec
     assert "Optimum of" not in sec
+
+
+# -- figures of instances whose names safe_name would merge ---------------------------------------
+
+
+def test_figures_of_instances_named_alike_never_overwrite_each_other(tmp_path):
+    from mes_bench.generate import generate_instance
+
+    names = ["x/evil", "x_evil", "x?evil"]
+    instances = {n: generate_instance(2, 3, 2, seed=k, name=n) for k, n in enumerate(names)}
+    rows = []
+    for n, inst in instances.items():
+        routes = json.dumps({inst.robot_ids[0]: inst.sensor_ids[:2], inst.robot_ids[1]: inst.sensor_ids[2:]})
+        rows.append(row(n, "milp", "exact", "optimal", 100.0, gap=0.0, routes=routes))
+    config = RunConfig(solvers=["milp"], planner="turn-line", time_limit_s=60.0, figures=True)
+    text = write_report(pd.DataFrame(rows, columns=RESULT_COLUMNS), tmp_path, instances=instances,
+                        config=config).read_text(encoding="utf-8")
+    figs = {n: re.findall(r"!\[" + re.escape(n) + r": tours\]\((figures/[^)]+)\)", text) for n in names}
+    assert all(len(f) == 1 for f in figs.values())
+    paths = {f[0] for f in figs.values()}
+    assert len(paths) == len(names)
+    for p in paths:
+        assert (tmp_path / p).read_bytes()[:4] == b"\x89PNG"
+    # three instances: the section across instances and its two profiles, in files of their own
+    assert "## Across instances" in text
+    assert (tmp_path / "figures" / "profile_time.png").exists() and (tmp_path / "figures" / "profile_gap.png").exists()
+    assert not paths & {"figures/profile_time.png", "figures/profile_gap.png"}
