@@ -63,13 +63,16 @@ def _keyed(df: pd.DataFrame, source: str) -> pd.DataFrame:
     df = df.copy()
     df["options"] = df["options"].map(_norm_options)
     df["partition"] = df["partition"].fillna("none")
-    dup = df.duplicated(KEY, keep=False)
+    dup = df.duplicated(KEY, keep="first")
     if dup.any():
         k = int(np.flatnonzero(dup.to_numpy())[0])
         r = df.iloc[k]
-        raise InputError(source, [Issue(f"line {k + 2}", f"duplicate cell: instance {r['instance']!r}, partition "
-                                                         f"{r['partition']!r}, solver {r['solver']!r}, seed {r['seed']}, "
-                                                         "options; a results table has one row per cell")])
+        same = (df[KEY] == r[KEY]).all(axis=1).to_numpy()
+        first = int(np.flatnonzero(same)[0])
+        raise InputError(source, [Issue(f"line {k + 2}", f"duplicate cell (as line {first + 2}): instance "
+                                                         f"{r['instance']!r}, partition {r['partition']!r}, solver "
+                                                         f"{r['solver']!r}, seed {r['seed']}, options; a results "
+                                                         "table has one row per cell")])
     return df
 
 

@@ -70,7 +70,8 @@ class Across:
         found), ``best_plan``, ``reference`` (strongest exact entry, or empty), ``below_bound``
         (entries with a plan cheaper than the best bound: an inconsistency).
     time
-        Problems x entries: time to solve (s), ``inf`` where not solved.
+        Problems x entries: performance ratio, the time to solve over the fastest solving time of
+        any entry on that problem; ``inf`` where not solved.
     gap
         Problems x entries: median gap, ``inf`` without an acceptable plan.
     wall
