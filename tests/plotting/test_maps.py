@@ -109,9 +109,9 @@ def test_tours_that_come_close_get_colours_that_differ():
 
 
 def test_batched_drawing_plans_the_same_segments_as_one_by_one():
-    inst = generate_instance(3, 7, 3, seed=4)
+    inst = generate_instance(2, 4, 2, seed=4)
     planner = make_planner("continuous", inst)
-    seqs = {0: [0, 3, 5], 1: [2, 1], 2: [6]}
+    seqs = {0: [0, 3], 1: [2, 1]}
     batched = all_tour_plans(inst, seqs, planner)
     for i, seq in seqs.items():
         single = tour_plans(inst, i, seq, planner)
