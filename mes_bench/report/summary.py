@@ -19,7 +19,7 @@ Definitions (the report states them too):
 * **Solved.** A run solves its instance when it returns an acceptable plan whose gap is at most
   the target (``target_gap``, default 1%; a proven optimum has gap 0).
 * **Over seeds.** An entry's time on a problem is the median over its runs of the wall time of
-  runs that solved it, infinite for runs that did not (so it solves when at least half its runs
+  runs that solved it, infinite for runs that did not (so it solves when more than half its runs
   do); its gap is the median of its runs' gaps. An entry with no row for an instance did not
   solve it.
 * **Performance profile** (Dolan and More 2002). With t the entry's time and t* the smallest
@@ -251,7 +251,8 @@ def definitions(a: Across) -> list[str]:
     return [
         f"Over {a.n} instances. **Solved**: an acceptable plan (every sensor exactly once) within "
         f"{t:g}% (Delta) of the instance's best bound; a solver solves an instance when the median over its seeds "
-        "does (the median of its runs' times, a run that did not solve counting as infinitely slow). **Best "
+        "does (the median of its runs' times, a run that did not solve counting as infinitely slow: more than half "
+        "its runs must solve). **Best "
         "bound**: the proven optimum of the instance's problem (an exact solver's `optimal` row), else the largest "
         "lower bound an exact or bound solver reported for it. The problem is the whole team's where the team was "
         "solved, else the partition's (the sum of the communication groups' optima or bounds, which bound only "
