@@ -162,7 +162,9 @@ def across(df: pd.DataFrame, target_gap: float = TARGET_GAP) -> Across:
     """
     if not (target_gap >= 0 and math.isfinite(target_gap)):
         raise ValueError(f"target_gap must be a finite number >= 0, got {target_gap!r}")
-    df = df.copy()
+    used = ["instance", "partition", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j", "acceptable",
+            "wall_s"]
+    df = df[[c for c in used if c in df]].copy()  # only what is read: a results table has 40 columns
     df["partition"] = df["partition"].fillna("none") if "partition" in df else "none"
     df["acceptable"] = df["acceptable"].fillna(False).astype(bool)
     df["energy_j"] = pd.to_numeric(df["energy_j"], errors="coerce")

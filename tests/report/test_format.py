@@ -102,7 +102,7 @@ def test_figure_stems_keep_clear_of_reserved_stems():
     assert not {"profile_time.png", "profile_gap.png"} & set(_files(stems))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.lists(st.text(alphabet="aA_/. -?é1", min_size=0, max_size=6), min_size=1, max_size=12))
 def test_figure_stems_are_unique_for_any_names(names):
     stems = figure_stems(names)

@@ -178,8 +178,23 @@ def test_without_a_team_optimum_the_price_is_a_bound(report):
 # -- figures of instances whose names safe_name would merge ---------------------------------------
 
 
-def test_figures_of_instances_named_alike_never_overwrite_each_other(tmp_path):
+def test_figures_of_instances_named_alike_never_overwrite_each_other(tmp_path, monkeypatch):
     from mes_bench.generate import generate_instance
+    from mes_bench.plotting import maps, profiles
+
+    # the drawing itself is tested in tests/plotting; here each figure file records what it shows
+    def fake_map(instance, routes, planner, path, title="", **kw):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"\x89PNG" + instance.name.encode())
+        return path
+
+    def fake_profile(curves, path, **kw):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"\x89PNG" + path.name.encode())
+        return path
+
+    monkeypatch.setattr(maps, "tour_figure", fake_map)
+    monkeypatch.setattr(profiles, "profile_figure", fake_profile)
 
     names = ["x/evil", "x_evil", "x?evil"]
     instances = {n: generate_instance(2, 3, 2, seed=k, name=n) for k, n in enumerate(names)}
@@ -194,8 +209,8 @@ def test_figures_of_instances_named_alike_never_overwrite_each_other(tmp_path):
     assert all(len(f) == 1 for f in figs.values())
     paths = {f[0] for f in figs.values()}
     assert len(paths) == len(names)
-    for p in paths:
-        assert (tmp_path / p).read_bytes()[:4] == b"\x89PNG"
+    for n, f in figs.items():  # every map file holds its own instance: none was overwritten
+        assert (tmp_path / f[0]).read_bytes() == b"\x89PNG" + n.encode()
     # three instances: the section across instances and its two profiles, in files of their own
     assert "## Across instances" in text
     assert (tmp_path / "figures" / "profile_time.png").exists() and (tmp_path / "figures" / "profile_gap.png").exists()
