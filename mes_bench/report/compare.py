@@ -18,8 +18,8 @@ key order aside). Then, from A to B:
   runs' ranges over seeds not to overlap.
 
 Why a band: timings of identical runs on a loaded machine vary by more than a factor of two
-(seven identical HiGHS runs of one model took 3.1 to 32.6 s, docs and NOTES), so wall-time
-changes are flagged only as hints to re-measure; gaps and energies of seeded runs repeat bit
+(repeated HiGHS runs of one model, recorded in the shared NOTES), so wall-time changes are
+flagged only as hints to re-measure; gaps and energies of seeded runs repeat bit
 for bit unless a time limit cut them, so their band is small.
 """
 

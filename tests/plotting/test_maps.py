@@ -135,3 +135,24 @@ def test_tour_figure_writes_a_png(tmp_path):
     path = tour_figure(inst, one_sensor_each(inst), make_planner("turn-line", inst), tmp_path / "m" / "x.png", "t")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert maps.LABEL_ROBOTS_UP_TO >= LEGEND_ROBOTS_UP_TO
+
+
+def test_the_palettes_added_colours_differ_from_every_other_as_documented():
+    from matplotlib.colors import to_rgb
+
+    def lab(c):  # sRGB (D65) -> CIE L*a*b*, written out here independently of maps._lab
+        rgb = np.array(to_rgb(c))
+        lin = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+        xyz = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]]) @ lin
+        t = xyz / np.array([0.95047, 1.0, 1.08883])
+        f = np.where(t > (6 / 29) ** 3, np.cbrt(t), t / (3 * (6 / 29) ** 2) + 4 / 29)
+        return np.array([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
+
+    L = np.array([lab(c) for c in TOUR_PALETTE])
+    n_base = len(TOUR_PALETTE) - 7
+    for i in range(n_base, len(TOUR_PALETTE)):
+        d = np.linalg.norm(L - L[i], axis=1)
+        assert np.delete(d, i).min() >= 28.0, TOUR_PALETTE[i]
+    sim = colour_similarity(TOUR_PALETTE)
+    off = [sim[i, j] for i in range(n_base, len(TOUR_PALETTE)) for j in range(len(TOUR_PALETTE)) if i != j]
+    assert max(off) < 0.31
