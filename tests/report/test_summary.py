@@ -162,3 +162,13 @@ def test_summary_refuses_an_empty_file(tmp_path, capsys):
     three_instances().to_csv(tmp_path / "results.csv", index=False)
     with pytest.raises(ValueError, match="target_gap"):
         write_summary(tmp_path, target_gap=-1, draw=False)
+
+
+def test_an_entry_solves_when_more_than_half_its_runs_do():
+    rows = [row(i, "milp", "exact", "optimal", 100.0, wall=1.0) for i in "abc"]
+    # two seeds each: on a both solve, on b one of two, on c none
+    for inst, energies in {"a": (100.0, 100.5), "b": (100.0, 120.0), "c": (120.0, 130.0)}.items():
+        rows += [row(inst, "cbba", "learner", "done", e, seed=s, wall=0.1) for s, e in enumerate(energies)]
+    t = across(pd.DataFrame(rows, columns=RESULT_COLUMNS), target_gap=0.01)
+    assert t.table.set_index("entry").loc["cbba", "solved"] == 1
+    assert math.isfinite(t.time.loc["a", "cbba"]) and t.time.loc["b", "cbba"] == math.inf
