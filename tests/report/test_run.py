@@ -72,8 +72,10 @@ def results_table() -> pd.DataFrame:
     return pd.DataFrame(rows, columns=RESULT_COLUMNS)
 
 
-@pytest.fixture
-def report(tmp_path) -> str:
+@pytest.fixture(scope="module")
+def report(tmp_path_factory) -> str:
+    """The report of :func:`results_table`, written once for the module (the tests only read it)."""
+    tmp_path = tmp_path_factory.mktemp("report")
     config = RunConfig(solvers=["greedy"], planner="turn-line", time_limit_s=60.0, figures=False)
     path = write_report(results_table(), tmp_path, instances={}, config=config, reference_added=True,
                         command="mes-bench run tiny.json")
