@@ -93,23 +93,36 @@ class FictitiousPlay(Learner):
         supports = [np.flatnonzero(sigma[j] > SUPPORT_EPS) for j in others]
         size = int(np.prod([len(s) for s in supports], dtype=float))
         if size <= int(self.options["exact_limit"]):
-            combos = list(itertools.product(*supports))
-            weights = np.array([np.prod([sigma[j, a] for j, a in zip(others, combo)]) for combo in combos])
+            combos = np.array(list(itertools.product(*supports)), dtype=np.int64).reshape(-1, len(others))
+            weights = sigma[np.asarray(others)[None, :], combos].prod(axis=1)
         else:
             S = int(self.options["samples"])
             cols = []
             for j in others:
                 cdf = np.cumsum(sigma[j])
                 cols.append(np.searchsorted(cdf, rng.random(S) * cdf[-1], side="right").clip(0, game.n - 1))
-            combos = list(zip(*cols))
+            combos = np.column_stack(cols).astype(np.int64) if cols else np.zeros((S, 0), dtype=np.int64)
             weights = np.full(S, 1.0 / S)
+        # the utility depends on the opponents only through their visit counts (and, for a
+        # shared reward, affinely through the sum of their ratios): one evaluation per
+        # distinct count vector, at the group's weight and weighted mean ratio
+        C, M = len(combos), game.M
+        counts = np.zeros((C, M + 1), dtype=np.int64)
+        if combos.shape[1]:
+            visits = game.seqs[combos].reshape(C, -1)
+            np.add.at(counts, (np.repeat(np.arange(C), visits.shape[1]), visits.reshape(-1)), 1)
+        uniq, inv = np.unique(counts[:, :M], axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        w_group = np.bincount(inv, weights=weights, minlength=len(uniq))
+        if game.rule.shared and combos.shape[1]:
+            extra = game.ratio[np.asarray(others)[None, :], combos].sum(axis=1)
+            mean_extra = np.bincount(inv, weights=weights * extra, minlength=len(uniq)) / np.where(
+                w_group > 0, w_group, 1.0)
+        else:
+            mean_extra = np.zeros(len(uniq))
         total = np.zeros(game.n)
-        for combo, w in zip(combos, weights):
-            combo = np.asarray(combo, dtype=np.int64)
-            s = game.seqs[combo].reshape(-1)
-            c_other = np.bincount(s, minlength=game.M + 1)[: game.M]
-            extra = float(game.ratio[others, combo].sum()) if game.rule.shared else 0.0
-            total += w * game.utilities_given(i, c_other, others_ratio=extra)
+        for g in np.flatnonzero(w_group > 0):
+            total += w_group[g] * game.utilities_given(i, uniq[g], others_ratio=float(mean_extra[g]))
         return total / weights.sum()
 
     def step(self, game, a, state, t, rng):
