@@ -41,7 +41,9 @@ def test_joblib_workers_give_the_same_table(tmp_path, reference):
 
 def test_dask_local_cluster_gives_the_same_table(tmp_path, reference):
     distributed = pytest.importorskip("dask.distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+    # threads: the scheduler and client path is what is under test (pickling to worker processes
+    # is the joblib test's); two worker processes importing the stack cost a minute of CI
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         run([PAPER], config(scheduler=client), tmp_path, progress=False)
     pd.testing.assert_frame_equal(results(tmp_path), reference)
@@ -99,7 +101,9 @@ def test_partitioned_team_rows_add_up(tmp_path):
     path = tmp_path / "split8.json"
     atomic_write_text(path, inst.to_json())
     out = tmp_path / "out"
-    run([path], RunConfig(solvers=["milp", "greedy"], figures=True), out, progress=False)  # voronoi: the default
+    # turn-line: the bookkeeping under test does not depend on the planner, and its tables are instant
+    run([path], RunConfig(solvers=["milp", "greedy"], figures=True, planner="turn-line"), out,
+        progress=False)  # voronoi: the default
     team = pd.read_csv(out / "results.csv")
     groups = pd.read_csv(out / "groups.csv")
     assert team["groups"].iloc[0] == groups["group"].nunique() > 1
@@ -115,7 +119,8 @@ def test_partitioned_team_rows_add_up(tmp_path):
     text = (out / "report.md").read_text()
     assert "fully connected communication groups" in text and "_groups.png" in text
     # with --partition none the same instance is one problem (and no worse: groups only restrict it)
-    run([path], RunConfig(solvers=["milp"], partition="none", figures=False), tmp_path / "whole", progress=False)
+    run([path], RunConfig(solvers=["milp"], partition="none", figures=False, planner="turn-line"), tmp_path / "whole",
+        progress=False)
     whole = pd.read_csv(tmp_path / "whole" / "results.csv")
     assert whole["groups"].iloc[0] == 1
     assert whole["energy_j"].iloc[0] <= team.loc[team["solver"] == "milp", "energy_j"].iloc[0] + 1e-9

@@ -222,8 +222,12 @@ def test_too_large_a_game_is_refused():
 
 # -- the marginal utility -----------------------------------------------------------------------
 def test_marginal_utility_is_an_exact_potential_game_for_any_penalty(problems, paper_problems):
-    for problem in [problems[(3, 4, 2, 1)], problems[(2, 5, 3, 6)], paper_problems["case2"]]:
-        for C in (0.0, 0.05 * large_penalty(problem), large_penalty(problem), 10 * large_penalty(problem)):
+    # every penalty on the two small games; the paper's case 2 (68,921 joint actions, each
+    # potential a Python call) at the penalty its learners use, to keep the suite's time down
+    cases = [(problems[(3, 4, 2, 1)], (0.0, 0.05, 1.0, 10.0)), (problems[(2, 5, 3, 6)], (0.0, 0.05, 1.0, 10.0)),
+             (paper_problems["case2"], (1.0,))]
+    for problem, factors in cases:
+        for C in (f * large_penalty(problem) for f in factors):
             game = Game(problem, "marginal", C)
             exact = check_exact_potential(game, potential=lambda a, g=game: g.welfare(a))
             assert exact.is_exact and exact.counterexample is None
