@@ -1,125 +1,50 @@
 """Two-robot coalitional best response: pairs pool their sensors and re-split them optimally.
 
-Start: a seeded random *acceptable* partition (the sensors take ``M`` of the ``N x m_max``
-robot slots, drawn uniformly; every robot flies its cheapest ordering). Move: a pair of
-robots pools its sensors and re-splits them in the cheapest way over their action
-tables (every subset of the pool for one robot, the rest for the other, each within
-``m_max``, each robot its cheapest ordering of its share). All pairs are priced, the
-best improving move is applied, the affected pairs re-priced, until no pair improves.
-
-This is the two-route exchange of local search, seen as a game: under the ``marginal``
-utility with coverage kept, a pair's joint utility gain is exactly its energy saving,
-so the move is the pair's coalitional best response. With a penalty large enough to
-force coverage, every partition with well-ordered tours is a pure Nash equilibrium of
-the marginal game, so one-robot-at-a-time learners stall there; pair moves can leave
-such equilibria. An iteration is one applied move.
+PLACEHOLDER DOCSTRING (rewritten below once the design settles).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from mes_bench.solving.contract import Budget, Stopwatch, make_solution
-from mes_bench.game import Game
-from mes_bench.problem import sensor_cost_scale
+from mes_bench.problem import Problem, sensor_cost_scale
 from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.learner import LEARNER_DEFAULTS
 from mes_bench.solving.restarts import best_of_runs
 from mes_bench.solving.stop import Deadline
+from mes_bench.solvers._sets import SetCosts, _pool_layout, actions_mode, actions_skip, check_actions_option
 
 GAIN_TOL = 1e-9
-#: Sensor sets are int64 bitmasks.
-MAX_SENSORS = 62
+PRESOLVE = ("auto", "none", "bounds")
+#: Sensor sets of the table pricer are int64 bitmasks.
+TABLE_MAX_SENSORS = 62
 
 
-class CoalitionBR(SolverBase):
-    name = "coalition-br"
-    kind = "learner"
-    description = "two-robot coalitional best response (pairwise re-split; two-route exchange)"
-    # pair moves are defined by the pair's energy (their joint marginal utility): no utility
-    # option; ``penalty`` (units of the sensor cost scale) only sets the game in which the
-    # returned plan is checked for being a pure Nash equilibrium (``info["nash"]``)
-    defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 10}
+def neighbour_pairs(problem: Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate pairs ``(I, J)``, ``I < J``: ``j`` among the ``k`` robots nearest to ``i``'s home or vice versa.
 
-    def __init__(self, **options):
-        super().__init__(**options)
-        for key in ("max_iter", "restarts"):
-            if int(self.options[key]) < 1:
-                raise ValueError(f"solver {self.name!r}: {key} must be >= 1, got {self.options[key]}")
-        if not float(self.options["penalty"]) >= 0:
-            raise ValueError(f"solver {self.name!r}: penalty must be >= 0")
-
-    def skip(self, problem):
-        if problem.n_sensors > MAX_SENSORS:
-            return (f"coalition-br handles at most {MAX_SENSORS} sensors per group (64-bit sensor sets), "
-                    f"got {problem.n_sensors}; split the team (--partition)")
-        return None
-
-    def solve(self, problem, *, seed: int, budget: Budget):
-        o = self.options
-        max_iter = int(budget.max_iter or o["max_iter"]) * problem.n_robots
-        rng = np.random.default_rng(seed)
-        deadline = Deadline(budget.time_limit_s)
-        N, M, K = problem.n_robots, problem.n_sensors, problem.table.m_max
-        reason = self.skip(problem)
-        if reason is not None:
-            return make_solution(self, problem, "skipped", None, info={"reason": reason})
-        pr = problem.pruned
-        with Stopwatch() as sw:
-            set_masks = np.zeros(pr.n_sets, dtype=np.int64)
-            for col in range(pr.set_seqs.shape[1]):
-                s = pr.set_seqs[:, col]
-                set_masks |= np.where(s >= 0, np.left_shift(np.int64(1), np.maximum(s, 0).astype(np.int64)), 0)
-            pricer = _PairPricer(pr.energy_j, set_masks, K, M)
-            build_s = sw.elapsed()
-            best, runs = best_of_runs(
-                int(o["restarts"]),
-                lambda k: self._run(pricer, N, M, K, np.random.default_rng(rng.integers(2**63)), max_iter, deadline),
-                lambda new, old: new[0] < old[0] - 1e-12, deadline)
-        energy, masks, trace, iterations, status = best
-        sid, _ = pricer.ids(masks)
-        actions = pr.best_action[np.arange(N), sid]
-        penalty = float(o["penalty"]) * sensor_cost_scale(problem)
-        nash = Game(problem, "marginal", penalty=penalty).is_nash(actions)
-        return make_solution(self, problem, status, actions, iterations=iterations, converged_at=iterations,
-                             trace_energy=np.array(trace), trace_acceptable=np.ones(len(trace), dtype=bool),
-                             build_s=build_s, solve_s=sw.s - build_s,
-                             info={"restarts_run": len(runs), "moves": iterations, "nash": nash, "utility": "marginal"})
-
-    def _run(self, pricer, N, M, K, rng, max_iter, deadline):
-        # random acceptable start: the sensors take M of the N x K robot slots, uniformly
-        owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
-        masks = np.zeros(N, dtype=np.int64)
-        np.bitwise_or.at(masks, owner, np.left_shift(np.int64(1), np.arange(M, dtype=np.int64)))
-        cost = pricer.costs(masks)
-        I, J = np.triu_indices(N, k=1)
-        gain, split_a, split_b = pricer.price(I, J, masks, cost)
-        trace: list[float] = []
-        moves = 0
-        status = "max_iter"
-        while moves < max_iter:
-            if len(I) == 0:  # a single robot has no partner
-                status = "converged"
-                break
-            k = int(np.argmax(gain))
-            if gain[k] <= GAIN_TOL * max(1.0, float(cost.sum())):
-                status = "converged"
-                break
-            i, j = int(I[k]), int(J[k])
-            masks[i], masks[j] = split_a[k], split_b[k]
-            cost[[i, j]] = pricer.costs(masks[[i, j]], np.array([i, j]))
-            moves += 1
-            trace.append(float(cost.sum()))
-            hit = np.flatnonzero((I == i) | (J == i) | (I == j) | (J == j))
-            gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], masks, cost)
-            if deadline.expired():
-                status = "time_limit"
-                break
-        return float(cost.sum()), masks, trace, moves, status
+    All pairs when ``N <= k + 1`` or when the problem has no geometry (a table alone).
+    Distances are between start positions; ties go to the lower index. Sorted by ``(I, J)``.
+    """
+    N = problem.n_robots
+    if N <= k + 1 or problem.oracle is None:
+        return np.triu_indices(N, k=1)
+    homes = problem.oracle.instance.robot_poses()[:, :2]
+    d = np.hypot(homes[:, None, 0] - homes[None, :, 0], homes[:, None, 1] - homes[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    near = np.argsort(d, axis=1, kind="stable")[:, :k]
+    adj = np.zeros((N, N), dtype=bool)
+    adj[np.repeat(np.arange(N), k), near.reshape(-1)] = True
+    adj |= adj.T
+    I, J = np.nonzero(np.triu(adj, k=1))
+    return I, J
 
 
-class _PairPricer:
-    """Best re-split of many robot pairs at once (sensor sets as int64 bitmasks, M <= 62).
+class _TablePricer:
+    """Best re-split of many robot pairs at once over the pruned table (sensor sets as int64 bitmasks, M <= 62).
 
     Every pool (the union of a pair's two sets, at most ``2 K`` sensors) is split in all
     ``2^(2K)`` ways at once: subsets are bit patterns over the pool's sensors, mapped to
@@ -129,21 +54,34 @@ class _PairPricer:
 
     DENSE_BITS = 22  # up to 2^22 masks: a direct lookup table (16 MB of int32)
 
-    def __init__(self, E: np.ndarray, set_masks: np.ndarray, K: int, n_sensors: int):
-        self.E, self.K = E, K
+    def __init__(self, problem: Problem):
+        pr = problem.pruned
+        K, M = problem.m_max, problem.n_sensors
+        set_masks = np.zeros(pr.n_sets, dtype=np.int64)
+        for col in range(pr.set_seqs.shape[1]):
+            s = pr.set_seqs[:, col]
+            set_masks |= np.where(s >= 0, np.left_shift(np.int64(1), np.maximum(s, 0).astype(np.int64)), 0)
+        self.pr, self.E, self.K, self.M = pr, pr.energy_j, K, M
         width = 2 * K
         self.width = width
         patterns = ((np.arange(2 ** width)[:, None] >> np.arange(width)) & 1).astype(np.int64)
         keep = patterns.sum(axis=1) <= K  # one side of a split holds at most K sensors
         self.patterns = patterns[keep]
         self.pop = self.patterns.sum(axis=1)
-        if n_sensors <= self.DENSE_BITS:
-            self.table = np.full(1 << n_sensors, -1, dtype=np.int32)
+        if M <= self.DENSE_BITS:
+            self.table = np.full(1 << M, -1, dtype=np.int32)
             self.table[set_masks] = np.arange(len(set_masks), dtype=np.int32)
         else:
             self.table = None
             self.order = np.argsort(set_masks)
             self.sorted = set_masks[self.order]
+
+    # representation: a set is an int64 bitmask; the plan's sets are an int64 array
+    def from_sets(self, sets: list[tuple[int, ...]]) -> np.ndarray:
+        return np.array([sum(1 << s for s in t) for t in sets], dtype=np.int64)
+
+    def to_sets(self, rep: np.ndarray) -> list[tuple[int, ...]]:
+        return [tuple(s for s in range(self.M) if (int(m) >> s) & 1) for m in rep]
 
     def ids(self, masks: np.ndarray):
         if self.table is not None:
@@ -152,14 +90,22 @@ class _PairPricer:
         idx = np.clip(np.searchsorted(self.sorted, masks), 0, len(self.sorted) - 1)
         return self.order[idx], self.sorted[idx] == masks
 
-    def costs(self, masks: np.ndarray, robots: np.ndarray | None = None) -> np.ndarray:
-        robots = np.arange(len(masks)) if robots is None else robots
+    def costs(self, masks: np.ndarray, robots: np.ndarray) -> np.ndarray:
         sid, ok = self.ids(masks)
         assert ok.all()
         return self.E[robots, sid].astype(float)
 
+    def tours(self, masks: np.ndarray) -> np.ndarray:
+        """Table rows of each robot's cheapest ordering of its set."""
+        sid, _ = self.ids(masks)
+        return self.pr.best_action[np.arange(len(masks)), sid]
+
     def price(self, I, J, masks, cost):
-        """Gain and best split ``(mask_i, mask_j)`` of each pair ``(I[k], J[k])``."""
+        """Gain and best split ``(mask_i, mask_j)`` of each pair ``(I[k], J[k])``.
+
+        Splits are bit patterns over the pool's sensors in increasing order (bit ``t`` puts
+        the ``t``-th smallest sensor of the pool with robot ``i``); the first cheapest wins.
+        """
         pools = masks[I] | masks[J]
         bits = (pools[:, None] >> np.arange(62)) & 1
         k = bits.sum(axis=1)
@@ -177,3 +123,388 @@ class _PairPricer:
         cols = np.arange(len(I))
         gain = cost[I] + cost[J] - c[best, cols]
         return gain, sub[best, cols], rest[best, cols]
+
+
+class CoalitionBR(SolverBase):
+    name = "coalition-br"
+    kind = "learner"
+    description = "two-robot coalitional best response (pairwise re-split; two-route exchange) with kicks"
+    needs_table = False
+    prefers_table = True
+    defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 10,
+                "kicks": 0, "kick_robots": 3, "neighbours": 10, "presolve": "auto", "actions": "auto"}
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        o = self.options
+        for key in ("max_iter", "restarts", "neighbours"):
+            if isinstance(o[key], bool) or not isinstance(o[key], (int, np.integer)) or o[key] < 1:
+                raise ValueError(f"solver {self.name!r}: {key} must be an integer >= 1, got {o[key]!r}")
+        if isinstance(o["kicks"], bool) or not isinstance(o["kicks"], (int, np.integer)) or o["kicks"] < 0:
+            raise ValueError(f"solver {self.name!r}: kicks must be an integer >= 0, got {o['kicks']!r}")
+        if isinstance(o["kick_robots"], bool) or not isinstance(o["kick_robots"], (int, np.integer)) \
+                or o["kick_robots"] < 2:
+            raise ValueError(f"solver {self.name!r}: kick_robots must be an integer >= 2, got {o['kick_robots']!r}")
+        if not float(o["penalty"]) >= 0:
+            raise ValueError(f"solver {self.name!r}: penalty must be >= 0")
+        if o["presolve"] not in PRESOLVE:
+            raise ValueError(f"solver {self.name!r}: presolve must be one of {', '.join(PRESOLVE)}, got {o['presolve']!r}")
+        check_actions_option(self)
+
+    def skip(self, problem):
+        reason = actions_skip(self, problem)
+        if reason is not None:
+            return reason
+        if actions_mode(self, problem) == "table" and problem.n_sensors > TABLE_MAX_SENSORS:
+            return (f"coalition-br in table mode handles at most {TABLE_MAX_SENSORS} sensors (64-bit sensor "
+                    f"sets), got {problem.n_sensors}; use actions=oracle")
+        if self.options["presolve"] == "bounds" and problem.oracle is None:
+            return "coalition-br with presolve=bounds needs the route oracle (segment bounds), which this problem has not"
+        return None
+
+    def presolve_used(self, mode: str) -> bool:
+        """Whether the bound presolve runs: ``presolve = "bounds"``, or ``"auto"`` in oracle mode."""
+        p = self.options["presolve"]
+        return p == "bounds" or (p == "auto" and mode == "oracle")
+
+    def solve(self, problem, *, seed: int, budget: Budget):
+        o = self.options
+        reason = self.skip(problem)
+        if reason is not None:
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
+        mode = actions_mode(self, problem)
+        N, M, K = problem.n_robots, problem.n_sensors, problem.m_max
+        max_moves = int(budget.max_iter or o["max_iter"]) * N
+        rng = np.random.default_rng(seed)
+        deadline = Deadline(budget.time_limit_s)
+        with Stopwatch() as sw:
+            pricer = _TablePricer(problem) if mode == "table" else _OraclePricer(problem)
+            presolve = None
+            if self.presolve_used(mode):
+                presolve = pricer if mode == "oracle" else _OraclePricer(problem)
+            I, J = neighbour_pairs(problem, int(o["neighbours"]))
+            build_s = sw.elapsed()
+            best, runs = best_of_runs(
+                int(o["restarts"]),
+                lambda k: _Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
+                               int(o["kicks"]), int(o["kick_robots"]), deadline, presolve).result(),
+                lambda new, old: new["energy"] < old["energy"] - 1e-12, deadline)
+        sets = pricer.to_sets(best["sets"])
+        info = {"restarts_run": len(runs), "moves": best["moves"], "presolve_moves": best["presolve_moves"],
+                "presolve": presolve is not None, "kicks_run": best["kicks"],
+                "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
+                "pairs": int(len(I))}
+        penalty = float(o["penalty"]) * sensor_cost_scale(problem)
+        if mode == "table":
+            actions = pricer.tours(best["sets"])
+            from mes_bench.game import Game
+
+            info["nash"] = Game(problem, "marginal", penalty=penalty).is_nash(actions)
+            plan = {"actions": actions}
+        else:
+            tours = pricer.orders(sets)
+            # exact through best_routes, whose labelling plans many segments at scale: checked where
+            # a table could exist, else None (not checked)
+            info["nash"] = pricer.is_nash(sets, penalty) \
+                if M <= TABLE_MAX_SENSORS and not deadline.expired() else None
+            info.update(pricer.stats())
+            plan = {"tours": tours}
+        trace = np.array(best["trace"])
+        return make_solution(self, problem, best["status"], **plan, iterations=len(trace),
+                             converged_at=best["converged_at"], trace_energy=trace,
+                             trace_acceptable=np.ones(len(trace), dtype=bool),
+                             build_s=build_s, solve_s=sw.s - build_s, info=info)
+
+
+class _Run:
+    """One run: a random acceptable start, pair descent, then ``kicks`` perturb-and-descend steps.
+
+    The state is one set per robot (the pricer's representation) and its cost. With a
+    ``presolve`` pricer (level ``bounds``) the start is first improved by pair descent on
+    the heading-free bounds, then the exact descent takes over. A kick draws
+    ``kick_robots`` robots (one uniformly, the others uniformly among its pair partners),
+    pools their sensors and deals them out again uniformly over the group's slots; pair
+    descent follows; the result is kept if it is cheaper than the best plan of the run,
+    else the run returns to that plan.
+    """
+
+    def __init__(self, pricer, I, J, N, M, K, rng, max_moves, kicks, kick_robots, deadline, presolve=None):
+        self.pricer, self.I, self.J, self.N, self.M, self.K = pricer, I, J, N, M, K
+        self.rng, self.max_moves, self.kicks, self.kick_robots = rng, max_moves, kicks, kick_robots
+        self.deadline, self.presolve = deadline, presolve
+        self.partners = [np.unique(np.concatenate([J[I == r], I[J == r]])) for r in range(N)]
+        self.moves = 0
+        self.presolve_moves = 0
+        self.trace: list[float] = []
+        self.status = "converged"
+
+    def result(self) -> dict:
+        N, M, K, rng, pricer = self.N, self.M, self.K, self.rng, self.pricer
+        robots = np.arange(N)
+        # random acceptable start: the sensors take M of the N x K robot slots, uniformly
+        owner = rng.permutation(np.repeat(robots, K))[:M]
+        start = [tuple(np.flatnonzero(owner == r).tolist()) for r in range(N)]
+        if self.presolve is not None:
+            ps = self.presolve
+            ps.level = "bounds"
+            rep = ps.from_sets(start)
+            cost = ps.costs(rep, robots)
+            state = self._descend(ps, rep, cost, *ps.price(self.I, self.J, rep, cost), record=False)
+            start = ps.to_sets(state[0])
+            ps.level = "exact"
+        sets = pricer.from_sets(start)
+        cost = pricer.costs(sets, robots)
+        state = (sets, cost, *pricer.price(self.I, self.J, sets, cost)) if self.status == "converged" else None
+        if state is not None:
+            state = self._descend(pricer, *state)
+        else:
+            state = (sets, cost)
+        best_energy = float(state[1].sum())
+        best = self._copy(state)
+        converged_at = len(self.trace)
+        kicks = accepted = 0
+        while kicks < self.kicks and self.status == "converged" and N > 1:
+            if self.deadline.expired():
+                self.status = "time_limit"
+                break
+            kicks += 1
+            sets, cost, gain, split_a, split_b = self._copy(best)
+            group = self._kick(sets, cost)
+            self.trace.append(best_energy)  # the kick is an iteration; the run's best plan is unchanged
+            state = self._descend(pricer, sets, cost, gain, split_a, split_b, touched=group, floor=best_energy)
+            energy = float(state[1].sum())
+            if energy < best_energy - GAIN_TOL * max(1.0, best_energy):
+                best_energy, best = energy, self._copy(state)
+                accepted += 1
+                self.trace[-1] = best_energy
+                converged_at = len(self.trace)
+        return {"energy": best_energy, "sets": best[0], "trace": self.trace, "moves": self.moves,
+                "presolve_moves": self.presolve_moves, "status": self.status, "converged_at": converged_at,
+                "kicks": kicks, "accepted": accepted}
+
+    @staticmethod
+    def _copy(state):
+        return tuple(x.copy() for x in state)
+
+    def _kick(self, sets, cost) -> list[int]:
+        rng, pricer, K = self.rng, self.pricer, self.K
+        r = int(rng.integers(self.N))
+        partners = self.partners[r]
+        extra = rng.choice(partners, size=min(self.kick_robots - 1, len(partners)), replace=False)
+        group = [r] + [int(x) for x in extra]
+        members = pricer.to_sets(sets[group])
+        pool = sorted(s for t in members for s in t)
+        owner = rng.permutation(np.repeat(np.arange(len(group)), K))[:len(pool)]
+        sets[group] = pricer.from_sets([tuple(s for s, w in zip(pool, owner) if w == g) for g in range(len(group))])
+        cost[group] = pricer.costs(sets[group], np.array(group))
+        return group
+
+    def _descend(self, pricer, sets, cost, gain, split_a, split_b, touched=None, floor=math.inf, record=True):
+        """Best-improvement pair moves until no pair improves (or a limit); updates in place."""
+        I, J = self.I, self.J
+        if touched is not None:
+            hit = np.flatnonzero(np.isin(I, touched) | np.isin(J, touched))
+            gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], sets, cost)
+        moves = 0
+        while len(I):  # a single robot has no partner
+            k = int(np.argmax(gain))
+            if gain[k] <= GAIN_TOL * max(1.0, float(cost.sum())):
+                break
+            if moves >= self.max_moves:
+                self.status = "max_iter"
+                break
+            if self.deadline.expired():
+                self.status = "time_limit"
+                break
+            i, j = int(I[k]), int(J[k])
+            sets[i], sets[j] = split_a[k], split_b[k]
+            cost[[i, j]] = pricer.costs(sets[[i, j]], np.array([i, j]))
+            moves += 1
+            if record:
+                self.moves += 1
+                self.trace.append(min(floor, float(cost.sum())))  # the run's best plan so far
+            else:
+                self.presolve_moves += 1
+            hit = np.flatnonzero((I == i) | (J == i) | (I == j) | (J == j))
+            gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], sets, cost)
+        return sets, cost, gain, split_a, split_b
+
+
+def _objects(items) -> np.ndarray:
+    """A 1-D object array holding ``items`` (tuples stay whole)."""
+    out = np.empty(len(items), dtype=object)
+    for n, x in enumerate(items):
+        out[n] = x
+    return out
+
+
+class _OraclePricer:
+    """Best re-split of robot pairs through the route oracle (sensor sets as sorted tuples).
+
+    ``level = "exact"``: a split's cost is the sum of the two sets' exact least tour
+    energies (:class:`~mes_bench.solvers._sets.SetCosts`). Every split of a pool is first
+    bounded, all at once, by the heading-free pool bound (``lbp``, no planning); only splits
+    whose bound is below the pair's current cost can improve, and they are examined in
+    increasing order of that bound, each first against the sum of the two sets' ordering
+    bounds (``lbd``) and then exactly, until the next bound exceeds the best split found.
+    The result is the exact best split, the same (bit for bit, ties included: the first
+    cheapest in the order of :class:`_TablePricer`) as over the pruned table.
+
+    ``level = "bounds"``: the split's cost is its ``lbp`` (the presolve phase; nothing planned).
+    """
+
+    def __init__(self, problem: Problem, costs: SetCosts | None = None):
+        self.problem = problem
+        self.K, self.M, self.N = problem.m_max, problem.n_sensors, problem.n_robots
+        self.costs_ = costs or SetCosts(problem.oracle)
+        self.level = "exact"
+        self.counters = {"pairs_priced": 0, "splits_bounded": 0, "splits_candidate": 0, "splits_checked": 0,
+                         "splits_priced": 0}
+
+    def from_sets(self, sets) -> np.ndarray:
+        return _objects([tuple(sorted(int(s) for s in t)) for t in sets])
+
+    def to_sets(self, rep) -> list[tuple[int, ...]]:
+        return [tuple(t) for t in rep]
+
+    def costs(self, sets, robots) -> np.ndarray:
+        keys = [(int(r), t) for r, t in zip(robots, sets)]
+        if self.level == "exact":
+            return self.costs_.energy(keys)
+        out = np.zeros(len(keys))
+        by_p: dict[int, list[int]] = {}
+        for n, (_, t) in enumerate(keys):
+            by_p.setdefault(len(t), []).append(n)
+        for p, rows in by_p.items():
+            if p == 0:
+                continue
+            pools = np.array([keys[n][1] for n in rows], dtype=np.int64)
+            lb = self.costs_.pool_bounds(pools, np.array([keys[n][0] for n in rows]))
+            out[rows] = lb[:, -1]
+        return out
+
+    def orders(self, sets) -> list[tuple[int, ...]]:
+        return [self.costs_.order((r, t)) for r, t in enumerate(sets)]
+
+    def is_nash(self, sets, penalty: float) -> bool:
+        """No robot gains more than ``1e-9`` (relative) by a lone deviation under the marginal utility.
+
+        Robot ``i``'s best deviation is its best route under prizes ``+C`` on its own sensors
+        (nobody else visits them) and ``-C`` on the others' (exactly one other robot does):
+        :meth:`~mes_bench.routes.RouteOracle.best_routes`, exact.
+        """
+        N, M = self.N, self.M
+        prizes = np.full((N, M), -float(penalty))
+        for r, t in enumerate(sets):
+            prizes[r, list(t)] = float(penalty)
+        own = self.costs_.energy([(r, t) for r, t in enumerate(sets)])
+        u = np.array([penalty * len(t) for t in sets]) - own
+        best = self.problem.oracle.best_routes(np.arange(N), prizes, k=1)
+        top = np.array([routes[0].value for routes in best])
+        return bool(np.all(top <= u + 1e-9 * np.maximum(1.0, np.abs(u))))
+
+    def stats(self) -> dict:
+        return {**self.counters, **self.costs_.counters}
+
+    def price(self, I, J, sets, cost):
+        """Gain and best split ``(set_i, set_j)`` of each pair (see the class docstring)."""
+        n = len(I)
+        gain = np.zeros(n)
+        split_a, split_b = _objects(list(sets[I])), _objects(list(sets[J]))
+        if n == 0:
+            return gain, split_a, split_b
+        self.counters["pairs_priced"] += n
+        pools = [tuple(sorted(sets[i] + sets[j])) for i, j in zip(I, J)]
+        by_p: dict[int, list[int]] = {}
+        for k, pool in enumerate(pools):
+            by_p.setdefault(len(pool), []).append(k)
+        work = []  # exact level: (k, candidate masks by bound, their bounds)
+        for p, rows in by_p.items():
+            if p == 0:
+                continue
+            rows = np.array(rows)
+            P = np.array([pools[k] for k in rows], dtype=np.int64)
+            lbi = self.costs_.pool_bounds(P, I[rows])
+            lbj = self.costs_.pool_bounds(P, J[rows])
+            pop, _ = _pool_layout(p, self.K)
+            full = (1 << p) - 1
+            masks = np.flatnonzero((pop <= self.K) & (p - pop <= self.K))
+            tot = lbi[:, masks] + lbj[:, full ^ masks]                     # (B, splits)
+            self.counters["splits_bounded"] += tot.size
+            if self.level == "bounds":
+                best = np.argmin(tot, axis=1)
+                c = tot[np.arange(len(rows)), best]
+                gain[rows] = cost[I[rows]] + cost[J[rows]] - c
+                for b, k in enumerate(rows):
+                    m = int(masks[best[b]])
+                    split_a[k] = tuple(s for t, s in enumerate(pools[k]) if (m >> t) & 1)
+                    split_b[k] = tuple(s for t, s in enumerate(pools[k]) if not (m >> t) & 1)
+                continue
+            cur = cost[I[rows]] + cost[J[rows]]
+            for b, k in enumerate(rows):
+                sel = np.flatnonzero(tot[b] < cur[b])
+                if len(sel):
+                    by = sel[np.lexsort((sel, tot[b, sel]))]
+                    work.append((int(k), masks[by], tot[b, by]))
+        if work:
+            self._exact_splits(work, pools, I, J, cost, gain, split_a, split_b)
+        return gain, split_a, split_b
+
+    def _exact_splits(self, work, pools, I, J, cost, gain, split_a, split_b) -> None:
+        """The exact best split of each pair in ``work``, in rounds of batched bounds and energies."""
+        sc = self.costs_
+        best_val = {k: float(cost[I[k]] + cost[J[k]]) for k, _, _ in work}
+        best_mask: dict[int, int | None] = {k: None for k, _, _ in work}
+        pos = {k: 0 for k, _, _ in work}
+        self.counters["splits_candidate"] += sum(len(m) for _, m, _ in work)
+
+        def sides(k, m):
+            pool = pools[k]
+            a = tuple(s for t, s in enumerate(pool) if (m >> t) & 1)
+            b = tuple(s for t, s in enumerate(pool) if not (m >> t) & 1)
+            return (int(I[k]), a), (int(J[k]), b)
+
+        open_ = list(work)
+        chunk = 1
+        while open_:
+            batch = []  # (k, mask, key_a, key_b)
+            for k, masks, tots in open_:
+                start = pos[k]
+                stop = min(len(masks), start + chunk)
+                for q in range(start, stop):
+                    if tots[q] > best_val[k]:
+                        stop = q
+                        break
+                    batch.append((k, int(masks[q]), *sides(k, int(masks[q]))))
+                pos[k] = stop
+            if batch:
+                keys = [x for _, _, ka, kb in batch for x in (ka, kb)]
+                lbd = sc.ordering_bound(keys).reshape(-1, 2).sum(axis=1)
+                self.counters["splits_checked"] += len(batch)
+                need = [x for q, (k, _, ka, kb) in enumerate(batch) if lbd[q] <= best_val[k]
+                        for x in (ka, kb)]
+                if need:
+                    sc.energy(need)
+                for q, (k, m, ka, kb) in enumerate(batch):
+                    if lbd[q] > best_val[k]:
+                        continue
+                    e = sc.energy([ka, kb])
+                    self.counters["splits_priced"] += 1
+                    val = float(e[0] + e[1])
+                    bm = best_mask[k]
+                    if val < best_val[k] or (val == best_val[k] and bm is not None and m < bm):
+                        best_val[k], best_mask[k] = val, m
+            still = []
+            for item in open_:
+                k, masks, tots = item
+                if pos[k] < len(masks) and tots[pos[k]] <= best_val[k]:
+                    still.append(item)
+            open_ = still
+            chunk *= 2
+        for k, _, _ in work:
+            m = best_mask[k]
+            if m is None:
+                continue
+            (_, a), (_, b) = sides(k, m)
+            gain[k] = float(cost[I[k]] + cost[J[k]]) - best_val[k]
+            split_a[k], split_b[k] = a, b

@@ -1,0 +1,323 @@
+"""What the table-or-oracle solvers share: the ``actions`` option and sensor-set energies through the oracle.
+
+``actions`` is ``"auto"`` (the action table when the problem's table is built, else the
+route oracle), ``"table"`` or ``"oracle"``. A solver that can work either way sets
+``needs_table = False`` and ``prefers_table = True`` (the runner then builds the table where
+it fits) and records the mode it used in ``info["actions"]``.
+
+:class:`SetCosts` is the oracle-side replacement of the pruned table: the least energy of a
+robot's tour through a sensor set (its cheapest ordering), exact, memoised by ``(robot,
+sorted tuple)``, planning as few segments as it can:
+
+* every ordering of the set gets the admissible bound of its tour (the sum of the oracle's
+  segment bounds, :meth:`~mes_bench.routes.RouteOracle.segment_bound`, memoised per
+  triple; no planning);
+* orderings are then priced exactly (:meth:`~mes_bench.routes.RouteOracle.tour_energies`,
+  segments planned on first use) in increasing order of their bound, until the next bound
+  exceeds the best energy found. The result is the exact least energy (no ordering whose
+  bound exceeds it can be cheaper), summed segment by segment as the action table sums it,
+  so it equals the pruned table's entry bit for bit; ties go to the lexicographically
+  smallest ordering, as in :func:`mes_bench.routes.orders.enumerate_orders`.
+* sets of more than :data:`ENUMERATE_MAX` sensors go to the oracle's Held-Karp DP
+  (:meth:`~mes_bench.routes.RouteOracle.cheapest_orders`, every segment of the set planned).
+
+Work is batched: all sets asked for at once share one bound computation and one planner
+batch per round of exact pricing. Two cheaper bounds serve as filters before any planning:
+:meth:`SetCosts.ordering_bound` (the least ordering bound above, ``lbd``) and
+:meth:`SetCosts.pool_bounds` (``lbp``, heading-free: the cheapest ordering under the
+oracle's pair bounds ``E_line(|p - q|)``, for every subset of a pool at once by a DP over
+subsets; table lookups only). Both are admissible: ``lbp <= lbd <= energy``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+ACTION_MODES = ("auto", "table", "oracle")
+#: Largest set whose orderings are enumerated (6! = 720); larger ones use the oracle's DP.
+ENUMERATE_MAX = 6
+
+
+def check_actions_option(solver) -> None:
+    """Raise ``ValueError`` unless ``solver.options["actions"]`` is one of :data:`ACTION_MODES`."""
+    mode = solver.options["actions"]
+    if mode not in ACTION_MODES:
+        raise ValueError(f"solver {solver.name!r}: actions must be one of {', '.join(ACTION_MODES)}, got {mode!r}")
+
+
+def actions_mode(solver, problem) -> str:
+    """``"table"`` or ``"oracle"``: what ``solver`` reads on ``problem``."""
+    mode = solver.options["actions"]
+    if mode == "auto":
+        if problem.table_built or problem.oracle is None:
+            return "table"
+        return "oracle"
+    return mode
+
+
+def actions_skip(solver, problem) -> str | None:
+    """Why ``solver`` cannot run on ``problem`` in its ``actions`` mode (``None``: it can)."""
+    mode = actions_mode(solver, problem)
+    if mode == "table" and not problem.has_table:
+        return f"{solver.name} with actions=table needs the action table, which this problem does not have"
+    if mode == "oracle" and problem.oracle is None:
+        return f"{solver.name} with actions=oracle needs the route oracle, which this problem does not have"
+    return None
+
+
+def tours_array(tours, width: int) -> np.ndarray:
+    """``(n, width)`` int64 array of tours, ``-1``-padded."""
+    out = np.full((len(tours), max(width, 1)), -1, dtype=np.int64)
+    for r, t in enumerate(tours):
+        out[r, :len(t)] = t
+    return out
+
+
+_PERMS: dict[int, np.ndarray] = {}
+_POOL: dict[tuple[int, int], tuple] = {}
+
+
+def _perms(k: int) -> np.ndarray:
+    if k not in _PERMS:
+        _PERMS[k] = np.array(list(itertools.permutations(range(k))), dtype=np.int64).reshape(math.factorial(k), k)
+    return _PERMS[k]
+
+
+def _pool_layout(p: int, K: int):
+    """Masks of a ``p``-sensor pool by popcount (up to ``K``) and their popcounts."""
+    key = (p, K)
+    if key not in _POOL:
+        masks = np.arange(1 << p)
+        pop = np.array([m.bit_count() for m in range(1 << p)])
+        layers = [masks[pop == c] for c in range(min(p, K) + 1)]
+        _POOL[key] = (pop, layers)
+    return _POOL[key]
+
+
+class SetCosts:
+    """Exact least tour energies of sensor sets through a route oracle (module docstring).
+
+    Parameters
+    ----------
+    oracle
+        The :class:`~mes_bench.routes.RouteOracle`.
+    chunk
+        Orderings priced exactly per set in the first round of a batch (doubling each round).
+    """
+
+    def __init__(self, oracle, chunk: int = 2):
+        from mes_bench.routes.segments import SegmentMemo
+
+        self.oracle = oracle
+        self.N, self.M, self.K = oracle.n_robots, oracle.n_sensors, oracle.m_max
+        self.chunk = int(chunk)
+        self._bound_memo = SegmentMemo(self.N, self.M)
+        self._exact: dict[tuple[int, tuple], tuple[float, tuple]] = {}
+        self._lbd: dict[tuple[int, tuple], float] = {}
+        self._perm_lb: dict[tuple[int, tuple], np.ndarray] = {}
+        self._pairs = None
+        self.counters = {"sets_exact": 0, "sets_bounded": 0, "orderings_priced": 0, "segment_bounds": 0,
+                         "pool_bounds": 0}
+
+    # -- bounds -----------------------------------------------------------------------------
+    def pair_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(M, M)`` sensor-sensor and ``(N, M)`` home-sensor heading-free bounds, J."""
+        if self._pairs is None:
+            p_ss, p_hs = self.oracle.bounds.pairs()
+            self._pairs = (np.where(np.isfinite(p_ss), p_ss, np.inf), p_hs)
+        return self._pairs
+
+    def _segment_bounds(self, robot, a, b, c) -> np.ndarray:
+        """Segment bounds of trusted triples (1-D arrays), memoised."""
+        memo = self._bound_memo
+        kind, idx = memo.keys(robot, a, b, c, check=False)
+        out = memo.get(kind, idx)
+        miss = np.isnan(out)
+        if miss.any():
+            key = kind[miss].astype(np.int64) * (1 << 56) + idx[miss]
+            _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+            sel = np.flatnonzero(miss)[first]
+            values = self.oracle._bound(np.asarray(robot)[sel], np.asarray(a)[sel], np.asarray(b)[sel],
+                                        np.asarray(c)[sel])
+            memo.set(kind[sel], idx[sel], values)
+            out[miss] = values[inv.reshape(-1)]
+            self.counters["segment_bounds"] += len(sel)
+        return out
+
+    def pool_bounds(self, pools: np.ndarray, robots: np.ndarray) -> np.ndarray:
+        """Heading-free bound ``lbp`` of every subset of each pool, for one robot per pool.
+
+        Parameters
+        ----------
+        pools
+            ``(B, p)`` sensor indices (distinct within a row).
+        robots
+            ``(B,)`` robot of each pool.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(B, 2^p)``: entry ``m`` bounds the least tour energy of the subset whose bit
+            ``t`` selects ``pools[:, t]``; ``inf`` beyond ``m_max`` sensors, 0 for the empty set.
+            It is the cheapest ordering under the pair bounds (a DP over subsets and the
+            last sensor), each segment ``p -> q`` bounded by ``E_line(|p - q|)``.
+        """
+        pools = np.asarray(pools, dtype=np.int64)
+        B, p = pools.shape
+        out = np.full((B, 1 << p), np.inf)
+        out[:, 0] = 0.0
+        if B == 0 or p == 0:
+            return out
+        self.counters["pool_bounds"] += B
+        p_ss, p_hs = self.pair_bounds()
+        pop, layers = _pool_layout(p, self.K)
+        step = max(1, (1 << 22) // ((1 << p) * p * p))
+        bit = 1 << np.arange(p)
+        for lo in range(0, B, step):
+            P, R = pools[lo:lo + step], np.asarray(robots)[lo:lo + step]
+            b_ = len(P)
+            D = p_ss[P[:, :, None], P[:, None, :]]            # (b, a, b') sensor a -> sensor b'
+            h = p_hs[R[:, None], P]                          # (b, p) home <-> sensor
+            G = np.full((b_, 1 << p, p), np.inf)             # G[mask, last]: home -> ... -> last, mask visited
+            G[:, bit, np.arange(p)] = h
+            Dt = np.transpose(D, (0, 2, 1))[:, None]         # (b, 1, last, prev)
+            for c in range(2, min(p, self.K) + 1):
+                ms = layers[c]
+                inside = (ms[:, None] & bit[None, :]) != 0   # (n_c, last)
+                prev = ms[:, None] ^ bit[None, :]            # (n_c, last)
+                cand = G[:, prev, :] + Dt                    # (b, n_c, last, prev)
+                G[:, ms, :] = np.where(inside[None], cand.min(axis=3), np.inf)
+            lb = (G + h[:, None, :]).min(axis=2)
+            keep = pop <= self.K
+            lb[:, ~keep] = np.inf
+            lb[:, 0] = 0.0
+            out[lo:lo + step] = lb
+        return out
+
+    def _prepare(self, keys) -> None:
+        """Ordering bounds of every key not yet bounded (one batch of segment bounds)."""
+        todo = [key for key in dict.fromkeys(keys) if key not in self._lbd]
+        if not todo:
+            return
+        M = self.M
+        by_k: dict[int, list] = {}
+        for key in todo:
+            by_k.setdefault(len(key[1]), []).append(key)
+        for k, group in by_k.items():
+            if k == 0:
+                for key in group:
+                    self._lbd[key] = 0.0
+                continue
+            if k > ENUMERATE_MAX:
+                for key in group:  # no ordering bound: the DP prices these
+                    self._lbd[key] = -math.inf
+                continue
+            from mes_bench.tours import sequence_triples
+
+            perms = _perms(k)
+            sets = np.array([key[1] for key in group], dtype=np.int64)
+            robots = np.array([key[0] for key in group], dtype=np.int64)
+            seqs = sets[:, perms].reshape(-1, k)
+            trip, valid = sequence_triples(seqs, M)          # (n k!, k + 1, 3); all valid (k >= 1)
+            rob = np.repeat(robots, len(perms) * (k + 1))
+            flat = trip.reshape(-1, 3)
+            b = self._segment_bounds(rob, flat[:, 0], flat[:, 1], flat[:, 2]).reshape(len(group), len(perms), k + 1)
+            lb = b.sum(axis=2)
+            for n, key in enumerate(group):
+                self._perm_lb[key] = lb[n]
+                self._lbd[key] = float(lb[n].min())
+            self.counters["sets_bounded"] += len(group)
+
+    def ordering_bound(self, keys) -> np.ndarray:
+        """``lbd`` of each ``(robot, sorted tuple)``: the least ordering bound (``-inf`` beyond enumeration)."""
+        keys = list(keys)
+        self._prepare(keys)
+        return np.array([self._exact[k][0] if k in self._exact else self._lbd[k] for k in keys], dtype=float)
+
+    # -- exact ------------------------------------------------------------------------------
+    def known(self, key) -> bool:
+        return key in self._exact
+
+    def energy(self, keys) -> np.ndarray:
+        """Exact least tour energy of each ``(robot, sorted tuple)`` (batched; memoised)."""
+        keys = list(keys)
+        todo = [key for key in dict.fromkeys(keys) if key not in self._exact]
+        if todo:
+            self._compute(todo)
+        return np.array([self._exact[k][0] for k in keys], dtype=float)
+
+    def order(self, key) -> tuple[int, ...]:
+        """The cheapest ordering of a key (computed if needed)."""
+        if key not in self._exact:
+            self._compute([key])
+        return self._exact[key][1]
+
+    def _compute(self, todo) -> None:
+        oracle = self.oracle
+        big = [key for key in todo if len(key[1]) > ENUMERATE_MAX]
+        small = [key for key in todo if 0 < len(key[1]) <= ENUMERATE_MAX]
+        for key in todo:
+            if not key[1]:
+                self._exact[key] = (0.0, ())
+        if big:
+            width = max(len(k[1]) for k in big)
+            arr = np.full((len(big), width), -1, dtype=np.int64)
+            for n, key in enumerate(big):
+                arr[n, :len(key[1])] = key[1]
+            e, o = oracle.cheapest_orders(np.array([k[0] for k in big], dtype=np.int64), arr)
+            for n, key in enumerate(big):
+                self._exact[key] = (float(e[n]), tuple(int(s) for s in o[n] if s >= 0))
+            self.counters["sets_exact"] += len(big)
+        if not small:
+            return
+        self._prepare(small)
+        # per key: orderings by (bound, index); price them in rounds until the next bound exceeds the best
+        order = {key: np.lexsort((np.arange(len(self._perm_lb[key])), self._perm_lb[key])) for key in small}
+        pos = dict.fromkeys(small, 0)
+        best: dict = {key: (math.inf, -1) for key in small}
+        open_ = list(small)
+        chunk = self.chunk
+        while open_:
+            rows, seqs_list, owner, perm_idx = [], [], [], []
+            for key in open_:
+                lbs, idx = self._perm_lb[key], order[key]
+                start = pos[key]
+                stop = min(len(idx), start + chunk)
+                take = idx[start:stop]
+                take = take[lbs[take] <= best[key][0]]
+                pos[key] = stop
+                if len(take) == 0:
+                    continue
+                perms = _perms(len(key[1]))[take]
+                s = np.asarray(key[1], dtype=np.int64)[perms]
+                seqs_list.append(s)
+                rows.append(np.full(len(take), key[0], dtype=np.int64))
+                owner.extend([key] * len(take))
+                perm_idx.extend(take.tolist())
+            if seqs_list:
+                width = max(s.shape[1] for s in seqs_list)
+                seqs = np.full((sum(len(s) for s in seqs_list), width), -1, dtype=np.int64)
+                at = 0
+                for s in seqs_list:
+                    seqs[at:at + len(s), :s.shape[1]] = s
+                    at += len(s)
+                e = oracle._tour_energies(np.concatenate(rows), seqs)
+                self.counters["orderings_priced"] += len(e)
+                for key, pi, val in zip(owner, perm_idx, e.tolist()):
+                    if (val, pi) < best[key]:
+                        best[key] = (val, pi)
+            still = []
+            for key in open_:
+                lbs, idx = self._perm_lb[key], order[key]
+                if pos[key] < len(idx) and lbs[idx[pos[key]]] <= best[key][0]:
+                    still.append(key)
+                else:
+                    val, pi = best[key]
+                    perm = _perms(len(key[1]))[pi]
+                    self._exact[key] = (float(val), tuple(int(key[1][t]) for t in perm))
+                    self.counters["sets_exact"] += 1
+            open_ = still
+            chunk *= 2
