@@ -7,7 +7,8 @@ its bundle ``b_i`` (tasks in the order they were added), its path ``p_i`` (the s
 tasks in visiting order), and the agreed winning bids ``y`` and winners ``z``.
 
 Score. The score of a path is ``S_i(p) = R |p| - E_i(p)``, with ``E_i(p)`` the energy
-of robot ``i``'s tour ``p`` read from the action table. The marginal score of task
+of robot ``i``'s tour ``p`` read from the action table or the route oracle (option
+``actions``, below). The marginal score of task
 ``j`` is ``c_ij = max_n S_i(p_i (+)_n j) - S_i(p_i) = R - min_n [E_i(p_i (+)_n j) -
 E_i(p_i)]``, the insertion (+)_n at every position ``n`` of the path, each priced by
 exact lookup of the new sequence in the table (:func:`insertion_table`); the cost of an
@@ -80,6 +81,16 @@ robots x 20 sensors, ``m_max = 3``): CBBA's interest in this benchmark is that i
 reaches the greedy plan by a decentralised auction in a few rounds (3-5 iterations),
 not a better plan.
 
+Table or oracle (option ``actions``: ``auto``, the table when the problem's table is
+built, else the oracle; ``table``; ``oracle``). Through the oracle, the insertions of every
+task at every position of an agent's path are priced in one
+:meth:`~mes_bench.routes.RouteOracle.tour_energies` batch
+(:func:`oracle_insertion_costs`), and ``R`` is left out of the bids (bids are ``-cost``,
+a free task's agreed bid is ``-inf`` instead of 0): ``R`` cancels in every comparison, so
+the plans are those of table mode (same energies, bit for bit, same tie rules); only a
+comparison of two bids within one rounding step of ``R`` could differ. ``info["reward_j"]``
+is ``None`` there. The clock is checked before every agent's bundle phase.
+
 Restarts. The first run breaks ties by agent and task index. Each further run (of
 ``restarts``) draws, from the seeded generator, a priority order of the agents (ties
 between equal bids, in bidding and in consensus) and of the tasks (ties in the argmax
@@ -101,6 +112,7 @@ from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.restarts import best_of_runs, plan_better
 from mes_bench.solving.stop import Deadline
+from mes_bench.solvers._sets import actions_mode, actions_skip, check_actions_option
 from mes_bench.problem import Problem
 from mes_bench.problem import sensor_cost_scale
 
@@ -177,6 +189,7 @@ class _Run:
     """One CBBA run: final paths (table rows) and the per-iteration trace."""
 
     actions: np.ndarray
+    tours: list = field(default_factory=list)
     iterations: int = 0
     converged_at: int = 0
     status: str = "max_iter"
@@ -187,31 +200,62 @@ class _Run:
     cycle_period: int | None = None
 
 
+def oracle_insertion_costs(oracle, robot: int, path: list[int], base: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`insertion_costs` through the route oracle: every insertion priced in one batch.
+
+    ``base`` is the oracle's energy of ``path``. Same positions and ties as the table form
+    (the oracle's tour energies equal the table's entries bit for bit).
+    """
+    M, L = oracle.n_sensors, len(path)
+    from mes_bench.solvers.greedy import insertion_sequences
+
+    cand = insertion_sequences(path, M, L + 1)                      # (M, L + 1, L + 1)
+    free = ~np.isin(np.arange(M), path)
+    e = np.full((M, L + 1), np.inf)
+    if free.any():
+        e[free] = oracle.tour_energies(robot, cand[free].reshape(-1, L + 1)).reshape(-1, L + 1)
+    position = e.argmin(axis=1)
+    cost = e[np.arange(M), position] - base
+    position = np.where(np.isfinite(cost), position, -1)
+    return cost, position
+
+
 class _Market:
     """The state of one CBBA run: bundles, paths, own bids and the agreed bids and winners.
 
-    ``agent_rank`` and ``task_rank`` break ties (lower rank first).
+    ``agent_rank`` and ``task_rank`` break ties (lower rank first). With ``ins = None``
+    energies come from the route oracle (``rows`` then stays 0 and is not used), bids are
+    kept without the constant ``R`` (``reward = 0``) and a free task's agreed bid is
+    ``-inf`` instead of 0: every comparison between bids is the same as with ``R``.
     """
 
-    def __init__(self, problem: Problem, ins: np.ndarray, reward: float, warping: bool,
+    def __init__(self, problem: Problem, ins: np.ndarray | None, reward: float, warping: bool,
                  agent_rank: np.ndarray, task_rank: np.ndarray):
         N, M = problem.n_robots, problem.n_sensors
         self.problem, self.ins, self.reward, self.warping = problem, ins, reward, warping
+        self.oracle = problem.oracle if ins is None else None
+        self.free = 0.0 if ins is not None else -np.inf
+        self.m_max = problem.m_max
+        self.base = np.zeros(N)                    # oracle mode: energy of each path
         self.agent_rank, self.task_rank = agent_rank, task_rank
         self.by_priority = np.argsort(agent_rank)
         self.bundles: list[list[int]] = [[] for _ in range(N)]
         self.paths: list[list[int]] = [[] for _ in range(N)]
         self.rows = np.zeros(N, dtype=np.int64)    # table row of each path
         self.bids = np.full((N, M), -np.inf)       # each agent's own bid on each task it holds
-        self.y = np.zeros(M)                       # agreed winning bids (0: free)
+        self.y = np.full(M, self.free)             # agreed winning bids (self.free: free)
         self.z = np.full(M, -1, dtype=np.int64)    # agreed winners (-1: none)
 
     def build_bundle(self, i: int) -> bool:
         """Phase 1 for agent ``i`` against the agreed ``(y, z)``; whether it added a task."""
-        E, ins, bundle, y, z = self.problem.energy_j[i], self.ins, self.bundles[i], self.y, self.z
+        ins, bundle, y, z = self.ins, self.bundles[i], self.y, self.z
+        E = self.problem.energy_j[i] if ins is not None else None
         added = False
-        while len(bundle) < self.problem.table.m_max:
-            cost, position = insertion_costs(ins, E, int(self.rows[i]))
+        while len(bundle) < self.m_max:
+            if ins is not None:
+                cost, position = insertion_costs(ins, E, int(self.rows[i]))
+            else:
+                cost, position = oracle_insertion_costs(self.oracle, i, self.paths[i], float(self.base[i]))
             c = self.reward - cost                                   # -inf for held tasks
             bid = np.minimum(c, self.bids[i, bundle[-1]]) if self.warping and bundle else c
             rank_z = np.where(z >= 0, self.agent_rank[np.maximum(z, 0)], len(self.rows))
@@ -222,7 +266,10 @@ class _Market:
             j = int(top[np.argmin(self.task_rank[top])])
             bundle.append(j)
             self.paths[i].insert(int(position[j]), j)
-            self.rows[i] = ins[self.rows[i], j, position[j]]
+            if ins is not None:
+                self.rows[i] = ins[self.rows[i], j, position[j]]
+            else:
+                self.base[i] = self.oracle.tour_energy(i, self.paths[i])
             self.bids[i, j] = bid[j]
             added = True
         return added
@@ -235,17 +282,20 @@ class _Market:
         top = ordered[win, np.arange(M)]
         held = np.isfinite(top)
         self.z = np.where(held, self.by_priority[win], -1)
-        self.y = np.where(held, top, 0.0)
+        self.y = np.where(held, top, self.free)
         for i, bundle in enumerate(self.bundles):
             lost = [n for n, j in enumerate(bundle) if self.z[j] != i]
             if not lost:
                 continue
             released = bundle[lost[0]:]
             later_won = [j for j in released[1:] if self.z[j] == i]
-            self.y[later_won], self.z[later_won] = 0.0, -1
+            self.y[later_won], self.z[later_won] = self.free, -1
             self.bids[i, released] = -np.inf
             del bundle[lost[0]:]
             self.paths[i] = [j for j in self.paths[i] if j not in released]
+            if self.ins is None:
+                self.base[i] = self.oracle.tour_energy(i, self.paths[i])
+                continue
             row = 0                                    # the kept path's row, appended task by task
             for n, j in enumerate(self.paths[i]):
                 row = self.ins[row, j, n]
@@ -254,13 +304,24 @@ class _Market:
     def state(self) -> tuple:
         return tuple(tuple(b) for b in self.bundles)
 
+    def energy(self) -> float:
+        """Team energy of the current paths."""
+        if self.ins is not None:
+            return self.problem.team_energy(self.rows)
+        return float(self.base.sum())
+
+    def tours(self) -> list[tuple[int, ...]]:
+        return [tuple(p) for p in self.paths]
+
 
 class CBBA(SolverBase):
     """Consensus-based bundle algorithm with full communication; see the module docstring."""
 
     name = "cbba"
     kind = "learner"
-    defaults = {"max_iter": 200, "restarts": 1, "bid_warping": True}
+    needs_table = False
+    prefers_table = True
+    defaults = {"max_iter": 200, "restarts": 1, "bid_warping": True, "actions": "auto"}
     description = "consensus-based bundle algorithm (Choi, Brunet, How 2009), synchronous, full communication"
 
     def __init__(self, **options):
@@ -272,6 +333,10 @@ class CBBA(SolverBase):
                 raise ValueError(f"solver {self.name!r}: {key} must be an integer >= 1, got {value!r}")
         if not isinstance(o["bid_warping"], bool):
             raise ValueError(f"solver {self.name!r}: bid_warping must be True or False")
+        check_actions_option(self)
+
+    def skip(self, problem):
+        return actions_skip(self, problem)
 
     def is_deterministic(self) -> bool:
         """With one restart the seed is never used (ties break by index)."""
@@ -279,13 +344,20 @@ class CBBA(SolverBase):
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         o = self.options
+        reason = self.skip(problem)
+        if reason is not None:
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
+        mode = actions_mode(self, problem)
         max_iter = int(budget.max_iter or o["max_iter"])
         rng = np.random.default_rng(seed)
         N, M = problem.n_robots, problem.n_sensors
         deadline = Deadline(budget.time_limit_s)
         with Stopwatch() as sw:
-            ins = insertion_table(problem.table)
-            reward = float(problem.energy_j.max()) + sensor_cost_scale(problem)
+            if mode == "table":
+                ins = insertion_table(problem.table)
+                reward = float(problem.energy_j.max()) + sensor_cost_scale(problem)
+            else:
+                ins, reward = None, 0.0
             build_s = sw.elapsed()
 
             def one_run(k: int) -> _Run:
@@ -299,11 +371,12 @@ class CBBA(SolverBase):
             best, runs = best_of_runs(int(o["restarts"]), one_run,
                                       lambda new, old: plan_better(new.acceptable, new.energy,
                                                                    old.acceptable, old.energy), deadline)
-            plans = {tuple(run.actions.tolist()) for run in runs}
-        info = {"reward_j": reward, "restarts_run": len(runs), "restarts_distinct": len(plans),
+            plans = {tuple(run.tours) for run in runs}
+        info = {"reward_j": reward if mode == "table" else None, "actions": mode,
+                "restarts_run": len(runs), "restarts_distinct": len(plans),
                 "consensus": "synchronous, full communication", "bid_warping": o["bid_warping"],
                 "cycle_period": best.cycle_period}
-        return make_solution(self, problem, best.status, best.actions, iterations=best.iterations,
+        return make_solution(self, problem, best.status, tours=best.tours, iterations=best.iterations,
                              converged_at=best.converged_at, trace_energy=np.array(best.trace_energy),
                              trace_acceptable=np.array(best.trace_acceptable, dtype=bool),
                              build_s=build_s, solve_s=sw.s - build_s, info=info)
@@ -317,13 +390,19 @@ class CBBA(SolverBase):
         seen: dict[tuple, int] = {}
         for t in range(1, max_iter + 1):
             before = market.state()
-            added = False
+            added = cut = False
             for i in range(N):       # every agent bids against the last agreement
+                if deadline.expired():
+                    cut = True
+                    break
                 added |= market.build_bundle(i)
             market.consensus()
-            run.trace_energy.append(problem.team_energy(market.rows))
+            run.trace_energy.append(market.energy())
             run.trace_acceptable.append(bool(np.all(market.z >= 0)))
             run.iterations = t
+            if cut:
+                run.status = "time_limit"
+                break
             if not added:
                 run.status = "converged"
                 break
@@ -336,6 +415,7 @@ class CBBA(SolverBase):
             if deadline.expired():
                 run.status = "time_limit"
                 break
-        run.energy = problem.team_energy(market.rows)
-        run.acceptable = problem.is_acceptable(market.rows)
+        run.energy = market.energy()
+        run.tours = market.tours()
+        run.acceptable = bool(problem.tours_acceptable(run.tours))
         return run

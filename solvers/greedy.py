@@ -1,56 +1,124 @@
 """Greedy insertion heuristic: the simple constructive baseline.
 
 Start with every robot idle. Repeatedly take the cheapest single insertion (robot
-with spare capacity, unvisited sensor, position in its sequence), priced by the
-action table: ``E[r, new sequence] - E[r, current sequence]``. Stops when every
-sensor is visited; always ends acceptable because ``robots x m_max >= sensors``.
-Deterministic; ties go to the lowest robot, sensor and position.
+with spare capacity, unvisited sensor, position in its sequence), priced as
+``E[r, new sequence] - E[r, current sequence]``. Stops when every sensor is visited;
+always ends acceptable because ``robots x m_max >= sensors``. Deterministic; ties go to
+the lowest robot, sensor and position.
+
+Energies come from the action table (``actions="table"``) or from the route oracle
+(``actions="oracle"``: all insertions into one robot's tour priced in one
+:meth:`~mes_bench.routes.RouteOracle.tour_energies` batch); ``"auto"`` reads the table
+when the problem's table is built. Both give the same plan: the oracle's tour energies
+equal the table's entries bit for bit. Each robot's insertion costs are kept between
+steps and re-priced only when its tour changes (the only robot whose costs change; a
+visited sensor is struck out of every robot's costs), so a step prices at most one
+robot's ``M x m_max`` insertions.
+
+Time limit: the clock is checked before every step; when it runs out the partial plan is
+returned with status ``time_limit`` (not acceptable: some sensors are not visited).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from mes_bench.problem import Problem
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
-from mes_bench.problem import Problem
+from mes_bench.solving.stop import Deadline
+from mes_bench.solvers._sets import actions_mode, actions_skip, check_actions_option
+
+
+def insertion_sequences(seq: list[int], M: int, K: int) -> np.ndarray:
+    """Every single insertion into ``seq``: ``(M, K, len + 1)`` sensor indices.
+
+    ``out[s, pos]`` is ``seq`` with ``s`` inserted before its ``pos``-th element
+    (``pos = len`` appends); rows with ``pos > len`` repeat the append (masked by the caller).
+    """
+    L = len(seq)
+    base = np.asarray(seq, dtype=np.int64)
+    out = np.empty((M, K, L + 1), dtype=np.int64)
+    task = np.arange(M, dtype=np.int64)
+    for pos in range(K):
+        p = min(pos, L)
+        out[:, pos, :p] = base[:p]
+        out[:, pos, p] = task
+        out[:, pos, p + 1:] = base[p:]
+    return out
 
 
 class GreedyInsertion(SolverBase):
     name = "greedy"
     kind = "heuristic"
     deterministic = True
-    defaults = {}
-    description = "cheapest-insertion construction over the action table"
+    needs_table = False
+    prefers_table = True
+    defaults = {"actions": "auto"}
+    description = "cheapest-insertion construction over the action table or the route oracle"
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        check_actions_option(self)
+
+    def skip(self, problem):
+        return actions_skip(self, problem)
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
-        table = problem.table
-        E = problem.energy_j
-        N, M, K = problem.n_robots, problem.n_sensors, table.m_max
+        reason = self.skip(problem)
+        if reason is not None:
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
+        mode = actions_mode(self, problem)
+        N, M, K = problem.n_robots, problem.n_sensors, problem.m_max
+        deadline = Deadline(budget.time_limit_s)
+        if mode == "table":
+            table, E = problem.table, problem.energy_j
         with Stopwatch() as sw:
             seqs: list[list[int]] = [[] for _ in range(N)]
-            current = np.zeros(N, dtype=np.int64)  # row 0: empty action
-            unvisited = set(range(M))
-            steps = 0
-            while unvisited:
-                best = (math.inf, -1, -1, -1)
-                for r in range(N):
-                    if len(seqs[r]) >= K:
-                        continue
-                    base = E[r, current[r]]
-                    for s in sorted(unvisited):
-                        for pos in range(len(seqs[r]) + 1):
-                            cand = seqs[r][:pos] + [s] + seqs[r][pos:]
-                            delta = E[r, table.index_of(cand)] - base
-                            if delta < best[0]:
-                                best = (delta, r, s, pos)
-                _, r, s, pos = best
-                if r < 0:  # cannot happen for validated instances (robots x m_max >= M)
+            base = np.zeros(N)                         # energy of each robot's current tour
+            cost = np.full((N, M, K), np.inf)          # insertion costs, cached per robot
+            visited = np.zeros(M, dtype=bool)
+
+            def price(r: int) -> None:
+                L = len(seqs[r])
+                if L >= K:
+                    cost[r] = np.inf
+                    return
+                cand = insertion_sequences(seqs[r], M, K)            # (M, K, L + 1)
+                ok = (np.arange(K) <= L)[None, :] & ~np.isin(np.arange(M), seqs[r])[:, None]
+                new = np.full((M, K), np.inf)
+                rows = cand[ok]
+                if mode == "table":
+                    new[ok] = [E[r, table.index_of(list(s))] for s in rows]
+                else:
+                    new[ok] = problem.oracle.tour_energies(r, rows)
+                cost[r] = new - base[r]
+
+            status, steps = "done", 0
+            for r in range(N):
+                if deadline.expired():
+                    status = "time_limit"
                     break
+                price(r)
+            while status == "done" and not visited.all():
+                if deadline.expired():
+                    status = "time_limit"
+                    break
+                live = np.where(visited[None, :, None], np.inf, cost)
+                k = int(np.argmin(live))                 # first minimum: lowest robot, sensor, position
+                if not np.isfinite(live.flat[k]):        # cannot happen for validated instances
+                    break
+                r, s, pos = np.unravel_index(k, live.shape)
+                r, s, pos = int(r), int(s), int(pos)
+                base[r] = base[r] + cost[r, s, pos]
                 seqs[r].insert(pos, s)
-                current[r] = table.index_of(seqs[r])
-                unvisited.discard(s)
+                if mode == "oracle":
+                    base[r] = problem.oracle.tour_energy(r, seqs[r])   # exact, not a running sum
+                else:
+                    base[r] = E[r, table.index_of(seqs[r])]
+                visited[s] = True
                 steps += 1
-        return make_solution(self, problem, "done", current, iterations=steps, solve_s=sw.s)
+                price(r)
+        tours = [tuple(t) for t in seqs]
+        return make_solution(self, problem, status, tours=tours, iterations=steps, solve_s=sw.s,
+                             info={"actions": mode})

@@ -25,6 +25,15 @@
    ordering of its set. Identical roundings are repaired once.
 4. The cheapest repaired plan is returned (the first round reaching it on ties).
 
+Needs the action table (``needs_table`` stays ``True``; the runner skips it, with the
+reason, where the table would not fit). Its LP is the set-partitioning relaxation over
+*all* columns (every sensor set of at most ``m_max`` sensors for every robot), which is
+the pruned table itself, and its repair prices arbitrary sets. Without a table the
+honest replacement is an LP over a column pool grown by pricing, i.e. the root of
+``branch-price`` (which already reports that bound and its restricted-master plans):
+rounding a restricted pool's LP is a different heuristic whose value is not the full
+LP's bound, so it is not offered under this name.
+
 The status is ``done`` even when the LP was integral (the report counts only exact
 solvers as proofs of optimality); ``lower_bound_j`` is the LP value either way.
 
