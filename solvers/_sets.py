@@ -97,6 +97,26 @@ def _pool_layout(p: int, K: int):
     return _POOL[key]
 
 
+_SHARED = None  # weakref.WeakKeyDictionary: oracle -> SetCosts
+
+
+def shared_set_costs(oracle) -> "SetCosts":
+    """The :class:`SetCosts` of ``oracle``, one per oracle (its memos kept across solves and solvers).
+
+    Everything it memoises is a function of the oracle alone (exact energies, bounds), so
+    sharing it changes no answer, only what has to be computed again.
+    """
+    global _SHARED
+    import weakref
+
+    if _SHARED is None:
+        _SHARED = weakref.WeakKeyDictionary()
+    sc = _SHARED.get(oracle)
+    if sc is None:
+        sc = _SHARED[oracle] = SetCosts(oracle)
+    return sc
+
+
 class SetCosts:
     """Exact least tour energies of sensor sets through a route oracle (module docstring).
 

@@ -1,6 +1,66 @@
 """Two-robot coalitional best response: pairs pool their sensors and re-split them optimally.
 
-PLACEHOLDER DOCSTRING (rewritten below once the design settles).
+Start: a seeded random *acceptable* partition (the sensors take ``M`` of the ``N x m_max``
+robot slots, drawn uniformly; every robot flies its cheapest ordering). Move: a pair of
+robots pools its sensors and re-splits them in the cheapest way (every subset of the
+pool for one robot, the rest for the other, each within ``m_max``, each robot its
+cheapest ordering of its share). The candidate pairs are priced, the best improving
+move is applied, the pairs of the two robots re-priced, until no pair improves. A pair
+re-split contains every relocation of one sensor and every exchange of sensors between
+the two robots.
+
+This is the two-route exchange of local search, seen as a game: under the ``marginal``
+utility with coverage kept, a pair's joint utility gain is exactly its energy saving,
+so the move is the pair's coalitional best response. With a penalty large enough to
+force coverage, every partition with well-ordered tours is a pure Nash equilibrium of
+the marginal game, so one-robot-at-a-time learners stall there; pair moves can leave
+such equilibria. An iteration is one applied move (or one kick, below).
+
+Candidate pairs (option ``neighbours = k``): ``(i, j)`` is a candidate when ``j`` is among
+the ``k`` robots whose homes are nearest to ``i``'s home, or ``i`` among ``j``'s
+(:func:`neighbour_pairs`); every pair when ``N <= k + 1`` (the default ``k = 10`` keeps
+every pair up to 11 robots, so small instances are unchanged). Cost in quality: a plan
+can be stable for the neighbour pairs and still improvable by a pair of distant robots;
+such pairs rarely gain (their tours cost more to swap), and the number of pairs drops
+from ``N (N - 1) / 2`` to at most ``N k``.
+
+Kicks (option ``kicks``, default 0: plain descent): an iterated-local-search step. A
+kick draws ``kick_robots`` robots (one uniformly, the others among its candidate
+partners), pools their sensors, deals them out again uniformly over the group's slots
+and descends with pair moves; the result is kept when cheaper than the run's best plan.
+It stays a coalitional learner: the kick is a random joint deviation of a small
+coalition, the descent its members' pairwise best responses. Restarts (``restarts``,
+default 10) run independent seeded starts and keep the cheapest plan.
+
+Table or oracle (option ``actions``: ``auto``, the table when the problem's table is
+built, else the route oracle; ``table``; ``oracle``):
+
+* **table**: sensor sets are int64 bitmasks (at most 62 sensors; more is skipped with the
+  reason) and a split's cost is two lookups in the pruned table (:class:`_TablePricer`);
+* **oracle**: sensor sets are sorted tuples, no sensor cap; a set's energy is its exact
+  cheapest ordering through the oracle (:class:`mes_bench.solvers._sets.SetCosts`: every
+  ordering bounded by segment bounds, then priced exactly in bound order until the next
+  bound exceeds the best; memoised by ``(robot, sorted tuple)`` and shared by every solve
+  on the same oracle). All splits of a pool are bounded at once by a heading-free DP over
+  the pool's subsets and only those whose bound beats the pair's current cost are
+  examined, in bound order, each first against its ordering bounds
+  (:class:`_OraclePricer`). The best split is the exact one, with the table pricer's tie
+  rule (first cheapest split pattern), so **both modes give the same plan for the same
+  seed** (tested on small instances) as long as the presolve is the same.
+
+Presolve (option ``presolve``): ``bounds`` first improves each start by pair descent on
+the heading-free bounds (nothing planned), then descends exactly; ``none`` does not;
+``auto`` (default) is ``bounds`` in oracle mode and ``none`` in table mode, where table
+lookups are cheaper than the bounds. This is the one place the modes differ by default:
+with ``presolve=auto`` the two modes start their exact descent from different plans, so
+for the same seed they may end at different plans; give the same ``presolve`` to both for
+identical answers.
+
+Reported in ``info``: ``actions``, ``restarts_run``, ``moves``, ``presolve_moves``,
+``presolve``, ``kicks_run``, ``kicks_accepted``, ``pairs`` (candidate pairs), ``nash``
+(whether no robot gains by a lone deviation under the marginal utility: over the table,
+or through :meth:`~mes_bench.routes.RouteOracle.best_routes`, only up to 62 sensors and
+while time is left, else ``None``) and, in oracle mode, the pricer's work counters.
 """
 
 from __future__ import annotations
@@ -15,7 +75,7 @@ from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.learner import LEARNER_DEFAULTS
 from mes_bench.solving.restarts import best_of_runs
 from mes_bench.solving.stop import Deadline
-from mes_bench.solvers._sets import SetCosts, _pool_layout, actions_mode, actions_skip, check_actions_option
+from mes_bench.solvers._sets import SetCosts, _pool_layout, shared_set_costs, actions_mode, actions_skip, check_actions_option
 
 GAIN_TOL = 1e-9
 PRESOLVE = ("auto", "none", "bounds")
@@ -356,8 +416,9 @@ class _OraclePricer:
     def __init__(self, problem: Problem, costs: SetCosts | None = None):
         self.problem = problem
         self.K, self.M, self.N = problem.m_max, problem.n_sensors, problem.n_robots
-        self.costs_ = costs or SetCosts(problem.oracle)
+        self.costs_ = costs or shared_set_costs(problem.oracle)
         self.level = "exact"
+        self._start = dict(self.costs_.counters)  # the shared memo's counters: this solve's share only
         self.counters = {"pairs_priced": 0, "splits_bounded": 0, "splits_candidate": 0, "splits_checked": 0,
                          "splits_priced": 0}
 
@@ -404,7 +465,7 @@ class _OraclePricer:
         return bool(np.all(top <= u + 1e-9 * np.maximum(1.0, np.abs(u))))
 
     def stats(self) -> dict:
-        return {**self.counters, **self.costs_.counters}
+        return {**self.counters, **{k: v - self._start.get(k, 0) for k, v in self.costs_.counters.items()}}
 
     def price(self, I, J, sets, cost):
         """Gain and best split ``(set_i, set_j)`` of each pair (see the class docstring)."""

@@ -74,7 +74,8 @@ def test_same_seed_same_answer(name):
 
 @pytest.mark.parametrize("name, options", [("lp-round", {"rounds": 0}), ("cbba", {"max_iter": 0}),
                                            ("cbba", {"restarts": 1.5}), ("cbba", {"bid_warping": 1}),
-                                           ("cbba", {"bogus": 1}), ("lp-round", {"bogus": 1})])
+                                           ("cbba", {"bogus": 1}), ("lp-round", {"bogus": 1}),
+                                           ("cbba", {"actions": "rows"})])
 def test_bad_options_raise(name, options):
     with pytest.raises(ValueError):
         get_solver(name, **options)
@@ -169,6 +170,47 @@ def test_cbba_time_budget_is_respected(small_cases):
     wall = time.perf_counter() - t0
     assert sol.status == "time_limit" and wall < limit + 0.5
     assert 1 <= sol.iterations < 10**7
+
+
+@pytest.mark.parametrize("shape, seed, options", [((3, 6, 3), 1, {}), ((4, 8, 3), 2, {"restarts": 3}),
+                                                  ((5, 9, 2), 3, {"bid_warping": False, "max_iter": 12})])
+def test_cbba_through_the_oracle_gives_the_table_plan(shape, seed, options):
+    """Same plans, traces and status with and without the table (bids without R, free bid -inf)."""
+    from mes_bench.testing import small_problem
+
+    with_table, without = small_problem(*shape, seed), small_problem(*shape, seed, table=False)
+    a = get_solver("cbba", **options).solve(with_table, seed=4, budget=Budget(time_limit_s=30))
+    b = get_solver("cbba", **options).solve(without, seed=4, budget=Budget(time_limit_s=30))
+    assert (a.info["actions"], b.info["actions"]) == ("table", "oracle")
+    assert a.tours == b.tours and a.energy_j == b.energy_j and a.status == b.status
+    np.testing.assert_array_equal(a.trace_energy, b.trace_energy)
+    np.testing.assert_array_equal(a.trace_acceptable, b.trace_acceptable)
+    assert a.info["cycle_period"] == b.info["cycle_period"]
+
+
+def test_oracle_marginal_scores_match_the_table():
+    from mes_bench.routes import RouteOracle
+    from mes_bench.solvers.cbba import oracle_insertion_costs
+    from mes_bench.testing import small_problem
+
+    problem = small_problem(2, 6, 3, seed=3)
+    fresh = RouteOracle(problem.oracle.instance, problem.oracle.planner)  # plans its own segments
+    table, ins = problem.table, insertion_table(problem.table)
+    for row in range(len(ins)):
+        for r in range(2):
+            seq = table.sequence(row)
+            cost, position = oracle_insertion_costs(fresh, r, seq, fresh.tour_energy(r, seq))
+            ref_cost, ref_position = insertion_costs(ins, problem.energy_j[r], row)
+            np.testing.assert_array_equal(cost, ref_cost)
+            np.testing.assert_array_equal(position, ref_position)
+
+
+def test_cbba_forced_table_mode_without_a_table_is_skipped():
+    from mes_bench.testing import small_problem
+
+    sol = get_solver("cbba", actions="table").solve(small_problem(2, 4, 2, seed=0, table=False), seed=0,
+                                                    budget=Budget())
+    assert sol.status == "skipped" and "needs the action table" in sol.info["reason"]
 
 
 # -- lp-round -------------------------------------------------------------------------------

@@ -1,0 +1,102 @@
+"""``coalition-br`` with and without the action table: same plans, exact set energies, the pair rule."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from mes_bench.registry import get_solver
+from mes_bench.solving.contract import Budget
+from mes_bench.solvers._sets import SetCosts
+from mes_bench.solvers.coalition_br import neighbour_pairs
+from mes_bench.testing import small_problem
+
+SHAPES = [((3, 6, 3), 1), ((4, 8, 2), 2), ((5, 9, 3), 3)]
+
+
+@pytest.fixture(scope="module")
+def pairs_of_problems():
+    """``(with table, without table)`` of each small shape (the same instance)."""
+    return [(small_problem(*shape, seed), small_problem(*shape, seed, table=False)) for shape, seed in SHAPES]
+
+
+@pytest.mark.parametrize("presolve", ["none", "bounds"])
+def test_table_and_oracle_modes_give_the_same_plan(pairs_of_problems, presolve):
+    for with_table, without in pairs_of_problems:
+        opts = {"restarts": 1, "kicks": 3, "presolve": presolve}
+        a = get_solver("coalition-br", actions="table", **opts).solve(with_table, seed=5, budget=Budget(time_limit_s=30))
+        b = get_solver("coalition-br", actions="oracle", **opts).solve(without, seed=5, budget=Budget(time_limit_s=30))
+        assert (a.info["actions"], b.info["actions"]) == ("table", "oracle")
+        assert a.tours == b.tours
+        assert a.energy_j == b.energy_j
+        np.testing.assert_array_equal(a.trace_energy, b.trace_energy)
+        assert a.info["nash"] == b.info["nash"]
+
+
+def test_auto_reads_the_table_only_when_built(pairs_of_problems):
+    with_table, without = pairs_of_problems[0]
+    assert get_solver("coalition-br").solve(with_table, seed=0, budget=Budget()).info["actions"] == "table"
+    assert get_solver("coalition-br").solve(without, seed=0, budget=Budget()).info["actions"] == "oracle"
+
+
+def test_table_mode_without_a_table_is_skipped_with_a_reason(pairs_of_problems):
+    _, without = pairs_of_problems[0]
+    solver = get_solver("coalition-br", actions="table")
+    assert "needs the action table" in solver.skip(without)
+    assert solver.solve(without, seed=0, budget=Budget()).status == "skipped"
+
+
+@pytest.mark.parametrize("options", [{"actions": "rows"}, {"presolve": "yes"}, {"neighbours": 0},
+                                     {"kicks": -1}, {"kick_robots": 1}, {"restarts": 1.5}])
+def test_bad_options_raise(options):
+    with pytest.raises(ValueError):
+        get_solver("coalition-br", **options)
+
+
+def test_oracle_mode_has_no_sensor_cap():
+    """63 sensors (over the table mode's 64-bit sensor sets): a plan visiting each sensor once."""
+    problem = small_problem(21, 63, 3, seed=2, table=False)
+    sol = get_solver("coalition-br", restarts=1, neighbours=3).solve(problem, seed=0, budget=Budget(time_limit_s=60))
+    assert sol.status == "converged" and sol.acceptable
+    assert sol.info["actions"] == "oracle" and sol.info["pairs"] < 21 * 20 // 2
+    assert sorted(s for t in sol.tours for s in t) == list(range(63))
+
+
+def test_set_energies_are_the_cheapest_ordering_by_brute_force():
+    """SetCosts (bounds, then exact pricing in bound order) = min over every ordering; bounds admissible."""
+    problem = small_problem(3, 8, 4, seed=7, table=False)
+    oracle = problem.oracle
+    sc = SetCosts(oracle)
+    rng = np.random.default_rng(0)
+    keys = [(int(rng.integers(3)), tuple(sorted(rng.choice(8, size=k, replace=False).tolist())))
+            for k in (1, 2, 3, 4, 4, 3)]
+    energy = sc.energy(keys)
+    lbd = sc.ordering_bound(keys)
+    for (r, s), e, lb in zip(keys, energy, lbd):
+        perms = np.array(list(itertools.permutations(s)), dtype=np.int64)
+        brute = oracle.tour_energies(r, perms)
+        assert e == brute.min()
+        assert tuple(perms[int(np.argmin(brute))]) == sc.order((r, s))  # first cheapest ordering
+        assert lb <= e * (1 + 1e-12)
+    # the heading-free pool bound of every subset is below the exact energy of that subset
+    pool = np.array([[0, 2, 3, 5, 6]])
+    lbp = sc.pool_bounds(pool, np.array([1]))[0]
+    for m in range(1, 32):
+        sub = tuple(int(pool[0, t]) for t in range(5) if (m >> t) & 1)
+        if len(sub) <= 4:
+            assert lbp[m] <= sc.energy([(1, sub)])[0] * (1 + 1e-12)
+        else:
+            assert lbp[m] == np.inf
+
+
+def test_neighbour_pairs_are_the_k_nearest_homes():
+    problem = small_problem(6, 6, 1, seed=3, table=False)
+    I, J = neighbour_pairs(problem, 5)
+    assert len(I) == 15  # N <= k + 1: every pair
+    I, J = neighbour_pairs(problem, 1)
+    homes = problem.oracle.instance.robot_poses()[:, :2]
+    d = np.linalg.norm(homes[:, None] - homes[None], axis=2) + np.diag(np.full(6, np.inf))
+    expect = {tuple(sorted((i, int(np.argmin(d[i]))))) for i in range(6)}
+    assert set(zip(I.tolist(), J.tolist())) == expect
