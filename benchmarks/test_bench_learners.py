@@ -58,19 +58,14 @@ def test_one_iteration(benchmark, problem, name):
 
 @pytest.mark.benchmark(group="one iteration, 10 x 7241")
 def test_one_iteration_coalition_br(benchmark, problem):
-    from mes_bench.solvers.coalition_br import _PairPricer
+    from mes_bench.solvers.coalition_br import _TablePricer
 
-    pr = problem.pruned
-    masks_of_sets = np.zeros(pr.n_sets, dtype=np.int64)
-    for col in range(pr.set_seqs.shape[1]):
-        s = pr.set_seqs[:, col]
-        masks_of_sets |= np.where(s >= 0, np.left_shift(np.int64(1), np.maximum(s, 0).astype(np.int64)), 0)
-    pricer = _PairPricer(pr.energy_j, masks_of_sets, problem.table.m_max, problem.n_sensors)
+    pricer = _TablePricer(problem)
     rng = np.random.default_rng(0)
     masks = np.zeros(problem.n_robots, dtype=np.int64)
     for k, s in enumerate(rng.permutation(problem.n_sensors)):
         masks[k % problem.n_robots] |= np.int64(1) << np.int64(s)
-    cost = pricer.costs(masks)
+    cost = pricer.costs(masks, np.arange(problem.n_robots))
     I, J = np.triu_indices(problem.n_robots, k=1)
     benchmark(pricer.price, I, J, masks, cost)
 

@@ -49,12 +49,12 @@ built, else the route oracle; ``table``; ``oracle``):
   seed** (tested on small instances) as long as the presolve is the same.
 
 Presolve (option ``presolve``): ``bounds`` first improves each start by pair descent on
-the heading-free bounds (nothing planned), then descends exactly; ``none`` does not;
-``auto`` (default) is ``bounds`` in oracle mode and ``none`` in table mode, where table
-lookups are cheaper than the bounds. This is the one place the modes differ by default:
-with ``presolve=auto`` the two modes start their exact descent from different plans, so
-for the same seed they may end at different plans; give the same ``presolve`` to both for
-identical answers.
+the heading-free bounds (nothing planned), then descends exactly; ``none`` (default) does
+not; ``auto`` is ``bounds`` in oracle mode and ``none`` in table mode. With the default
+both modes give the same plan for the same seed; with ``auto`` they start their exact
+descent from different plans and may end at different ones. Measured on
+``r10x20_m3`` (8 seeds, oracle mode): ``bounds`` halves the time but its descent ends at
+worse local optima (median gap 1.27% against 0.68%), hence the default.
 
 Reported in ``info``: ``actions``, ``restarts_run``, ``moves``, ``presolve_moves``,
 ``presolve``, ``kicks_run``, ``kicks_accepted``, ``pairs`` (candidate pairs), ``nash``
@@ -192,7 +192,7 @@ class CoalitionBR(SolverBase):
     needs_table = False
     prefers_table = True
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 10,
-                "kicks": 0, "kick_robots": 3, "neighbours": 10, "presolve": "auto", "actions": "auto"}
+                "kicks": 0, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto"}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -419,7 +419,8 @@ class _OraclePricer:
         self.costs_ = costs or shared_set_costs(problem.oracle)
         self.level = "exact"
         self._start = dict(self.costs_.counters)  # the shared memo's counters: this solve's share only
-        self.counters = {"pairs_priced": 0, "splits_bounded": 0, "splits_candidate": 0, "splits_checked": 0,
+        self._pair_memo: dict = {}
+        self.counters = {"pairs_memo": 0, "pairs_priced": 0, "splits_bounded": 0, "splits_candidate": 0, "splits_checked": 0,
                          "splits_priced": 0}
 
     def from_sets(self, sets) -> np.ndarray:
@@ -468,7 +469,27 @@ class _OraclePricer:
         return {**self.counters, **{k: v - self._start.get(k, 0) for k, v in self.costs_.counters.items()}}
 
     def price(self, I, J, sets, cost):
-        """Gain and best split ``(set_i, set_j)`` of each pair (see the class docstring)."""
+        """Gain and best split ``(set_i, set_j)`` of each pair (see the class docstring).
+
+        At the exact level the answer of a pair is a function of its two robots and their
+        two sets alone (``cost`` holds their exact energies), so it is memoised by
+        ``(i, j, set_i, set_j)`` for the whole solve: restarts and kicks revisit pair states.
+        """
+        if self.level != "exact":
+            return self._price(I, J, sets, cost)
+        n = len(I)
+        keys = [(int(i), int(j), sets[i], sets[j]) for i, j in zip(I, J)]
+        memo = self._pair_memo
+        miss = np.array([k for k in range(n) if keys[k] not in memo], dtype=np.int64)
+        self.counters["pairs_memo"] += n - len(miss)
+        if len(miss):
+            g, a, b = self._price(np.asarray(I)[miss], np.asarray(J)[miss], sets, cost)
+            for q, k in enumerate(miss.tolist()):
+                memo[keys[k]] = (float(g[q]), a[q], b[q])
+        gain = np.array([memo[key][0] for key in keys]) if n else np.zeros(0)
+        return gain, _objects([memo[key][1] for key in keys]), _objects([memo[key][2] for key in keys])
+
+    def _price(self, I, J, sets, cost):
         n = len(I)
         gain = np.zeros(n)
         split_a, split_b = _objects(list(sets[I])), _objects(list(sets[J]))

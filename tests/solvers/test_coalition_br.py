@@ -25,7 +25,7 @@ def pairs_of_problems():
 @pytest.mark.parametrize("presolve", ["none", "bounds"])
 def test_table_and_oracle_modes_give_the_same_plan(pairs_of_problems, presolve):
     for with_table, without in pairs_of_problems:
-        opts = {"restarts": 1, "kicks": 3, "presolve": presolve}
+        opts = {"restarts": 1, "kicks": 3, "presolve": presolve}  # the same presolve in both modes
         a = get_solver("coalition-br", actions="table", **opts).solve(with_table, seed=5, budget=Budget(time_limit_s=30))
         b = get_solver("coalition-br", actions="oracle", **opts).solve(without, seed=5, budget=Budget(time_limit_s=30))
         assert (a.info["actions"], b.info["actions"]) == ("table", "oracle")

@@ -1,0 +1,87 @@
+"""The local-search and market solvers with and without the action table.
+
+* ``coalition-br`` on ``instances/random/r10x20_m3.json`` (continuous planner), seeds
+  0-19, one seed per round: table mode, and oracle mode on an oracle seeded from the
+  table (every segment known: what oracle mode costs beyond planning); ``extra_info``
+  holds the median and largest gap to ``milp`` over the rounds run.
+* ``greedy`` and ``cbba`` there, both modes.
+* One pricing of every candidate pair of ``coalition-br`` in oracle mode on
+  ``instances/large/big_50x200.json`` (m_max 5, no partition; warm: the same pricing run
+  once untimed), from a seeded random acceptable partition; ``extra_info`` holds the
+  pricer's work counters.
+
+Run: ``pytest benchmarks/test_bench_local.py --benchmark-only``.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from mes_bench.actions import build_action_table
+from mes_bench.instance import load_instance
+from mes_bench.paths import make_planner
+from mes_bench.problem import Problem
+from mes_bench.registry import get_solver
+from mes_bench.routes import RouteOracle
+from mes_bench.solving.contract import Budget
+from tests.helpers import REPO
+
+R10 = REPO / "instances" / "random" / "r10x20_m3.json"
+BIG = REPO / "instances" / "large" / "big_50x200.json"
+SEEDS = 20
+
+
+@functools.cache
+def r10() -> dict:
+    inst = load_instance(R10)
+    planner = make_planner("continuous", inst)
+    table = build_action_table(inst, planner)
+    with_table = Problem(table, inst.name, oracle=RouteOracle.from_table(inst, planner, table))
+    without = Problem(None, inst.name, oracle=RouteOracle.from_table(inst, planner, table))
+    optimum = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=120)).energy_j
+    return {"table": with_table, "oracle": without, "optimum": optimum}
+
+
+def _gaps(benchmark, gaps):
+    benchmark.extra_info["median_gap"] = float(np.median(gaps))
+    benchmark.extra_info["max_gap"] = float(np.max(gaps))
+
+
+@pytest.mark.benchmark(group="r10x20_m3, table vs oracle")
+@pytest.mark.parametrize("mode", ["table", "oracle"])
+@pytest.mark.parametrize("name", ["coalition-br", "greedy", "cbba"])
+def test_r10x20(benchmark, name, mode):
+    case = r10()
+    problem, optimum = case[mode], case["optimum"]
+    seeds = iter(range(SEEDS))
+    gaps = []
+
+    def run():
+        sol = get_solver(name, actions=mode).solve(problem, seed=next(seeds), budget=Budget(time_limit_s=60))
+        gaps.append(sol.energy_j / optimum - 1)
+        return sol
+
+    rounds = SEEDS if name == "coalition-br" else 3
+    benchmark.pedantic(run, rounds=rounds, iterations=1, warmup_rounds=0)
+    _gaps(benchmark, gaps)
+
+
+@pytest.mark.benchmark(group="big_50x200, one pricing of every candidate pair (oracle)")
+def test_pair_pricing_big(benchmark):
+    from mes_bench.solvers.coalition_br import _OraclePricer, neighbour_pairs
+
+    inst = load_instance(BIG)
+    problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("continuous", inst)))
+    N, M, K = problem.n_robots, problem.n_sensors, problem.m_max
+    rng = np.random.default_rng(0)
+    owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
+    pricer = _OraclePricer(problem)
+    sets = pricer.from_sets([tuple(np.flatnonzero(owner == r).tolist()) for r in range(N)])
+    cost = pricer.costs(sets, np.arange(N))
+    I, J = neighbour_pairs(problem, 10)
+    pricer.price(I, J, sets, cost)  # warm: segments planned, set energies memoised
+    benchmark(pricer.price, I, J, sets, cost)
+    benchmark.extra_info.update({"pairs": int(len(I)), **pricer.stats()})
