@@ -7,8 +7,9 @@
 * ``greedy`` and ``cbba`` there, both modes.
 * One pricing of every candidate pair of ``coalition-br`` in oracle mode on
   ``instances/large/big_50x200.json`` (m_max 5, no partition; warm: the same pricing run
-  once untimed), from a seeded random acceptable partition; ``extra_info`` holds the
-  pricer's work counters.
+  once untimed; the pair answers are forgotten before each round, the set energies are
+  not), from a seeded random acceptable partition; ``extra_info`` holds the pricer's work
+  counters per round.
 
 Run: ``pytest benchmarks/test_bench_local.py --benchmark-only``.
 """
@@ -83,5 +84,8 @@ def test_pair_pricing_big(benchmark):
     cost = pricer.costs(sets, np.arange(N))
     I, J = neighbour_pairs(problem, 10)
     pricer.price(I, J, sets, cost)  # warm: segments planned, set energies memoised
-    benchmark(pricer.price, I, J, sets, cost)
-    benchmark.extra_info.update({"pairs": int(len(I)), **pricer.stats()})
+    before = dict(pricer.stats())
+    benchmark.pedantic(pricer.price, args=(I, J, sets, cost), setup=pricer._pair_memo.clear, rounds=5,
+                       iterations=1)
+    after = pricer.stats()
+    benchmark.extra_info.update({"pairs": int(len(I)), **{k: (v - before[k]) / 5 for k, v in after.items()}})
