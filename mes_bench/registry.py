@@ -42,6 +42,8 @@ BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
     "milp": ("mes_bench.solvers.milp:Milp", {}),
     "milp-compact": ("mes_bench.solvers.milp_compact:MilpCompact", {}),
     "milp-full": ("mes_bench.solvers.milp:MilpFull", {}),
+    "ortools": ("mes_bench.solvers.peer_ortools:ORToolsPeer", {}),
+    "pyvrp": ("mes_bench.solvers.peer_pyvrp:PyVRPPeer", {}),
 }
 
 
