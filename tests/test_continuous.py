@@ -14,6 +14,7 @@ from mes_bench.energy.analytic import line_energy, line_profile
 from mes_bench.energy.path import arc_speed_bound, path_free_time
 from mes_bench.paths import ContinuousPlanner, Pose
 from mes_bench.paths.continuous import WORDS, dubins_words, word_pieces
+from mes_bench.paths.dubins import dubins_length
 
 PLANNER = ContinuousPlanner(DEFAULT_ENERGY, 0.5, 1.0)
 angles = st.floats(-math.pi, math.pi)
@@ -32,6 +33,22 @@ def test_every_word_ends_at_the_goal_pose(x, y, th, gx, gy, gth, r):
         end = pieces[-1].end if pieces else Pose(x, y, th)
         assert math.hypot(end.x - gx, end.y - gy) < 1e-7
         assert abs(math.remainder(end.theta - gth, 2 * math.pi)) < 1e-7
+
+
+def test_shortest_word_is_the_dubins_distance():
+    """Both consumers of the one set of word formulas agree: the lattice's guarded length is the shortest word."""
+    rng = np.random.default_rng(11)
+    n = 5000
+    for r in (0.3, 0.5, 2.0):
+        S = np.column_stack([rng.uniform(-8, 8, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
+        goal = (rng.uniform(-8, 8), rng.uniform(-8, 8), rng.uniform(-math.pi, math.pi))
+        shortest = np.nanmin(dubins_words(S, np.tile(goal, (n, 1)), r).sum(axis=2), axis=1) * r
+        length = dubins_length(S[:, 0], S[:, 1], S[:, 2], goal, r)
+        assert np.all(length <= shortest + 1e-12)  # guarded: round-off only shortens
+        np.testing.assert_allclose(length, shortest, rtol=0, atol=1e-9)
+    from mes_bench.paths import lattice
+
+    assert lattice.dubins_length is dubins_length  # still importable from the lattice module
 
 
 def test_straight_ahead_is_the_closed_form_line():
@@ -78,6 +95,38 @@ def test_the_winner_is_the_cheapest_candidate():
     # and never below the straight-line relaxation over the Euclidean distance
     lb, _ = line_energy(DEFAULT_ENERGY, np.hypot(*(G[:, :2] - S[:, :2]).T))
     assert np.all(energy >= lb * (1 - 1e-12))
+
+
+def _reference():
+    from tests.reference_continuous import REFERENCE
+
+    return np.load(REFERENCE)
+
+
+def test_energies_match_the_reference_on_random_segments():
+    """Within 1e-12 of the energies the numpy-only code (before the compiled kernels) returned."""
+    from tests.reference_continuous import random_batch
+
+    ref = _reference()
+    key, energy = random_batch()
+    assert key == str(ref["random/sha256"]), "the random segments changed: regenerate the reference"
+    np.testing.assert_allclose(energy, ref["random/energy"], rtol=1e-12, atol=0)
+
+
+def test_energies_match_the_reference_on_every_table_of_instances():
+    """Every ``batch`` call of every action table the reference holds, against it."""
+    from tests.reference_continuous import table_batches
+
+    ref = _reference()
+    names = sorted({k.split("/", 1)[1].rsplit("/", 1)[0] for k in ref.files if k.startswith("table/")})
+    got = table_batches(set(names))
+    # instances added since the reference was computed are not compared (the numpy code is
+    # gone); every instance and group it holds must still be there
+    assert sorted(got) == names, "instances or groups of the reference changed: regenerate it"
+    for name in names:
+        key, energy = got[name]
+        assert key == str(ref[f"table/{name}/sha256"]), f"{name}: the segments changed: regenerate the reference"
+        np.testing.assert_allclose(energy, ref[f"table/{name}/energy"], rtol=1e-12, atol=0, err_msg=name)
 
 
 def test_bad_parameters():
