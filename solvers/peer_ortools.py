@@ -13,7 +13,10 @@ Graphs, integer costs, decoding, repair and pricing: :mod:`mes_bench.solvers._pe
 
 **Search.** First solution by ``first_solution`` (default ``PATH_CHEAPEST_ARC``), then the
 ``metaheuristic`` (default guided local search) until the time limit (the budget less a
-margin for building and pricing) or ``solution_limit`` solutions (``None``: no cap).
+margin for building and pricing) or ``solution_limit`` solutions (``None``: no cap;
+``"auto"``, the default: :data:`AUTO_SOLUTION_LIMIT`, 100 on the ``line`` graph and 10 on
+the ``arc-state`` graph, where one solution costs about ten times as much; measured on
+6 x 10 to 10 x 20, docs/peers.md).
 Guided local search never stops by itself, so without a time limit a solution cap is
 needed; ``greedy_descent`` stops at its first local optimum.
 
@@ -33,6 +36,8 @@ METAHEURISTICS = ("guided_local_search", "greedy_descent", "simulated_annealing"
                   "generic_tabu_search", "automatic")
 FIRST_SOLUTIONS = ("path_cheapest_arc", "automatic", "savings", "parallel_cheapest_insertion",
                    "local_cheapest_insertion", "global_cheapest_arc", "christofides")
+#: The solution cap of ``solution_limit="auto"`` per cost model (module docstring).
+AUTO_SOLUTION_LIMIT = {"line": 100, "arc-state": 10}
 #: OR-Tools' own statuses (``RoutingModel.status()``), by number.
 STATUS_NAMES = {0: "ROUTING_NOT_SOLVED", 1: "ROUTING_SUCCESS", 2: "ROUTING_PARTIAL_SUCCESS_LOCAL_OPTIMUM_NOT_REACHED",
                 3: "ROUTING_FAIL", 4: "ROUTING_FAIL_TIMEOUT", 5: "ROUTING_INVALID", 6: "ROUTING_INFEASIBLE",
@@ -46,7 +51,7 @@ class ORToolsPeer(PeerSolver):
     deterministic = True
     package = ("ortools.constraint_solver.pywrapcp", "ortools")
     defaults = {"cost_model": "auto", "warm_start": True, "metaheuristic": "guided_local_search", "first_solution": "path_cheapest_arc",
-                "solution_limit": 100}
+                "solution_limit": "auto"}
     description = ("OR-Tools routing (guided local search), each robot a vehicle at its own depot; cost model "
                    "line (straight-line energies) or arc-state (exact), plans priced by the route oracle")
 
@@ -60,8 +65,8 @@ class ORToolsPeer(PeerSolver):
             raise ValueError(f"solver {self.name!r}: first_solution must be one of {', '.join(FIRST_SOLUTIONS)}, "
                              f"got {o['first_solution']!r}")
         lim = o["solution_limit"]
-        if lim is not None and not (isinstance(lim, int) and lim >= 1):
-            raise ValueError(f"solver {self.name!r}: solution_limit must be an integer >= 1 or None, got {lim!r}")
+        if lim is not None and lim != "auto" and not (isinstance(lim, int) and lim >= 1):
+            raise ValueError(f"solver {self.name!r}: solution_limit must be an integer >= 1, 'auto' or None, got {lim!r}")
 
     @classmethod
     def warmup(cls) -> None:
@@ -103,8 +108,9 @@ class ORToolsPeer(PeerSolver):
         params.first_solution_strategy = getattr(routing_enums_pb2.FirstSolutionStrategy, o["first_solution"].upper())
         params.local_search_metaheuristic = getattr(routing_enums_pb2.LocalSearchMetaheuristic,
                                                     o["metaheuristic"].upper())
-        if o["solution_limit"] is not None:
-            params.solution_limit = int(o["solution_limit"])
+        limit = AUTO_SOLUTION_LIMIT[graph.model] if o["solution_limit"] == "auto" else o["solution_limit"]
+        if limit is not None:
+            params.solution_limit = int(limit)
         if time_s is not None:
             left = time_s - (time.perf_counter() - t0)  # building the model counts
             params.time_limit.FromMilliseconds(max(1, int(left * 1000)))

@@ -67,7 +67,7 @@ class PyVRPPeer(PeerSolver):
     name = "pyvrp"
     deterministic = False
     package = ("pyvrp", "pyvrp")
-    defaults = {"cost_model": "auto", "warm_start": True, "no_improvement": 2000, "max_iterations": None,
+    defaults = {"cost_model": "auto", "warm_start": True, "no_improvement": 300, "max_iterations": None,
                 "demand": 1000}
     description = ("PyVRP iterated local search, each robot a vehicle at its own depot; cost model line "
                    "(straight-line energies) or arc-state (exact), plans priced by the route oracle")

@@ -294,3 +294,49 @@ def test_arc_state_route_numbering_matches_the_layout():
         v = int(lay.pair(s, t))
         assert (lay.tail[v], lay.head[v]) == (s, t)
     assert len({int(lay.pair(s, t)) for s, t in itertools.permutations(range(5), 2)}) == 20
+
+
+# -- the distance regime ----------------------------------------------------------------------
+def _distance_problem(n, m, k, seed, *, table):
+    """A random instance where energy is path length: c1 = 1e-6, c2 = c4 = 0, c3 = 1, v_max = 1, R = 1 mm."""
+    import json
+
+    from mes_bench.actions import build_action_table
+    from mes_bench.generate import generate_instance
+    from mes_bench.instance import parse_instance
+    from mes_bench.paths import make_planner
+    from mes_bench.problem import Problem
+    from mes_bench.routes import RouteOracle
+
+    data = json.loads(generate_instance(n, m, k, seed).to_json())
+    data["energy"] = {"c1": 1e-6, "c2": 0.0, "c3": 1.0, "c4": 0.0, "v_max": 1.0}
+    data["vehicle"] = {"min_turn_radius": 0.001}
+    inst = parse_instance(data, source="distance regime")
+    planner = make_planner("turn-line", inst)
+    if not table:
+        return Problem(None, inst.name, oracle=RouteOracle(inst, planner))
+    t = build_action_table(inst, planner, use_cache=False)
+    return Problem(t, inst.name, oracle=RouteOracle.from_table(inst, planner, t))
+
+
+@needs_pyvrp
+@needs_ortools
+@pytest.mark.parametrize("n,m,k,seed,exact", [(3, 6, 3, 1, "milp"), (10, 20, 3, 2, "branch-price")])
+def test_distance_regime_exact_optimum_equals_the_peers_best(n, m, k, seed, exact):
+    """Where energy is path length the problem is a plain multi-depot VRP, the peers' home ground:
+    their best equals the exact optimum within 1e-3 and never beats it. The line model is the
+    exact cost here (straight-line energy = distance within 0.3%, checked), so it is the one run."""
+    problem = _distance_problem(n, m, k, seed, table=(exact == "milp"))
+    g = _peers.line_graph(problem.oracle)
+    xy = g.xy
+    d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    off = np.isfinite(g.cost) & (d > 0)
+    assert np.all(np.abs(g.cost[off] / d[off] - 1) <= 3e-3)
+    opt = get_solver(exact).solve(problem, seed=0, budget=Budget(time_limit_s=60))
+    assert opt.status == "optimal"
+    peers = [get_solver("pyvrp", cost_model="line").solve(problem, seed=0, budget=Budget(time_limit_s=20)),
+             get_solver("ortools", cost_model="line", solution_limit=100).solve(problem, seed=0,
+                                                                                budget=Budget(time_limit_s=20))]
+    for sol in peers:
+        assert sol.acceptable and sol.energy_j >= opt.energy_j * (1 - 1e-9), sol.solver
+    assert all(s.energy_j <= opt.energy_j * (1 + 1e-3) for s in peers)
