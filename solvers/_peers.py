@@ -82,6 +82,9 @@ AUTO_BUILD_SHARE = 0.25
 #: hand it to a peer (layout, costs, integers, the peer's model), measured at 10 x 20 and
 #: 10 x 30 on a loaded 2-core machine (about 1e-6 s; docs/peers.md).
 BUILD_S_PER_ENTRY = 1e-6
+#: ``auto`` picks ``line`` below this time limit (s): measured on instances/random/r5x8_m3 at
+#: 0.1 s, arc-state (graph, warm start, search) returned no plan where line returned one.
+AUTO_MIN_TIME_S = 0.5
 #: Share of the peer's time the line model gets when it warm-starts the arc-state search.
 WARM_SHARE = 0.25
 #: Time kept back from the peer for decoding, repair and pricing: this share of the budget,
@@ -499,7 +502,8 @@ class PeerSolver(SolverBase):
         """``(model, why, prepared)``: the cost model to use and, for arc-state, its layout and
         segments (prepared here so that the segments are planned once).
 
-        ``auto`` takes ``arc-state`` when the graph has at most :data:`AUTO_MAX_NODES` nodes and
+        ``auto`` takes ``line`` when the time limit is below :data:`AUTO_MIN_TIME_S`, and
+        ``arc-state`` when the graph has at most :data:`AUTO_MAX_NODES` nodes and
         building it is predicted to take at most :data:`AUTO_BUILD_SHARE` of the time left:
         :data:`BUILD_S_PER_ENTRY` per arc, plus planning the segments the oracle does not know
         yet at the speed measured on a sample of them. ``arc-state`` asked for is built when
@@ -511,6 +515,8 @@ class PeerSolver(SolverBase):
         nodes = arc_state_nodes(N, M) if k >= 2 else N + N * M
         if opt == "line":
             return "line", "asked for", None
+        if opt == "auto" and deadline.limit_s is not None and deadline.limit_s < AUTO_MIN_TIME_S:
+            return "line", f"auto: the time limit is below {AUTO_MIN_TIME_S} s", None
         if opt == "auto" and nodes > AUTO_MAX_NODES:
             return "line", f"auto: the arc-state graph would have {nodes} nodes, more than {AUTO_MAX_NODES}", None
         share = AUTO_BUILD_SHARE if opt == "auto" else 0.9

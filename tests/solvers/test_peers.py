@@ -266,6 +266,9 @@ def test_cost_model_choice_follows_the_time_left(name):
     assert auto.info["cost_model"] == "arc-state" and auto.info["cost_model_option"] == "auto"
     big = small_problem(10, 40, 4, seed=1, table=False)  # 10 + 400 + 1560 nodes
     assert get_solver(name)._choose(big, _deadline(10))[0] == "line"
+    small = small_problem(2, 3, 2, seed=1, table=False)
+    assert get_solver(name)._choose(small, _deadline(10))[0] == "arc-state"
+    assert get_solver(name)._choose(small, _deadline(0.9 * _peers.AUTO_MIN_TIME_S))[0] == "line"
 
 
 def _deadline(s):
