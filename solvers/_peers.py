@@ -548,9 +548,13 @@ class PeerSolver(SolverBase):
         return "arc-state", why, (lay, segs, inverse)
 
     def _pricing_estimate(self, oracle, n_segments: int) -> float:
+        """Predicted seconds to price ``n_segments`` segments: the share the oracle does not hold
+        yet (``segments_stored / segments_possible``; none when it was seeded from a full table),
+        at its measured planning speed (:data:`DEFAULT_SEGMENT_S` before any was planned)."""
         st = oracle.stats()
         per = st["planning_s"] / st["segments_planned"] if st["segments_planned"] else DEFAULT_SEGMENT_S
-        return per * n_segments
+        unknown = 1.0 - float(st.get("share_of_possible", 0.0))
+        return per * n_segments * max(0.0, unknown)
 
     def _warm_start(self, oracle, graph: Graph, m_max: int, time_s: float | None, seed: int):
         """The line model's plan as arc-state routes, each tour in its cheaper direction (exact
@@ -588,7 +592,8 @@ class PeerSolver(SolverBase):
         N, M, k = problem.n_robots, problem.n_sensors, problem.m_max
         planned0 = oracle.stats()["segments_planned"]
         model, why, prepared = self._choose(problem, deadline)
-        info: dict = {"cost_model": model, "cost_model_option": self.options["cost_model"], "cost_model_why": why}
+        info: dict = {"cost_model": model, "cost_model_option": self.options["cost_model"], "cost_model_why": why,
+                      "variant": f"cost model {model}"}  # shown in the report's row
         if model == "none":
             return make_solution(self, problem, "no_solution", build_s=time.perf_counter() - t0, info=info)
         graph = line_graph(oracle) if model == "line" else arc_state_graph(oracle, *prepared)

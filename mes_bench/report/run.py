@@ -30,6 +30,19 @@ def _nash(g: pd.DataFrame) -> str:
     return f"{sum(bool(f) for f in flags)}/{len(flags)}" if flags else "-"
 
 
+def _variants(g: pd.DataFrame) -> str:
+    """The distinct ``info["variant"]`` of a solver's rows (what a solver says it ran, e.g. a cost model)."""
+    seen = []
+    for text in g["info"].fillna("") if "info" in g else []:
+        try:
+            v = json.loads(text).get("variant") if text else None
+        except (ValueError, AttributeError):
+            v = None
+        if v and v not in seen:
+            seen.append(str(v))
+    return ", ".join(seen)
+
+
 def summarise(df: pd.DataFrame) -> pd.DataFrame:
     """One row per instance x partition x solver: medians over seeds, counts, speed-up.
 
@@ -58,6 +71,7 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
             "acceptable_rate": float(g["acceptable"].astype(bool).mean()),
             "nash": _nash(g),
             "proved_all": bool(proved.all()),
+            "variant": _variants(g),
         })
     out = pd.DataFrame(rows)
     strongest = out[(out["kind"] == "exact") & out["proved_all"]].sort_values("wall_med", kind="stable")
@@ -180,7 +194,7 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
             speed = (f"{row['speedup']:.2f}x" if ref and row["answered"] and math.isfinite(row["speedup"]) else "-")
             acceptable = "-" if row["kind"] == "bound" else row["acceptable"]
             lines.append("| " + " | ".join([
-                str(rank), f"`{row['solver']}`", row["kind"], row["status"], energy, row["gap"],
+                str(rank), f"`{row['solver']}`" + (f" ({row['variant']})" if row["variant"] else ""), row["kind"], row["status"], energy, row["gap"],
                 acceptable, row["nash"], row["iterations"], fmt_time(row["wall_med"]), speed]) + " |")
         lines.append("")
     errs = g[g["error"].fillna("") != ""]

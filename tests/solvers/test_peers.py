@@ -264,6 +264,7 @@ def test_cost_model_choice_follows_the_time_left(name):
     assert asked.status == "no_solution" and not asked.has_plan and "predicted" in asked.info["cost_model_why"]
     auto = get_solver(name).solve(problem, seed=0, budget=Budget(time_limit_s=10))
     assert auto.info["cost_model"] == "arc-state" and auto.info["cost_model_option"] == "auto"
+    assert auto.info["variant"] == "cost model arc-state"
     big = small_problem(10, 40, 4, seed=1, table=False)  # 10 + 400 + 1560 nodes
     assert get_solver(name)._choose(big, _deadline(10))[0] == "line"
     small = small_problem(2, 3, 2, seed=1, table=False)
@@ -343,3 +344,17 @@ def test_distance_regime_exact_optimum_equals_the_peers_best(n, m, k, seed, exac
     for sol in peers:
         assert sol.acceptable and sol.energy_j >= opt.energy_j * (1 - 1e-9), sol.solver
     assert all(s.energy_j <= opt.energy_j * (1 + 1e-3) for s in peers)
+
+
+def test_the_report_row_names_the_cost_model():
+    """The report shows a solver's ``info["variant"]`` in its row: the peers put their cost model there."""
+    import json
+
+    import pandas as pd
+
+    from mes_bench.report.run import _variants
+
+    rows = pd.DataFrame({"info": [json.dumps({"variant": "cost model line"}), json.dumps({"variant": "cost model arc-state"}),
+                                  json.dumps({"variant": "cost model line"}), "", json.dumps({})]})
+    assert _variants(rows) == "cost model line, cost model arc-state"
+    assert _variants(rows.iloc[3:]) == ""
