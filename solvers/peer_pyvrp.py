@@ -11,7 +11,9 @@ forbidden). Graphs, integer costs, decoding, repair and pricing: :mod:`mes_bench
 at a penalty per unit of excess load, adapted between ``PenaltyParams.min_penalty`` and
 ``max_penalty`` (0.1 and 100,000 in PyVRP 0.14). With unit demand an extra sensor costs
 at most 100,000, far below an arc of our integer costs (scaled to 10^7), so the best plan
-may violate capacity (with a ``PenaltyBoundWarning``); ``demand = 1000`` makes one excess
+may violate capacity (it warns with a ``PenaltyBoundWarning`` only at a penalty update,
+every 500 solutions, with the penalty at its maximum: short runs violate silently;
+docs/peers.md); ``demand = 1000`` makes one excess
 sensor cost up to 10^8, ten times the largest arc. A returned plan that still violates
 capacity (or misses a sensor) is repaired and flagged in ``info["repaired"]``
 (``info["peer_feasible"]`` is PyVRP's own verdict); ``info["penalty_bound_warnings"]``
