@@ -239,6 +239,7 @@ class CoalitionBR(SolverBase):
         deadline = Deadline(budget.time_limit_s)
         with Stopwatch() as sw:
             pricer = _TablePricer(problem) if mode == "table" else _OraclePricer(problem)
+            pricer.deadline = deadline
             presolve = None
             if self.presolve_used(mode):
                 presolve = pricer if mode == "oracle" else _OraclePricer(problem)
@@ -314,10 +315,14 @@ class _Run:
             ps.level = "exact"
         sets = pricer.from_sets(start)
         cost = pricer.costs(sets, robots)
-        state = (sets, cost, *pricer.price(self.I, self.J, sets, cost)) if self.status == "converged" else None
-        if state is not None:
-            state = self._descend(pricer, *state)
-        else:
+        try:
+            state = (sets, cost, *pricer.price(self.I, self.J, sets, cost)) if self.status == "converged" else None
+            if state is not None:
+                state = self._descend(pricer, *state)
+            else:
+                state = (sets, cost)
+        except _Stopped:  # moves apply in place, so (sets, cost) is the plan reached so far
+            self.status = "time_limit"
             state = (sets, cost)
         best_energy = float(state[1].sum())
         best = self._copy(state)
@@ -329,9 +334,13 @@ class _Run:
                 break
             kicks += 1
             sets, cost, gain, split_a, split_b = self._copy(best)
-            group = self._kick(sets, cost)
-            self.trace.append(best_energy)  # the kick is an iteration; the run's best plan is unchanged
-            state = self._descend(pricer, sets, cost, gain, split_a, split_b, touched=group, floor=best_energy)
+            try:
+                group = self._kick(sets, cost)
+                self.trace.append(best_energy)  # the kick is an iteration; the run's best plan is unchanged
+                state = self._descend(pricer, sets, cost, gain, split_a, split_b, touched=group, floor=best_energy)
+            except _Stopped:
+                self.status = "time_limit"
+                state = (sets, cost)
             energy = float(state[1].sum())
             if energy < best_energy - GAIN_TOL * max(1.0, best_energy):
                 best_energy, best = energy, self._copy(state)
@@ -390,6 +399,10 @@ class _Run:
         return sets, cost, gain, split_a, split_b
 
 
+class _Stopped(Exception):
+    """The deadline passed inside a pricing call (oracle mode): the run keeps its current plan."""
+
+
 def _objects(items) -> np.ndarray:
     """A 1-D object array holding ``items`` (tuples stay whole)."""
     out = np.empty(len(items), dtype=object)
@@ -418,6 +431,7 @@ class _OraclePricer:
         self.K, self.M, self.N = problem.m_max, problem.n_sensors, problem.n_robots
         self.costs_ = costs or shared_set_costs(problem.oracle)
         self.level = "exact"
+        self.deadline = None  # set by the solve: checked between rounds of exact pricing
         self._start = dict(self.costs_.counters)  # the shared memo's counters: this solve's share only
         self._pair_memo: dict = {}
         self.counters = {"pairs_memo": 0, "pairs_priced": 0, "splits_bounded": 0, "splits_candidate": 0, "splits_checked": 0,
@@ -549,6 +563,8 @@ class _OraclePricer:
         open_ = list(work)
         chunk = 1
         while open_:
+            if self.deadline is not None and self.deadline.expired():
+                raise _Stopped  # a cold oracle plans segments here: the clock is checked per round
             batch = []  # (k, mask, key_a, key_b)
             for k, masks, tots in open_:
                 start = pos[k]

@@ -100,3 +100,27 @@ def test_neighbour_pairs_are_the_k_nearest_homes():
     d = np.linalg.norm(homes[:, None] - homes[None], axis=2) + np.diag(np.full(6, np.inf))
     expect = {tuple(sorted((i, int(np.argmin(d[i]))))) for i in range(6)}
     assert set(zip(I.tolist(), J.tolist())) == expect
+
+
+def test_oracle_mode_stops_inside_a_cold_pricing_at_its_time_limit():
+    """A cold oracle plans segments inside the first pricing of every pair: the clock is checked there."""
+    from mes_bench.generate import generate_instance
+    from mes_bench.paths import make_planner
+    from mes_bench.problem import Problem
+    from mes_bench.registry import get_solver
+    from mes_bench.routes import RouteOracle
+    from mes_bench.solving.contract import Budget
+
+    inst = generate_instance(12, 36, 4, seed=5)
+
+    def solve(budget):
+        problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("continuous", inst)))
+        return get_solver("coalition-br", actions="oracle", restarts=1).solve(problem, seed=0, budget=budget)
+
+    # pricing the start plan's own tours on a cold oracle takes longer than 0.01 s, so the first
+    # round of pair pricing already finds the clock expired and prices no split
+    stopped = solve(Budget(time_limit_s=0.01))
+    assert stopped.status == "time_limit" and stopped.acceptable
+    assert stopped.info["splits_priced"] == 0
+    full = solve(Budget(max_iter=1))
+    assert full.info["splits_priced"] > 0
