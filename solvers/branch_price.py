@@ -39,7 +39,10 @@ bound is below the incumbent (status ``optimal``) or on the time limit (status
 gap in ``info``).
 
 The action table is never built; ``--time-limit`` bounds the whole solve, segment planning
-included (the deadline is checked between pricing calls, LPs and nodes).
+included (the deadline is checked between pricing calls, LPs and nodes). Pricing also has a
+memory budget (option ``max_labels``, the labels of one level of the oracle's search): when a level would exceed it, the
+search stops as on the clock (status ``time_limit``, the incumbent and the bound proved so
+far) and ``info["stopped_by"]`` says which limit stopped it.
 """
 
 from __future__ import annotations
@@ -52,7 +55,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mes_bench.problem import Problem
-from mes_bench.routes import PricingTimeout
+from mes_bench.routes import LabelLimitError, PricingTimeout
+from mes_bench.routes.pricing import MAX_LABELS
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, make_solution
 from mes_bench.solving.stop import Deadline
@@ -114,6 +118,7 @@ class _Master:
     orders: list = field(default_factory=list)     # the ordering
     costs: list = field(default_factory=list)
     index: dict = field(default_factory=dict)      # (robot, frozenset) -> column
+    ok: np.ndarray | None = None                   # columns the current node allows
 
     def __post_init__(self):
         import highspy
@@ -145,9 +150,32 @@ class _Master:
         self.sets.append(key[1])
         self.orders.append(tuple(order))
         self.costs.append(float(cost))
+        if self.ok is not None:  # generated at the current node, so allowed there
+            self.ok = np.append(self.ok, True)
         rows = np.array([robot] + [self.N + s for s in sorted(order)], dtype=np.int32)
         self.h.addCol(float(cost), 0.0, self.inf, len(rows), rows, np.ones(len(rows)))
         return True
+
+    def hints(self, pi: np.ndarray, per_robot: int) -> list[list[tuple[int, ...]]]:
+        """Each robot's ``per_robot`` best allowed columns under the prizes ``pi`` (seeds for pricing)."""
+        n = len(self.robots)
+        out: list[list[tuple[int, ...]]] = [[] for _ in range(self.N)]
+        if n == 0:
+            return out
+        width = max(len(o) for o in self.orders) or 1
+        seq = np.full((n, width), self.M, dtype=np.int64)
+        for j, o in enumerate(self.orders):
+            seq[j, :len(o)] = o
+        value = np.append(pi, 0.0)[seq].sum(axis=1) - np.asarray(self.costs)
+        rob = np.asarray(self.robots)
+        ok = self.ok if self.ok is not None and len(self.ok) == n else np.ones(n, dtype=bool)
+        ok = ok & (seq[:, 0] < self.M)  # not the empty route
+        order = np.lexsort((-value, rob))
+        for j in order[ok[order]]:
+            r = rob[j]
+            if len(out[r]) < per_robot:
+                out[r].append(self.orders[j])
+        return out
 
     def set_big(self, big: float) -> None:
         self.big = big
@@ -160,6 +188,7 @@ class _Master:
         if n == 0:
             return
         ok = self.allowed(decisions, np.arange(n))
+        self.ok = ok
         idx = (self.n_art + np.arange(n)).astype(np.int32)
         self.h.changeColsBounds(n, idx, np.zeros(n), np.where(ok, self.inf, 0.0))
 
@@ -179,7 +208,8 @@ class _Master:
     def solve(self, time_left: float):
         """LP: ``(status, value, x routes, art, mu, pi)``."""
         h = self.h
-        h.setOptionValue("time_limit", max(float(time_left), 1e-3))
+        # HiGHS compares its limit with the run time accumulated over every run of this object
+        h.setOptionValue("time_limit", float(h.getRunTime()) + max(float(time_left), 1e-3))
         h.run()
         status = h.modelStatusToString(h.getModelStatus())
         sol = h.getSolution()
@@ -196,14 +226,15 @@ class BranchPrice(SolverBase):
     kind = "exact"
     deterministic = True
     needs_table = False
-    defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2}
+    defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2, "max_labels": MAX_LABELS}
     description = "exact branch-and-price over routes (column generation by the route oracle, HiGHS), no action table"
 
     def __init__(self, **options):
         super().__init__(**options)
         o = self.options
-        if int(o["columns"]) < 1 or int(o["mip_every"]) < 1 or not 0 < float(o["mip_time_share"]) <= 1:
-            raise ValueError(f"solver {self.name!r}: columns and mip_every must be >= 1, "
+        if (int(o["columns"]) < 1 or int(o["mip_every"]) < 1 or not 0 < float(o["mip_time_share"]) <= 1
+                or int(o["max_labels"]) < 1):
+            raise ValueError(f"solver {self.name!r}: columns, mip_every and max_labels must be >= 1, "
                              f"0 < mip_time_share <= 1")
 
     @classmethod
@@ -234,7 +265,7 @@ class BranchPrice(SolverBase):
             if start[r]:
                 master.add(r, start[r], oracle.tour_energy(r, start[r]))
         build_s = time.perf_counter() - t0
-        counters = {"rounds": 0, "nodes": 0, "mips": 0}
+        counters = {"rounds": 0, "nodes": 0, "mips": 0, "stopped_by": None}
         heap: list = [(-math.inf, 0, _Node(-math.inf, ()))]
         serial = 1
         trace: list[tuple[float, float, float]] = []  # (seconds, incumbent, global lower bound)
@@ -285,6 +316,7 @@ class BranchPrice(SolverBase):
         if stopped and open_bounds:
             lower = min(open_bounds)
             status = "time_limit"
+            counters["stopped_by"] = counters["stopped_by"] or "time limit"
         else:
             lower = inc_cost
             status = "optimal"
@@ -332,13 +364,20 @@ class BranchPrice(SolverBase):
             if status != "Optimal":
                 if deadline.expired():
                     return False, best_lb, math.nan, None, None
-                raise RuntimeError(f"branch-price: the restricted master LP ended with status {status!r}")
+                raise RuntimeError(f"branch-price: the restricted master LP ended with status {status!r} "
+                                   f"({deadline.remaining():.1f} s left)")
             counters["rounds"] += 1
             t = time.perf_counter()
             try:
-                found = oracle.best_routes(np.arange(N), pi, k=int(self.options["columns"]), forbidden=forbidden,
-                                           required=required, min_value=mu + TOL * scale, deadline=deadline)
+                k = int(self.options["columns"])
+                found = oracle.best_routes(np.arange(N), pi, k=k, forbidden=forbidden, required=required,
+                                           min_value=mu + TOL * scale, deadline=deadline,
+                                           max_labels=int(self.options["max_labels"]),
+                                           hints=master.hints(pi, k + 2))
             except PricingTimeout:
+                return False, best_lb, math.nan, None, None
+            except LabelLimitError as exc:  # the memory budget of pricing: stop as on the clock, say why
+                counters["stopped_by"] = f"label limit: {exc}"
                 return False, best_lb, math.nan, None, None
             finally:
                 clock["pricing_s"] += time.perf_counter() - t

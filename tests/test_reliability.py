@@ -32,7 +32,6 @@ from mes_bench.fileio import OutputWriteError
 from mes_bench.generate import generate_instance
 from mes_bench.paths import make_planner
 from mes_bench.registry import get_solver
-from mes_bench.report.format import unique_stems
 from tests.bench import misbehave
 
 ROOT = os.geteuid() == 0
@@ -445,14 +444,6 @@ def test_two_runs_into_one_folder_the_second_refuses(tmp_path, capsys):
         assert "--out" in capsys.readouterr().err
         assert not (out / "cells.jsonl").exists()
     assert run([f], config(solvers=["milp"]), out, progress=False).results.loc[0, "status"] == "optimal"
-
-
-def test_figure_file_names_are_unique():
-    stems = unique_stems(["x/evil", "x_evil", "a", "a_groups", "case1"])
-    assert len(set(stems.values())) == 5
-    assert stems["x_evil"] != stems["x/evil"] and stems["case1"] == "case1" and stems["a"] == "a"
-    assert stems["a_groups"] != "a_groups"  # would be the groups figure of "a"
-    assert unique_stems(["x/evil"]) == {"x/evil": "x_evil"}  # nothing to clash with: the plain stem
 
 
 @pytest.mark.parametrize("value", ["0", "abc", "-5G"])

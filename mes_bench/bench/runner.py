@@ -116,7 +116,8 @@ def resolve_solvers(names: list[str]) -> tuple[list[str], bool]:
 
 
 def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = None, *,
-            need_table: bool = True, solvers: list | None = None) -> list[Prepared]:
+            need_table: bool = True, solvers: list | None = None,
+            on_units: Callable[[int], None] | None = None) -> list[Prepared]:
     """Every unit (each instance, or each group of a partitioned one) with its route oracle.
 
     With ``need_table`` (some selected solver reads the action table), each unit's table is
@@ -124,11 +125,13 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
     limit, building it within ``config.memory_limit_bytes``, and with at least one of
     ``solvers`` (solver objects; ``None``: any) that reads it fitting the limit too. A unit
     whose table is not built gets none, and the solvers that need it are skipped there with
-    the reason.
+    the reason. ``on_units(n)`` is told the number of units once the instances are split,
+    before any is prepared; ``on_table(name)`` after each unit.
     """
     limit = config.memory_limit_bytes
     readers = [s for s in (solvers or []) if reads_table(s, True)]
     out = []
+    planned = []
     for f, inst in loaded:
         units: list[tuple[Instance, int | None, object]] = [(inst, None, None)]
         if config.partition in ("voronoi", "both") and inst.comm_range is not None:
@@ -137,6 +140,10 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
             part = split(inst, boundary_cells=None)
             groups = [(g.instance, g.index, part) for g in part.groups if g.instance is not None]
             units = groups if config.partition == "voronoi" else units + groups
+        planned.append((f, inst, units))
+    if on_units:
+        on_units(sum(len(units) for _, _, units in planned))
+    for f, inst, units in planned:
         for sub, group, part in units:
             planner = make_planner(config.planner, sub, config.energy_engine)
             oracle = RouteOracle(sub, planner)
@@ -320,6 +327,19 @@ def _execute_locked(cells, prepared, config, out_dir, bar):
     return rows, traces
 
 
+def units_note(units: int, instances: int, partition: str = "voronoi") -> str:
+    """What the preparation stage counts when it is not one item per instance."""
+    if units == instances:
+        return ""
+    return f"{'teams + ' if partition == 'both' else ''}groups of {instances} inst."
+
+
+def cells_note(cells: list[tuple[int, str, int]], prepared: list[Prepared]) -> str:
+    """What the cells stage counts in terms of ``results.csv``: group cells merge into team rows."""
+    rows = {(prepared[i].parent, prepared[i].group is not None, name, seed) for i, name, seed in cells}
+    return "" if len(rows) == len(cells) else f"-> {len(rows)} rows"
+
+
 @dataclass
 class RunResult:
     out_dir: Path
@@ -363,21 +383,23 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
                               "nothing was run") from None
     with RunLock(out_dir), Progress(enabled=progress) as bar:
         need_table = any(s.needs_table or s.prefers_table for s in chosen)
-        bar.start("action tables" if need_table else "instances", len(loaded))
         prepared = prepare(loaded, config, on_table=lambda name: bar.advance(name), need_table=need_table,
-                           solvers=chosen)
+                           solvers=chosen,
+                           on_units=lambda n: bar.start("action tables" if need_table else "route oracles", n,
+                                                        note=units_note(n, len(loaded), config.partition)))
         cells = cells_for(prepared, solvers, config)
         try:
             clear_outputs(out_dir, cells=fresh)
         except OSError as exc:
             raise OutputWriteError(out_dir, f"{out_dir}: cannot remove an earlier run's files: "
                                             f"{(exc.strerror or str(exc)).lower()}; nothing was run") from None
-        bar.start("cells", len(cells))
+        bar.start("cells", len(cells), note=cells_note(cells, prepared))
         results, _ = execute_cells(cells, prepared, config, out_dir, bar=bar)
         rows = [{k: v for k, v in results[c].items() if k not in ("_key", "_traced")} for c in cells]
         units: dict[str, list[Prepared]] = {}
         for p in prepared:
-            units.setdefault(p.parent, []).append(p)
+            if p.group is not None:  # team_rows merges the groups (with "both", not the whole-team unit)
+                units.setdefault(p.parent, []).append(p)
         parents = {inst.name: inst for _, inst in loaded}
         team, group_rows = team_rows(rows, units, parents)
         df = finish_table(team)

@@ -56,6 +56,9 @@ class RouteOracle:
         self.homes = instance.robot_poses()
         self.sensor_xy = instance.sensor_xy()
         self.memo = SegmentMemo(self.n_robots, self.n_sensors, dense_limit)
+        # segment bounds, memoised like the energies: pricing asks for the same triples' bounds
+        # round after round (a Dubins distance costs about as much as reading a thousand bounds)
+        self.bound_memo = SegmentMemo(self.n_robots, self.n_sensors, dense_limit)
         model = getattr(planner, "energy", None) or instance.energy_model()
         mode = resolve_mode(planner, bound)
         radius = float(instance.vehicle.min_turn_radius)
@@ -134,11 +137,21 @@ class RouteOracle:
         return self._bound(robot.reshape(-1), a.reshape(-1), b.reshape(-1), c.reshape(-1)).reshape(shape)
 
     def _bound(self, robot, a, b, c) -> np.ndarray:
-        self._bounds += len(a)
         if len(a) == 0:
             return np.zeros(0)
-        starts, goals = segment_poses(robot, a, b, c, self.homes, self.sensor_xy)
-        return self.bounds.segments(starts, goals)
+        kind, idx = self.bound_memo.keys(robot, a, b, c, check=False)
+        values = self.bound_memo.get(kind, idx)
+        missing = np.isnan(values)
+        if missing.any():
+            key = kind[missing].astype(np.int64) * (1 << 56) + idx[missing]
+            _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+            k_new, i_new = kind[missing][first], idx[missing][first]
+            starts, goals = segment_poses(*self.bound_memo.decode(k_new, i_new), self.homes, self.sensor_xy)
+            fresh = self.bounds.segments(starts, goals)
+            self._bounds += len(fresh)
+            self.bound_memo.set(k_new, i_new, fresh)
+            values[missing] = fresh[inv.reshape(-1)]
+        return values
 
     def _energy(self, robot, a, b, c) -> np.ndarray:
         """Energies of trusted triples (built by the oracle itself), 1-D."""
@@ -256,7 +269,7 @@ class RouteOracle:
 
     # -- prize-collecting routes ------------------------------------------------------------------
     def best_routes(self, robot, prizes, k: int = 1, forbidden=None, required=None, max_len: int | None = None,
-                    min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS, deadline=None):
+                    min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS, deadline=None, hints=None):
         """The ``k`` best routes of ``robot`` under node prizes (exact).
 
         Maximises ``sum of prizes[s] over the route - its energy`` over elementary routes of
@@ -286,6 +299,10 @@ class RouteOracle:
         deadline
             A :class:`~mes_bench.solving.stop.Deadline` (anything with ``expired()``): checked
             before each level, :class:`~mes_bench.routes.PricingTimeout` when it has expired.
+        hints
+            Routes expected to be good, one sequence of sequences per priced robot (or
+            ``None``): the valid ones seed the search beside its planning-free beam (a good
+            seed only speeds the search; the answer is the same).
 
         Returns
         -------
@@ -321,7 +338,24 @@ class RouteOracle:
             raise ValueError("min_value must be a number (or -inf)")
         allowed = ~_masks(forbidden, R, M, "forbidden", many)
         req = _masks(required, R, M, "required", many)
-        routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels), deadline)
+        hint_arrays = None
+        if hints is not None:
+            hint_list = [hints] if not many else list(hints)
+            if len(hint_list) != R:
+                raise ValueError(f"hints: one list of routes per robot ({R}), got {len(hint_list)}")
+            pos = [i for i, hs in enumerate(hint_list) for h in hs if len(h)]
+            seqs = [tuple(int(x) for x in h) for hs in hint_list for h in hs if len(h)]
+            if any(len(set(h)) != len(h) for h in seqs):
+                raise ValueError("hints: a route visits each sensor at most once")
+            width = max([len(h) for h in seqs] + [1])
+            arr = np.full((len(seqs), width), -1, dtype=np.int64)
+            for j, h in enumerate(seqs):
+                arr[j, :len(h)] = h
+            if len(seqs) and (arr.max() >= M or arr.min() < -1):
+                raise ValueError("hints: sensor indices out of range")
+            hint_arrays = (np.asarray(pos, dtype=np.int64), arr)
+        routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels), deadline,
+                                          hint_arrays)
         self.last_pricing = st
         self._pricing["calls"] += 1
         for key in self._pricing:
@@ -373,7 +407,7 @@ class RouteOracle:
         Keys: ``segments_planned`` (distinct poses sent to the planner),
         ``segments_stored`` (triples in the memo) and per kind, ``segments_possible``,
         ``share_of_possible``, ``planning_s``, ``planner_batches``, ``lookups`` (segment
-        energies read), ``bounds`` (segment bounds computed), ``pricing`` (cumulative
+        energies read), ``bounds`` (distinct segment bounds computed; they are memoised), ``pricing`` (cumulative
         counters of :meth:`best_routes`: calls, seconds, labels kept, labels pruned by
         their bound, labels dominated, candidate extensions, extensions pruned by the pair
         bound, by the segment bound and with the exact energy, closings evaluated, pruned
