@@ -50,8 +50,6 @@ VIEWS_PER_SLOT = 160
 WORK_PER_ENTRY = 128
 #: a process's fixed share for one cell (solver state, small arrays, allocator slack)
 CELL_FIXED = 64 * MiB
-#: building a table: the planner's fixed share (compiled kernels loaded, their work arrays)
-PLAN_FIXED = 64 * MiB
 #: a MILP through cvxpy and HiGHS: per column (cvxpy's variable, HiGHS' bounds, costs, basis)
 MILP_PER_COLUMN = 256
 #: a MILP through cvxpy and HiGHS: per constraint nonzero (scipy's matrix, cvxpy's
@@ -137,7 +135,7 @@ def table_bytes(s: Sizes) -> int:
 def table_build_bytes(s: Sizes) -> int:
     """Peak memory of building the action table (and what it holds afterwards)."""
     return int(BUILD_PER_SLOT * s.slots + BUILD_PER_ENTRY * s.n_robots * s.n_actions
-               + PLAN_PER_SEGMENT * s.segments + table_bytes(s) + CELL_FIXED + PLAN_FIXED)
+               + PLAN_PER_SEGMENT * s.segments + table_bytes(s) + CELL_FIXED)
 
 
 def table_views_bytes(s: Sizes) -> int:
