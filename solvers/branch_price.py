@@ -42,7 +42,9 @@ The action table is never built; ``--time-limit`` bounds the whole solve, segmen
 included (the deadline is checked between pricing calls, LPs and nodes). Pricing also has a
 memory budget (option ``max_labels``, the labels of one level of the oracle's search): when a level would exceed it, the
 search stops as on the clock (status ``time_limit``, the incumbent and the bound proved so
-far) and ``info["stopped_by"]`` says which limit stopped it.
+far, with the round's bound from
+:meth:`~mes_bench.routes.RouteOracle.route_value_bounds` in place of exact pricing) and
+``info["stopped_by"]`` says which limit stopped it.
 """
 
 from __future__ import annotations
@@ -378,6 +380,9 @@ class BranchPrice(SolverBase):
                 return False, best_lb, math.nan, None, None
             except LabelLimitError as exc:  # the memory budget of pricing: stop as on the clock, say why
                 counters["stopped_by"] = f"label limit: {exc}"
+                # a weaker but valid bound: each robot's best route value bounded without labelling
+                upper = oracle.route_value_bounds(np.arange(N), pi, forbidden=forbidden)
+                best_lb = max(best_lb, value + float(np.minimum(0.0, mu - upper).sum()))
                 return False, best_lb, math.nan, None, None
             finally:
                 clock["pricing_s"] += time.perf_counter() - t

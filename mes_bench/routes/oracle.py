@@ -268,6 +268,21 @@ class RouteOracle:
         return float(e[0]), tuple(int(s) for s in o[0] if s >= 0)
 
     # -- prize-collecting routes ------------------------------------------------------------------
+    def route_value_bounds(self, robots, prizes, forbidden=None, max_len: int | None = None) -> np.ndarray:
+        """Upper bounds on the best route value of each robot (no labelling, nothing planned).
+
+        The same arguments as :meth:`best_routes` (robots as a sequence, ``prizes`` of shape
+        ``(M,)`` or ``(len(robots), M)``); required sensors are not needed (dropping them only relaxes).
+        :func:`mes_bench.routes.pricing.value_bounds` says how.
+        """
+        robots = np.atleast_1d(np.asarray(robots, dtype=np.int64))
+        p = np.array(np.broadcast_to(np.asarray(prizes, dtype=float), (len(robots), self.n_sensors)))
+        if not np.all(np.isfinite(p)):
+            raise ValueError("prizes must be finite")
+        allowed = ~_masks(forbidden, len(robots), self.n_sensors, "forbidden", True)
+        cap = self.m_max if max_len is None else min(int(max_len), self.m_max)
+        return _pricing.value_bounds(self, robots, p, allowed, cap)
+
     def best_routes(self, robot, prizes, k: int = 1, forbidden=None, required=None, max_len: int | None = None,
                     min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS, deadline=None, hints=None):
         """The ``k`` best routes of ``robot`` under node prizes (exact).

@@ -189,6 +189,26 @@ def completion_bounds(prizes: np.ndarray, allowed: np.ndarray, p_ss: np.ndarray,
     return f1, s1, f2
 
 
+def value_bounds(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndarray, cap: int) -> np.ndarray:
+    """An upper bound on each robot's best route value, without labelling or planning.
+
+    ``max(0, max_b prizes[b] - pair(home, b) + f1[cap - 1, b])`` over allowed first sensors
+    ``b``, with the completion bounds ``f1`` of :func:`completion_bounds` (which relax the
+    headings, elementarity beyond 2-cycles and any required sensors): every route's value is
+    at most this, so it bounds what an exact pricing would return where labelling is too large.
+    """
+    R, M = prizes.shape
+    out = np.zeros(R)
+    cap_eff = min(int(cap), M)
+    if R == 0 or cap_eff < 1:
+        return out
+    p_ss, p_home_all = oracle.bounds.pairs()
+    p_home = p_home_all[robots]
+    f1, _, _ = completion_bounds(prizes, allowed, p_ss, p_home, cap_eff)
+    first = np.where(allowed, prizes - p_home + f1[cap_eff - 1], -np.inf)
+    return np.maximum(out, first.max(axis=1))
+
+
 class _Pool:
     """The best ``k`` closed routes of each robot, in the tie order."""
 

@@ -241,3 +241,22 @@ def test_pricing_plans_a_small_share_of_all_segments():
         routes = oracle.best_routes(robots, lam * single, k=5)
         assert all(len(x) == 5 for x in routes)
     assert oracle.stats()["share_of_possible"] < 0.25
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_route_value_bounds_are_never_below_the_best_route(seed):
+    """The labelling-free bound is at least every robot's exact best route value (brute force)."""
+    N, M, K = _sizes(seed + 7)
+    inst = make_instance(N, M, K, 60 + seed)
+    planner = make_planner("continuous", inst)
+    table = build_action_table(inst, planner, use_cache=False)
+    oracle = RouteOracle(inst, planner)
+    rng = np.random.default_rng(seed)
+    scale = float(table.energy_j[:, 1:].mean())
+    for kind in ("normal", "tied", "negative", "large"):
+        prizes = _prizes(rng, scale, M, kind)
+        forbidden = [int(s) for s in rng.choice(M, size=int(rng.integers(0, 2)), replace=False)]
+        upper = oracle.route_value_bounds(np.arange(N), prizes, forbidden=forbidden)
+        for r in range(N):
+            best = brute_best(table, r, prizes, 1, forbidden, [], None, -math.inf)[0][0]
+            assert upper[r] >= best - 1e-9 * scale

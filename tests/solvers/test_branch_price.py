@@ -119,3 +119,18 @@ def test_the_label_limit_stops_the_search_honestly():
     ok = get_solver("branch-price").solve(_pair(inst)[1], seed=0, budget=Budget(time_limit_s=60))
     assert ok.status == "optimal" and ok.info["stopped_by"] is None
     assert ok.energy_j <= sol.energy_j * (1 + 1e-12)
+
+
+def test_a_label_limit_still_gives_a_valid_bound():
+    """Stopped by the label limit after some rounds, the bound is never above the optimum."""
+    inst = generate_instance(4, 9, 3, seed=8)
+    with_table, _ = _pair(inst)
+    opt = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60)).energy_j
+    for max_labels in (5, 40, 200):
+        sol = get_solver("branch-price", max_labels=max_labels).solve(_pair(inst)[1], seed=0,
+                                                                      budget=Budget(time_limit_s=60))
+        if sol.status == "optimal":
+            assert sol.energy_j == pytest.approx(opt, rel=1e-9)
+            continue
+        assert sol.info["stopped_by"].startswith("label limit")
+        assert sol.lower_bound_j is not None and sol.lower_bound_j <= opt * (1 + 1e-9)
