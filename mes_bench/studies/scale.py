@@ -2,8 +2,9 @@
 
 ``mes-bench scale --out reports/scale`` generates one instance per size (sensors ``M`` from
 4 up, ``m_max`` 2 and 3, robots ``ceil(M / 2)``, seed fixed), builds its action table with
-the default planner, and runs the exact models (``milp``, ``milp-full``, ``milp-compact``
-when registered), the LP bound, and a panel of learners and heuristics over a few seeds.
+the default planner, and runs the exact models (``milp``, ``milp-full``, ``milp-compact``,
+``branch-price``, when registered; ``branch-price`` reads the route oracle, which the table
+has already filled, so its time excludes segment planning as the others' does), the LP bound, and a panel of learners and heuristics over a few seeds.
 An exact model that hits the time limit at one size is not run at larger sizes of the same
 ``m_max`` (it would only hit it again); the report says where that happened.
 
@@ -34,7 +35,7 @@ from mes_bench.progress import Progress
 from mes_bench.plotting.scale import scale_figure
 
 DEFAULT_SIZES = (4, 6, 8, 10, 12, 16, 20, 24)
-EXACT = ("milp", "milp-full", "milp-compact")
+EXACT = ("milp", "milp-full", "milp-compact", "branch-price")
 PANEL = ("coalition-br", "jsfp-marden", "log-linear", "fictitious-play", "cbba", "lp-round", "greedy", "lp-bound")
 
 
