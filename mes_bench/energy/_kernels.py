@@ -27,7 +27,7 @@ price the path it chooses.
 
 The numpy closed forms of :mod:`mes_bench.energy.piece` (``_extremal``, ``_ramp``,
 ``_extremal_range``) remain for fixed-time pieces and for rebuilding profiles; the tests
-compare the two implementations (``tests/test_piece.py``).
+compare the two implementations (``tests/energy/test_piece.py``).
 
 Compiled with ``cache=True``: the first call in a fresh environment compiles the kernels
 and writes the machine code next to this file (or to ``NUMBA_CACHE_DIR``); later
