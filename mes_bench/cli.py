@@ -51,28 +51,27 @@ def _memory_limit(text: str) -> int | None:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
-    return value
+def _checked(parse, ok, malformed: str, out_of_range: str):
+    """An argparse type: ``parse(text)``, then ``ok(value)``; each failure says what was expected."""
+    def convert(text: str):
+        try:
+            value = parse(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{malformed}, got {text!r}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"{out_of_range}, got {text!r}")
+        return value
+    return convert
+
+
+_positive_int = _checked(int, lambda v: v >= 1, "expected an integer", "expected an integer >= 1")
 
 
 #: Largest seed accepted (seeds are stored as 64-bit integers in results).
 MAX_SEED = 2**63 - 1
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
-    if not 0 <= value <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"expected a seed from 0 to 2^63 - 1, got {value}")
-    return value
+_seed = _checked(int, lambda v: 0 <= v <= MAX_SEED, "expected an integer seed", "expected a seed from 0 to 2^63 - 1")
 
 
 def _default_out_dir() -> Path:
@@ -440,34 +439,10 @@ def cmd_compare(args) -> int:
     return c.exit_code
 
 
-def _fraction(text: str) -> float:
-    try:
-        value = float(text.rstrip("%")) / (100.0 if text.endswith("%") else 1.0)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number (0.01 or 1%), got {text!r}") from None
-    if not (value >= 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return value
-
-
-def _band(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a factor > 1, got {text!r}") from None
-    if not (value > 1 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected a factor > 1, got {text!r}")
-    return value
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text!r}") from None
-    if not (value >= 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text!r}")
-    return value
+_fraction = _checked(lambda t: float(t.rstrip("%")) / (100.0 if t.endswith("%") else 1.0),
+                     lambda v: v >= 0 and math.isfinite(v), "expected a number (0.01 or 1%)", "expected a number >= 0")
+_band = _checked(float, lambda v: v > 1 and math.isfinite(v), "expected a factor > 1", "expected a factor > 1")
+_seconds = _checked(float, lambda v: v >= 0 and math.isfinite(v), "expected seconds >= 0", "expected seconds >= 0")
 
 
 def cmd_scale(args) -> int:
