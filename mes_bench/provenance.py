@@ -28,12 +28,17 @@ def package_versions() -> dict[str, str]:
 
 @lru_cache(maxsize=1)
 def git_commit() -> str:
-    """Commit of the mes-bench checkout (``+dirty`` if it has uncommitted changes), else ``unknown``."""
+    """Commit of the mes-bench checkout (``+dirty`` if it has uncommitted changes), else ``unknown``.
+
+    Changes under ``reports/`` do not count: the committed reports are this code's outputs,
+    and a study rewrites its own before it renders the page that names the commit.
+    """
     here = Path(__file__).resolve().parent
     try:
         sha = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
                              text=True, timeout=5, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no", "--",
+                                ":(top)", ":(top,exclude)reports"],
                                capture_output=True, text=True, timeout=5, check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
