@@ -87,16 +87,22 @@ def _default_out_dir() -> Path:
     return out
 
 
+def _unusable_output(path, flag: str = "--out") -> bool:
+    """Say why ``path`` cannot take an output file, before any work; ``True`` if it cannot."""
+    from mes_bench.fileio import output_file_problem
+
+    why = output_file_problem(path)
+    if why:
+        _err(f"{path}: {flag}: {why}")
+    return bool(why)
+
+
 def _emit(text: str, out) -> int:
     """Write ``text`` to the file ``out`` (atomically), or to standard output without one."""
     from mes_bench.fileio import atomic_write_text
 
     if out:
-        from mes_bench.fileio import output_file_problem
-
-        why = output_file_problem(out)
-        if why:
-            _err(f"{out}: --out: {why}")
+        if _unusable_output(out):
             return EXIT_BAD_INPUT
         try:
             atomic_write_text(out, text)
@@ -208,13 +214,9 @@ def _instance_and_table(args):
 
 def cmd_actions(args) -> int:
     from mes_bench.errors import InputError, TooLargeError
-    from mes_bench.fileio import output_file_problem
 
-    if args.csv:
-        why = output_file_problem(args.csv)  # before the table is built
-        if why:
-            _err(f"{args.csv}: --csv: {why}")
-            return EXIT_BAD_INPUT
+    if args.csv and _unusable_output(args.csv, "--csv"):  # before the table is built
+        return EXIT_BAD_INPUT
     try:
         inst, table = _instance_and_table(args)
     except (InputError, TooLargeError, ValueError) as exc:
@@ -397,15 +399,11 @@ def cmd_bench_report(args) -> int:
 
 def cmd_summary(args) -> int:
     from mes_bench.errors import InputError
-    from mes_bench.fileio import output_file_problem
     from mes_bench.provenance import command_line
     from mes_bench.report.summary import write_summary
 
-    if args.out:
-        why = output_file_problem(args.out)
-        if why:
-            _err(f"{args.out}: --out: {why}")
-            return EXIT_BAD_INPUT
+    if args.out and _unusable_output(args.out):
+        return EXIT_BAD_INPUT
     try:
         path = write_summary(args.run_dir, args.out, draw=not args.no_figures, target_gap=args.target_gap,
                              command=command_line())
@@ -418,15 +416,11 @@ def cmd_summary(args) -> int:
 
 def cmd_compare(args) -> int:
     from mes_bench.errors import InputError
-    from mes_bench.fileio import output_file_problem
     from mes_bench.provenance import command_line
     from mes_bench.report.compare import compare_runs, render
 
-    if args.out:
-        why = output_file_problem(args.out)
-        if why:
-            _err(f"{args.out}: --out: {why}")
-            return EXIT_BAD_INPUT
+    if args.out and _unusable_output(args.out):
+        return EXIT_BAD_INPUT
     try:
         c, a, b, fa, fb = compare_runs(args.run_a, args.run_b, time_band=args.time_band, min_time_s=args.min_time,
                                        gap_band=args.gap_band)

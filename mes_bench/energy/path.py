@@ -25,7 +25,6 @@ compiled code (:mod:`mes_bench.energy._kernels`).
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 

@@ -20,7 +20,6 @@ exists:
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
