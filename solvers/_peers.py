@@ -83,8 +83,11 @@ AUTO_BUILD_SHARE = 0.25
 #: 10 x 30 on a loaded 2-core machine (about 1e-6 s; docs/peers.md).
 BUILD_S_PER_ENTRY = 1e-6
 #: ``auto`` picks ``line`` below this time limit (s): measured on instances/random/r5x8_m3 at
-#: 0.1 s, arc-state (graph, warm start, search) returned no plan where line returned one.
-AUTO_MIN_TIME_S = 0.5
+#: 0.1 s, arc-state (graph, warm start, search) returned no plan where line returned one; at
+#: 1 s on a generated 4 x 12 (m_max 4) instance, probing the planner's speed for the
+#: arc-state decision took the whole second in a fresh process (the planner's first call) and
+#: left none for the line model.
+AUTO_MIN_TIME_S = 2.0
 #: Share of the peer's time the line model gets when it warm-starts the arc-state search.
 WARM_SHARE = 0.25
 #: Time kept back from the peer for decoding, repair and pricing: this share of the budget,

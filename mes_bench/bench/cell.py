@@ -145,6 +145,30 @@ def run_job(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> d
     return run_cell(prep, solver_name, seed, config)
 
 
+_WARM_PLANNERS: set = set()
+
+
+def warm_planner(prep: Prepared) -> None:
+    """Plan one throwaway segment with the unit's planner, once per process and planner class.
+
+    The planners' compiled kernels are loaded (or compiled) on their first call in a process;
+    without this, the first solver of a run that plans through the route oracle would pay it
+    inside its timed solve. The segment is planned by the planner itself, not the oracle, so
+    no memo or counter changes.
+    """
+    oracle = prep.problem.oracle if prep.problem is not None else None
+    planner = getattr(oracle, "planner", None)
+    key = type(planner)
+    if planner is None or key in _WARM_PLANNERS:
+        return
+    _WARM_PLANNERS.add(key)
+    try:
+        start = np.array([[0.0, 0.0, 0.0]])
+        planner.batch(start, np.array([[1.0, 0.5, 0.3]]))
+    except Exception:  # noqa: BLE001 - a warm-up never decides a cell; the solve reports any failure
+        pass
+
+
 def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> dict:
     """Run one cell; return its results row (never raises for solver failures).
 
@@ -156,6 +180,7 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
     solver = solver_for(solver_name, config)
     row = _head(prep, solver_name, solver.kind, seed)
     row["options"] = json.dumps({k: jsonable(v) for k, v in solver.options.items()}, sort_keys=True)
+    warm_planner(prep)
     t0 = time.perf_counter()
     sol = None
     try:
