@@ -21,3 +21,20 @@ def make_problem(n_robots: int, n_sensors: int, m_max: int, seed: int, planner: 
     inst = make_instance(n_robots, n_sensors, m_max, seed)
     table = build_action_table(inst, make_planner(planner, inst), use_cache=False)
     return Problem(table, inst.name)
+
+
+class CountingPlanner:
+    """A planner wrapper that counts ``batch`` calls and the rows they plan."""
+
+    def __init__(self, inner):
+        self.inner, self.calls, self.rows = inner, 0, 0
+        self.name = inner.name
+        self.energy = inner.energy
+
+    def cache_key(self):
+        return self.inner.cache_key()
+
+    def batch(self, starts, goals):
+        self.calls += 1
+        self.rows += len(starts)
+        return self.inner.batch(starts, goals)

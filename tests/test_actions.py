@@ -13,7 +13,7 @@ from mes_bench.errors import TooLargeError
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
 from mes_bench.tours import tour_segments
-from tests.helpers import make_instance
+from tests.helpers import CountingPlanner, make_instance
 
 
 @pytest.mark.parametrize("M, k, expected", [(4, 2, 17), (4, 3, 41), (20, 3, 7241), (1, 1, 2), (5, 5, 326)])
@@ -63,21 +63,7 @@ def test_energies_equal_independently_planned_tours(seed):
 
 def test_each_distinct_segment_is_planned_once():
     inst = make_instance(4, 6, 3, 1)
-
-    class Counting:
-        def __init__(self, inner):
-            self.inner, self.calls, self.rows = inner, 0, 0
-            self.name = inner.name
-
-        def cache_key(self):
-            return self.inner.cache_key()
-
-        def batch(self, starts, goals):
-            self.calls += 1
-            self.rows += len(starts)
-            return self.inner.batch(starts, goals)
-
-    counting = Counting(make_planner("turn-line", inst))
+    counting = CountingPlanner(make_planner("turn-line", inst))
     table = build_action_table(inst, counting, use_cache=False)
     M, N = 6, 4
     shared = M * (M - 1) * (M - 2)               # (s, t, u) never involve home

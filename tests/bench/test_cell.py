@@ -228,21 +228,14 @@ def test_the_planner_is_warmed_outside_the_clock_without_touching_the_oracle(mon
     import mes_bench.bench.cell as cell
     from mes_bench.routes import RouteOracle
 
+    from tests.helpers import CountingPlanner
+
     inst = generate_instance(2, 3, 2, seed=1)
-    calls = []
-
-    class Recording:
-        def __init__(self, inner):
-            self.inner = inner
-
-        def batch(self, starts, goals):
-            calls.append(len(starts))
-            return self.inner.batch(starts, goals)
-
-    oracle = RouteOracle(inst, Recording(make_planner("turn-line", inst)))
+    counting = CountingPlanner(make_planner("turn-line", inst))
+    oracle = RouteOracle(inst, counting)
     prep = Prepared(inst, Path("x.json"), Problem(None, inst.name, oracle=oracle))
     monkeypatch.setattr(cell, "_WARM_PLANNERS", set())
     cell.warm_planner(prep)
     cell.warm_planner(prep)  # once per process and class
-    assert calls == [1]
+    assert (counting.calls, counting.rows) == (1, 1)
     assert oracle.stats()["segments_planned"] == 0 and oracle.stats()["segments_stored"] == 0

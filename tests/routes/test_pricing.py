@@ -46,13 +46,18 @@ def _check(got: list[Route], expected: list[tuple[float, tuple]], table, robot: 
         assert len(set(route.seq)) == len(route.seq)
 
 
-def _exercise(inst, planner_name: str, seed: int, n_queries: int, bound: str = "auto") -> None:
+def _setup(inst, planner_name: str, seed: int, bound: str = "auto"):
+    """``(table, oracle, rng, scale)``: the brute-force reference, a fresh oracle, the query
+    generator and the instance's mean tour energy (the prizes' scale)."""
     planner = make_planner(planner_name, inst)
     table = build_action_table(inst, planner, use_cache=False)
     oracle = RouteOracle(inst, planner, bound=bound)
-    rng = np.random.default_rng(seed)
+    return table, oracle, np.random.default_rng(seed), float(table.energy_j[:, 1:].mean())
+
+
+def _exercise(inst, planner_name: str, seed: int, n_queries: int, bound: str = "auto") -> None:
+    table, oracle, rng, scale = _setup(inst, planner_name, seed, bound)
     M, K = inst.n_sensors, inst.m_max
-    scale = float(table.energy_j[:, 1:].mean())
     tol = 1e-9 * scale
     kinds = ["normal", "tied", "negative", "large"]
     for q in range(n_queries):
@@ -126,12 +131,7 @@ def test_several_robots_at_once_equal_one_at_a_time():
 def test_hints_never_change_the_answer(seed):
     """Hinted routes (good, bad, forbidden or too long for the query) only seed the search."""
     N, M, K = _sizes(seed)
-    inst = make_instance(N, M, K, 40 + seed)
-    planner = make_planner("turn-line", inst)
-    table = build_action_table(inst, planner, use_cache=False)
-    oracle = RouteOracle(inst, planner)
-    rng = np.random.default_rng(seed)
-    scale = float(table.energy_j[:, 1:].mean())
+    table, oracle, rng, scale = _setup(make_instance(N, M, K, 40 + seed), "turn-line", seed)
     for q in range(6):
         robot = int(rng.integers(N))
         prizes = _prizes(rng, scale, M, ["normal", "tied", "negative", "large"][q % 4])
@@ -247,12 +247,7 @@ def test_pricing_plans_a_small_share_of_all_segments():
 def test_route_value_bounds_are_never_below_the_best_route(seed):
     """The labelling-free bound is at least every robot's exact best route value (brute force)."""
     N, M, K = _sizes(seed + 7)
-    inst = make_instance(N, M, K, 60 + seed)
-    planner = make_planner("continuous", inst)
-    table = build_action_table(inst, planner, use_cache=False)
-    oracle = RouteOracle(inst, planner)
-    rng = np.random.default_rng(seed)
-    scale = float(table.energy_j[:, 1:].mean())
+    table, oracle, rng, scale = _setup(make_instance(N, M, K, 60 + seed), "continuous", seed)
     for kind in ("normal", "tied", "negative", "large"):
         prizes = _prizes(rng, scale, M, kind)
         forbidden = [int(s) for s in rng.choice(M, size=int(rng.integers(0, 2)), replace=False)]

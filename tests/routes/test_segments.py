@@ -11,24 +11,7 @@ from mes_bench.paths import make_planner
 from mes_bench.routes import RouteOracle
 from mes_bench.routes.segments import SegmentMemo, possible_segments
 from mes_bench.tours import sequence_triples, triple_poses
-from tests.helpers import PAPER, make_instance
-
-
-class Counting:
-    """A planner wrapper that counts batch calls and rows."""
-
-    def __init__(self, inner):
-        self.inner, self.calls, self.rows = inner, 0, 0
-        self.name = inner.name
-        self.energy = inner.energy
-
-    def cache_key(self):
-        return self.inner.cache_key()
-
-    def batch(self, starts, goals):
-        self.calls += 1
-        self.rows += len(starts)
-        return self.inner.batch(starts, goals)
+from tests.helpers import PAPER, CountingPlanner, make_instance
 
 
 def reference_energies(instance, planner, seqs):
@@ -93,7 +76,7 @@ def test_hash_memo_gives_the_same_energies_as_the_dense_one():
 
 def test_one_batch_per_request_identical_poses_once_and_memoised():
     inst = make_instance(3, 6, 3, 1)
-    counting = Counting(make_planner("turn-line", inst))
+    counting = CountingPlanner(make_planner("turn-line", inst))
     oracle = RouteOracle(inst, counting)
     H = 6
     robot = np.array([0, 1, 2, 0, 1])
@@ -113,7 +96,7 @@ def test_one_batch_per_request_identical_poses_once_and_memoised():
 
 def test_materialising_the_table_plans_every_distinct_pose_once():
     inst = make_instance(4, 6, 3, 1)
-    counting = Counting(make_planner("turn-line", inst))
+    counting = CountingPlanner(make_planner("turn-line", inst))
     oracle = RouteOracle(inst, counting)
     table = build_action_table(inst, counting, use_cache=False, oracle=oracle)
     M, N = 6, 4
@@ -140,7 +123,7 @@ def test_seeding_from_a_cached_table_makes_the_oracle_free(tmp_path):
     build_action_table(inst, planner, cache_dir=tmp_path)
     table = build_action_table(inst, planner, cache_dir=tmp_path)
     assert table.cached
-    counting = Counting(planner)
+    counting = CountingPlanner(planner)
     oracle = RouteOracle.from_table(inst, counting, table)
     np.testing.assert_array_equal(np.stack([oracle.tour_energies(r, table.seqs) for r in range(3)]), table.energy_j)
     oracle.best_routes([0, 1, 2], np.full(5, 50.0), k=3)
