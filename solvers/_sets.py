@@ -129,12 +129,9 @@ class SetCosts:
     """
 
     def __init__(self, oracle, chunk: int = 2):
-        from mes_bench.routes.segments import SegmentMemo
-
         self.oracle = oracle
         self.N, self.M, self.K = oracle.n_robots, oracle.n_sensors, oracle.m_max
         self.chunk = int(chunk)
-        self._bound_memo = SegmentMemo(self.N, self.M)
         self._exact: dict[tuple[int, tuple], tuple[float, tuple]] = {}
         self._lbd: dict[tuple[int, tuple], float] = {}
         self._perm_lb: dict[tuple[int, tuple], np.ndarray] = {}
@@ -151,20 +148,10 @@ class SetCosts:
         return self._pairs
 
     def _segment_bounds(self, robot, a, b, c) -> np.ndarray:
-        """Segment bounds of trusted triples (1-D arrays), memoised."""
-        memo = self._bound_memo
-        kind, idx = memo.keys(robot, a, b, c, check=False)
-        out = memo.get(kind, idx)
-        miss = np.isnan(out)
-        if miss.any():
-            key = kind[miss].astype(np.int64) * (1 << 56) + idx[miss]
-            _, first, inv = np.unique(key, return_index=True, return_inverse=True)
-            sel = np.flatnonzero(miss)[first]
-            values = self.oracle._bound(np.asarray(robot)[sel], np.asarray(a)[sel], np.asarray(b)[sel],
-                                        np.asarray(c)[sel])
-            memo.set(kind[sel], idx[sel], values)
-            out[miss] = values[inv.reshape(-1)]
-            self.counters["segment_bounds"] += len(sel)
+        """Segment bounds of trusted triples (1-D arrays): the oracle's, which memoises them."""
+        before = self.oracle._bounds
+        out = self.oracle._bound(np.asarray(robot), np.asarray(a), np.asarray(b), np.asarray(c))
+        self.counters["segment_bounds"] += self.oracle._bounds - before
         return out
 
     def pool_bounds(self, pools: np.ndarray, robots: np.ndarray) -> np.ndarray:

@@ -106,8 +106,7 @@ class RouteOracle:
         kind, idx = self.memo.keys(robot, np.tile(trip[:, 0], self.n_robots), np.tile(trip[:, 1], self.n_robots),
                                    np.tile(trip[:, 2], self.n_robots))
         values = energy.reshape(-1)
-        key = kind.astype(np.int64) * (1 << 56) + idx
-        _, first = np.unique(key, return_index=True)  # interior triples repeat for every robot
+        first, _ = self.memo.distinct(kind, idx)  # interior triples repeat for every robot
         kind, idx, values = kind[first], idx[first], values[first]
         new = np.isnan(self.memo.get(kind, idx))
         self.memo.set(kind[new], idx[new], values[new])
@@ -137,21 +136,11 @@ class RouteOracle:
         return self._bound(robot.reshape(-1), a.reshape(-1), b.reshape(-1), c.reshape(-1)).reshape(shape)
 
     def _bound(self, robot, a, b, c) -> np.ndarray:
+        """Segment bounds of trusted triples, 1-D (memoised like the energies)."""
         if len(a) == 0:
             return np.zeros(0)
         kind, idx = self.bound_memo.keys(robot, a, b, c, check=False)
-        values = self.bound_memo.get(kind, idx)
-        missing = np.isnan(values)
-        if missing.any():
-            key = kind[missing].astype(np.int64) * (1 << 56) + idx[missing]
-            _, first, inv = np.unique(key, return_index=True, return_inverse=True)
-            k_new, i_new = kind[missing][first], idx[missing][first]
-            starts, goals = segment_poses(*self.bound_memo.decode(k_new, i_new), self.homes, self.sensor_xy)
-            fresh = self.bounds.segments(starts, goals)
-            self._bounds += len(fresh)
-            self.bound_memo.set(k_new, i_new, fresh)
-            values[missing] = fresh[inv.reshape(-1)]
-        return values
+        return self._memoised(self.bound_memo, kind, idx, self._compute_bounds)
 
     def _energy(self, robot, a, b, c) -> np.ndarray:
         """Energies of trusted triples (built by the oracle itself), 1-D."""
@@ -160,17 +149,28 @@ class RouteOracle:
 
     def _lookup(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
         self._lookups += len(idx)
-        values = self.memo.get(kind, idx)
+        return self._memoised(self.memo, kind, idx, self._plan)
+
+    @staticmethod
+    def _memoised(memo: SegmentMemo, kind: np.ndarray, idx: np.ndarray, compute) -> np.ndarray:
+        """Values of keys from ``memo``; the missing ones computed once each by ``compute(kind, idx)``."""
+        values = memo.get(kind, idx)
         missing = np.isnan(values)
         if missing.any():
-            self._plan(kind[missing], idx[missing])
-            values[missing] = self.memo.get(kind[missing], idx[missing])
+            k, i = kind[missing], idx[missing]
+            first, inverse = memo.distinct(k, i)
+            fresh = compute(k[first], i[first])
+            memo.set(k[first], i[first], fresh)
+            values[missing] = fresh[inverse]
         return values
 
-    def _plan(self, kind: np.ndarray, idx: np.ndarray) -> None:
-        key = kind.astype(np.int64) * (1 << 56) + idx
-        _, first = np.unique(key, return_index=True)
-        kind, idx = kind[first], idx[first]
+    def _compute_bounds(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        starts, goals = segment_poses(*self.bound_memo.decode(kind, idx), self.homes, self.sensor_xy)
+        self._bounds += len(kind)
+        return self.bounds.segments(starts, goals)
+
+    def _plan(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Energies of distinct keys, planned in one batch (identical poses once)."""
         robot, a, b, c = self.memo.decode(kind, idx)
         starts, goals = segment_poses(robot, a, b, c, self.homes, self.sensor_xy)
         rows = np.hstack([starts, goals])
@@ -183,7 +183,7 @@ class RouteOracle:
         energy = np.asarray(energy, dtype=float)
         if energy.shape != (len(uniq),) or not np.all(np.isfinite(energy)):
             raise ValueError(f"planner {getattr(self.planner, 'name', '?')!r} returned invalid energies")
-        self.memo.set(kind, idx, energy[inv.reshape(-1)])
+        return energy[inv.reshape(-1)]
 
     # -- tours ----------------------------------------------------------------------------------
     def tour_energies(self, robot, seqs) -> np.ndarray:

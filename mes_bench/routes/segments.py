@@ -119,6 +119,14 @@ class SegmentMemo:
                                 np.where(kind == LAST, (r * M + a) * M + b, r * M + a)))
         return kind, idx
 
+    @staticmethod
+    def distinct(kind: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(first, inverse)`` of the distinct keys: ``kind[first], idx[first]`` are distinct
+        and ``x[first][inverse]`` gives back one value per key."""
+        key = kind.astype(np.int64) * (1 << 56) + idx
+        _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+        return first, inverse.reshape(-1)
+
     def get(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
         out = np.empty(idx.shape)
         for k, table in enumerate(self.tables):
