@@ -150,6 +150,26 @@ def test_cells_that_crash_overrun_or_outgrow_are_error_rows_the_run_finishes_and
     assert again["resumed"].astype(bool).all()
 
 
+def test_on_dask_a_cell_past_its_hard_stop_is_killed_and_its_worker_restarted(tmp_path, monkeypatch, misbehaving):
+    """The hard stop on a Dask cluster: one worker process under a nanny (what restarting needs)."""
+    distributed = pytest.importorskip("dask.distributed")
+    monkeypatch.setattr(workers, "HARD_STOP_GRACE_S", 2.0)
+    f = write_instance(tmp_path)
+    solvers = ["test-sleeper", "brute-force"]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=50) as cluster, distributed.Client(cluster) as client:
+        cfg = config(solvers=solvers, time_limit_s=0.5, scheduler=client)
+        t0 = time.perf_counter()
+        df = run([f], cfg, tmp_path / "out", progress=False).results.set_index("solver")
+        wall = time.perf_counter() - t0
+        assert len(client.scheduler_info()["workers"]) == 1  # restarted, not lost
+    assert wall < 60  # the sleeper sleeps 120 s
+    assert df.loc["brute-force", "status"] == "optimal"
+    sleeper = df.loc["test-sleeper"]
+    assert sleeper["status"] == "error" and sleeper["routes"] == "" and sleeper["error"].startswith("killed: ran")
+    assert json.loads(sleeper["info"])["killed"] == "time"
+
+
 def test_a_cell_that_was_running_when_the_runner_died_runs_in_a_worker_next_time(tmp_path):
     from mes_bench.bench.cell import cell_key
     from mes_bench.bench.runner import cells_for, load_instances, prepare

@@ -12,8 +12,13 @@ itself, so the results do not depend on the executor or the number of workers.
   (the fast path: no start-up, nothing pickled);
 * ``jobs = N``: N worker processes, every cell isolated;
 * ``scheduler = "tcp://host:port"`` (or a ``dask.distributed.Client``): Dask distributed;
-  each worker pays its own warm-up (imports, solver start-up) before its first timing, and
-  Dask's own worker management applies (no hard stop of ours).
+  each worker pays its own warm-up (imports, solver start-up) before its first timing. The
+  hard stop holds there too: each cell reports its start (a Dask event on
+  :data:`DASK_TOPIC`), and a cell still running :func:`~mes_bench.bench.workers.hard_stop_s`
+  after the runner saw it start is cancelled and its worker restarted by the worker's nanny
+  (the row is ``error``, "killed: ..."). Workers without a nanny (``processes=False``
+  clusters: threads of one process) cannot be stopped; the runner warns once and waits.
+  Memory is Dask's to watch (its nanny's ``memory_limit``).
 
 Timings from parallel runs are measured while other cells run beside them; rows carry
 ``workers`` (how many ran at once) so the report can say so, and ``isolated`` (whether the
@@ -23,6 +28,7 @@ cell ran in a worker process).
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Callable, Iterable, Iterator
 
 from mes_bench.bench.cell import failed_row, run_job
@@ -109,23 +115,133 @@ def _pool(cells, preps, config, size: int):
         yield tuple(cell), row
 
 
-def _tagged(cell, prep, config):
+#: The Dask event topic on which each cell reports that it started (its worker's address).
+DASK_TOPIC = "mes-bench-cell-start"
+#: How often the runner looks at the Dask cells' events and clocks (s).
+DASK_POLL_S = 0.25
+
+
+def _tagged(cell, prep, config, token: str | None = None, registration: tuple | None = None):
+    """A cell on a Dask worker: register a run-time solver if needed, say it started, run it."""
+    if registration is not None:
+        from mes_bench.bench.workers import _register
+
+        _register(*registration)
+    if token is not None:
+        try:
+            from distributed import get_worker
+
+            get_worker().log_event(DASK_TOPIC, {"token": token, "worker": get_worker().address})
+        except Exception:  # not on a Dask worker (tests call this directly): no watchdog
+            pass
     return cell, _job(prep, cell[1], cell[2], config)
 
 
 def _dask(cells, preps, config, scheduler):
-    from dask.distributed import Client, as_completed
+    import uuid
+    import warnings
+
+    from dask.distributed import Client, wait
+    from distributed.client import FuturesCancelledError
+
+    from mes_bench.bench.workers import hard_stop_s, runtime_registration
 
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    limit_s = hard_stop_s(config.time_limit_s)
+    run_id = uuid.uuid4().hex[:12]
     try:
-        scattered = {i: client.scatter(preps[i], broadcast=True) for i in sorted({c[0] for c in cells})}
-        futures = {client.submit(_tagged, cell, scattered[cell[0]], config, pure=False): cell for cell in cells}
-        for future in as_completed(futures):
-            cell, row = future.result()
-            yield tuple(cell), row
+        scattered: dict = {}
+        regs = {name: runtime_registration(name) for name in {c[1] for c in cells}}
+        futures, tokens, tries = {}, {}, {}
+
+        def submit(n: int, cell) -> None:
+            i = cell[0]
+            if i not in scattered or scattered[i].status != "finished":  # first time, or lost with a restart
+                scattered[i] = client.scatter(preps[i], broadcast=True)
+            token = f"{run_id}-{n}-{tries.get(n, 0)}"
+            f = client.submit(_tagged, cell, scattered[i], config, token, regs[cell[1]], pure=False, retries=0)
+            futures[f], tokens[token] = (n, cell), f
+            pending.add(f)
+
+        pending: set = set()
+        for n, cell in enumerate(cells):
+            submit(n, cell)
+        started: dict = {}  # future -> (worker address, when this process saw it start)
+        seen_events = 0
+        warned = False
+        while pending:
+            try:
+                done, pending = wait(pending, timeout=DASK_POLL_S, return_when="FIRST_COMPLETED")
+            except TimeoutError:  # nothing finished within the poll
+                done = set()
+            except FuturesCancelledError:  # its unit's data went with a restarted worker: submit it again
+                done = set()
+                for f in [f for f in pending if f.cancelled()]:
+                    pending.discard(f)
+                    n, cell = futures.pop(f)
+                    tries[n] = tries.get(n, 0) + 1
+                    if tries[n] > 3:
+                        yield tuple(cell), failed_row(preps[cell[0]], cell[1], cell[2], config,
+                                                      error="died: its Dask task was cancelled three times",
+                                                      info={"died": True})
+                    else:
+                        submit(n, cell)
+            for f in done:
+                yield _dask_row(f, futures[f][1], preps, config, started)
+            if limit_s is None or not pending:
+                continue
+            events = client.get_events(DASK_TOPIC)
+            now = time.perf_counter()
+            for _, msg in list(events)[seen_events:]:
+                f = tokens.get(msg.get("token")) if isinstance(msg, dict) else None
+                if f is not None and f in pending and f not in started:
+                    started[f] = (msg.get("worker"), now)
+            seen_events = len(events)
+            for f in [f for f in pending if f in started and now - started[f][1] > limit_s]:
+                worker, t0 = started[f]
+                if not _has_nanny(client, worker):
+                    if not warned:
+                        warnings.warn(f"a cell ran past its hard stop ({limit_s:.1f} s) on Dask worker {worker}, "
+                                      "which has no nanny and cannot be restarted: waiting for it", RuntimeWarning,
+                                      stacklevel=2)
+                        warned = True
+                    started[f] = (worker, float("inf"))  # warned once; wait for it
+                    continue
+                f.cancel()
+                client.restart_workers([worker], raise_for_error=False)
+                pending.discard(f)
+                cell = futures[f][1]
+                elapsed = now - t0
+                yield cell, failed_row(preps[cell[0]], cell[1], cell[2], config,
+                                       error=f"killed: ran {elapsed:.1f} s, past its time limit of "
+                                             f"{config.time_limit_s:g} s (hard stop at {limit_s:.1f} s; "
+                                             f"Dask worker {worker} restarted)",
+                                       info={"killed": "time", "hard_stop_s": limit_s, "dask_worker": worker},
+                                       wall_s=elapsed)
     finally:
         if client is not scheduler:
             client.close()
+
+
+def _dask_row(future, cell, preps, config, started):
+    """The row of a finished Dask future: its own, or an ``error`` row if the task failed outside the solver."""
+    cell = tuple(cell)
+    try:
+        got, row = future.result()
+        return tuple(got), row
+    except Exception as exc:  # the worker died (KilledWorker), a pickling error, ...
+        worker, t0 = started.get(future, (None, None))
+        wall = time.perf_counter() - t0 if t0 is not None and t0 != float("inf") else float("nan")
+        return cell, failed_row(preps[cell[0]], cell[1], cell[2], config,
+                                error=f"died: the Dask task failed outside the solver: {type(exc).__name__}: {exc}",
+                                info={"died": True, "dask_worker": worker}, wall_s=wall)
+
+
+def _has_nanny(client, worker) -> bool:
+    try:
+        return bool(client.scheduler_info()["workers"][worker].get("nanny"))
+    except Exception:
+        return False
 
 
 def worker_count(jobs: int, scheduler) -> int:

@@ -199,12 +199,16 @@ def test_every_learner_runs_without_a_table_and_reports_its_oracle_use(name):
 
 @pytest.mark.parametrize("name", ["best-response", "log-linear"])
 def test_oracle_mode_respects_the_time_limit(name):
-    """A cold oracle at 8 x 24 (m_max 4): the run stops at the limit with the last whole iteration."""
+    """A cold oracle at 8 x 24 (m_max 4): the run stops at the limit with the last whole iteration.
+
+    The iteration cap is out of reach (a cycling best response answers from the oracle's
+    cache: 200 iterations take 0.2 s here), so the clock is what stops the run.
+    """
     import time
 
     problem = small_problem(8, 24, 4, seed=3, table=False)
     t0 = time.perf_counter()
-    sol = get_solver(name).solve(problem, seed=0, budget=Budget(time_limit_s=0.5))
+    sol = get_solver(name).solve(problem, seed=0, budget=Budget(time_limit_s=0.5, max_iter=10 ** 7))
     wall = time.perf_counter() - t0
     assert sol.status in ("time_limit", "converged") and len(sol.trace_energy) == sol.iterations
     # the sensor cost scale and the iteration under way are not interruptible
