@@ -5,7 +5,9 @@ excluded: solvers warm up before the clock starts), and its JSON line goes to ``
     pytest benchmarks/test_bench_limits.py --benchmark-only --benchmark-json=BENCH.json
 
 The instances are the largest the default memory limit lets each solver run on, and smaller
-ones; the continuous planner prices them (the run's default). Timings depend on the machine
+ones; the continuous planner prices them (the run's default). Memory is what the cell adds to
+a process that has imported the stack and loaded the planner's kernels (code, measured once:
+about 130 MiB), which is what the estimates of :mod:`mes_bench.bench.memory` count. Timings depend on the machine
 and its load.
 """
 
@@ -20,7 +22,8 @@ import pytest
 from mes_bench.bench.config import default_solvers
 
 TIME_LIMIT_S = 1.0
-SIZES = {"4x12_m4": (4, 12, 4, 1), "4x20_m4": (4, 20, 4, 2), "3x11_m5": (3, 11, 5, 1)}
+#: The issue's cases (4 x 20 with m_max 5 ran 100 s under a 1 s limit) and a smaller one.
+SIZES = {"4x12_m4": (4, 12, 4, 1), "4x20_m5": (4, 20, 5, 2), "3x11_m5": (3, 11, 5, 1)}
 
 _CASE = r"""
 import json, sys, time
@@ -41,6 +44,10 @@ type(solver).warmup()
 sizes = Sizes.of(inst)
 out = {"solver": name, "sizes": [sizes.n_robots, sizes.n_sensors, sizes.m_max], "time_limit_s": float(limit)}
 planner = make_planner("continuous", inst)
+# code, not data: the planner's compiled kernels (about 130 MiB of LLVM code) load once per process,
+# like the imports, before anything is measured; a run warms them before a cell's clock too
+import numpy as np
+planner.batch(np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 0.5, 0.3]]))
 oracle = RouteOracle(inst, planner)
 table = None
 if solver.needs_table or solver.prefers_table:

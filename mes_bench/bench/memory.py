@@ -23,6 +23,9 @@ built:
 The estimate of a cell counts what the cell's process holds for it: the table if the solver
 reads it, and the solver's working memory. Native libraries (HiGHS through cvxpy) allocate
 outside Python's view, which is why the figures are measured peaks, not sums of array sizes.
+Code is not counted: the interpreter with the imported stack, and the planner's compiled
+kernels (numba/LLVM, about 130 MiB, loaded once per process by the first segment planned; a
+run warms them before a cell's clock), are the process's baseline, as imports are.
 """
 
 from __future__ import annotations
