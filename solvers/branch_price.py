@@ -18,15 +18,28 @@ Every round gives a valid lower bound on the node's LP optimum (Lasdon; Farley):
     z_LB = z_RMP + sum_r min(0, min reduced cost of robot r)
 
 and column generation at a node stops when no route has a negative reduced cost
-(``z_LB = z_RMP``). Every sensor row also has an artificial column of cost ``big`` so that
-the master stays feasible under branching; its cost grows (x1000) while a converged LP still
-uses it, and a node whose LP needs artificials at a cost above the incumbent is pruned.
-The lower bound is valid whatever ``big`` is (artificials only relax the master).
+(``z_LB = z_RMP``). Every row also has an artificial column so that the master stays feasible
+under branching. Its cost caps the row's dual (``pi_s <= cost``), which is what keeps pricing
+tractable: the set-partitioning master is highly degenerate, and with artificials priced far
+above any route (the textbook "big M") the first rounds' duals sit at that cap, every sensor
+looks worth a fortune and the labelling cannot prune (10 x 40 with ``m_max`` 8 ran out of
+labels in the sixth round that way). So the artificials start cheap, at ``artificial_cost``
+times the start plan's energy per sensor, and a row whose artificial a converged LP still uses
+has its cost raised tenfold (only that row), until the LP does without them or the cost passes
+``BIG_CAP`` times the start plan's energy, when the node is called infeasible (pruned). The
+lower bound is valid whatever the costs are (artificials only relax the master; their
+reduced costs are nonnegative at the LP's optimum).
 
 **Integer solutions.** A start plan (each sensor to its nearest robot with room, each robot
 its cheapest ordering: :func:`nearest_start`) gives an incumbent before the first LP; the
 restricted master is solved as a MIP over the generated columns (HiGHS) at the root and then
-every ``mip_every`` nodes, improving the incumbent.
+every ``mip_every`` nodes, improving the incumbent. Before each such MIP a price-and-dive
+(:meth:`BranchPrice._dive`, option ``dive_time_share`` of the time left, 0 turns it off)
+fixes the routes the node's LP flies at 1 and its most flown fractional one, prices again and
+repeats until the LP is integral: a plan, and columns that fit together for the MIP. (The
+nearest-robot start is 20-25% above the optimum on the instances measured; the root MIP alone
+left ``big_50x200`` 3.3% above its bound after 10 minutes.) ``info["dive_s"]`` includes the
+dive's pricing and LP time, which are also in ``pricing_s`` and ``lp_s``.
 
 **Branching** on robot-sensor assignments ``y_rs = sum_{p of r visits s} x_p``: the most
 fractional one (closest to 1/2; ties by index) gives a child where robot ``r`` must visit ``s``
@@ -65,8 +78,13 @@ from mes_bench.solving.stop import Deadline
 
 #: Relative tolerance on reduced costs and bounds (of the incumbent's energy).
 TOL = 1e-9
-#: Largest artificial cost tried before a node is called infeasible (times the start cost).
-BIG_CAP = 1e9
+#: Largest artificial cost tried before a node is called infeasible (times the incumbent's energy;
+#: beyond about this HiGHS' tolerances stop telling the artificials' costs from the routes').
+BIG_CAP = 1e3
+
+
+class _LPFailure(RuntimeError):
+    """HiGHS ended a restricted master LP neither optimal nor on the clock."""
 
 
 def nearest_start(problem: Problem) -> list[tuple[int, ...]]:
@@ -101,6 +119,22 @@ def nearest_start(problem: Problem) -> list[tuple[int, ...]]:
     return tours
 
 
+def decision_masks(decisions, N: int, M: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(forbidden, required)`` ``(N, M)`` masks of branching decisions ``(robot, sensor, must_visit)``.
+
+    ``must_visit``: the robot visits the sensor and no other robot does; else the robot does not.
+    """
+    forbidden = np.zeros((N, M), dtype=bool)
+    required = np.zeros((N, M), dtype=bool)
+    for r, s, must in decisions:
+        if must:
+            required[r, s] = True
+            forbidden[np.arange(N) != r, s] = True
+        else:
+            forbidden[r, s] = True
+    return forbidden, required
+
+
 @dataclass
 class _Node:
     bound: float
@@ -114,7 +148,7 @@ class _Master:
 
     N: int
     M: int
-    big: float
+    art_cost: float  # the artificials' starting cost (every row)
     robots: list = field(default_factory=list)     # robot of each route column
     sets: list = field(default_factory=list)       # frozenset of sensors of each route column
     orders: list = field(default_factory=list)     # the ordering
@@ -136,7 +170,9 @@ class _Master:
         h.addRows(n, np.ones(n), np.ones(n), 0, empty_i, empty_i, np.array([], dtype=float))
         # artificials: one per row (robot rows need them when a branch forbids a robot's empty route)
         idx = np.arange(n, dtype=np.int32)
-        h.addCols(n, np.full(n, self.big), np.zeros(n), np.full(n, self.inf), n, idx, idx, np.ones(n))
+        self.art_costs = np.full(n, float(self.art_cost))
+        self.cover = np.zeros((64, self.M), dtype=bool)  # column x sensor incidence (rows past the count unused)
+        h.addCols(n, self.art_costs, np.zeros(n), np.full(n, self.inf), n, idx, idx, np.ones(n))
         self.n_art = n
 
     def add(self, robot: int, order: tuple, cost: float) -> bool:
@@ -152,6 +188,10 @@ class _Master:
         self.sets.append(key[1])
         self.orders.append(tuple(order))
         self.costs.append(float(cost))
+        j = len(self.robots) - 1
+        if j >= len(self.cover):
+            self.cover = np.concatenate([self.cover, np.zeros_like(self.cover)])
+        self.cover[j, list(order)] = True
         if self.ok is not None:  # generated at the current node, so allowed there
             self.ok = np.append(self.ok, True)
         rows = np.array([robot] + [self.N + s for s in sorted(order)], dtype=np.int32)
@@ -179,33 +219,28 @@ class _Master:
                 out[r].append(self.orders[j])
         return out
 
-    def set_big(self, big: float) -> None:
-        self.big = big
-        idx = np.arange(self.n_art, dtype=np.int32)
-        self.h.changeColsCost(self.n_art, idx, np.full(self.n_art, big))
+    def raise_artificials(self, used: np.ndarray, factor: float = 10.0) -> None:
+        """Raise the cost of the artificials of the rows ``used`` (a boolean mask over rows)."""
+        idx = np.flatnonzero(used).astype(np.int32)
+        self.art_costs[idx] *= factor
+        self.h.changeColsCost(len(idx), idx, self.art_costs[idx])
 
     def apply(self, decisions) -> None:
         """Fix to 0 the route columns a node's decisions exclude; free the others."""
         n = len(self.robots)
         if n == 0:
             return
-        ok = self.allowed(decisions, np.arange(n))
+        ok = self.allowed(*decision_masks(decisions, self.N, self.M))
         self.ok = ok
         idx = (self.n_art + np.arange(n)).astype(np.int32)
         self.h.changeColsBounds(n, idx, np.zeros(n), np.where(ok, self.inf, 0.0))
 
-    def allowed(self, decisions, cols) -> np.ndarray:
-        ok = np.ones(len(cols), dtype=bool)
-        for r, s, must in decisions:
-            for k, j in enumerate(cols):
-                if not ok[k]:
-                    continue
-                has = s in self.sets[j]
-                if must:
-                    ok[k] = has if self.robots[j] == r else not has
-                elif self.robots[j] == r and has:
-                    ok[k] = False
-        return ok
+    def allowed(self, forbidden: np.ndarray, required: np.ndarray) -> np.ndarray:
+        """Which columns respect ``(N, M)`` masks of forbidden and required robot-sensor pairs."""
+        n = len(self.robots)
+        cover = self.cover[:n]
+        rob = np.asarray(self.robots, dtype=np.int64)
+        return ~(cover & forbidden[rob]).any(axis=1) & ~(required[rob] & ~cover).any(axis=1)
 
     def solve(self, time_left: float):
         """LP: ``(status, value, x routes, art, mu, pi)``."""
@@ -228,16 +263,18 @@ class BranchPrice(SolverBase):
     kind = "exact"
     deterministic = True
     needs_table = False
-    defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2, "max_labels": MAX_LABELS}
+    defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2, "max_labels": MAX_LABELS,
+                "artificial_cost": 3.0, "dive_time_share": 0.3}
     description = "exact branch-and-price over routes (column generation by the route oracle, HiGHS), no action table"
 
     def __init__(self, **options):
         super().__init__(**options)
         o = self.options
         if (int(o["columns"]) < 1 or int(o["mip_every"]) < 1 or not 0 < float(o["mip_time_share"]) <= 1
-                or int(o["max_labels"]) < 1):
+                or int(o["max_labels"]) < 1 or not float(o["artificial_cost"]) > 0
+                or not 0 <= float(o["dive_time_share"]) <= 1):
             raise ValueError(f"solver {self.name!r}: columns, mip_every and max_labels must be >= 1, "
-                             f"0 < mip_time_share <= 1")
+                             f"0 < mip_time_share <= 1, artificial_cost > 0, 0 <= dive_time_share <= 1")
 
     @classmethod
     def warmup(cls) -> None:
@@ -257,17 +294,17 @@ class BranchPrice(SolverBase):
         oracle = problem.oracle
         st0 = oracle.stats()
         N, M = problem.n_robots, problem.n_sensors
-        clock = {"pricing_s": 0.0, "lp_s": 0.0, "mip_s": 0.0}
+        clock = {"pricing_s": 0.0, "lp_s": 0.0, "mip_s": 0.0, "dive_s": 0.0}
         start = nearest_start(problem)
         inc_tours = start
         inc_cost = problem.tours_energy(start)
-        master = _Master(N, M, big=10.0 * max(inc_cost, 1.0))
+        master = _Master(N, M, art_cost=float(self.options["artificial_cost"]) * max(inc_cost, 1.0) / max(M, 1))
         for r in range(N):
             master.add(r, (), 0.0)
             if start[r]:
                 master.add(r, start[r], oracle.tour_energy(r, start[r]))
         build_s = time.perf_counter() - t0
-        counters = {"rounds": 0, "nodes": 0, "mips": 0, "stopped_by": None}
+        counters = {"rounds": 0, "nodes": 0, "mips": 0, "dive_nodes": 0, "stopped_by": None}
         heap: list = [(-math.inf, 0, _Node(-math.inf, ()))]
         serial = 1
         trace: list[tuple[float, float, float]] = []  # (seconds, incumbent, global lower bound)
@@ -304,6 +341,9 @@ class BranchPrice(SolverBase):
                         inc_cost, inc_tours = cost, tours
                 else:
                     if counters["nodes"] == 1 or counters["nodes"] % int(self.options["mip_every"]) == 0:
+                        found = self._dive(problem, master, node.decisions, x, inc_cost, deadline, clock, counters)
+                        if found is not None and found[0] < inc_cost:
+                            inc_cost, inc_tours = found
                         found = self._restricted_mip(problem, master, inc_cost, deadline, clock, counters)
                         if found is not None and found[0] < inc_cost:
                             inc_cost, inc_tours = found
@@ -346,14 +386,7 @@ class BranchPrice(SolverBase):
         """
         oracle = problem.oracle
         N, M = problem.n_robots, problem.n_sensors
-        forbidden = np.zeros((N, M), dtype=bool)
-        required = np.zeros((N, M), dtype=bool)
-        for r, s, must in decisions:
-            if must:
-                required[r, s] = True
-                forbidden[np.arange(N) != r, s] = True
-            else:
-                forbidden[r, s] = True
+        forbidden, required = decision_masks(decisions, N, M)
         master.apply(decisions)
         scale = max(inc_cost, 1.0)
         best_lb = -math.inf
@@ -366,7 +399,7 @@ class BranchPrice(SolverBase):
             if status != "Optimal":
                 if deadline.expired():
                     return False, best_lb, math.nan, None, None
-                raise RuntimeError(f"branch-price: the restricted master LP ended with status {status!r} "
+                raise _LPFailure(f"branch-price: the restricted master LP ended with status {status!r} "
                                    f"({deadline.remaining():.1f} s left)")
             counters["rounds"] += 1
             t = time.perf_counter()
@@ -396,10 +429,70 @@ class BranchPrice(SolverBase):
             lb = value + float(min_rc.sum()) - TOL * scale * int(np.sum(min_rc == 0))
             best_lb = max(best_lb, lb)
             if added == 0:
-                if art.sum() > 1e-9 and master.big < BIG_CAP * scale:
-                    master.set_big(master.big * 1e3)  # converged with artificials: make them dearer
+                used = art > 1e-9
+                # converged with artificials: make them dearer, unless the bound already prunes the node
+                if used.any() and best_lb < inc_cost * (1 - TOL) and master.art_costs[used].min() < BIG_CAP * scale:
+                    master.raise_artificials(used & (master.art_costs < BIG_CAP * scale))
                     continue
                 return True, max(best_lb, value - TOL * scale * N), value, x, art
+
+    def _dive(self, problem, master: _Master, decisions, x, inc_cost, deadline, clock, counters):
+        """Price-and-dive from a node's LP: a better incumbent, or ``None``.
+
+        Fix the routes the LP flies at 1 and the one it flies most among the fractional ones
+        (its robot flies exactly that set, no other robot visits it), price again, repeat until
+        the LP is integral (a plan), its bound reaches the incumbent, or the dive's time share
+        (``dive_time_share`` of what is left) ends. The dive only looks for plans: its nodes are
+        not in the tree and prove nothing; the columns it generates stay in the master (every
+        node may use them) and the artificials' costs are put back as they were.
+        """
+        share = float(self.options["dive_time_share"])
+        if share <= 0:
+            return None
+        N, M = master.N, master.M
+        left = deadline.remaining()
+        sub = Deadline(None if math.isinf(left) else left * share)
+        saved = master.art_costs.copy()
+        fixed: set[int] = {r for r, _, must in decisions if must}
+        d = list(decisions)
+        found = None
+        stopped_by = counters["stopped_by"]
+        t = time.perf_counter()
+        try:
+            while True:
+                used = [j for j in np.flatnonzero(x > 1e-9) if master.robots[j] not in fixed]
+                if not used:
+                    break
+                used.sort(key=lambda j: (-x[j], j))
+                # every route flown at 1, and the most flown fractional one
+                pick = [j for j in used if x[j] > 1 - 1e-6] + [j for j in used if x[j] <= 1 - 1e-6][:1]
+                taken: set[int] = set()
+                for j in pick:
+                    r, S = master.robots[j], master.sets[j]
+                    if r in fixed or taken & S:
+                        continue
+                    fixed.add(r)
+                    taken |= S
+                    d += [(r, s, True) for s in sorted(S)] + [(r, s, False) for s in range(M) if s not in S]
+                counters["dive_nodes"] += 1
+                try:
+                    done, lb, _, x, art = self._column_generation(problem, master, tuple(d), inc_cost, sub, clock,
+                                                                  counters)
+                except _LPFailure:  # a dive is a heuristic: a numerically failed LP ends it, not the search
+                    break
+                if not done or lb >= inc_cost * (1 - TOL):
+                    break
+                tours = self._integral(master, x, art, N)
+                if tours is not None:
+                    found = (problem.tours_energy(tours), tours)
+                    break
+        finally:
+            idx = np.arange(len(saved), dtype=np.int32)
+            master.art_costs[:] = saved
+            master.h.changeColsCost(len(idx), idx, saved)
+            clock["dive_s"] += time.perf_counter() - t
+            counters["stopped_by"] = stopped_by  # a limit met inside the dive stopped the dive, not the search
+        return found
 
     def _integral(self, master: _Master, x, art, N) -> list[tuple[int, ...]] | None:
         """The plan of an integral LP solution without artificials, else ``None``."""

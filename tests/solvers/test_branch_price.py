@@ -134,3 +134,42 @@ def test_a_label_limit_still_gives_a_valid_bound():
             continue
         assert sol.info["stopped_by"].startswith("label limit")
         assert sol.lower_bound_j is not None and sol.lower_bound_j <= opt * (1 + 1e-9)
+
+
+def test_cheap_artificials_keep_the_duals_and_the_labelling_small():
+    """Degenerate first rounds price at the artificials' cost: a big M there exhausts the labels.
+
+    3 x 14 with ``m_max`` 7 under a 20,000-label budget: artificials at the textbook big M (ten
+    times the start plan's energy; ``artificial_cost`` is per sensor, so ``10 M``) put every
+    sensor's dual at that cap and pricing runs out of labels; the default cheap artificials,
+    raised only where a converged LP still uses them, prove the optimum, the same one as a
+    run with an ample label budget.
+    """
+    inst = generate_instance(3, 14, 7, seed=3)
+    budget = Budget(time_limit_s=120)
+
+    def fresh():  # no table could hold it: 19.7 million ordered sequences per robot
+        return Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("turn-line", inst)))
+    big_m = get_solver("branch-price", artificial_cost=10.0 * inst.n_sensors, max_labels=20_000)
+    stuck = big_m.solve(fresh(), seed=0, budget=budget)
+    assert stuck.status == "time_limit" and stuck.info["stopped_by"].startswith("label limit")
+    cheap = get_solver("branch-price", max_labels=20_000).solve(fresh(), seed=0, budget=budget)
+    assert cheap.status == "optimal" and cheap.info["stopped_by"] is None
+    ample = get_solver("branch-price", max_labels=10**7).solve(fresh(), seed=0, budget=budget)
+    assert ample.status == "optimal"
+    assert cheap.energy_j == pytest.approx(ample.energy_j, rel=1e-9)
+    assert cheap.lower_bound_j == pytest.approx(cheap.energy_j, rel=1e-9)
+
+
+def test_the_dive_finds_plans_and_leaves_the_proof_unchanged():
+    """Price-and-dive only adds plans and columns: with or without it, the same proven optimum."""
+    dived = 0
+    for seed in range(4):
+        inst = generate_instance(5, 12, 3, seed=seed)
+        runs = {share: get_solver("branch-price", dive_time_share=share).solve(
+            _pair(inst)[1], seed=0, budget=Budget(time_limit_s=60)) for share in (0.0, 0.3)}
+        assert all(sol.status == "optimal" and sol.acceptable for sol in runs.values())
+        assert runs[0.3].energy_j == pytest.approx(runs[0.0].energy_j, rel=1e-9)
+        assert runs[0.0].info["dive_nodes"] == 0
+        dived += runs[0.3].info["dive_nodes"]
+    assert dived > 0  # some root LP was fractional, and the dive ran there
