@@ -378,12 +378,14 @@ class BranchPrice(SolverBase):
         return make_solution(self, problem, status, tours=inc_tours, lower_bound_j=lower, build_s=build_s,
                              solve_s=time.perf_counter() - t0 - build_s, info=info)
 
-    def _column_generation(self, problem, master: _Master, decisions, inc_cost, deadline, clock, counters):
+    def _column_generation(self, problem, master: _Master, decisions, inc_cost, deadline, clock, counters,
+                           art_cap: float | None = None):
         """Column generation at one node: ``(done, lower bound, LP value, x, artificials)``.
 
         ``done`` is False when the time limit stopped it; the lower bound is then the best
         Lagrangian bound of the rounds that finished (``-inf`` if none did).
         """
+        art_cap = BIG_CAP * max(inc_cost, 1.0) if art_cap is None else art_cap
         oracle = problem.oracle
         N, M = problem.n_robots, problem.n_sensors
         forbidden, required = decision_masks(decisions, N, M)
@@ -431,8 +433,8 @@ class BranchPrice(SolverBase):
             if added == 0:
                 used = art > 1e-9
                 # converged with artificials: make them dearer, unless the bound already prunes the node
-                if used.any() and best_lb < inc_cost * (1 - TOL) and master.art_costs[used].min() < BIG_CAP * scale:
-                    master.raise_artificials(used & (master.art_costs < BIG_CAP * scale))
+                if used.any() and best_lb < inc_cost * (1 - TOL) and master.art_costs[used].min() < art_cap:
+                    master.raise_artificials(used & (master.art_costs < art_cap))
                     continue
                 return True, max(best_lb, value - TOL * scale * N), value, x, art
 
@@ -476,11 +478,13 @@ class BranchPrice(SolverBase):
                     d += [(r, s, True) for s in sorted(S)] + [(r, s, False) for s in range(M) if s not in S]
                 counters["dive_nodes"] += 1
                 try:
+                    # artificials dearer than the incumbent's energy are not tried: a dive that needs them
+                    # (its fixings left a sensor no free robot covers cheaply) is not worth following
                     done, lb, _, x, art = self._column_generation(problem, master, tuple(d), inc_cost, sub, clock,
-                                                                  counters)
+                                                                  counters, art_cap=inc_cost)
                 except _LPFailure:  # a dive is a heuristic: a numerically failed LP ends it, not the search
                     break
-                if not done or lb >= inc_cost * (1 - TOL):
+                if not done or lb >= inc_cost * (1 - TOL) or art.sum() > 1e-9:
                     break
                 tours = self._integral(master, x, art, N)
                 if tours is not None:
