@@ -377,7 +377,7 @@ def cmd_reproduce(args) -> int:
 
     try:
         path = reproduce(args.out, seeds=args.seeds, seed0=args.seed, instances=args.instances,
-                         progress=not args.quiet, jobs=args.jobs, fresh=args.fresh)
+                         progress=not args.quiet, jobs=args.jobs, fresh=args.fresh, actions=args.actions)
     except (InputError, InputErrors, ValueError) as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
@@ -596,6 +596,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--instances", default="instances/paper", help="folder holding case1.json and case2.json")
     sp.add_argument("--jobs", type=_positive_int, default=1, help="cells run at once in local processes (default 1)")
     sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier reproduction in --out")
+    sp.add_argument("--actions", choices=["auto", "table", "oracle"], default="auto",
+                    help="learners: play over action-table rows or over routes through the route oracle "
+                         "(default auto: the table, which the paper's cases have)")
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_reproduce)
 

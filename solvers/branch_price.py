@@ -478,10 +478,11 @@ class BranchPrice(SolverBase):
                     d += [(r, s, True) for s in sorted(S)] + [(r, s, False) for s in range(M) if s not in S]
                 counters["dive_nodes"] += 1
                 try:
-                    # artificials dearer than the incumbent's energy are not tried: a dive that needs them
-                    # (its fixings left a sensor no free robot covers cheaply) is not worth following
+                    # the artificials are not raised: a dive whose LP needs them (its fixings left a sensor
+                    # no free robot covers cheaply) ends; raising them prices under duals that large, which
+                    # on big_50x200 planned 80,000 segments in one dive
                     done, lb, _, x, art = self._column_generation(problem, master, tuple(d), inc_cost, sub, clock,
-                                                                  counters, art_cap=inc_cost)
+                                                                  counters, art_cap=master.art_cost)
                 except _LPFailure:  # a dive is a heuristic: a numerically failed LP ends it, not the search
                     break
                 if not done or lb >= inc_cost * (1 - TOL) or art.sum() > 1e-9:

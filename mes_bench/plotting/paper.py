@@ -50,13 +50,19 @@ def cost_figure(res, path: Path, title: str, learners, readings, labels: dict, v
 
 
 def trajectory_figure(res, solver: str, utility: str, path: Path, planner, labels: dict,
-                      variant: str | None = None) -> Path:
-    """The tours of one learner run (the first seed's) of a case under one utility reading."""
+                      variant: str | None = None) -> Path | None:
+    """The tours of one learner run (the first seed's with a plan) of a case under one utility reading.
+
+    ``None`` (nothing written) when no run of it has a plan (every one skipped or failed).
+    """
     df = pd.DataFrame(res.rows)
     g = df[(df["solver"] == solver) & (df["utility"] == utility)]
     if variant is not None:
         g = g[g["variant"] == variant]
     g = g.sort_values("seed")
+    g = g[g["routes"].astype(str) != ""]  # skipped or failed runs have no plan to draw
+    if g.empty:
+        return None
     row = g.iloc[0]
     routes = json.loads(row["routes"])
     acc = "acceptable" if bool(row["acceptable"]) else "NOT acceptable"

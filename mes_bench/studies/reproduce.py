@@ -143,8 +143,13 @@ def _cells(seeds: list[int]) -> list[tuple[str, str, str, dict, int]]:
     return cells
 
 
-def run_case(prep: Prepared, seeds: list[int], cells_dir: Path, *, jobs: int = 1, bar=None) -> CaseResult:
-    """Every learner and heuristic cell of one case, through the bench's cells (resumable, ``jobs``)."""
+def run_case(prep: Prepared, seeds: list[int], cells_dir: Path, *, jobs: int = 1, bar=None,
+             actions: str = "auto") -> CaseResult:
+    """Every learner and heuristic cell of one case, through the bench's cells (resumable, ``jobs``).
+
+    ``actions``: the learners' option of that name (``auto``, ``table``, ``oracle``), given to
+    every solver that has it.
+    """
     problem = prep.problem
     exact = [n for n in EXACT if n in solver_names()]
     res = CaseResult(prep.instance.name, prep, enumerate_allocations(problem), time_exact(prep, exact))
@@ -153,7 +158,8 @@ def run_case(prep: Prepared, seeds: list[int], cells_dir: Path, *, jobs: int = 1
         groups.setdefault((utility, tuple(sorted(opts.items()))), []).append((name, label, seed))
     for (utility, opts), members in groups.items():
         config = RunConfig(solvers=sorted({n for n, _, _ in members}),
-                           solver_options={"utility": utility, **dict(opts)}, time_limit_s=60, jobs=jobs)
+                           solver_options={"utility": utility, "actions": actions, **dict(opts)}, time_limit_s=60,
+                           jobs=jobs)
         cells = [(0, name, seed) for name, _, seed in members]
         rows, traces = execute_cells(cells, [prep], config, cells_dir, bar=bar)
         for cell, (name, label, seed) in zip(cells, members):
@@ -407,8 +413,12 @@ def groups_figure(path: Path, seed: int) -> tuple[Path, str]:
 
 def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
               instances: str | Path = "instances/paper", progress: bool = True, jobs: int = 1,
-              fresh: bool = False) -> Path:
+              fresh: bool = False, actions: str = "auto") -> Path:
     """Run the reproduction and write ``out_dir/report.md``, ``results.csv`` and ``figures/``.
+
+    ``actions`` (``auto``, ``table``, ``oracle``): how the learners play, over the action
+    table's rows or over routes through the route oracle (seeded from the table, so nothing
+    is planned twice); the exact models and the enumeration always read the table.
 
     The learner cells are logged in ``out_dir/cells/`` as they finish, so an interrupted
     reproduction resumes where it stopped (``fresh`` discards them); ``jobs`` cells run at once.
@@ -432,7 +442,7 @@ def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
             clear_outputs(cells_dir, cells=True)
         bar.start("cells", 2 * len(_cells(seed_list)), note="both cases")
         for prep in preps:
-            results[prep.instance.name] = run_case(prep, seed_list, cells_dir, jobs=jobs, bar=bar)
+            results[prep.instance.name] = run_case(prep, seed_list, cells_dir, jobs=jobs, bar=bar, actions=actions)
     frames = {c: case_frame(r) for c, r in results.items()}
     summaries = {c: summary(frames[c], r) for c, r in results.items()}
     figs = out_dir / "figures"
@@ -443,19 +453,23 @@ def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
                 PAPER_LEARNERS, READINGS, PAPER_LABELS, default_variant)
     planner1 = make_planner("continuous", results["case1"].prep.instance)
     planner2 = make_planner("continuous", results["case2"].prep.instance)
-    trajectory_figure(results["case1"], "fictitious-play", "paper-gated", figs / "fig4_case1_fp.png", planner1,
-                      PAPER_LABELS, default_variant("fictitious-play"))
-    trajectory_figure(results["case2"], "jsfp-inertia", "paper-gated", figs / "fig5_case2_jsfp.png", planner2,
-                      PAPER_LABELS, default_variant("jsfp-inertia"))
+    drawn = {4: trajectory_figure(results["case1"], "fictitious-play", "paper-gated", figs / "fig4_case1_fp.png",
+                                  planner1, PAPER_LABELS, default_variant("fictitious-play")) is not None,
+             5: trajectory_figure(results["case2"], "jsfp-inertia", "paper-gated", figs / "fig5_case2_jsfp.png",
+                                  planner2, PAPER_LABELS, default_variant("jsfp-inertia")) is not None}
+    for n, name in ((4, "fig4_case1_fp.png"), (5, "fig5_case2_jsfp.png")):
+        if not drawn[n]:
+            (figs / name).unlink(missing_ok=True)  # not an earlier run's figure passed off as this one's
     all_rows = pd.concat(frames.values(), ignore_index=True)
     atomic_write_text(out_dir / "results.csv", all_rows.to_csv(index=False))
     elapsed = time.perf_counter() - t_start
-    text = render(results, summaries, frames, seed_list, fig1_note, elapsed)
+    text = render(results, summaries, frames, seed_list, fig1_note, elapsed, actions, drawn)
     atomic_write_text(out_dir / "report.md", text)
     return out_dir / "report.md"
 
 
-def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float) -> str:
+def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float, actions: str = "auto",
+           drawn: dict | None = None) -> str:
     v = package_versions()
     L = ["# Reproducing the seed paper", ""]
     L.append(f"Generated {now_utc()} by `{command_line()}` in {elapsed:.0f} s; mes-bench {v['mes-bench']}, "
@@ -463,7 +477,11 @@ def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float) ->
              + ", ".join(f"{k} {x}" for k, x in v.items() if k != "mes-bench") + ".")
     L.append("")
     L.append(f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} runs per learner and utility, one run per seed, "
-             "no restarts, as the paper). Segment planner `continuous`, energy engine `analytic`.")
+             "no restarts, as the paper). Segment planner `continuous`, energy engine `analytic`. Learners' "
+             f"actions: `{actions}` (" + {"auto": "the action table's rows, which these cases have",
+                                           "table": "the action table's rows",
+                                           "oracle": "routes through the route oracle, no table read"}[actions]
+             + "; the exact models and the enumeration read the table).")
     L.append("")
     L.append("**The paper gives no coordinates and no motor constants.** Our cases share one layout of our "
              "choosing (`instances/paper/`, 3 robots A1-A3, 4 sensors T1-T4) and the default Pioneer 3-DX-class "
@@ -527,14 +545,17 @@ def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float) ->
                  "learners (FP and GFPs with the uniform prior, JSFP with t0 0), one panel per utility reading; "
                  "runs that stopped early hold their last value.")
         L.append("")
-    L.append("![Fig. 4](figures/fig4_case1_fp.png)")
-    L.append("")
-    L.append("Fig. 4, trajectories for case 1 with fictitious play (paper-gated reading, first seed).")
-    L.append("")
-    L.append("![Fig. 5](figures/fig5_case2_jsfp.png)")
-    L.append("")
-    L.append("Fig. 5, trajectories for case 2 with joint-strategy fictitious play (paper-gated reading, first seed).")
-    L.append("")
+    drawn = drawn or {4: True, 5: True}
+    for n, f, what in ((4, "fig4_case1_fp.png", "case 1 with fictitious play"),
+                       (5, "fig5_case2_jsfp.png", "case 2 with joint-strategy fictitious play")):
+        if drawn[n]:
+            L.append(f"![Fig. {n}](figures/{f})")
+            L.append("")
+            L.append(f"Fig. {n}, trajectories for {what} (paper-gated reading, first seed).")
+        else:
+            L.append(f"Fig. {n} (trajectories for {what}, paper-gated reading) is not drawn: no run of it has a "
+                     "plan (every one was skipped; the results table says why).")
+        L.append("")
     return "\n".join(L)
 
 
