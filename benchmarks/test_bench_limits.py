@@ -22,8 +22,9 @@ import pytest
 from mes_bench.bench.config import default_solvers
 
 TIME_LIMIT_S = 1.0
-#: The issue's cases (4 x 20 with m_max 5 ran 100 s under a 1 s limit) and a smaller one.
-SIZES = {"4x12_m4": (4, 12, 4, 1), "4x20_m5": (4, 20, 5, 2), "3x11_m5": (3, 11, 5, 1)}
+#: The issue's cases (4 x 20 with m_max 5 ran 100 s under a 1 s limit), a smaller one, and a team no
+#: table could hold (50 x 200, m_max 5: the oracle solvers alone, from a cold oracle).
+SIZES = {"4x12_m4": (4, 12, 4, 1), "4x20_m5": (4, 20, 5, 2), "3x11_m5": (3, 11, 5, 1), "50x200_m5": (50, 200, 5, 1)}
 
 _CASE = r"""
 import json, sys, time

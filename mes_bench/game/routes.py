@@ -68,6 +68,7 @@ import numpy as np
 from mes_bench.actions import count_actions, enumerate_sequences
 from mes_bench.game.utilities import sensor_terms, utility_rule
 from mes_bench.problem import Problem
+from mes_bench.routes import PricingTimeout
 
 #: A robot with at most this many actions has its ``P_i`` computed exactly (every action priced).
 P_EXACT_LIMIT = 20_000
@@ -332,10 +333,14 @@ class RouteGame:
                 raise OutOfTime("time limit reached before an oracle query")
             rows = [r for r, _ in miss]
             t0 = time.perf_counter()
-            answers = self.oracle.best_routes(
-                [robots[r] for r in rows], prizes[rows], k=k, min_value=mv[rows],
-                forbidden=None if forbidden is None else np.asarray(forbidden)[rows],
-                required=None if required is None else np.asarray(required)[rows], max_len=max_len)
+            try:
+                answers = self.oracle.best_routes(
+                    [robots[r] for r in rows], prizes[rows], k=k, min_value=mv[rows],
+                    forbidden=None if forbidden is None else np.asarray(forbidden)[rows],
+                    required=None if required is None else np.asarray(required)[rows], max_len=max_len,
+                    deadline=self.deadline)
+            except PricingTimeout as exc:  # the deadline passed inside the search: nothing is cached
+                raise OutOfTime(str(exc)) from exc
             self.counters["oracle_s"] += time.perf_counter() - t0
             self.counters["oracle_calls"] += 1
             self.counters["robots_priced"] += len(rows)

@@ -22,6 +22,10 @@ from mes_bench.routes.segments import DENSE_LIMIT, KINDS, SegmentMemo, possible_
 from mes_bench.tours import sequence_triples
 
 
+#: Segments planned per planner call inside a search with a deadline (about 0.1 s on this machine).
+PLAN_CHUNK = 1500
+
+
 class RouteOracle:
     """Segments, tours, orderings and prize-collecting routes of one instance under one planner.
 
@@ -69,6 +73,7 @@ class RouteOracle:
             radius = min(radius, float(planner.min_turn_radius))
         self.bounds = SegmentBounds(model, self.homes, self.sensor_xy, radius, mode, resolve_slack(planner))
         self._planned = 0          # distinct poses sent to the planner
+        self._deadline = None      # the deadline of the search under way (best_routes), if any
         self._planning_s = 0.0
         self._batches = 0
         self._lookups = 0
@@ -175,14 +180,25 @@ class RouteOracle:
         starts, goals = segment_poses(robot, a, b, c, self.homes, self.sensor_xy)
         rows = np.hstack([starts, goals])
         uniq, inv = np.unique(rows, axis=0, return_inverse=True)
-        t0 = time.perf_counter()
-        energy, _, _ = self.planner.batch(uniq[:, :3], uniq[:, 3:])
-        self._planning_s += time.perf_counter() - t0
-        self._batches += 1
-        self._planned += len(uniq)
-        energy = np.asarray(energy, dtype=float)
-        if energy.shape != (len(uniq),) or not np.all(np.isfinite(energy)):
-            raise ValueError(f"planner {getattr(self.planner, 'name', '?')!r} returned invalid energies")
+        deadline = self._deadline
+        # inside a search with a deadline, plan in chunks and stop between them once it has expired
+        # (a level's batch on a cold 50 x 200 oracle plans tens of thousands of segments, seconds)
+        step = PLAN_CHUNK if deadline is not None else max(len(uniq), 1)
+        parts = []
+        for lo in range(0, len(uniq), step):
+            if lo and deadline.expired():
+                raise _pricing.PricingTimeout("the deadline expired while planning a batch of segments")
+            chunk = uniq[lo:lo + step]
+            t0 = time.perf_counter()
+            energy, _, _ = self.planner.batch(chunk[:, :3], chunk[:, 3:])
+            self._planning_s += time.perf_counter() - t0
+            self._batches += 1
+            self._planned += len(chunk)
+            energy = np.asarray(energy, dtype=float)
+            if energy.shape != (len(chunk),) or not np.all(np.isfinite(energy)):
+                raise ValueError(f"planner {getattr(self.planner, 'name', '?')!r} returned invalid energies")
+            parts.append(energy)
+        energy = np.concatenate(parts) if parts else np.zeros(0)
         return energy[inv.reshape(-1)]
 
     # -- tours ----------------------------------------------------------------------------------
@@ -369,8 +385,12 @@ class RouteOracle:
             if len(seqs) and (arr.max() >= M or arr.min() < -1):
                 raise ValueError("hints: sensor indices out of range")
             hint_arrays = (np.asarray(pos, dtype=np.int64), arr)
-        routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels), deadline,
-                                          hint_arrays)
+        self._deadline = deadline  # the planner batches of this search check it between chunks
+        try:
+            routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels),
+                                              deadline, hint_arrays)
+        finally:
+            self._deadline = None
         self.last_pricing = st
         self._pricing["calls"] += 1
         for key in self._pricing:

@@ -255,3 +255,36 @@ def test_route_value_bounds_are_never_below_the_best_route(seed):
         for r in range(N):
             best = brute_best(table, r, prizes, 1, forbidden, [], None, -math.inf)[0][0]
             assert upper[r] >= best - 1e-9 * scale
+
+
+def test_a_deadline_stops_a_long_planner_batch_between_chunks(monkeypatch):
+    """Inside best_routes the planner works in chunks and the deadline is checked between them."""
+    import mes_bench.routes.oracle as oracle_module
+    from mes_bench.routes import PricingTimeout
+
+    monkeypatch.setattr(oracle_module, "PLAN_CHUNK", 4)
+    inst = make_instance(3, 9, 3, 5)
+    planner = make_planner("turn-line", inst)
+    calls = []
+    batch = planner.batch
+
+    def counting(starts, goals):
+        calls.append(len(starts))
+        return batch(starts, goals)
+
+    monkeypatch.setattr(planner, "batch", counting)
+
+    class AfterFirstBatch:  # expires as soon as the planner has been called once
+        def expired(self):
+            return bool(calls)
+
+    oracle = RouteOracle(inst, planner)
+    prizes = np.full(9, 1e3)
+    with pytest.raises(PricingTimeout):
+        oracle.best_routes([0, 1, 2], prizes, k=3, deadline=AfterFirstBatch())
+    assert calls == [4]  # one chunk planned, then the check stopped the batch
+    # nothing half-stored: the same oracle answers as a fresh one
+    got = oracle.best_routes([0, 1, 2], prizes, k=3)
+    fresh = RouteOracle(inst, make_planner("turn-line", inst)).best_routes([0, 1, 2], prizes, k=3)
+    assert [[(r.seq, r.value) for r in rs] for rs in got] == [[(r.seq, r.value) for r in rs] for rs in fresh]
+    assert oracle._deadline is None  # the search's deadline does not outlive it
