@@ -260,7 +260,25 @@ def sensor_cost_scale(problem: Problem) -> float:
     N, M = problem.n_robots, problem.n_sensors
     if M == 0:
         return 1.0
-    robots = np.repeat(np.arange(N), M)
-    seqs = np.tile(np.arange(M), N)[:, None]
-    single = problem.oracle.tour_energies(robots, seqs).reshape(N, M)
-    return float(single.min(axis=0).max())
+    oracle = problem.oracle
+    H, NONE = M, M + 1
+    # the oracle's admissible segment bounds (nothing planned) narrow each sensor's candidates:
+    # a robot whose single-sensor tour is bounded above a tour already planned for that sensor
+    # cannot be the nearest; only the others are planned, nearest bound first
+    r, s = (x.reshape(-1) for x in np.meshgrid(np.arange(N), np.arange(M), indexing="ij"))
+    bound = (oracle.segment_bound(r, np.full(r.size, H), s, np.full(r.size, H))
+             + oracle.segment_bound(r, s, np.full(r.size, H), np.full(r.size, NONE))).reshape(N, M)
+    exact = np.full((N, M), np.inf)
+    best = np.full(M, np.inf)
+    while True:
+        open_ = (bound < best[None, :]) & np.isinf(exact)
+        if not open_.any():
+            break
+        # each sensor's open robot with the smallest bound, planned together
+        cand = np.where(open_, bound, np.inf)
+        rr = np.argmin(cand, axis=0)
+        ss = np.flatnonzero(np.isfinite(cand[rr, np.arange(M)]))
+        rr = rr[ss]
+        exact[rr, ss] = oracle.tour_energies(rr, ss[:, None])
+        best = exact.min(axis=0)
+    return float(best.max())

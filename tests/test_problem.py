@@ -160,3 +160,21 @@ def test_sensor_cost_scale_of_a_generated_instance_against_a_loop():
     per_sensor = [min(float(t.energy_j[r, t.index_of([s])]) for r in range(problem.n_robots))
                   for s in range(problem.n_sensors)]
     assert sensor_cost_scale(problem) == max(per_sensor)
+
+
+def test_sensor_cost_scale_from_the_oracle_equals_the_table_and_plans_few_tours():
+    """Without a table the scale comes from the oracle, bound-pruned: the same number, fewer tours planned."""
+    from mes_bench.actions import build_action_table
+    from mes_bench.generate import generate_instance
+    from mes_bench.paths import make_planner
+    from mes_bench.routes import RouteOracle
+
+    for seed in range(4):
+        inst = generate_instance(8, 14, 2, seed=seed)
+        planner = make_planner("continuous", inst)
+        table = build_action_table(inst, planner, use_cache=False)
+        oracle = RouteOracle(inst, make_planner("continuous", inst))
+        got = sensor_cost_scale(Problem(None, inst.name, oracle=oracle))
+        assert got == sensor_cost_scale(Problem(table, inst.name))
+        # every robot's single tours would be 2 segments each for N x M tours (segments shared at home)
+        assert oracle.stats()["segments_planned"] < inst.n_robots * inst.n_sensors

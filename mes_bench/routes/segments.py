@@ -15,8 +15,9 @@ back       ``(s, H, none)``      the straight line home    ``N M``
 ========== ===================== ========================= =====================
 
 Interior triples are the same for every robot (no home pose enters them); the other
-kinds are per robot. A table is a dense ``float64`` array with ``nan`` for "not planned
-yet" while it holds at most :data:`DENSE_LIMIT` entries, and a hash map beyond.
+kinds are per robot. A table is a dense ``float64`` array with a boolean mask of the
+planned entries while it holds at most :data:`DENSE_LIMIT` entries, and a hash map beyond;
+either way a lookup gives ``nan`` for "not planned yet".
 """
 
 from __future__ import annotations
@@ -33,12 +34,20 @@ INTERIOR, FIRST, LAST, BACK = range(4)
 
 
 class _Table:
-    """One kind's energies: dense ``nan``-filled array, or a dict beyond :data:`DENSE_LIMIT`."""
+    """One kind's energies: a dense array with a mask of the stored entries, or a dict beyond
+    :data:`DENSE_LIMIT`.
+
+    The dense arrays come from ``np.zeros`` (zeroed pages the OS hands out on first touch), so a
+    table of millions of entries costs only the pages its stored entries touch; a ``nan``-filled
+    array would write all of them at the first store (0.3 s for the 8 million interior triples
+    of 200 sensors, paid by the first solver of a cold oracle).
+    """
 
     def __init__(self, size: int, dense_limit: int):
         self.size = int(size)
         self.dense = self.size <= dense_limit
         self._array: np.ndarray | None = None
+        self._known: np.ndarray | None = None
         self._map: dict[int, float] = {}
         self.count = 0
 
@@ -46,7 +55,7 @@ class _Table:
         if self.dense:
             if self._array is None:
                 return np.full(idx.shape, np.nan)
-            return self._array[idx]
+            return np.where(self._known[idx], self._array[idx], np.nan)
         get = self._map.get
         return np.fromiter((get(i, math.nan) for i in idx.tolist()), dtype=float, count=idx.size).reshape(idx.shape)
 
@@ -54,8 +63,10 @@ class _Table:
         """Store values at distinct, previously unset indices."""
         if self.dense:
             if self._array is None:
-                self._array = np.full(self.size, np.nan)
+                self._array = np.zeros(self.size)
+                self._known = np.zeros(self.size, dtype=bool)
             self._array[idx] = values
+            self._known[idx] = True
         else:
             self._map.update(zip(idx.tolist(), values.tolist()))
         self.count += len(idx)
