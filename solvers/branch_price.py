@@ -11,7 +11,7 @@ column (the empty route is a column of cost 0) and every sensor is in exactly on
 solved with HiGHS through ``highspy`` directly (columns are added with ``addCols``, which
 keeps the basis). A route ``p`` of robot ``r`` has reduced cost ``c_p - mu_r - sum_{s in p}
 pi_s``, so pricing robot ``r`` is the route oracle's best routes under the node prizes
-``pi`` with the threshold ``mu_r`` (:meth:`mes_bench.routes.RouteOracle.best_routes`,
+``pi`` worth more than ``-mu_r`` (:meth:`mes_bench.routes.RouteOracle.best_routes`,
 exact labelling; all robots in one call, so each level of the search is one planner batch).
 Every round gives a valid lower bound on the node's LP optimum (Lasdon; Farley)::
 
@@ -404,11 +404,14 @@ class BranchPrice(SolverBase):
                 raise _LPFailure(f"branch-price: the restricted master LP ended with status {status!r} "
                                    f"({deadline.remaining():.1f} s left)")
             counters["rounds"] += 1
+            # a route p of robot r has reduced cost c_p - mu_r - pi(p) = -(value_p + mu_r) (HiGHS' duals:
+            # reduced costs c - A^T y), so it prices out when its value exceeds beat_r = -mu_r
+            beat = -mu
             t = time.perf_counter()
             try:
                 k = int(self.options["columns"])
                 found = oracle.best_routes(np.arange(N), pi, k=k, forbidden=forbidden, required=required,
-                                           min_value=mu + TOL * scale, deadline=deadline,
+                                           min_value=beat + TOL * scale, deadline=deadline,
                                            max_labels=int(self.options["max_labels"]),
                                            hints=master.hints(pi, k + 2))
             except PricingTimeout:
@@ -417,7 +420,7 @@ class BranchPrice(SolverBase):
                 counters["stopped_by"] = f"label limit: {exc}"
                 # a weaker but valid bound: each robot's best route value bounded without labelling
                 upper = oracle.route_value_bounds(np.arange(N), pi, forbidden=forbidden)
-                best_lb = max(best_lb, value + float(np.minimum(0.0, mu - upper).sum()))
+                best_lb = max(best_lb, value + float(np.minimum(0.0, beat - upper).sum()))
                 return False, best_lb, math.nan, None, None
             finally:
                 clock["pricing_s"] += time.perf_counter() - t
@@ -425,7 +428,7 @@ class BranchPrice(SolverBase):
             min_rc = np.zeros(N)
             for r, routes in enumerate(found):
                 for route in routes:
-                    min_rc[r] = min(min_rc[r], mu[r] - route.value)
+                    min_rc[r] = min(min_rc[r], beat[r] - route.value)
                     added += master.add(r, tuple(route.seq), route.energy_j)
             # robots with no route above mu_r + tol have reduced costs of at least -tol
             lb = value + float(min_rc.sum()) - TOL * scale * int(np.sum(min_rc == 0))

@@ -173,3 +173,23 @@ def test_the_dive_finds_plans_and_leaves_the_proof_unchanged():
         assert runs[0.0].info["dive_nodes"] == 0
         dived += runs[0.3].info["dive_nodes"]
     assert dived > 0  # some root LP was fractional, and the dive ran there
+
+
+@pytest.mark.parametrize("n,m,k,seed", [(4, 8, 4, 92), (4, 11, 4, 215), (5, 10, 3, 41), (6, 11, 2, 17)])
+@pytest.mark.parametrize("columns", [1, 3])
+def test_required_sensors_branches_price_with_the_right_sign(n, m, k, seed, columns):
+    """Below a must-visit branch a robot's empty route is gone and its row's dual can turn positive.
+
+    A route of robot r prices out when its value (prizes minus energy) exceeds minus that dual;
+    reading the dual with the wrong sign made pricing miss such routes there, so column
+    generation stopped early, the node's bound exceeded a plan it contained, and branch-price
+    called a worse plan optimal: 527.17 J against milp's 526.69 J on 4 x 8 (m_max 4, seed 92),
+    with one or few columns per round (the first two cases here).
+    """
+    with_table, oracle_only = _pair(generate_instance(n, m, k, seed))
+    opt = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60))
+    sol = get_solver("branch-price", columns=columns).solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
+    assert opt.status == sol.status == "optimal"
+    assert sol.energy_j == pytest.approx(opt.energy_j, rel=1e-9)
+    for t, inc, lb in sol.info["gap_trace"]:
+        assert lb is None or lb <= opt.energy_j * (1 + 1e-9)
