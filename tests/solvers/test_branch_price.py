@@ -193,3 +193,24 @@ def test_required_sensors_branches_price_with_the_right_sign(n, m, k, seed, colu
     assert sol.energy_j == pytest.approx(opt.energy_j, rel=1e-9)
     for t, inc, lb in sol.info["gap_trace"]:
         assert lb is None or lb <= opt.energy_j * (1 + 1e-9)
+
+
+def _stress_shapes(count: int = 16):
+    """Instances with room for must-visit branches: 3-6 robots, 6-11 sensors, m_max 2-4."""
+    rng = np.random.default_rng(7)
+    out = []
+    while len(out) < count:
+        n, m, k = int(rng.integers(3, 7)), int(rng.integers(6, 12)), int(rng.integers(2, 5))
+        seed = int(rng.integers(1000))
+        if n * k >= m:
+            out.append((n, m, k, seed))
+    return out
+
+
+@pytest.mark.parametrize("n,m,k,seed", _stress_shapes())
+def test_one_column_a_round_still_proves_milps_optimum(n, m, k, seed):
+    """One column per robot and round: the longest column generation and the deepest trees."""
+    with_table, oracle_only = _pair(generate_instance(n, m, k, seed))
+    opt = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60)).energy_j
+    sol = get_solver("branch-price", columns=1).solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
+    assert sol.status == "optimal" and sol.energy_j == pytest.approx(opt, rel=1e-9)
