@@ -15,6 +15,28 @@ paper's Algorithm 1) and iterates until
 and the best kept: acceptable before not, then least energy; all their time counts. The
 trace (team energy and acceptability per iteration) is the kept run's.
 
+The finish, option ``finish`` (``better-reply``, the default, or ``none``; ``marginal`` utility
+only): a run whose learning phase stops (any status) at a joint action that does not visit every
+sensor exactly once is finished by rounds of better replies, one robot at a time. Each round prices
+every robot's best reply to the current joint action at once (one route-oracle call in oracle
+mode), then accepts the improving ones in order of gain, skipping a robot whose current or proposed
+route touches a sensor an accepted move of the round changed (priced again next round); in an
+exact potential game every accepted move raises ``W``, so the rounds end, at a pure Nash
+equilibrium. Where that equilibrium is still not acceptable (a free sensor that every robot with
+spare capacity finds dearer than ``C``: single-robot moves are stuck), the penalty is doubled and the
+rounds go on (at most :data:`FINISH_RAISES` times); with ``C`` above any insertion cost and
+``robots x m_max >= sensors`` every unacceptable joint action has an improving move, so the finish
+ends acceptable. Why: simultaneous best response locks into two-cycles (robots grab the same free
+sensors, then all drop them: at 50 x 200 from the second iteration on, 98 sensors unvisited and
+50 visited twice), and the memory-based learners (JSFP's averages, the discounted beliefs of
+GFP 0.3 and 0.1) stop or run out of iterations a few sensors short. The rounds are iterations of
+the run (trace, ``iterations``, ``converged_at``); the status is the learning phase's, or
+``time_limit`` if the clock stopped the finish; ``info`` has ``finish_rounds``, ``finish_moves``,
+``finish_penalty_raises`` and ``finish_penalty_j`` (``None`` when nothing was finished), and
+``nash`` is checked at the *unraised* final penalty. ``finish="none"`` is the paper's learners
+as written. Runs that end acceptable are never touched; the paper's readings are never finished
+(their best replies need not make a potential game).
+
 Penalty ``C`` of the marginal utility: ``penalty`` is a multiple of the instance's
 *sensor cost scale* ``s`` (:func:`sensor_cost_scale`: the energy of the dearest sensor's
 cheapest single-sensor tour), so it means the same on small and large maps. ``penalty_schedule="anneal"`` ramps ``C`` linearly from
@@ -58,7 +80,14 @@ LEARNER_DEFAULTS = {
     "patience": 10,
     "restarts": 1,
     "actions": "auto",
+    "finish": "better-reply",
 }
+#: Relative gain a ``finish`` move must exceed (the Nash check's tolerance is 1e-9; this is the tie rule's).
+FINISH_TIE = 1e-12
+#: Most doublings of the penalty in the ``finish`` (module docstring): ``C x 2^30`` exceeds any tour's energy.
+FINISH_RAISES = 30
+#: Values of the ``finish`` option (module docstring).
+FINISHES = ("better-reply", "none")
 #: Values of the ``actions`` option.
 ACTION_MODES = ("auto", "table", "oracle")
 
@@ -75,6 +104,7 @@ class Run:
     stats: dict = field(default_factory=dict)
     trace_energy: list = field(default_factory=list)
     trace_acceptable: list = field(default_factory=list)
+    finish: dict = field(default_factory=dict)
     energy: float = np.inf
     acceptable: bool = False
 
@@ -116,6 +146,9 @@ class Learner(SolverBase):
                 raise ValueError(f"solver {self.name!r}: {key} must be >= 1, got {o[key]}")
         if not float(o["penalty"]) >= 0:
             raise ValueError(f"solver {self.name!r}: penalty must be >= 0")
+        if o.get("finish", "none") not in FINISHES:
+            raise ValueError(f"solver {self.name!r}: finish must be one of {', '.join(FINISHES)}, "
+                             f"got {o['finish']!r}")
 
     # -- to implement ------------------------------------------------------------------------
     def start(self, game: Game, a0: np.ndarray, rng: np.random.Generator, *, max_iter: int) -> dict:
@@ -226,12 +259,83 @@ class Learner(SolverBase):
             run.status = status
             if run.status is not None:
                 break
+        a = self.finish_run(game, a, run, rng, max_iter, scale, deadline)
         run.converged = run.status == "converged"
-        run.stats = self.run_stats(state)
+        run.stats = {**self.run_stats(state), **run.finish}
         run.actions = a
         run.energy = game.energy(a)
         run.acceptable = game.acceptable(a)
         return run
+
+    def finish_run(self, game, a, run: Run, rng: np.random.Generator, max_iter: int, scale: float,
+                   deadline: Deadline | None = None):
+        """The ``finish`` rounds (module docstring): better replies one robot at a time, from ``a``.
+
+        Only for the ``marginal`` utility (an exact potential game, so every accepted move raises
+        the potential ``W`` and the rounds end, at a pure Nash equilibrium) and only when the
+        learning phase ended at a joint action that is not acceptable. Each round prices every
+        robot's best reply to the current joint action at once (one oracle call in oracle mode),
+        then accepts the improving replies in order of gain (ties: robot order), skipping a robot
+        whose current or proposed route touches a sensor whose visits an accepted move of this round
+        changed (its reply is priced again next round). An accepted reply is therefore still an
+        improvement when made: ``U_i`` of both routes depends on no changed sensor. A round without
+        an accepted move ends the finish: no robot can improve, a pure Nash equilibrium of the game
+        at its final penalty. Each round is one more iteration of the run (trace and counters).
+        """
+        run.finish = {"finish_rounds": 0, "finish_moves": 0, "finish_penalty_raises": 0, "finish_penalty_j": None}
+        if (self.options.get("finish", "none") == "none" or game.rule.name != "marginal"
+                or game.acceptable(a)):
+            return a
+        routes = getattr(game, "over_routes", False)
+        game.penalty = self.penalty_at(max_iter, scale, max_iter)
+        rounds = moves = raised = 0
+        while rounds < max_iter:
+            if rounds and deadline is not None and deadline.expired():
+                run.status = "time_limit"
+                break
+            try:
+                if routes:
+                    replies = [(tuple(best), value - cur, value) for best, value, cur in game.best_replies(a)]
+                else:
+                    c = game.counts(a)
+                    replies = []
+                    for i in range(game.N):
+                        u = game.utilities(i, a, c)
+                        j = argmax_keep(u, int(a[i]), rng)
+                        replies.append((j, float(u[j] - u[int(a[i])]), float(u[j])))
+            except OutOfTime:
+                run.status = "time_limit"
+                break
+            gains = np.array([g if _changes(game, a[i], r) and g > FINISH_TIE * max(1.0, abs(v)) else -np.inf
+                              for i, (r, g, v) in enumerate(replies)])
+            order = [int(i) for i in np.argsort(-gains, kind="stable") if np.isfinite(gains[i])]
+            touched = np.zeros(game.M, dtype=bool)
+            new = list(a) if routes else np.array(a, copy=True)
+            accepted = 0
+            for i in order:
+                reply = replies[i][0]
+                sensors = _sensors(game, a[i]) + _sensors(game, reply)
+                if sensors and touched[sensors].any():
+                    continue
+                touched[sensors] = True
+                new[i] = reply
+                accepted += 1
+            if not accepted:  # a pure Nash equilibrium of the game at its present penalty
+                if game.acceptable(a) or raised >= FINISH_RAISES:
+                    break
+                game.penalty *= 2.0  # an unacceptable equilibrium: the penalty is too weak for it
+                raised += 1
+                continue
+            a = tuple(new) if routes else new
+            rounds += 1
+            moves += accepted
+            run.iterations += 1
+            run.converged_at = run.iterations
+            run.trace_energy.append(game.energy(a))
+            run.trace_acceptable.append(game.acceptable(a))
+        run.finish = {"finish_rounds": rounds, "finish_moves": moves, "finish_penalty_raises": raised,
+                      "finish_penalty_j": game.penalty}
+        return a
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         o = self.options
@@ -274,6 +378,20 @@ class Learner(SolverBase):
                              converged_at=best.converged_at, trace_energy=np.array(best.trace_energy),
                              trace_acceptable=np.array(best.trace_acceptable, dtype=bool),
                              build_s=build_s, solve_s=sw.s - build_s, info=info, **plan)
+
+
+def _sensors(game, action) -> list[int]:
+    """The sensors of one robot's action (a route in oracle mode, a table row otherwise)."""
+    if getattr(game, "over_routes", False):
+        return [int(s) for s in action]
+    row = game.seqs[int(action)]
+    return [int(s) for s in row[row < game.M]]
+
+
+def _changes(game, current, reply) -> bool:
+    if getattr(game, "over_routes", False):
+        return tuple(current) != tuple(reply)
+    return int(current) != int(reply)
 
 
 def argmax_keep(u: np.ndarray, current: int, rng: np.random.Generator, tol: float = 1e-12) -> int:

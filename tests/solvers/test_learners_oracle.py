@@ -131,7 +131,8 @@ def test_the_first_best_response_is_a_brute_force_maximiser(utility, problems):
 def test_the_first_fictitious_play_move_is_the_best_reply_to_uniform_opponents(problems):
     """Against a brute-force expectation over every joint action of uniformly playing opponents."""
     problem = problems[0]
-    solver = get_solver("fictitious-play", penalty_schedule="fixed")
+    # the learning rule's first move itself: no finishing rounds after the single iteration
+    solver = get_solver("fictitious-play", penalty_schedule="fixed", finish="none")
     C = solver.options["penalty"] * sensor_cost_scale(problem)
     t = problem.table
     n, N, M = problem.n_actions, problem.n_robots, problem.n_sensors
