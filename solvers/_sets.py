@@ -35,6 +35,7 @@ import itertools
 import math
 
 import numpy as np
+from numba import njit
 
 ACTION_MODES = ("auto", "table", "oracle")
 #: Largest set whose orderings are enumerated (6! = 720); larger ones use the oracle's DP.
@@ -95,6 +96,61 @@ def _pool_layout(p: int, K: int):
         layers = [masks[pop == c] for c in range(min(p, K) + 1)]
         _POOL[key] = (pop, layers)
     return _POOL[key]
+
+
+@njit(cache=True, nogil=True)
+def _pool_dp(D, h, K, out):  # pragma: no cover - compiled; tests/solvers/test_coalition_br.py checks it
+    """:meth:`SetCosts.pool_bounds`'s DP over subsets, compiled (profiled at 50 x 200: a third of
+    coalition-br's time went to the numpy form of the same recursion, which built the
+    ``(pools, subsets, last, prev)`` candidates of every popcount layer).
+
+    ``G[m, t]``: the cheapest path home -> ... -> ``t`` through exactly the subset ``m``
+    (``t`` in ``m``) under the pair bounds; ``out[b, m] = min_t G[m, t] + h[b, t]`` for
+    ``1 <= |m| <= K``, ``inf`` beyond, ``0`` for the empty set. Each candidate
+    ``G[m - t, prev] + D[prev, t]`` is the numpy form's sum, and a minimum does not depend on
+    the order it is taken in: the same numbers, bit for bit.
+    """
+    B, p = h.shape
+    n = 1 << p
+    G = np.empty((n, p))
+    for b in range(B):
+        G[:, :] = np.inf
+        for t in range(p):
+            G[1 << t, t] = h[b, t]
+        for m in range(1, n):
+            c = 0
+            x = m
+            while x:
+                c += x & 1
+                x >>= 1
+            if c > K:
+                out[b, m] = np.inf
+                continue
+            if c >= 2:
+                for t in range(p):
+                    if not (m >> t) & 1:
+                        continue
+                    pm = m ^ (1 << t)
+                    best = np.inf
+                    for q in range(p):
+                        if (pm >> q) & 1:
+                            v = G[pm, q] + D[b, q, t]
+                            if v < best:
+                                best = v
+                    G[m, t] = best
+            lb = np.inf
+            for t in range(p):
+                v = G[m, t] + h[b, t]
+                if v < lb:
+                    lb = v
+            out[b, m] = lb
+        out[b, 0] = 0.0
+
+
+def warmup_kernels() -> None:
+    """Compile (or load from numba's cache) the pool-bound kernel outside any timed solve."""
+    out = np.zeros((1, 4))
+    _pool_dp(np.zeros((1, 2, 2)), np.zeros((1, 2)), 2, out)
 
 
 _SHARED = None  # weakref.WeakKeyDictionary: oracle -> SetCosts
@@ -180,28 +236,9 @@ class SetCosts:
             return out
         self.counters["pool_bounds"] += B
         p_ss, p_hs = self.pair_bounds()
-        pop, layers = _pool_layout(p, self.K)
-        step = max(1, (1 << 22) // ((1 << p) * p * p))
-        bit = 1 << np.arange(p)
-        for lo in range(0, B, step):
-            P, R = pools[lo:lo + step], np.asarray(robots)[lo:lo + step]
-            b_ = len(P)
-            D = p_ss[P[:, :, None], P[:, None, :]]            # (b, a, b') sensor a -> sensor b'
-            h = p_hs[R[:, None], P]                          # (b, p) home <-> sensor
-            G = np.full((b_, 1 << p, p), np.inf)             # G[mask, last]: home -> ... -> last, mask visited
-            G[:, bit, np.arange(p)] = h
-            Dt = np.transpose(D, (0, 2, 1))[:, None]         # (b, 1, last, prev)
-            for c in range(2, min(p, self.K) + 1):
-                ms = layers[c]
-                inside = (ms[:, None] & bit[None, :]) != 0   # (n_c, last)
-                prev = ms[:, None] ^ bit[None, :]            # (n_c, last)
-                cand = G[:, prev, :] + Dt                    # (b, n_c, last, prev)
-                G[:, ms, :] = np.where(inside[None], cand.min(axis=3), np.inf)
-            lb = (G + h[:, None, :]).min(axis=2)
-            keep = pop <= self.K
-            lb[:, ~keep] = np.inf
-            lb[:, 0] = 0.0
-            out[lo:lo + step] = lb
+        D = np.ascontiguousarray(p_ss[pools[:, :, None], pools[:, None, :]])   # (B, a, b') sensor a -> sensor b'
+        h = np.ascontiguousarray(p_hs[np.asarray(robots, dtype=np.int64)[:, None], pools])  # (B, p) home <-> sensor
+        _pool_dp(D, h, int(self.K), out)
         return out
 
     def _prepare(self, keys) -> None:

@@ -75,10 +75,14 @@ from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.learner import LEARNER_DEFAULTS
 from mes_bench.solving.restarts import best_of_runs
 from mes_bench.solving.stop import Deadline
-from mes_bench.solvers._sets import SetCosts, _pool_layout, shared_set_costs, actions_mode, actions_skip, check_actions_option
+from mes_bench.solvers._sets import (SetCosts, _pool_layout, actions_mode, actions_skip, check_actions_option,
+                                    shared_set_costs, warmup_kernels)
 
 GAIN_TOL = 1e-9
 PRESOLVE = ("auto", "none", "bounds")
+#: Sensor sets whose exact energies one call asks for in the oracle pricer before the clock is checked
+#: again (a cold 50 x 200 oracle plans about 2 ms of segments per set).
+ENERGY_SLICE = 64
 #: Sensor sets of the table pricer are int64 bitmasks.
 TABLE_MAX_SENSORS = 62
 
@@ -211,6 +215,10 @@ class CoalitionBR(SolverBase):
             raise ValueError(f"solver {self.name!r}: presolve must be one of {', '.join(PRESOLVE)}, got {o['presolve']!r}")
         check_actions_option(self)
 
+    @classmethod
+    def warmup(cls) -> None:
+        warmup_kernels()  # the compiled pool bounds of the oracle pricer
+
     def skip(self, problem):
         reason = actions_skip(self, problem)
         if reason is not None:
@@ -255,18 +263,20 @@ class CoalitionBR(SolverBase):
                 "presolve": presolve is not None, "kicks_run": best["kicks"],
                 "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
                 "pairs": int(len(I))}
-        penalty = float(o["penalty"]) * sensor_cost_scale(problem)
+        # the penalty only serves the Nash check (sensor_cost_scale plans every single-sensor tour: 0.5 s
+        # of a cold 50 x 200 oracle, after the deadline), so it is computed only where the check runs
         if mode == "table":
             actions = pricer.tours(best["sets"])
             from mes_bench.game import Game
 
+            penalty = float(o["penalty"]) * sensor_cost_scale(problem)
             info["nash"] = Game(problem, "marginal", penalty=penalty).is_nash(actions)
             plan = {"actions": actions}
         else:
             tours = pricer.orders(sets)
             # exact through best_routes, whose labelling plans many segments at scale: checked where
             # a table could exist, else None (not checked)
-            info["nash"] = pricer.is_nash(sets, penalty) \
+            info["nash"] = pricer.is_nash(sets, float(o["penalty"]) * sensor_cost_scale(problem)) \
                 if M <= TABLE_MAX_SENSORS and not deadline.expired() else None
             info.update(pricer.stats())
             plan = {"tours": tours}
@@ -581,8 +591,11 @@ class _OraclePricer:
                 self.counters["splits_checked"] += len(batch)
                 need = [x for q, (k, _, ka, kb) in enumerate(batch) if lbd[q] <= best_val[k]
                         for x in (ka, kb)]
-                if need:
-                    sc.energy(need)
+                # a cold oracle plans segments here: in slices, the clock checked between them
+                for at in range(0, len(need), ENERGY_SLICE):
+                    if at and self.deadline is not None and self.deadline.expired():
+                        raise _Stopped
+                    sc.energy(need[at:at + ENERGY_SLICE])
                 for q, (k, m, ka, kb) in enumerate(batch):
                     if lbd[q] > best_val[k]:
                         continue

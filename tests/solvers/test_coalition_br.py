@@ -124,3 +124,40 @@ def test_oracle_mode_stops_inside_a_cold_pricing_at_its_time_limit():
     assert stopped.info["splits_priced"] == 0
     full = solve(Budget(max_iter=1))
     assert full.info["splits_priced"] > 0
+
+
+def test_pool_bounds_are_the_cheapest_ordering_under_the_pair_bounds():
+    """The compiled subset DP of ``SetCosts.pool_bounds`` = min over every ordering, summed as it sums.
+
+    Its definition, computed independently: for each subset of each pool, every ordering's
+    heading-free tour ``home -> s_1 -> ... -> s_k -> home`` under the oracle's pair bounds, the
+    segments added in the DP's order (home leg out, the sensor legs, the home leg back), so the
+    minimum is equal bit for bit; ``inf`` beyond ``m_max``, 0 for the empty set. Pools up to the
+    largest a pair can pool (``2 m_max``), two robots each.
+    """
+    problem = small_problem(4, 12, 3, seed=4, table=False)
+    sc = SetCosts(problem.oracle)
+    p_ss, p_hs = sc.pair_bounds()
+    rng = np.random.default_rng(1)
+    for p in (1, 3, 6):
+        pools = np.array([rng.choice(12, size=p, replace=False) for _ in range(2)], dtype=np.int64)
+        robots = np.array([0, 3])
+        lbp = sc.pool_bounds(pools, robots)
+        assert lbp.shape == (2, 1 << p)
+        for b in range(2):
+            r = int(robots[b])
+            for m in range(1 << p):
+                sub = [int(pools[b, t]) for t in range(p) if (m >> t) & 1]
+                if not sub:
+                    assert lbp[b, m] == 0.0
+                    continue
+                if len(sub) > 3:
+                    assert lbp[b, m] == np.inf
+                    continue
+                best = np.inf
+                for order in itertools.permutations(sub):
+                    e = p_hs[r, order[0]]
+                    for x, y in zip(order, order[1:]):
+                        e = e + p_ss[x, y]
+                    best = min(best, e + p_hs[r, order[-1]])
+                assert lbp[b, m] == best
