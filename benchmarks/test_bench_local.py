@@ -10,6 +10,9 @@
   once untimed; the pair answers are forgotten before each round, the set energies are
   not), from a seeded random acceptable partition; ``extra_info`` holds the pricer's work
   counters per round.
+* ``coalition-br`` on a cold ``big_50x200`` (no partition, oracle, a fresh route oracle each
+  round) under a 5 s time limit: the solve's wall time must stay within ``1.2 x 5 + 0.5`` s
+  (issue 11); ``extra_info`` holds the energy, the moves and the restarts of each round.
 
 Run: ``pytest benchmarks/test_bench_local.py --benchmark-only``.
 """
@@ -89,3 +92,24 @@ def test_pair_pricing_big(benchmark):
                        iterations=1)
     after = pricer.stats()
     benchmark.extra_info.update({"pairs": int(len(I)), **{k: (v - before[k]) / 5 for k, v in after.items()}})
+
+
+@pytest.mark.benchmark(group="big_50x200, coalition-br under a 5 s limit (cold oracle)")
+def test_coalition_br_big_time_limit(benchmark):
+    from mes_bench.registry import solver_class
+
+    inst = load_instance(BIG)
+    solver_class("coalition-br").warmup()
+    walls, runs = [], []
+
+    def run():
+        problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("continuous", inst)))
+        sol = get_solver("coalition-br", actions="oracle").solve(problem, seed=0, budget=Budget(time_limit_s=5))
+        walls.append(sol.build_s + sol.solve_s)
+        runs.append({"energy_j": sol.energy_j, "moves": sol.info["moves"], "restarts_run": sol.info["restarts_run"]})
+        return sol
+
+    sol = benchmark.pedantic(run, rounds=2, iterations=1, warmup_rounds=0)
+    benchmark.extra_info.update({"walls_s": walls, "runs": runs})
+    assert sol.acceptable
+    assert max(walls) <= 1.2 * 5 + 0.5
