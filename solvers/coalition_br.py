@@ -24,13 +24,19 @@ can be stable for the neighbour pairs and still improvable by a pair of distant 
 such pairs rarely gain (their tours cost more to swap), and the number of pairs drops
 from ``N (N - 1) / 2`` to at most ``N k``.
 
-Kicks (option ``kicks``, default 0: plain descent): an iterated-local-search step. A
+Kicks (option ``kicks``, default 2; 0 is plain descent): an iterated-local-search step. A
 kick draws ``kick_robots`` robots (one uniformly, the others among its candidate
 partners), pools their sensors, deals them out again uniformly over the group's slots
 and descends with pair moves; the result is kept when cheaper than the run's best plan.
 It stays a coalitional learner: the kick is a random joint deviation of a small
 coalition, the descent its members' pairwise best responses. Restarts (``restarts``,
-default 10) run independent seeded starts and keep the cheapest plan.
+default 15) run independent seeded starts and keep the cheapest plan. The defaults were
+chosen by measurement on six 10 x 20 ``m_max`` 3 instances (``instances/random/r10x20_m3.json``
+and ``generate --robots 10 --sensors 20 --m-max 3 --seed 101..103`` among them), 20 seeds each,
+table mode: 10 restarts without kicks, 0.68% median gap to the optimum on ``r10x20_m3`` (up to
+0.72% on the others), 18-29 ms; 20 restarts, 0.34% (0.24%); 15 restarts with 2 kicks each, 0.00%
+on all six (max 1.3%), 37-46 ms (2 loaded cores). Where the clock binds (50 x 200) the restarts
+beyond the first rarely run; a kick there costs less than a restart's descent.
 
 Table or oracle (option ``actions``: ``auto``, the table when the problem's table is
 built, else the route oracle; ``table``; ``oracle``):
@@ -132,6 +138,8 @@ class _TablePricer:
         keep = patterns.sum(axis=1) <= K  # one side of a split holds at most K sensors
         self.patterns = patterns[keep]
         self.pop = self.patterns.sum(axis=1)
+        self.pattern_value = self.patterns @ (np.int64(1) << np.arange(width, dtype=np.int64))  # bit t = slot t
+        self.bit_positions = np.arange(min(M, 62), dtype=np.int64)
         if M <= self.DENSE_BITS:
             self.table = np.full(1 << M, -1, dtype=np.int32)
             self.table[set_masks] = np.arange(len(set_masks), dtype=np.int32)
@@ -171,13 +179,17 @@ class _TablePricer:
         the ``t``-th smallest sensor of the pool with robot ``i``); the first cheapest wins.
         """
         pools = masks[I] | masks[J]
-        bits = (pools[:, None] >> np.arange(62)) & 1
+        at = self.bit_positions                                         # only the M sensors' bits can be set
+        bits = (pools[:, None] >> at) & 1
         k = bits.sum(axis=1)
-        pos = np.sort(np.where(bits == 1, np.arange(62), 62), axis=1)[:, : self.width]
+        pos = np.sort(np.where(bits == 1, at, 62), axis=1)[:, : self.width]
+        if pos.shape[1] < self.width:  # fewer sensors than slots: the missing slots are empty
+            pos = np.pad(pos, ((0, 0), (0, self.width - pos.shape[1])), constant_values=62)
         value = np.where(pos < 62, np.left_shift(np.int64(1), np.minimum(pos, 61)), 0)
         sub = self.patterns @ value.T                                   # (P, pairs)
-        slot_ok = (self.patterns[:, None, :] * (np.arange(self.width)[None, None, :] >= k[None, :, None])).sum(axis=2) == 0
-        valid = slot_ok & (self.pop[:, None] <= self.K) & ((k[None, :] - self.pop[:, None]) <= self.K)
+        # a pattern may use only the pool's k slots: its bits all below bit k
+        slot_ok = self.pattern_value[:, None] < (np.int64(1) << k)[None, :]
+        valid = slot_ok & ((k[None, :] - self.pop[:, None]) <= self.K)  # every pattern has pop <= K
         rest = pools[None, :] ^ sub
         sa, oka = self.ids(sub)
         sb, okb = self.ids(rest)
@@ -195,8 +207,8 @@ class CoalitionBR(SolverBase):
     description = "two-robot coalitional best response (pairwise re-split; two-route exchange) with kicks"
     needs_table = False
     prefers_table = True
-    defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 10,
-                "kicks": 0, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto"}
+    defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
+                "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto"}
 
     def __init__(self, **options):
         super().__init__(**options)
