@@ -69,7 +69,8 @@ def _marginal(problem: Problem, i: int, C: float):
 
 
 def test_uniform_prior_first_move_is_the_best_reply_to_uniform_opponents(case1):
-    solver = get_solver("fictitious-play", penalty_schedule="fixed")
+    # the learning rule's first move itself: no finishing rounds after the single iteration
+    solver = get_solver("fictitious-play", penalty_schedule="fixed", finish="none")
     C = solver.options["penalty"] * sensor_cost_scale(case1)
     uniform = np.full((case1.n_robots, case1.n_actions), 1.0 / case1.n_actions)
     expected = [int(np.argmax(_expected_against(case1, i, uniform, _marginal(case1, i, C))))
@@ -78,7 +79,7 @@ def test_uniform_prior_first_move_is_the_best_reply_to_uniform_opponents(case1):
         sol = solver.solve(case1, seed=seed, budget=Budget(max_iter=1))
         assert sol.actions.tolist() == expected
     # the first round's reading starts from a random joint action: its first move depends on it
-    firsts = {tuple(get_solver("fictitious-play", penalty_schedule="fixed", prior="random-play").solve(
+    firsts = {tuple(get_solver("fictitious-play", penalty_schedule="fixed", prior="random-play", finish="none").solve(
         case1, seed=s, budget=Budget(max_iter=1)).actions.tolist()) for s in range(6)}
     assert len(firsts) > 1
 
