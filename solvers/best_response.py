@@ -3,7 +3,11 @@
 The paper's simplest learner. Ties keep the current action if it is a best reply,
 else a seeded random maximiser. Simultaneous moves can cycle (two robots both grab a
 free sensor, both drop it, ...), which is why the paper reports it never reaching an
-acceptable plan in its cases.
+acceptable plan in its cases. Under the ``marginal`` utility such a run is finished by
+better replies one robot at a time (option ``finish``, :mod:`mes_bench.solving.learner`): at
+50 x 200 the simultaneous moves lock into a two-cycle from the second iteration on (98 sensors
+unvisited, 50 visited twice) and the finish turns it into an acceptable plan in about seven
+rounds; ``finish="none"`` is the paper's learner as written.
 
 Oracle mode (``actions``, :mod:`mes_bench.solving.learner`): each robot's best reply is exact
 through the route oracle, under every utility reading (:class:`mes_bench.game.RouteGame`; under
