@@ -33,7 +33,9 @@ GFP 0.3 and 0.1) stop or run out of iterations a few sensors short. The rounds a
 the run (trace, ``iterations``, ``converged_at``); the status is the learning phase's, or
 ``time_limit`` if the clock stopped the finish; ``info`` has ``finish_rounds``, ``finish_moves``,
 ``finish_penalty_raises`` and ``finish_penalty_j`` (``None`` when nothing was finished), and
-``nash`` is checked at the *unraised* final penalty. ``finish="none"`` is the paper's learners
+``nash`` is checked at the *unraised* final penalty. Under a time limit the learning phase stops by the clock at
+``1 - FINISH_RESERVE`` (80%) of it, so that the finish has time left (the iteration under way
+completes; the finish stops at the limit itself). ``finish="none"`` is the paper's learners
 as written. Runs that end acceptable are never touched; the paper's readings are never finished
 (their best replies need not make a potential game).
 
@@ -86,6 +88,8 @@ LEARNER_DEFAULTS = {
 FINISH_TIE = 1e-12
 #: Most doublings of the penalty in the ``finish`` (module docstring): ``C x 2^30`` exceeds any tour's energy.
 FINISH_RAISES = 30
+#: Share of a time limit the learning phase leaves to the ``finish`` (module docstring).
+FINISH_RESERVE = 0.2
 #: Values of the ``finish`` option (module docstring).
 FINISHES = ("better-reply", "none")
 #: Values of the ``actions`` option.
@@ -234,7 +238,11 @@ class Learner(SolverBase):
         a = self.initial(game, rng)
         state = (self.start_routes if routes else self.start)(game, a, rng, max_iter=max_iter)
         run = Run(a if routes else a.copy(), 0, 0, False)
-        rule = StoppingRule(max_iter, patience, deadline, settle=self.settle_iteration(max_iter),
+        learn_by = deadline
+        if (self.options.get("finish", "none") != "none" and game.rule.name == "marginal"
+                and deadline.limit_s is not None):  # the last share of the budget is kept for the finish
+            learn_by = Deadline(deadline.limit_s * (1.0 - FINISH_RESERVE), start=deadline.start)
+        rule = StoppingRule(max_iter, patience, learn_by, settle=self.settle_iteration(max_iter),
                             equilibrium=(lambda: game.is_nash(a)) if self.stop_at_equilibrium else None)
         for t in range(1, max_iter + 1):
             game.penalty = self.penalty_at(t, scale, max_iter)

@@ -95,3 +95,21 @@ def test_the_finish_is_only_for_the_marginal_utility(problems):
 def test_bad_finish_is_refused():
     with pytest.raises(ValueError, match="finish must be one of"):
         get_solver("best-response", finish="repair")
+
+
+def test_the_finish_has_time_left_under_a_time_limit():
+    """The learning phase stops by the clock at 80% of the limit, and the finish uses the rest.
+
+    A cold oracle at 8 x 24 (``m_max`` 4) with the iteration cap out of reach: best response cycles
+    until the clock stops it; without the finish the plan is not acceptable.
+    """
+    def solve(**options):
+        problem = small_problem(8, 24, 4, seed=3, table=False)
+        return get_solver("best-response", **options).solve(problem, seed=0,
+                                                            budget=Budget(time_limit_s=1.0, max_iter=10 ** 7))
+
+    bare = solve(finish="none")
+    assert bare.status == "time_limit" and not bare.acceptable
+    sol = solve()
+    assert sol.acceptable and sol.info["finish_rounds"] >= 1
+    assert sol.solve_s + sol.build_s < 1.0 + 1.0  # the limit, and the iteration under way at it
