@@ -68,6 +68,7 @@ import numpy as np
 from mes_bench.actions import count_actions, enumerate_sequences
 from mes_bench.game.utilities import sensor_terms, utility_rule
 from mes_bench.problem import Problem
+from mes_bench.routes import PricingTimeout
 
 #: A robot with at most this many actions has its ``P_i`` computed exactly (every action priced).
 P_EXACT_LIMIT = 20_000
@@ -193,7 +194,8 @@ class RouteGame:
         ``C`` (J per sensor) of the marginal utility and of the global reward.
     deadline
         Anything with ``expired()`` (a :class:`~mes_bench.solving.stop.Deadline`): an oracle query
-        not answered from the cache raises :class:`OutOfTime` once it has expired.
+        not answered from the cache raises :class:`OutOfTime` once it has expired, and so does a
+        query under way (the oracle's search checks it before each level of routes).
     """
 
     over_routes = True
@@ -332,10 +334,15 @@ class RouteGame:
                 raise OutOfTime("time limit reached before an oracle query")
             rows = [r for r, _ in miss]
             t0 = time.perf_counter()
-            answers = self.oracle.best_routes(
-                [robots[r] for r in rows], prizes[rows], k=k, min_value=mv[rows],
-                forbidden=None if forbidden is None else np.asarray(forbidden)[rows],
-                required=None if required is None else np.asarray(required)[rows], max_len=max_len)
+            try:  # the deadline also goes down into the search, checked before each of its levels
+                answers = self.oracle.best_routes(
+                    [robots[r] for r in rows], prizes[rows], k=k, min_value=mv[rows],
+                    forbidden=None if forbidden is None else np.asarray(forbidden)[rows],
+                    required=None if required is None else np.asarray(required)[rows], max_len=max_len,
+                    deadline=self.deadline)
+            except PricingTimeout as exc:
+                self.counters["oracle_s"] += time.perf_counter() - t0
+                raise OutOfTime(f"time limit reached inside an oracle query ({exc})") from exc
             self.counters["oracle_s"] += time.perf_counter() - t0
             self.counters["oracle_calls"] += 1
             self.counters["robots_priced"] += len(rows)

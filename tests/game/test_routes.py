@@ -257,3 +257,26 @@ def test_a_problem_without_an_oracle_has_no_route_game():
     problem = small_problem(2, 3, 2, seed=1)
     with pytest.raises(ValueError, match="route oracle"):
         RouteGame(Problem(problem.table, "bare"))
+
+
+def test_a_deadline_that_expires_inside_an_oracle_query_stops_it():
+    """The game hands its deadline down to the oracle's search (checked before each level of routes).
+
+    A clock that is still running when the game checks it, and has run out by the first level of
+    the search: the query raises ``OutOfTime`` (before: it ran to its end, however long).
+    """
+    class RunsOutAfter:
+        def __init__(self, checks):
+            self.checks = checks
+
+        def expired(self):
+            self.checks -= 1
+            return self.checks < 0
+
+    problem = small_problem(3, 6, 3, seed=2, table=False)
+    prizes = np.full((1, problem.n_sensors), 500.0)
+    game = RouteGame(problem, "marginal", penalty=1.0, deadline=RunsOutAfter(1))
+    with pytest.raises(OutOfTime, match="inside an oracle query"):
+        game.best_prized([0], prizes)
+    # with time left throughout, the same query answers
+    assert RouteGame(problem, "marginal", penalty=1.0, deadline=RunsOutAfter(10 ** 6)).best_prized([0], prizes)[0]
