@@ -194,7 +194,8 @@ class RouteGame:
         ``C`` (J per sensor) of the marginal utility and of the global reward.
     deadline
         Anything with ``expired()`` (a :class:`~mes_bench.solving.stop.Deadline`): an oracle query
-        not answered from the cache raises :class:`OutOfTime` once it has expired.
+        not answered from the cache raises :class:`OutOfTime` once it has expired, and so does a
+        query under way (the oracle checks it before each level of routes and between planner chunks).
     """
 
     over_routes = True
@@ -333,14 +334,15 @@ class RouteGame:
                 raise OutOfTime("time limit reached before an oracle query")
             rows = [r for r, _ in miss]
             t0 = time.perf_counter()
-            try:
+            try:  # the deadline also goes down into the search (each level, each planner chunk)
                 answers = self.oracle.best_routes(
                     [robots[r] for r in rows], prizes[rows], k=k, min_value=mv[rows],
                     forbidden=None if forbidden is None else np.asarray(forbidden)[rows],
                     required=None if required is None else np.asarray(required)[rows], max_len=max_len,
                     deadline=self.deadline)
-            except PricingTimeout as exc:  # the deadline passed inside the search: nothing is cached
-                raise OutOfTime(str(exc)) from exc
+            except PricingTimeout as exc:
+                self.counters["oracle_s"] += time.perf_counter() - t0
+                raise OutOfTime(f"time limit reached inside an oracle query ({exc})") from exc
             self.counters["oracle_s"] += time.perf_counter() - t0
             self.counters["oracle_calls"] += 1
             self.counters["robots_priced"] += len(rows)
