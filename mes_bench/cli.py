@@ -439,16 +439,50 @@ _band = _checked(float, lambda v: v > 1 and math.isfinite(v), "expected a factor
 _seconds = _checked(float, lambda v: v >= 0 and math.isfinite(v), "expected seconds >= 0", "expected seconds >= 0")
 
 
-def cmd_scale(args) -> int:
-    from mes_bench.studies.scale import run_scale
+def _size_list(text: str | None, what: str) -> list[int] | None:
+    """``"4,6,8"`` -> ``[4, 6, 8]``; ``"none"`` or ``""`` -> ``[]``; ``None`` -> ``None`` (the default)."""
+    if text is None:
+        return None
+    if text.strip().lower() in ("", "none"):
+        return []
+    try:
+        values = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{what}: expected comma-separated integers or 'none', got {text!r}") from None
+    return values
 
-    sizes = [int(x) for x in args.sizes.split(",")] if args.sizes else None
+
+def cmd_scale(args) -> int:
+    from mes_bench.studies.scale import DEFAULT_LARGE_SIZES, DEFAULT_SIZES, run_scale
+
+    try:
+        sizes = _size_list(args.sizes, "--sizes")
+        large = _size_list(args.large_sizes, "--large-sizes")
+        large_m = _size_list(args.large_m_max, "--large-m-max")
+    except ValueError as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
     if sizes is not None and any(m < 2 for m in sizes):
         _err("--sizes: every size must be at least 2 sensors")
         return EXIT_BAD_INPUT
-    kw = {"sizes": sizes} if sizes else {}
+    if large_m is not None and any(k < 2 for k in large_m):
+        _err("--large-m-max: every m_max must be at least 2 (robots are ceil(M / (m_max - 1)))")
+        return EXIT_BAD_INPUT
+    kw = {"sizes": sizes} if sizes is not None else {}
+    if large is not None:
+        kw["large_sizes"] = large
+    if large_m is not None:
+        kw["large_m"] = large_m
+    eff_small = list(DEFAULT_SIZES) if sizes is None else sizes
+    eff_large = list(DEFAULT_LARGE_SIZES) if large is None else large
+    if eff_small and eff_large and min(eff_large) <= max(eff_small):
+        _err(f"--large-sizes: every oracle size must exceed the largest table size ({max(eff_small)})")
+        return EXIT_BAD_INPUT
+    if not eff_small and not eff_large:
+        _err("--sizes and --large-sizes: nothing to run")
+        return EXIT_BAD_INPUT
     path = run_scale(args.out, seeds=args.seeds, time_limit_s=args.time_limit, progress=not args.quiet,
-                     jobs=args.jobs, fresh=args.fresh, **kw)
+                     large_time_limit_s=args.large_time_limit, jobs=args.jobs, fresh=args.fresh, **kw)
     print(f"report -> {path}")
     return EXIT_OK
 
@@ -626,11 +660,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="gap changes up to GAP (Delta; relative energy where no gap) are noise (default 0.001)")
     sp.set_defaults(func=cmd_compare)
 
-    sp = sub.add_parser("scale", help="scale study: learners against the exact models as instances grow")
+    sp = sub.add_parser("scale", help="scale study: learners against the exact models as instances grow, "
+                                      "past the action table with branch-price as the reference")
     sp.add_argument("--out", default="reports/scale", metavar="DIR")
-    sp.add_argument("--sizes", default=None, help="comma-separated sensor counts (default 4,6,8,10,12,16,20,24)")
+    sp.add_argument("--sizes", default=None,
+                    help="table sizes: comma-separated sensor counts, m_max 2 and 3, robots ceil(M/2), action table "
+                         "built ('none': skip; default 4,6,8,10,12,16,20,24)")
+    sp.add_argument("--large-sizes", default=None,
+                    help="oracle sizes: sensor counts past the table sizes, no table, each cell on a cold route oracle "
+                         "('none': skip; default 40,80,120,200)")
+    sp.add_argument("--large-m-max", default=None,
+                    help="m_max values at oracle sizes, robots ceil(M / (m_max - 1)) (default 3,5)")
     sp.add_argument("--seeds", type=_positive_int, default=3)
-    sp.add_argument("--time-limit", type=_positive_seconds, default=60.0, help="seconds per run (default 60)")
+    sp.add_argument("--time-limit", type=_positive_seconds, default=60.0,
+                    help="seconds per run at table sizes (default 60)")
+    sp.add_argument("--large-time-limit", type=_positive_seconds, default=300.0,
+                    help="seconds per run at oracle sizes, branch-price's included (default 300)")
     sp.add_argument("--jobs", type=_positive_int, default=1, help="cells run at once in local processes (default 1)")
     sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier study in --out")
     sp.add_argument("--quiet", action="store_true")

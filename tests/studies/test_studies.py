@@ -55,13 +55,20 @@ def test_reproduce_needs_both_cases(tmp_path, capsys):
 
 def test_scale_tiny_run(tmp_path):
     out = tmp_path / "scale"
-    assert main(["scale", "--out", str(out), "--sizes", "4,5", "--seeds", "1", "--quiet"]) == 0
+    assert main(["scale", "--out", str(out), "--sizes", "4,5", "--large-sizes", "8", "--large-m-max", "3,4",
+                 "--large-time-limit", "20", "--seeds", "1", "--quiet"]) == 0
     text = (out / "report.md").read_text()
-    assert "## Where the speed-up crosses 1x and 10x" in text and "## m_max = 2" in text and "## m_max = 3" in text
-    assert png_ok(out / "figures" / "scale.png")
+    assert "## Where the speed-up over each exact model crosses 1x and 10x" in text
+    assert "## m_max = 2" in text and "## m_max = 3" in text and "## m_max = 4" in text
+    assert "### Where the speed-up over `branch-price` crosses 1x and 10x" in text and "**Oracle sizes**" in text
+    assert png_ok(out / "figures" / "scale.png") and png_ok(out / "figures" / "reference.png")
     df = pd.read_csv(out / "results.csv")
     assert {"milp", "milp-full", "coalition-br"} <= set(df["solver"])
-    assert df.loc[df["solver"] == "milp", "status"].eq("optimal").all()
+    table = df[df["n_sensors"] <= 5]
+    assert table.loc[table["solver"] == "milp", "status"].eq("optimal").all()
+    oracle = df[df["n_sensors"] == 8]
+    assert set(oracle["m_max"]) == {3, 4} and set(oracle["n_robots"]) == {4, 3}  # ceil(M / (m_max - 1))
+    assert oracle.loc[oracle["solver"] == "milp", "status"].eq("skipped").all()
 
 
 def test_bench_report(tmp_path, capsys):
