@@ -237,13 +237,18 @@ def time_to_gap(trace, target: float = 0.01) -> float | None:
 
 
 def best_bounds(df: pd.DataFrame) -> pd.Series:
-    """Best proven lower bound per instance: a proved optimum, or the largest exact or LP bound."""
+    """Best proven lower bound per instance: a proved optimum, or the largest exact or LP bound.
+
+    NaN where no run proved a positive bound (branch-price stopped by its label limit early can
+    return a valid but negative Lagrangian bound).
+    """
     kind = df["kind"].astype(str)
     proved = (kind == "exact") & (df["status"] == "optimal")
     values = np.where(proved, df["energy_j"].astype(float),
                       np.where(kind.isin(["exact", "bound"]) & ~df["status"].isin(NOT_RUN),
                                df["lower_bound_j"].astype(float), np.nan))
-    return pd.Series(values, index=df.index).groupby(df["instance"]).max()
+    best = pd.Series(values, index=df.index).groupby(df["instance"]).max()
+    return best.where(best > 0)  # a bound at or below 0 J is valid but says nothing: none
 
 
 def reference_frame(df: pd.DataFrame, learners) -> pd.DataFrame:
@@ -258,7 +263,7 @@ def reference_frame(df: pd.DataFrame, learners) -> pd.DataFrame:
     (True: branch-price never got there, so the speed-up is at least the value given).
     Instances where branch-price did not run (or found nothing) are left out.
     """
-    cols = ["m_max", "n_sensors", "n_robots", "instance", "oracle_only", "solver", "bp_status", "bp_energy_j",
+    cols = ["m_max", "n_sensors", "n_robots", "instance", "oracle_only", "solver", "bp_status", "bp_stopped_by", "bp_energy_j",
             "bound_j", "bp_gap", "bp_s", "bp_1pct_s", "bp_segments", "bp_planning_s", "wall_s", "gap_bound", "acceptable",
             "speedup_opt", "opt_censored", "speedup_1pct", "pct_censored", "min_gap_bound"]
     bp = df[(df["solver"] == REFERENCE) & df["status"].isin(["optimal", "time_limit"])]
@@ -287,7 +292,7 @@ def reference_frame(df: pd.DataFrame, learners) -> pd.DataFrame:
             out.append({
                 "m_max": int(b["m_max"]), "n_sensors": int(b["n_sensors"]), "n_robots": int(b["n_robots"]),
                 "instance": inst, "oracle_only": bool(b.get("oracle_only", False)), "solver": name,
-                "bp_status": b["status"], "bp_energy_j": e_bp, "bound_j": lb, "bp_gap": gap_bp, "bp_s": bp_s,
+                "bp_status": b["status"], "bp_stopped_by": info.get("stopped_by") or "", "bp_energy_j": e_bp, "bound_j": lb, "bp_gap": gap_bp, "bp_s": bp_s,
                 "bp_1pct_s": t1 if t1 is not None else math.nan,
                 "bp_segments": info.get("segments_planned", math.nan),
                 "bp_planning_s": info.get("planning_s", math.nan),
@@ -416,8 +421,11 @@ def render_reference(ref: pd.DataFrame, limits) -> list[str]:
         for M, g in part.groupby("n_sensors"):
             b = g.iloc[0]
             seg = b["bp_segments"]
-            L.append(f"| {M} | {b['n_robots']} | {'yes' if b['oracle_only'] else 'no'} | {b['bp_status']} "
-                     f"{b['bp_energy_j']:.1f} J | {b['bound_j']:.1f} | {_fmt_pct(b['bp_gap'])} | {_fmt_s(b['bp_s'])} | "
+            why = str(b["bp_stopped_by"]).split(":")[0]  # "label limit: best_routes: ..." -> "label limit"
+            status = b["bp_status"] + (f" ({why})" if b["bp_status"] != "optimal" and why else "")
+            bound = f"{b['bound_j']:.1f}" if np.isfinite(b["bound_j"]) else "none"
+            L.append(f"| {M} | {b['n_robots']} | {'yes' if b['oracle_only'] else 'no'} | {status}, "
+                     f"{b['bp_energy_j']:.1f} J | {bound} | {_fmt_pct(b['bp_gap'])} | {_fmt_s(b['bp_s'])} | "
                      f"{_fmt_s(b['bp_1pct_s']) if np.isfinite(b['bp_1pct_s']) else 'not reached'} | "
                      f"{'-' if not np.isfinite(float(seg)) else f'{int(seg):,}'} | {_fmt_s(b['bp_planning_s'])} |")
         L.append("")
@@ -438,10 +446,33 @@ def render_reference(ref: pd.DataFrame, limits) -> list[str]:
         L.append("")
         L.append("Cells: median wall time, median gap to the bound, speed-up to optimality / to a 1% proven gap.")
         L.append("")
+    L.extend(best_learners(ref))
     worst = ref["min_gap_bound"].min()
     if np.isfinite(worst) and worst < -GAP_TOL:
         L.append(f"**Warning**: a plan is below the proven bound (gap {100 * worst:.3g}%): a bound or a price is wrong.")
         L.append("")
+    return L
+
+
+def best_learners(ref: pd.DataFrame, within: float = 0.02) -> list[str]:
+    """Per size: the learner closest to the bound, and the fastest one within ``within`` of it (the issue's target)."""
+    L = [f"### Best learner per size (the target: within {100 * within:g}% of the bound, 10x faster than "
+         "`branch-price` to 1%)", "",
+         f"| m_max | sensors | closest to the bound | its speed-up to 1% | fastest within {100 * within:g}% | "
+         "its gap, speed-up to 1% |", "|---|---|---|---|---|---|"]
+    for (k, M), g in ref.groupby(["m_max", "n_sensors"], sort=True):
+        g = g[np.isfinite(g["gap_bound"])]
+        if g.empty:
+            L.append(f"| {k} | {M} | no bound | - | - | - |")
+            continue
+        best = g.loc[g["gap_bound"].idxmin()]
+        near = g[g["gap_bound"] <= within + GAP_TOL]
+        fast = near.loc[near["speedup_1pct"].idxmax()] if len(near) else None
+        L.append(f"| {k} | {M} | `{best['solver']}` {_fmt_pct(best['gap_bound'])} | "
+                 f"{_fmt_x(best['speedup_1pct'], best['pct_censored'])} | "
+                 + (f"`{fast['solver']}` | {_fmt_pct(fast['gap_bound'])}, {_fmt_x(fast['speedup_1pct'], fast['pct_censored'])} |"
+                    if fast is not None else "none | - |"))
+    L.append("")
     return L
 
 

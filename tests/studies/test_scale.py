@@ -99,6 +99,15 @@ def test_best_bound_prefers_a_proved_optimum_and_ignores_heuristics():
         {"solver": "m", "kind": "exact", "status": "skipped", "energy_j": math.nan, "lower_bound_j": 1e9},
     ])
     assert best_bounds(df)["i"] == 100.0
+    # a valid but negative Lagrangian bound (branch-price stopped by its label limit early) is no bound
+    weak = _frame([{"solver": "branch-price", "kind": "exact", "status": "time_limit", "energy_j": 101.0,
+                    "lower_bound_j": -2e6, "wall_s": 4.0, "info": json.dumps({"gap_trace": [[4.0, 101.0, -2e6]],
+                                                                              "stopped_by": "label limit"})},
+                   {"solver": "x", "kind": "learner", "status": "converged", "energy_j": 102.0, "wall_s": 1.0}])
+    assert math.isnan(best_bounds(weak)["i"])
+    r = reference_frame(weak, ["x"]).iloc[0]
+    assert math.isnan(r["gap_bound"]) and math.isnan(r["bp_gap"]) and r["bp_stopped_by"] == "label limit"
+    assert r["pct_censored"] and r["speedup_1pct"] == pytest.approx(4.0)
 
 
 # -- a real tiny study: bounds hold, times read right, each oracle cell cold --------------------------
