@@ -482,7 +482,8 @@ def cmd_scale(args) -> int:
         _err("--sizes and --large-sizes: nothing to run")
         return EXIT_BAD_INPUT
     path = run_scale(args.out, seeds=args.seeds, time_limit_s=args.time_limit, progress=not args.quiet,
-                     large_time_limit_s=args.large_time_limit, jobs=args.jobs, fresh=args.fresh, **kw)
+                     large_time_limit_s=args.large_time_limit, bp_max_labels=args.bp_max_labels, jobs=args.jobs,
+                     fresh=args.fresh, **kw)
     print(f"report -> {path}")
     return EXIT_OK
 
@@ -679,6 +680,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds per run at table sizes (default 60)")
     sp.add_argument("--large-time-limit", type=_positive_seconds, default=300.0,
                     help="seconds per run at oracle sizes, branch-price's included (default 300)")
+    sp.add_argument("--bp-max-labels", type=_positive_int, default=None, metavar="N",
+                    help="branch-price's pricing label budget at oracle sizes (default: the solver's, 2,000,000)")
     sp.add_argument("--jobs", type=_positive_int, default=1, help="cells run at once in local processes (default 1)")
     sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier study in --out")
     sp.add_argument("--quiet", action="store_true")

@@ -85,13 +85,14 @@ def instances(sizes, m_values=DEFAULT_M, seed: int = 7, robots=table_robots):
 
 def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_limit_s: float = 60.0,
               large_sizes=DEFAULT_LARGE_SIZES, large_m=DEFAULT_LARGE_M,
-              large_time_limit_s: float = DEFAULT_LARGE_TIME_LIMIT,
+              large_time_limit_s: float = DEFAULT_LARGE_TIME_LIMIT, bp_max_labels: int | None = None,
               progress: bool = True, jobs: int = 1, fresh: bool = False) -> Path:
     """Run the scale study; write ``out_dir/report.md``, ``results.csv`` and ``figures/``.
 
     Table sizes run in increasing order, so an exact model that stopped on the time limit is
     not tried on larger instances of the same ``m_max``. Oracle sizes (``large_sizes`` x
-    ``large_m``) run without a table, each cell on a fresh route oracle. Cells are logged in
+    ``large_m``) run without a table, each cell on a fresh route oracle; ``bp_max_labels`` is
+    branch-price's ``max_labels`` there (``None``: its default). Cells are logged in
     ``out_dir/cells/`` (resumable; ``fresh`` discards them); ``jobs`` cells run at once.
     """
     t_start = time.perf_counter()
@@ -109,7 +110,8 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
     small = instances(sizes)
     large = instances(large_sizes, large_m, robots=large_robots)
     config = RunConfig(solvers=names, time_limit_s=time_limit_s, jobs=jobs)
-    large_config = RunConfig(solvers=names, time_limit_s=large_time_limit_s, jobs=jobs)
+    large_config = RunConfig(solvers=names, time_limit_s=large_time_limit_s, jobs=jobs,
+                             solver_options={} if bp_max_labels is None else {"max_labels": int(bp_max_labels)})
     cells_dir = out_dir / "cells"
     if fresh:
         clear_outputs(cells_dir, cells=True)
@@ -168,7 +170,7 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
     learners = [n for n in panel if n in set(ref["solver"])] if len(ref) else []
     if learners:
         reference_figure(ref, learners, out_dir / "figures" / "reference.png")
-    limits = {"table": time_limit_s, "oracle": large_time_limit_s}
+    limits = {"table": time_limit_s, "oracle": large_time_limit_s, "bp_max_labels": bp_max_labels}
     atomic_write_text(out_dir / "report.md", render(df, exact, panel, dropped, seeds, limits,
                                                     time.perf_counter() - t_start, ref=ref))
     return out_dir / "report.md"
@@ -379,8 +381,10 @@ def render_reference(ref: pd.DataFrame, limits) -> list[str]:
     if ref.empty:
         L += ["`branch-price` did not run (or found no plan) on any instance.", ""]
         return L
+    labels = limits.get("bp_max_labels")
     L.append(f"Reference: `branch-price` on every instance (time limit {limits['table']:g} s at table sizes, "
-             f"{limits['oracle']:g} s at oracle sizes). **Bound**: the best proven lower bound (the optimum where "
+             f"{limits['oracle']:g} s at oracle sizes; pricing label budget `max_labels` "
+             f"{'its default' if labels is None else f'{int(labels):,} at oracle sizes'}). **Bound**: the best proven lower bound (the optimum where "
              "one was proved, else branch-price's `lower_bound_j`); a learner's **gap** is `(E - bound) / E` over its "
              "plans that visit every sensor (median over seeds; the same definition as branch-price's proven gap, "
              "and an upper bound on the gap to the optimum). **To opt.**: branch-price's wall time to a proved "

@@ -184,3 +184,15 @@ def test_cold_cells_do_not_share_an_oracle(tmp_path):
 def test_scale_cli_rejects_bad_sizes(tmp_path, capsys, argv, message):
     assert main(["scale", "--out", str(tmp_path / "o"), "--quiet", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_label_budget_reaches_branch_price_at_oracle_sizes_only(tmp_path):
+    """``bp_max_labels`` (``mes-bench scale --bp-max-labels``) is branch-price's budget at oracle sizes."""
+    run_scale(tmp_path, sizes=(4,), large_sizes=(6,), large_m=(3,), seeds=1, time_limit_s=20, large_time_limit_s=20,
+              bp_max_labels=1, progress=False)
+    df = pd.read_csv(tmp_path / "results.csv")
+    bp = df[df["solver"] == "branch-price"]
+    stops = {int(r["n_sensors"]): json.loads(r["info"]).get("stopped_by") for _, r in bp.iterrows()}
+    assert str(stops[6]).startswith("label limit")  # one label a level cannot price a 6-sensor instance
+    assert not str(stops[4]).startswith("label limit")  # table sizes keep the solver's default
+    assert "`max_labels` 1 at oracle sizes" in (tmp_path / "report.md").read_text()
