@@ -54,7 +54,13 @@ mode the joint action is one route per robot and the solution is given as tours.
 start is the same in both modes: the same seeded table rows, unranked into routes without the
 table (:func:`mes_bench.game.routes.unrank`). The learners implement :meth:`Learner.step`
 (table) and :meth:`Learner.step_routes` (oracle); where the two can differ is said in each
-learner's docstring and in ``docs/paper-map.md``.
+learner's docstring and in ``docs/paper-map.md``. A utility a learner's oracle mode cannot
+best-respond to over routes (:attr:`Learner.oracle_utilities`: the paper's readings of FP, GFP
+and the JSFPs, whose expected or averaged utilities are not linear in the sensors) is played
+over every route of every robot, enumerated through the oracle (the action table computed from
+the oracle's segments, no table read), where ``robots x routes`` is at most
+:data:`ENUMERATE_LIMIT`: the same game as table mode, so the same trajectory for the same seed;
+``info["enumerated"]`` says so. Beyond that limit the learner is skipped with the reason.
 """
 
 from __future__ import annotations
@@ -64,6 +70,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mes_bench.actions import build_action_table
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.restarts import best_of_runs, plan_better
@@ -94,6 +101,9 @@ FINISH_RESERVE = 0.2
 FINISHES = ("better-reply", "none")
 #: Values of the ``actions`` option.
 ACTION_MODES = ("auto", "table", "oracle")
+#: Oracle mode, a utility without a route best response: the robots' routes are enumerated
+#: through the oracle when ``robots x routes`` is at most this (module docstring).
+ENUMERATE_LIMIT = 200_000
 
 
 @dataclass
@@ -193,10 +203,19 @@ class Learner(SolverBase):
             mode = self.mode(problem)
         except (NoTableError, ValueError) as exc:
             return str(exc)
-        if mode == "oracle" and self.options.get("utility", "marginal") not in self.oracle_utilities:
-            return (f"{self.name} has no oracle mode for the {self.options['utility']!r} utility "
-                    f"(handled: {', '.join(self.oracle_utilities)}): {self.oracle_reason}")
+        if self.enumerates(problem, mode):
+            size = problem.n_robots * problem.n_actions
+            if size > ENUMERATE_LIMIT:
+                return (f"{self.name} has no route best response for the {self.options['utility']!r} utility "
+                        f"(handled: {', '.join(self.oracle_utilities)}): {self.oracle_reason}; enumerating every "
+                        f"robot's routes through the oracle would take {size:,} robot-routes "
+                        f"(limit {ENUMERATE_LIMIT:,})")
         return None
+
+    def enumerates(self, problem: Problem, mode: str | None = None) -> bool:
+        """Whether oracle mode plays this utility over enumerated routes (module docstring)."""
+        mode = self.mode(problem) if mode is None else mode
+        return mode == "oracle" and self.options.get("utility", "marginal") not in self.oracle_utilities
 
     #: Why :attr:`oracle_utilities` is narrower than every utility (a subclass says).
     oracle_reason = ""
@@ -357,8 +376,13 @@ class Learner(SolverBase):
         planned0 = problem.oracle.stats()["segments_planned"] if mode == "oracle" else 0
         with Stopwatch() as sw:
             scale = sensor_cost_scale(problem)
+            enumerated = self.enumerates(problem, mode)
             if mode == "table":
                 game = Game(problem, o["utility"], penalty=0.0)
+            elif enumerated:  # every route through the oracle: the table's game, no table read
+                oracle = problem.oracle
+                routes = build_action_table(oracle.instance, oracle.planner, use_cache=False, oracle=oracle)
+                game = Game(Problem(routes, problem.name, oracle=oracle), o["utility"], penalty=0.0)
             else:
                 game = RouteGame(problem, o["utility"], penalty=0.0, deadline=deadline)
             build_s = sw.elapsed()
@@ -378,8 +402,15 @@ class Learner(SolverBase):
                 "penalty_final_j": self.penalty_at(max_iter, scale, max_iter),
                 "sensor_cost_scale_j": scale, "total_iterations": int(sum(r.iterations for r in runs)),
                 **best.stats}
-        plan = {"actions": best.actions} if mode == "table" else {"tours": list(best.actions)}
-        if mode == "oracle":
+        if mode == "table":
+            plan = {"actions": best.actions}
+        elif enumerated:
+            plan = {"tours": [game.problem.table.sequence(int(a)) for a in best.actions]}
+            info["enumerated"] = True
+            info["oracle"] = {"segments_planned": problem.oracle.stats()["segments_planned"] - planned0}
+        else:
+            plan = {"tours": list(best.actions)}
+        if mode == "oracle" and not enumerated:
             info["oracle"] = {**game.stats(),
                               "segments_planned": problem.oracle.stats()["segments_planned"] - planned0}
         return make_solution(self, problem, best.status, iterations=best.iterations,

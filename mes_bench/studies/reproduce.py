@@ -480,7 +480,9 @@ def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float, ac
              "no restarts, as the paper). Segment planner `continuous`, energy engine `analytic`. Learners' "
              f"actions: `{actions}` (" + {"auto": "the action table's rows, which these cases have",
                                            "table": "the action table's rows",
-                                           "oracle": "routes through the route oracle, no table read"}[actions]
+                                           "oracle": "routes through the route oracle, no table read; under the paper's "
+                                                     "readings FP, GFP and the JSFPs play over every route enumerated "
+                                                     "through the oracle, as they have no route best response"}[actions]
              + "; the exact models and the enumeration read the table).")
     L.append("")
     L.append("**The paper gives no coordinates and no motor constants.** Our cases share one layout of our "

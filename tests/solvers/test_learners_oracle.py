@@ -26,6 +26,7 @@ from mes_bench.problem import NoTableError, Problem, sensor_cost_scale
 from mes_bench.registry import get_solver, solver_names
 from mes_bench.routes import RouteOracle
 from mes_bench.solving.contract import Budget
+import mes_bench.solving.learner as learner_module
 from mes_bench.solving.learner import Learner
 from mes_bench.testing import small_problem
 from tests.helpers import PAPER
@@ -167,15 +168,31 @@ def test_modes_flags_and_reasons(problems):
         get_solver("log-linear", actions="rows")
     with pytest.raises(ValueError, match="top_k"):
         get_solver("jsfp-inertia", top_k=0)
-    for name in ("fictitious-play", "jsfp-marden", "jsfp-inertia"):
-        solver = get_solver(name, utility="paper")
-        assert solver.skip(problem) is None  # the table handles every reading
-        reason = solver.skip(bare)
-        assert reason and "not linear" in reason
-        with pytest.raises(ValueError, match="no oracle mode"):
-            solver.solve(bare, seed=0, budget=Budget(max_iter=2))
     for name in ("best-response", "log-linear"):
         assert get_solver(name, utility="paper-gated").skip(bare) is None
+
+
+@pytest.mark.parametrize("name", ["fictitious-play", "geometric-fp-0.3", "jsfp-marden", "jsfp-inertia"])
+def test_readings_without_a_route_best_response_enumerate_routes_through_the_oracle(problems, name, monkeypatch):
+    """The paper's readings of FP, GFP and the JSFPs in oracle mode: every route enumerated through
+    the oracle (no table read), the table mode's game, so the same run; past the limit a reason."""
+    problem = problems[0]
+    bare = Problem(None, problem.name, oracle=problem.oracle)
+    solver = get_solver(name, utility="paper", actions="oracle")
+    assert solver.skip(problem) is None and solver.skip(bare) is None and solver.enumerates(bare)
+    budget = Budget(max_iter=30)
+    on_oracle = solver.solve(bare, seed=4, budget=budget)
+    on_table = get_solver(name, utility="paper", actions="table").solve(problem, seed=4, budget=budget)
+    assert not bare.table_built and on_oracle.info["enumerated"] and on_oracle.info["actions"] == "oracle"
+    assert on_oracle.tours == on_table.tours and on_oracle.energy_j == on_table.energy_j
+    assert on_oracle.iterations == on_table.iterations and on_oracle.status == on_table.status
+    assert list(on_oracle.trace_energy) == list(on_table.trace_energy)
+    assert not get_solver(name, utility="marginal", actions="oracle").enumerates(bare)
+    monkeypatch.setattr(learner_module, "ENUMERATE_LIMIT", bare.n_robots * bare.n_actions - 1)
+    reason = solver.skip(bare)
+    assert reason and "not linear" in reason and "robot-routes" in reason
+    with pytest.raises(ValueError, match="no route best response"):
+        solver.solve(bare, seed=0, budget=Budget(max_iter=2))
 
 
 @pytest.mark.parametrize("name", LEARNERS)
