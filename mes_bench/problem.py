@@ -243,6 +243,30 @@ class Problem:
         return a.astype(np.int64)
 
 
+def nearest_sets(problem: Problem) -> list[list[int]] | None:
+    """Sensors to their nearest robot with room: one sensor list per robot, or ``None`` without geometry.
+
+    Sensors are taken in order of their distance to the nearest robot home (closest first,
+    ties by index) and given to the nearest robot (by home) with spare capacity ``m_max``.
+    Deterministic, nothing planned; ``None`` for a problem built from a table alone.
+    """
+    if problem.oracle is None:
+        return None
+    inst = problem.oracle.instance
+    homes = inst.robot_poses()[:, :2]
+    xy = inst.sensor_xy()
+    d = np.hypot(xy[:, None, 0] - homes[None, :, 0], xy[:, None, 1] - homes[None, :, 1])  # (M, N)
+    room = np.full(problem.n_robots, problem.m_max)
+    sets: list[list[int]] = [[] for _ in range(problem.n_robots)]
+    for s in np.argsort(d.min(axis=1), kind="stable"):
+        for r in np.argsort(d[s], kind="stable"):
+            if room[r] > 0:
+                sets[r].append(int(s))
+                room[r] -= 1
+                break
+    return sets
+
+
 def sensor_cost_scale(problem: Problem) -> float:
     """The dearest sensor to visit alone: ``max_s min_r E_r(home -> s -> home)``, J.
 

@@ -69,7 +69,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mes_bench.problem import Problem
+from mes_bench.problem import Problem, nearest_sets
 from mes_bench.routes import LabelLimitError, PricingTimeout
 from mes_bench.routes.pricing import MAX_LABELS
 from mes_bench.solving.base import SolverBase
@@ -95,17 +95,7 @@ def nearest_start(problem: Problem) -> list[tuple[int, ...]]:
     exact cheapest ordering of its set (:meth:`~mes_bench.routes.RouteOracle.cheapest_orders`).
     """
     oracle = problem.oracle
-    homes = oracle.instance.robot_poses()[:, :2]
-    xy = oracle.instance.sensor_xy()
-    d = np.hypot(xy[:, None, 0] - homes[None, :, 0], xy[:, None, 1] - homes[None, :, 1])  # (M, N)
-    room = np.full(problem.n_robots, problem.m_max)
-    sets: list[list[int]] = [[] for _ in range(problem.n_robots)]
-    for s in np.argsort(d.min(axis=1), kind="stable"):
-        for r in np.argsort(d[s], kind="stable"):
-            if room[r] > 0:
-                sets[r].append(int(s))
-                room[r] -= 1
-                break
+    sets = nearest_sets(problem)
     tours: list[tuple[int, ...]] = [()] * problem.n_robots
     busy = [r for r in range(problem.n_robots) if sets[r]]
     if busy:

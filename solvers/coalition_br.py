@@ -1,7 +1,14 @@
 """Two-robot coalitional best response: pairs pool their sensors and re-split them optimally.
 
 Start: a seeded random *acceptable* partition (the sensors take ``M`` of the ``N x m_max``
-robot slots, drawn uniformly; every robot flies its cheapest ordering). Move: a pair of
+robot slots, drawn uniformly; every robot flies its cheapest ordering). With ``start =
+"nearest"`` (default) one run more comes first, from the nearest-robot sets
+(:func:`mes_bench.problem.nearest_sets`: each sensor, closest first, to the nearest robot with
+room), with ``nearest_kicks`` kicks (default: ``kicks``) and a generator of its own, so the
+random restarts are exactly those of ``start = "random"`` and the plan is never worse for the
+same seed (where no clock binds). Why: at 50 x 200 a random start is far from any good plan
+(its cold descent ran out of a 5 s limit at 16,000-21,000 J), the nearest start descends to
+11,524 J within 2 s; without geometry (a table alone) there is no such run. Move: a pair of
 robots pools its sensors and re-splits them in the cheapest way (every subset of the
 pool for one robot, the rest for the other, each within ``m_max``, each robot its
 cheapest ordering of its share). The candidate pairs are priced, the best improving
@@ -75,7 +82,7 @@ import math
 
 import numpy as np
 
-from mes_bench.problem import Problem, sensor_cost_scale
+from mes_bench.problem import Problem, nearest_sets, sensor_cost_scale
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.learner import LEARNER_DEFAULTS
@@ -86,6 +93,8 @@ from mes_bench.solvers._sets import (SetCosts, _pool_layout, actions_mode, actio
 
 GAIN_TOL = 1e-9
 PRESOLVE = ("auto", "none", "bounds")
+#: Values of the ``start`` option (module docstring).
+STARTS = ("nearest", "random")
 #: Sensor sets whose exact energies one call asks for in the oracle pricer before the clock is checked
 #: again (a cold 50 x 200 oracle plans about 2 ms of segments per set).
 ENERGY_SLICE = 64
@@ -208,7 +217,8 @@ class CoalitionBR(SolverBase):
     needs_table = False
     prefers_table = True
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
-                "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto"}
+                "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
+                "start": "nearest", "nearest_kicks": None}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -223,6 +233,11 @@ class CoalitionBR(SolverBase):
             raise ValueError(f"solver {self.name!r}: kick_robots must be an integer >= 2, got {o['kick_robots']!r}")
         if not float(o["penalty"]) >= 0:
             raise ValueError(f"solver {self.name!r}: penalty must be >= 0")
+        k = o["nearest_kicks"]
+        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0):
+            raise ValueError(f"solver {self.name!r}: nearest_kicks must be an integer >= 0 or None, got {k!r}")
+        if o["start"] not in STARTS:
+            raise ValueError(f"solver {self.name!r}: start must be one of {', '.join(STARTS)}, got {o['start']!r}")
         if o["presolve"] not in PRESOLVE:
             raise ValueError(f"solver {self.name!r}: presolve must be one of {', '.join(PRESOLVE)}, got {o['presolve']!r}")
         check_actions_option(self)
@@ -241,6 +256,11 @@ class CoalitionBR(SolverBase):
         if self.options["presolve"] == "bounds" and problem.oracle is None:
             return "coalition-br with presolve=bounds needs the route oracle (segment bounds), which this problem has not"
         return None
+
+    def nearest_kicks(self) -> int:
+        """Kicks of the run from the nearest-robot start: option ``nearest_kicks``, default ``kicks``."""
+        k = self.options["nearest_kicks"]
+        return int(self.options["kicks"]) if k is None else int(k)
 
     def presolve_used(self, mode: str) -> bool:
         """Whether the bound presolve runs: ``presolve = "bounds"``, or ``"auto"`` in oracle mode."""
@@ -265,15 +285,27 @@ class CoalitionBR(SolverBase):
                 presolve = pricer if mode == "oracle" else _OraclePricer(problem)
             I, J = neighbour_pairs(problem, int(o["neighbours"]))
             build_s = sw.elapsed()
+            # start "nearest": one run more, first, from the nearest-robot sets, with a generator of its
+            # own (spawned: the random restarts draw exactly what they drew without it)
+            first = nearest_sets(problem) if o["start"] == "nearest" else None
+            extra = int(first is not None)
+            first_rng = rng.spawn(1)[0]
+
+            def one_run(k):
+                if k < extra:
+                    return _Run(pricer, I, J, N, M, K, first_rng, max_moves, self.nearest_kicks(),
+                                int(o["kick_robots"]), deadline, presolve, start=first).result()
+                return _Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
+                            int(o["kicks"]), int(o["kick_robots"]), deadline, presolve).result()
+
             best, runs = best_of_runs(
-                int(o["restarts"]),
-                lambda k: _Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
-                               int(o["kicks"]), int(o["kick_robots"]), deadline, presolve).result(),
+                int(o["restarts"]) + extra, one_run,
                 lambda new, old: new["energy"] < old["energy"] - 1e-12, deadline)
         sets = pricer.to_sets(best["sets"])
         info = {"restarts_run": len(runs), "moves": best["moves"], "presolve_moves": best["presolve_moves"],
                 "presolve": presolve is not None, "kicks_run": best["kicks"],
                 "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
+                "start": "nearest" if first is not None else "random",
                 "pairs": int(len(I))}
         # the penalty only serves the Nash check (sensor_cost_scale plans every single-sensor tour: 0.5 s
         # of a cold 50 x 200 oracle, after the deadline), so it is computed only where the check runs
@@ -311,8 +343,10 @@ class _Run:
     else the run returns to that plan.
     """
 
-    def __init__(self, pricer, I, J, N, M, K, rng, max_moves, kicks, kick_robots, deadline, presolve=None):
+    def __init__(self, pricer, I, J, N, M, K, rng, max_moves, kicks, kick_robots, deadline, presolve=None,
+                 start=None):
         self.pricer, self.I, self.J, self.N, self.M, self.K = pricer, I, J, N, M, K
+        self.start = start
         self.rng, self.max_moves, self.kicks, self.kick_robots = rng, max_moves, kicks, kick_robots
         self.deadline, self.presolve = deadline, presolve
         self.partners = [np.unique(np.concatenate([J[I == r], I[J == r]])) for r in range(N)]
@@ -324,9 +358,11 @@ class _Run:
     def result(self) -> dict:
         N, M, K, rng, pricer = self.N, self.M, self.K, self.rng, self.pricer
         robots = np.arange(N)
-        # random acceptable start: the sensors take M of the N x K robot slots, uniformly
-        owner = rng.permutation(np.repeat(robots, K))[:M]
-        start = [tuple(np.flatnonzero(owner == r).tolist()) for r in range(N)]
+        if self.start is not None:  # the given start (the nearest-robot sets), sensors in increasing order
+            start = [tuple(sorted(int(x) for x in t)) for t in self.start]
+        else:  # random acceptable start: the sensors take M of the N x K robot slots, uniformly
+            owner = rng.permutation(np.repeat(robots, K))[:M]
+            start = [tuple(np.flatnonzero(owner == r).tolist()) for r in range(N)]
         if self.presolve is not None:
             ps = self.presolve
             ps.level = "bounds"

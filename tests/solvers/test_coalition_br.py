@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+from mes_bench.problem import nearest_sets
 from mes_bench.registry import get_solver
 from mes_bench.solving.contract import Budget
 from mes_bench.solvers._sets import SetCosts
@@ -49,7 +50,8 @@ def test_table_mode_without_a_table_is_skipped_with_a_reason(pairs_of_problems):
 
 
 @pytest.mark.parametrize("options", [{"actions": "rows"}, {"presolve": "yes"}, {"neighbours": 0},
-                                     {"kicks": -1}, {"kick_robots": 1}, {"restarts": 1.5}])
+                                     {"kicks": -1}, {"kick_robots": 1}, {"restarts": 1.5},
+                                     {"start": "best"}, {"nearest_kicks": -1}, {"nearest_kicks": 2.5}])
 def test_bad_options_raise(options):
     with pytest.raises(ValueError):
         get_solver("coalition-br", **options)
@@ -161,3 +163,37 @@ def test_pool_bounds_are_the_cheapest_ordering_under_the_pair_bounds():
                         e = e + p_ss[x, y]
                     best = min(best, e + p_hs[r, order[-1]])
                 assert lbp[b, m] == best
+
+
+def test_nearest_sets_give_each_sensor_to_its_nearest_robot_with_room():
+    for shape, seed in SHAPES + [((3, 9, 3), 4), ((6, 4, 2), 5), ((2, 5, 5), 6)]:
+        problem = small_problem(*shape, seed, table=False)
+        sets = nearest_sets(problem)
+        inst = problem.oracle.instance
+        homes, xy = inst.robot_poses()[:, :2], inst.sensor_xy()
+        d = np.hypot(*(xy[:, None, :] - homes[None, :, :]).transpose(2, 0, 1))
+        assert sorted(s for t in sets for s in t) == list(range(problem.n_sensors))
+        assert max(len(t) for t in sets) <= problem.m_max
+        owner = {s: r for r, t in enumerate(sets) for s in t}
+        for s, r in owner.items():  # a nearer robot is full (no room when s was placed)
+            nearer = np.flatnonzero(d[s] < d[s, r] - 1e-12)
+            assert all(len(sets[q]) == problem.m_max for q in nearer)
+    only_table = small_problem(3, 6, 3, 1)
+    assert nearest_sets(type(only_table)(only_table.table, "t")) is None
+
+
+@pytest.mark.parametrize("mode", ["table", "oracle"])
+def test_the_nearest_start_is_one_run_more_and_leaves_the_random_restarts_unchanged(pairs_of_problems, mode):
+    for with_table, without in pairs_of_problems:
+        problem = with_table if mode == "table" else without
+        opts = {"restarts": 3, "kicks": 1, "actions": mode}
+        rand = get_solver("coalition-br", start="random", **opts).solve(problem, seed=9, budget=Budget(time_limit_s=30))
+        near = get_solver("coalition-br", start="nearest", **opts).solve(problem, seed=9, budget=Budget(time_limit_s=30))
+        assert (rand.info["restarts_run"], near.info["restarts_run"]) == (3, 4)
+        assert near.info["start"] == "nearest" and rand.info["start"] == "random"
+        assert near.energy_j <= rand.energy_j + 1e-9  # the same random runs, and one more
+        # the nearest run alone (no kicks, nothing random) descends from nearest_sets: never above its energy
+        alone = get_solver("coalition-br", start="nearest", restarts=1, kicks=0, nearest_kicks=0, actions=mode)
+        one = alone.solve(problem, seed=0, budget=Budget(time_limit_s=30))
+        start_energy = sum(problem.oracle.cheapest_order(r, t)[0] for r, t in enumerate(nearest_sets(problem)) if t)
+        assert one.energy_j <= start_energy + 1e-9
