@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -173,6 +174,17 @@ class RouteOracle:
         starts, goals = segment_poses(*self.bound_memo.decode(kind, idx), self.homes, self.sensor_xy)
         self._bounds += len(kind)
         return self.bounds.segments(starts, goals)
+
+    @contextmanager
+    def planning_deadline(self, deadline):
+        """Within the block, segment planning goes in chunks of :data:`PLAN_CHUNK` and raises
+        :class:`~mes_bench.routes.PricingTimeout` between chunks once ``deadline`` (anything with
+        ``expired()``, or ``None``: no check) has expired; what was planned stays memoised."""
+        previous, self._deadline = self._deadline, deadline
+        try:
+            yield
+        finally:
+            self._deadline = previous
 
     def _plan(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """Energies of distinct keys, planned in one batch (identical poses once)."""
@@ -385,12 +397,9 @@ class RouteOracle:
             if len(seqs) and (arr.max() >= M or arr.min() < -1):
                 raise ValueError("hints: sensor indices out of range")
             hint_arrays = (np.asarray(pos, dtype=np.int64), arr)
-        self._deadline = deadline  # the planner batches of this search check it between chunks
-        try:
+        with self.planning_deadline(deadline):  # the planner batches of this search check it between chunks
             routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels),
                                               deadline, hint_arrays)
-        finally:
-            self._deadline = None
         self.last_pricing = st
         self._pricing["calls"] += 1
         for key in self._pricing:

@@ -60,7 +60,9 @@ and the JSFPs, whose expected or averaged utilities are not linear in the sensor
 over every route of every robot, enumerated through the oracle (the action table computed from
 the oracle's segments, no table read), where ``robots x routes`` is at most
 :data:`ENUMERATE_LIMIT`: the same game as table mode, so the same trajectory for the same seed;
-``info["enumerated"]`` says so. Beyond that limit the learner is skipped with the reason.
+``info["enumerated"]`` says so. The enumeration's planning is inside the time limit (checked between
+planner chunks: a run stopped there is ``time_limit`` with no plan). Beyond that limit the learner
+is skipped with the reason.
 """
 
 from __future__ import annotations
@@ -77,6 +79,7 @@ from mes_bench.solving.restarts import best_of_runs, plan_better
 from mes_bench.solving.stop import Deadline, StoppingRule
 from mes_bench.game import UTILITIES, Game, OutOfTime, RouteGame
 from mes_bench.problem import NoTableError, Problem, sensor_cost_scale
+from mes_bench.routes import PricingTimeout
 
 #: Defaults shared by every learner (a subclass adds its own).
 LEARNER_DEFAULTS = {
@@ -381,7 +384,14 @@ class Learner(SolverBase):
                 game = Game(problem, o["utility"], penalty=0.0)
             elif enumerated:  # every route through the oracle: the table's game, no table read
                 oracle = problem.oracle
-                routes = build_action_table(oracle.instance, oracle.planner, use_cache=False, oracle=oracle)
+                try:
+                    with oracle.planning_deadline(deadline):
+                        routes = build_action_table(oracle.instance, oracle.planner, use_cache=False, oracle=oracle)
+                except PricingTimeout as exc:  # the clock stopped the enumeration: no joint action yet
+                    return make_solution(self, problem, "time_limit", None, info={
+                        "utility": o["utility"], "actions": mode, "enumerated": True,
+                        "reason": f"time limit reached while enumerating routes through the oracle ({exc})"},
+                        build_s=sw.elapsed(), solve_s=0.0)
                 game = Game(Problem(routes, problem.name, oracle=oracle), o["utility"], penalty=0.0)
             else:
                 game = RouteGame(problem, o["utility"], penalty=0.0, deadline=deadline)

@@ -244,3 +244,16 @@ def test_learner_subclasses_without_an_oracle_step_say_so():
     problem = small_problem(2, 3, 2, seed=1, table=False)
     with pytest.raises(NotImplementedError):
         TableOnly().solve(problem, seed=0, budget=Budget(max_iter=2))
+
+
+def test_an_enumeration_through_the_oracle_stops_at_the_time_limit():
+    """The paper's reading in oracle mode on a cold oracle: planning the routes stops between
+    planner chunks once the limit has passed, status ``time_limit`` and no plan."""
+    cold = small_problem(8, 24, 3, seed=8, table=False)
+    sol = get_solver("fictitious-play", utility="paper", actions="oracle").solve(
+        cold, seed=0, budget=Budget(time_limit_s=1e-3))
+    assert sol.status == "time_limit" and sol.tours is None and sol.info["enumerated"]
+    assert "enumerating routes" in sol.info["reason"]
+    full = small_problem(8, 24, 3, seed=8, table=False)
+    build_action_table(full.oracle.instance, full.oracle.planner, use_cache=False, oracle=full.oracle)
+    assert cold.oracle.stats()["segments_planned"] < full.oracle.stats()["segments_planned"]
