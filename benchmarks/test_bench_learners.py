@@ -180,7 +180,8 @@ SIDE_BY_SIDE = [n for n in solver_names() if n != "brute-force"]
 
 @pytest.mark.benchmark(group="10 x 20 x 3, every solver")
 @pytest.mark.parametrize("name", SIDE_BY_SIDE)
-def test_solver_side_by_side(benchmark, problem, optimum, name):
+def test_solver_side_by_side(benchmark, problem_with_oracle, optimum, name):
+    problem = problem_with_oracle  # the table and an oracle seeded from it: the oracle's solvers run too
     solver_class(name).warmup()
     seeds = iter(range(1000))
     slow = name.startswith("milp") or name in ("log-linear", "best-response")

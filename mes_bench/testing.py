@@ -162,9 +162,14 @@ def check_degenerate_instances(name: str, make) -> None:
 
 
 def check_skip(name: str, make, problem: Problem) -> None:
-    """``skip`` returns ``None`` or a non-empty reason."""
-    reason = make().skip(problem)
-    assert reason is None or (isinstance(reason, str) and reason.strip()), f"{name}: skip() returned {reason!r}"
+    """``skip`` returns ``None`` or a non-empty reason; where it gives one for a problem (here, or on
+    the same problem's table alone, without its oracle), ``solve`` called anyway returns ``skipped``."""
+    for p in (problem, Problem(problem.table, problem.name)):
+        reason = make().skip(p)
+        assert reason is None or (isinstance(reason, str) and reason.strip()), f"{name}: skip() returned {reason!r}"
+        if reason is not None:
+            sol = make().solve(p, seed=0, budget=Budget(time_limit_s=30))
+            assert sol.status == "skipped", f"{name}: skip() gave {reason!r} but solve() returned {sol.status!r}"
 
 
 def check_against_brute_force(name: str, make, seeds=range(3)) -> None:

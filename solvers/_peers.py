@@ -586,6 +586,9 @@ class PeerSolver(SolverBase):
 
     # -- the solve -------------------------------------------------------------------------------
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
+        reason = self.skip(problem)
+        if reason is not None:  # called directly, not through the runner (which skips first)
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
         deadline = Deadline(budget.time_limit_s)
         if budget.time_limit_s is None and not self._count_limited():
             raise ValueError(f"solver {self.name!r}: without a time limit it needs an iteration or solution "

@@ -279,6 +279,9 @@ class BranchPrice(SolverBase):
 
     # -- the search --------------------------------------------------------------------------
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
+        reason = self.skip(problem)
+        if reason is not None:  # called directly, not through the runner (which skips first)
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
         deadline = Deadline(budget.time_limit_s)
         t0 = time.perf_counter()
         oracle = problem.oracle
