@@ -10,9 +10,12 @@ free-time pieces and the junction-speed optimisation in numpy, before
   table of each instance under ``instances/`` (each communication group of an instance
   with a ``comm_range``, as ``run`` partitions it by default), concatenated in call order.
 
-Next to each energy array the file keeps the SHA-256 of the inputs it was computed for,
-so a test tells "the planner's results changed" from "the segments changed" (a new
-instance, another partition). Regenerate with ``python -m tests.reference_continuous``
+Next to each energy array the file keeps the inputs it was computed for (the SHA-256 of
+the random segments, which a seeded generator draws bit for bit on any machine; the
+start and goal poses of each table's segments as float32, since headings computed with
+numpy's trigonometry differ in the last bit between CPUs), so a test tells "the
+planner's results changed" from "the segments changed" (a new instance, another
+partition). Regenerate with ``python -m tests.reference_continuous``
 from the repository root: it overwrites the file with the energies of the code on
 ``sys.path``, so do that only when the inputs changed and the planner is trusted.
 """
@@ -56,7 +59,9 @@ def random_batch():
 
 
 def table_batches(names=None):
-    """``{name: (digest of all inputs, energies)}`` over every ``batch`` call of every table.
+    """``{name: (inputs, energies)}`` over every ``batch`` call of every table.
+
+    ``inputs`` is ``(n, 6)``: each segment's start and goal pose, in call order.
 
     ``names`` restricts the result to those ``<instance>/<group>`` names (all by default).
     """
@@ -84,13 +89,13 @@ def table_batches(names=None):
 
             def capture(starts, goals, batch=batch, inputs=inputs, energies=energies):
                 result = batch(starts, goals)
-                inputs.extend([np.asarray(starts, dtype=float), np.asarray(goals, dtype=float)])
+                inputs.append(np.concatenate([np.asarray(starts, dtype=float), np.asarray(goals, dtype=float)], axis=1))
                 energies.append(np.array(result[0]))
                 return result
 
             planner.batch = capture
             build_action_table(sub, planner, use_cache=False)
-            out[name] = (digest(*inputs), np.concatenate(energies))
+            out[name] = (np.concatenate(inputs), np.concatenate(energies))
     return out
 
 
@@ -98,8 +103,8 @@ def compute() -> dict[str, np.ndarray]:
     """The arrays of the reference file, computed with the code on ``sys.path``."""
     key, energy = random_batch()
     arrays = {"random/sha256": np.array(key), "random/energy": energy}
-    for name, (key, energy) in table_batches().items():
-        arrays[f"table/{name}/sha256"] = np.array(key)
+    for name, (inputs, energy) in table_batches().items():
+        arrays[f"table/{name}/inputs"] = inputs.astype(np.float32)
         arrays[f"table/{name}/energy"] = energy
     return arrays
 

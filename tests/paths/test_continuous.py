@@ -124,8 +124,11 @@ def test_energies_match_the_reference_on_every_table_of_instances():
     # gone); every instance and group it holds must still be there
     assert sorted(got) == names, "instances or groups of the reference changed: regenerate it"
     for name in names:
-        key, energy = got[name]
-        assert key == str(ref[f"table/{name}/sha256"]), f"{name}: the segments changed: regenerate the reference"
+        inputs, energy = got[name]
+        stored = ref[f"table/{name}/inputs"]
+        assert inputs.shape == stored.shape, f"{name}: the segments changed: regenerate the reference"
+        # float32 storage: the poses agree to its precision, not bit for bit (CPUs differ in the last bit)
+        assert np.allclose(inputs, stored, rtol=1e-6, atol=1e-5), f"{name}: the segments changed: regenerate the reference"
         np.testing.assert_allclose(energy, ref[f"table/{name}/energy"], rtol=1e-12, atol=0, err_msg=name)
 
 
