@@ -45,6 +45,19 @@ table mode: 10 restarts without kicks, 0.68% median gap to the optimum on ``r10x
 on all six (max 1.3%), 37-46 ms (2 loaded cores). Where the clock binds (50 x 200) the restarts
 beyond the first rarely run; a kick there costs less than a restart's descent.
 
+Keep kicking (option ``keep_kicking``: ``auto``, default; ``no``): under a time limit, once the
+nearest-robot run has spent its kicks, it goes on kicking until the clock stops it whenever
+the random restarts, each projected to take as long as that run took so far, would not all
+finish in the time left; and after each random restart, when the restarts left would not
+finish at the pace of those made, they are dropped for a run that starts from the best plan
+so far and kicks until the clock (``info["kept_kicking"]``; ``restarts_run`` counts that
+run). Where the restarts fit (every table-mode instance of the repository under the default
+60 s) nothing changes; where they do not, a random start that the clock cuts off is worth
+less than more kicks on the best plan so far. Measured on a cold ``big_50x200`` oracle, 60 s,
+seeds 0 and 1 (2026-12-23, a machine 2-4x slower than the README's): 11,180 J and
+11,152 J (4.5% and 4.3% above the optimum, 10,672.19 J) against 11,524 J and 11,231 J with
+``keep_kicking = "no"``; under 5 s the nearest run's 14-19 kicks found nothing (11,524 J either way).
+
 Table or oracle (option ``actions``: ``auto``, the table when the problem's table is
 built, else the route oracle; ``table``; ``oracle``):
 
@@ -95,6 +108,8 @@ GAIN_TOL = 1e-9
 PRESOLVE = ("auto", "none", "bounds")
 #: Values of the ``start`` option (module docstring).
 STARTS = ("nearest", "random")
+#: Values of the ``keep_kicking`` option (module docstring).
+KEEP_KICKING = ("auto", "no")
 #: Sensor sets whose exact energies one call asks for in the oracle pricer before the clock is checked
 #: again (a cold 50 x 200 oracle plans about 2 ms of segments per set).
 ENERGY_SLICE = 64
@@ -218,7 +233,7 @@ class CoalitionBR(SolverBase):
     prefers_table = True
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
-                "start": "nearest", "nearest_kicks": None}
+                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto"}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -236,6 +251,9 @@ class CoalitionBR(SolverBase):
         k = o["nearest_kicks"]
         if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0):
             raise ValueError(f"solver {self.name!r}: nearest_kicks must be an integer >= 0 or None, got {k!r}")
+        if o["keep_kicking"] not in KEEP_KICKING:
+            raise ValueError(f"solver {self.name!r}: keep_kicking must be one of {', '.join(KEEP_KICKING)}, "
+                             f"got {o['keep_kicking']!r}")
         if o["start"] not in STARTS:
             raise ValueError(f"solver {self.name!r}: start must be one of {', '.join(STARTS)}, got {o['start']!r}")
         if o["presolve"] not in PRESOLVE:
@@ -289,24 +307,47 @@ class CoalitionBR(SolverBase):
             # own (spawned: the random restarts draw exactly what they drew without it)
             first = nearest_sets(problem) if o["start"] == "nearest" else None
             extra = int(first is not None)
-            first_rng = rng.spawn(1)[0]
+            # spawned children do not move rng's stream; the first is the same as spawn(1)'s
+            first_rng, more_rng = rng.spawn(2)
+
+            restarts = int(o["restarts"])
+            keep = o["keep_kicking"] == "auto" and deadline.limit_s is not None
+            kept = []
 
             def one_run(k):
                 if k < extra:
-                    return _Run(pricer, I, J, N, M, K, first_rng, max_moves, self.nearest_kicks(),
-                                int(o["kick_robots"]), deadline, presolve, start=first).result()
+                    run = _Run(pricer, I, J, N, M, K, first_rng, max_moves, self.nearest_kicks(),
+                               int(o["kick_robots"]), deadline, presolve, start=first)
+                    if keep:
+                        run.extend = _projection(restarts, deadline, kept)
+                    return run.result()
                 return _Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
                             int(o["kicks"]), int(o["kick_robots"]), deadline, presolve).result()
 
-            best, runs = best_of_runs(
-                int(o["restarts"]) + extra, one_run,
-                lambda new, old: new["energy"] < old["energy"] - 1e-12, deadline)
+            def better(new, old):
+                return new["energy"] < old["energy"] - 1e-12
+
+            def go_on(runs, times):
+                """After random restart ``len(runs) - extra``: kick the best plan instead of the restarts left?"""
+                left = restarts + extra - len(runs)
+                if not keep or kept or len(runs) <= extra or left <= 0:
+                    return None
+                if left * float(np.mean(times[extra:])) <= deadline.remaining():
+                    return None
+                kept.append(True)
+                best = min(runs, key=lambda r: r["energy"])
+                run = _Run(pricer, I, J, N, M, K, more_rng, max_moves, 0, int(o["kick_robots"]), deadline,
+                           None, start=pricer.to_sets(best["sets"]))
+                run.extend = lambda: True  # the clock ends it
+                return run.result
+
+            best, runs = best_of_runs(restarts + extra, one_run, better, deadline, then=go_on)
         sets = pricer.to_sets(best["sets"])
         info = {"restarts_run": len(runs), "moves": best["moves"], "presolve_moves": best["presolve_moves"],
                 "presolve": presolve is not None, "kicks_run": best["kicks"],
                 "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
                 "start": "nearest" if first is not None else "random",
-                "pairs": int(len(I))}
+                "kept_kicking": bool(kept), "pairs": int(len(I))}
         # the penalty only serves the Nash check (sensor_cost_scale plans every single-sensor tour: 0.5 s
         # of a cold 50 x 200 oracle, after the deadline), so it is computed only where the check runs
         if mode == "table":
@@ -354,6 +395,8 @@ class _Run:
         self.presolve_moves = 0
         self.trace: list[float] = []
         self.status = "converged"
+        #: called once the run's ``kicks`` are spent: True to kick once more (``keep_kicking``)
+        self.extend = None
 
     def result(self) -> dict:
         N, M, K, rng, pricer = self.N, self.M, self.K, self.rng, self.pricer
@@ -386,7 +429,8 @@ class _Run:
         best = self._copy(state)
         converged_at = len(self.trace)
         kicks = accepted = 0
-        while kicks < self.kicks and self.status == "converged" and N > 1:
+        while (kicks < self.kicks or (self.extend is not None and self.extend())) \
+                and self.status == "converged" and N > 1:
             if self.deadline.expired():
                 self.status = "time_limit"
                 break
@@ -455,6 +499,27 @@ class _Run:
             hit = np.flatnonzero((I == i) | (J == i) | (I == j) | (J == j))
             gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], sets, cost)
         return sets, cost, gain, split_a, split_b
+
+
+def _projection(restarts: int, deadline: Deadline, kept: list):
+    """``extend`` of the nearest-robot run under ``keep_kicking = "auto"`` (module docstring).
+
+    The projection is optimistic (a random start descends longer than the nearest one), so
+    :func:`best_of_runs`' ``then`` hook checks again after each random restart at its pace.
+
+    True (and ``kept`` records it) while the ``restarts`` random runs, each projected to take
+    as long as this run so far, would not all finish in the time left; once true it stays so
+    (the run's time grows, the time left shrinks), and the clock ends the kicks.
+    """
+    begun = deadline.elapsed()
+
+    def extend() -> bool:
+        if kept or restarts * (deadline.elapsed() - begun) > deadline.remaining():
+            kept.append(True)
+            return True
+        return False
+
+    return extend
 
 
 class _Stopped(Exception):

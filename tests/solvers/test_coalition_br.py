@@ -51,7 +51,8 @@ def test_table_mode_without_a_table_is_skipped_with_a_reason(pairs_of_problems):
 
 @pytest.mark.parametrize("options", [{"actions": "rows"}, {"presolve": "yes"}, {"neighbours": 0},
                                      {"kicks": -1}, {"kick_robots": 1}, {"restarts": 1.5},
-                                     {"start": "best"}, {"nearest_kicks": -1}, {"nearest_kicks": 2.5}])
+                                     {"start": "best"}, {"nearest_kicks": -1}, {"nearest_kicks": 2.5},
+                                     {"keep_kicking": "yes"}, {"keep_kicking": True}])
 def test_bad_options_raise(options):
     with pytest.raises(ValueError):
         get_solver("coalition-br", **options)
@@ -197,3 +198,42 @@ def test_the_nearest_start_is_one_run_more_and_leaves_the_random_restarts_unchan
         one = alone.solve(problem, seed=0, budget=Budget(time_limit_s=30))
         start_energy = sum(problem.oracle.cheapest_order(r, t)[0] for r, t in enumerate(nearest_sets(problem)) if t)
         assert one.energy_j <= start_energy + 1e-9
+
+
+def test_keep_kicking_changes_nothing_where_the_restarts_fit(pairs_of_problems):
+    for with_table, _ in pairs_of_problems:
+        auto = get_solver("coalition-br").solve(with_table, seed=3, budget=Budget(time_limit_s=30))
+        no = get_solver("coalition-br", keep_kicking="no").solve(with_table, seed=3, budget=Budget(time_limit_s=30))
+        assert auto.info["kept_kicking"] is False and no.info["kept_kicking"] is False
+        assert auto.tours == no.tours and auto.info["restarts_run"] == no.info["restarts_run"] == 16
+        np.testing.assert_array_equal(auto.trace_energy, no.trace_energy)
+
+
+@pytest.mark.parametrize("mode", ["table", "oracle"])
+def test_keep_kicking_spends_the_clock_on_the_nearest_run_when_restarts_cannot_finish(pairs_of_problems, mode):
+    with_table, without = pairs_of_problems[2]
+    problem = with_table if mode == "table" else without
+    # unlimited time: no projection, the kicks are the option's (and the oracle's memo is warm after it)
+    free = get_solver("coalition-br", actions=mode, restarts=2).solve(problem, seed=1, budget=Budget(time_limit_s=None))
+    # a million restarts cannot finish in 1 s at any pace: the nearest run kicks until the clock
+    opts = {"restarts": 1_000_000, "kicks": 2, "actions": mode}
+    auto = get_solver("coalition-br", **opts).solve(problem, seed=1, budget=Budget(time_limit_s=1.0))
+    assert auto.info["kept_kicking"] is True
+    assert auto.info["restarts_run"] == 1 and auto.info["kicks_run"] > 2
+    assert auto.status == "time_limit"
+    no = get_solver("coalition-br", keep_kicking="no", **opts).solve(problem, seed=1, budget=Budget(time_limit_s=1.0))
+    assert no.info["kept_kicking"] is False and no.info["restarts_run"] > 1
+    assert free.info["kept_kicking"] is False and free.info["restarts_run"] == 3
+
+
+def test_keep_kicking_drops_restarts_that_cannot_finish_for_kicks_on_the_best_plan(pairs_of_problems):
+    with_table, _ = pairs_of_problems[2]
+    # no nearest run: the projection is made after the first random restart, at its pace
+    opts = {"start": "random", "kicks": 1, "actions": "table"}
+    auto = get_solver("coalition-br", restarts=1_000_000, **opts).solve(with_table, seed=4, budget=Budget(time_limit_s=1.0))
+    assert auto.info["kept_kicking"] is True and auto.info["restarts_run"] == 2  # the restart, then the kicking run
+    # the first random run alone (the same generator draws): the kicking run only keeps a cheaper plan
+    one = get_solver("coalition-br", restarts=1, keep_kicking="no", **opts).solve(
+        with_table, seed=4, budget=Budget(time_limit_s=None))
+    assert one.info["kept_kicking"] is False
+    assert auto.energy_j <= one.energy_j + 1e-9

@@ -82,3 +82,20 @@ def test_best_of_runs_makes_one_run_even_when_the_deadline_has_expired():
 def test_best_of_runs_makes_at_least_one_run(n_runs):
     best, runs = best_of_runs(n_runs, lambda k: "only", lambda new, old: True)
     assert runs == ["only"] and best == "only"
+
+
+def test_then_replaces_the_runs_left_and_its_run_counts():
+    values = [5.0, 4.0, 3.0, 2.0, 1.0]
+    seen = []
+
+    def then(runs, seconds):
+        seen.append((list(runs), len(seconds)))
+        return (lambda: 0.5) if len(runs) == 2 else None
+
+    best, runs = best_of_runs(len(values), lambda k: values[k], lambda new, old: new < old, then=then)
+    assert runs == [5.0, 4.0, 0.5] and best == 0.5  # runs 2..4 replaced by the callable's result
+    assert seen == [([5.0], 1), ([5.0, 4.0], 2)]
+    # a replacement that is not better is kept as a run, not as the best
+    best, runs = best_of_runs(3, lambda k: values[k], lambda new, old: new < old,
+                              then=lambda runs, s: (lambda: 9.0) if len(runs) == 1 else None)
+    assert runs == [5.0, 9.0] and best == 5.0
