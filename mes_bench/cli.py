@@ -390,7 +390,8 @@ def cmd_bench_report(args) -> int:
     from mes_bench.errors import InputError
 
     try:
-        text = render(load_benchmarks(args.json), source=str(args.json))
+        text = render(load_benchmarks(args.json), source=str(args.json),
+                      out=str(args.out) if args.out else None)
     except InputError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT

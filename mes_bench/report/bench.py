@@ -35,13 +35,22 @@ def load_benchmarks(path: str | Path) -> dict:
     return data
 
 
-def render(data: dict, source: str = "") -> str:
-    """Markdown: one table per benchmark group, rows sorted by median time."""
+def render(data: dict, source: str = "", out: str | None = None) -> str:
+    """Markdown: one table per benchmark group, rows sorted by median time.
+
+    With ``source`` the header states how the file was made: the pytest-benchmark command that
+    writes such a JSON file and the ``bench-report`` command that rendered it (to ``out``).
+    """
     info = data.get("machine_info", {})
     commit = data.get("commit_info", {})
     lines = ["# Benchmarks", ""]
     cpu = info.get("cpu", {}).get("brand_raw") or info.get("processor") or "?"
-    lines.append(f"From `{source}`" if source else "")
+    if source:
+        render_cmd = f"mes-bench bench-report {source}" + (f" --out {out}" if out else "")
+        lines.append(f"From `{source}`, written by `pytest benchmarks --benchmark-only --benchmark-json={source}` "
+                     f"and rendered by `{render_cmd}`.")
+    else:
+        lines.append("")
     lines.append(f"{data.get('datetime', '?')}; Python {info.get('python_version', '?')} on {cpu}; "
                  f"commit `{str(commit.get('id', '?'))[:12]}`{' (dirty)' if commit.get('dirty') else ''}.")
     lines.append("")

@@ -84,5 +84,9 @@ def test_bench_report(tmp_path, capsys):
     assert main(["bench-report", str(path)]) == 0
     out = capsys.readouterr().out
     assert "## g1" in out and out.index("`test_b`") < out.index("`test_a`") and "gap=0.01" in out
+    # the header states the commands that write and render such a file (the reports' README test reads them)
+    assert f"`pytest benchmarks --benchmark-only --benchmark-json={path}`" in out
+    assert main(["bench-report", str(path), "--out", str(tmp_path / "b.md")]) == 0
+    assert f"`mes-bench bench-report {path} --out {tmp_path / 'b.md'}`" in (tmp_path / "b.md").read_text()
     (tmp_path / "bad.json").write_text('{"no": 1}')
     assert main(["bench-report", str(tmp_path / "bad.json")]) == 2
