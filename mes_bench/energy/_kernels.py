@@ -167,16 +167,19 @@ def _G(h):
 
 @njit(**_JIT)
 def solve_h(q):
-    """Root of ``h coth h - 1 = q`` (as ``analytic._solve_h``: monotone Newton, at most 100 steps)."""
+    """Root of ``h coth h - 1 = q`` (as ``analytic._solve_h``: monotone Newton, at most 100 steps,
+    stopped at rounding noise: a step <= 0 or no smaller than the last)."""
     if not q > 0:
         return 0.0
     h = q + 1.0 if q >= 1.0 else 1.5 * math.sqrt(3.0 * q)
     h = max(h, 0.0)
+    last = math.inf
     for _ in range(100):
         step = (_g(h) - q) / _g_prime(h)
         h = h - step
-        if abs(step) <= 1e-14 * max(h, 1e-300):
+        if abs(step) <= 1e-14 * max(h, 1e-300) or step <= 0 or step >= last:
             break
+        last = step
     return h
 
 
@@ -189,6 +192,61 @@ def rest_to_rest_T(c1, c2, c4, L):
 
 
 # -- one primitive (piece.py) -----------------------------------------------------------------
+
+
+@njit(**_JIT)
+def _phi(h):
+    """``(h - tanh h) / h^3`` (1/3 at 0), as ``analytic._phi``."""
+    if abs(h) < SMALL:
+        return 1 / 3 - 2 * h * h / 15 + 17 * h ** 4.0 / 315 - 62 * h ** 6.0 / 2835
+    return (h - math.tanh(h)) / (h * h * h)
+
+
+@njit(**_JIT)
+def _beta(h):
+    """Mean speed / peak speed of the unconstrained extremal (2/3 at 0), as ``analytic._beta``."""
+    if abs(h) < SMALL:
+        return (1 / 3 + h * h / 30 + h ** 4.0 / 840) / (1 / 2 + h * h / 24 + h ** 4.0 / 720)
+    return (h - math.tanh(h)) / (h * (1.0 - 1.0 / math.cosh(h)))
+
+
+@njit(**_JIT)
+def _fixed_time_energy(c1, c2, c3, c4, w, L, T):
+    acc = 4 * c1 * L * L / (T ** 3.0 * _phi(w * T / 2)) if L > 0 else 0.0
+    return acc + c3 * L + c4 * T
+
+
+@njit(**_JIT)
+def line_energies(c1, c2, c3, c4, vmax, lengths):
+    """Free-time rest-to-rest energy of each length, as ``analytic.line_energy(...)[0]``
+    (the same formulas and cut-offs in scalar code: one call per batch instead of a dozen
+    numpy passes, which dominated the planner's small batches)."""
+    out = np.empty(lengths.shape[0])
+    w = math.sqrt(c2 / c1)
+    x = vmax * math.sqrt(c2 / c4) if c4 > 0 else math.inf
+    Lr = math.inf
+    e_ramps = 0.0
+    t1 = 0.0
+    if c4 > 0 and x < 1.0:
+        t1 = 2.0 * vmax * math.sqrt(c1 / c4) * artanh_over_x(x)
+        Lr = 2.0 * vmax * t1 * _beta(w * t1)
+        e_ramps = _fixed_time_energy(c1, c2, c3, c4, w, Lr, 2.0 * t1)
+    cruise = c2 * vmax * vmax + c3 * vmax + c4
+    for i in range(lengths.shape[0]):
+        L = lengths[i]
+        if not L > 0:
+            out[i] = 0.0
+        elif c4 == 0.0:
+            out[i] = c3 * L
+        elif L > Lr:
+            out[i] = e_ramps + cruise * ((L - Lr) / vmax)
+        else:
+            q = c2 * L / (2.0 * math.sqrt(c1 * c4))
+            h = solve_h(q)
+            rho = 2.0 * L * math.sqrt(c1 / c4)
+            T = math.sqrt(rho / _G(h))
+            out[i] = _fixed_time_energy(c1, c2, c3, c4, w, L, T)
+    return out
 
 
 @njit(**_JIT)

@@ -83,10 +83,17 @@ def _solve_h(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     # Start right of the root: g(q + 1) >= q since coth >= 1; for small q,
     # g(1.5 sqrt(3 q)) ~ 2.25 q >= q. Newton on an increasing convex function then
-    # decreases monotonically to the root.
+    # decreases monotonically to the root, every step positive and, g' being concave on
+    # h > 0, at most the one before (the error at least halves: the trapezoid under a
+    # concave g' bounds g from below). A step <= 0, or one no smaller than the last, means
+    # rounding noise has been reached. That stop matters for
+    # 0.01 <= h <~ 0.3 (q ~ 1e-4 to 0.03), where h coth h - 1 loses digits to cancellation
+    # and the relative test alone never held: those roots ran all 100 steps (a 2-cycle of
+    # +-1e-12 relative), 80% of the time of a line_energy call over a grid of lengths.
     h = np.where(q >= 1.0, q + 1.0, 1.5 * np.sqrt(3.0 * q))
     h = np.maximum(h, 0.0)
     active = q > 0
+    last = np.full(q.shape, np.inf)
     for _ in range(100):
         if not active.any():
             break
@@ -94,7 +101,8 @@ def _solve_h(q: np.ndarray) -> np.ndarray:
         step = (_g(ha) - q[active]) / _g_prime(ha)
         h_new = ha - step
         h[active] = h_new
-        done = np.abs(step) <= 1e-14 * np.maximum(h_new, 1e-300)
+        done = (np.abs(step) <= 1e-14 * np.maximum(h_new, 1e-300)) | (step <= 0) | (step >= last[active])
+        last[active] = step
         idx = np.flatnonzero(active)
         active[idx[done]] = False
     return np.where(q > 0, h, 0.0)
@@ -162,6 +170,21 @@ def line_energy(model: EnergyModel, length_m) -> tuple[np.ndarray, np.ndarray]:
     """
     sol = _free_time(model, np.atleast_1d(np.asarray(length_m, dtype=float)))
     return sol.energy_j, sol.duration_s
+
+
+def line_energy_only(model: EnergyModel, length_m) -> np.ndarray:
+    """``line_energy(model, length_m)[0]`` in compiled code (1-D; for many small batches).
+
+    The same formulas, cut-offs and Newton stops as :func:`_free_time`; the two agree to
+    round-off (``tests/energy/test_energy.py``). Lengths must be finite and ``>= 0``.
+    """
+    from mes_bench.energy import _kernels
+
+    L = np.ascontiguousarray(np.asarray(length_m, dtype=float).reshape(-1))
+    if L.size and not (np.all(np.isfinite(L)) and L.min() >= 0):
+        raise ValueError("path lengths must be finite and >= 0")
+    m = model
+    return _kernels.line_energies(float(m.c1), float(m.c2), float(m.c3), float(m.c4), float(m.v_max), L)
 
 
 def _unconstrained_shape(h: float, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

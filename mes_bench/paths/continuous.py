@@ -37,7 +37,7 @@ import math
 
 import numpy as np
 
-from mes_bench.energy.analytic import line_energy
+from mes_bench.energy.analytic import line_energy_only
 from mes_bench.energy.engines import DEFAULT_ENGINE, SEGMENT_ENGINES, get_engine, solve
 from mes_bench.energy.model import EnergyModel
 from mes_bench.energy.path import arc_speed_bound, path_free_time, path_profile
@@ -122,7 +122,7 @@ class ContinuousPlanner:
         exists = np.all(np.isfinite(L), axis=2)
         total = np.where(exists, np.nansum(L, axis=2), np.inf)
         lb = np.full((n, C), np.inf)
-        lb[exists] = line_energy(self.energy, total[exists])[0]
+        lb[exists] = line_energy_only(self.energy, total[exists])
         price = np.full((n, C), np.inf)  # grid (upper-bound) prices
         speeds = np.full((n, C, L.shape[2] - 1), np.nan)  # and the grid's junction speeds, Newton's start
         order = np.argsort(lb, axis=1, kind="stable")

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mes_bench.energy.analytic import line_energy
+from mes_bench.energy.analytic import line_energy_only
 
 #: Planner name -> the path-length bound that holds for it (module docstring).
 LENGTH_BOUNDS = {"continuous": "dubins", "lattice": "dubins", "turn-line": "turn-line"}
@@ -145,7 +145,7 @@ class SegmentBounds:
         out = energy[np.maximum(i, 0)]
         beyond = flat > grid[-1]
         if beyond.any():
-            out[beyond] = line_energy(self.model, flat[beyond])[0] * self.scale
+            out[beyond] = line_energy_only(self.model, flat[beyond]) * self.scale
         return out.reshape(L.shape)
 
     def _grid(self) -> tuple[np.ndarray, np.ndarray]:
@@ -154,7 +154,7 @@ class SegmentBounds:
             span = float(np.hypot(*(pts.max(axis=0) - pts.min(axis=0)))) + 8 * np.pi * self.radius
             n = int(np.ceil(np.log(span / GRID_MIN_M) / np.log1p(GRID_STEP))) + 1
             grid = np.concatenate([[0.0], GRID_MIN_M * np.exp(np.arange(n) * np.log1p(GRID_STEP))])
-            self._table = (grid, line_energy(self.model, grid)[0] * self.scale)
+            self._table = (grid, line_energy_only(self.model, grid) * self.scale)
         return self._table
 
     def lengths(self, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
