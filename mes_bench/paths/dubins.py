@@ -20,7 +20,6 @@ exists:
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from mes_bench.paths.geometry import TWO_PI, Arc, Line, Pose
@@ -85,7 +84,7 @@ def _mod2pi(x):
     return np.where(out > TWO_PI - 1e-10, 0.0, out)
 
 
-def dubins_words(starts: np.ndarray, goals: np.ndarray, radius: float) -> np.ndarray:
+def _dubins_words_numpy(starts: np.ndarray, goals: np.ndarray, radius: float) -> np.ndarray:
     """Normalised piece lengths ``(n, 6, 3)`` of the six words (``nan`` where a word does not exist).
 
     Parameters
@@ -129,7 +128,7 @@ def word_pieces(start: Pose, word: str, radius: float, params) -> list:
     return pieces
 
 
-def dubins_length(x, y, theta, goal: tuple[float, float, float], radius: float) -> np.ndarray:
+def _dubins_length_numpy(x, y, theta, goal: tuple[float, float, float], radius: float) -> np.ndarray:
     """Length (m) of the shortest forward path with curvature ``<= 1 / radius`` to ``goal``.
 
     The Dubins distance (the shortest of the six words), vectorised over the start poses
@@ -178,6 +177,37 @@ def dubins_length(x, y, theta, goal: tuple[float, float, float], radius: float) 
         ok = test >= -exists if k < 4 else np.abs(test) <= 1 + exists
         best = np.fmin(best, np.where(ok, length, np.inf))
     return np.maximum(best, 0.0) * radius
+
+
+def dubins_words(starts: np.ndarray, goals: np.ndarray, radius) -> np.ndarray:
+    """Normalised piece lengths ``(n, 6, 3)`` of the six words (``nan`` where a word does not exist).
+
+    Compiled; the same as :func:`_dubins_words_numpy` (whose docstring holds the
+    conventions) to round-off. ``radius``: one for all, or ``(n,)``, one per segment.
+    """
+    starts = np.asarray(starts, dtype=float).reshape(-1, 3)
+    goals = np.asarray(goals, dtype=float).reshape(-1, 3)
+    r = np.ascontiguousarray(np.broadcast_to(np.asarray(radius, dtype=float), (len(starts),)))
+    cols = [np.ascontiguousarray(a[:, k]) for a in (starts, goals) for k in range(3)]
+    from mes_bench.paths._dubins_kernels import words_kernel
+
+    return words_kernel(*cols, r)
+
+
+def dubins_length(x, y, theta, goal: tuple[float, float, float], radius: float) -> np.ndarray:
+    """Length (m) of the shortest forward path with curvature ``<= 1 / radius`` to ``goal``.
+
+    Compiled; the same as :func:`_dubins_length_numpy` (whose docstring holds the
+    round-off guards that keep it admissible) to round-off, vectorised over the start
+    poses and the goal, broadcast together.
+    """
+    gx, gy, gth = goal
+    arrs = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (x, y, theta, gx, gy, gth)))
+    shape = arrs[0].shape
+    cols = [np.ascontiguousarray(a.reshape(-1)) for a in arrs]
+    from mes_bench.paths._dubins_kernels import length_kernel
+
+    return length_kernel(*cols, float(radius)).reshape(shape)
 
 
 __all__ = ["WORDS", "dubins_length", "dubins_words", "word_pieces"]
