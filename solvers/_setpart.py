@@ -134,6 +134,13 @@ class SolvedModel:
     solve_s: float     # the rest of ``Problem.solve`` (HiGHS and unpacking)
 
 
+#: What HiGHS spends beyond its own time limit on a model (cvxpy's handoff in ``solve_via_data``,
+#: then reading the model and presolve, which its clock does not interrupt), as a share of the
+#: compile time: measured on the full model of a 3 x 11, m_max 5 instance, 0.24-0.30 s past the
+#: limit after compiles of 0.42-0.72 s; ignoring it let a 1 s limit run 1.33-1.75 s.
+HANDOFF_SHARE = 0.5
+
+
 def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_options) -> tuple[float, float, dict]:
     """Solve a built cvxpy problem with HiGHS inside what is left of the time budget.
 
@@ -158,13 +165,17 @@ def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_opt
     t1 = time.perf_counter()
     data, chain, inverse_data = prob.get_problem_data(cp.HIGHS)
     compile_s = time.perf_counter() - t1
-    left = limit - elapsed_s - compile_s
+    # handing the compiled model to HiGHS (cvxpy builds and passes its HighsLp), reading and
+    # presolving it run past HiGHS' own clock: charge them to the budget, estimated from the
+    # compile time (HANDOFF_SHARE); when nothing is left, HiGHS is not started
+    left = limit - elapsed_s - compile_s - HANDOFF_SHARE * compile_s
     info["compile_s"] = compile_s
     if left <= 0:
         info["cvxpy_status"] = cp.USER_LIMIT
         info["reason"] = "the time limit ran out while the model was built"
         prob._status = cp.USER_LIMIT
         return time.perf_counter() - t1, compile_s, info
+    info["highs_time_limit_s"] = left
     opts = {"output_flag": False, "time_limit": left, **highs_options}
     with warnings.catch_warnings():
         # cvxpy warns "may be inaccurate" on user_limit; callers decide from HiGHS' own status
@@ -204,7 +215,8 @@ def exact_solution(solver, problem: Problem, prob, info: dict, decode, build_s: 
         status = "infeasible"
     else:
         status = "no_solution"
-        info["reason"] = f"HiGHS stopped ({prob.status}) without a feasible plan"
+        # keep why HiGHS was never started (run_highs) over the generic reason
+        info.setdefault("reason", f"HiGHS stopped ({prob.status}) without a feasible plan")
     bound = info.get("mip_dual_bound")
     lower = float(bound) if bound is not None and np.isfinite(bound) else None
     if status == "optimal" and lower is None:

@@ -103,3 +103,22 @@ def test_milp_guard_with_a_simulated_user_limit(monkeypatch):
     monkeypatch.setattr(setpart, "highs_info", lambda prob: {"primal_solution_status": 2})
     sol = get_solver("milp").solve(problem, seed=0, budget=Budget(time_limit_s=1))
     assert sol.status == "no_solution" and sol.actions is None
+
+
+def test_highs_is_handed_the_time_left_after_its_handoff(monkeypatch):
+    """HiGHS gets the budget minus building, compiling and the estimated handoff
+    (``HANDOFF_SHARE`` of the compile time), and is not started when that leaves nothing."""
+    import mes_bench.solvers._setpart as setpart
+
+    problem = make_problem(3, 6, 2, seed=1)
+    monkeypatch.setattr(setpart, "HANDOFF_SHARE", 0.0)
+    sol = get_solver("milp").solve(problem, seed=0, budget=Budget(time_limit_s=30))
+    assert sol.status == "optimal"
+    given = sol.info["highs_time_limit_s"]
+    assert 30 - sol.build_s - sol.info["compile_s"] - 1e-6 <= given <= 30 - sol.info["compile_s"]
+    # a handoff estimated above the whole budget: HiGHS is never started, and no plan is claimed
+    monkeypatch.setattr(setpart, "HANDOFF_SHARE", 1e9)
+    sol = get_solver("milp").solve(problem, seed=0, budget=Budget(time_limit_s=30))
+    assert sol.status == "no_solution" and sol.actions is None
+    assert "highs_time_limit_s" not in sol.info
+    assert "ran out while the model was built" in sol.info["reason"]
