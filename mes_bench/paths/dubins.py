@@ -16,6 +16,10 @@ exists:
 * :func:`dubins_length` (the lattice planner's admissible heuristic,
   :mod:`mes_bench.paths.lattice`): the length of the shortest word, guarded so that
   round-off can only shorten it.
+
+Both public functions run compiled (:mod:`mes_bench.paths._dubins_kernels`, numba, loaded on
+first use); the numpy forms here (``_dubins_words_numpy``, ``_dubins_length_numpy``) are their
+reference and agree to round-off (``tests/paths/test_dubins.py``).
 """
 
 from __future__ import annotations
