@@ -49,6 +49,8 @@ planner = make_planner("continuous", inst)
 # like the imports, before anything is measured; a run warms them before a cell's clock too
 import numpy as np
 planner.batch(np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 0.5, 0.3]]))
+from mes_bench.paths.dubins import warm_kernels
+warm_kernels()  # the segment bounds' kernel, as the run's warm-up does
 oracle = RouteOracle(inst, planner)
 table = None
 if solver.needs_table or solver.prefers_table:

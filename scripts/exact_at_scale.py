@@ -51,9 +51,9 @@ def main(argv=None) -> int:
     solver.warmup()
     planner = make_planner(args.planner, inst)
     planner.batch(inst.robot_poses()[:1], inst.robot_poses()[:1] + [[1.0, 0.0, 0.0]])  # compile kernels outside the clock
-    from mes_bench.paths.dubins import dubins_length
+    from mes_bench.paths.dubins import warm_kernels
 
-    dubins_length(0.0, 0.0, 0.0, (1.0, 0.5, 0.3), 1.0)  # and the segment bounds' kernel
+    warm_kernels()  # and the segment bounds' kernel
     t0 = time.perf_counter()
     oracle = RouteOracle(inst, planner)
     table_s = 0.0

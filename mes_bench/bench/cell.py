@@ -165,9 +165,9 @@ def warm_planner(prep: Prepared) -> None:
     try:
         start = np.array([[0.0, 0.0, 0.0]])
         planner.batch(start, np.array([[1.0, 0.5, 0.3]]))
-        from mes_bench.paths.dubins import dubins_length
+        from mes_bench.paths.dubins import warm_kernels
 
-        dubins_length(0.0, 0.0, 0.0, (1.0, 0.5, 0.3), 1.0)  # the oracle's segment bounds (compiled)
+        warm_kernels()  # the oracle's segment bounds use them too
     except Exception:  # noqa: BLE001 - a warm-up never decides a cell; the solve reports any failure
         pass
 

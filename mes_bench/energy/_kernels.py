@@ -241,11 +241,7 @@ def line_energies(c1, c2, c3, c4, vmax, lengths):
         elif L > Lr:
             out[i] = e_ramps + cruise * ((L - Lr) / vmax)
         else:
-            q = c2 * L / (2.0 * math.sqrt(c1 * c4))
-            h = solve_h(q)
-            rho = 2.0 * L * math.sqrt(c1 / c4)
-            T = math.sqrt(rho / _G(h))
-            out[i] = _fixed_time_energy(c1, c2, c3, c4, w, L, T)
+            out[i] = _fixed_time_energy(c1, c2, c3, c4, w, L, rest_to_rest_T(c1, c2, c4, L))
     return out
 
 

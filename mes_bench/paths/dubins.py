@@ -214,4 +214,11 @@ def dubins_length(x, y, theta, goal: tuple[float, float, float], radius: float) 
     return length_kernel(*cols, float(radius)).reshape(shape)
 
 
-__all__ = ["WORDS", "dubins_length", "dubins_words", "word_pieces"]
+def warm_kernels() -> None:
+    """Compile (or load from numba's cache) both compiled forms outside any timed solve."""
+    start, goal = np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 0.5, 0.3]])
+    dubins_words(start, goal, 1.0)
+    dubins_length(0.0, 0.0, 0.0, (1.0, 0.5, 0.3), 1.0)
+
+
+__all__ = ["WORDS", "dubins_length", "dubins_words", "warm_kernels", "word_pieces"]
