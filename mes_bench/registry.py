@@ -28,6 +28,7 @@ BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
     "brute-force": ("mes_bench.solvers.brute_force:BruteForce", {}),
     "cbba": ("mes_bench.solvers.cbba:CBBA", {}),
     "coalition-br": ("mes_bench.solvers.coalition_br:CoalitionBR", {}),
+    "coalition-rr": ("mes_bench.solvers.coalition_br:CoalitionBR", {"presolve": "ruin", "restarts": 0}),
     "fictitious-play": ("mes_bench.solvers.fictitious_play:FictitiousPlay", {}),
     "geometric-fp-0.3": ("mes_bench.solvers.fictitious_play:FictitiousPlay", {"gamma": 0.3}),
     "geometric-fp-0.1": ("mes_bench.solvers.fictitious_play:FictitiousPlay", {"gamma": 0.1}),

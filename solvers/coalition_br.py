@@ -82,8 +82,29 @@ descent from different plans and may end at different ones. Measured on
 ``r10x20_m3`` (8 seeds, oracle mode): ``bounds`` halves the time but its descent ends at
 worse local optima (median gap 1.27% against 0.68%), hence the default.
 
+Ruin and recreate (``presolve = "ruin"``; the registered name ``coalition-rr`` is coalition-br
+with it and ``restarts = 0``, so the nearest-robot run alone): before the exact descent each
+run's start is improved on the same heading-free bounds by ``ruin_steps`` x ``M`` steps of ruin
+and recreate with simulated-annealing acceptance (:mod:`mes_bench.solvers._ruin`, compiled):
+the robots holding a seed sensor and its nearest ``q`` in ``ruin_q`` (default 5-15) drop them
+(a joint deviation of that coalition), and the sensors are dealt out again one at a time to
+the robot whose tour they lengthen least (a sequential auction of marginal costs); the
+temperature falls from ``ruin_t0`` to ``ruin_t1`` times the start's mean cost per sensor. The
+stage takes at most ``ruin_share`` (default half) of the time left; nothing is planned in it.
+The bounds ignore turning, which costs about 8% of a plan at ``big_50x200`` and about evenly
+so, hence a good bound plan is a good plan; the exact pair descent and kicks then run as
+above. Measured on a cold ``big_50x200`` oracle (2026-12-23, seeds 0-4, ``--time-limit 60``):
+0.45-1.85% above the optimum (median 0.83%) in 1.7-1.9 s, of which the ruin stage took
+1.2-1.3 s, against 7.4% for the default's nearest run at 5 s. On ``r10x20_m3`` the bound
+optimum it reaches is 1.26% above the optimum for every seed, where the default finds the
+optimum: the bounds' ranking of plans is too coarse there, and the default stays the better
+learner below the table's limit. Defaults chosen on ``big_50x200`` over seeds 0-4 from
+``t0`` in 0.2-1.0, ``t1`` in 0.002-0.01, ``q`` from 3-10 to 8-25 (median exact gap of the
+bound plan: 0.58% for the defaults, 0.66-1.34% for the others).
+
 Reported in ``info``: ``actions``, ``restarts_run``, ``moves``, ``presolve_moves``,
-``presolve``, ``kicks_run``, ``kicks_accepted``, ``pairs`` (candidate pairs), ``nash``
+``presolve``, ``kicks_run``, ``kicks_accepted``, ``pairs`` (candidate pairs), with ``presolve = "ruin"``
+``ruin_steps``, ``ruin_accepted``, ``ruin_start_bound`` and ``ruin_best_bound`` (J, on the bounds), ``nash``
 (whether no robot gains by a lone deviation under the marginal utility: over the table,
 or through :meth:`~mes_bench.routes.RouteOracle.best_routes`, only up to 62 sensors and
 while time is left, else ``None``) and, in oracle mode, the pricer's work counters.
@@ -101,11 +122,12 @@ from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.learner import LEARNER_DEFAULTS
 from mes_bench.solving.restarts import best_of_runs
 from mes_bench.solving.stop import Deadline
+from mes_bench.solvers import _ruin
 from mes_bench.solvers._sets import (SetCosts, _pool_layout, actions_mode, actions_skip, check_actions_option,
                                     shared_set_costs, warmup_kernels)
 
 GAIN_TOL = 1e-9
-PRESOLVE = ("auto", "none", "bounds")
+PRESOLVE = ("auto", "none", "bounds", "ruin")
 #: Values of the ``start`` option (module docstring).
 STARTS = ("nearest", "random")
 #: Values of the ``keep_kicking`` option (module docstring).
@@ -233,14 +255,16 @@ class CoalitionBR(SolverBase):
     prefers_table = True
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
-                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto"}
+                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 1500,
+                "ruin_t0": 0.5, "ruin_t1": 0.01, "ruin_q": (5, 15), "ruin_share": 0.5}
 
     def __init__(self, **options):
         super().__init__(**options)
         o = self.options
         for key in ("max_iter", "restarts", "neighbours"):
-            if isinstance(o[key], bool) or not isinstance(o[key], (int, np.integer)) or o[key] < 1:
-                raise ValueError(f"solver {self.name!r}: {key} must be an integer >= 1, got {o[key]!r}")
+            low = 0 if key == "restarts" and o["start"] == "nearest" else 1  # the nearest run alone
+            if isinstance(o[key], bool) or not isinstance(o[key], (int, np.integer)) or o[key] < low:
+                raise ValueError(f"solver {self.name!r}: {key} must be an integer >= {low}, got {o[key]!r}")
         if isinstance(o["kicks"], bool) or not isinstance(o["kicks"], (int, np.integer)) or o["kicks"] < 0:
             raise ValueError(f"solver {self.name!r}: kicks must be an integer >= 0, got {o['kicks']!r}")
         if isinstance(o["kick_robots"], bool) or not isinstance(o["kick_robots"], (int, np.integer)) \
@@ -258,11 +282,26 @@ class CoalitionBR(SolverBase):
             raise ValueError(f"solver {self.name!r}: start must be one of {', '.join(STARTS)}, got {o['start']!r}")
         if o["presolve"] not in PRESOLVE:
             raise ValueError(f"solver {self.name!r}: presolve must be one of {', '.join(PRESOLVE)}, got {o['presolve']!r}")
+        rs = o["ruin_steps"]
+        if isinstance(rs, bool) or not isinstance(rs, (int, np.integer)) or rs < 0:
+            raise ValueError(f"solver {self.name!r}: ruin_steps must be an integer >= 0, got {rs!r}")
+        t0, t1 = o["ruin_t0"], o["ruin_t1"]
+        if not (isinstance(t0, (int, float)) and isinstance(t1, (int, float)) and 0 < t1 <= t0 < math.inf):
+            raise ValueError(f"solver {self.name!r}: ruin_t0 and ruin_t1 must be numbers with 0 < ruin_t1 <= ruin_t0, "
+                             f"got {t0!r} and {t1!r}")
+        q = o["ruin_q"]
+        if not (isinstance(q, (tuple, list)) and len(q) == 2
+                and all(isinstance(x, (int, np.integer)) and not isinstance(x, bool) for x in q) and 1 <= q[0] <= q[1]):
+            raise ValueError(f"solver {self.name!r}: ruin_q must be two integers 1 <= q_min <= q_max, got {q!r}")
+        share = o["ruin_share"]
+        if not (isinstance(share, (int, float)) and not isinstance(share, bool) and 0 < share <= 1):
+            raise ValueError(f"solver {self.name!r}: ruin_share must be a number in (0, 1], got {share!r}")
         check_actions_option(self)
 
     @classmethod
     def warmup(cls) -> None:
         warmup_kernels()  # the compiled pool bounds of the oracle pricer
+        _ruin.warmup()
 
     def skip(self, problem):
         reason = actions_skip(self, problem)
@@ -271,8 +310,9 @@ class CoalitionBR(SolverBase):
         if actions_mode(self, problem) == "table" and problem.n_sensors > TABLE_MAX_SENSORS:
             return (f"coalition-br in table mode handles at most {TABLE_MAX_SENSORS} sensors (64-bit sensor "
                     f"sets), got {problem.n_sensors}; use actions=oracle")
-        if self.options["presolve"] == "bounds" and problem.oracle is None:
-            return "coalition-br with presolve=bounds needs the route oracle (segment bounds), which this problem has not"
+        p = self.options["presolve"]
+        if p in ("bounds", "ruin") and problem.oracle is None:
+            return f"coalition-br with presolve={p} needs the route oracle (segment bounds), which this problem has not"
         return None
 
     def nearest_kicks(self) -> int:
@@ -284,6 +324,25 @@ class CoalitionBR(SolverBase):
         """Whether the bound presolve runs: ``presolve = "bounds"``, or ``"auto"`` in oracle mode."""
         p = self.options["presolve"]
         return p == "bounds" or (p == "auto" and mode == "oracle")
+
+    def ruin(self, problem, deadline):
+        """The ``presolve = "ruin"`` stage, ``start, rng -> (sets, counters)`` (module docstring), or ``None``."""
+        o = self.options
+        if o["presolve"] != "ruin":
+            return None
+        D, H = shared_set_costs(problem.oracle).pair_bounds()
+        steps = int(o["ruin_steps"]) * problem.n_sensors
+        share = float(o["ruin_share"])
+
+        def stage(start, rng):
+            # at most a share of the time left: the exact descent needs the rest
+            left = deadline.remaining()
+            clock = Deadline(None if math.isinf(left) else share * left)
+            return _ruin.ruin_and_recreate(D, H, problem.m_max, start, rng, steps, t0=float(o["ruin_t0"]),
+                                           t1=float(o["ruin_t1"]), qmin=int(o["ruin_q"][0]),
+                                           qmax=int(o["ruin_q"][1]), deadline=clock)
+
+        return stage
 
     def solve(self, problem, *, seed: int, budget: Budget):
         o = self.options
@@ -301,6 +360,7 @@ class CoalitionBR(SolverBase):
             presolve = None
             if self.presolve_used(mode):
                 presolve = pricer if mode == "oracle" else _OraclePricer(problem)
+            ruin = self.ruin(problem, deadline)
             I, J = neighbour_pairs(problem, int(o["neighbours"]))
             build_s = sw.elapsed()
             # start "nearest": one run more, first, from the nearest-robot sets, with a generator of its
@@ -317,12 +377,12 @@ class CoalitionBR(SolverBase):
             def one_run(k):
                 if k < extra:
                     run = _Run(pricer, I, J, N, M, K, first_rng, max_moves, self.nearest_kicks(),
-                               int(o["kick_robots"]), deadline, presolve, start=first)
+                               int(o["kick_robots"]), deadline, presolve, start=first, ruin=ruin)
                     if keep:
                         run.extend = _projection(restarts, deadline, kept)
                     return run.result()
                 return _Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
-                            int(o["kicks"]), int(o["kick_robots"]), deadline, presolve).result()
+                            int(o["kicks"]), int(o["kick_robots"]), deadline, presolve, ruin=ruin).result()
 
             def better(new, old):
                 return new["energy"] < old["energy"] - 1e-12
@@ -347,7 +407,7 @@ class CoalitionBR(SolverBase):
                 "presolve": presolve is not None, "kicks_run": best["kicks"],
                 "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
                 "start": "nearest" if first is not None else "random",
-                "kept_kicking": bool(kept), "pairs": int(len(I))}
+                "kept_kicking": bool(kept), "pairs": int(len(I)), **best["ruin"]}
         # the penalty only serves the Nash check (sensor_cost_scale plans every single-sensor tour: 0.5 s
         # of a cold 50 x 200 oracle, after the deadline), so it is computed only where the check runs
         if mode == "table":
@@ -385,11 +445,12 @@ class _Run:
     """
 
     def __init__(self, pricer, I, J, N, M, K, rng, max_moves, kicks, kick_robots, deadline, presolve=None,
-                 start=None):
+                 start=None, ruin=None):
         self.pricer, self.I, self.J, self.N, self.M, self.K = pricer, I, J, N, M, K
         self.start = start
         self.rng, self.max_moves, self.kicks, self.kick_robots = rng, max_moves, kicks, kick_robots
-        self.deadline, self.presolve = deadline, presolve
+        self.deadline, self.presolve, self.ruin = deadline, presolve, ruin
+        self.ruin_info: dict = {}
         self.partners = [np.unique(np.concatenate([J[I == r], I[J == r]])) for r in range(N)]
         self.moves = 0
         self.presolve_moves = 0
@@ -406,6 +467,8 @@ class _Run:
         else:  # random acceptable start: the sensors take M of the N x K robot slots, uniformly
             owner = rng.permutation(np.repeat(robots, K))[:M]
             start = [tuple(np.flatnonzero(owner == r).tolist()) for r in range(N)]
+        if self.ruin is not None:  # presolve "ruin": ruin and recreate on the bounds (solvers/_ruin.py)
+            start, self.ruin_info = self.ruin(start, rng)
         if self.presolve is not None:
             ps = self.presolve
             ps.level = "bounds"
@@ -451,7 +514,7 @@ class _Run:
                 converged_at = len(self.trace)
         return {"energy": best_energy, "sets": best[0], "trace": self.trace, "moves": self.moves,
                 "presolve_moves": self.presolve_moves, "status": self.status, "converged_at": converged_at,
-                "kicks": kicks, "accepted": accepted}
+                "kicks": kicks, "accepted": accepted, "ruin": self.ruin_info}
 
     @staticmethod
     def _copy(state):

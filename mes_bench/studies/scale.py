@@ -58,7 +58,7 @@ DEFAULT_LARGE_SIZES = (40, 80, 120, 200)
 DEFAULT_LARGE_M = (3, 5)
 DEFAULT_LARGE_TIME_LIMIT = 300.0
 EXACT = ("milp", "milp-full", "milp-compact", "branch-price")
-PANEL = ("coalition-br", "jsfp-marden", "log-linear", "fictitious-play", "cbba", "lp-round", "greedy", "lp-bound")
+PANEL = ("coalition-br", "coalition-rr", "jsfp-marden", "log-linear", "fictitious-play", "cbba", "lp-round", "greedy", "lp-bound")
 REFERENCE = "branch-price"
 #: Gaps to a proven bound below ``-GAP_TOL`` mean a wrong bound or a mispriced plan.
 GAP_TOL = 1e-9

@@ -23,7 +23,7 @@ def pairs_of_problems():
     return [(small_problem(*shape, seed), small_problem(*shape, seed, table=False)) for shape, seed in SHAPES]
 
 
-@pytest.mark.parametrize("presolve", ["none", "bounds"])
+@pytest.mark.parametrize("presolve", ["none", "bounds", "ruin"])
 def test_table_and_oracle_modes_give_the_same_plan(pairs_of_problems, presolve):
     for with_table, without in pairs_of_problems:
         opts = {"restarts": 1, "kicks": 3, "presolve": presolve}  # the same presolve in both modes

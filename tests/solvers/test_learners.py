@@ -8,11 +8,12 @@ import pytest
 from mes_bench.game.analysis import pure_nash_equilibria
 from mes_bench.solving.contract import Budget
 from mes_bench.game import Game
-from mes_bench.registry import get_solver, solver_class, solver_names
+from mes_bench.registry import get_solver, solver_class, solver_names, solver_spec
 from mes_bench.problem import sensor_cost_scale
 from tests.helpers import make_problem
 
-LEARNERS = solver_names("learner")
+#: Table-only problems here; ``coalition-rr`` needs the route oracle's bounds (tests/solvers/test_ruin.py).
+LEARNERS = [n for n in solver_names("learner") if solver_spec(n).defaults.get("presolve") != "ruin"]
 #: Learners whose theory promises convergence to a pure Nash equilibrium in potential games
 #: (Marden et al. 2009 for JSFP with inertia; Monderer and Shapley 1996 for FP; log-linear
 #: freezes at a potential maximiser as the temperature falls).

@@ -23,7 +23,7 @@ from mes_bench.game import Game, RouteGame
 from mes_bench.instance import load_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import NoTableError, Problem, sensor_cost_scale
-from mes_bench.registry import get_solver, solver_names
+from mes_bench.registry import get_solver, solver_names, solver_spec
 from mes_bench.routes import RouteOracle
 from mes_bench.solving.contract import Budget
 import mes_bench.solving.learner as learner_module
@@ -31,7 +31,8 @@ from mes_bench.solving.learner import Learner
 from mes_bench.testing import small_problem
 from tests.helpers import PAPER
 
-LEARNERS = [n for n in solver_names("learner") if n not in ("cbba", "coalition-br")]
+#: cbba and the coalition-br family (coalition-br, coalition-rr) have tests of their own (no patience or ramp).
+LEARNERS = [n for n in solver_names("learner") if n != "cbba" and solver_spec(n).cls.__name__ != "CoalitionBR"]
 DETERMINISTIC = ["best-response", "fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1", "geometric-fp-0.05"]
 SAME_DRAWS = ["jsfp-marden", "jsfp-marden-fading"]
 SOFTMAX = ["jsfp-inertia", "log-linear"]

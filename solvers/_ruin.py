@@ -1,0 +1,224 @@
+"""Ruin and recreate over the heading-free bounds: coalition-br's ``presolve = "ruin"`` stage.
+
+The bound game (:class:`~mes_bench.solvers._sets.SetCosts`' pair bounds): a segment
+``p -> q`` costs the free-time rest-to-rest straight-line energy ``E_line(|p - q|)``,
+which depends on the two points alone, so a robot's tour cost is a sum over its
+consecutive pairs, home first and last. Nothing is planned.
+
+One step (Schrimpf et al. 2000's ruin and recreate, with the radial ruin of
+Christiaens and Vanden Berghe 2020's SISR and simulated-annealing acceptance):
+
+* **ruin**: a seed sensor, drawn uniformly, and its ``q - 1`` nearest sensors (``q``
+  uniform in ``[q_min, q_max]``) leave the tours they are in: the coalition of the
+  robots that held them deviates jointly;
+* **recreate**: the removed sensors, in a random order, are each inserted where they
+  cost least: over every robot with room (fewer than ``m_max`` sensors) and every
+  position of its tour. This is a sequential auction: each sensor goes to the lowest
+  marginal-cost bid, as in CBBA's bundle building;
+* **accept**: the new plan replaces the current one when it is cheaper, or, with the
+  Metropolis probability ``exp(-increase / T)``, when it is not; the temperature falls
+  geometrically from ``T0`` to ``T1`` over the steps. The cheapest plan seen is kept.
+
+Randomness: every uniform number a step uses is drawn by the caller from its seeded
+:class:`numpy.random.Generator` (``U``); the kernel draws none. Steps run in chunks so the
+caller checks its clock between them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def _tour_cost(D, H, r, tour, n):  # pragma: no cover - compiled
+    if n == 0:
+        return 0.0
+    c = H[r, tour[0]] + H[r, tour[n - 1]]
+    for k in range(n - 1):
+        c += D[tour[k], tour[k + 1]]
+    return c
+
+
+@njit(cache=True, nogil=True)
+def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_lens, best_cost, U, temps, qmin,
+                  qmax):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it against Python
+    """Run ``len(U)`` steps from the plan ``(tours, lens)``; the current and best plans are updated in place.
+
+    ``D`` (M, M) sensor-sensor and ``H`` (N, M) home-sensor bounds; ``near[s]`` the sensors
+    by distance from ``s`` (``s`` first); ``tours`` (N, K) sensor indices, ``lens`` (N,),
+    ``rcost`` (N,) each tour's cost, ``owner`` (M,) each sensor's robot; ``best_cost`` a
+    one-element array. Row ``U[i]`` holds step ``i``'s uniforms: seed, ``q``, acceptance,
+    then one sort key per removed sensor. Returns the number of accepted steps.
+    """
+    N = tours.shape[0]
+    wt = tours.copy()
+    wl = lens.copy()
+    wc = rcost.copy()
+    wo = owner.copy()
+    removed = np.empty(qmax, dtype=np.int64)
+    keys = np.empty(qmax)
+    cur = rcost.sum()
+    accepted = 0
+    for it in range(U.shape[0]):
+        wt[:, :] = tours
+        wl[:] = lens
+        wc[:] = rcost
+        wo[:] = owner
+        c = min(int(U[it, 0] * near.shape[0]), near.shape[0] - 1)
+        q = qmin + min(int(U[it, 1] * (qmax - qmin + 1)), qmax - qmin)
+        # ruin: the seed and its nearest sensors leave their tours
+        for k in range(q):
+            s = near[c, k]
+            removed[k] = s
+            keys[k] = U[it, 3 + k]
+            r = wo[s]
+            n = wl[r]
+            p = 0
+            while wt[r, p] != s:
+                p += 1
+            for j in range(p, n - 1):
+                wt[r, j] = wt[r, j + 1]
+            wl[r] = n - 1
+            wc[r] = _tour_cost(D, H, r, wt[r], n - 1)
+            wo[s] = -1
+        order = np.argsort(keys[:q])
+        # recreate: each removed sensor, in a random order, to its cheapest insertion
+        for k in range(q):
+            s = removed[order[k]]
+            bd = np.inf
+            br = -1
+            bp = -1
+            for r in range(N):
+                n = wl[r]
+                if n >= K:
+                    continue
+                if n == 0:
+                    d = 2.0 * H[r, s]
+                    if d < bd:
+                        bd, br, bp = d, r, 0
+                    continue
+                d = H[r, s] + D[s, wt[r, 0]] - H[r, wt[r, 0]]          # before the first
+                if d < bd:
+                    bd, br, bp = d, r, 0
+                for p in range(1, n):                                   # between p - 1 and p
+                    d = D[wt[r, p - 1], s] + D[s, wt[r, p]] - D[wt[r, p - 1], wt[r, p]]
+                    if d < bd:
+                        bd, br, bp = d, r, p
+                d = D[wt[r, n - 1], s] + H[r, s] - H[r, wt[r, n - 1]]   # after the last
+                if d < bd:
+                    bd, br, bp = d, r, n
+            n = wl[br]
+            for j in range(n, bp, -1):
+                wt[br, j] = wt[br, j - 1]
+            wt[br, bp] = s
+            wl[br] = n + 1
+            wc[br] += bd
+            wo[s] = br
+        new = wc.sum()
+        if new < cur - temps[it] * np.log(max(U[it, 2], 1e-300)):
+            tours[:, :] = wt
+            lens[:] = wl
+            for r in range(N):  # exact costs, not running sums: no drift over many steps
+                rcost[r] = _tour_cost(D, H, r, tours[r], lens[r])
+            owner[:] = wo
+            cur = rcost.sum()
+            accepted += 1
+            if cur < best_cost[0]:
+                best_cost[0] = cur
+                best_tours[:, :] = tours
+                best_lens[:] = lens
+    return accepted
+
+
+#: Steps per compiled call: the caller's clock is checked between chunks.
+CHUNK = 4096
+
+
+def warmup() -> None:
+    """Compile (or load from numba's cache) the kernel outside any timed solve."""
+    D = np.zeros((2, 2))
+    H = np.ones((1, 2))
+    tours = np.array([[0, 1]], dtype=np.int64)
+    ruin_recreate(D, H, 2, np.array([[0, 1], [1, 0]], dtype=np.int64), tours, np.array([2]), np.array([2.0]),
+                  np.zeros(2, dtype=np.int64), tours.copy(), np.array([2]), np.array([2.0]), np.full((1, 5), 0.5),
+                  np.ones(1), 1, 2)
+
+
+def tour_costs(D, H, tours, lens) -> np.ndarray:
+    """Each robot's tour cost under the bounds (a plain-Python reference of the kernel's)."""
+    out = np.zeros(len(lens))
+    for r in range(len(lens)):
+        t = [int(s) for s in tours[r, :lens[r]]]
+        if t:
+            out[r] = H[r, t[0]] + H[r, t[-1]] + sum(D[a, b] for a, b in zip(t, t[1:]))
+    return out
+
+
+def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int, *, t0: float, t1: float,
+                      qmin: int, qmax: int, deadline=None) -> tuple[list[tuple[int, ...]], dict]:
+    """The cheapest plan (under the bounds) of ``steps`` ruin-and-recreate steps from ``start``.
+
+    Parameters
+    ----------
+    D, H
+        ``(M, M)`` sensor-sensor and ``(N, M)`` home-sensor heading-free bounds, J (finite off the diagonal).
+    K
+        ``m_max``.
+    start
+        One sensor sequence per robot (visiting order), at most ``K`` each, every sensor once.
+    rng
+        The run's generator: every uniform number comes from it.
+    steps
+        Steps to run (fewer when ``deadline`` expires first).
+    t0, t1
+        First and last temperature, as shares of the start's mean cost per sensor.
+    qmin, qmax
+        Sensors removed per step (clipped to ``[1, M]``).
+    deadline
+        Optional :class:`~mes_bench.solving.stop.Deadline`, checked between chunks of :data:`CHUNK` steps.
+
+    Returns
+    -------
+    The best plan's sensor sets (sorted tuples, one per robot) and counters
+    ``{"ruin_steps", "ruin_accepted", "ruin_start_bound", "ruin_best_bound"}``.
+    """
+    N, M = H.shape
+    D = np.ascontiguousarray(D, dtype=float)
+    H = np.ascontiguousarray(H, dtype=float)
+    tours = np.full((N, max(K, 1)), -1, dtype=np.int64)
+    lens = np.zeros(N, dtype=np.int64)
+    owner = np.full(M, -1, dtype=np.int64)
+    for r, t in enumerate(start):
+        t = [int(s) for s in t]
+        tours[r, :len(t)] = t
+        lens[r] = len(t)
+        owner[t] = r
+    info = {"ruin_steps": 0, "ruin_accepted": 0}
+    rcost = tour_costs(D, H, tours, lens)
+    info["ruin_start_bound"] = info["ruin_best_bound"] = float(rcost.sum())
+    qmax = int(min(max(qmax, 1), M))
+    qmin = int(min(max(qmin, 1), qmax))
+    if M == 0 or steps <= 0 or np.any(owner < 0):
+        return [tuple(sorted(t)) for t in _rows(tours, lens)], info
+    Dn = D.copy()
+    np.fill_diagonal(Dn, -1.0)  # each sensor first in its own neighbour list
+    near = np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :qmax])
+    best_t, best_l, best_c = tours.copy(), lens.copy(), np.array([rcost.sum()])
+    scale = float(rcost.sum()) / M
+    temps = scale * t0 * (t1 / t0) ** (np.arange(steps) / max(steps - 1, 1))
+    for at in range(0, steps, CHUNK):
+        if at and deadline is not None and deadline.expired():
+            break
+        n = min(CHUNK, steps - at)
+        U = rng.random((n, 3 + qmax))
+        info["ruin_accepted"] += int(ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_t, best_l, best_c,
+                                                   U, temps[at:at + n], qmin, qmax))
+        info["ruin_steps"] += n
+    info["ruin_best_bound"] = float(best_c[0])
+    return [tuple(sorted(t)) for t in _rows(best_t, best_l)], info
+
+
+def _rows(tours, lens):
+    return [[int(s) for s in tours[r, :lens[r]]] for r in range(len(lens))]

@@ -1,0 +1,199 @@
+"""Ruin and recreate on the heading-free bounds (``solvers/_ruin.py``) and coalition-br's ``presolve = "ruin"``."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from mes_bench.registry import get_solver
+from mes_bench.solving.contract import Budget
+from mes_bench.solving.stop import Deadline
+from mes_bench.solvers import _ruin
+from mes_bench.solvers._sets import shared_set_costs
+from mes_bench.testing import small_problem
+
+
+def _random_bounds(rng, N, M):
+    """Bounds of random points (a convex function of distance, like ``E_line``) and a random acceptable plan."""
+    homes, xy = rng.uniform(0, 10, (N, 2)), rng.uniform(0, 10, (M, 2))
+    f = lambda d: 3.0 * d + 0.4 * d ** 1.5 + 1.0  # noqa: E731
+    D = f(np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)))
+    np.fill_diagonal(D, np.inf)
+    H = f(np.hypot(*(homes[:, None] - xy[None]).transpose(2, 0, 1)))
+    return D, H
+
+
+def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax):
+    """The kernel's steps written again in plain Python over lists (same rules, same tie breaks)."""
+    N = len(lens)
+    cur = [list(tours[r, :lens[r]]) for r in range(N)]
+
+    def cost(r, t):
+        return 0.0 if not t else H[r, t[0]] + H[r, t[-1]] + sum(D[a, b] for a, b in zip(t, t[1:]))
+
+    total = sum(cost(r, t) for r, t in enumerate(cur))
+    best, best_total = [list(t) for t in cur], total
+    for it in range(len(U)):
+        work = [list(t) for t in cur]
+        wc = [cost(r, t) for r, t in enumerate(work)]
+        c = min(int(U[it, 0] * near.shape[0]), near.shape[0] - 1)
+        q = qmin + min(int(U[it, 1] * (qmax - qmin + 1)), qmax - qmin)
+        removed = [int(near[c, k]) for k in range(q)]
+        for s in removed:
+            r = next(r for r, t in enumerate(work) if s in t)
+            work[r].remove(s)
+            wc[r] = cost(r, work[r])
+        for k in np.argsort(U[it, 3:3 + q]):
+            s = removed[k]
+            bd, br, bp = math.inf, -1, -1
+            for r, t in enumerate(work):
+                if len(t) >= K:
+                    continue
+                ext = [None] + t + [None]  # None: home
+                for p in range(len(t) + 1):
+                    a, b = ext[p], ext[p + 1]
+                    da = H[r, s] if a is None else D[a, s]
+                    db = H[r, s] if b is None else D[s, b]
+                    dab = 0.0 if a is None and b is None else (H[r, b] if a is None else H[r, a] if b is None else D[a, b])
+                    d = da + db - dab
+                    if d < bd:
+                        bd, br, bp = d, r, p
+            work[br].insert(bp, s)
+            wc[br] += bd
+        new = sum(wc)
+        if new < total - temps[it] * np.log(max(U[it, 2], 1e-300)):
+            cur = work
+            total = sum(cost(r, t) for r, t in enumerate(cur))
+            if total < best_total:
+                best, best_total = [list(t) for t in cur], total
+    return best, best_total
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_kernel_follows_the_plain_python_steps(seed):
+    rng = np.random.default_rng(seed)
+    N, M, K = int(rng.integers(2, 6)), int(rng.integers(3, 14)), int(rng.integers(2, 5))
+    K = max(K, -(-M // N))
+    D, H = _random_bounds(rng, N, M)
+    owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
+    tours = np.full((N, K), -1, dtype=np.int64)
+    lens = np.zeros(N, dtype=np.int64)
+    for r in range(N):
+        t = np.flatnonzero(owner == r)
+        tours[r, :len(t)], lens[r] = t, len(t)
+    qmin, qmax = 1, min(M, 4)
+    Dn = D.copy()
+    np.fill_diagonal(Dn, -1.0)
+    near = np.argsort(Dn, axis=1, kind="stable")[:, :qmax]
+    steps = 300
+    U = rng.random((steps, 3 + qmax))
+    rc = _ruin.tour_costs(D, H, tours, lens)
+    temps = 0.3 * rc.sum() / M * (0.01 ** (np.arange(steps) / (steps - 1)))
+    want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax)
+    bt, bl, bc = tours.copy(), lens.copy(), np.array([rc.sum()])
+    t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
+    _ruin.ruin_recreate(D, H, K, near, t, ln, c, o, bt, bl, bc, U, temps, qmin, qmax)
+    assert [list(bt[r, :bl[r]]) for r in range(N)] == want
+    assert bc[0] == pytest.approx(want_total, rel=1e-12)
+    assert bc[0] == pytest.approx(_ruin.tour_costs(D, H, bt, bl).sum(), rel=1e-12)
+    # the current plan's bookkeeping: owners and costs agree with its tours
+    assert all(o[s] == r for r in range(N) for s in t[r, :ln[r]])
+    np.testing.assert_allclose(c, _ruin.tour_costs(D, H, t, ln), rtol=1e-12)
+
+
+def _check_plan(sets, N, M, K):
+    assert len(sets) == N
+    assert sorted(s for t in sets for s in t) == list(range(M))
+    assert all(len(t) <= K for t in sets)
+
+
+def test_ruin_and_recreate_improves_an_acceptable_plan_and_is_reproducible():
+    rng = np.random.default_rng(11)
+    N, M, K = 6, 20, 4
+    D, H = _random_bounds(rng, N, M)
+    start = [list(range(r, M, N)) for r in range(N)]
+    a, ia = _ruin.ruin_and_recreate(D, H, K, start, np.random.default_rng(3), 5000, t0=0.2, t1=0.002, qmin=2, qmax=6)
+    b, ib = _ruin.ruin_and_recreate(D, H, K, start, np.random.default_rng(3), 5000, t0=0.2, t1=0.002, qmin=2, qmax=6)
+    _check_plan(a, N, M, K)
+    assert a == b and ia == ib
+    assert ia["ruin_steps"] == 5000
+    assert ia["ruin_best_bound"] < ia["ruin_start_bound"]
+    # the reported bound is the returned sets' cost in some order: never below their cheapest order
+    cheapest = sum(min(_ruin.tour_costs(D, H[[r]], np.array([p]), np.array([len(p)]))[0]
+                       for p in itertools.permutations(t)) if t else 0.0 for r, t in enumerate(a))
+    assert cheapest <= ia["ruin_best_bound"] + 1e-9
+
+
+def test_ruin_and_recreate_finds_the_bound_optimum_of_a_tiny_instance():
+    rng = np.random.default_rng(5)
+    N, M, K = 3, 6, 3
+    D, H = _random_bounds(rng, N, M)
+
+    def best_cost(r, t):
+        return min(_ruin.tour_costs(D, H[[r]], np.array([p]), np.array([len(p)]))[0] for p in itertools.permutations(t)) \
+            if t else 0.0
+
+    opt = math.inf
+    for owner in itertools.product(range(N), repeat=M):
+        sets = [[s for s in range(M) if owner[s] == r] for r in range(N)]
+        if all(len(t) <= K for t in sets):
+            opt = min(opt, sum(best_cost(r, t) for r, t in enumerate(sets)))
+    start = [[0, 1], [2, 3], [4, 5]]
+    sets, info = _ruin.ruin_and_recreate(D, H, K, start, np.random.default_rng(0), 3000, t0=0.5, t1=0.005,
+                                         qmin=1, qmax=4)
+    _check_plan(sets, N, M, K)
+    assert info["ruin_best_bound"] >= opt - 1e-9
+    assert sum(best_cost(r, list(t)) for r, t in enumerate(sets)) == pytest.approx(opt, rel=1e-9)
+
+
+def test_ruin_and_recreate_stops_at_its_deadline():
+    rng = np.random.default_rng(2)
+    D, H = _random_bounds(rng, 8, 40)
+    start = [list(range(r, 40, 8)) for r in range(8)]
+    clock = Deadline(0.0)
+    sets, info = _ruin.ruin_and_recreate(D, H, 5, start, rng, 10 ** 7, t0=0.2, t1=0.002, qmin=3, qmax=8, deadline=clock)
+    _check_plan(sets, 8, 40, 5)
+    assert info["ruin_steps"] == _ruin.CHUNK  # the first chunk runs, the clock stops the rest
+
+
+@pytest.mark.parametrize("shape,seed", [((3, 6, 3), 1), ((4, 8, 2), 2), ((5, 9, 3), 3)])
+def test_presolve_ruin_gives_acceptable_plans_never_below_the_optimum(shape, seed):
+    problem = small_problem(*shape, seed, table=False)
+    table_problem = small_problem(*shape, seed)
+    opt = get_solver("milp").solve(table_problem, seed=0, budget=Budget(time_limit_s=60)).energy_j
+    sol = get_solver("coalition-br", presolve="ruin", restarts=0, actions="oracle").solve(
+        problem, seed=4, budget=Budget(time_limit_s=30))
+    assert sol.acceptable
+    assert sol.energy_j >= opt - 1e-9 * opt
+    assert sol.info["ruin_steps"] == 1500 * problem.n_sensors
+    assert sol.info["ruin_best_bound"] <= sol.info["ruin_start_bound"]
+    again = get_solver("coalition-br", presolve="ruin", restarts=0, actions="oracle").solve(
+        problem, seed=4, budget=Budget(time_limit_s=30))
+    assert again.tours == sol.tours
+
+
+def test_presolve_ruin_uses_the_same_bounds_as_the_oracle_pricer():
+    problem = small_problem(4, 8, 2, 2, table=False)
+    D, H = shared_set_costs(problem.oracle).pair_bounds()
+    assert D.shape == (8, 8) and H.shape == (4, 8)
+    assert np.all(np.isinf(np.diag(D))) and np.all(np.isfinite(D[~np.eye(8, dtype=bool)]))
+
+
+def test_presolve_ruin_needs_the_oracle():
+    from mes_bench.problem import Problem
+
+    table_problem = small_problem(3, 6, 3, 1)
+    bare = Problem(table_problem.table, "bare")
+    reason = get_solver("coalition-br", presolve="ruin", actions="table").skip(bare)
+    assert reason is not None and "presolve=ruin" in reason
+
+
+@pytest.mark.parametrize("options", [{"ruin_steps": -1}, {"ruin_steps": 1.5}, {"ruin_t0": 0.001, "ruin_t1": 0.01},
+                                     {"ruin_t1": 0}, {"ruin_q": (0, 3)}, {"ruin_q": (4, 2)}, {"ruin_q": 5},
+                                     {"ruin_share": 0}, {"ruin_share": 1.5}, {"restarts": 0, "start": "random"}])
+def test_bad_ruin_options_raise(options):
+    with pytest.raises(ValueError):
+        get_solver("coalition-br", **options)
