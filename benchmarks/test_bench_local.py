@@ -13,6 +13,11 @@
 * ``coalition-br`` on a cold ``big_50x200`` (no partition, oracle, a fresh route oracle each
   round) under a 5 s time limit: the solve's wall time must stay within ``1.2 x 5 + 0.5`` s
   (issue 11); ``extra_info`` holds the energy, the moves and the restarts of each round.
+* ``coalition-rr`` (coalition-br with the ruin-and-recreate presolve) on a cold ``big_50x200``,
+  seeds 0-4, one per round (a fresh route oracle each), 60 s limit: ``extra_info`` holds each
+  round's wall, energy and its gap (Delta) to :data:`BIG_OPTIMUM_J`, ``branch-price``'s proven
+  optimum of that instance (README, "Exact methods without enumeration": 532 s to prove, so not
+  re-proved here; ``benchmarks/test_bench_exact.py`` times its proof of 1%).
 
 Run: ``pytest benchmarks/test_bench_local.py --benchmark-only``.
 """
@@ -36,6 +41,8 @@ from tests.helpers import REPO
 R10 = REPO / "instances" / "random" / "r10x20_m3.json"
 BIG = REPO / "instances" / "large" / "big_50x200.json"
 SEEDS = 20
+#: ``branch-price``'s proven optimum of ``big_50x200`` without the partition, J (README).
+BIG_OPTIMUM_J = 10672.19
 
 
 @functools.cache
@@ -113,3 +120,29 @@ def test_coalition_br_big_time_limit(benchmark):
     benchmark.extra_info.update({"walls_s": walls, "runs": runs})
     assert sol.acceptable
     assert max(walls) <= 1.2 * 5 + 0.5
+
+
+@pytest.mark.benchmark(group="big_50x200, coalition-rr (cold oracle, 60 s limit)")
+def test_coalition_rr_big(benchmark):
+    from mes_bench.registry import solver_class
+
+    inst = load_instance(BIG)
+    solver_class("coalition-rr").warmup()
+    walls, runs = [], []
+    seeds = iter(range(5))
+
+    def run():
+        seed = next(seeds)
+        problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("continuous", inst)))
+        sol = get_solver("coalition-rr").solve(problem, seed=seed, budget=Budget(time_limit_s=60))
+        walls.append(sol.build_s + sol.solve_s)
+        gap = abs(sol.energy_j - BIG_OPTIMUM_J) / max(sol.energy_j, BIG_OPTIMUM_J)
+        runs.append({"seed": seed, "energy_j": sol.energy_j, "gap": gap, "status": sol.status,
+                     "ruin_steps": sol.info["ruin_steps"], "moves": sol.info["moves"]})
+        assert sol.acceptable
+        return sol
+
+    benchmark.pedantic(run, rounds=5, iterations=1, warmup_rounds=0)
+    gaps = [r["gap"] for r in runs]
+    benchmark.extra_info.update({"walls_s": walls, "runs": runs})
+    _gaps(benchmark, gaps)

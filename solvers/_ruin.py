@@ -51,47 +51,65 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
     ``rcost`` (N,) each tour's cost, ``owner`` (M,) each sensor's robot; ``best_cost`` a
     one-element array. Row ``U[i]`` holds step ``i``'s uniforms: seed, ``q``, acceptance,
     then one sort key per removed sensor. Returns the number of accepted steps.
+
+    A step changes the current plan in place and keeps the rows of the robots it touches
+    (an undo log): a rejected step restores them, an accepted one recomputes their costs
+    exactly (no running sums drift over many steps).
     """
     N = tours.shape[0]
-    wt = tours.copy()
-    wl = lens.copy()
-    wc = rcost.copy()
-    wo = owner.copy()
+    Kc = tours.shape[1]
     removed = np.empty(qmax, dtype=np.int64)
-    keys = np.empty(qmax)
+    order = np.empty(qmax, dtype=np.int64)
+    was = np.empty(qmax, dtype=np.int64)  # each removed sensor's robot before the step
+    touched = np.empty(N, dtype=np.int64)
+    mark = np.zeros(N, dtype=np.bool_)
+    save_t = np.empty((N, Kc), dtype=np.int64)
+    save_l = np.empty(N, dtype=np.int64)
+    save_c = np.empty(N)
     cur = rcost.sum()
     accepted = 0
     for it in range(U.shape[0]):
-        wt[:, :] = tours
-        wl[:] = lens
-        wc[:] = rcost
-        wo[:] = owner
+        nt = 0
         c = min(int(U[it, 0] * near.shape[0]), near.shape[0] - 1)
         q = qmin + min(int(U[it, 1] * (qmax - qmin + 1)), qmax - qmin)
         # ruin: the seed and its nearest sensors leave their tours
         for k in range(q):
             s = near[c, k]
             removed[k] = s
-            keys[k] = U[it, 3 + k]
-            r = wo[s]
-            n = wl[r]
+            r = owner[s]
+            was[k] = r
+            if not mark[r]:
+                mark[r] = True
+                touched[nt] = r
+                nt += 1
+                save_t[r, :] = tours[r]
+                save_l[r] = lens[r]
+                save_c[r] = rcost[r]
+            n = lens[r]
             p = 0
-            while wt[r, p] != s:
+            while tours[r, p] != s:
                 p += 1
             for j in range(p, n - 1):
-                wt[r, j] = wt[r, j + 1]
-            wl[r] = n - 1
-            wc[r] = _tour_cost(D, H, r, wt[r], n - 1)
-            wo[s] = -1
-        order = np.argsort(keys[:q])
-        # recreate: each removed sensor, in a random order, to its cheapest insertion
+                tours[r, j] = tours[r, j + 1]
+            lens[r] = n - 1
+            rcost[r] = _tour_cost(D, H, r, tours[r], n - 1)
+            owner[s] = -1
+        # a random order of the removed sensors: insertion sort of their keys (stable, q is small)
+        for k in range(q):
+            j = k
+            key = U[it, 3 + k]
+            while j > 0 and U[it, 3 + order[j - 1]] > key:
+                order[j] = order[j - 1]
+                j -= 1
+            order[j] = k
+        # recreate: each removed sensor, in that order, to its cheapest insertion
         for k in range(q):
             s = removed[order[k]]
             bd = np.inf
             br = -1
             bp = -1
             for r in range(N):
-                n = wl[r]
+                n = lens[r]
                 if n >= K:
                     continue
                 if n == 0:
@@ -99,36 +117,51 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
                     if d < bd:
                         bd, br, bp = d, r, 0
                     continue
-                d = H[r, s] + D[s, wt[r, 0]] - H[r, wt[r, 0]]          # before the first
+                d = H[r, s] + D[s, tours[r, 0]] - H[r, tours[r, 0]]          # before the first
                 if d < bd:
                     bd, br, bp = d, r, 0
-                for p in range(1, n):                                   # between p - 1 and p
-                    d = D[wt[r, p - 1], s] + D[s, wt[r, p]] - D[wt[r, p - 1], wt[r, p]]
+                for p in range(1, n):                                         # between p - 1 and p
+                    d = D[tours[r, p - 1], s] + D[s, tours[r, p]] - D[tours[r, p - 1], tours[r, p]]
                     if d < bd:
                         bd, br, bp = d, r, p
-                d = D[wt[r, n - 1], s] + H[r, s] - H[r, wt[r, n - 1]]   # after the last
+                d = D[tours[r, n - 1], s] + H[r, s] - H[r, tours[r, n - 1]]   # after the last
                 if d < bd:
                     bd, br, bp = d, r, n
-            n = wl[br]
+            if not mark[br]:
+                mark[br] = True
+                touched[nt] = br
+                nt += 1
+                save_t[br, :] = tours[br]
+                save_l[br] = lens[br]
+                save_c[br] = rcost[br]
+            n = lens[br]
             for j in range(n, bp, -1):
-                wt[br, j] = wt[br, j - 1]
-            wt[br, bp] = s
-            wl[br] = n + 1
-            wc[br] += bd
-            wo[s] = br
-        new = wc.sum()
+                tours[br, j] = tours[br, j - 1]
+            tours[br, bp] = s
+            lens[br] = n + 1
+            rcost[br] += bd
+            owner[s] = br
+        new = rcost.sum()
         if new < cur - temps[it] * np.log(max(U[it, 2], 1e-300)):
-            tours[:, :] = wt
-            lens[:] = wl
-            for r in range(N):  # exact costs, not running sums: no drift over many steps
+            for t in range(nt):
+                r = touched[t]
                 rcost[r] = _tour_cost(D, H, r, tours[r], lens[r])
-            owner[:] = wo
             cur = rcost.sum()
             accepted += 1
             if cur < best_cost[0]:
                 best_cost[0] = cur
                 best_tours[:, :] = tours
                 best_lens[:] = lens
+        else:  # undo
+            for t in range(nt):
+                r = touched[t]
+                tours[r, :] = save_t[r]
+                lens[r] = save_l[r]
+                rcost[r] = save_c[r]
+            for k in range(q):
+                owner[removed[k]] = was[k]
+        for t in range(nt):
+            mark[touched[t]] = False
     return accepted
 
 
@@ -157,8 +190,8 @@ def tour_costs(D, H, tours, lens) -> np.ndarray:
 
 
 def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int, *, t0: float, t1: float,
-                      qmin: int, qmax: int, deadline=None) -> tuple[list[tuple[int, ...]], dict]:
-    """The cheapest plan (under the bounds) of ``steps`` ruin-and-recreate steps from ``start``.
+                      qmin: int, qmax: int, chains: int = 1, deadline=None) -> tuple[list[tuple[int, ...]], dict]:
+    """The cheapest plan (under the bounds) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
     ----------
@@ -171,7 +204,11 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     rng
         The run's generator: every uniform number comes from it.
     steps
-        Steps to run (fewer when ``deadline`` expires first).
+        Steps of each chain (fewer when ``deadline`` expires first).
+    chains
+        Independent chains, one after the other, each from ``start`` with the full
+        temperature schedule (the runs of one chain vary widely at ``big_50x200``: the best
+        of a few short chains beats one long one of the same steps).
     t0, t1
         First and last temperature, as shares of the start's mean cost per sensor.
     qmin, qmax
@@ -182,7 +219,8 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     Returns
     -------
     The best plan's sensor sets (sorted tuples, one per robot) and counters
-    ``{"ruin_steps", "ruin_accepted", "ruin_start_bound", "ruin_best_bound"}``.
+    ``{"ruin_steps", "ruin_accepted", "ruin_chains", "ruin_start_bound", "ruin_best_bound"}``
+    (``ruin_steps`` over every chain; ``ruin_chains`` the chains begun).
     """
     N, M = H.shape
     D = np.ascontiguousarray(D, dtype=float)
@@ -195,7 +233,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         tours[r, :len(t)] = t
         lens[r] = len(t)
         owner[t] = r
-    info = {"ruin_steps": 0, "ruin_accepted": 0}
+    info = {"ruin_steps": 0, "ruin_accepted": 0, "ruin_chains": 0}
     rcost = tour_costs(D, H, tours, lens)
     info["ruin_start_bound"] = info["ruin_best_bound"] = float(rcost.sum())
     qmax = int(min(max(qmax, 1), M))
@@ -208,14 +246,21 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     best_t, best_l, best_c = tours.copy(), lens.copy(), np.array([rcost.sum()])
     scale = float(rcost.sum()) / M
     temps = scale * t0 * (t1 / t0) ** (np.arange(steps) / max(steps - 1, 1))
-    for at in range(0, steps, CHUNK):
-        if at and deadline is not None and deadline.expired():
+    stopped = False
+    for _ in range(max(1, int(chains))):
+        if stopped or (info["ruin_chains"] and deadline is not None and deadline.expired()):
             break
-        n = min(CHUNK, steps - at)
-        U = rng.random((n, 3 + qmax))
-        info["ruin_accepted"] += int(ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_t, best_l, best_c,
-                                                   U, temps[at:at + n], qmin, qmax))
-        info["ruin_steps"] += n
+        info["ruin_chains"] += 1
+        t, ln, c, o = tours.copy(), lens.copy(), rcost.copy(), owner.copy()
+        for at in range(0, steps, CHUNK):
+            if info["ruin_steps"] and deadline is not None and deadline.expired():
+                stopped = True
+                break
+            n = min(CHUNK, steps - at)
+            U = rng.random((n, 3 + qmax))
+            info["ruin_accepted"] += int(ruin_recreate(D, H, K, near, t, ln, c, o, best_t, best_l, best_c,
+                                                       U, temps[at:at + n], qmin, qmax))
+            info["ruin_steps"] += n
     info["ruin_best_bound"] = float(best_c[0])
     return [tuple(sorted(t)) for t in _rows(best_t, best_l)], info
 

@@ -84,22 +84,27 @@ worse local optima (median gap 1.27% against 0.68%), hence the default.
 
 Ruin and recreate (``presolve = "ruin"``; the registered name ``coalition-rr`` is coalition-br
 with it and ``restarts = 0``, so the nearest-robot run alone): before the exact descent each
-run's start is improved on the same heading-free bounds by ``ruin_steps`` x ``M`` steps of ruin
-and recreate with simulated-annealing acceptance (:mod:`mes_bench.solvers._ruin`, compiled):
-the robots holding a seed sensor and its nearest ``q`` in ``ruin_q`` (default 5-15) drop them
-(a joint deviation of that coalition), and the sensors are dealt out again one at a time to
-the robot whose tour they lengthen least (a sequential auction of marginal costs); the
+run's start is improved on the same heading-free bounds by ``ruin_chains`` (default 4)
+independent annealing chains of ``ruin_steps`` x ``M`` (default 400 x ``M``) steps of ruin and
+recreate (:mod:`mes_bench.solvers._ruin`, compiled), and the chains' cheapest bound plan is
+kept: the robots holding a seed sensor and its nearest ``q`` in ``ruin_q`` (default 5-15) drop
+them (a joint deviation of that coalition), and the sensors are dealt out again one at a time
+to the robot whose tour they lengthen least (a sequential auction of marginal costs); the
 temperature falls from ``ruin_t0`` to ``ruin_t1`` times the start's mean cost per sensor. The
 stage takes at most ``ruin_share`` (default half) of the time left; nothing is planned in it.
 The bounds ignore turning, which costs about 8% of a plan at ``big_50x200`` and about evenly
-so, hence a good bound plan is a good plan; the exact pair descent and kicks then run as
-above. Measured on a cold ``big_50x200`` oracle (2026-12-23, seeds 0-4, ``--time-limit 60``):
-0.45-1.85% above the optimum (median 0.83%) in 1.7-1.9 s, of which the ruin stage took
-1.2-1.3 s, against 7.4% for the default's nearest run at 5 s. On ``r10x20_m3`` the bound
-optimum it reaches is 1.26% above the optimum for every seed, where the default finds the
-optimum: the bounds' ranking of plans is too coarse there, and the default stays the better
-learner below the table's limit. Defaults chosen on ``big_50x200`` over seeds 0-4 from
-``t0`` in 0.2-1.0, ``t1`` in 0.002-0.01, ``q`` from 3-10 to 8-25 (median exact gap of the
+so (the optimum: 10,683 J exact, 9,849 J on the bounds; the default's nearest run: 11,524 J
+and 10,638 J), hence a good bound plan is a good plan; the exact pair descent and kicks then
+run as above. Measured on a cold ``big_50x200`` oracle (2026-12-23, seeds 0-7,
+``--time-limit 60``): 0.04-0.86% above the optimum (median 0.64%) in 1.5-1.9 s, against 7.4%
+for the default's nearest run at 5 s; 3 chains of 500 x ``M``: median 0.70% (max 1.49%) in
+1.3-1.8 s; 5 of 300: 0.87% (1.39%); one chain of 1,500 x ``M``: 0.83% (1.85%, seeds 0-4).
+One chain's result varies widely with the seed at the same steps (200,000 steps: 0.12-1.80%
+before the exact descent), hence several short chains. On ``r10x20_m3`` the bound optimum it
+reaches is 1.26% above the optimum for every seed, where the default finds the optimum: the
+bounds' ranking of plans is too coarse there, and the default stays the better learner below
+the table's limit. Temperatures and ``q`` chosen on ``big_50x200`` over seeds 0-4 from ``t0``
+in 0.2-1.0, ``t1`` in 0.002-0.01, ``q`` from 3-10 to 8-25 (median exact gap of one chain's
 bound plan: 0.58% for the defaults, 0.66-1.34% for the others).
 
 Reported in ``info``: ``actions``, ``restarts_run``, ``moves``, ``presolve_moves``,
@@ -255,8 +260,8 @@ class CoalitionBR(SolverBase):
     prefers_table = True
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
-                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 1500,
-                "ruin_t0": 0.5, "ruin_t1": 0.01, "ruin_q": (5, 15), "ruin_share": 0.5}
+                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 400,
+                "ruin_chains": 4, "ruin_t0": 0.5, "ruin_t1": 0.01, "ruin_q": (5, 15), "ruin_share": 0.5}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -285,6 +290,9 @@ class CoalitionBR(SolverBase):
         rs = o["ruin_steps"]
         if isinstance(rs, bool) or not isinstance(rs, (int, np.integer)) or rs < 0:
             raise ValueError(f"solver {self.name!r}: ruin_steps must be an integer >= 0, got {rs!r}")
+        rc = o["ruin_chains"]
+        if isinstance(rc, bool) or not isinstance(rc, (int, np.integer)) or rc < 1:
+            raise ValueError(f"solver {self.name!r}: ruin_chains must be an integer >= 1, got {rc!r}")
         t0, t1 = o["ruin_t0"], o["ruin_t1"]
         if not (isinstance(t0, (int, float)) and isinstance(t1, (int, float)) and 0 < t1 <= t0 < math.inf):
             raise ValueError(f"solver {self.name!r}: ruin_t0 and ruin_t1 must be numbers with 0 < ruin_t1 <= ruin_t0, "
@@ -340,7 +348,8 @@ class CoalitionBR(SolverBase):
             clock = Deadline(None if math.isinf(left) else share * left)
             return _ruin.ruin_and_recreate(D, H, problem.m_max, start, rng, steps, t0=float(o["ruin_t0"]),
                                            t1=float(o["ruin_t1"]), qmin=int(o["ruin_q"][0]),
-                                           qmax=int(o["ruin_q"][1]), deadline=clock)
+                                           qmax=int(o["ruin_q"][1]), chains=int(o["ruin_chains"]),
+                                           deadline=clock)
 
         return stage
 

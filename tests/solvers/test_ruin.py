@@ -157,6 +157,24 @@ def test_ruin_and_recreate_stops_at_its_deadline():
     sets, info = _ruin.ruin_and_recreate(D, H, 5, start, rng, 10 ** 7, t0=0.2, t1=0.002, qmin=3, qmax=8, deadline=clock)
     _check_plan(sets, 8, 40, 5)
     assert info["ruin_steps"] == _ruin.CHUNK  # the first chunk runs, the clock stops the rest
+    _, info = _ruin.ruin_and_recreate(D, H, 5, start, rng, 10 ** 7, t0=0.2, t1=0.002, qmin=3, qmax=8, chains=4,
+                                      deadline=clock)
+    assert (info["ruin_steps"], info["ruin_chains"]) == (_ruin.CHUNK, 1)  # nor further chains
+
+
+def test_chains_are_independent_runs_from_the_start_and_the_best_is_kept():
+    rng = np.random.default_rng(21)
+    N, M, K = 5, 18, 4
+    D, H = _random_bounds(rng, N, M)
+    start = [list(range(r, M, N)) for r in range(N)]
+    kw = dict(t0=0.5, t1=0.01, qmin=2, qmax=6)
+    _, three = _ruin.ruin_and_recreate(D, H, K, start, np.random.default_rng(8), 900, chains=3, **kw)
+    # the same generator drawn chain by chain: each chain is a one-chain run of the generator's next draws
+    g = np.random.default_rng(8)
+    ones = [_ruin.ruin_and_recreate(D, H, K, start, g, 900, **kw)[1] for _ in range(3)]
+    assert three["ruin_steps"] == 2700 and three["ruin_chains"] == 3
+    assert three["ruin_best_bound"] == min(o["ruin_best_bound"] for o in ones)
+    assert three["ruin_accepted"] == sum(o["ruin_accepted"] for o in ones)
 
 
 @pytest.mark.parametrize("shape,seed", [((3, 6, 3), 1), ((4, 8, 2), 2), ((5, 9, 3), 3)])
@@ -168,7 +186,9 @@ def test_presolve_ruin_gives_acceptable_plans_never_below_the_optimum(shape, see
         problem, seed=4, budget=Budget(time_limit_s=30))
     assert sol.acceptable
     assert sol.energy_j >= opt - 1e-9 * opt
-    assert sol.info["ruin_steps"] == 1500 * problem.n_sensors
+    opts = get_solver("coalition-rr").options
+    assert sol.info["ruin_steps"] == opts["ruin_steps"] * opts["ruin_chains"] * problem.n_sensors
+    assert sol.info["ruin_chains"] == opts["ruin_chains"]
     assert sol.info["ruin_best_bound"] <= sol.info["ruin_start_bound"]
     again = get_solver("coalition-br", presolve="ruin", restarts=0, actions="oracle").solve(
         problem, seed=4, budget=Budget(time_limit_s=30))
@@ -193,7 +213,7 @@ def test_presolve_ruin_needs_the_oracle():
 
 @pytest.mark.parametrize("options", [{"ruin_steps": -1}, {"ruin_steps": 1.5}, {"ruin_t0": 0.001, "ruin_t1": 0.01},
                                      {"ruin_t1": 0}, {"ruin_q": (0, 3)}, {"ruin_q": (4, 2)}, {"ruin_q": 5},
-                                     {"ruin_share": 0}, {"ruin_share": 1.5}, {"restarts": 0, "start": "random"}])
+                                     {"ruin_share": 0}, {"ruin_share": 1.5}, {"ruin_chains": 0}, {"restarts": 0, "start": "random"}])
 def test_bad_ruin_options_raise(options):
     with pytest.raises(ValueError):
         get_solver("coalition-br", **options)
