@@ -120,6 +120,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from mes_bench.problem import Problem, nearest_sets, sensor_cost_scale
 from mes_bench.solving.base import SolverBase
@@ -142,6 +143,8 @@ KEEP_KICKING = ("auto", "no")
 ENERGY_SLICE = 64
 #: Sensor sets of the table pricer are int64 bitmasks.
 TABLE_MAX_SENSORS = 62
+#: Moves of the compiled table descent between two looks at the clock.
+TABLE_CHUNK = 64
 
 
 def neighbour_pairs(problem: Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -228,7 +231,22 @@ class _TablePricer:
 
         Splits are bit patterns over the pool's sensors in increasing order (bit ``t`` puts
         the ``t``-th smallest sensor of the pool with robot ``i``); the first cheapest wins.
+        Compiled (:func:`_table_price`); :meth:`price_numpy` is the same rule in numpy.
         """
+        n = len(I)
+        gain, a, b = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+        _table_price(np.asarray(I, dtype=np.int64), np.asarray(J, dtype=np.int64), masks, np.asarray(cost, float),
+                     *self.lookup(), self.K, self.M, gain, a, b)
+        return gain, a, b
+
+    def lookup(self) -> tuple:
+        """``(E, is_dense, dense, sorted, order)``: the kernels' view of the set ids and energies."""
+        if self.table is not None:
+            return self.E, True, self.table, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+        return self.E, False, np.zeros(1, dtype=np.int32), self.sorted, np.asarray(self.order, dtype=np.int64)
+
+    def price_numpy(self, I, J, masks, cost):
+        """:meth:`price` in numpy (the reference of the compiled kernel: tests/solvers/test_coalition_br.py)."""
         pools = masks[I] | masks[J]
         at = self.bit_positions                                         # only the M sensors' bits can be set
         bits = (pools[:, None] >> at) & 1
@@ -250,6 +268,109 @@ class _TablePricer:
         cols = np.arange(len(I))
         gain = cost[I] + cost[J] - c[best, cols]
         return gain, sub[best, cols], rest[best, cols]
+
+
+@njit(cache=True, nogil=True)
+def _table_id(mask, is_dense, dense, srt, order):  # pragma: no cover - compiled
+    if is_dense:
+        return dense[mask]
+    lo, hi = 0, len(srt)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if srt[mid] < mask:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < len(srt) and srt[lo] == mask:
+        return order[lo]
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _price_one(i, j, masks, cost, E, is_dense, dense, srt, order, K, M, pos):  # pragma: no cover - compiled
+    """Gain and robot ``i``'s side of the best split of the pair ``(i, j)`` (see :func:`_table_price`)."""
+    pool = masks[i] | masks[j]
+    cnt = 0
+    for s in range(min(M, 62)):
+        if (pool >> s) & 1:
+            pos[cnt] = s
+            cnt += 1
+    best = np.inf
+    ba = np.int64(0)
+    for pat in range(1 << cnt):
+        pop = 0
+        sub = np.int64(0)
+        for t in range(cnt):
+            if (pat >> t) & 1:
+                pop += 1
+                sub |= np.int64(1) << pos[t]
+        if pop > K or cnt - pop > K:
+            continue
+        ida = _table_id(sub, is_dense, dense, srt, order)
+        if ida < 0:
+            continue
+        idb = _table_id(pool ^ sub, is_dense, dense, srt, order)
+        if idb < 0:
+            continue
+        v = E[i, ida] + E[j, idb]
+        if v < best:
+            best = v
+            ba = sub
+    return cost[i] + cost[j] - best, ba
+
+
+@njit(cache=True, nogil=True)
+def _table_price(I, J, masks, cost, E, is_dense, dense, srt, order, K, M, gain, out_a, out_b):  # pragma: no cover
+    """:meth:`_TablePricer.price`, compiled: patterns in increasing order, the first cheapest split wins;
+    no valid split gives gain ``-inf`` with the pattern 0 (everything to ``J``), as the numpy form's argmin."""
+    pos = np.empty(64, dtype=np.int64)
+    for k in range(len(I)):
+        g, ba = _price_one(I[k], J[k], masks, cost, E, is_dense, dense, srt, order, K, M, pos)
+        gain[k] = g
+        out_a[k] = ba
+        out_b[k] = (masks[I[k]] | masks[J[k]]) ^ ba
+
+
+@njit(cache=True, nogil=True)
+def _table_descend(I, J, masks, cost, gain, out_a, out_b, E, is_dense, dense, srt, order, K, M, tol, moves_left,
+                   chunk, log_i, log_j, log_ci, log_cj):  # pragma: no cover - compiled
+    """At most ``chunk`` moves of :meth:`_Run._descend` over the table, in place; returns ``(moves, status)``.
+
+    ``status``: 0 no pair gains (converged), 1 ``moves_left`` spent, 2 the chunk spent with a
+    move pending (the caller checks its clock and calls again). Move ``n`` is logged as the
+    pair ``(log_i[n], log_j[n])`` and the two robots' new costs, so the caller rebuilds the
+    trace with its own sums.
+    """
+    pos = np.empty(64, dtype=np.int64)
+    P = len(I)
+    n = 0
+    while P > 0:
+        k = 0
+        for q in range(1, P):
+            if gain[q] > gain[k]:
+                k = q
+        tot = 0.0
+        for r in range(len(cost)):
+            tot += cost[r]
+        if gain[k] <= tol * max(1.0, tot):
+            return n, 0
+        if n >= moves_left:
+            return n, 1
+        if n >= chunk:
+            return n, 2
+        i, j = I[k], J[k]
+        masks[i], masks[j] = out_a[k], out_b[k]
+        cost[i] = E[i, _table_id(masks[i], is_dense, dense, srt, order)]
+        cost[j] = E[j, _table_id(masks[j], is_dense, dense, srt, order)]
+        log_i[n], log_j[n], log_ci[n], log_cj[n] = i, j, cost[i], cost[j]
+        n += 1
+        for q in range(P):
+            if I[q] == i or I[q] == j or J[q] == i or J[q] == j:
+                g, ba = _price_one(I[q], J[q], masks, cost, E, is_dense, dense, srt, order, K, M, pos)
+                gain[q] = g
+                out_a[q] = ba
+                out_b[q] = (masks[I[q]] | masks[J[q]]) ^ ba
+    return n, 0
 
 
 class CoalitionBR(SolverBase):
@@ -310,6 +431,13 @@ class CoalitionBR(SolverBase):
     def warmup(cls) -> None:
         warmup_kernels()  # the compiled pool bounds of the oracle pricer
         _ruin.warmup()
+        z = np.zeros(1, dtype=np.int64)  # the table pricer's kernels, both lookups
+        for dense in (True, False):
+            look = (np.zeros((1, 2)), dense, np.array([0, 1], dtype=np.int32), np.array([0, 1], dtype=np.int64),
+                    np.array([0, 1], dtype=np.int64))
+            _table_price(z, z, np.ones(1, dtype=np.int64), np.zeros(1), *look, 1, 1, np.zeros(1), z.copy(), z.copy())
+            _table_descend(z, z, np.ones(1, dtype=np.int64), np.zeros(1), np.zeros(1), z.copy(), z.copy(), *look, 1, 1,
+                           GAIN_TOL, 1, 1, z.copy(), z.copy(), np.zeros(1), np.zeros(1))
 
     def skip(self, problem):
         reason = actions_skip(self, problem)
@@ -460,7 +588,7 @@ class _Run:
         self.rng, self.max_moves, self.kicks, self.kick_robots = rng, max_moves, kicks, kick_robots
         self.deadline, self.presolve, self.ruin = deadline, presolve, ruin
         self.ruin_info: dict = {}
-        self.partners = [np.unique(np.concatenate([J[I == r], I[J == r]])) for r in range(N)]
+        self.partners, self.incidence = _pair_layout(I, J, N)
         self.moves = 0
         self.presolve_moves = 0
         self.trace: list[float] = []
@@ -545,9 +673,11 @@ class _Run:
     def _descend(self, pricer, sets, cost, gain, split_a, split_b, touched=None, floor=math.inf, record=True):
         """Best-improvement pair moves until no pair improves (or a limit); updates in place."""
         I, J = self.I, self.J
-        if touched is not None:
-            hit = np.flatnonzero(np.isin(I, touched) | np.isin(J, touched))
+        if touched is not None:  # the pairs with a robot in touched
+            hit = np.flatnonzero(self.incidence[touched].any(axis=0))
             gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], sets, cost)
+        if isinstance(pricer, _TablePricer):
+            return self._descend_table(pricer, sets, cost, gain, split_a, split_b, floor, record)
         moves = 0
         while len(I):  # a single robot has no partner
             k = int(np.argmax(gain))
@@ -571,6 +701,69 @@ class _Run:
             hit = np.flatnonzero((I == i) | (J == i) | (I == j) | (J == j))
             gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], sets, cost)
         return sets, cost, gain, split_a, split_b
+
+
+    def _descend_table(self, pricer, sets, cost, gain, split_a, split_b, floor, record):
+        """:meth:`_descend` over the table, compiled (:func:`_table_descend`): the same moves in the same order.
+
+        The clock is checked before the first move and between chunks of :data:`TABLE_CHUNK`
+        moves (a chunk takes microseconds at the table's sizes); the trace is rebuilt from the
+        kernel's move log with the same sums as the Python loop.
+        """
+        I, J = np.asarray(self.I, dtype=np.int64), np.asarray(self.J, dtype=np.int64)
+        look = pricer.lookup()
+        logs = [np.empty(TABLE_CHUNK, dtype=np.int64), np.empty(TABLE_CHUNK, dtype=np.int64),
+                np.empty(TABLE_CHUNK), np.empty(TABLE_CHUNK)]
+        moves = 0
+        while len(I):
+            k = int(np.argmax(gain))
+            if gain[k] <= GAIN_TOL * max(1.0, float(cost.sum())):
+                break
+            if moves >= self.max_moves:
+                self.status = "max_iter"
+                break
+            if self.deadline.expired():
+                self.status = "time_limit"
+                break
+            before = cost.copy()
+            n, code = _table_descend(I, J, sets, cost, gain, split_a, split_b, *look, self.K, self.M, GAIN_TOL,
+                                     self.max_moves - moves, TABLE_CHUNK, *logs)
+            moves += n
+            if record:
+                self.moves += n
+                for q in range(n):
+                    before[logs[0][q]], before[logs[1][q]] = logs[2][q], logs[3][q]
+                    self.trace.append(min(floor, float(before.sum())))  # the run's best plan so far
+            else:
+                self.presolve_moves += n
+            if code == 0:
+                break
+            if code == 1:
+                self.status = "max_iter"
+                break
+        return sets, cost, gain, split_a, split_b
+
+
+_LAYOUTS: dict = {}
+
+
+def _pair_layout(I, J, N: int):
+    """Each robot's candidate partners (sorted) and the ``(N, pairs)`` incidence of robots in pairs.
+
+    A function of the pairs alone, so kept for the last few pair lists (every run of a
+    solve, and every solve on the same instance, shares them).
+    """
+    key = (N, np.asarray(I).tobytes(), np.asarray(J).tobytes())
+    hit = _LAYOUTS.get(key)
+    if hit is None:
+        partners = [np.unique(np.concatenate([J[I == r], I[J == r]])) for r in range(N)]
+        incidence = np.zeros((N, len(I)), dtype=bool)
+        incidence[I, np.arange(len(I))] = True
+        incidence[J, np.arange(len(J))] = True
+        if len(_LAYOUTS) >= 8:
+            _LAYOUTS.pop(next(iter(_LAYOUTS)))
+        hit = _LAYOUTS[key] = (partners, incidence)
+    return hit
 
 
 def _projection(restarts: int, deadline: Deadline, kept: list):

@@ -237,3 +237,26 @@ def test_keep_kicking_drops_restarts_that_cannot_finish_for_kicks_on_the_best_pl
         with_table, seed=4, budget=Budget(time_limit_s=None))
     assert one.info["kept_kicking"] is False
     assert auto.energy_j <= one.energy_j + 1e-9
+
+
+@pytest.mark.parametrize("lookup", ["dense", "sorted"])
+def test_compiled_table_pricing_is_the_numpy_rule_bit_for_bit(pairs_of_problems, lookup):
+    from mes_bench.solvers.coalition_br import _TablePricer
+
+    rng = np.random.default_rng(17)
+    for with_table, _ in pairs_of_problems:
+        pricer = _TablePricer(with_table)
+        if lookup == "sorted":  # the path of M > 22: binary search over the sorted set masks
+            masks = np.flatnonzero(pricer.table >= 0).astype(np.int64)
+            ids = pricer.table[masks].astype(np.int64)
+            order = np.argsort(masks)
+            pricer.table, pricer.sorted, pricer.order = None, masks[order], ids[order]
+        N, M, K = with_table.n_robots, with_table.n_sensors, with_table.m_max
+        I, J = neighbour_pairs(with_table, 10)
+        for _ in range(20):
+            owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
+            sets = pricer.from_sets([tuple(np.flatnonzero(owner == r)) for r in range(N)])
+            cost = pricer.costs(sets, np.arange(N))
+            got, want = pricer.price(I, J, sets, cost), pricer.price_numpy(I, J, sets, cost)
+            for g, w in zip(got, want):
+                np.testing.assert_array_equal(g, w)
