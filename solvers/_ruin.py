@@ -42,6 +42,19 @@ def _tour_cost(D, H, r, tour, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost):  # pragma: no cover - compiled
+    """Robot ``r`` into the step's undo log (its row saved once per step); returns the log's new length."""
+    if not mark[r]:
+        mark[r] = True
+        touched[nt] = r
+        nt += 1
+        save_t[r, :] = tours[r]
+        save_l[r] = lens[r]
+        save_c[r] = rcost[r]
+    return nt
+
+
+@njit(cache=True, nogil=True)
 def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_lens, best_cost, U, temps, qmin,
                   qmax):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it against Python
     """Run ``len(U)`` steps from the plan ``(tours, lens)``; the current and best plans are updated in place.
@@ -78,13 +91,7 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
             removed[k] = s
             r = owner[s]
             was[k] = r
-            if not mark[r]:
-                mark[r] = True
-                touched[nt] = r
-                nt += 1
-                save_t[r, :] = tours[r]
-                save_l[r] = lens[r]
-                save_c[r] = rcost[r]
+            nt = _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
             n = lens[r]
             p = 0
             while tours[r, p] != s:
@@ -127,13 +134,7 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
                 d = D[tours[r, n - 1], s] + H[r, s] - H[r, tours[r, n - 1]]   # after the last
                 if d < bd:
                     bd, br, bp = d, r, n
-            if not mark[br]:
-                mark[br] = True
-                touched[nt] = br
-                nt += 1
-                save_t[br, :] = tours[br]
-                save_l[br] = lens[br]
-                save_c[br] = rcost[br]
+            nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
             n = lens[br]
             for j in range(n, bp, -1):
                 tours[br, j] = tours[br, j - 1]

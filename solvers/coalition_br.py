@@ -680,14 +680,8 @@ class _Run:
             return self._descend_table(pricer, sets, cost, gain, split_a, split_b, floor, record)
         moves = 0
         while len(I):  # a single robot has no partner
-            k = int(np.argmax(gain))
-            if gain[k] <= GAIN_TOL * max(1.0, float(cost.sum())):
-                break
-            if moves >= self.max_moves:
-                self.status = "max_iter"
-                break
-            if self.deadline.expired():
-                self.status = "time_limit"
+            k = self._next_move(gain, cost, moves)
+            if k is None:
                 break
             i, j = int(I[k]), int(J[k])
             sets[i], sets[j] = split_a[k], split_b[k]
@@ -702,6 +696,19 @@ class _Run:
             gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], sets, cost)
         return sets, cost, gain, split_a, split_b
 
+    def _next_move(self, gain, cost, moves: int) -> int | None:
+        """The pair to move next (the largest gain, first of ties), or ``None``: no pair gains, or a limit
+        stops the descent (``status`` then says which: ``max_iter`` or ``time_limit``)."""
+        k = int(np.argmax(gain))
+        if gain[k] <= GAIN_TOL * max(1.0, float(cost.sum())):
+            return None
+        if moves >= self.max_moves:
+            self.status = "max_iter"
+            return None
+        if self.deadline.expired():
+            self.status = "time_limit"
+            return None
+        return k
 
     def _descend_table(self, pricer, sets, cost, gain, split_a, split_b, floor, record):
         """:meth:`_descend` over the table, compiled (:func:`_table_descend`): the same moves in the same order.
@@ -716,14 +723,7 @@ class _Run:
                 np.empty(TABLE_CHUNK), np.empty(TABLE_CHUNK)]
         moves = 0
         while len(I):
-            k = int(np.argmax(gain))
-            if gain[k] <= GAIN_TOL * max(1.0, float(cost.sum())):
-                break
-            if moves >= self.max_moves:
-                self.status = "max_iter"
-                break
-            if self.deadline.expired():
-                self.status = "time_limit"
+            if self._next_move(gain, cost, moves) is None:
                 break
             before = cost.copy()
             n, code = _table_descend(I, J, sets, cost, gain, split_a, split_b, *look, self.K, self.M, GAIN_TOL,
