@@ -136,7 +136,8 @@ def test_coalition_rr_big(benchmark):
         problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("continuous", inst)))
         sol = get_solver("coalition-rr").solve(problem, seed=seed, budget=Budget(time_limit_s=60))
         walls.append(sol.build_s + sol.solve_s)
-        gap = abs(sol.energy_j - BIG_OPTIMUM_J) / max(sol.energy_j, BIG_OPTIMUM_J)
+        assert sol.energy_j >= BIG_OPTIMUM_J - 0.01  # below the proven optimum would be a pricing bug
+        gap = (sol.energy_j - BIG_OPTIMUM_J) / sol.energy_j
         runs.append({"seed": seed, "energy_j": sol.energy_j, "gap": gap, "status": sol.status,
                      "ruin_steps": sol.info["ruin_steps"], "moves": sol.info["moves"]})
         assert sol.acceptable

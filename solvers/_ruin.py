@@ -26,6 +26,8 @@ caller checks its clock between them.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from numba import njit
@@ -166,8 +168,12 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
     return accepted
 
 
-#: Steps per compiled call: the caller's clock is checked between chunks.
+#: Steps per compiled call: the caller's clock is checked between chunks. Under a clock the first chunk
+#: is :data:`FIRST_CHUNK` steps, and the others at most half the time left at its pace (at least
+#: :data:`MIN_CHUNK`).
 CHUNK = 4096
+FIRST_CHUNK = 256
+MIN_CHUNK = 64
 
 
 def warmup() -> None:
@@ -201,7 +207,8 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     K
         ``m_max``.
     start
-        One sensor sequence per robot (visiting order), at most ``K`` each, every sensor once.
+        One sensor set per robot, at most ``K`` each, every sensor once; each is put in
+        :func:`insertion_order` (``ruin_start_bound`` is that plan's bound).
     rng
         The run's generator: every uniform number comes from it.
     steps
@@ -211,11 +218,13 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         temperature schedule (the runs of one chain vary widely at ``big_50x200``: the best
         of a few short chains beats one long one of the same steps).
     t0, t1
-        First and last temperature, as shares of the start's mean cost per sensor.
+        First and last temperature, as shares of :func:`temperature_scale` (the mean
+        single-sensor tour's bound).
     qmin, qmax
         Sensors removed per step (clipped to ``[1, M]``).
     deadline
-        Optional :class:`~mes_bench.solving.stop.Deadline`, checked between chunks of :data:`CHUNK` steps.
+        Optional :class:`~mes_bench.solving.stop.Deadline`: expired on entry, no step runs (the
+        start is returned); else checked between chunks (:data:`CHUNK`).
 
     Returns
     -------
@@ -230,7 +239,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     lens = np.zeros(N, dtype=np.int64)
     owner = np.full(M, -1, dtype=np.int64)
     for r, t in enumerate(start):
-        t = [int(s) for s in t]
+        t = insertion_order(D, H, r, t)
         tours[r, :len(t)] = t
         lens[r] = len(t)
         owner[t] = r
@@ -239,31 +248,75 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     info["ruin_start_bound"] = info["ruin_best_bound"] = float(rcost.sum())
     qmax = int(min(max(qmax, 1), M))
     qmin = int(min(max(qmin, 1), qmax))
-    if M == 0 or steps <= 0 or np.any(owner < 0):
+    if M == 0 or steps <= 0 or np.any(owner < 0) or (deadline is not None and deadline.expired()):
         return [tuple(sorted(t)) for t in _rows(tours, lens)], info
     Dn = D.copy()
     np.fill_diagonal(Dn, -1.0)  # each sensor first in its own neighbour list
     near = np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :qmax])
     best_t, best_l, best_c = tours.copy(), lens.copy(), np.array([rcost.sum()])
-    scale = float(rcost.sum()) / M
-    temps = scale * t0 * (t1 / t0) ** (np.arange(steps) / max(steps - 1, 1))
-    stopped = False
+    unit = temperature_scale(H)
+
+    def temps(at, n):  # the geometric schedule's steps at .. at + n - 1 (per chunk: no array of every step)
+        return unit * t0 * (t1 / t0) ** (np.arange(at, at + n) / max(steps - 1, 1))
+
+    timed = deadline is not None and deadline.limit_s is not None
+    rate = None  # steps per second, measured on the first chunk
     for _ in range(max(1, int(chains))):
-        if stopped or (info["ruin_chains"] and deadline is not None and deadline.expired()):
+        if info["ruin_chains"] and timed and deadline.expired():
             break
         info["ruin_chains"] += 1
         t, ln, c, o = tours.copy(), lens.copy(), rcost.copy(), owner.copy()
-        for at in range(0, steps, CHUNK):
-            if info["ruin_steps"] and deadline is not None and deadline.expired():
-                stopped = True
+        at = 0
+        while at < steps:
+            if timed and deadline.expired():
                 break
-            n = min(CHUNK, steps - at)
+            n = CHUNK
+            if timed:  # a first small chunk, then chunks of at most half the time left at the measured pace
+                n = FIRST_CHUNK if rate is None else int(min(CHUNK, max(MIN_CHUNK, 0.5 * rate * deadline.remaining())))
+            n = min(n, steps - at)
+            # one draw per chunk: the uniforms a step sees do not depend on the chunks (row-major draws)
             U = rng.random((n, 3 + qmax))
+            begun = time.perf_counter()
             info["ruin_accepted"] += int(ruin_recreate(D, H, K, near, t, ln, c, o, best_t, best_l, best_c,
-                                                       U, temps[at:at + n], qmin, qmax))
+                                                       U, temps(at, n), qmin, qmax))
+            if rate is None:
+                rate = n / max(time.perf_counter() - begun, 1e-9)
             info["ruin_steps"] += n
+            at += n
+        if at < steps:
+            break
     info["ruin_best_bound"] = float(best_c[0])
     return [tuple(sorted(t)) for t in _rows(best_t, best_l)], info
+
+
+def insertion_order(D, H, r: int, sensors) -> list[int]:
+    """A visiting order of ``sensors`` for robot ``r``: farthest from home first (ties by index), each
+    inserted where it costs least on the bounds; independent of the order ``sensors`` come in."""
+    tour: list[int] = []
+    for s in sorted((int(x) for x in sensors), key=lambda x: (-H[r, x], x)):
+        if not tour:
+            tour = [s]
+            continue
+        ext = [None] + tour + [None]
+        costs = []
+        for p in range(len(tour) + 1):
+            a, b = ext[p], ext[p + 1]
+            da = H[r, s] if a is None else D[a, s]
+            db = H[r, s] if b is None else D[s, b]
+            dab = H[r, b] if a is None else (H[r, a] if b is None else D[a, b])
+            costs.append(da + db - dab)
+        p = int(np.argmin(costs))
+        tour.insert(p, s)
+    return tour
+
+
+def temperature_scale(H) -> float:
+    """The mean over sensors of the cheapest single-sensor tour's bound, ``min_r 2 H[r, s]``, J.
+
+    A property of the instance (not of a start plan, nor of how its sensors are numbered):
+    the unit of the annealing temperatures ``t0`` and ``t1``.
+    """
+    return float(np.mean(2.0 * np.min(H, axis=0))) if H.size else 1.0
 
 
 def _rows(tours, lens):

@@ -90,22 +90,25 @@ recreate (:mod:`mes_bench.solvers._ruin`, compiled), and the chains' cheapest bo
 kept: the robots holding a seed sensor and its nearest ``q`` in ``ruin_q`` (default 5-15) drop
 them (a joint deviation of that coalition), and the sensors are dealt out again one at a time
 to the robot whose tour they lengthen least (a sequential auction of marginal costs); the
-temperature falls from ``ruin_t0`` to ``ruin_t1`` times the start's mean cost per sensor. The
+temperature falls from ``ruin_t0`` to ``ruin_t1`` times the instance's mean single-sensor tour
+bound (:func:`mes_bench.solvers._ruin.temperature_scale`: independent of the start and of how
+the sensors are numbered); the start's sets are first put in a cheapest-insertion order. The
 stage takes at most ``ruin_share`` (default half) of the time left; nothing is planned in it.
 The bounds ignore turning, which costs about 8% of a plan at ``big_50x200`` and about evenly
-so (the optimum: 10,683 J exact, 9,849 J on the bounds; the default's nearest run: 11,524 J
-and 10,638 J), hence a good bound plan is a good plan; the exact pair descent and kicks then
-run as above. Measured on a cold ``big_50x200`` oracle (2026-12-23, seeds 0-7,
-``--time-limit 60``): 0.04-0.86% above the optimum (median 0.64%) in 1.5-1.9 s, against 7.4%
-for the default's nearest run at 5 s; 3 chains of 500 x ``M``: median 0.70% (max 1.49%) in
-1.3-1.8 s; 5 of 300: 0.87% (1.39%); one chain of 1,500 x ``M``: 0.83% (1.85%, seeds 0-4).
-One chain's result varies widely with the seed at the same steps (200,000 steps: 0.12-1.80%
-before the exact descent), hence several short chains. On ``r10x20_m3`` the bound optimum it
-reaches is 1.26% above the optimum for every seed, where the default finds the optimum: the
-bounds' ranking of plans is too coarse there, and the default stays the better learner below
-the table's limit. Temperatures and ``q`` chosen on ``big_50x200`` over seeds 0-4 from ``t0``
-in 0.2-1.0, ``t1`` in 0.002-0.01, ``q`` from 3-10 to 8-25 (median exact gap of one chain's
-bound plan: 0.58% for the defaults, 0.66-1.34% for the others).
+so (a plan 0.1% above the optimum, 10,683 J exact, is 9,849 J on the bounds; the default's
+nearest run: 11,524 J and 10,638 J), hence a good bound plan is a good plan; the exact pair
+descent and kicks then run as above. Measured on a cold ``big_50x200`` oracle (2026-12-23,
+seeds 0-7, ``--time-limit 60``): 0.00-1.60% above the optimum (median 0.36%; seed 2 ends at the
+optimum itself) in 1.8-2.4 s, against 7.4% for the default's nearest run at 5 s. One chain's result varies widely with the seed
+at the same steps (200,000 steps: 0.12-1.80% before the exact descent), hence several short
+chains (with the first tuning: 4 chains of 400 x ``M`` steps median 0.64%, max 0.86%; 3 of 500:
+0.70%, 1.49%; 5 of 300: 0.87%, 1.39%; one of 1,500 x ``M``: 0.83%, 1.85%, seeds 0-4). On
+``r10x20_m3`` the bound optimum it reaches is 1.26% above the optimum for every seed, where the
+default finds the optimum: the bounds' ranking of plans is too coarse there, and the default
+stays the better learner below the table's limit. Temperatures and ``q`` chosen on
+``big_50x200`` over seeds 0-4 from ``t0`` in 0.2-1.0, ``t1`` in 0.002-0.01 (then in units of
+the start's cost per sensor, 83-88 J there; the defaults are the same temperatures, about 42 J
+to 0.8 J, in units of the mean single-sensor tour bound, 102.8 J), ``q`` from 3-10 to 8-25.
 
 Reported in ``info``: ``actions``, ``restarts_run``, ``moves``, ``presolve_moves``,
 ``presolve``, ``kicks_run``, ``kicks_accepted``, ``pairs`` (candidate pairs), with ``presolve = "ruin"``
@@ -382,7 +385,7 @@ class CoalitionBR(SolverBase):
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
                 "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 400,
-                "ruin_chains": 4, "ruin_t0": 0.5, "ruin_t1": 0.01, "ruin_q": (5, 15), "ruin_share": 0.5}
+                "ruin_chains": 4, "ruin_t0": 0.4, "ruin_t1": 0.008, "ruin_q": (5, 15), "ruin_share": 0.5}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -415,7 +418,9 @@ class CoalitionBR(SolverBase):
         if isinstance(rc, bool) or not isinstance(rc, (int, np.integer)) or rc < 1:
             raise ValueError(f"solver {self.name!r}: ruin_chains must be an integer >= 1, got {rc!r}")
         t0, t1 = o["ruin_t0"], o["ruin_t1"]
-        if not (isinstance(t0, (int, float)) and isinstance(t1, (int, float)) and 0 < t1 <= t0 < math.inf):
+        real = (int, float, np.integer, np.floating)
+        if not (isinstance(t0, real) and isinstance(t1, real) and not isinstance(t0, bool)
+                and not isinstance(t1, bool) and 0 < t1 <= t0 < math.inf):
             raise ValueError(f"solver {self.name!r}: ruin_t0 and ruin_t1 must be numbers with 0 < ruin_t1 <= ruin_t0, "
                              f"got {t0!r} and {t1!r}")
         q = o["ruin_q"]
@@ -423,7 +428,7 @@ class CoalitionBR(SolverBase):
                 and all(isinstance(x, (int, np.integer)) and not isinstance(x, bool) for x in q) and 1 <= q[0] <= q[1]):
             raise ValueError(f"solver {self.name!r}: ruin_q must be two integers 1 <= q_min <= q_max, got {q!r}")
         share = o["ruin_share"]
-        if not (isinstance(share, (int, float)) and not isinstance(share, bool) and 0 < share <= 1):
+        if not (isinstance(share, real) and not isinstance(share, bool) and 0 < share <= 1):
             raise ValueError(f"solver {self.name!r}: ruin_share must be a number in (0, 1], got {share!r}")
         check_actions_option(self)
 
@@ -541,7 +546,7 @@ class CoalitionBR(SolverBase):
             best, runs = best_of_runs(restarts + extra, one_run, better, deadline, then=go_on)
         sets = pricer.to_sets(best["sets"])
         info = {"restarts_run": len(runs), "moves": best["moves"], "presolve_moves": best["presolve_moves"],
-                "presolve": presolve is not None, "kicks_run": best["kicks"],
+                "presolve": presolve is not None or ruin is not None, "kicks_run": best["kicks"],
                 "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
                 "start": "nearest" if first is not None else "random",
                 "kept_kicking": bool(kept), "pairs": int(len(I)), **best["ruin"]}

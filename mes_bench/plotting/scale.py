@@ -9,8 +9,9 @@ import pandas as pd
 
 from mes_bench.plotting.figure import new_figure, save_figure
 
+#: One colour per solver of the study (4 exact models and a panel of 9: 13 names); more would repeat.
 PALETTE = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
-           "tab:gray", "tab:olive", "tab:cyan", "black", "gold"]
+           "tab:gray", "tab:olive", "tab:cyan", "black", "gold", "navy", "lime", "magenta", "teal"]
 
 
 def _size_axis(ax, sizes) -> None:

@@ -260,3 +260,18 @@ def test_compiled_table_pricing_is_the_numpy_rule_bit_for_bit(pairs_of_problems,
             got, want = pricer.price(I, J, sets, cost), pricer.price_numpy(I, J, sets, cost)
             for g, w in zip(got, want):
                 np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("chunk", [1, 2, 64])
+def test_compiled_table_descent_across_chunks_and_move_caps_is_the_python_loop(pairs_of_problems, monkeypatch, chunk):
+    import mes_bench.solvers.coalition_br as cb
+
+    monkeypatch.setattr(cb, "TABLE_CHUNK", chunk)
+    for with_table, without in pairs_of_problems:
+        for max_iter in (1, 2, 100):
+            opts = {"restarts": 2, "kicks": 2, "max_iter": max_iter}
+            a = get_solver("coalition-br", actions="table", **opts).solve(with_table, seed=3, budget=Budget(time_limit_s=30))
+            b = get_solver("coalition-br", actions="oracle", **opts).solve(without, seed=3, budget=Budget(time_limit_s=30))
+            assert a.tours == b.tours and a.status == b.status
+            np.testing.assert_array_equal(a.trace_energy, b.trace_energy)
+            assert (a.info["moves"], a.converged_at) == (b.info["moves"], b.converged_at)

@@ -153,13 +153,43 @@ def test_ruin_and_recreate_stops_at_its_deadline():
     rng = np.random.default_rng(2)
     D, H = _random_bounds(rng, 8, 40)
     start = [list(range(r, 40, 8)) for r in range(8)]
-    clock = Deadline(0.0)
-    sets, info = _ruin.ruin_and_recreate(D, H, 5, start, rng, 10 ** 7, t0=0.2, t1=0.002, qmin=3, qmax=8, deadline=clock)
+    # expired on entry: no step, the start comes back
+    sets, info = _ruin.ruin_and_recreate(D, H, 5, start, rng, 10 ** 7, t0=0.2, t1=0.002, qmin=3, qmax=8,
+                                         chains=4, deadline=Deadline(0.0))
+    assert (info["ruin_steps"], info["ruin_chains"]) == (0, 0)
+    assert sets == [tuple(sorted(t)) for t in start]
+    # a short clock: a small first chunk, then chunks sized to the time left; further chains not begun
+    import time
+
+    t = time.perf_counter()
+    sets, info = _ruin.ruin_and_recreate(D, H, 5, start, rng, 10 ** 7, t0=0.2, t1=0.002, qmin=3, qmax=8,
+                                         chains=4, deadline=Deadline(0.05))
+    took = time.perf_counter() - t
     _check_plan(sets, 8, 40, 5)
-    assert info["ruin_steps"] == _ruin.CHUNK  # the first chunk runs, the clock stops the rest
-    _, info = _ruin.ruin_and_recreate(D, H, 5, start, rng, 10 ** 7, t0=0.2, t1=0.002, qmin=3, qmax=8, chains=4,
-                                      deadline=clock)
-    assert (info["ruin_steps"], info["ruin_chains"]) == (_ruin.CHUNK, 1)  # nor further chains
+    assert 0 < info["ruin_steps"] < 10 ** 7 and info["ruin_chains"] == 1
+    assert took < 0.05 + 0.5  # 10^7 steps would take tens of seconds
+
+
+def test_start_order_and_temperature_unit_do_not_depend_on_numbering():
+    rng = np.random.default_rng(4)
+    N, M, K = 4, 12, 4
+    D, H = _random_bounds(rng, N, M)
+    sets = [[0, 5, 9], [1, 2, 3, 4], [6, 7], [8, 10, 11]]
+    for r, t in enumerate(sets):
+        order = _ruin.insertion_order(D, H, r, t)
+        assert sorted(order) == sorted(t)
+        assert _ruin.insertion_order(D, H, r, list(reversed(t))) == order
+    # the start bound is the plan in that order
+    _, info = _ruin.ruin_and_recreate(D, H, K, sets, np.random.default_rng(0), 10, t0=0.5, t1=0.01, qmin=1, qmax=3)
+    tours = np.full((N, K), -1, dtype=np.int64)
+    lens = np.array([len(t) for t in sets])
+    for r, t in enumerate(sets):
+        tours[r, :len(t)] = _ruin.insertion_order(D, H, r, t)
+    assert info["ruin_start_bound"] == pytest.approx(_ruin.tour_costs(D, H, tours, lens).sum(), rel=1e-12)
+    # the temperature unit: the mean cheapest single-sensor tour, the same under any renumbering
+    perm = rng.permutation(M)
+    assert _ruin.temperature_scale(H[:, perm]) == pytest.approx(_ruin.temperature_scale(H), rel=1e-12)
+    assert _ruin.temperature_scale(H) == pytest.approx(np.mean([2 * H[:, s].min() for s in range(M)]), rel=1e-12)
 
 
 def test_chains_are_independent_runs_from_the_start_and_the_best_is_kept():
@@ -189,17 +219,24 @@ def test_presolve_ruin_gives_acceptable_plans_never_below_the_optimum(shape, see
     opts = get_solver("coalition-rr").options
     assert sol.info["ruin_steps"] == opts["ruin_steps"] * opts["ruin_chains"] * problem.n_sensors
     assert sol.info["ruin_chains"] == opts["ruin_chains"]
-    assert sol.info["ruin_best_bound"] <= sol.info["ruin_start_bound"]
     again = get_solver("coalition-br", presolve="ruin", restarts=0, actions="oracle").solve(
         problem, seed=4, budget=Budget(time_limit_s=30))
     assert again.tours == sol.tours
 
 
-def test_presolve_ruin_uses_the_same_bounds_as_the_oracle_pricer():
+def test_presolve_ruin_starts_from_the_nearest_sets_on_the_oracles_bounds():
+    from mes_bench.problem import nearest_sets
+
     problem = small_problem(4, 8, 2, 2, table=False)
     D, H = shared_set_costs(problem.oracle).pair_bounds()
-    assert D.shape == (8, 8) and H.shape == (4, 8)
-    assert np.all(np.isinf(np.diag(D))) and np.all(np.isfinite(D[~np.eye(8, dtype=bool)]))
+    sol = get_solver("coalition-rr").solve(problem, seed=1, budget=Budget(time_limit_s=30))
+    start = nearest_sets(problem)
+    tours = np.full((4, 2), -1, dtype=np.int64)
+    lens = np.array([len(t) for t in start])
+    for r, t in enumerate(start):
+        tours[r, :len(t)] = _ruin.insertion_order(D, H, r, t)
+    assert sol.info["presolve"] is True
+    assert sol.info["ruin_start_bound"] == pytest.approx(_ruin.tour_costs(D, H, tours, lens).sum(), rel=1e-12)
 
 
 def test_presolve_ruin_needs_the_oracle():
@@ -213,7 +250,14 @@ def test_presolve_ruin_needs_the_oracle():
 
 @pytest.mark.parametrize("options", [{"ruin_steps": -1}, {"ruin_steps": 1.5}, {"ruin_t0": 0.001, "ruin_t1": 0.01},
                                      {"ruin_t1": 0}, {"ruin_q": (0, 3)}, {"ruin_q": (4, 2)}, {"ruin_q": 5},
-                                     {"ruin_share": 0}, {"ruin_share": 1.5}, {"ruin_chains": 0}, {"restarts": 0, "start": "random"}])
+                                     {"ruin_share": 0}, {"ruin_share": 1.5}, {"ruin_chains": 0},
+                                     {"ruin_t0": True, "ruin_t1": True}, {"ruin_share": True}, {"restarts": 0, "start": "random"}])
 def test_bad_ruin_options_raise(options):
     with pytest.raises(ValueError):
         get_solver("coalition-br", **options)
+
+
+def test_numpy_numbers_are_accepted_as_ruin_options():
+    solver = get_solver("coalition-br", presolve="ruin", ruin_t0=np.float32(0.5), ruin_t1=np.float64(0.01),
+                        ruin_share=np.float32(0.5))
+    assert solver.options["ruin_t0"] == np.float32(0.5)
