@@ -43,6 +43,24 @@ def _tour_cost(D, H, r, tour, n):  # pragma: no cover - compiled
     return c
 
 
+@njit(cache=True, nogil=True, inline="always")  # inlined in the kernel: a call per robot cost 2x
+def _cheapest_insertion(D, H, r, tour, n, s):  # pragma: no cover - compiled
+    """``(cost, position)`` of the cheapest insertion of sensor ``s`` into robot ``r``'s tour of ``n``
+    sensors (the first cheapest position, home end first; ``2 H[r, s]`` into an empty tour)."""
+    if n == 0:
+        return 2.0 * H[r, s], 0
+    bd = H[r, s] + D[s, tour[0]] - H[r, tour[0]]                      # before the first
+    bp = 0
+    for p in range(1, n):                                             # between p - 1 and p
+        d = D[tour[p - 1], s] + D[s, tour[p]] - D[tour[p - 1], tour[p]]
+        if d < bd:
+            bd, bp = d, p
+    d = D[tour[n - 1], s] + H[r, s] - H[r, tour[n - 1]]               # after the last
+    if d < bd:
+        bd, bp = d, n
+    return bd, bp
+
+
 @njit(cache=True, nogil=True)
 def _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost):  # pragma: no cover - compiled
     """Robot ``r`` into the step's undo log (its row saved once per step); returns the log's new length."""
@@ -118,24 +136,11 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
             br = -1
             bp = -1
             for r in range(N):
-                n = lens[r]
-                if n >= K:
+                if lens[r] >= K:
                     continue
-                if n == 0:
-                    d = 2.0 * H[r, s]
-                    if d < bd:
-                        bd, br, bp = d, r, 0
-                    continue
-                d = H[r, s] + D[s, tours[r, 0]] - H[r, tours[r, 0]]          # before the first
+                d, p = _cheapest_insertion(D, H, r, tours[r], lens[r], s)
                 if d < bd:
-                    bd, br, bp = d, r, 0
-                for p in range(1, n):                                         # between p - 1 and p
-                    d = D[tours[r, p - 1], s] + D[s, tours[r, p]] - D[tours[r, p - 1], tours[r, p]]
-                    if d < bd:
-                        bd, br, bp = d, r, p
-                d = D[tours[r, n - 1], s] + H[r, s] - H[r, tours[r, n - 1]]   # after the last
-                if d < bd:
-                    bd, br, bp = d, r, n
+                    bd, br, bp = d, r, p
             nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
             n = lens[br]
             for j in range(n, bp, -1):
@@ -291,23 +296,15 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
 
 def insertion_order(D, H, r: int, sensors) -> list[int]:
     """A visiting order of ``sensors`` for robot ``r``: farthest from home first (ties by index), each
-    inserted where it costs least on the bounds; independent of the order ``sensors`` come in."""
-    tour: list[int] = []
-    for s in sorted((int(x) for x in sensors), key=lambda x: (-H[r, x], x)):
-        if not tour:
-            tour = [s]
-            continue
-        ext = [None] + tour + [None]
-        costs = []
-        for p in range(len(tour) + 1):
-            a, b = ext[p], ext[p + 1]
-            da = H[r, s] if a is None else D[a, s]
-            db = H[r, s] if b is None else D[s, b]
-            dab = H[r, b] if a is None else (H[r, a] if b is None else D[a, b])
-            costs.append(da + db - dab)
-        p = int(np.argmin(costs))
-        tour.insert(p, s)
-    return tour
+    inserted where it costs least on the bounds (the kernel's rule); independent of the order
+    ``sensors`` come in."""
+    todo = sorted((int(x) for x in sensors), key=lambda x: (-H[r, x], x))
+    tour = np.full(max(len(todo), 1), -1, dtype=np.int64)
+    for n, s in enumerate(todo):
+        _, p = _cheapest_insertion(D, H, r, tour, n, s)
+        tour[p + 1:n + 1] = tour[p:n].copy()
+        tour[p] = s
+    return [int(s) for s in tour[:len(todo)]]
 
 
 def temperature_scale(H) -> float:

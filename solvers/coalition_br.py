@@ -390,15 +390,11 @@ class CoalitionBR(SolverBase):
     def __init__(self, **options):
         super().__init__(**options)
         o = self.options
-        for key in ("max_iter", "restarts", "neighbours"):
-            low = 0 if key == "restarts" and o["start"] == "nearest" else 1  # the nearest run alone
+        lows = {"max_iter": 1, "restarts": 0 if o["start"] == "nearest" else 1,  # 0: the nearest run alone
+                "neighbours": 1, "kicks": 0, "kick_robots": 2, "ruin_steps": 0, "ruin_chains": 1}
+        for key, low in lows.items():
             if isinstance(o[key], bool) or not isinstance(o[key], (int, np.integer)) or o[key] < low:
                 raise ValueError(f"solver {self.name!r}: {key} must be an integer >= {low}, got {o[key]!r}")
-        if isinstance(o["kicks"], bool) or not isinstance(o["kicks"], (int, np.integer)) or o["kicks"] < 0:
-            raise ValueError(f"solver {self.name!r}: kicks must be an integer >= 0, got {o['kicks']!r}")
-        if isinstance(o["kick_robots"], bool) or not isinstance(o["kick_robots"], (int, np.integer)) \
-                or o["kick_robots"] < 2:
-            raise ValueError(f"solver {self.name!r}: kick_robots must be an integer >= 2, got {o['kick_robots']!r}")
         if not float(o["penalty"]) >= 0:
             raise ValueError(f"solver {self.name!r}: penalty must be >= 0")
         k = o["nearest_kicks"]
@@ -411,12 +407,6 @@ class CoalitionBR(SolverBase):
             raise ValueError(f"solver {self.name!r}: start must be one of {', '.join(STARTS)}, got {o['start']!r}")
         if o["presolve"] not in PRESOLVE:
             raise ValueError(f"solver {self.name!r}: presolve must be one of {', '.join(PRESOLVE)}, got {o['presolve']!r}")
-        rs = o["ruin_steps"]
-        if isinstance(rs, bool) or not isinstance(rs, (int, np.integer)) or rs < 0:
-            raise ValueError(f"solver {self.name!r}: ruin_steps must be an integer >= 0, got {rs!r}")
-        rc = o["ruin_chains"]
-        if isinstance(rc, bool) or not isinstance(rc, (int, np.integer)) or rc < 1:
-            raise ValueError(f"solver {self.name!r}: ruin_chains must be an integer >= 1, got {rc!r}")
         t0, t1 = o["ruin_t0"], o["ruin_t1"]
         real = (int, float, np.integer, np.floating)
         if not (isinstance(t0, real) and isinstance(t1, real) and not isinstance(t0, bool)
@@ -504,6 +494,7 @@ class CoalitionBR(SolverBase):
                 presolve = pricer if mode == "oracle" else _OraclePricer(problem)
             ruin = self.ruin(problem, deadline)
             I, J = neighbour_pairs(problem, int(o["neighbours"]))
+            layout = _pair_layout(I, J, N)
             build_s = sw.elapsed()
             # start "nearest": one run more, first, from the nearest-robot sets, with a generator of its
             # own (spawned: the random restarts draw exactly what they drew without it)
@@ -519,12 +510,13 @@ class CoalitionBR(SolverBase):
             def one_run(k):
                 if k < extra:
                     run = _Run(pricer, I, J, N, M, K, first_rng, max_moves, self.nearest_kicks(),
-                               int(o["kick_robots"]), deadline, presolve, start=first, ruin=ruin)
+                               int(o["kick_robots"]), deadline, presolve, start=first, ruin=ruin, layout=layout)
                     if keep:
                         run.extend = _projection(restarts, deadline, kept)
                     return run.result()
                 return _Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
-                            int(o["kicks"]), int(o["kick_robots"]), deadline, presolve, ruin=ruin).result()
+                            int(o["kicks"]), int(o["kick_robots"]), deadline, presolve, ruin=ruin,
+                            layout=layout).result()
 
             def better(new, old):
                 return new["energy"] < old["energy"] - 1e-12
@@ -539,7 +531,7 @@ class CoalitionBR(SolverBase):
                 kept.append(True)
                 best = min(runs, key=lambda r: r["energy"])
                 run = _Run(pricer, I, J, N, M, K, more_rng, max_moves, 0, int(o["kick_robots"]), deadline,
-                           None, start=pricer.to_sets(best["sets"]))
+                           None, start=pricer.to_sets(best["sets"]), layout=layout)
                 run.extend = lambda: True  # the clock ends it
                 return run.result
 
@@ -587,13 +579,13 @@ class _Run:
     """
 
     def __init__(self, pricer, I, J, N, M, K, rng, max_moves, kicks, kick_robots, deadline, presolve=None,
-                 start=None, ruin=None):
+                 start=None, ruin=None, layout=None):
         self.pricer, self.I, self.J, self.N, self.M, self.K = pricer, I, J, N, M, K
         self.start = start
         self.rng, self.max_moves, self.kicks, self.kick_robots = rng, max_moves, kicks, kick_robots
         self.deadline, self.presolve, self.ruin = deadline, presolve, ruin
         self.ruin_info: dict = {}
-        self.partners, self.incidence = _pair_layout(I, J, N)
+        self.partners, self.incidence = layout if layout is not None else _pair_layout(I, J, N)
         self.moves = 0
         self.presolve_moves = 0
         self.trace: list[float] = []
@@ -697,7 +689,7 @@ class _Run:
                 self.trace.append(min(floor, float(cost.sum())))  # the run's best plan so far
             else:
                 self.presolve_moves += 1
-            hit = np.flatnonzero((I == i) | (J == i) | (I == j) | (J == j))
+            hit = np.flatnonzero(self.incidence[i] | self.incidence[j])
             gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], sets, cost)
         return sets, cost, gain, split_a, split_b
 
@@ -749,26 +741,14 @@ class _Run:
         return sets, cost, gain, split_a, split_b
 
 
-_LAYOUTS: dict = {}
-
-
 def _pair_layout(I, J, N: int):
-    """Each robot's candidate partners (sorted) and the ``(N, pairs)`` incidence of robots in pairs.
-
-    A function of the pairs alone, so kept for the last few pair lists (every run of a
-    solve, and every solve on the same instance, shares them).
-    """
-    key = (N, np.asarray(I).tobytes(), np.asarray(J).tobytes())
-    hit = _LAYOUTS.get(key)
-    if hit is None:
-        partners = [np.unique(np.concatenate([J[I == r], I[J == r]])) for r in range(N)]
-        incidence = np.zeros((N, len(I)), dtype=bool)
-        incidence[I, np.arange(len(I))] = True
-        incidence[J, np.arange(len(J))] = True
-        if len(_LAYOUTS) >= 8:
-            _LAYOUTS.pop(next(iter(_LAYOUTS)))
-        hit = _LAYOUTS[key] = (partners, incidence)
-    return hit
+    """Each robot's candidate partners (sorted) and the ``(N, pairs)`` incidence of robots in pairs
+    (computed once per solve: every run shares the pairs)."""
+    partners = [np.unique(np.concatenate([J[I == r], I[J == r]])) for r in range(N)]
+    incidence = np.zeros((N, len(I)), dtype=bool)
+    incidence[I, np.arange(len(I))] = True
+    incidence[J, np.arange(len(J))] = True
+    return partners, incidence
 
 
 def _projection(restarts: int, deadline: Deadline, kept: list):
