@@ -146,9 +146,9 @@ def test_one_iteration_50x200_oracle(benchmark, name):
 
 @pytest.mark.benchmark(group="one iteration, 10 x 7241")
 def test_one_iteration_coalition_br(benchmark, problem):
-    from mes_bench.solvers.coalition_br import _TablePricer
+    from mes_bench.solvers.coalition_br import TablePricer
 
-    pricer = _TablePricer(problem)
+    pricer = TablePricer(problem)
     rng = np.random.default_rng(0)
     masks = np.zeros(problem.n_robots, dtype=np.int64)
     for k, s in enumerate(rng.permutation(problem.n_sensors)):

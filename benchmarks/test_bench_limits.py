@@ -29,8 +29,9 @@ SIZES = {"4x12_m4": (4, 12, 4, 1), "4x20_m5": (4, 20, 5, 2), "3x11_m5": (3, 11, 
 _CASE = r"""
 import json, sys, time
 from mes_bench.actions import build_action_table
-from mes_bench.bench.memory import (Sizes, peak_rss_bytes, reset_peak_rss, rss_bytes, skip_reason, solver_bytes,
+from mes_bench.bench.memory import (peak_rss_bytes, reset_peak_rss, rss_bytes, skip_reason, solver_bytes,
                                     table_build_bytes, DEFAULT_MEMORY_LIMIT)
+from mes_bench.solving.sizes import Sizes
 from mes_bench.generate import generate_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem

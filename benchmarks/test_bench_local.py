@@ -82,14 +82,14 @@ def test_r10x20(benchmark, name, mode):
 
 @pytest.mark.benchmark(group="big_50x200, one pricing of every candidate pair (oracle)")
 def test_pair_pricing_big(benchmark):
-    from mes_bench.solvers.coalition_br import _OraclePricer, neighbour_pairs
+    from mes_bench.solvers.coalition_br import OraclePricer, neighbour_pairs
 
     inst = load_instance(BIG)
     problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("continuous", inst)))
     N, M, K = problem.n_robots, problem.n_sensors, problem.m_max
     rng = np.random.default_rng(0)
     owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
-    pricer = _OraclePricer(problem)
+    pricer = OraclePricer(problem)
     sets = pricer.from_sets([tuple(np.flatnonzero(owner == r).tolist()) for r in range(N)])
     cost = pricer.costs(sets, np.arange(N))
     I, J = neighbour_pairs(problem, 10)

@@ -253,7 +253,7 @@ def cmd_run(args) -> int:
                            cache_dir=args.cache_dir,
                            use_cache=not args.no_cache, figures=not args.no_figures,
                            partition=args.partition, jobs=args.jobs, scheduler=args.scheduler,
-                           memory_limit_bytes=args.memory_limit, isolate=args.isolate)
+                           memory_limit_bytes=args.memory_limit, isolate=args.isolate, oracle=args.oracle)
     except ValueError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
@@ -278,6 +278,9 @@ def cmd_run(args) -> int:
         return EXIT_INTERRUPTED
     n = len(result.results)
     print(f"{n} rows -> {result.out_dir / 'results.csv'}")
+    code = _write_run_report(result.out_dir, None)
+    if code != EXIT_OK:
+        return code
     print(f"report   -> {result.out_dir / 'report.md'}")
     if result.errors:
         _err(f"{result.errors} cell(s) raised an error; see the report")
@@ -285,11 +288,54 @@ def cmd_run(args) -> int:
     return EXIT_OK
 
 
+def _write_run_report(out_dir: Path, figures: bool | None) -> int:
+    """Write a finished run folder's report (under its lock); the exit code."""
+    from mes_bench.bench.store import FolderBusyError, RunLock
+    from mes_bench.errors import InputError
+    from mes_bench.report.run import write_report
+
+    try:
+        with RunLock(out_dir):
+            write_report(out_dir, figures=figures)
+    except InputError as exc:
+        _err(f"no report written:\n{exc}")
+        return EXIT_BAD_INPUT
+    except FolderBusyError as exc:
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        _err(f"{out_dir}: cannot write the report: {(exc.strerror or str(exc)).lower()}; results.csv is complete; "
+             f"free some space and run `mes-bench report {out_dir}` to write it")
+        return EXIT_WRITE_FAILED
+    except KeyboardInterrupt:
+        _err(f"interrupted; results.csv is complete, report.md may be missing: run `mes-bench report {out_dir}`")
+        return EXIT_INTERRUPTED
+    return EXIT_OK
+
+
+def cmd_report(args) -> int:
+    from mes_bench.fileio import output_dir_problem
+
+    out_dir = Path(args.run)
+    if not out_dir.is_dir():
+        _err(f"{out_dir}: not a run folder (no such folder)")
+        return EXIT_BAD_INPUT
+    why = output_dir_problem(out_dir)
+    if why is not None:
+        _err(f"{out_dir}: {why}")
+        return EXIT_BAD_INPUT
+    code = _write_run_report(out_dir, False if args.no_figures else None)
+    if code == EXIT_OK:
+        print(f"report -> {out_dir / 'report.md'}")
+    return code
+
+
 def cmd_plan(args) -> int:
     from mes_bench.errors import InputError
     from mes_bench.instance import load_instance
     from mes_bench.paths import make_planner
-    from mes_bench.plotting.maps import plan_figure, tour_plans
+    from mes_bench.plotting.maps import plan_figure
+    from mes_bench.tours import tour_plans
 
     try:
         inst = load_instance(args.instance)
@@ -513,8 +559,13 @@ def cmd_schema(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from mes_bench import __version__
-    from mes_bench.bench.config import ISOLATION, PARTITIONS
+    from mes_bench.bench.config import ISOLATION, ORACLE_STARTS, PARTITIONS
     from mes_bench.bench.memory import DEFAULT_MEMORY_LIMIT
+    from mes_bench.energy.engines import DEFAULT_ENGINE
+    from mes_bench.game import UTILITIES
+    from mes_bench.importers.common import HEADING_RULES
+    from mes_bench.paths import DEFAULT_PLANNER, ENGINES, PLANNERS
+    from mes_bench.solving.actions import ACTION_MODES
 
     p = argparse.ArgumentParser(prog="mes-bench", description=(
         "Benchmark suite for energy-aware multi-robot data collection: game-theoretic "
@@ -523,10 +574,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def planner_args(sp, cache: bool = True):
-        sp.add_argument("--planner", default="continuous", choices=["continuous", "lattice", "turn-line"],
-                        help="segment planner (default: continuous)")
-        sp.add_argument("--energy-engine", default="analytic", choices=["analytic", "casadi"],
-                        help="velocity-profile engine for segment energies (default: analytic)")
+        sp.add_argument("--planner", default=DEFAULT_PLANNER, choices=list(PLANNERS),
+                        help=f"segment planner (default: {DEFAULT_PLANNER})")
+        sp.add_argument("--energy-engine", default=DEFAULT_ENGINE, choices=list(ENGINES),
+                        help=f"velocity-profile engine for segment energies (default: {DEFAULT_ENGINE})")
         if not cache:
             return
         sp.add_argument("--cache-dir", default=None, help="action-table cache (default: ~/.cache/mes-bench)")
@@ -561,7 +612,7 @@ def build_parser() -> argparse.ArgumentParser:
             fp.add_argument("--robots", type=_positive_int, default=None, metavar="R",
                             help="robots in all, dealt to the depots in turn (default: VEHICLES, "
                                  "else ceil(customers / m_max))")
-        fp.add_argument("--heading", default="centroid", choices=["centroid", "nearest", "east"],
+        fp.add_argument("--heading", default="centroid", choices=list(HEADING_RULES),
                         help="robots face the customers' centroid (default), their nearest customer, or east")
         fp.add_argument("--scale", type=float, default=1.0, help="metres per file unit (default 1)")
         fp.add_argument("--comm-range", type=float, default=None, help="robots' communication range in metres")
@@ -583,12 +634,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--time-limit", type=_positive_float_or_none, default=60.0,
                     help="seconds per cell, or 'none' (default 60)")
     sp.add_argument("--max-iter", type=_positive_int, default=None, help="iteration cap for learners")
-    sp.add_argument("--utility", default=None, choices=["paper", "paper-gated", "paper-global", "marginal"],
+    sp.add_argument("--utility", default=None, choices=list(UTILITIES),
                     help="utility of the game-theoretic learners (default: marginal)")
     sp.add_argument("--penalty", type=float, default=None,
-                    help="marginal utility's penalty C, in units of the median single-sensor tour energy")
+                    help="marginal utility's penalty C, in units of the sensor cost scale (the dearest sensor "
+                         "to visit alone: max over sensors of the cheapest single-sensor tour)")
     sp.add_argument("--restarts", type=_positive_int, default=None, help="independent runs per learner cell")
-    sp.add_argument("--actions", default=None, choices=["auto", "table", "oracle"],
+    sp.add_argument("--actions", default=None, choices=list(ACTION_MODES),
                     help="learners: play over action-table rows or over routes through the route oracle "
                          "(default auto: the table where it is built, else the oracle)")
     sp.add_argument("--out", default=None, metavar="DIR", help="output folder (default: reports/runs/<time>)")
@@ -604,10 +656,19 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--isolate", default="auto", choices=list(ISOLATION),
                     help="run cells in a watched child process: auto (large memory estimates, cells that "
                          "crashed before), always, never (default auto)")
+    sp.add_argument("--oracle", default="cold", choices=list(ORACLE_STARTS),
+                    help="how each cell's route oracle starts: cold, on a fresh oracle holding only the action "
+                         "table's segments, so no cell reuses segments an earlier cell planned (default); shared, "
+                         "one oracle per instance (faster; times then depend on the order of the cells)")
     sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier run in --out")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     planner_args(sp)
     sp.set_defaults(func=cmd_run)
+
+    sp = sub.add_parser("report", help="write a finished run folder's report again from its files")
+    sp.add_argument("run", metavar="RUN_DIR", help="a folder `mes-bench run` finished (results.csv, run.json)")
+    sp.add_argument("--no-figures", action="store_true")
+    sp.set_defaults(func=cmd_report)
 
     sp = sub.add_parser("plan", help="plan one robot's tour; print segment energies, draw it")
     sp.add_argument("instance", metavar="INSTANCE")
@@ -619,7 +680,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("analyze", help="enumerate a small game's equilibria and check its potential")
     sp.add_argument("instance", metavar="INSTANCE")
-    sp.add_argument("--utility", default="marginal", choices=["paper", "paper-gated", "paper-global", "marginal"])
+    sp.add_argument("--utility", default="marginal", choices=list(UTILITIES))
     sp.add_argument("--penalty", type=float, default=2.0,
                     help="marginal utility's C in units of the sensor cost scale (default 2)")
     planner_args(sp)
@@ -632,7 +693,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--instances", default="instances/paper", help="folder holding case1.json and case2.json")
     sp.add_argument("--jobs", type=_positive_int, default=1, help="cells run at once in local processes (default 1)")
     sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier reproduction in --out")
-    sp.add_argument("--actions", choices=["auto", "table", "oracle"], default="auto",
+    sp.add_argument("--actions", choices=list(ACTION_MODES), default="auto",
                     help="learners: play over action-table rows or over routes through the route oracle "
                          "(default auto: the table, which the paper's cases have)")
     sp.add_argument("--quiet", action="store_true")

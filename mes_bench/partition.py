@@ -175,6 +175,41 @@ class Partition:
     bbox: tuple[float, float, float, float]
     boundaries: tuple[Boundary, ...]
 
+    def to_dict(self) -> dict:
+        """A JSON-ready form (hulls as WKT; the groups' sub-instances are left out): what a run
+        stores so that its report can draw and describe the split without splitting again."""
+        return {
+            "groups": [{"index": g.index, "robots": list(g.robots), "robot_ids": list(g.robot_ids),
+                        "sensors": list(g.sensors), "sensor_ids": list(g.sensor_ids),
+                        "hull": shapely.to_wkt(g.hull, rounding_precision=-1), "capacity": g.capacity}
+                       for g in self.groups],
+            "links": [list(x) for x in self.links], "nearest": list(self.nearest),
+            "assignment": list(self.assignment),
+            "moves": [{"sensor": m.sensor, "from_group": m.from_group, "to_group": m.to_group,
+                       "distance_m": m.distance_m, "nearest_distance_m": m.nearest_distance_m} for m in self.moves],
+            "cover_lower_bound": self.cover_lower_bound, "bbox": list(self.bbox),
+            "boundaries": [{"groups": list(b.groups), "xy": np.asarray(b.xy, dtype=float).tolist()}
+                           for b in self.boundaries],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping, instance: Instance | None = None) -> "Partition":
+        """The inverse of :meth:`to_dict`; with ``instance`` (the split one) the groups' sub-instances
+        are rebuilt, else they are ``None``."""
+        groups = tuple(Group(
+            index=int(g["index"]), robots=tuple(int(i) for i in g["robots"]), robot_ids=tuple(g["robot_ids"]),
+            sensors=tuple(int(j) for j in g["sensors"]), sensor_ids=tuple(g["sensor_ids"]),
+            hull=shapely.from_wkt(g["hull"]), capacity=int(g["capacity"]),
+            instance=(_sub_instance(instance, int(g["index"]), g["robots"], g["sensors"])
+                      if instance is not None and g["sensors"] else None)) for g in data["groups"])
+        return cls(groups=groups, links=tuple((int(i), int(j)) for i, j in data["links"]),
+                   nearest=tuple(int(x) for x in data["nearest"]), assignment=tuple(int(x) for x in data["assignment"]),
+                   moves=tuple(Move(int(m["sensor"]), int(m["from_group"]), int(m["to_group"]), float(m["distance_m"]),
+                                    float(m["nearest_distance_m"])) for m in data["moves"]),
+                   cover_lower_bound=int(data["cover_lower_bound"]), bbox=tuple(float(x) for x in data["bbox"]),
+                   boundaries=tuple(Boundary((int(b["groups"][0]), int(b["groups"][1])), np.asarray(b["xy"], dtype=float))
+                                    for b in data["boundaries"]))
+
 
 # ---------------------------------------------------------------------------------------
 # 1-2. Communication graph and clique cover

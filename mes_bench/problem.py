@@ -13,6 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mes_bench.actions import ActionTable, count_actions
+from mes_bench.tours import home_code, none_code
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,10 @@ class Problem:
         self.robot_ids = list(table.robot_ids if table is not None else oracle.instance.robot_ids)
         self.sensor_ids = list(table.sensor_ids if table is not None else oracle.instance.sensor_ids)
         self.m_max = int(src.m_max)
+
+    def with_oracle(self, oracle) -> "Problem":
+        """The same problem (same action table, if any) seen through another route oracle."""
+        return Problem(self._table, self.name, oracle=oracle, table_factory=self._table_factory)
 
     # -- the table ----------------------------------------------------------------------
     @property
@@ -285,7 +290,7 @@ def sensor_cost_scale(problem: Problem) -> float:
     if M == 0:
         return 1.0
     oracle = problem.oracle
-    H, NONE = M, M + 1
+    H, NONE = home_code(M), none_code(M)
     # the oracle's admissible segment bounds (nothing planned) narrow each sensor's candidates:
     # a robot whose single-sensor tour is bounded above a tour already planned for that sensor
     # cannot be the nearest; only the others are planned, nearest bound first

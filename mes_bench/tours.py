@@ -18,6 +18,8 @@ action tables compute each distinct segment once.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from mes_bench.paths.geometry import Pose
@@ -96,3 +98,62 @@ def tour_segments(home: Pose | np.ndarray, sensor_xy: np.ndarray, sequence: list
     triples, valid = sequence_triples(arr, M)
     starts, goals = triple_poses(triples[0][valid[0]], np.asarray(home, dtype=float), sensor_xy)
     return [(Pose(*map(float, s)), Pose(*map(float, g))) for s, g in zip(starts, goals)]
+
+
+def tour_plans(instance, robot_index: int, sequence: list[int], planner) -> list:
+    """The planned segments (``PathPlan``) of one robot's tour."""
+    return [planner.plan(s, g) for s, g in tour_segments(instance.robot_poses()[robot_index],
+                                                            instance.sensor_xy(), sequence)]
+
+
+def all_tour_plans(instance, sequences: dict[int, list[int]], planner) -> dict[int, list]:
+    """The planned segments of several robots' tours (robot index -> sensor indices).
+
+    Uses the planner's batched ``plan_many`` where it has one (one search for every segment;
+    the plans then carry no velocity profile), else :func:`tour_plans` per robot.
+    """
+    if not hasattr(planner, "plan_many"):
+        return {i: tour_plans(instance, i, seq, planner) for i, seq in sequences.items()}
+    poses, sxy = instance.robot_poses(), instance.sensor_xy()
+    segs = {i: tour_segments(poses[i], sxy, seq) for i, seq in sequences.items()}
+    flat = [sg for i in segs for sg in segs[i]]
+    if not flat:
+        return {i: [] for i in segs}
+    plans = planner.plan_many(np.array([s for s, _ in flat], dtype=float), np.array([g for _, g in flat], dtype=float))
+    out, k = {}, 0
+    for i in segs:
+        out[i] = plans[k:k + len(segs[i])]
+        k += len(segs[i])
+    return out
+
+
+def plan_tours(instance, routes: dict[str, list[str]], planner) -> dict[str, list]:
+    """Robot id -> the planned segments of its tour, for ``routes`` (robot id -> sensor ids;
+    robots without sensors are left out), through :func:`all_tour_plans`."""
+    index = {s.id: j for j, s in enumerate(instance.sensors)}
+    seqs = {i: [index[s] for s in routes.get(r.id, [])] for i, r in enumerate(instance.robots)}
+    plans = all_tour_plans(instance, {i: q for i, q in seqs.items() if q}, planner)
+    return {instance.robots[i].id: p for i, p in plans.items()}
+
+
+@dataclass(frozen=True, eq=False)
+class DrawnSegment:
+    """A planned segment as a run stores it for drawing: its polyline and energy."""
+
+    xy: np.ndarray
+    energy_j: float
+
+    def points(self) -> np.ndarray:
+        return self.xy
+
+
+def tours_to_json(tours: dict[str, list]) -> dict:
+    """Planned tours (robot id -> segments with ``points()`` and ``energy_j``) as JSON-ready lists."""
+    return {rid: [{"energy_j": float(p.energy_j), "xy": np.round(np.asarray(p.points(), dtype=float), 4).tolist()}
+                  for p in plans] for rid, plans in tours.items()}
+
+
+def tours_from_json(data: dict) -> dict[str, list[DrawnSegment]]:
+    """The inverse of :func:`tours_to_json`."""
+    return {rid: [DrawnSegment(np.asarray(p["xy"], dtype=float).reshape(-1, 2), float(p["energy_j"])) for p in plans]
+            for rid, plans in data.items()}

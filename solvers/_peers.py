@@ -64,6 +64,7 @@ from mes_bench.problem import Problem
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, make_solution
 from mes_bench.solving.stop import Deadline
+from mes_bench.tours import home_code, none_code
 
 COST_MODELS = ("auto", "line", "arc-state")
 #: The largest allowed arc is scaled to this many integer units.
@@ -229,7 +230,7 @@ def arc_state_layout(N: int, M: int, m_max: int) -> ArcStateLayout:
     and the way home of a pair; from ``m_max = 3`` ``(s -> t) -> (t -> u)``.
     """
     k = min(m_max, M)
-    H, NONE = M, M + 1
+    H, NONE = home_code(M), none_code(M)
     rr, ss = (x.reshape(-1) for x in np.meshgrid(np.arange(N), np.arange(M), indexing="ij"))
     if k >= 2:
         ps, pt = (x.reshape(-1) for x in np.meshgrid(np.arange(M), np.arange(M), indexing="ij"))

@@ -1,6 +1,6 @@
 """Ruin and recreate over the heading-free bounds: coalition-br's ``presolve = "ruin"`` stage.
 
-The bound game (:class:`~mes_bench.solvers._sets.SetCosts`' pair bounds): a segment
+The bound game (:class:`~mes_bench.routes.sets.SetCosts`' pair bounds): a segment
 ``p -> q`` costs the free-time rest-to-rest straight-line energy ``E_line(|p - q|)``,
 which depends on the two points alone, so a robot's tour cost is a sum over its
 consecutive pairs, home first and last. Nothing is planned.

@@ -24,8 +24,36 @@ import numpy as np
 import scipy.sparse as sp
 
 from mes_bench.problem import Problem
+from mes_bench.solving.sizes import Sizes
 
 _banner_done = False
+
+# Memory of a MILP through cvxpy and HiGHS (bytes; measured peaks in docs/design-measurements.md,
+# with margins): per column (cvxpy's variable, HiGHS' bounds, costs, basis) and per constraint
+# nonzero (scipy's matrix, cvxpy's canonicalised copies, HiGHS' column- and row-wise copies, presolve)
+MILP_PER_COLUMN = 256
+MILP_PER_NONZERO = 400
+
+
+def setpart_bytes(s: Sizes, *, prune: bool) -> int:
+    """Working memory of the set-partitioning model (``milp``, ``milp-full``, ``lp-bound``).
+
+    Columns: one per robot and sensor set (``prune``) or ordering; nonzeros: one per
+    column in its robot's row and one per sensor it visits.
+    """
+    per_robot = s.n_sets if prune else s.n_actions
+    sensors = s.set_sensors if prune else s.action_sensors
+    cols = s.n_robots * per_robot
+    nnz = cols + s.n_robots * sensors
+    pruning = (16 * s.n_actions + 8 * cols + 4 * per_robot * s.m_max) if prune else 0
+    return int(MILP_PER_COLUMN * cols + MILP_PER_NONZERO * nnz + pruning)
+
+
+def highs_feasible() -> int:
+    """HiGHS' solution status "feasible" (``kSolutionStatusFeasible``), as the integer its info reports."""
+    import highspy
+
+    return int(highspy.SolutionStatus.kSolutionStatusFeasible)
 
 
 def silence_highs_banner() -> None:
@@ -188,7 +216,6 @@ def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_opt
     return run_s, compile_s, info
 
 
-_FEASIBLE = 2  # HiGHS kSolutionStatusFeasible
 
 
 def exact_solution(solver, problem: Problem, prob, info: dict, decode, build_s: float, solve_s: float):
@@ -205,7 +232,7 @@ def exact_solution(solver, problem: Problem, prob, info: dict, decode, build_s: 
 
     actions = None
     if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE, cp.USER_LIMIT) and \
-            info.get("primal_solution_status") == _FEASIBLE:
+            info.get("primal_solution_status") == highs_feasible():
         actions = decode()
     if actions is not None and not problem.is_acceptable(actions):
         actions = None

@@ -555,7 +555,7 @@ class BranchPrice(SolverBase):
         h.run()
         clock["mip_s"] += time.perf_counter() - t
         counters["mips"] += 1
-        if h.getInfo().primal_solution_status != 2:
+        if h.getInfo().primal_solution_status != int(highspy.SolutionStatus.kSolutionStatusFeasible):
             return None
         x = np.asarray(h.getSolution().col_value)
         tours: list = [()] * N

@@ -112,7 +112,7 @@ from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.restarts import best_of_runs, plan_better
 from mes_bench.solving.stop import Deadline
-from mes_bench.solvers._sets import actions_mode, actions_skip, check_actions_option
+from mes_bench.solving.actions import actions_mode, actions_skip, check_actions_option
 from mes_bench.problem import Problem
 from mes_bench.problem import sensor_cost_scale
 

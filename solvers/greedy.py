@@ -27,7 +27,7 @@ from mes_bench.problem import Problem
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.stop import Deadline
-from mes_bench.solvers._sets import actions_mode, actions_skip, check_actions_option
+from mes_bench.solving.actions import actions_mode, actions_skip, check_actions_option
 
 
 def insertion_sequences(seq: list[int], M: int, K: int) -> np.ndarray:

@@ -13,7 +13,7 @@ import numpy as np
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, make_solution
 from mes_bench.problem import Problem
-from mes_bench.solvers._setpart import solve_model, warmup_cvxpy_highs
+from mes_bench.solvers._setpart import setpart_bytes, solve_model, warmup_cvxpy_highs
 
 INTEGRALITY_TOL = 1e-6
 
@@ -32,9 +32,7 @@ class LpBound(SolverBase):
         warmup_cvxpy_highs()
 
     def memory_bytes(self, sizes, *, table: bool = True) -> int:
-        """Working memory of the pruned model (:func:`mes_bench.bench.memory.setpart_bytes`)."""
-        from mes_bench.bench.memory import setpart_bytes
-
+        """Working memory of the pruned model (:func:`mes_bench.solvers._setpart.setpart_bytes`)."""
         return setpart_bytes(sizes, prune=True)
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):

@@ -27,7 +27,7 @@ from __future__ import annotations
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget
 from mes_bench.problem import Problem
-from mes_bench.solvers._setpart import exact_solution, solve_model, warmup_cvxpy_highs
+from mes_bench.solvers._setpart import exact_solution, setpart_bytes, solve_model, warmup_cvxpy_highs
 
 class _SetPartitionMilp(SolverBase):
     kind = "exact"
@@ -40,9 +40,7 @@ class _SetPartitionMilp(SolverBase):
         warmup_cvxpy_highs()
 
     def memory_bytes(self, sizes, *, table: bool = True) -> int:
-        """Working memory of the model (:func:`mes_bench.bench.memory.setpart_bytes`)."""
-        from mes_bench.bench.memory import setpart_bytes
-
+        """Working memory of the model (:func:`mes_bench.solvers._setpart.setpart_bytes`)."""
         return setpart_bytes(sizes, prune=self.prune)
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):

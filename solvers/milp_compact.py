@@ -84,7 +84,8 @@ import scipy.sparse as sp
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget
 from mes_bench.problem import Problem
-from mes_bench.solvers._setpart import exact_solution, run_highs, warmup_cvxpy_highs
+from mes_bench.solvers._setpart import MILP_PER_COLUMN, MILP_PER_NONZERO, exact_solution, run_highs, warmup_cvxpy_highs
+from mes_bench.solving.sizes import Sizes
 
 
 
@@ -188,6 +189,15 @@ def _matrix(rows, cols, vals, shape) -> sp.csr_matrix:
                          shape=shape)
 
 
+def compact_bytes(s: Sizes) -> int:
+    """Working memory of the compact route MILP: arcs and arc pairs per robot."""
+    arcs = s.n_sensors * (s.n_sensors + 2)
+    pairs = s.segments
+    cols = s.n_robots * (arcs + pairs) + s.n_sensors
+    nnz = s.n_robots * (3 * arcs + 4 * pairs) + 4 * arcs
+    return int(MILP_PER_COLUMN * cols + MILP_PER_NONZERO * nnz)
+
+
 def build_data(problem: Problem) -> CompactData:
     """The compact model of ``problem`` (formulation in the module docstring).
 
@@ -286,9 +296,7 @@ class MilpCompact(SolverBase):
         warmup_cvxpy_highs()
 
     def memory_bytes(self, sizes, *, table: bool = True) -> int:
-        """Working memory of the model (:func:`mes_bench.bench.memory.compact_bytes`)."""
-        from mes_bench.bench.memory import compact_bytes
-
+        """Working memory of the model (:func:`compact_bytes`)."""
         return compact_bytes(sizes)
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):

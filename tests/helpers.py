@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from mes_bench.actions import build_action_table
 from mes_bench.generate import generate_instance
 from mes_bench.paths import make_planner
@@ -30,9 +32,14 @@ class CountingPlanner:
         self.inner, self.calls, self.rows = inner, 0, 0
         self.name = inner.name
         self.energy = inner.energy
+        self.length_bound = inner.length_bound
 
     def cache_key(self):
         return self.inner.cache_key()
+
+    def warmup(self):
+        """The planner protocol's warm-up: one throwaway segment, through the counted batch."""
+        self.batch(np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 0.5, 0.3]]))
 
     def batch(self, starts, goals):
         self.calls += 1

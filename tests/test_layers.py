@@ -1,5 +1,7 @@
-"""The layout's rules, checked statically: no import cycle, the core never imports a plug-in's
-private module, and pyproject.toml lists every package."""
+"""The layout's rules, checked statically (function-level imports included): the stack of
+:data:`STACK` (every import between two units points down it), no import cycle, the core never
+imports a plug-in's private module, no plug-in reads a private member of the core, and
+pyproject.toml lists every package."""
 
 from __future__ import annotations
 
@@ -10,6 +12,33 @@ from pathlib import Path
 import networkx as nx
 
 REPO = Path(__file__).resolve().parents[1]
+
+#: The stack, bottom first. A unit is a top-level module or a package of ``mes_bench``
+#: (``solvers`` is the plug-in folder, installed as ``mes_bench.solvers``; ``mes_bench`` its
+#: ``__init__``). A unit may import only units of lower layers (and itself): never one of its
+#: own layer, never one above.
+STACK = [
+    ("mes_bench",),                                      # the version
+    ("errors", "fileio", "progress", "provenance"),      # plumbing
+    ("energy",),                                         # the energy model, closed forms, engines
+    ("paths",),                                          # segment planners
+    ("instance", "tours"),                               # the instance format; the heading rule
+    ("generate", "partition", "importers"),              # random instances, groups, other formats
+    ("routes",),                                         # the route oracle
+    ("actions",),                                        # action tables
+    ("problem",),                                        # what a solver sees
+    ("game",),                                           # utilities, games, equilibria
+    ("solving",),                                        # the solver contract and shared loops
+    ("solvers",),                                        # the plug-ins
+    ("registry",),                                       # the table of solvers
+    ("testing", "results"),                              # the conformance kit; the results table
+    ("bench",),                                          # runs
+    ("plotting",),                                       # figures
+    ("report",),                                         # reports
+    ("studies",),                                        # the reproduction, the scale study
+    ("cli",),
+    ("__main__",),
+]
 
 
 def _modules() -> dict[str, Path]:
@@ -60,6 +89,59 @@ def _graph() -> nx.DiGraph:
     return g
 
 
+def _unit(module: str) -> str:
+    parts = module.split(".")
+    return "mes_bench" if len(parts) == 1 else parts[1]
+
+
+def test_the_stack_names_every_unit_once():
+    units = [u for layer in STACK for u in layer]
+    assert len(units) == len(set(units))
+    assert {_unit(m) for m in _modules()} == set(units)
+
+
+def test_every_import_points_down_the_stack():
+    level = {u: k for k, layer in enumerate(STACK) for u in layer}
+    bad = sorted({(a, b) for a, b in _graph().edges
+                  if _unit(a) != _unit(b) and level[_unit(b)] >= level[_unit(a)]})
+    assert not bad, "imports that do not point down the stack (importer, imported): " + ", ".join(
+        f"{a} -> {b}" for a, b in bad[:10])
+
+
+def test_the_stack_test_sees_an_upward_import(tmp_path):
+    # the check itself: an import from bench into report is found (the layer rule would fail)
+    level = {u: k for k, layer in enumerate(STACK) for u in layer}
+    assert level["report"] > level["bench"] and level["bench"] > level["solvers"] > level["solving"]
+    fake = tmp_path / "fake.py"
+    fake.write_text("def f():\n    from mes_bench.report.run import write_report\n", encoding="utf-8")
+    found = _imports(fake, "mes_bench.bench.fake", set(_modules()))
+    assert "mes_bench.report.run" in found
+
+
+def _private_core_members() -> set[str]:
+    """Private names the core defines: methods, functions and attributes set on ``self``."""
+    names = set()
+    for path in (REPO / "mes_bench").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names.add(node.name)
+            elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "self":
+                names.add(node.attr)
+    return {n for n in names if n.startswith("_") and not n.startswith("__")}
+
+
+def test_no_plugin_reads_a_private_member_of_the_core():
+    private = _private_core_members()
+    assert "_tour_energies" in private and "_bound" in private  # the scan sees the core's privates
+    bad = []
+    for path in sorted((REPO / "solvers").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if (isinstance(node, ast.Attribute) and node.attr in private
+                    and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
+                bad.append(f"{path.name}:{node.lineno}: {ast.unparse(node)}")
+    assert not bad, f"plug-ins read private members of the core: {bad[:10]}"
+
+
 def test_no_import_cycle():
     g = _graph()
     # a package's __init__ importing its own submodules is how packages re-export; a
@@ -88,5 +170,6 @@ def test_pyproject_lists_every_package():
     listed = set(config["tool"]["setuptools"]["packages"])
     on_disk = {".".join(p.parent.relative_to(REPO).parts) for p in (REPO / "mes_bench").rglob("__init__.py")}
     on_disk.add("mes_bench.solvers")
+    on_disk |= {".".join(["mes_bench", *p.parent.relative_to(REPO).parts]) for p in (REPO / "solvers").rglob("*/__init__.py")}
     assert listed == on_disk, f"missing from pyproject: {sorted(on_disk - listed)}; not on disk: {sorted(listed - on_disk)}"
     assert config["tool"]["setuptools"]["package-dir"]["mes_bench.solvers"] == "solvers"

@@ -24,7 +24,8 @@ import pytest
 from mes_bench.actions import CacheWarning, build_action_table, content_checksum
 from mes_bench.bench import workers
 from mes_bench.bench.config import RunConfig
-from mes_bench.bench.memory import GiB, MiB, Sizes, parse_bytes, solver_bytes, table_build_bytes
+from mes_bench.bench.memory import GiB, MiB, parse_bytes, solver_bytes, table_build_bytes
+from mes_bench.solving.sizes import Sizes
 from mes_bench.bench.runner import OutputPathError, ResumeWarning, run
 from mes_bench.bench.store import FolderBusyError, read_running
 from mes_bench.cli import main

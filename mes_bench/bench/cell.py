@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from mes_bench.bench.config import RunConfig
-from mes_bench.bench.memory import Sizes, skip_reason, solver_bytes
+from mes_bench.bench.memory import skip_reason, solver_bytes
+from mes_bench.solving.sizes import Sizes
 from mes_bench.instance import Instance
 from mes_bench.problem import Problem
 from mes_bench.registry import get_solver, solver_spec
@@ -120,8 +121,24 @@ def _head(prep: Prepared, solver_name: str, kind: str, seed: int) -> dict:
             "solver": solver_name, "kind": kind, "seed": seed, "error": ""}
 
 
-def _tail(prep: Prepared, config: RunConfig, wall: float) -> dict:
+def cell_problem(prep: Prepared, config: RunConfig) -> Problem:
+    """What one cell's solver sees: with ``config.oracle == "cold"`` the unit's problem on a fresh
+    route oracle (a new planner, seeded with the segments of the unit's action table where there
+    is one, as the unit's own oracle was before any cell ran); with "shared" the unit's problem."""
     problem = prep.problem
+    if config.oracle == "shared" or problem is None or problem.oracle is None:
+        return problem
+    from mes_bench.paths import make_planner
+    from mes_bench.routes import RouteOracle
+
+    oracle = RouteOracle(prep.instance, make_planner(config.planner, prep.instance, config.energy_engine))
+    if problem.table_built:
+        oracle.seed(problem.table)
+    return problem.with_oracle(oracle)
+
+
+def _tail(prep: Prepared, config: RunConfig, wall: float, problem: Problem | None = None) -> dict:
+    problem = problem if problem is not None else prep.problem
     table = problem.table if problem.table_built else None
     planner = problem.oracle.planner.name if problem.oracle is not None else table.planner
     out = {
@@ -131,6 +148,7 @@ def _tail(prep: Prepared, config: RunConfig, wall: float) -> dict:
         "table_build_s": table.build_s if table is not None else math.nan,
         "table_cached": table.cached if table is not None else None,
         "time_limit_s": config.time_limit_s if config.time_limit_s is not None else math.nan,
+        "oracle": config.oracle if problem.oracle is not None else "",
     }
     if problem.oracle is not None:
         out["segments_planned"] = problem.oracle.stats()["segments_planned"]
@@ -149,12 +167,12 @@ _WARM_PLANNERS: set = set()
 
 
 def warm_planner(prep: Prepared) -> None:
-    """Plan one throwaway segment with the unit's planner, once per process and planner class.
+    """Warm the unit's planner and its oracle's segment bounds, once per process and planner class.
 
     The planners' compiled kernels are loaded (or compiled) on their first call in a process;
     without this, the first solver of a run that plans through the route oracle would pay it
-    inside its timed solve. The segment is planned by the planner itself, not the oracle, so
-    no memo or counter changes.
+    inside its timed solve. The planner's own :meth:`~mes_bench.paths.Planner.warmup` and the
+    bounds' plan throwaway segments, not through the oracle, so no memo or counter changes.
     """
     oracle = prep.problem.oracle if prep.problem is not None else None
     planner = getattr(oracle, "planner", None)
@@ -163,11 +181,8 @@ def warm_planner(prep: Prepared) -> None:
         return
     _WARM_PLANNERS.add(key)
     try:
-        start = np.array([[0.0, 0.0, 0.0]])
-        planner.batch(start, np.array([[1.0, 0.5, 0.3]]))
-        from mes_bench.paths.dubins import warm_kernels
-
-        warm_kernels()  # the oracle's segment bounds use them too
+        planner.warmup()
+        oracle.bounds.warmup()
     except Exception:  # noqa: BLE001 - a warm-up never decides a cell; the solve reports any failure
         pass
 
@@ -178,12 +193,12 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
     A learner's per-iteration trace travels in the row under ``_trace`` (the runner
     writes it to ``traces.jsonl`` and drops it from the table).
     """
-    problem = prep.problem
     budget = config.budget
     solver = solver_for(solver_name, config)
     row = _head(prep, solver_name, solver.kind, seed)
     row["options"] = json.dumps({k: jsonable(v) for k, v in solver.options.items()}, sort_keys=True)
     warm_planner(prep)
+    problem = cell_problem(prep, config)
     t0 = time.perf_counter()
     sol = None
     try:
@@ -218,7 +233,7 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
         if sol is not None and sol.trace_energy is not None:
             row["_trace"] = {"energy_j": jsonable(np.asarray(sol.trace_energy, dtype=float)),
                              "acceptable": jsonable(np.asarray(sol.trace_acceptable, dtype=bool))}
-    row.update(_tail(prep, config, wall))
+    row.update(_tail(prep, config, wall, problem))
     return row
 
 
@@ -239,4 +254,5 @@ def cell_key(prep: Prepared, solver: str, seed: int, config: RunConfig) -> str:
     options = solver_for(solver, config).options
     return json.dumps({"unit": prep.name, "table": prep.key, "solver": solver, "seed": seed,
                        "options": {k: jsonable(v) for k, v in options.items()},
-                       "time_limit_s": config.time_limit_s, "max_iter": config.max_iter}, sort_keys=True)
+                       "time_limit_s": config.time_limit_s, "max_iter": config.max_iter,
+                       "oracle": config.oracle}, sort_keys=True)

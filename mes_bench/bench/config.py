@@ -10,13 +10,16 @@ from mes_bench.paths import DEFAULT_PLANNER, ENGINES, PLANNERS
 from mes_bench.registry import solver_names, solver_spec
 from mes_bench.solving.contract import Budget
 
-#: The exact solver added as the gap reference when the selection has none.
-REFERENCE_SOLVER = "milp"
 #: Ways to treat an instance's communication range (``--partition``).
 PARTITIONS = ("none", "voronoi", "both")
 #: Where cells run (``--isolate``): "auto" runs a cell in a child process when its memory
 #: estimate is large or it crashed its process before, "always" every cell, "never" none.
 ISOLATION = ("auto", "always", "never")
+#: How a cell's route oracle starts (``--oracle``): "cold", every cell on a fresh oracle holding
+#: only what its unit's action table planned (so a solver's row does not depend on the cells run
+#: before it); "shared", every cell of a unit on the unit's one oracle (segments planned by
+#: earlier cells are reused: faster, but a cell's time depends on the order of the cells).
+ORACLE_STARTS = ("cold", "shared")
 
 
 def default_solvers() -> list[str]:
@@ -47,6 +50,7 @@ class RunConfig:
     #: a cell whose estimated memory exceeds this (bytes) is skipped; ``None``: no limit
     memory_limit_bytes: int | None = DEFAULT_MEMORY_LIMIT
     isolate: str = "auto"
+    oracle: str = "cold"
 
     def __post_init__(self) -> None:
         if self.solvers is None:
@@ -69,6 +73,8 @@ class RunConfig:
                              f"got {self.memory_limit_bytes!r}")
         if self.isolate not in ISOLATION:
             raise ValueError(f"unknown isolation {self.isolate!r}; known: {', '.join(ISOLATION)}")
+        if self.oracle not in ORACLE_STARTS:
+            raise ValueError(f"unknown oracle start {self.oracle!r}; known: {', '.join(ORACLE_STARTS)}")
 
     @property
     def budget(self) -> Budget:

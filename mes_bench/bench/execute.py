@@ -32,7 +32,8 @@ import time
 from typing import Callable, Iterable, Iterator
 
 from mes_bench.bench.cell import failed_row, run_job
-from mes_bench.bench.memory import MiB, Sizes, solver_bytes
+from mes_bench.bench.memory import MiB, solver_bytes
+from mes_bench.solving.sizes import Sizes
 
 #: With ``isolate = "auto"``, cells estimated to need at least this much memory run in a worker.
 ISOLATE_ABOVE_BYTES = 256 * MiB

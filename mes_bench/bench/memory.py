@@ -15,8 +15,8 @@ built:
   (``n (K + 1)`` of them, with their codes, sort and index arrays) dominate;
 * a built table: sequences ``n K`` int32 and energies ``N n`` float64, plus the segment
   table and the oracle's memo;
-* a solver: its hook ``memory_bytes(sizes, table=...)`` where it has one (the MILPs, the LP
-  bound, brute force), else a rule by what it reads: the table and the views the learners
+* a solver: its :meth:`~mes_bench.solving.base.SolverBase.memory_bytes` where it gives one (the
+  MILPs, the LP bound, brute force: the formulas live beside their models), else a rule by what it reads: the table and the views the learners
   and heuristics build on it (bitmasks, incidence, utilities of all actions), or the route
   oracle only.
 
@@ -33,7 +33,8 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass
+
+from mes_bench.solving.sizes import Sizes
 
 #: Default per-cell memory limit: 4 GiB, well under a 16-32 GiB machine running two cells.
 DEFAULT_MEMORY_LIMIT = 4 * 1024 ** 3
@@ -53,71 +54,6 @@ VIEWS_PER_SLOT = 160
 WORK_PER_ENTRY = 128
 #: a process's fixed share for one cell (solver state, small arrays, allocator slack)
 CELL_FIXED = 64 * MiB
-#: a MILP through cvxpy and HiGHS: per column (cvxpy's variable, HiGHS' bounds, costs, basis)
-MILP_PER_COLUMN = 256
-#: a MILP through cvxpy and HiGHS: per constraint nonzero (scipy's matrix, cvxpy's
-#: canonicalised copies, HiGHS' column- and row-wise copies and presolve)
-MILP_PER_NONZERO = 400
-
-
-@dataclass(frozen=True)
-class Sizes:
-    """The sizes every estimate depends on: robots, sensors and ``m_max`` of one unit."""
-
-    n_robots: int
-    n_sensors: int
-    m_max: int
-
-    @classmethod
-    def of(cls, problem) -> "Sizes":
-        """The sizes of a :class:`~mes_bench.problem.Problem` or an instance."""
-        return cls(int(problem.n_robots), int(problem.n_sensors), int(problem.m_max))
-
-    @property
-    def k(self) -> int:
-        """Longest tour that can occur: ``min(m_max, M)``."""
-        return min(self.m_max, self.n_sensors)
-
-    @property
-    def n_actions(self) -> int:
-        """``1 + sum_{k <= K} M! / (M - k)!``: actions per robot."""
-        return 1 + sum(math.perm(self.n_sensors, k) for k in range(1, self.k + 1))
-
-    @property
-    def n_sets(self) -> int:
-        """``sum_{k <= K} C(M, k)``: sensor sets per robot (the pruned table's columns)."""
-        return sum(math.comb(self.n_sensors, k) for k in range(0, self.k + 1))
-
-    @property
-    def action_sensors(self) -> int:
-        """Total sensors over all actions: ``sum_k k M! / (M - k)!`` (nonzeros of the incidence)."""
-        return sum(k * math.perm(self.n_sensors, k) for k in range(1, self.k + 1))
-
-    @property
-    def set_sensors(self) -> int:
-        """Total sensors over all sets: ``sum_k k C(M, k)``."""
-        return sum(k * math.comb(self.n_sensors, k) for k in range(1, self.k + 1))
-
-    @property
-    def words(self) -> int:
-        """64-bit words of a sensor bitmask."""
-        return max(1, -(-self.n_sensors // 64))
-
-    @property
-    def slots(self) -> int:
-        """Segment slots of the whole table, ``n (m_max + 1)``."""
-        return self.n_actions * (self.m_max + 1)
-
-    @property
-    def segments(self) -> int:
-        """Distinct segments the table's tours use (interior ones once)."""
-        from mes_bench.routes.segments import possible_segments
-
-        return possible_segments(self.n_robots, self.n_sensors, self.m_max)
-
-    def describe(self) -> str:
-        return (f"{self.n_robots} robots x {self.n_actions:,} actions "
-                f"({self.n_sensors} sensors, m_max {self.m_max})")
 
 
 def memo_bytes(s: Sizes) -> int:
@@ -152,29 +88,6 @@ def oracle_bytes(s: Sizes) -> int:
     return int(memo_bytes(s) + PLAN_PER_SEGMENT * min(s.segments, 1 << 16) + CELL_FIXED)
 
 
-def setpart_bytes(s: Sizes, *, prune: bool) -> int:
-    """Working memory of the set-partitioning model (``milp``, ``milp-full``, ``lp-bound``).
-
-    Columns: one per robot and sensor set (``prune``) or ordering; nonzeros: one per
-    column in its robot's row and one per sensor it visits.
-    """
-    per_robot = s.n_sets if prune else s.n_actions
-    sensors = s.set_sensors if prune else s.action_sensors
-    cols = s.n_robots * per_robot
-    nnz = cols + s.n_robots * sensors
-    pruning = (16 * s.n_actions + 8 * cols + 4 * per_robot * s.m_max) if prune else 0
-    return int(MILP_PER_COLUMN * cols + MILP_PER_NONZERO * nnz + pruning)
-
-
-def compact_bytes(s: Sizes) -> int:
-    """Working memory of the compact route MILP (``milp-compact``): arcs and arc pairs per robot."""
-    arcs = s.n_sensors * (s.n_sensors + 2)
-    pairs = s.segments
-    cols = s.n_robots * (arcs + pairs) + s.n_sensors
-    nnz = s.n_robots * (3 * arcs + 4 * pairs) + 4 * arcs
-    return int(MILP_PER_COLUMN * cols + MILP_PER_NONZERO * nnz)
-
-
 def reads_table(solver, has_table: bool) -> bool:
     """Whether ``solver`` will read the action table (it needs it, or prefers it and it is there)."""
     return bool(getattr(solver, "needs_table", True) or (getattr(solver, "prefers_table", False) and has_table))
@@ -183,14 +96,15 @@ def reads_table(solver, has_table: bool) -> bool:
 def solver_bytes(solver, s: Sizes, *, has_table: bool = True) -> int:
     """Estimated peak memory of one cell of ``solver`` on a unit of sizes ``s``.
 
-    A solver may define ``memory_bytes(sizes, table=bool) -> int`` (its working memory
-    beyond a table it reads, which this function adds); otherwise table-reading solvers get
-    :func:`table_views_bytes` and the others :func:`oracle_bytes`.
+    A solver's :meth:`~mes_bench.solving.base.SolverBase.memory_bytes` gives its working memory
+    beyond a table it reads (which this function adds); where it gives ``None``, table-reading
+    solvers get :func:`table_views_bytes` and the others :func:`oracle_bytes`.
     """
     table = reads_table(solver, has_table)
-    hook = getattr(solver, "memory_bytes", None)
-    if hook is not None:
-        own = int(hook(s, table=table))
+    hook = getattr(solver, "memory_bytes", None)  # SolverBase declares it; a bare object may not
+    own = hook(s, table=table) if hook is not None else None
+    if own is not None:
+        own = int(own)
     elif table:
         own = table_views_bytes(s)
     else:

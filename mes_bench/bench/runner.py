@@ -8,7 +8,11 @@ solution against the table, and writes, in ``out_dir``:
 * ``traces.jsonl``: each learner cell's per-iteration team energy and acceptability;
 * ``results.csv``: the merged table, written only when every cell has run;
 * ``groups.csv``: with ``partition="voronoi"``, the rows of each group's cells;
-* ``report.md`` and ``figures/`` (by :mod:`mes_bench.report`).
+* ``run.json``: what the report needs besides the tables (:func:`run_record`): the run's
+  settings, each instance, the tours to draw (planned once, here) and each split.
+
+The runner never writes the report: :func:`mes_bench.report.run.write_report` reads these
+files (the CLI calls it after :func:`run`).
 
 **Resuming.** A cell is identified by its instance (and group), the action table's key,
 the solver, its effective options, the seed, the time limit and the iteration cap. Cells
@@ -55,10 +59,11 @@ import pandas as pd
 
 from mes_bench.actions import build_action_table, table_key
 from mes_bench.bench.cell import Prepared, cell_key, solver_for
-from mes_bench.bench.config import REFERENCE_SOLVER, RunConfig
+from mes_bench.bench.config import RunConfig
 from mes_bench.bench.execute import execute, wants_isolation, worker_count
-from mes_bench.bench.memory import Sizes, fmt_bytes, reads_table, skip_reason, solver_bytes, table_build_bytes
-from mes_bench.bench.results import finish_table, team_rows
+from mes_bench.bench.memory import fmt_bytes, reads_table, skip_reason, solver_bytes, table_build_bytes
+from mes_bench.solving.sizes import Sizes
+from mes_bench.results import REFERENCE_SOLVER, finish_table, team_rows
 from mes_bench.bench.store import (CellLog, RunLock, clear_outputs, mark_running, read_log, read_running,
                                    row_problem, trace_problem)
 from mes_bench.errors import InputError, InputErrors, Issue, TooLargeError
@@ -135,9 +140,10 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
     for f, inst in loaded:
         units: list[tuple[Instance, int | None, object]] = [(inst, None, None)]
         if config.partition in ("voronoi", "both") and inst.comm_range is not None:
-            from mes_bench.partition import split
+            from mes_bench.partition import DEFAULT_BOUNDARY_CELLS, split
 
-            part = split(inst, boundary_cells=None)
+            # the boundaries are only drawn: traced once here when the run draws figures
+            part = split(inst, boundary_cells=DEFAULT_BOUNDARY_CELLS if config.figures else None)
             groups = [(g.instance, g.index, part) for g in part.groups if g.instance is not None]
             units = groups if config.partition == "voronoi" else units + groups
         planned.append((f, inst, units))
@@ -346,13 +352,47 @@ class RunResult:
     results: pd.DataFrame
     reference_added: bool
     errors: int
+    groups: pd.DataFrame | None = None
+
+
+def run_record(df: pd.DataFrame, parents: dict[str, Instance], prepared: list[Prepared], config: RunConfig, *,
+               reference_added: bool, command: str) -> dict:
+    """``run.json``: the run's settings and, per instance, what a report draws and describes.
+
+    Per instance: the instance itself (as JSON, so the report needs no input file), the plan
+    to draw (:func:`mes_bench.results.drawn_plan`) with its segments planned here (with
+    ``figures`` only) and the split of a partitioned instance (:meth:`Partition.to_dict`).
+    """
+    from mes_bench.results import drawn_plan
+    from mes_bench.tours import plan_tours, tours_to_json
+
+    partitions = {p.parent: p.partition for p in prepared if p.partition is not None}
+    instances = {}
+    for name, g in df.groupby("instance", sort=True):
+        inst = parents.get(name)
+        if inst is None:
+            continue
+        drawn = None
+        ref = drawn_plan(g) if config.figures else None
+        if ref is not None:
+            solver, routes, energy, what = ref
+            tours = plan_tours(inst, routes, make_planner(config.planner, inst, config.energy_engine))
+            drawn = {"solver": solver, "energy_j": energy, "what": what, "tours": tours_to_json(tours)}
+        part = partitions.get(name)
+        instances[name] = {"instance": inst.model_dump(mode="json", exclude_none=True), "drawn": drawn,
+                           "partition": None if part is None else part.to_dict()}
+    return {"command": command, "reference_added": bool(reference_added), "reference_solver": REFERENCE_SOLVER,
+            "time_limit_s": config.time_limit_s, "planner": config.planner, "energy_engine": config.energy_engine,
+            "oracle": config.oracle, "figures": bool(config.figures), "instances": instances}
 
 
 def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, progress: bool = True,
         command: str = "", fresh: bool = False) -> RunResult:
-    """Validate, prepare, run every cell and write results, report and figures to ``out_dir``.
+    """Validate, prepare, run every cell and write the results to ``out_dir`` (not the report).
 
     Cells already finished in ``out_dir`` (same identity, sound rows) are reused unless ``fresh``.
+    Writes ``groups.csv`` (partitioned runs), ``run.json`` (:func:`run_record`) and, last,
+    ``results.csv``; :func:`mes_bench.report.run.write_report` turns them into ``report.md``.
 
     Raises
     ------
@@ -365,10 +405,8 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
     FolderBusyError
         Another run is writing to ``out_dir``.
     OutputWriteError
-        A log or report could not be written (a full disk): the message says what was kept.
+        A log or result could not be written (a full disk): the message says what was kept.
     """
-    from mes_bench.report.run import write_report
-
     out_dir = Path(out_dir)
     why = output_dir_problem(out_dir)
     if why is not None:
@@ -403,15 +441,15 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
         parents = {inst.name: inst for _, inst in loaded}
         team, group_rows = team_rows(rows, units, parents)
         df = finish_table(team)
-        partitions = {p.parent: p.partition for p in prepared if p.partition is not None}
+        groups = pd.DataFrame(group_rows) if group_rows else None
+        record = run_record(df, parents, prepared, config, reference_added=added, command=command)
         written = []
         try:
-            write_report(df, out_dir, instances=parents, config=config, reference_added=added, command=command,
-                         partitions=partitions, groups=pd.DataFrame(group_rows) if group_rows else None)
-            written.append("report.md")
-            if group_rows:
-                atomic_write_text(out_dir / "groups.csv", pd.DataFrame(group_rows).to_csv(index=False))
+            if groups is not None:
+                atomic_write_text(out_dir / "groups.csv", groups.to_csv(index=False))
                 written.append("groups.csv")
+            atomic_write_text(out_dir / "run.json", json.dumps(record, allow_nan=True) + "\n")
+            written.append("run.json")
             atomic_write_text(out_dir / "results.csv", df.to_csv(index=False))
         except OSError as exc:
             done = f"{', '.join(written)} written, " if written else ""
@@ -420,4 +458,4 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
                          f"results.csv; kept: every cell in {out_dir / 'cells.jsonl'}; free some space and run the "
                          "same command again to write them (no cell runs again)") from None
     errors = int((df["status"] == "error").sum())
-    return RunResult(out_dir, df, added, errors)
+    return RunResult(out_dir, df, added, errors, groups)

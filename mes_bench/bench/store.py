@@ -29,7 +29,7 @@ from mes_bench.bench.cell import jsonable
 from mes_bench.fileio import OutputWriteError
 from mes_bench.solving.contract import KINDS, STATUSES
 
-REPORT_FILES = ("results.csv", "groups.csv", "report.md")
+REPORT_FILES = ("results.csv", "groups.csv", "run.json", "report.md")
 CELL_FILES = ("cells.jsonl", "traces.jsonl")
 LOCK_FILE = ".lock"
 RUNNING_FILE = ".running"

@@ -119,10 +119,6 @@ class Game:
         extra = self.others_ratio(i, a) if self.rule.shared else 0.0
         return self.utilities_given(i, self.others(i, a, counts), penalty, extra)
 
-    def player_utility(self, i: int, a: np.ndarray) -> float:
-        """``U_i(a)``: player ``i``'s utility of the joint action ``a``."""
-        return float(self.utilities(i, a)[int(a[i])])
-
     # -- team-level quantities -------------------------------------------------------------------
     def energy(self, a: np.ndarray) -> float:
         return self.problem.team_energy(a)

@@ -69,6 +69,7 @@ from mes_bench.actions import count_actions, enumerate_sequences
 from mes_bench.game.utilities import sensor_terms, utility_rule
 from mes_bench.problem import Problem
 from mes_bench.routes import PricingTimeout
+from mes_bench.tours import home_code, none_code
 
 #: A robot with at most this many actions has its ``P_i`` computed exactly (every action priced).
 P_EXACT_LIMIT = 20_000
@@ -432,7 +433,8 @@ class RouteGame:
 
     def _greedy_max_energy(self) -> np.ndarray:
         """Exact energies of greedy routes that append the sensor maximising the tour's bound."""
-        M, H, NONE = self.M, self.M, self.M + 1
+        M = self.M
+        H, NONE = home_code(M), none_code(M)
         out = np.zeros(self.N)
         for i in range(self.N):
             route: list[int] = []

@@ -1,10 +1,12 @@
 """Segment planners: the path and energy of one tour segment between two poses.
 
-A planner has ``name``, ``engines`` (the energy engines it can price its segments with,
-names in :data:`mes_bench.energy.engines.ENGINES`), ``cache_key() -> dict`` (everything
-its results depend on), ``batch(starts, goals) -> (energy_j, length_m, duration_s)``
-over arrays of poses and ``plan(start, goal) -> PathPlan`` for one segment with its
-geometry and profile.
+A planner (:class:`Planner`) has ``name``, ``engines`` (the energy engines it can price its
+segments with, names in :data:`mes_bench.energy.engines.ENGINES`), ``length_bound`` (the
+admissible path-length bound that holds for its paths: ``"dubins"``, ``"turn-line"`` or
+``"euclid"``, :mod:`mes_bench.routes.bounds`), ``cache_key() -> dict`` (everything its
+results depend on), ``batch(starts, goals) -> (energy_j, length_m, duration_s)`` over arrays
+of poses, ``plan(start, goal) -> PathPlan`` for one segment with its geometry and profile,
+and ``warmup()`` (load its compiled kernels before any timed solve).
 
 :data:`PLANNERS` (planner name -> factory) and :data:`ENGINES` (the names of the
 engines that can price a segment, from the engine table) are what a command line offers
@@ -26,8 +28,11 @@ from mes_bench.paths.turn_line import TurnLinePlanner
 class Planner(Protocol):
     name: str
     engines: tuple[str, ...]
+    length_bound: str
 
     def cache_key(self) -> dict: ...
+
+    def warmup(self) -> None: ...
 
     def batch(self, starts: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
 

@@ -72,6 +72,9 @@ class ContinuousPlanner:
     version = "1"
     #: Energy engines it prices segments with: those of the engine table that can.
     engines = SEGMENT_ENGINES
+    #: The shortest path it may return between two poses is at least this long
+    #: (:mod:`mes_bench.routes.bounds`): what the route oracle's admissible bounds use.
+    length_bound = "dubins"
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float, max_lateral_accel: float, *,
                  radii=None, engine: str = DEFAULT_ENGINE, grid: int = 5, probe: int = 3,
@@ -96,6 +99,11 @@ class ContinuousPlanner:
         self.radii = radii
         self.engine = engine
         self.grid, self.probe, self.refine_margin = int(grid), int(probe), float(refine_margin)
+
+    def warmup(self) -> None:
+        """Load (or compile) the compiled kernels with one throwaway segment, outside any timed solve;
+        nothing is memoised or counted."""
+        self.batch(np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 0.5, 0.3]]))
 
     def cache_key(self) -> dict:
         return {"planner": self.name, "version": self.version, "radii": self.radii.tolist(),

@@ -130,7 +130,7 @@ from mes_bench.energy.model import EnergyModel
 from mes_bench.energy.path import arc_speed_bound
 from mes_bench.energy.piece import piece_free_time, piece_profile
 from mes_bench.energy.profile import Profile
-from mes_bench.paths.dubins import dubins_length  # its home; importable from here too, for a transition
+from mes_bench.paths.dubins import dubins_length
 from mes_bench.paths.geometry import TWO_PI, Arc, Line, PathPlan, Pose, wrap_angle
 
 #: Angle (rad) and distance (m) below which the goal counts as straight ahead of a vertex.
@@ -392,6 +392,9 @@ class LatticePlanner:
     version = "1"
     #: Energy engines it prices segments with (it is built on the closed forms).
     engines = ("analytic",)
+    #: The shortest path it may return between two poses is at least this long
+    #: (:mod:`mes_bench.routes.bounds`): what the route oracle's admissible bounds use.
+    length_bound = "dubins"
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float, max_lateral_accel: float, *,
                  grid_m: float = 0.25, n_headings: int = 20, n_speeds: int = 4, arc_chord_max_m: float = 3.0,
@@ -423,6 +426,11 @@ class LatticePlanner:
         self._arcs = [_arc_primitives(self.headings, k, self.grid_m, self.min_turn_radius, self.arc_chord_max_m,
                                       self._arc_bound) for k in range(len(self.headings))]
         self._energy_cache: dict[tuple[float, float], np.ndarray] = {}
+
+    def warmup(self) -> None:
+        """Load (or compile) the compiled kernels with one throwaway segment, outside any timed solve;
+        nothing is memoised or counted."""
+        self.batch(np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 0.5, 0.3]]))
 
     def cache_key(self) -> dict:
         """Everything the results depend on."""

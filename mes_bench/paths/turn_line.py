@@ -67,12 +67,20 @@ class TurnLinePlanner:
     version = "1"
     #: Energy engines it prices segments with (it is built on the closed forms).
     engines = ("analytic",)
+    #: The shortest path it may return between two poses is at least this long
+    #: (:mod:`mes_bench.routes.bounds`): what the route oracle's admissible bounds use.
+    length_bound = "turn-line"
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float):
         if not (min_turn_radius > 0 and math.isfinite(min_turn_radius)):
             raise ValueError(f"min_turn_radius must be a positive finite number, got {min_turn_radius!r}")
         self.energy = energy
         self.radius = float(min_turn_radius)
+
+    def warmup(self) -> None:
+        """Load (or compile) the compiled kernels with one throwaway segment, outside any timed solve;
+        nothing is memoised or counted."""
+        self.batch(np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 0.5, 0.3]]))
 
     def cache_key(self) -> dict:
         return {"planner": self.name, "version": self.version, "radius": self.radius,

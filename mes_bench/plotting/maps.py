@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from mes_bench.plotting.figure import ROBOT_COLOURS, new_figure, save_figure
-from mes_bench.tours import tour_segments
 
 #: Most robots that get a per-robot legend (robot: tour energy); above it, a small table.
 LEGEND_ROBOTS_UP_TO = 12
@@ -211,7 +210,7 @@ def tour_colours(polylines: list[np.ndarray], near_m: float, palette=TOUR_PALETT
     return [palette[c] for c in colour]
 
 
-def draw_map(ax, instance, routes: dict[str, list[str]] | None = None, planner=None,
+def draw_map(ax, instance, tours: dict[str, list] | None = None,
              labels: bool | None = None, style: MapStyle | None = None) -> dict[str, float]:
     """Draw sensors (squares), robots (arrows at their start poses) and each robot's tour.
 
@@ -221,10 +220,10 @@ def draw_map(ax, instance, routes: dict[str, list[str]] | None = None, planner=N
         Matplotlib axes.
     instance
         The instance.
-    routes
-        Robot id -> sensor ids in visiting order (robots left out have no tour).
-    planner
-        Plans the drawn segments; ``None`` draws no tour.
+    tours
+        Robot id -> its tour's planned segments, each with ``points()`` (a ``(k, 2)`` polyline)
+        and ``energy_j`` (:func:`mes_bench.tours.plan_tours`, or a run's stored drawing); robots
+        left out have no tour, ``None`` draws none.
     labels
         Write ids; ``None``: by the instance's size (:func:`map_style`).
     style
@@ -233,12 +232,12 @@ def draw_map(ax, instance, routes: dict[str, list[str]] | None = None, planner=N
     Returns
     -------
     dict
-        Each drawn robot's tour energy (J) as planned by ``planner``.
+        Each drawn robot's tour energy (J): the sum of its segments'.
     """
-    return _draw(ax, instance, routes, planner, labels, style)[0]
+    return _draw(ax, instance, tours, labels, style)[0]
 
 
-def _draw(ax, instance, routes, planner, labels, style) -> tuple[dict[str, float], dict[str, object]]:
+def _draw(ax, instance, tours, labels, style) -> tuple[dict[str, float], dict[str, object]]:
     """:func:`draw_map`; returns the energies and each robot's colour."""
     sxy = instance.sensor_xy()
     poses = instance.robot_poses()
@@ -250,13 +249,10 @@ def _draw(ax, instance, routes, planner, labels, style) -> tuple[dict[str, float
     if style.sensor_labels:
         for s in instance.sensors:
             ax.annotate(s.id, (s.x, s.y), textcoords="offset points", xytext=(0.6 * fs, 0.6 * fs), fontsize=fs)
-    index = {s.id: j for j, s in enumerate(instance.sensors)}
     energies: dict[str, float] = {}
     drawn: list[np.ndarray] = []
-    plans_of: dict[int, list] = {}
-    seqs = {i: [index[s] for s in (routes or {}).get(robot.id, [])] for i, robot in enumerate(instance.robots)}
-    if planner is not None:
-        plans_of = all_tour_plans(instance, {i: q for i, q in seqs.items() if q}, planner)
+    plans_of = {i: (tours or {}).get(robot.id) for i, robot in enumerate(instance.robots)}
+    plans_of = {i: p for i, p in plans_of.items() if p}
     for i in range(instance.n_robots):
         drawn.append(np.vstack([p.points() for p in plans_of[i]]) if i in plans_of else poses[i:i + 1, :2])
     colours = tour_colours(drawn, near_m=2.0 * style.arrow_m)
@@ -298,9 +294,10 @@ def energy_table(energies: dict[str, float], n_robots: int) -> str:
     ])
 
 
-def tour_map(instance, routes, planner, title: str = "", *, labels: bool | None = None,
+def tour_map(instance, tours, title: str = "", *, labels: bool | None = None,
              legend: bool | None = None):
-    """A map of ``instance`` with ``routes`` drawn: the figure (not saved).
+    """A map of ``instance`` with ``tours`` (robot id -> planned segments, :func:`draw_map`)
+    drawn: the figure (not saved).
 
     Up to :data:`LEGEND_ROBOTS_UP_TO` robots (unless ``legend`` says otherwise) a legend gives
     each robot's colour and tour energy; above it, a small table gives the team's energy and the
@@ -309,10 +306,10 @@ def tour_map(instance, routes, planner, title: str = "", *, labels: bool | None 
     """
     sxy = instance.sensor_xy()
     style = map_style(sxy, instance.robot_poses()[:, :2], labels=labels, legend=legend)
-    beside = bool(routes) and planner is not None  # a legend or a table, right of the map
+    beside = any(bool(t) for t in (tours or {}).values())  # a legend or a table, right of the map
     fig = new_figure(style.width_in + (2.4 if beside else 0.0), style.height_in)
     ax = fig.add_subplot(111)
-    energies, colours = _draw(ax, instance, routes, planner, labels, style)
+    energies, colours = _draw(ax, instance, tours, labels, style)
     if energies and style.legend:
         ax.legend(handles=[_line(colours[r.id], f"{r.id}: {energies[r.id]:.1f} J", style.line_width)
                            for r in instance.robots if r.id in energies], fontsize=8, loc="upper left",
@@ -325,10 +322,10 @@ def tour_map(instance, routes, planner, title: str = "", *, labels: bool | None 
     return fig
 
 
-def tour_figure(instance, routes, planner, path: str | Path, title: str = "", *, labels: bool | None = None,
+def tour_figure(instance, tours, path: str | Path, title: str = "", *, labels: bool | None = None,
                 legend: bool | None = None) -> Path:
-    """Write a PNG map of ``instance`` with ``routes`` (robot id -> sensor ids) drawn (:func:`tour_map`)."""
-    return save_figure(tour_map(instance, routes, planner, title, labels=labels, legend=legend), path)
+    """Write a PNG map of ``instance`` with ``tours`` (robot id -> planned segments) drawn (:func:`tour_map`)."""
+    return save_figure(tour_map(instance, tours, title, labels=labels, legend=legend), path)
 
 
 def _line(colour, label, width: float = 1.6):
@@ -337,40 +334,13 @@ def _line(colour, label, width: float = 1.6):
     return Line2D([0], [0], color=colour, linewidth=width, label=label)
 
 
-def tour_plans(instance, robot_index: int, sequence: list[int], planner) -> list:
-    """The planned segments (``PathPlan``) of one robot's tour."""
-    return [planner.plan(s, g) for s, g in tour_segments(instance.robot_poses()[robot_index],
-                                                            instance.sensor_xy(), sequence)]
-
-
-def all_tour_plans(instance, sequences: dict[int, list[int]], planner) -> dict[int, list]:
-    """The planned segments of several robots' tours (robot index -> sensor indices).
-
-    Uses the planner's batched ``plan_many`` where it has one (one search for every segment;
-    the plans then carry no velocity profile), else :func:`tour_plans` per robot.
-    """
-    if not hasattr(planner, "plan_many"):
-        return {i: tour_plans(instance, i, seq, planner) for i, seq in sequences.items()}
-    poses, sxy = instance.robot_poses(), instance.sensor_xy()
-    segs = {i: tour_segments(poses[i], sxy, seq) for i, seq in sequences.items()}
-    flat = [sg for i in segs for sg in segs[i]]
-    if not flat:
-        return {i: [] for i in segs}
-    plans = planner.plan_many(np.array([s for s, _ in flat], dtype=float), np.array([g for _, g in flat], dtype=float))
-    out, k = {}, 0
-    for i in segs:
-        out[i] = plans[k:k + len(segs[i])]
-        k += len(segs[i])
-    return out
-
-
 def plan_figure(instance, robot_id: str, route: list[str], plans: list, path: str | Path) -> Path:
     """Map of one robot's tour and, under it, speed and power against time."""
     model = instance.energy_model()
     fig = new_figure(7.0, 9.0)
     gs = fig.add_gridspec(3, 1, height_ratios=[2.2, 1, 1])
     ax = fig.add_subplot(gs[0])
-    _, colours = _draw(ax, instance, None, None, None, None)
+    _, colours = _draw(ax, instance, None, None, None)
     colour = colours[robot_id]
     for plan in plans:
         pts = plan.points()

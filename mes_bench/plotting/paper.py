@@ -10,6 +10,7 @@ import pandas as pd
 
 from mes_bench.plotting.figure import new_figure, save_figure
 from mes_bench.plotting.maps import tour_figure
+from mes_bench.tours import plan_tours
 
 
 def cost_figure(res, path: Path, title: str, learners, readings, labels: dict, variant_of=None) -> Path:
@@ -66,7 +67,7 @@ def trajectory_figure(res, solver: str, utility: str, path: Path, planner, label
     row = g.iloc[0]
     routes = json.loads(row["routes"])
     acc = "acceptable" if bool(row["acceptable"]) else "NOT acceptable"
-    return tour_figure(res.prep.instance, routes, planner, path,
+    return tour_figure(res.prep.instance, plan_tours(res.prep.instance, routes, planner), path,
                        title=f"{res.name}: {labels.get(solver, solver)} ({utility}"
                              + (f", {variant}" if variant and variant != "-" else "") + f"), seed {int(row['seed'])}: "
                              f"{row['energy_j']:.1f} J, {acc}")

@@ -1,4 +1,8 @@
-"""The markdown report of a run: it reads the results table, never a solver.
+"""The markdown report of a run: it reads the run's files, never a solver or a planner.
+
+:func:`write_report` reads a finished run folder (``results.csv``, ``groups.csv`` and
+``run.json``, the record :func:`mes_bench.bench.runner.run_record` wrote: settings, instances,
+the planned tours to draw, each split) and :func:`render_report` turns those into the report.
 
 Per instance: its size, the action table's cost, what was proved (the whole team's
 optimum, or the best plan within the partition and the best proven bound), and the
@@ -18,11 +22,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from mes_bench.errors import InputError, Issue
 from mes_bench.fileio import atomic_write_text
-from mes_bench.paths import make_planner
+from mes_bench.instance import parse_instance
+from mes_bench.partition import Partition
 from mes_bench.provenance import now_utc
-from mes_bench.bench.config import REFERENCE_SOLVER
-from mes_bench.bench.results import relative_gap
+from mes_bench.report.load import load_results
+from mes_bench.results import REFERENCE_SOLVER, relative_gap
+from mes_bench.tours import tours_from_json
 from mes_bench.report.format import figure_stems, fmt_range, fmt_time
 from mes_bench.report.summary import RESERVED_FIGURE_STEMS, report_section
 
@@ -101,24 +108,6 @@ def _rank_key(row) -> tuple:
     bound = row["kind"] == "bound"
     return (bound, not has_plan, -row["acceptable_rate"], float(f"{e:.9e}") if has_plan else 0.0,
             _KIND_ORDER.get(row["kind"], 9), row["wall_med"], row["solver"])
-
-
-def _reference_routes(g: pd.DataFrame) -> tuple[str, dict, float, str] | None:
-    """The plan to draw: the proven team optimum, else the best acceptable plan (whole team first).
-
-    Returns ``(solver, routes, energy, what)`` with ``what`` saying which it is.
-    """
-    part = g["partition"].fillna("none")
-    planned = g[(g["routes"].fillna("") != "") & g["acceptable"].astype(bool)]
-    for p, label in (("none", "optimal tours of the whole team"), ("voronoi", "best tours within the partition")):
-        exact = planned[(planned["kind"] == "exact") & (planned["status"] == "optimal") & (part[planned.index] == p)]
-        if len(exact):
-            best = exact.loc[exact["energy_j"].idxmin()]
-            return best["solver"], json.loads(best["routes"]), float(best["energy_j"]), label
-    if len(planned):
-        best = planned.loc[planned["energy_j"].idxmin()]
-        return best["solver"], json.loads(best["routes"]), float(best["energy_j"]), "best plan found (not proven optimal)"
-    return None
 
 
 def _optimum_lines(g: pd.DataFrame) -> list[str]:
@@ -286,12 +275,49 @@ def group_section(name: str, part, groups: pd.DataFrame | None, fig_rel: str | N
     return "\n".join(lines)
 
 
-def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, config,
-                 reference_added: bool = False, command: str = "", partitions: dict | None = None,
-                 groups: pd.DataFrame | None = None) -> Path:
-    """Write ``report.md`` (and ``figures/*.png`` if ``config.figures``) from a results table."""
-    partitions = partitions or {}
+def read_record(out_dir: Path) -> dict:
+    """A run folder's ``run.json`` (the run's settings, instances, drawings and splits), checked."""
+    path = Path(out_dir) / "run.json"
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, [Issue("(file)", "no such file (is this a finished mes-bench run folder?)")]) from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(path, [Issue("(file)", f"not a run record: {exc}")]) from None
+    if not isinstance(record, dict) or not isinstance(record.get("instances"), dict):
+        raise InputError(path, [Issue("instances", "missing: a run.json written by `mes-bench run` has it")])
+    return record
+
+
+def write_report(out_dir: str | Path, *, figures: bool | None = None) -> Path:
+    """Write ``out_dir/report.md`` (and ``figures/*.png``) from a finished run folder's files.
+
+    ``figures`` overrides the run's setting (``None``: draw if the run planned its drawings).
+
+    Raises
+    ------
+    InputError
+        The folder holds no finished run (a missing or damaged ``results.csv`` or ``run.json``).
+    """
     out_dir = Path(out_dir)
+    df = load_results(out_dir / "results.csv")
+    for col in ("error", "routes", "info", "reference", "file", "actions", "oracle"):  # text columns, empty not NaN
+        if col in df:
+            df[col] = df[col].astype(object).where(df[col].notna(), "")
+    record = read_record(out_dir)
+    groups = None
+    if (out_dir / "groups.csv").is_file():
+        groups = pd.read_csv(out_dir / "groups.csv", dtype={"instance": str, "solver": str, "parent": str})
+    return render_report(df, out_dir, record, groups=groups, figures=figures)
+
+
+def render_report(df: pd.DataFrame, out_dir: str | Path, record: dict, *, groups: pd.DataFrame | None = None,
+                  figures: bool | None = None) -> Path:
+    """Write ``report.md`` (and ``figures/*.png`` where ``record`` holds drawings) from a results
+    table and its run record (``run.json``'s content)."""
+    out_dir = Path(out_dir)
+    stored = record.get("instances", {})
+    draw = bool(record.get("figures", False)) if figures is None else bool(figures)
     summary = summarise(df)
     r0 = df.iloc[0]
     seeds = sorted(df["seed"].unique())
@@ -299,13 +325,15 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
     lines.append(f"Generated {now_utc()} by mes-bench {r0['mes_bench_version']} "
                  f"(commit `{r0['git_commit']}`), Python {r0['python']}, on {r0['machine']}.")
     lines.append("")
-    if command:
-        lines.append(f"Command: `{command}`")
+    if record.get("command"):
+        lines.append(f"Command: `{record['command']}`")
         lines.append("")
-    limit = "none" if config.time_limit_s is None else f"{config.time_limit_s:g} s"
+    tl = record.get("time_limit_s")
+    limit = "none" if tl is None else f"{tl:g} s"
     lines.append(f"Seeds: {', '.join(map(str, seeds))} (deterministic solvers run once); "
-                 f"time limit per cell: {limit}; segment planner: `{config.planner}`, "
-                 f"energy engine: `{config.energy_engine}`.")
+                 f"time limit per cell: {limit}; segment planner: `{record.get('planner', '?')}`, "
+                 f"energy engine: `{record.get('energy_engine', '?')}`"
+                 + (f"; route oracle: {record['oracle']} (`--oracle`)" if record.get("oracle") else "") + ".")
     lines.append("")
     lines.append("How to read it: energy is the team's total energy (J) of the returned plan; "
                  "gap is Delta = |x - y| / max(x, y) against a proven value, for plans that visit every sensor "
@@ -318,9 +346,10 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
                  "exact solver that proved its optimum fastest, named in the column) over the solver's; NE counts "
                  "the learner runs that ended at a pure Nash equilibrium of their own game (utility and final "
                  "penalty). Over several seeds: median [min, max].")
-    if reference_added:
+    if record.get("reference_added"):
         lines.append("")
-        lines.append(f"`{REFERENCE_SOLVER}` was added to the selection as the exact reference for gaps.")
+        lines.append(f"`{record.get('reference_solver', REFERENCE_SOLVER)}` was added to the selection as the exact "
+                     "reference for gaps.")
     lines.append("")
     if "workers" in df and pd.to_numeric(df["workers"], errors="coerce").max() > 1:
         lines.append(f"**Timings were measured in parallel** (up to {int(pd.to_numeric(df['workers']).max())} cells "
@@ -333,31 +362,30 @@ def write_report(df: pd.DataFrame, out_dir: str | Path, *, instances: dict, conf
         lines.append("")
     lines.append(f"Versions: {r0['versions'].replace(';', ', ')}.")
     lines.append("")
-    across = report_section(df, out_dir, draw=config.figures)
+    across = report_section(df, out_dir, draw=draw)
     if across is not None:
         lines.append(across)
     stems = figure_stems(df["instance"].unique(), reserved=RESERVED_FIGURE_STEMS)
     for inst_name, g in df.groupby("instance", sort=True):
         fig_rel = None
-        instance = instances.get(inst_name)
-        ref = _reference_routes(g)
-        if config.figures and instance is not None and ref is not None:
+        entry = stored.get(inst_name) or {}
+        instance = parse_instance(entry["instance"], source=f"run.json: {inst_name}") if entry.get("instance") else None
+        drawn = entry.get("drawn")
+        if draw and instance is not None and drawn:
             from mes_bench.plotting.maps import tour_figure
 
-            solver, routes, energy, what = ref
             fig_rel = f"figures/{stems[inst_name]}.png"
-            tour_figure(instance, routes, make_planner(config.planner, instance, config.energy_engine), out_dir / fig_rel,
-                        title=f"{inst_name}: {what} ({solver}, {energy:.1f} J)")
+            tour_figure(instance, tours_from_json(drawn["tours"]), out_dir / fig_rel,
+                        title=f"{inst_name}: {drawn['what']} ({drawn['solver']}, {drawn['energy_j']:.1f} J)")
         lines.append(instance_section(g, summary, instance, fig_rel))
-        part = partitions.get(inst_name)
-        if part is not None:
+        if entry.get("partition") is not None:
+            part = Partition.from_dict(entry["partition"])
             gfig = None
-            if config.figures and instance is not None:
-                from mes_bench.partition import split
+            if draw and instance is not None:
                 from mes_bench.plotting.partition import partition_figure
 
                 gfig = f"figures/{stems[inst_name]}_groups.png"
-                partition_figure(instance, split(instance), out_dir / gfig)
+                partition_figure(instance, part, out_dir / gfig)
             lines.append(group_section(inst_name, part, groups, gfig))
     path = out_dir / "report.md"
     atomic_write_text(path, "\n".join(lines).rstrip() + "\n")

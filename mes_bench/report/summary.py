@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.bench.results import relative_gap
+from mes_bench.results import relative_gap
 from mes_bench.report.format import fmt_time
 
 #: A run's report gets the section across instances from this many instances on.

@@ -48,8 +48,6 @@ import numpy as np
 
 from mes_bench.energy.analytic import line_energy_only
 
-#: Planner name -> the path-length bound that holds for it (module docstring).
-LENGTH_BOUNDS = {"continuous": "dubins", "lattice": "dubins", "turn-line": "turn-line"}
 MODES = ("auto", "dubins", "turn-line", "euclid")
 #: Relative slack against round-off, and for numerically solved energies.
 SLACK = 1e-9
@@ -60,12 +58,18 @@ GRID_MIN_M = 1e-3
 
 
 def resolve_mode(planner, mode: str = "auto") -> str:
-    """The length bound for ``planner``: ``mode`` itself, or by the planner's name when ``"auto"``."""
+    """The length bound for ``planner``: ``mode`` itself, or the one the planner declares
+    (``length_bound``, :class:`mes_bench.paths.Planner`) when ``"auto"``; a planner that
+    declares none gets the Euclidean bound, which holds for any path."""
     if mode not in MODES:
         raise ValueError(f"unknown bound {mode!r}; known: {', '.join(MODES)}")
     if mode != "auto":
         return mode
-    return LENGTH_BOUNDS.get(getattr(planner, "name", ""), "euclid")
+    declared = getattr(planner, "length_bound", "euclid")
+    if declared not in MODES[1:]:
+        raise ValueError(f"planner {getattr(planner, 'name', '?')!r} declares an unknown length bound "
+                         f"{declared!r}; known: {', '.join(MODES[1:])}")
+    return declared
 
 
 def resolve_slack(planner) -> float:
@@ -77,16 +81,9 @@ def resolve_slack(planner) -> float:
 
 
 def dubins_length(x, y, theta, goal, radius):
-    """The guarded Dubins distance: the one place routes import it from.
+    """The guarded Dubins distance (:func:`mes_bench.paths.dubins.dubins_length`), imported on first use."""
+    from mes_bench.paths.dubins import dubins_length as impl
 
-    It is moving from :mod:`mes_bench.paths.lattice` to :mod:`mes_bench.paths.dubins`;
-    imported on first use because ``lattice`` imports ``scipy.integrate`` (seconds on a
-    cold start), which ``import mes_bench.actions`` should not pay.
-    """
-    try:
-        from mes_bench.paths.dubins import dubins_length as impl
-    except ImportError:  # until the move lands
-        from mes_bench.paths.lattice import dubins_length as impl
     return impl(x, y, theta, goal, radius)
 
 
@@ -167,6 +164,10 @@ class SegmentBounds:
         if self.mode == "turn-line":
             return _turn_line_lengths(starts, goals, self.radius)
         return np.hypot(goals[:, 0] - starts[:, 0], goals[:, 1] - starts[:, 1])
+
+    def warmup(self) -> None:
+        """Load (or compile) the kernels behind :meth:`segments` with a throwaway pair of poses."""
+        self.segments(np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 0.5, 0.3]]))
 
     def segments(self, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """Segment bounds (J) for pose arrays ``(n, 3)``."""

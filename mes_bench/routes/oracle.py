@@ -83,6 +83,7 @@ class RouteOracle:
                          "candidates": 0, "pruned_pair_bound": 0, "pruned_segment_bound": 0, "pruned_exact": 0,
                          "closings": 0, "closings_pruned": 0, "closings_ahead": 0, "seeds": 0}
         self.last_pricing: dict = {}
+        self._set_costs = None
 
     # -- construction from a cached table ---------------------------------------------------
     @classmethod
@@ -140,6 +141,32 @@ class RouteOracle:
         robot, a, b, c = (np.asarray(x) for x in np.broadcast_arrays(robot, a, b, c))
         self.memo.keys(robot, a, b, c)  # validates
         return self._bound(robot.reshape(-1), a.reshape(-1), b.reshape(-1), c.reshape(-1)).reshape(shape)
+
+    def trusted_segment_bounds(self, robot, a, b, c) -> np.ndarray:
+        """:meth:`segment_bound` of 1-D triples the caller built from the oracle's own node codes
+        (:func:`mes_bench.tours.sequence_triples`), without validating them (a hot path)."""
+        return self._bound(robot, a, b, c)
+
+    def trusted_tour_energies(self, robot: np.ndarray, seqs: np.ndarray) -> np.ndarray:
+        """:meth:`tour_energies` of ``int64`` tours known to be valid (``robot``: ``(n,)`` ``int64``),
+        without validating them (a hot path)."""
+        return self._tour_energies(robot, seqs)
+
+    @property
+    def bounds_computed(self) -> int:
+        """Distinct segment bounds computed so far (they are memoised)."""
+        return self._bounds
+
+    @property
+    def set_costs(self):
+        """The oracle's :class:`~mes_bench.routes.sets.SetCosts` (exact least energies of sensor
+        sets), made on first use and kept with the oracle: its memos are functions of the oracle
+        alone, so they live and die with it."""
+        if self._set_costs is None:
+            from mes_bench.routes.sets import SetCosts
+
+            self._set_costs = SetCosts(self)
+        return self._set_costs
 
     def _bound(self, robot, a, b, c) -> np.ndarray:
         """Segment bounds of trusted triples, 1-D (memoised like the energies)."""

@@ -30,6 +30,8 @@ import math
 
 import numpy as np
 
+from mes_bench.tours import home_code, none_code
+
 #: Largest set priced by enumerating its orderings (6! = 720 per set).
 ENUMERATE_MAX = 6
 #: Largest set the DP accepts (2^16 subsets x 17 x 16 states per set).
@@ -68,7 +70,7 @@ def dp_orders(oracle, robot: np.ndarray, sets: np.ndarray) -> tuple[np.ndarray, 
 def _dp_chunk(oracle, robot: np.ndarray, sets: np.ndarray) -> np.ndarray:
     n, k = sets.shape
     M = oracle.n_sensors
-    H, NONE = M, M + 1
+    H, NONE = home_code(M), none_code(M)
     loc = np.arange(k)
     # node codes of local nodes 0..k-1 (the set's sensors) and k (home)
     code = np.concatenate([sets, np.full((n, 1), H)], axis=1)  # (n, k + 1)

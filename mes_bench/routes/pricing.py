@@ -91,6 +91,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mes_bench.errors import TooLargeError
+from mes_bench.tours import home_code, none_code
 
 #: Default cap on the labels (or candidate extensions) of one level.
 MAX_LABELS = 2_000_000
@@ -296,7 +297,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
     """
     t0 = time.perf_counter()
     R, M = prizes.shape
-    H, NONE = M, M + 1
+    H, NONE = home_code(M), none_code(M)
     planned0, plan_s0 = oracle._planned, oracle._planning_s
     st = {"levels": 0, "labels": 0, "labels_pruned": 0, "labels_dominated": 0, "candidates": 0,
           "pruned_pair_bound": 0, "pruned_segment_bound": 0, "pruned_exact": 0, "closings": 0,

@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from mes_bench.tours import home_code, none_code
+
 #: Largest table (entries) kept as a dense array (2^24 float64 = 128 MiB).
 DENSE_LIMIT = 1 << 24
 
@@ -102,7 +104,7 @@ class SegmentMemo:
         checked.
         """
         M, N = self.n_sensors, self.n_robots
-        H, NONE = M, M + 1
+        H, NONE = home_code(M), none_code(M)
         robot, a, b, c = (np.asarray(x) for x in np.broadcast_arrays(robot, a, b, c))
         if check:
             for name, x in (("robot", robot), ("a", a), ("b", b), ("c", c)):
@@ -155,7 +157,7 @@ class SegmentMemo:
     def decode(self, kind: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, ...]:
         """``(robot, a, b, c)`` of keys (robot 0 for interior triples)."""
         M = self.n_sensors
-        H, NONE = M, M + 1
+        H, NONE = home_code(M), none_code(M)
         robot = np.zeros(idx.shape, dtype=np.int64)
         a, b, c = (np.zeros(idx.shape, dtype=np.int64) for _ in range(3))
         s = kind == INTERIOR

@@ -27,17 +27,11 @@ not subclasses: the registered name is passed to the constructor and becomes ``s
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any
 
 from mes_bench.problem import Problem
+from mes_bench.solving.sizes import Sizes
 from mes_bench.solving.contract import Budget, Solution
-
-
-class Solver(Protocol):
-    name: str
-    kind: str
-
-    def solve(self, problem: Problem, *, seed: int, budget: Budget) -> Solution: ...
 
 
 class SolverBase:
@@ -84,6 +78,16 @@ class SolverBase:
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget) -> Solution:  # pragma: no cover
         raise NotImplementedError
+
+    def memory_bytes(self, sizes: Sizes, *, table: bool = True) -> int | None:
+        """Working memory (bytes) of one solve on a unit of ``sizes``, beyond the action table
+        (when ``table``: the solver reads it) or the route oracle's memo, which the run adds.
+
+        ``None`` (the default): the run's rule by what the solver reads
+        (:func:`mes_bench.bench.memory.solver_bytes`). A solver whose model is large (a MILP)
+        gives its own formula, kept beside its model and checked against measured peaks.
+        """
+        return None
 
     @classmethod
     def warmup(cls) -> None:

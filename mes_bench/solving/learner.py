@@ -73,6 +73,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mes_bench.actions import build_action_table
+from mes_bench.solving.actions import actions_mode, check_actions_option
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.restarts import best_of_runs, plan_better
@@ -103,7 +104,6 @@ FINISH_RESERVE = 0.2
 #: Values of the ``finish`` option (module docstring).
 FINISHES = ("better-reply", "none")
 #: Values of the ``actions`` option.
-ACTION_MODES = ("auto", "table", "oracle")
 #: Oracle mode, a utility without a route best response: the robots' routes are enumerated
 #: through the oracle when ``robots x routes`` is at most this (module docstring).
 ENUMERATE_LIMIT = 200_000
@@ -148,9 +148,7 @@ class Learner(SolverBase):
     def __init__(self, **options):
         super().__init__(**options)
         o = self.options
-        if o["actions"] not in ACTION_MODES:
-            raise ValueError(f"solver {self.name!r}: actions must be one of {', '.join(ACTION_MODES)}, "
-                             f"got {o['actions']!r}")
+        check_actions_option(self)
         # what the runner reads: whether a table must (or should) be built for this solver
         self.needs_table = o["actions"] == "table"
         self.prefers_table = o["actions"] == "auto"
@@ -191,9 +189,9 @@ class Learner(SolverBase):
     # -- table or oracle -----------------------------------------------------------------------
     def mode(self, problem: Problem) -> str:
         """``table`` or ``oracle`` for this problem (option ``actions``; ``auto``: module docstring)."""
-        want = self.options["actions"]
-        if want == "auto":
-            return "table" if problem.table_built or problem.oracle is None else "oracle"
+        want = actions_mode(self, problem)
+        if self.options["actions"] == "auto":
+            return want
         if want == "table" and not problem.has_table:
             raise NoTableError(f"solver {self.name!r}: actions='table' but {problem.name} has no action table")
         if want == "oracle" and problem.oracle is None:

@@ -32,7 +32,7 @@ import pandas as pd
 
 from mes_bench.bench.cell import Prepared
 from mes_bench.bench.config import RunConfig
-from mes_bench.bench.results import relative_gap
+from mes_bench.results import relative_gap
 from mes_bench.bench.runner import execute_cells, load_instances, prepare
 from mes_bench.bench.store import clear_outputs
 from mes_bench.fileio import atomic_write_text

@@ -46,7 +46,7 @@ from mes_bench.generate import generate_instance
 from mes_bench.provenance import command_line, git_commit, machine, now_utc, package_versions
 from mes_bench.registry import get_solver, solver_names
 from mes_bench.bench.config import RunConfig
-from mes_bench.bench.results import add_gaps
+from mes_bench.results import add_gaps
 from mes_bench.bench.runner import execute_cells, prepare
 from mes_bench.bench.store import clear_outputs
 from mes_bench.progress import Progress
@@ -110,7 +110,7 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
     small = instances(sizes)
     large = instances(large_sizes, large_m, robots=large_robots)
     config = RunConfig(solvers=names, time_limit_s=time_limit_s, jobs=jobs)
-    large_config = RunConfig(solvers=names, time_limit_s=large_time_limit_s, jobs=jobs,
+    large_config = RunConfig(solvers=names, time_limit_s=large_time_limit_s, jobs=jobs, oracle="cold",
                              solver_options={} if bp_max_labels is None else {"max_labels": int(bp_max_labels)})
     cells_dir = out_dir / "cells"
     if fresh:
@@ -177,28 +177,16 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
 
 
 def _run_cold(inst, todo, config: RunConfig, cells_dir: Path, bar, largest_table) -> list[dict]:
-    """Run ``(solver, seed)`` cells of ``inst`` without a table, each on its own fresh route oracle.
-
-    Each cell is its own unit (instance name ``<name>~<solver>~<seed>``, so neither this
-    process nor a worker reuses another cell's oracle); the rows get the instance's name back.
-    """
+    """Run ``(solver, seed)`` cells of ``inst`` without a table, each on its own cold route oracle
+    (``config.oracle == "cold"``: no cell reuses a segment another cell planned)."""
     why = (f"no action table: the scale study runs sizes past the table sizes"
            + (f" (largest {largest_table} sensors)" if largest_table else "")
            + f" through the route oracle only ({count_actions(inst.n_sensors, inst.m_max):,} actions per robot)")
-    preps = []
-    for name, seed in todo:
-        unit = inst.model_copy(update={"name": f"{inst.name}~{name}~{seed}"})
-        prep = prepare([(Path(f"<generated {inst.name}>"), unit)], config, need_table=False)[0]
-        prep.no_table_reason = why
-        preps.append(prep)
-    cells = [(i, name, seed) for i, (name, seed) in enumerate(todo)]
-    done, _ = execute_cells(cells, preps, config, cells_dir, bar=bar)
-    out = []
-    for cell in cells:
-        row = {k: v for k, v in done[cell].items() if k != "_key"}
-        row["instance"] = row["parent"] = inst.name
-        out.append(row)
-    return out
+    prep = prepare([(Path(f"<generated {inst.name}>"), inst)], config, need_table=False)[0]
+    prep.no_table_reason = why
+    cells = [(0, name, seed) for name, seed in todo]
+    done, _ = execute_cells(cells, [prep], config, cells_dir, bar=bar)
+    return [{k: v for k, v in done[cell].items() if k != "_key"} for cell in cells]
 
 
 #: Statuses of runs that produced nothing to time or price.

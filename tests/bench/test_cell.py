@@ -13,7 +13,7 @@ import mes_bench.registry as registry
 from mes_bench.actions import build_action_table
 from mes_bench.bench.cell import Prepared, cell_key, jsonable, run_cell
 from mes_bench.bench.config import RunConfig
-from mes_bench.bench.results import RESULT_COLUMNS
+from mes_bench.results import RESULT_COLUMNS
 from mes_bench.generate import generate_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
@@ -26,7 +26,7 @@ ROW_COLUMNS = {
     "energy_j",
     "lower_bound_j", "acceptable", "iterations", "converged_at", "build_s", "solve_s", "routes", "info",
     "wall_s", "n_robots", "n_sensors", "m_max", "actions_per_robot", "planner", "energy_engine",
-    "table_build_s", "table_cached", "time_limit_s",
+    "table_build_s", "table_cached", "time_limit_s", "oracle",
 }
 
 
@@ -239,3 +239,25 @@ def test_the_planner_is_warmed_outside_the_clock_without_touching_the_oracle(mon
     cell.warm_planner(prep)  # once per process and class
     assert (counting.calls, counting.rows) == (1, 1)
     assert oracle.stats()["segments_planned"] == 0 and oracle.stats()["segments_stored"] == 0
+
+
+def _oracle_rows(inst, order, oracle):
+    """Each solver's row of ``order``, run in that order on one unit prepared without a table."""
+    from mes_bench.bench.runner import prepare
+
+    config = RunConfig(solvers=list(order), planner="turn-line", figures=False, oracle=oracle, time_limit_s=60.0)
+    prep = prepare([(Path(f"{inst.name}.json"), inst)], config, need_table=False)[0]
+    return {name: run_cell(prep, name, 0, config) for name in order}
+
+
+def test_a_cold_cell_does_not_depend_on_the_cells_run_before_it():
+    inst = generate_instance(4, 9, 3, seed=2, name="order")
+    alone = _oracle_rows(inst, ["branch-price"], "cold")["branch-price"]
+    after = _oracle_rows(inst, ["greedy", "coalition-br", "branch-price"], "cold")["branch-price"]
+    keys = ("status", "energy_j", "routes", "segments_planned", "oracle")
+    assert alone["status"] == "optimal" and alone["segments_planned"] > 0 and alone["oracle"] == "cold"
+    assert {k: after[k] for k in keys} == {k: alone[k] for k in keys}
+    # the shared oracle is what the setting changes: there the earlier cells planned segments for it
+    shared = _oracle_rows(inst, ["greedy", "coalition-br", "branch-price"], "shared")["branch-price"]
+    assert shared["oracle"] == "shared" and shared["energy_j"] == alone["energy_j"]
+    assert shared["segments_planned"] > alone["segments_planned"]  # the unit's counter: every cell's segments

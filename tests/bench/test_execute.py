@@ -11,6 +11,7 @@ from mes_bench.fileio import atomic_write_text
 from mes_bench.generate import generate_instance
 from mes_bench.bench.config import RunConfig
 from mes_bench.bench.runner import run
+from mes_bench.report.run import write_report
 from tests.helpers import PAPER
 
 SAME = ["instance", "solver", "seed", "status", "energy_j", "acceptable", "gap", "iterations", "routes"]
@@ -32,8 +33,9 @@ def reference(tmp_path_factory):
     return results(out)
 
 
-def test_joblib_workers_give_the_same_table(tmp_path, reference):
+def test_worker_processes_give_the_same_table(tmp_path, reference):
     run([PAPER], config(jobs=2), tmp_path, progress=False)
+    write_report(tmp_path)
     pd.testing.assert_frame_equal(results(tmp_path), reference)
     assert (pd.read_csv(tmp_path / "results.csv")["workers"] == 2).all()
     assert "measured in parallel" in (tmp_path / "report.md").read_text()
@@ -42,7 +44,7 @@ def test_joblib_workers_give_the_same_table(tmp_path, reference):
 def test_dask_local_cluster_gives_the_same_table(tmp_path, reference):
     distributed = pytest.importorskip("dask.distributed")
     # threads: the scheduler and client path is what is under test (pickling to worker processes
-    # is the joblib test's); two worker processes importing the stack cost a minute of CI
+    # is the worker-process test's); two worker processes importing the stack cost a minute of CI
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         run([PAPER], config(scheduler=client), tmp_path, progress=False)
@@ -104,6 +106,7 @@ def test_partitioned_team_rows_add_up(tmp_path):
     # turn-line: the bookkeeping under test does not depend on the planner, and its tables are instant
     run([path], RunConfig(solvers=["milp", "greedy"], figures=True, planner="turn-line"), out,
         progress=False)  # voronoi: the default
+    write_report(out)
     team = pd.read_csv(out / "results.csv")
     groups = pd.read_csv(out / "groups.csv")
     assert team["groups"].iloc[0] == groups["group"].nunique() > 1

@@ -8,8 +8,9 @@ import pandas as pd
 import pytest
 
 from mes_bench.bench.config import RunConfig
-from mes_bench.bench.results import relative_gap
+from mes_bench.results import relative_gap
 from mes_bench.bench.runner import cells_for, resolve_solvers, run
+from mes_bench.report.run import write_report
 from mes_bench.errors import InputErrors
 from mes_bench.fileio import atomic_write_text
 from mes_bench.generate import generate_instance
@@ -80,7 +81,9 @@ def test_run_writes_its_files_and_a_second_run_resumes_every_cell(tmp_path, tiny
     out = tmp_path / "out"
     first = run([tiny_file], config(), out, progress=False)
     assert first.reference_added and first.errors == 0
-    for name in ("results.csv", "report.md", "cells.jsonl", "traces.jsonl"):
+    assert not (out / "report.md").exists()  # the runner never writes the report
+    write_report(out)
+    for name in ("results.csv", "run.json", "report.md", "cells.jsonl", "traces.jsonl"):
         assert (out / name).is_file(), name
     df = pd.read_csv(out / "results.csv")
     # milp (added) and greedy are deterministic: one seed; jsfp-marden: two
@@ -100,6 +103,7 @@ def test_run_writes_its_files_and_a_second_run_resumes_every_cell(tmp_path, tiny
 
     monkeypatch.setattr(execute, "_job", lambda *a: (_ for _ in ()).throw(AssertionError("ran a cell")))
     second = run([tiny_file], config(), out, progress=False)
+    write_report(out)
     again = pd.read_csv(out / "results.csv")
     assert again["resumed"].all() and len(again) == 4
     cols = ["instance", "solver", "seed", "status", "energy_j", "acceptable", "gap", "routes"]

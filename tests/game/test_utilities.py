@@ -158,6 +158,11 @@ def test_marginal_reference_two_ways(ref):
                 assert ref.u("marginal", i, a, x) == pytest.approx(ref.marginal_terms(i, a, x), abs=1e-12)
 
 
+def player_utility(game, i: int, a: np.ndarray) -> float:
+    """``U_i(a)``: player ``i``'s utility of the joint action ``a`` (its own action's entry)."""
+    return float(game.utilities(i, a)[int(a[i])])
+
+
 @pytest.mark.parametrize("utility", ["paper", "paper-gated", "paper-global", "marginal"])
 def test_game_utilities_equal_the_formulas_for_every_joint_action(utility):
     game = Game(tiny_problem(), utility=utility, penalty=PENALTY)
@@ -166,7 +171,7 @@ def test_game_utilities_equal_the_formulas_for_every_joint_action(utility):
     own = expected[np.arange(len(JOINT))[:, None], np.arange(3)[None, :], np.array(JOINT)]  # U_i(a)
     for k in range(0, len(JOINT), 37):
         for i in range(3):
-            assert game.player_utility(i, np.array(JOINT[k])) == pytest.approx(own[k, i], abs=1e-12)
+            assert player_utility(game, i, np.array(JOINT[k])) == pytest.approx(own[k, i], abs=1e-12)
 
 
 @pytest.mark.parametrize("utility", ["paper-global", "marginal"])
@@ -184,7 +189,7 @@ def test_identical_interests_for_the_global_reward(ref):
     game = Game(tiny_problem(), utility="paper-global", penalty=PENALTY)
     assert utility_rule("paper-global").shared and not utility_rule("marginal").shared
     for a in JOINT[::5]:
-        paid = {game.player_utility(i, np.array(a)) for i in range(3)}
+        paid = {player_utility(game, i, np.array(a)) for i in range(3)}
         assert len(paid) == 1 and paid.pop() == pytest.approx(ref.global_reward(a), abs=1e-12)
 
 

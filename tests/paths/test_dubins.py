@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from mes_bench.paths import dubins as D
+from tests import reference_dubins as R
 
 
 def _poses(seed: int, n: int = 20000):
@@ -27,13 +28,13 @@ def _poses(seed: int, n: int = 20000):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_compiled_words_equal_the_numpy_words(seed):
     S, G, r = _poses(seed)
-    ref = D._dubins_words_numpy(S, G, r)
+    ref = R._dubins_words_numpy(S, G, r)
     got = D.dubins_words(S, G, r)
     assert got.shape == ref.shape == (len(S), 6, 3)
     assert np.array_equal(np.isnan(got), np.isnan(ref))  # the same words exist
     assert np.nanmax(np.abs(got - ref)) <= 1e-9
     # one radius for all broadcasts as in the numpy form
-    np.testing.assert_allclose(D.dubins_words(S[:50], G[:50], 1.5), D._dubins_words_numpy(S[:50], G[:50], 1.5),
+    np.testing.assert_allclose(D.dubins_words(S[:50], G[:50], 1.5), R._dubins_words_numpy(S[:50], G[:50], 1.5),
                                atol=1e-9)
 
 
@@ -41,7 +42,7 @@ def test_compiled_words_equal_the_numpy_words(seed):
 def test_compiled_length_equals_the_numpy_length_and_broadcasts(radius):
     S, G, _ = _poses(3)
     goal = (G[:, 0], G[:, 1], G[:, 2])
-    ref = D._dubins_length_numpy(S[:, 0], S[:, 1], S[:, 2], goal, radius)
+    ref = R._dubins_length_numpy(S[:, 0], S[:, 1], S[:, 2], goal, radius)
     got = D.dubins_length(S[:, 0], S[:, 1], S[:, 2], goal, radius)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
     assert np.all(got >= np.hypot(G[:, 0] - S[:, 0], G[:, 1] - S[:, 1]) - 1e-9)  # never below the distance
@@ -50,5 +51,5 @@ def test_compiled_length_equals_the_numpy_length_and_broadcasts(radius):
     th = np.linspace(-np.pi, np.pi, 5)
     grid = D.dubins_length(px[:, None], py[:, None], th[None, :], (1.0, 2.0, 0.3), radius)
     assert grid.shape == (7, 5)
-    np.testing.assert_allclose(grid, D._dubins_length_numpy(px[:, None], py[:, None], th[None, :], (1.0, 2.0, 0.3),
+    np.testing.assert_allclose(grid, R._dubins_length_numpy(px[:, None], py[:, None], th[None, :], (1.0, 2.0, 0.3),
                                                             radius), atol=1e-9)

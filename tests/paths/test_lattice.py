@@ -12,7 +12,8 @@ from mes_bench.energy.analytic import line_profile
 from mes_bench.energy.path import arc_speed_bound
 from mes_bench.energy.piece import piece_free_time
 from mes_bench.paths.geometry import Arc, Line, Pose, wrap_angle
-from mes_bench.paths.lattice import LatticePlanner, dubins_length, heading_counts, lower_bound_terms
+from mes_bench.paths.dubins import dubins_length
+from mes_bench.paths.lattice import LatticePlanner, heading_counts, lower_bound_terms
 
 R, A_LAT = 0.5, 1.0
 PLANNER = LatticePlanner(DEFAULT_ENERGY, R, A_LAT)

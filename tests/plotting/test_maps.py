@@ -9,9 +9,10 @@ import pytest
 from mes_bench.generate import generate_instance
 from mes_bench.paths import make_planner
 from mes_bench.plotting import maps
-from mes_bench.plotting.maps import (LABEL_SENSORS_UP_TO, LEGEND_ROBOTS_UP_TO, TOUR_PALETTE, all_tour_plans,
-                                     colour_similarity, map_style, tour_colours, tour_figure, tour_map, tour_plans)
-from mes_bench.tours import tour_segments
+from mes_bench.plotting.maps import (LABEL_SENSORS_UP_TO, LEGEND_ROBOTS_UP_TO, TOUR_PALETTE, colour_similarity,
+                                     map_style, tour_colours, tour_figure, tour_map)
+from mes_bench.tours import (all_tour_plans, plan_tours, tour_plans, tour_segments, tours_from_json,
+                             tours_to_json)
 
 
 def one_sensor_each(inst) -> dict:
@@ -28,7 +29,7 @@ def test_the_per_robot_legend_stops_above_a_dozen_robots(n_robots):
     inst = generate_instance(n_robots, n_robots, 1, seed=3)
     planner = make_planner("turn-line", inst)
     routes = one_sensor_each(inst)
-    fig = tour_map(inst, routes, planner, "t")
+    fig = tour_map(inst, plan_tours(inst, routes, planner), "t")
     ax = fig.axes[0]
     # the energies, independently: each robot's two segments through the planner's batch API
     poses, sxy = inst.robot_poses(), inst.sensor_xy()
@@ -56,7 +57,7 @@ def test_the_per_robot_legend_stops_above_a_dozen_robots(n_robots):
 def test_the_legend_and_the_table_sit_outside_the_map():
     for n in (3, LEGEND_ROBOTS_UP_TO + 3):
         inst = generate_instance(n, n, 1, seed=5)
-        fig = tour_map(inst, one_sensor_each(inst), make_planner("turn-line", inst))
+        fig = tour_map(inst, plan_tours(inst, one_sensor_each(inst), make_planner("turn-line", inst)))
         fig.canvas.draw()
         ax = fig.axes[0]
         box = ax.get_window_extent()
@@ -67,10 +68,10 @@ def test_the_legend_and_the_table_sit_outside_the_map():
 @pytest.mark.parametrize("n_sensors, shown", [(LABEL_SENSORS_UP_TO, True), (LABEL_SENSORS_UP_TO + 1, False)])
 def test_sensor_labels_are_off_by_default_above_a_few_dozen(n_sensors, shown):
     inst = generate_instance(4, n_sensors, 11, seed=2)
-    fig = tour_map(inst, None, None)
+    fig = tour_map(inst, None)
     labelled = set(texts(fig)) & set(inst.sensor_ids)
     assert labelled == (set(inst.sensor_ids) if shown else set())
-    forced = tour_map(inst, None, None, labels=True)
+    forced = tour_map(inst, None, labels=True)
     assert set(texts(forced)) >= set(inst.sensor_ids)
 
 
@@ -130,9 +131,25 @@ def test_a_planner_without_a_batch_is_planned_segment_by_segment(monkeypatch):
     assert [len(out[0]), len(out[1])] == [3, 2]
 
 
+def test_stored_tours_draw_the_same_map_as_planned_ones():
+    inst = generate_instance(4, 6, 2, seed=7)
+    routes = {inst.robot_ids[0]: [inst.sensor_ids[0], inst.sensor_ids[3]], inst.robot_ids[2]: [inst.sensor_ids[1]]}
+    planned = plan_tours(inst, routes, make_planner("continuous", inst))
+    assert set(planned) == set(routes)
+    stored = tours_from_json(tours_to_json(planned))
+    for rid, plans in planned.items():
+        assert [p.energy_j for p in stored[rid]] == pytest.approx([p.energy_j for p in plans], rel=1e-12)
+        for a, b in zip(stored[rid], plans):
+            np.testing.assert_allclose(a.points(), b.points(), atol=1e-4)
+    a, b = tour_map(inst, planned, "t"), tour_map(inst, stored, "t")
+    assert [t.get_text() for t in a.axes[0].get_legend().get_texts()] == \
+        [t.get_text() for t in b.axes[0].get_legend().get_texts()]
+
+
 def test_tour_figure_writes_a_png(tmp_path):
     inst = generate_instance(3, 4, 2, seed=1)
-    path = tour_figure(inst, one_sensor_each(inst), make_planner("turn-line", inst), tmp_path / "m" / "x.png", "t")
+    path = tour_figure(inst, plan_tours(inst, one_sensor_each(inst), make_planner("turn-line", inst)),
+                       tmp_path / "m" / "x.png", "t")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert maps.LABEL_ROBOTS_UP_TO >= LEGEND_ROBOTS_UP_TO
 

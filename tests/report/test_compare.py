@@ -9,7 +9,7 @@ import math
 import pandas as pd
 import pytest
 
-from mes_bench.bench.results import RESULT_COLUMNS
+from mes_bench.results import RESULT_COLUMNS
 from mes_bench.cli import main
 from mes_bench.report.compare import TIME_BAND, compare
 from mes_bench.report.load import load_results

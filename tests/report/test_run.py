@@ -9,9 +9,8 @@ import re
 import pandas as pd
 import pytest
 
-from mes_bench.bench.config import RunConfig
-from mes_bench.bench.results import RESULT_COLUMNS
-from mes_bench.report.run import write_report
+from mes_bench.results import RESULT_COLUMNS
+from mes_bench.report.run import render_report
 
 NAN = math.nan
 
@@ -76,9 +75,9 @@ def results_table() -> pd.DataFrame:
 def report(tmp_path_factory) -> str:
     """The report of :func:`results_table`, written once for the module (the tests only read it)."""
     tmp_path = tmp_path_factory.mktemp("report")
-    config = RunConfig(solvers=["greedy"], planner="turn-line", time_limit_s=60.0, figures=False)
-    path = write_report(results_table(), tmp_path, instances={}, config=config, reference_added=True,
-                        command="mes-bench run tiny.json")
+    record = {"command": "mes-bench run tiny.json", "reference_added": True, "time_limit_s": 60.0,
+              "planner": "turn-line", "energy_engine": "analytic", "figures": False, "instances": {}}
+    path = render_report(results_table(), tmp_path, record)
     assert path == tmp_path / "report.md"
     return path.read_text(encoding="utf-8")
 
@@ -185,7 +184,7 @@ def test_figures_of_instances_named_alike_never_overwrite_each_other(tmp_path, m
     from mes_bench.plotting import maps, profiles
 
     # the drawing itself is tested in tests/plotting; here each figure file records what it shows
-    def fake_map(instance, routes, planner, path, title="", **kw):
+    def fake_map(instance, tours, path, title="", **kw):
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(b"\x89PNG" + instance.name.encode())
         return path
@@ -204,9 +203,11 @@ def test_figures_of_instances_named_alike_never_overwrite_each_other(tmp_path, m
     for n, inst in instances.items():
         routes = json.dumps({inst.robot_ids[0]: inst.sensor_ids[:2], inst.robot_ids[1]: inst.sensor_ids[2:]})
         rows.append(row(n, "milp", "exact", "optimal", 100.0, gap=0.0, routes=routes))
-    config = RunConfig(solvers=["milp"], planner="turn-line", time_limit_s=60.0, figures=True)
-    text = write_report(pd.DataFrame(rows, columns=RESULT_COLUMNS), tmp_path, instances=instances,
-                        config=config).read_text(encoding="utf-8")
+    record = {"time_limit_s": 60.0, "planner": "turn-line", "energy_engine": "analytic", "figures": True,
+              "instances": {n: {"instance": inst.model_dump(mode="json", exclude_none=True), "partition": None,
+                                "drawn": {"solver": "milp", "energy_j": 100.0, "what": "optimal tours", "tours": {}}}
+                            for n, inst in instances.items()}}
+    text = render_report(pd.DataFrame(rows, columns=RESULT_COLUMNS), tmp_path, record).read_text(encoding="utf-8")
     figs = {n: re.findall(r"!\[" + re.escape(n) + r": tours\]\((figures/[^)]+)\)", text) for n in names}
     assert all(len(f) == 1 for f in figs.values())
     paths = {f[0] for f in figs.values()}

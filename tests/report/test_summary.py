@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mes_bench.bench.results import RESULT_COLUMNS
+from mes_bench.results import RESULT_COLUMNS
 from mes_bench.cli import main
 from mes_bench.report.summary import MIN_INSTANCES, across, profile_curve, report_section, write_summary
 from tests.report.test_run import row

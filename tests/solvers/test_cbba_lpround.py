@@ -253,15 +253,22 @@ def test_lp_round_time_budget_is_respected():
         make_problem(10, 20, 3, seed=s), seed=0, budget=Budget()).info["integral"])
     problem = make_problem(10, 20, 3, seed=seed)
     get_solver("lp-round").warmup()
-    # the limit must leave time for the LP itself (slower on a loaded machine), then cut the rounding
+    # the limit leaves time for the LP itself, then cuts the rounding about half way: both measured
+    # on this machine (a fixed limit finished every round on a quiet machine and none on a busy one)
+    rounds = 1_000_000
     t0 = time.perf_counter()
     get_solver("lp-bound").solve(problem, seed=0, budget=Budget())
-    limit = 0.3 + 3 * (time.perf_counter() - t0)
+    lp_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sol = get_solver("lp-round", rounds=500_000).solve(problem, seed=0, budget=Budget(time_limit_s=limit))
+    whole = get_solver("lp-round", rounds=rounds).solve(problem, seed=0, budget=Budget())
+    whole_s = time.perf_counter() - t0
+    assert whole.status == "done" and whole.info["rounds_run"] == rounds
+    limit = lp_s + 0.5 * max(whole_s - lp_s, 0.0)
+    t0 = time.perf_counter()
+    sol = get_solver("lp-round", rounds=rounds).solve(problem, seed=0, budget=Budget(time_limit_s=limit))
     wall = time.perf_counter() - t0
     assert wall < limit + 1.0
-    assert sol.status == "time_limit" and sol.acceptable and 1 <= sol.info["rounds_run"] < 500_000
+    assert sol.status == "time_limit" and sol.acceptable and 1 <= sol.info["rounds_run"] < rounds
 
 
 def test_sample_columns_follows_the_lp_values():

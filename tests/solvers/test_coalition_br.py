@@ -10,7 +10,7 @@ import pytest
 from mes_bench.problem import nearest_sets
 from mes_bench.registry import get_solver
 from mes_bench.solving.contract import Budget
-from mes_bench.solvers._sets import SetCosts
+from mes_bench.routes.sets import SetCosts
 from mes_bench.solvers.coalition_br import neighbour_pairs
 from mes_bench.testing import small_problem
 
@@ -241,11 +241,12 @@ def test_keep_kicking_drops_restarts_that_cannot_finish_for_kicks_on_the_best_pl
 
 @pytest.mark.parametrize("lookup", ["dense", "sorted"])
 def test_compiled_table_pricing_is_the_numpy_rule_bit_for_bit(pairs_of_problems, lookup):
-    from mes_bench.solvers.coalition_br import _TablePricer
+    from mes_bench.solvers.coalition_br import TablePricer
+    from tests.reference_coalition import price_numpy
 
     rng = np.random.default_rng(17)
     for with_table, _ in pairs_of_problems:
-        pricer = _TablePricer(with_table)
+        pricer = TablePricer(with_table)
         if lookup == "sorted":  # the path of M > 22: binary search over the sorted set masks
             masks = np.flatnonzero(pricer.table >= 0).astype(np.int64)
             ids = pricer.table[masks].astype(np.int64)
@@ -257,14 +258,14 @@ def test_compiled_table_pricing_is_the_numpy_rule_bit_for_bit(pairs_of_problems,
             owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
             sets = pricer.from_sets([tuple(np.flatnonzero(owner == r)) for r in range(N)])
             cost = pricer.costs(sets, np.arange(N))
-            got, want = pricer.price(I, J, sets, cost), pricer.price_numpy(I, J, sets, cost)
+            got, want = pricer.price(I, J, sets, cost), price_numpy(pricer, I, J, sets, cost)
             for g, w in zip(got, want):
                 np.testing.assert_array_equal(g, w)
 
 
 @pytest.mark.parametrize("chunk", [1, 2, 64])
 def test_compiled_table_descent_across_chunks_and_move_caps_is_the_python_loop(pairs_of_problems, monkeypatch, chunk):
-    import mes_bench.solvers.coalition_br as cb
+    import mes_bench.solvers.coalition_br.run as cb
 
     monkeypatch.setattr(cb, "TABLE_CHUNK", chunk)
     for with_table, without in pairs_of_problems:

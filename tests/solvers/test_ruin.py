@@ -12,7 +12,6 @@ from mes_bench.registry import get_solver
 from mes_bench.solving.contract import Budget
 from mes_bench.solving.stop import Deadline
 from mes_bench.solvers import _ruin
-from mes_bench.solvers._sets import shared_set_costs
 from mes_bench.testing import small_problem
 
 
@@ -228,7 +227,7 @@ def test_presolve_ruin_starts_from_the_nearest_sets_on_the_oracles_bounds():
     from mes_bench.problem import nearest_sets
 
     problem = small_problem(4, 8, 2, 2, table=False)
-    D, H = shared_set_costs(problem.oracle).pair_bounds()
+    D, H = problem.oracle.set_costs.pair_bounds()
     sol = get_solver("coalition-rr").solve(problem, seed=1, budget=Budget(time_limit_s=30))
     start = nearest_sets(problem)
     tours = np.full((4, 2), -1, dtype=np.int64)

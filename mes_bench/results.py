@@ -1,4 +1,7 @@
-"""The tidy results table: gaps against the best proven optimum, team rows, column order.
+"""The tidy results table: its schema, gaps against the best proven optimum, team rows.
+
+The one owner of what a results table means: the bench writes it, the report, the studies
+and ``mes-bench compare`` read it.
 
 One row per instance x solver x seed. A partitioned instance's groups are solved as
 separate units; :func:`team_rows` merges each solver's and seed's group rows into the
@@ -17,9 +20,12 @@ import pandas as pd
 from mes_bench.partition import combine_plans
 from mes_bench.provenance import provenance
 
+#: The exact solver added as the gap reference when the selection has none.
+REFERENCE_SOLVER = "milp"
+
 RESULT_COLUMNS = [
     "instance", "file", "partition", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j",
-    "acceptable", "gap", "reference", "actions", "iterations", "converged_at", "build_s", "solve_s", "wall_s",
+    "acceptable", "gap", "reference", "actions", "oracle", "iterations", "converged_at", "build_s", "solve_s", "wall_s",
     "routes", "options", "n_robots", "n_sensors", "m_max", "actions_per_robot", "planner", "energy_engine",
     "table_build_s", "table_cached", "segments_planned", "time_limit_s", "groups", "workers", "isolated", "resumed",
     "info",
@@ -82,6 +88,25 @@ def finish_table(rows: list[dict]) -> pd.DataFrame:
     df["partition"] = df["partition"].fillna("none")
     df = df.assign(_o=df["solver"].map(order)).sort_values(["instance", "partition", "_o", "seed"], kind="stable")
     return df.drop(columns="_o").reset_index(drop=True)
+
+
+def drawn_plan(g: pd.DataFrame) -> tuple[str, dict, float, str] | None:
+    """The plan a report draws for one instance's rows: the proven team optimum, else the best
+    acceptable plan (whole team first).
+
+    Returns ``(solver, routes, energy, what)`` with ``what`` saying which it is, or ``None``.
+    """
+    part = g["partition"].fillna("none")
+    planned = g[(g["routes"].fillna("") != "") & g["acceptable"].astype(bool)]
+    for p, label in (("none", "optimal tours of the whole team"), ("voronoi", "best tours within the partition")):
+        exact = planned[(planned["kind"] == "exact") & (planned["status"] == "optimal") & (part[planned.index] == p)]
+        if len(exact):
+            best = exact.loc[exact["energy_j"].idxmin()]
+            return best["solver"], json.loads(best["routes"]), float(best["energy_j"]), label
+    if len(planned):
+        best = planned.loc[planned["energy_j"].idxmin()]
+        return best["solver"], json.loads(best["routes"]), float(best["energy_j"]), "best plan found (not proven optimal)"
+    return None
 
 
 def _team_info(parts: list[dict], groups: int, moved: int) -> dict:

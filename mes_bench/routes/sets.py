@@ -1,9 +1,5 @@
-"""What the table-or-oracle solvers share: the ``actions`` option and sensor-set energies through the oracle.
-
-``actions`` is ``"auto"`` (the action table when the problem's table is built, else the
-route oracle), ``"table"`` or ``"oracle"``. A solver that can work either way sets
-``needs_table = False`` and ``prefers_table = True`` (the runner then builds the table where
-it fits) and records the mode it used in ``info["actions"]``.
+"""Sensor-set energies through the route oracle: :class:`SetCosts`, one per oracle
+(:attr:`mes_bench.routes.RouteOracle.set_costs`).
 
 :class:`SetCosts` is the oracle-side replacement of the pruned table: the least energy of a
 robot's tour through a sensor set (its cheapest ordering), exact, memoised by ``(robot,
@@ -37,44 +33,8 @@ import math
 import numpy as np
 from numba import njit
 
-ACTION_MODES = ("auto", "table", "oracle")
-#: Largest set whose orderings are enumerated (6! = 720); larger ones use the oracle's DP.
-ENUMERATE_MAX = 6
-
-
-def check_actions_option(solver) -> None:
-    """Raise ``ValueError`` unless ``solver.options["actions"]`` is one of :data:`ACTION_MODES`."""
-    mode = solver.options["actions"]
-    if mode not in ACTION_MODES:
-        raise ValueError(f"solver {solver.name!r}: actions must be one of {', '.join(ACTION_MODES)}, got {mode!r}")
-
-
-def actions_mode(solver, problem) -> str:
-    """``"table"`` or ``"oracle"``: what ``solver`` reads on ``problem``."""
-    mode = solver.options["actions"]
-    if mode == "auto":
-        if problem.table_built or problem.oracle is None:
-            return "table"
-        return "oracle"
-    return mode
-
-
-def actions_skip(solver, problem) -> str | None:
-    """Why ``solver`` cannot run on ``problem`` in its ``actions`` mode (``None``: it can)."""
-    mode = actions_mode(solver, problem)
-    if mode == "table" and not problem.has_table:
-        return f"{solver.name} with actions=table needs the action table, which this problem does not have"
-    if mode == "oracle" and problem.oracle is None:
-        return f"{solver.name} with actions=oracle needs the route oracle, which this problem does not have"
-    return None
-
-
-def tours_array(tours, width: int) -> np.ndarray:
-    """``(n, width)`` int64 array of tours, ``-1``-padded."""
-    out = np.full((len(tours), max(width, 1)), -1, dtype=np.int64)
-    for r, t in enumerate(tours):
-        out[r, :len(t)] = t
-    return out
+from mes_bench.routes.orders import ENUMERATE_MAX
+from mes_bench.tours import sequence_triples
 
 
 _PERMS: dict[int, np.ndarray] = {}
@@ -87,7 +47,7 @@ def _perms(k: int) -> np.ndarray:
     return _PERMS[k]
 
 
-def _pool_layout(p: int, K: int):
+def pool_layout(p: int, K: int):
     """Masks of a ``p``-sensor pool by popcount (up to ``K``) and their popcounts."""
     key = (p, K)
     if key not in _POOL:
@@ -153,26 +113,6 @@ def warmup_kernels() -> None:
     _pool_dp(np.zeros((1, 2, 2)), np.zeros((1, 2)), 2, out)
 
 
-_SHARED = None  # weakref.WeakKeyDictionary: oracle -> SetCosts
-
-
-def shared_set_costs(oracle) -> "SetCosts":
-    """The :class:`SetCosts` of ``oracle``, one per oracle (its memos kept across solves and solvers).
-
-    Everything it memoises is a function of the oracle alone (exact energies, bounds), so
-    sharing it changes no answer, only what has to be computed again.
-    """
-    global _SHARED
-    import weakref
-
-    if _SHARED is None:
-        _SHARED = weakref.WeakKeyDictionary()
-    sc = _SHARED.get(oracle)
-    if sc is None:
-        sc = _SHARED[oracle] = SetCosts(oracle)
-    return sc
-
-
 class SetCosts:
     """Exact least tour energies of sensor sets through a route oracle (module docstring).
 
@@ -205,9 +145,9 @@ class SetCosts:
 
     def _segment_bounds(self, robot, a, b, c) -> np.ndarray:
         """Segment bounds of trusted triples (1-D arrays): the oracle's, which memoises them."""
-        before = self.oracle._bounds
-        out = self.oracle._bound(np.asarray(robot), np.asarray(a), np.asarray(b), np.asarray(c))
-        self.counters["segment_bounds"] += self.oracle._bounds - before
+        before = self.oracle.bounds_computed
+        out = self.oracle.trusted_segment_bounds(np.asarray(robot), np.asarray(a), np.asarray(b), np.asarray(c))
+        self.counters["segment_bounds"] += self.oracle.bounds_computed - before
         return out
 
     def pool_bounds(self, pools: np.ndarray, robots: np.ndarray) -> np.ndarray:
@@ -259,8 +199,6 @@ class SetCosts:
                 for key in group:  # no ordering bound: the DP prices these
                     self._lbd[key] = -math.inf
                 continue
-            from mes_bench.tours import sequence_triples
-
             perms = _perms(k)
             sets = np.array([key[1] for key in group], dtype=np.int64)
             robots = np.array([key[0] for key in group], dtype=np.int64)
@@ -348,7 +286,7 @@ class SetCosts:
                 for s in seqs_list:
                     seqs[at:at + len(s), :s.shape[1]] = s
                     at += len(s)
-                e = oracle._tour_energies(np.concatenate(rows), seqs)
+                e = oracle.trusted_tour_energies(np.concatenate(rows), seqs)
                 self.counters["orderings_priced"] += len(e)
                 for key, pi, val in zip(owner, perm_idx, e.tolist()):
                     if (val, pi) < best[key]:

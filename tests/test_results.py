@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from mes_bench.bench.cell import Prepared
-from mes_bench.bench.results import RESULT_COLUMNS, add_gaps, finish_table, relative_gap, team_rows
+from mes_bench.results import RESULT_COLUMNS, add_gaps, finish_table, relative_gap, team_rows
 from mes_bench.generate import generate_instance
 from mes_bench.partition import split
 

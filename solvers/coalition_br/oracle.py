@@ -1,0 +1,224 @@
+"""coalition-br's oracle pricer: the best re-split of robot pairs through the route oracle."""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+import numpy as np
+
+from mes_bench.problem import Problem
+from mes_bench.routes.sets import SetCosts, pool_layout
+from mes_bench.solvers.coalition_br.common import GAIN_TOL, Stopped, objects
+
+#: Sets priced per call of the exact set costs in the oracle pricer (the clock is checked between calls).
+ENERGY_SLICE = 64
+
+
+class OraclePricer:
+    """Best re-split of robot pairs through the route oracle (sensor sets as sorted tuples).
+
+    ``level = "exact"``: a split's cost is the sum of the two sets' exact least tour
+    energies (:class:`~mes_bench.routes.sets.SetCosts`). Every split of a pool is first
+    bounded, all at once, by the heading-free pool bound (``lbp``, no planning); only splits
+    whose bound is below the pair's current cost can improve, and they are examined in
+    increasing order of that bound, each first against the sum of the two sets' ordering
+    bounds (``lbd``) and then exactly, until the next bound exceeds the best split found.
+    The result is the exact best split, the same (bit for bit, ties included: the first
+    cheapest in the order of :class:`TablePricer`) as over the pruned table.
+
+    ``level = "bounds"``: the split's cost is its ``lbp`` (the presolve phase; nothing planned).
+    """
+
+    def __init__(self, problem: Problem, costs: SetCosts | None = None):
+        self.problem = problem
+        self.K, self.M, self.N = problem.m_max, problem.n_sensors, problem.n_robots
+        self.costs_ = costs or problem.oracle.set_costs
+        self.level = "exact"
+        self.deadline = None  # set by the solve: checked between rounds of exact pricing
+        self._start = dict(self.costs_.counters)  # the shared memo's counters: this solve's share only
+        self._pair_memo: dict = {}
+        self.counters = {"pairs_memo": 0, "pairs_priced": 0, "splits_bounded": 0, "splits_candidate": 0, "splits_checked": 0,
+                         "splits_priced": 0}
+
+    @contextmanager
+    def on_bounds(self):
+        """Within the block, splits are priced at ``level = "bounds"`` (the presolve phase); the
+        exact level again after it, whatever happened inside."""
+        previous, self.level = self.level, "bounds"
+        try:
+            yield self
+        finally:
+            self.level = previous
+
+    def from_sets(self, sets) -> np.ndarray:
+        return objects([tuple(sorted(int(s) for s in t)) for t in sets])
+
+    def to_sets(self, rep) -> list[tuple[int, ...]]:
+        return [tuple(t) for t in rep]
+
+    def costs(self, sets, robots) -> np.ndarray:
+        keys = [(int(r), t) for r, t in zip(robots, sets)]
+        if self.level == "exact":
+            return self.costs_.energy(keys)
+        out = np.zeros(len(keys))
+        by_p: dict[int, list[int]] = {}
+        for n, (_, t) in enumerate(keys):
+            by_p.setdefault(len(t), []).append(n)
+        for p, rows in by_p.items():
+            if p == 0:
+                continue
+            pools = np.array([keys[n][1] for n in rows], dtype=np.int64)
+            lb = self.costs_.pool_bounds(pools, np.array([keys[n][0] for n in rows]))
+            out[rows] = lb[:, -1]
+        return out
+
+    def orders(self, sets) -> list[tuple[int, ...]]:
+        return [self.costs_.order((r, t)) for r, t in enumerate(sets)]
+
+    def is_nash(self, sets, penalty: float) -> bool:
+        """No robot gains more than ``1e-9`` (relative) by a lone deviation under the marginal utility.
+
+        Robot ``i``'s best deviation is its best route under prizes ``+C`` on its own sensors
+        (nobody else visits them) and ``-C`` on the others' (exactly one other robot does):
+        :meth:`~mes_bench.routes.RouteOracle.best_routes`, exact.
+        """
+        N, M = self.N, self.M
+        prizes = np.full((N, M), -float(penalty))
+        for r, t in enumerate(sets):
+            prizes[r, list(t)] = float(penalty)
+        own = self.costs_.energy([(r, t) for r, t in enumerate(sets)])
+        u = np.array([penalty * len(t) for t in sets]) - own
+        best = self.problem.oracle.best_routes(np.arange(N), prizes, k=1)
+        top = np.array([routes[0].value for routes in best])
+        return bool(np.all(top <= u + 1e-9 * np.maximum(1.0, np.abs(u))))
+
+    def stats(self) -> dict:
+        return {**self.counters, **{k: v - self._start.get(k, 0) for k, v in self.costs_.counters.items()}}
+
+    def price(self, I, J, sets, cost):
+        """Gain and best split ``(set_i, set_j)`` of each pair (see the class docstring).
+
+        At the exact level the answer of a pair is a function of its two robots and their
+        two sets alone (``cost`` holds their exact energies), so it is memoised by
+        ``(i, j, set_i, set_j)`` for the whole solve: restarts and kicks revisit pair states.
+        """
+        if self.level != "exact":
+            return self._price(I, J, sets, cost)
+        n = len(I)
+        keys = [(int(i), int(j), sets[i], sets[j]) for i, j in zip(I, J)]
+        memo = self._pair_memo
+        miss = np.array([k for k in range(n) if keys[k] not in memo], dtype=np.int64)
+        self.counters["pairs_memo"] += n - len(miss)
+        if len(miss):
+            g, a, b = self._price(np.asarray(I)[miss], np.asarray(J)[miss], sets, cost)
+            for q, k in enumerate(miss.tolist()):
+                memo[keys[k]] = (float(g[q]), a[q], b[q])
+        gain = np.array([memo[key][0] for key in keys]) if n else np.zeros(0)
+        return gain, objects([memo[key][1] for key in keys]), objects([memo[key][2] for key in keys])
+
+    def _price(self, I, J, sets, cost):
+        n = len(I)
+        gain = np.zeros(n)
+        split_a, split_b = objects(list(sets[I])), objects(list(sets[J]))
+        if n == 0:
+            return gain, split_a, split_b
+        self.counters["pairs_priced"] += n
+        pools = [tuple(sorted(sets[i] + sets[j])) for i, j in zip(I, J)]
+        by_p: dict[int, list[int]] = {}
+        for k, pool in enumerate(pools):
+            by_p.setdefault(len(pool), []).append(k)
+        work = []  # exact level: (k, candidate masks by bound, their bounds)
+        for p, rows in by_p.items():
+            if p == 0:
+                continue
+            rows = np.array(rows)
+            P = np.array([pools[k] for k in rows], dtype=np.int64)
+            lbi = self.costs_.pool_bounds(P, I[rows])
+            lbj = self.costs_.pool_bounds(P, J[rows])
+            pop, _ = pool_layout(p, self.K)
+            full = (1 << p) - 1
+            masks = np.flatnonzero((pop <= self.K) & (p - pop <= self.K))
+            tot = lbi[:, masks] + lbj[:, full ^ masks]                     # (B, splits)
+            self.counters["splits_bounded"] += tot.size
+            if self.level == "bounds":
+                best = np.argmin(tot, axis=1)
+                c = tot[np.arange(len(rows)), best]
+                gain[rows] = cost[I[rows]] + cost[J[rows]] - c
+                for b, k in enumerate(rows):
+                    m = int(masks[best[b]])
+                    split_a[k] = tuple(s for t, s in enumerate(pools[k]) if (m >> t) & 1)
+                    split_b[k] = tuple(s for t, s in enumerate(pools[k]) if not (m >> t) & 1)
+                continue
+            cur = cost[I[rows]] + cost[J[rows]]
+            for b, k in enumerate(rows):
+                sel = np.flatnonzero(tot[b] < cur[b])
+                if len(sel):
+                    by = sel[np.lexsort((sel, tot[b, sel]))]
+                    work.append((int(k), masks[by], tot[b, by]))
+        if work:
+            self._exact_splits(work, pools, I, J, cost, gain, split_a, split_b)
+        return gain, split_a, split_b
+
+    def _exact_splits(self, work, pools, I, J, cost, gain, split_a, split_b) -> None:
+        """The exact best split of each pair in ``work``, in rounds of batched bounds and energies."""
+        sc = self.costs_
+        best_val = {k: float(cost[I[k]] + cost[J[k]]) for k, _, _ in work}
+        best_mask: dict[int, int | None] = {k: None for k, _, _ in work}
+        pos = {k: 0 for k, _, _ in work}
+        self.counters["splits_candidate"] += sum(len(m) for _, m, _ in work)
+
+        def sides(k, m):
+            pool = pools[k]
+            a = tuple(s for t, s in enumerate(pool) if (m >> t) & 1)
+            b = tuple(s for t, s in enumerate(pool) if not (m >> t) & 1)
+            return (int(I[k]), a), (int(J[k]), b)
+
+        open_ = list(work)
+        chunk = 1
+        while open_:
+            if self.deadline is not None and self.deadline.expired():
+                raise Stopped  # a cold oracle plans segments here: the clock is checked per round
+            batch = []  # (k, mask, key_a, key_b)
+            for k, masks, tots in open_:
+                start = pos[k]
+                stop = min(len(masks), start + chunk)
+                for q in range(start, stop):
+                    if tots[q] > best_val[k]:
+                        stop = q
+                        break
+                    batch.append((k, int(masks[q]), *sides(k, int(masks[q]))))
+                pos[k] = stop
+            if batch:
+                keys = [x for _, _, ka, kb in batch for x in (ka, kb)]
+                lbd = sc.ordering_bound(keys).reshape(-1, 2).sum(axis=1)
+                self.counters["splits_checked"] += len(batch)
+                need = [x for q, (k, _, ka, kb) in enumerate(batch) if lbd[q] <= best_val[k]
+                        for x in (ka, kb)]
+                # a cold oracle plans segments here: in slices, the clock checked between them
+                for at in range(0, len(need), ENERGY_SLICE):
+                    if at and self.deadline is not None and self.deadline.expired():
+                        raise Stopped
+                    sc.energy(need[at:at + ENERGY_SLICE])
+                for q, (k, m, ka, kb) in enumerate(batch):
+                    if lbd[q] > best_val[k]:
+                        continue
+                    e = sc.energy([ka, kb])
+                    self.counters["splits_priced"] += 1
+                    val = float(e[0] + e[1])
+                    bm = best_mask[k]
+                    if val < best_val[k] or (val == best_val[k] and bm is not None and m < bm):
+                        best_val[k], best_mask[k] = val, m
+            still = []
+            for item in open_:
+                k, masks, tots = item
+                if pos[k] < len(masks) and tots[pos[k]] <= best_val[k]:
+                    still.append(item)
+            open_ = still
+            chunk *= 2
+        for k, _, _ in work:
+            m = best_mask[k]
+            if m is None:
+                continue
+            (_, a), (_, b) = sides(k, m)
+            gain[k] = float(cost[I[k]] + cost[J[k]]) - best_val[k]
+            split_a[k], split_b[k] = a, b

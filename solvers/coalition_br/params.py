@@ -1,0 +1,97 @@
+"""coalition-br's options as frozen parameters, validated once when the solver is made."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Values of the string options.
+PRESOLVE = ("auto", "none", "bounds", "ruin")
+STARTS = ("nearest", "random")
+KEEP_KICKING = ("auto", "no")
+
+_REAL = (int, float, np.integer, np.floating)
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+
+
+@dataclass(frozen=True)
+class RuinParams:
+    """The ruin-and-recreate stage (``presolve = "ruin"``): chains, steps per sensor, the
+    temperatures (in units of the mean single-sensor tour bound), the removal sizes and the
+    share of the time left it may take."""
+
+    steps: int
+    chains: int
+    t0: float
+    t1: float
+    q: tuple[int, int]
+    share: float
+
+
+@dataclass(frozen=True)
+class Params:
+    """Every option of one coalition-br solver (the package docstring says what each does).
+
+    ``ruin`` is ``None`` unless ``presolve == "ruin"``: its options mean nothing otherwise (they
+    are still checked, so a bad value is refused whatever the presolve).
+    """
+
+    penalty: float
+    max_iter: int
+    restarts: int
+    kicks: int
+    kick_robots: int
+    neighbours: int
+    presolve: str
+    start: str
+    nearest_kicks: int
+    keep_kicking: str
+    ruin: RuinParams | None
+
+    @classmethod
+    def from_options(cls, name: str, o: dict) -> "Params":
+        """Check ``o`` (the solver's effective options) once; ``ValueError`` naming the option."""
+        if o["start"] not in STARTS:
+            raise ValueError(f"solver {name!r}: start must be one of {', '.join(STARTS)}, got {o['start']!r}")
+        lows = {"max_iter": 1, "restarts": 0 if o["start"] == "nearest" else 1,  # 0: the nearest run alone
+                "neighbours": 1, "kicks": 0, "kick_robots": 2, "ruin_steps": 0, "ruin_chains": 1}
+        for key, low in lows.items():
+            if not _is_int(o[key]) or o[key] < low:
+                raise ValueError(f"solver {name!r}: {key} must be an integer >= {low}, got {o[key]!r}")
+        if not float(o["penalty"]) >= 0:
+            raise ValueError(f"solver {name!r}: penalty must be >= 0")
+        k = o["nearest_kicks"]
+        if k is not None and (not _is_int(k) or k < 0):
+            raise ValueError(f"solver {name!r}: nearest_kicks must be an integer >= 0 or None, got {k!r}")
+        if o["keep_kicking"] not in KEEP_KICKING:
+            raise ValueError(f"solver {name!r}: keep_kicking must be one of {', '.join(KEEP_KICKING)}, "
+                             f"got {o['keep_kicking']!r}")
+        if o["presolve"] not in PRESOLVE:
+            raise ValueError(f"solver {name!r}: presolve must be one of {', '.join(PRESOLVE)}, got {o['presolve']!r}")
+        t0, t1 = o["ruin_t0"], o["ruin_t1"]
+        if not (isinstance(t0, _REAL) and isinstance(t1, _REAL) and not isinstance(t0, bool)
+                and not isinstance(t1, bool) and 0 < t1 <= t0 < math.inf):
+            raise ValueError(f"solver {name!r}: ruin_t0 and ruin_t1 must be numbers with 0 < ruin_t1 <= ruin_t0, "
+                             f"got {t0!r} and {t1!r}")
+        q = o["ruin_q"]
+        if not (isinstance(q, (tuple, list)) and len(q) == 2 and all(_is_int(x) for x in q) and 1 <= q[0] <= q[1]):
+            raise ValueError(f"solver {name!r}: ruin_q must be two integers 1 <= q_min <= q_max, got {q!r}")
+        share = o["ruin_share"]
+        if not (isinstance(share, _REAL) and not isinstance(share, bool) and 0 < share <= 1):
+            raise ValueError(f"solver {name!r}: ruin_share must be a number in (0, 1], got {share!r}")
+        ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
+                          (int(q[0]), int(q[1])), float(share)) if o["presolve"] == "ruin" else None
+        return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
+                   kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),
+                   presolve=o["presolve"], start=o["start"],
+                   nearest_kicks=int(o["kicks"]) if k is None else int(k), keep_kicking=o["keep_kicking"],
+                   ruin=ruin)
+
+    def presolve_used(self, mode: str) -> bool:
+        """Whether the bound presolve runs: ``presolve = "bounds"``, or ``"auto"`` in oracle mode."""
+        return self.presolve == "bounds" or (self.presolve == "auto" and mode == "oracle")

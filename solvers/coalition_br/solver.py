@@ -1,0 +1,167 @@
+"""The coalition-br solver: restarts of pair descent with kicks, in table or oracle mode."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mes_bench.problem import nearest_sets, sensor_cost_scale
+from mes_bench.routes.sets import warmup_kernels
+from mes_bench.solving.actions import actions_mode, actions_skip, check_actions_option
+from mes_bench.solving.base import SolverBase
+from mes_bench.solving.contract import Budget, Stopwatch, make_solution
+from mes_bench.solving.learner import LEARNER_DEFAULTS
+from mes_bench.solving.restarts import best_of_runs
+from mes_bench.solving.stop import Deadline
+from mes_bench.solvers import _ruin
+from mes_bench.solvers.coalition_br.common import GAIN_TOL, neighbour_pairs, pair_layout
+from mes_bench.solvers.coalition_br.oracle import OraclePricer
+from mes_bench.solvers.coalition_br.params import Params
+from mes_bench.solvers.coalition_br.run import Run, projection
+from mes_bench.solvers.coalition_br.table import TABLE_MAX_SENSORS, TablePricer, table_descend, table_price
+
+
+class CoalitionBR(SolverBase):
+    name = "coalition-br"
+    kind = "learner"
+    description = "two-robot coalitional best response (pairwise re-split; two-route exchange) with kicks"
+    needs_table = False
+    prefers_table = True
+    defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
+                "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
+                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 400,
+                "ruin_chains": 4, "ruin_t0": 0.4, "ruin_t1": 0.008, "ruin_q": (5, 15), "ruin_share": 0.5}
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        #: the options, checked once (:class:`~mes_bench.solvers.coalition_br.params.Params`)
+        self.params = Params.from_options(self.name, self.options)
+        check_actions_option(self)
+
+    @classmethod
+    def warmup(cls) -> None:
+        warmup_kernels()  # the compiled pool bounds of the oracle pricer
+        _ruin.warmup()
+        z = np.zeros(1, dtype=np.int64)  # the table pricer's kernels, both lookups
+        for dense in (True, False):
+            look = (np.zeros((1, 2)), dense, np.array([0, 1], dtype=np.int32), np.array([0, 1], dtype=np.int64),
+                    np.array([0, 1], dtype=np.int64))
+            table_price(z, z, np.ones(1, dtype=np.int64), np.zeros(1), *look, 1, 1, np.zeros(1), z.copy(), z.copy())
+            table_descend(z, z, np.ones(1, dtype=np.int64), np.zeros(1), np.zeros(1), z.copy(), z.copy(), *look, 1, 1,
+                           GAIN_TOL, 1, 1, z.copy(), z.copy(), np.zeros(1), np.zeros(1))
+
+    def skip(self, problem):
+        reason = actions_skip(self, problem)
+        if reason is not None:
+            return reason
+        if actions_mode(self, problem) == "table" and problem.n_sensors > TABLE_MAX_SENSORS:
+            return (f"coalition-br in table mode handles at most {TABLE_MAX_SENSORS} sensors (64-bit sensor "
+                    f"sets), got {problem.n_sensors}; use actions=oracle")
+        if self.params.presolve in ("bounds", "ruin") and problem.oracle is None:
+            return (f"coalition-br with presolve={self.params.presolve} needs the route oracle (segment bounds), "
+                    "which this problem has not")
+        return None
+
+    def ruin(self, problem, deadline):
+        """The ``presolve = "ruin"`` stage, ``start, rng -> (sets, counters)`` (package docstring), or ``None``."""
+        rp = self.params.ruin
+        if rp is None:
+            return None
+        D, H = problem.oracle.set_costs.pair_bounds()
+        steps = rp.steps * problem.n_sensors
+
+        def stage(start, rng):
+            # at most a share of the time left: the exact descent needs the rest
+            left = deadline.remaining()
+            clock = Deadline(None if math.isinf(left) else rp.share * left)
+            return _ruin.ruin_and_recreate(D, H, problem.m_max, start, rng, steps, t0=rp.t0, t1=rp.t1,
+                                           qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock)
+
+        return stage
+
+    def solve(self, problem, *, seed: int, budget: Budget):
+        p = self.params
+        reason = self.skip(problem)
+        if reason is not None:
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
+        mode = actions_mode(self, problem)
+        N, M, K = problem.n_robots, problem.n_sensors, problem.m_max
+        max_moves = int(budget.max_iter or p.max_iter) * N
+        rng = np.random.default_rng(seed)
+        deadline = Deadline(budget.time_limit_s)
+        with Stopwatch() as sw:
+            pricer = TablePricer(problem) if mode == "table" else OraclePricer(problem)
+            pricer.deadline = deadline
+            presolve = None
+            if p.presolve_used(mode):
+                presolve = pricer if mode == "oracle" else OraclePricer(problem)
+            ruin = self.ruin(problem, deadline)
+            I, J = neighbour_pairs(problem, p.neighbours)
+            layout = pair_layout(I, J, N)
+            build_s = sw.elapsed()
+            # start "nearest": one run more, first, from the nearest-robot sets, with a generator of its
+            # own (spawned: the random restarts draw exactly what they drew without it)
+            first = nearest_sets(problem) if p.start == "nearest" else None
+            extra = int(first is not None)
+            # spawned children do not move rng's stream; the first is the same as spawn(1)'s
+            first_rng, more_rng = rng.spawn(2)
+
+            restarts = p.restarts
+            keep = p.keep_kicking == "auto" and deadline.limit_s is not None
+            kept = []
+
+            def one_run(k):
+                if k < extra:
+                    return Run(pricer, I, J, N, M, K, first_rng, max_moves, p.nearest_kicks, p.kick_robots,
+                               deadline, presolve, start=first, ruin=ruin, layout=layout,
+                               extend=projection(restarts, deadline, kept) if keep else None).result()
+                return Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
+                           p.kicks, p.kick_robots, deadline, presolve, ruin=ruin, layout=layout).result()
+
+            def better(new, old):
+                return new["energy"] < old["energy"] - 1e-12
+
+            def go_on(runs, times):
+                """After random restart ``len(runs) - extra``: kick the best plan instead of the restarts left?"""
+                left = restarts + extra - len(runs)
+                if not keep or kept or len(runs) <= extra or left <= 0:
+                    return None
+                if left * float(np.mean(times[extra:])) <= deadline.remaining():
+                    return None
+                kept.append(True)
+                best = min(runs, key=lambda r: r["energy"])
+                run = Run(pricer, I, J, N, M, K, more_rng, max_moves, 0, p.kick_robots, deadline,
+                          None, start=pricer.to_sets(best["sets"]), layout=layout,
+                          extend=lambda: True)  # the clock ends it
+                return run.result
+
+            best, runs = best_of_runs(restarts + extra, one_run, better, deadline, then=go_on)
+        sets = pricer.to_sets(best["sets"])
+        info = {"restarts_run": len(runs), "moves": best["moves"], "presolve_moves": best["presolve_moves"],
+                "presolve": presolve is not None or ruin is not None, "kicks_run": best["kicks"],
+                "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
+                "start": "nearest" if first is not None else "random",
+                "kept_kicking": bool(kept), "pairs": int(len(I)), **best["ruin"]}
+        # the penalty only serves the Nash check (sensor_cost_scale plans every single-sensor tour: 0.5 s
+        # of a cold 50 x 200 oracle, after the deadline), so it is computed only where the check runs
+        if mode == "table":
+            actions = pricer.tours(best["sets"])
+            from mes_bench.game import Game
+
+            penalty = p.penalty * sensor_cost_scale(problem)
+            info["nash"] = Game(problem, "marginal", penalty=penalty).is_nash(actions)
+            plan = {"actions": actions}
+        else:
+            tours = pricer.orders(sets)
+            # exact through best_routes, whose labelling plans many segments at scale: checked where
+            # a table could exist, else None (not checked)
+            info["nash"] = pricer.is_nash(sets, p.penalty * sensor_cost_scale(problem)) \
+                if M <= TABLE_MAX_SENSORS and not deadline.expired() else None
+            info.update(pricer.stats())
+            plan = {"tours": tours}
+        trace = np.array(best["trace"])
+        return make_solution(self, problem, best["status"], **plan, iterations=len(trace),
+                             converged_at=best["converged_at"], trace_energy=trace,
+                             trace_acceptable=np.ones(len(trace), dtype=bool),
+                             build_s=build_s, solve_s=sw.s - build_s, info=info)
