@@ -80,9 +80,24 @@ class Problem:
         self.sensor_ids = list(table.sensor_ids if table is not None else oracle.instance.sensor_ids)
         self.m_max = int(src.m_max)
 
+    #: The views derived from the action table alone (:meth:`table_views`), cached per problem.
+    TABLE_VIEWS = ("incidence", "_sets", "set_id", "pruned")
+
+    def table_views(self) -> None:
+        """Compute the views derived from the built action table (incidence, sensor sets, the
+        pruned table), so that a run can prepare them once per unit, outside any cell's clock."""
+        if self.table_built:
+            for name in self.TABLE_VIEWS:
+                getattr(self, name)
+
     def with_oracle(self, oracle) -> "Problem":
-        """The same problem (same action table, if any) seen through another route oracle."""
-        return Problem(self._table, self.name, oracle=oracle, table_factory=self._table_factory)
+        """The same problem seen through another route oracle: the same action table, if any, and
+        the table views already computed (they depend on the table alone)."""
+        other = Problem(self._table, self.name, oracle=oracle, table_factory=self._table_factory)
+        for name in self.TABLE_VIEWS:
+            if name in self.__dict__:
+                other.__dict__[name] = self.__dict__[name]
+        return other
 
     # -- the table ----------------------------------------------------------------------
     @property

@@ -178,3 +178,23 @@ def test_sensor_cost_scale_from_the_oracle_equals_the_table_and_plans_few_tours(
         assert got == sensor_cost_scale(Problem(table, inst.name))
         # every robot's single tours would be 2 segments each for N x M tours (segments shared at home)
         assert oracle.stats()["segments_planned"] < inst.n_robots * inst.n_sensors
+
+
+def test_a_problem_on_another_oracle_keeps_the_table_and_its_computed_views():
+    from mes_bench.paths import make_planner
+    from mes_bench.routes import RouteOracle
+
+    from tests.helpers import make_instance
+
+    problem = make_problem(3, 6, 2, seed=5)
+    inst = make_instance(3, 6, 2, 5)
+    bare = problem.with_oracle(RouteOracle(inst, make_planner("turn-line", inst)))
+    assert "pruned" not in bare.__dict__  # nothing computed yet: nothing shared
+    problem.table_views()
+    other = problem.with_oracle(RouteOracle(inst, make_planner("turn-line", inst)))
+    assert other.oracle is not problem.oracle and other.table is problem.table
+    for name in Problem.TABLE_VIEWS:
+        assert other.__dict__[name] is problem.__dict__[name]
+    # the shared views are what a fresh problem computes from the same table
+    np.testing.assert_array_equal(bare.pruned.energy_j, other.pruned.energy_j)
+    assert (bare.incidence != other.incidence).nnz == 0

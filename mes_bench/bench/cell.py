@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mes_bench.bench.config import RunConfig
-from mes_bench.bench.memory import skip_reason, solver_bytes
+from mes_bench.bench.memory import reads_table, skip_reason, solver_bytes
 from mes_bench.solving.sizes import Sizes
 from mes_bench.instance import Instance
 from mes_bench.problem import Problem
@@ -121,11 +121,19 @@ def _head(prep: Prepared, solver_name: str, kind: str, seed: int) -> dict:
             "solver": solver_name, "kind": kind, "seed": seed, "error": ""}
 
 
-def cell_problem(prep: Prepared, config: RunConfig) -> Problem:
+def cell_problem(prep: Prepared, config: RunConfig, solver=None) -> Problem:
     """What one cell's solver sees: with ``config.oracle == "cold"`` the unit's problem on a fresh
     route oracle (a new planner, seeded with the segments of the unit's action table where there
-    is one, as the unit's own oracle was before any cell ran); with "shared" the unit's problem."""
+    is one, as the unit's own oracle was before any cell ran); with "shared" the unit's problem.
+
+    For a ``solver`` that reads the action table, the table's views (:meth:`Problem.table_views`)
+    are computed first, once per unit and outside the cell's clock, like the table itself: no
+    cell pays for them because it happens to be the first to read them.
+    """
     problem = prep.problem
+    if (problem is not None and solver is not None and problem.table_built and reads_table(solver, True)
+            and memory_skip(solver, prep, config) is None):
+        problem.table_views()
     if config.oracle == "shared" or problem is None or problem.oracle is None:
         return problem
     from mes_bench.paths import make_planner
@@ -198,7 +206,7 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
     row = _head(prep, solver_name, solver.kind, seed)
     row["options"] = json.dumps({k: jsonable(v) for k, v in solver.options.items()}, sort_keys=True)
     warm_planner(prep)
-    problem = cell_problem(prep, config)
+    problem = cell_problem(prep, config, solver)
     t0 = time.perf_counter()
     sol = None
     try:
