@@ -155,12 +155,8 @@ def cmd_generate(args) -> int:
     if messages:
         _err("\n".join(messages))
         return EXIT_BAD_INPUT
-    try:
-        inst = generate_instance(args.robots, args.sensors, args.m_max, args.seed, side=args.side,
-                                 comm_range=args.comm_range, name=args.name)
-    except InputError as exc:
-        _err(str(exc))
-        return EXIT_BAD_INPUT
+    inst = generate_instance(args.robots, args.sensors, args.m_max, args.seed, side=args.side,
+                             comm_range=args.comm_range, name=args.name)
     try:
         atomic_write_text(args.out, inst.to_json())
     except OSError as exc:
@@ -172,27 +168,19 @@ def cmd_generate(args) -> int:
 
 
 def cmd_import(args) -> int:
-    from mes_bench.errors import InputError
-    from mes_bench.importers import MissingDependencyError, write_instance
+    from mes_bench.importers import write_instance
 
     kw = {"m_max": args.m_max, "heading": args.heading, "scale": args.scale, "name": args.name,
           "comm_range": args.comm_range}
-    try:
-        if args.format == "cordeau":
-            from mes_bench.importers.cordeau import import_cordeau
+    if args.format == "cordeau":
+        from mes_bench.importers.cordeau import import_cordeau
 
-            result = import_cordeau(args.file, robots_per_depot=args.robots_per_depot, **kw)
-        else:
-            from mes_bench.importers.vrplib_files import import_vrplib
+        result = import_cordeau(args.file, robots_per_depot=args.robots_per_depot, **kw)
+    else:
+        from mes_bench.importers.vrplib_files import import_vrplib
 
-            result = import_vrplib(args.file, robots=args.robots, **kw)
-        write_instance(result.instance, args.out, source=args.file)
-    except MissingDependencyError as exc:
-        _err(str(exc))
-        return EXIT_BAD_INPUT
-    except InputError as exc:
-        _err(f"cannot import, nothing was written:\n{exc}")
-        return EXIT_BAD_INPUT
+        result = import_vrplib(args.file, robots=args.robots, **kw)
+    write_instance(result.instance, args.out, source=args.file)
     inst = result.instance
     print(f"wrote {args.out}: {inst.name}, {inst.n_robots} robots, {inst.n_sensors} sensors, m_max {inst.m_max}")
     for note in result.notes:
@@ -213,13 +201,11 @@ def _instance_and_table(args):
 
 
 def cmd_actions(args) -> int:
-    from mes_bench.errors import InputError, TooLargeError
-
     if args.csv and _unusable_output(args.csv, "--csv"):  # before the table is built
         return EXIT_BAD_INPUT
     try:
         inst, table = _instance_and_table(args)
-    except (InputError, TooLargeError, ValueError) as exc:
+    except ValueError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
     how = "from the cache" if table.cached else f"built in {table.build_s * 1e3:.1f} ms ({table.n_segments} distinct segments)"
@@ -260,9 +246,8 @@ def cmd_run(args) -> int:
     out_dir = Path(args.out) if args.out else _default_out_dir()
     try:
         result = run(args.paths, config, out_dir, progress=not args.quiet, command=command_line(), fresh=args.fresh)
-    except (InputError, InputErrors, TooLargeError) as exc:
-        _err(f"invalid input, nothing was run:\n{exc}")
-        return EXIT_BAD_INPUT
+    except (InputError, InputErrors, TooLargeError):
+        raise  # bad instance files: the message of every command's bad input (_guarded)
     except KeyError as exc:
         _err(exc.args[0] if exc.args else str(exc))
         return EXIT_BAD_INPUT
@@ -331,35 +316,17 @@ def cmd_report(args) -> int:
 
 
 def cmd_plan(args) -> int:
-    from mes_bench.errors import InputError
     from mes_bench.instance import load_instance
     from mes_bench.paths import make_planner
     from mes_bench.plotting.maps import plan_figure
-    from mes_bench.tours import tour_plans
+    from mes_bench.tours import route_indices, tour_plans
 
-    try:
-        inst = load_instance(args.instance)
-    except InputError as exc:
-        _err(str(exc))
-        return EXIT_BAD_INPUT
-    if args.robot not in inst.robot_ids:
-        _err(f"--robot: no robot {args.robot!r} in {args.instance} (robots: {', '.join(inst.robot_ids)})")
-        return EXIT_BAD_INPUT
+    inst = load_instance(args.instance)
     route = [s.strip() for s in args.route.split(",") if s.strip()] if args.route else []
-    unknown = [s for s in route if s not in inst.sensor_ids]
-    if unknown:
-        _err(f"--route: unknown sensor(s) {', '.join(unknown)} (sensors: {', '.join(inst.sensor_ids)})")
-        return EXIT_BAD_INPUT
-    if len(set(route)) != len(route):
-        _err(f"--route: a tour visits each sensor at most once, got {args.route}")
-        return EXIT_BAD_INPUT
-    if len(route) > inst.m_max:
-        _err(f"--route: {len(route)} sensors exceed m_max = {inst.m_max} of {args.instance}")
-        return EXIT_BAD_INPUT
     try:
+        robot, seq = route_indices(inst, args.robot, route, source=str(args.instance))
         planner = make_planner(args.planner, inst, args.energy_engine)
-        seq = [inst.sensor_ids.index(s) for s in route]
-        plans = tour_plans(inst, inst.robot_ids.index(args.robot), seq, planner)
+        plans = tour_plans(inst, robot, list(seq), planner)
     except ValueError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
@@ -381,7 +348,6 @@ def cmd_plan(args) -> int:
 
 def cmd_analyze(args) -> int:
     from mes_bench.game.analysis import equilibrium_report
-    from mes_bench.errors import InputError, TooLargeError
     from mes_bench.problem import Problem
     from mes_bench.problem import sensor_cost_scale
 
@@ -390,7 +356,7 @@ def cmd_analyze(args) -> int:
         problem = Problem(table, inst.name)
         penalty = args.penalty * sensor_cost_scale(problem)
         rep = equilibrium_report(problem, args.utility, penalty)
-    except (InputError, TooLargeError, ValueError) as exc:
+    except ValueError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
     print(f"{inst.name}: {rep['robots']} robots, {rep['sensors']} sensors, m_max {rep['m_max']}, "
@@ -418,13 +384,12 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from mes_bench.errors import InputError, InputErrors
     from mes_bench.studies.reproduce import reproduce
 
     try:
         path = reproduce(args.out, seeds=args.seeds, seed0=args.seed, instances=args.instances,
                          progress=not args.quiet, jobs=args.jobs, fresh=args.fresh, actions=args.actions)
-    except (InputError, InputErrors, ValueError) as exc:
+    except ValueError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
     print(f"report -> {path}")
@@ -433,47 +398,31 @@ def cmd_reproduce(args) -> int:
 
 def cmd_bench_report(args) -> int:
     from mes_bench.report.bench import load_benchmarks, render
-    from mes_bench.errors import InputError
 
-    try:
-        text = render(load_benchmarks(args.json), source=str(args.json),
-                      out=str(args.out) if args.out else None)
-    except InputError as exc:
-        _err(str(exc))
-        return EXIT_BAD_INPUT
+    text = render(load_benchmarks(args.json), source=str(args.json), out=str(args.out) if args.out else None)
     return _emit(text, args.out)
 
 
 def cmd_summary(args) -> int:
-    from mes_bench.errors import InputError
     from mes_bench.provenance import command_line
     from mes_bench.report.summary import write_summary
 
     if args.out and _unusable_output(args.out):
         return EXIT_BAD_INPUT
-    try:
-        path = write_summary(args.run_dir, args.out, draw=not args.no_figures, target_gap=args.target_gap,
-                             command=command_line())
-    except InputError as exc:
-        _err(f"cannot summarise, nothing was written:\n{exc}")
-        return EXIT_BAD_INPUT
+    path = write_summary(args.run_dir, args.out, draw=not args.no_figures, target_gap=args.target_gap,
+                         command=command_line())
     print(f"summary -> {path}")
     return EXIT_OK
 
 
 def cmd_compare(args) -> int:
-    from mes_bench.errors import InputError
     from mes_bench.provenance import command_line
     from mes_bench.report.compare import compare_runs, render
 
     if args.out and _unusable_output(args.out):
         return EXIT_BAD_INPUT
-    try:
-        c, a, b, fa, fb = compare_runs(args.run_a, args.run_b, time_band=args.time_band, min_time_s=args.min_time,
-                                       gap_band=args.gap_band)
-    except InputError as exc:
-        _err(f"cannot compare:\n{exc}")
-        return EXIT_BAD_INPUT
+    c, a, b, fa, fb = compare_runs(args.run_a, args.run_b, time_band=args.time_band, min_time_s=args.min_time,
+                                   gap_band=args.gap_band)
     _emit(render(c, fa, fb, a, b, command=command_line()), args.out)
     if c.errors:
         _err(f"{len(c.errors)} proven optimum/optima changed between the runs (see the Errors table)")
@@ -618,7 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
         fp.add_argument("--comm-range", type=float, default=None, help="robots' communication range in metres")
         fp.add_argument("--name", default=None, help="instance name (default: the file's)")
         fp.add_argument("--out", required=True, metavar="FILE")
-        fp.set_defaults(func=cmd_import)
+        fp.set_defaults(func=cmd_import, input_error="cannot import, nothing was written:")
 
     sp = sub.add_parser("actions", help="build an instance's action table")
     sp.add_argument("instance", metavar="INSTANCE")
@@ -663,7 +612,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--fresh", action="store_true", help="discard finished cells of an earlier run in --out")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     planner_args(sp)
-    sp.set_defaults(func=cmd_run)
+    sp.set_defaults(func=cmd_run, input_error="invalid input, nothing was run:")
 
     sp = sub.add_parser("report", help="write a finished run folder's report again from its files")
     sp.add_argument("run", metavar="RUN_DIR", help="a folder `mes-bench run` finished (results.csv, run.json)")
@@ -711,7 +660,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--target-gap", type=_fraction, default=0.01, metavar="GAP",
                     help="an acceptable plan within this gap of the best bound solves (default 0.01, or 1%%)")
     sp.add_argument("--no-figures", action="store_true")
-    sp.set_defaults(func=cmd_summary)
+    sp.set_defaults(func=cmd_summary, input_error="cannot summarise, nothing was written:")
 
     sp = sub.add_parser("compare", help="the same cells in two runs: changed optima (exit 1), regressions, "
                                         "improvements")
@@ -724,7 +673,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="wall-time changes under S seconds are noise (default 0.05)")
     sp.add_argument("--gap-band", type=_fraction, default=0.001, metavar="GAP",
                     help="gap changes up to GAP (Delta; relative energy where no gap) are noise (default 0.001)")
-    sp.set_defaults(func=cmd_compare)
+    sp.set_defaults(func=cmd_compare, input_error="cannot compare:")
 
     sp = sub.add_parser("scale", help="scale study: learners against the exact models as instances grow, "
                                       "past the action table with branch-price as the reference")
@@ -763,7 +712,27 @@ def main(argv: list[str] | None = None) -> int:
 
     provenance.ARGV = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    return _guarded(args)
+
+
+def _guarded(args) -> int:
+    """Run the command; the one place where bad input of any command becomes its message and exit 2.
+
+    A command's own context for the message (``input_error``, set on its parser: what was not
+    done) heads the error's text, which names the file, the field and the reason.
+    """
+    from mes_bench.errors import InputError, InputErrors, TooLargeError
+    from mes_bench.importers import MissingDependencyError
+
+    try:
+        return int(args.func(args))
+    except MissingDependencyError as exc:  # says which extra to install
+        _err(str(exc))
+        return EXIT_BAD_INPUT
+    except (InputError, InputErrors, TooLargeError) as exc:
+        context = getattr(args, "input_error", "")
+        _err(f"{context}\n{exc}" if context else str(exc))
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":  # pragma: no cover

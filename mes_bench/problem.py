@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mes_bench.actions import ActionTable, count_actions
-from mes_bench.tours import home_code, none_code
+from mes_bench.tours import check_tour, home_code, none_code
 
 
 @dataclass(frozen=True)
@@ -147,16 +147,8 @@ class Problem:
         """Validate a plan given as one tour per robot; return it as tuples of ints."""
         if len(tours) != self.n_robots:
             raise ValueError(f"a plan has one tour per robot ({self.n_robots}), got {len(tours)}")
-        out = []
-        for r, tour in enumerate(tours):
-            t = tuple(int(s) for s in tour)
-            if len(t) > self.m_max:
-                raise ValueError(f"robot {self.robot_ids[r]}: {len(t)} sensors exceed m_max {self.m_max}")
-            if len(set(t)) != len(t) or any(s < 0 or s >= self.n_sensors for s in t):
-                raise ValueError(f"robot {self.robot_ids[r]}: a tour visits distinct sensors in "
-                                 f"[0, {self.n_sensors}), got {list(t)}")
-            out.append(t)
-        return out
+        return [check_tour(tour, self.n_sensors, self.m_max, f"robot {self.robot_ids[r]}")
+                for r, tour in enumerate(tours)]
 
     def tour_visits(self, tours) -> np.ndarray:
         """``(M,)`` number of robots visiting each sensor."""

@@ -86,6 +86,35 @@ def triple_poses(triples: np.ndarray, home: np.ndarray, sensor_xy: np.ndarray) -
     return starts, goals
 
 
+def check_tour(tour, n_sensors: int, m_max: int, who: str = "a tour") -> tuple[int, ...]:
+    """One robot's tour (sensor indices) as a tuple of ints; ``ValueError`` naming ``who`` unless it
+    visits at most ``m_max`` distinct sensors in ``[0, n_sensors)``."""
+    t = tuple(int(s) for s in tour)
+    if len(t) > m_max:
+        raise ValueError(f"{who}: {len(t)} sensors exceed m_max {m_max}")
+    if len(set(t)) != len(t) or any(s < 0 or s >= n_sensors for s in t):
+        raise ValueError(f"{who}: a tour visits distinct sensors in [0, {n_sensors}), got {list(t)}")
+    return t
+
+
+def route_indices(instance, robot_id: str, route: list[str], source: str = "") -> tuple[int, tuple[int, ...]]:
+    """``(robot index, sensor indices)`` of a route given by ids; ``ValueError`` naming the field
+    (``--robot`` or ``--route``), the instance (``source``, else its name) and what is wrong: an
+    unknown robot or sensor, a sensor twice, more sensors than ``m_max``."""
+    where = source or instance.name
+    if robot_id not in instance.robot_ids:
+        raise ValueError(f"--robot: no robot {robot_id!r} in {where} (robots: {', '.join(instance.robot_ids)})")
+    unknown = [s for s in route if s not in instance.sensor_ids]
+    if unknown:
+        raise ValueError(f"--route: unknown sensor(s) {', '.join(unknown)} (sensors: {', '.join(instance.sensor_ids)})")
+    if len(set(route)) != len(route):
+        raise ValueError(f"--route: a tour visits each sensor at most once, got {','.join(route)}")
+    if len(route) > instance.m_max:
+        raise ValueError(f"--route: {len(route)} sensors exceed m_max = {instance.m_max} of {where}")
+    index = {sid: j for j, sid in enumerate(instance.sensor_ids)}
+    return instance.robot_ids.index(robot_id), tuple(index[s] for s in route)
+
+
 def tour_segments(home: Pose | np.ndarray, sensor_xy: np.ndarray, sequence: list[int]) -> list[tuple[Pose, Pose]]:
     """The ``(start, goal)`` poses of each segment of one tour (empty for no sensors)."""
     seq = list(sequence)

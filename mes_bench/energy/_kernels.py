@@ -25,9 +25,10 @@ once: a piece's rest-to-rest duration and ramps (functions of its length, or of 
 speed) are shared by the transitions that use them, and the grid programme's transitions
 price the path it chooses.
 
-The numpy closed forms of :mod:`mes_bench.energy.piece` (``_extremal``, ``_ramp``,
-``_extremal_range``) remain for fixed-time pieces and for rebuilding profiles; the tests
-compare the two implementations (``tests/energy/test_piece.py``).
+Every closed form is written here once. The numpy modules (:mod:`~mes_bench.energy.profile`,
+:mod:`~mes_bench.energy.analytic`, :mod:`~mes_bench.energy.piece`) call the array entry points at
+the end of this file; an independent numpy formulation, kept with the tests
+(``tests/reference_energy.py``), checks them to round-off.
 
 Compiled with ``cache=True``: the first call in a fresh environment compiles the kernels
 and writes the machine code next to this file (or to ``NUMBA_CACHE_DIR``); later
@@ -218,31 +219,9 @@ def _fixed_time_energy(c1, c2, c3, c4, w, L, T):
 
 @njit(**_JIT)
 def line_energies(c1, c2, c3, c4, vmax, lengths):
-    """Free-time rest-to-rest energy of each length, as ``analytic.line_energy(...)[0]``
-    (the same formulas and cut-offs in scalar code: one call per batch instead of a dozen
-    numpy passes, which dominated the planner's small batches)."""
-    out = np.empty(lengths.shape[0])
-    w = math.sqrt(c2 / c1)
-    x = vmax * math.sqrt(c2 / c4) if c4 > 0 else math.inf
-    Lr = math.inf
-    e_ramps = 0.0
-    t1 = 0.0
-    if c4 > 0 and x < 1.0:
-        t1 = 2.0 * vmax * math.sqrt(c1 / c4) * artanh_over_x(x)
-        Lr = 2.0 * vmax * t1 * _beta(w * t1)
-        e_ramps = _fixed_time_energy(c1, c2, c3, c4, w, Lr, 2.0 * t1)
-    cruise = c2 * vmax * vmax + c3 * vmax + c4
-    for i in range(lengths.shape[0]):
-        L = lengths[i]
-        if not L > 0:
-            out[i] = 0.0
-        elif c4 == 0.0:
-            out[i] = c3 * L
-        elif L > Lr:
-            out[i] = e_ramps + cruise * ((L - Lr) / vmax)
-        else:
-            out[i] = _fixed_time_energy(c1, c2, c3, c4, w, L, rest_to_rest_T(c1, c2, c4, L))
-    return out
+    """Free-time rest-to-rest energy of each length: the first array of :func:`line_solutions`
+    (one call per batch, the planner's and the segment bounds' hot path)."""
+    return line_solutions(c1, c2, c3, c4, vmax, lengths)[0]
 
 
 @njit(**_JIT)
@@ -298,7 +277,9 @@ def extremal_H(c1, c2, c4, w, L, v0, vf, T):
 
 
 @njit(**_JIT)
-def _symmetric_speed(w, K, P, Q, T, t):
+def _symmetric_va(w, K, P, Q, T, t):
+    """Speed and acceleration of ``K + P cosh(x)/cosh h + Q sinh(x)/sinh h``, ``x = w (t - T/2)``
+    (ratios of hyperbolic functions without overflow)."""
     h = w * T / 2
     x = w * (t - T / 2)
     ax = abs(x)
@@ -306,7 +287,12 @@ def _symmetric_speed(w, K, P, Q, T, t):
     ep, em = 1 + math.exp(-2 * ax), 1 - math.exp(-2 * ax)
     hp, hm = 1 + math.exp(-2 * h), 1 - math.exp(-2 * h)
     sgn = 1.0 if x > 0 else (-1.0 if x < 0 else (0.0 if x == 0 else x))
-    return K + P * e * ep / hp + Q * sgn * e * em / hm
+    return K + P * e * ep / hp + Q * sgn * e * em / hm, w * (P * sgn * e * em / hp + Q * e * ep / hm)
+
+
+@njit(**_JIT)
+def _symmetric_speed(w, K, P, Q, T, t):
+    return _symmetric_va(w, K, P, Q, T, t)[0]
 
 
 @njit(**_JIT)
@@ -835,3 +821,149 @@ def paths(c1, c2, c3, c4, lengths, bounds, lev, newton_iters, start, has_start):
         for j in range(P - 1):
             speeds[r, j] = v[j]
     return energy, duration, Lc, uc, counts, speeds
+
+
+# -- array entry points of the numpy modules (profile.py, analytic.py, piece.py) -------------------
+#: The one-argument series-guarded functions, in the order of :func:`series`' ``kind``.
+SERIES = ("sinhc", "coshc2", "sinhc3", "acosh1p_over_sqrt2y", "artanh_over_x", "phi", "g", "g_prime", "G", "beta")
+
+
+@njit(**_JIT)
+def _series_one(kind, x):
+    if kind == 0:
+        return sinhc(x)
+    if kind == 1:
+        return coshc2(x)
+    if kind == 2:
+        return sinhc3(x)
+    if kind == 3:
+        return acosh1p_over_sqrt2y(x)
+    if kind == 4:
+        return artanh_over_x(x)
+    if kind == 5:
+        return _phi(x)
+    if kind == 6:
+        return _g(x)
+    if kind == 7:
+        return _g_prime(x)
+    if kind == 8:
+        return _G(x)
+    return _beta(x)
+
+
+@njit(**_JIT)
+def series(kind, x):
+    """``SERIES[kind]`` of each entry of the 1-D array ``x``."""
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        out[i] = _series_one(kind, x[i])
+    return out
+
+
+@njit(**_JIT)
+def bases(w, t):
+    """:func:`basis` of each entry of ``t``: ``(S1, C1, D1)`` arrays."""
+    n = t.shape[0]
+    S1, C1, D1 = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        S1[i], C1[i], D1[i] = basis(w, t[i])
+    return S1, C1, D1
+
+
+@njit(**_JIT)
+def symmetric_evals(w, K, P, Q, T, t):
+    """Speed and acceleration arrays of the symmetric parametrisation (1-D arrays, broadcast by the caller)."""
+    n = t.shape[0]
+    v, a = np.empty(n), np.empty(n)
+    for i in range(n):
+        v[i], a[i] = _symmetric_va(w, K[i], P[i], Q[i], T[i], t[i])
+    return v, a
+
+
+@njit(**_JIT)
+def fixed_time_energies(c1, c2, c3, c4, w, L, T):
+    """Energy of the unconstrained fixed-time rest-to-rest optimum of each ``(L, T)``."""
+    out = np.empty(L.shape[0])
+    for i in range(L.shape[0]):
+        out[i] = _fixed_time_energy(c1, c2, c3, c4, w, L[i], T[i])
+    return out
+
+
+@njit(**_JIT)
+def solve_hs(q):
+    """:func:`solve_h` of each entry of ``q``."""
+    out = np.empty(q.shape[0])
+    for i in range(q.shape[0]):
+        out[i] = solve_h(q[i])
+    return out
+
+
+@njit(**_JIT)
+def line_solutions(c1, c2, c3, c4, vmax, lengths):
+    """The free-time rest-to-rest optimum of each length: ``(energy, duration, peak speed, bound
+    active, ramp duration, ramp length)`` arrays (:func:`line_energies` is the first of them;
+    with ``c4 = 0`` the infimum ``c3 L``, approached as ``T -> inf``)."""
+    n = lengths.shape[0]
+    E, T, peak, ramp_s, ramp_m = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    bound = np.zeros(n, dtype=np.bool_)
+    w = math.sqrt(c2 / c1)
+    x = vmax * math.sqrt(c2 / c4) if c4 > 0 else math.inf
+    Lr = math.inf
+    e_ramps = 0.0
+    t1 = 0.0
+    if c4 > 0 and x < 1.0:
+        t1 = 2.0 * vmax * math.sqrt(c1 / c4) * artanh_over_x(x)
+        Lr = 2.0 * vmax * t1 * _beta(w * t1)
+        e_ramps = _fixed_time_energy(c1, c2, c3, c4, w, Lr, 2.0 * t1)
+    cruise = c2 * vmax * vmax + c3 * vmax + c4
+    for i in range(n):
+        L = lengths[i]
+        if c4 == 0.0:
+            E[i], T[i], peak[i] = c3 * L, (math.inf if L > 0 else 0.0), 0.0
+            ramp_s[i], ramp_m[i] = (math.inf if L > 0 else 0.0), L
+        elif not L > 0:
+            E[i], T[i], peak[i], ramp_s[i], ramp_m[i] = 0.0, 0.0, 0.0, 0.0, L
+        elif L > Lr:
+            cruise_t = (L - Lr) / vmax
+            E[i], T[i], peak[i] = e_ramps + cruise * cruise_t, 2.0 * t1 + cruise_t, vmax
+            bound[i], ramp_s[i], ramp_m[i] = True, t1, Lr
+        else:
+            Ti = rest_to_rest_T(c1, c2, c4, L)
+            E[i], T[i] = _fixed_time_energy(c1, c2, c3, c4, w, L, Ti), Ti
+            peak[i] = L / (Ti * _beta(w * Ti / 2)) if Ti > 0 else 0.0
+            ramp_s[i], ramp_m[i] = Ti / 2, L
+    return E, T, peak, bound, ramp_s, ramp_m
+
+
+@njit(**_JIT)
+def extremals(c1, c2, c3, c4, w, L, v0, vf, T):
+    """:func:`extremal` of each entry: ``(form, p0, p1, p2, E, H, a0, aT)`` arrays."""
+    n = L.shape[0]
+    form = np.empty(n, dtype=np.int8)
+    p0, p1, p2, E, H, a0, aT = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+                                np.empty(n))
+    for i in range(n):
+        f, p0[i], p1[i], p2[i], E[i], H[i], a0[i], aT[i] = extremal(c1, c2, c3, c4, w, L[i], v0[i], vf[i], T[i])
+        form[i] = f
+    return form, p0, p1, p2, E, H, a0, aT
+
+
+@njit(**_JIT)
+def extremal_ranges(w, form, p0, p1, p2, v0, vf, T):
+    """:func:`extremal_range` of each entry: ``(vmin, vmax)`` arrays."""
+    n = T.shape[0]
+    lo, hi = np.empty(n), np.empty(n)
+    for i in range(n):
+        lo[i], hi[i] = extremal_range(w, form[i], p0[i], p1[i], p2[i], v0[i], vf[i], T[i])
+    return lo, hi
+
+
+@njit(**_JIT)
+def ramps(c1, c2, c3, c4, w, v_start, u, h):
+    """:func:`ramp` of each entry: ``(tau, distance, energy, Cr, ok)`` arrays."""
+    n = u.shape[0]
+    tau, dist, energy, Cr = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    ok = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        tau[i], dist[i], energy[i], Cr[i], ok[i], _ = ramp(c1, c2, c3, c4, w, v_start[i], u[i], h[i])
+    return tau, dist, energy, Cr, ok

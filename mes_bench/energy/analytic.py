@@ -26,7 +26,9 @@ Notation: ``w = sqrt(c2 / c1)``, ``h = w T / 2``, ``v* = sqrt(c4 / c2)``.
   ``E = E_fixed(Lr, 2 t1) + (c2 v_max^2 + c3 v_max + c4) (L - Lr) / v_max``.
 
 Every function takes numpy arrays of lengths and is vectorised; small-argument series
-replace the expressions that lose precision (``h - tanh h`` and friends).
+replace the expressions that lose precision (``h - tanh h`` and friends). The formulas are
+written once, in the compiled kernels (:mod:`mes_bench.energy._kernels`); the functions here are
+their numpy entry points.
 """
 
 from __future__ import annotations
@@ -36,76 +38,49 @@ from dataclasses import dataclass
 import numpy as np
 
 from mes_bench.energy.model import EnergyModel
-from mes_bench.energy.profile import _piecewise, artanh_over_x  # series below 1e-2
+from mes_bench.energy.profile import _flat, _kernels, series
+
 
 def _phi(h) -> np.ndarray:
     """``(h - tanh h) / h^3`` (1/3 at 0)."""
-    return _piecewise(h, lambda h: 1 / 3 - 2 * h**2 / 15 + 17 * h**4 / 315 - 62 * h**6 / 2835,
-                      lambda h: (h - np.tanh(h)) / h**3)
+    return series("phi", h)
 
 
 def _g(h) -> np.ndarray:
     """``h coth h - 1``."""
-    return _piecewise(h, lambda h: h**2 / 3 - h**4 / 45 + 2 * h**6 / 945,
-                      lambda h: h / np.tanh(h) - 1.0)
+    return series("g", h)
 
 
 def _g_prime(h) -> np.ndarray:
     """Derivative of :func:`_g`: ``coth h - h / sinh^2 h``."""
-    return _piecewise(h, lambda h: 2 * h / 3 - 4 * h**3 / 45 + 12 * h**5 / 945,
-                      lambda h: 1.0 / np.tanh(h) - h / np.sinh(h) ** 2)
+    return series("g_prime", h)
 
 
 def _G(h) -> np.ndarray:
     """``(h coth h - 1) / h^2`` (1/3 at 0)."""
-    return _piecewise(h, lambda h: 1 / 3 - h**2 / 45 + 2 * h**4 / 945,
-                      lambda h: (h / np.tanh(h) - 1.0) / h**2)
+    return series("G", h)
 
 
 def _beta(h) -> np.ndarray:
     """``(h cosh h - sinh h) / (h (cosh h - 1))`` = mean speed / peak speed (2/3 at 0)."""
-    return _piecewise(h, lambda h: (1 / 3 + h**2 / 30 + h**4 / 840) / (1 / 2 + h**2 / 24 + h**4 / 720),
-                      lambda h: (h - np.tanh(h)) / (h * (1.0 - 1.0 / np.cosh(h))))
+    return series("beta", h)
 
 
 def fixed_time_energy(model: EnergyModel, length_m, duration_s) -> np.ndarray:
     """Energy of the unconstrained optimal profile for a fixed duration (bound ignored)."""
-    L = np.asarray(length_m, dtype=float)
-    T = np.asarray(duration_s, dtype=float)
-    w = np.sqrt(model.c2 / model.c1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        acc = np.where(L > 0, 4 * model.c1 * L ** 2 / (T ** 3 * _phi(w * T / 2)), 0.0)
-    return acc + model.c3 * L + model.c4 * T
+    L, T = np.broadcast_arrays(np.asarray(length_m, dtype=float), np.asarray(duration_s, dtype=float))
+    shape = L.shape
+    w = float(np.sqrt(model.c2 / model.c1))
+    out = _kernels().fixed_time_energies(float(model.c1), float(model.c2), float(model.c3), float(model.c4), w,
+                                         np.ascontiguousarray(L.reshape(-1)), np.ascontiguousarray(T.reshape(-1)))
+    return out.reshape(shape)
 
 
-def _solve_h(q: np.ndarray) -> np.ndarray:
-    """Root of ``h coth h - 1 = q`` for ``q >= 0`` (vectorised monotone Newton)."""
-    q = np.asarray(q, dtype=float)
-    # Start right of the root: g(q + 1) >= q since coth >= 1; for small q,
-    # g(1.5 sqrt(3 q)) ~ 2.25 q >= q. Newton on an increasing convex function then
-    # decreases monotonically to the root, every step positive and, g' being concave on
-    # h > 0, at most the one before (the error at least halves: the trapezoid under a
-    # concave g' bounds g from below). A step <= 0, or one no smaller than the last, means
-    # rounding noise has been reached. That stop matters for
-    # 0.01 <= h <~ 0.3 (q ~ 1e-4 to 0.03), where h coth h - 1 loses digits to cancellation
-    # and the relative test alone never held: those roots ran all 100 steps (a 2-cycle of
-    # +-1e-12 relative), 80% of the time of a line_energy call over a grid of lengths.
-    h = np.where(q >= 1.0, q + 1.0, 1.5 * np.sqrt(3.0 * q))
-    h = np.maximum(h, 0.0)
-    active = q > 0
-    last = np.full(q.shape, np.inf)
-    for _ in range(100):
-        if not active.any():
-            break
-        ha = h[active]
-        step = (_g(ha) - q[active]) / _g_prime(ha)
-        h_new = ha - step
-        h[active] = h_new
-        done = (np.abs(step) <= 1e-14 * np.maximum(h_new, 1e-300)) | (step <= 0) | (step >= last[active])
-        last[active] = step
-        idx = np.flatnonzero(active)
-        active[idx[done]] = False
-    return np.where(q > 0, h, 0.0)
+def _solve_h(q) -> np.ndarray:
+    """Root of ``h coth h - 1 = q`` for ``q >= 0`` (monotone Newton from the right of the root,
+    stopped at rounding noise: :func:`mes_bench.energy._kernels.solve_h`); 0 where ``q <= 0``."""
+    flat, shape = _flat(q)
+    return _kernels().solve_hs(flat).reshape(shape)
 
 
 @dataclass(frozen=True)
@@ -119,48 +94,13 @@ class _Solution:
 
 
 def _free_time(model: EnergyModel, L: np.ndarray) -> _Solution:
-    c1, c2, c3, c4, vmax = model.c1, model.c2, model.c3, model.c4, model.v_max
     L = np.asarray(L, dtype=float)
     if np.any(~np.isfinite(L)) or np.any(L < 0):
         raise ValueError("path lengths must be finite and >= 0")
-    if c4 == 0.0:
-        # Energy decreases monotonically with T towards c3 L: report the infimum.
-        inf = np.where(L > 0, np.inf, 0.0)
-        return _Solution(c3 * L, inf, np.zeros_like(L), np.zeros(L.shape, bool), inf / 2, L)
-    w = np.sqrt(c2 / c1)
-
-    # Unconstrained free-time optimum.
-    q = c2 * L / (2.0 * np.sqrt(c1 * c4))
-    h = _solve_h(q)
-    rho = 2.0 * L * np.sqrt(c1 / c4)
-    T = np.sqrt(rho / _G(h))
-    peak = np.divide(L, T * _beta(w * T / 2), out=np.zeros_like(L), where=T > 0)
-    energy = fixed_time_energy(model, L, T)
-
-    # Bound: active iff L exceeds the ramp distance Lr (only possible if v_max < v*).
-    x = vmax * np.sqrt(c2 / c4)  # v_max / v*
-    bound = np.zeros(L.shape, dtype=bool)
-    ramp_s, ramp_m = T / 2, L.copy()
-    if x < 1.0:
-        t1 = 2.0 * vmax * np.sqrt(c1 / c4) * float(artanh_over_x(np.array(x)))
-        h1 = w * t1
-        Lr = 2.0 * vmax * t1 * float(_beta(np.array(h1)))
-        bound = L > Lr
-        if bound.any():
-            Lb = L[bound]
-            cruise_t = (Lb - Lr) / vmax
-            e_ramps = float(fixed_time_energy(model, Lr, 2.0 * t1))
-            energy = energy.copy()
-            T = T.copy()
-            peak = peak.copy()
-            energy[bound] = e_ramps + (c2 * vmax ** 2 + c3 * vmax + c4) * cruise_t
-            T[bound] = 2.0 * t1 + cruise_t
-            peak[bound] = vmax
-            ramp_s = np.where(bound, t1, ramp_s)
-            ramp_m = np.where(bound, Lr, ramp_m)
-    energy = np.where(L > 0, energy, 0.0)
-    T = np.where(L > 0, T, 0.0)
-    return _Solution(energy, T, peak, bound, ramp_s, ramp_m)
+    flat = np.ascontiguousarray(L.reshape(-1))
+    m = model
+    out = _kernels().line_solutions(float(m.c1), float(m.c2), float(m.c3), float(m.c4), float(m.v_max), flat)
+    return _Solution(*(x.reshape(L.shape) for x in out))
 
 
 def line_energy(model: EnergyModel, length_m) -> tuple[np.ndarray, np.ndarray]:
@@ -173,18 +113,14 @@ def line_energy(model: EnergyModel, length_m) -> tuple[np.ndarray, np.ndarray]:
 
 
 def line_energy_only(model: EnergyModel, length_m) -> np.ndarray:
-    """``line_energy(model, length_m)[0]`` in compiled code (1-D; for many small batches).
-
-    The same formulas, cut-offs and Newton stops as :func:`_free_time`; the two agree to
-    round-off (``tests/energy/test_energy.py``). Lengths must be finite and ``>= 0``.
+    """``line_energy(model, length_m)[0]`` (1-D), without the other arrays: the planner's and the
+    segment bounds' many small batches. Lengths must be finite and ``>= 0``.
     """
-    from mes_bench.energy import _kernels
-
     L = np.ascontiguousarray(np.asarray(length_m, dtype=float).reshape(-1))
     if L.size and not (np.all(np.isfinite(L)) and L.min() >= 0):
         raise ValueError("path lengths must be finite and >= 0")
     m = model
-    return _kernels.line_energies(float(m.c1), float(m.c2), float(m.c3), float(m.c4), float(m.v_max), L)
+    return _kernels().line_energies(float(m.c1), float(m.c2), float(m.c3), float(m.c4), float(m.v_max), L)
 
 
 def _unconstrained_shape(h: float, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

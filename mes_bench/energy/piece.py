@@ -38,107 +38,45 @@ from __future__ import annotations
 import numpy as np
 
 from mes_bench.energy.model import EnergyModel
-from mes_bench.energy.profile import (Phase, Profile, acosh1p_over_sqrt2y, anchored_eval, artanh_over_x, basis,
-                                      symmetric_eval)
+from mes_bench.energy.profile import Phase, Profile, _kernels, basis
 
 _TOL = 1e-9
-
-
-def _kernels():
-    """The compiled kernels. Heavy (numba, and compiling or loading the kernels): imported on first use only."""
-    from mes_bench.energy import _kernels
-
-    return _kernels
 
 
 # -- unconstrained extremal for a fixed duration ------------------------------------------
 
 
+def _flat_all(*xs) -> tuple[list[np.ndarray], tuple]:
+    arrs = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in xs))
+    return [np.ascontiguousarray(a.reshape(-1)) for a in arrs], arrs[0].shape
+
+
 def _extremal(model: EnergyModel, L, v0, vf, T):
     """Coefficients, energy, Hamiltonian, a(0), a(T) of the fixed-T unconstrained extremal.
 
-    Vectorised; returns a dict of arrays. ``form`` is 0 (anchored) or 1 (symmetric).
+    Vectorised (:func:`mes_bench.energy._kernels.extremal` per entry); returns a dict of arrays.
+    ``form`` is 0 (anchored: ``p0, p1, p2 = v0, B, C``) or 1 (symmetric: ``K, P, Q``; ``K`` also
+    under its own name, ``nan`` for anchored entries, where it is not needed and infinite as
+    ``w -> 0``).
     """
-    c1, c2, c3, c4 = model.c1, model.c2, model.c3, model.c4
-    w = np.sqrt(c2 / c1)
-    L, v0, vf, T = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (L, v0, vf, T)))
-    h = w * T / 2
-    sym = h > 1.0
-    out = {k: np.zeros(L.shape) for k in ("p0", "p1", "p2", "E", "H", "a0", "aT", "K")}
-    out["form"] = sym.astype(np.int8)
-    # anchored: v = v0 + B S1 + C C1
-    a = ~sym
-    if a.any():
-        S1, C1, D1 = basis(w, T[a])
-        rhs1 = vf[a] - v0[a]
-        rhs2 = L[a] - v0[a] * T[a]
-        det = S1 * D1 - C1 * C1
-        B = (rhs1 * D1 - C1 * rhs2) / det
-        C = (S1 * rhs2 - C1 * rhs1) / det
-        aT = B * (1 + w * w * C1) + C * S1
-        K_c2 = c2 * v0[a] - c1 * C  # c2 K, finite as w -> 0
-        out["p0"][a], out["p1"][a], out["p2"][a] = v0[a], B, C
-        out["a0"][a], out["aT"][a] = B, aT
-        out["E"][a] = c1 * (vf[a] * aT - v0[a] * B) + K_c2 * L[a] + c3 * L[a] + c4 * T[a]
-        out["H"][a] = c4 - c1 * B * B + c2 * v0[a] ** 2 - 2 * K_c2 * v0[a]
-        out["K"][a] = np.nan  # not needed in this basis (and infinite as w -> 0)
-    if sym.any():
-        hs = h[sym]
-        Tsym = T[sym]
-        psi = np.tanh(hs) / hs
-        m = (v0[sym] + vf[sym]) / 2
-        Q = (vf[sym] - v0[sym]) / 2
-        K = (L[sym] / Tsym - m * psi) / (1 - psi)
-        P = m - K
-        th = np.tanh(hs)
-        a0 = w * (-P * th + Q / th)
-        aT = w * (P * th + Q / th)
-        out["p0"][sym], out["p1"][sym], out["p2"][sym] = K, P, Q
-        out["a0"][sym], out["aT"][sym], out["K"][sym] = a0, aT, K
-        out["E"][sym] = c1 * (vf[sym] * aT - v0[sym] * a0) + c2 * K * L[sym] + c3 * L[sym] + c4 * Tsym
-        out["H"][sym] = c4 - c1 * a0 * a0 + c2 * v0[sym] * (v0[sym] - 2 * K)
-    out.update(L=L, v0=v0, vf=vf, T=T, w=w)
+    (L, v0, vf, T), shape = _flat_all(L, v0, vf, T)
+    w = float(np.sqrt(model.c2 / model.c1))
+    form, p0, p1, p2, E, H, a0, aT = _kernels().extremals(float(model.c1), float(model.c2), float(model.c3),
+                                                          float(model.c4), w, L, v0, vf, T)
+    out = {"form": form, "p0": p0, "p1": p1, "p2": p2, "E": E, "H": H, "a0": a0, "aT": aT,
+           "K": np.where(form == 1, p0, np.nan), "L": L, "v0": v0, "vf": vf, "T": T}
+    out = {k: v.reshape(shape) for k, v in out.items()}
+    out["w"] = w
     return out
 
 
 def _extremal_range(ex) -> tuple[np.ndarray, np.ndarray]:
-    """Minimum and maximum speed of each extremal over ``[0, T]``."""
-    w = ex["w"]
-    v0, vf, T = ex["v0"], ex["vf"], ex["T"]
-    vmin, vmax = np.minimum(v0, vf), np.maximum(v0, vf)
-    n = v0.shape
-    tstar = np.full(n, np.nan)
-    anch = ex["form"] == 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # anchored: a(t) = B cosh(wt) + C sinh(wt)/w = 0  ->  tanh(wt)/w = -B/C
-        B, C = ex["p1"], ex["p2"]
-        r = np.where(C != 0, -B / C, np.nan)
-        x = w * r
-        ok = anch & np.isfinite(r) & (np.abs(x) < 1) & (r > 0)
-        tstar[ok] = r[ok] * artanh_over_x(np.abs(x[ok]))
-        # symmetric: P sinh(x)/cosh h + Q cosh(x)/sinh h = 0 -> tanh x = -(Q/P) / tanh h
-        P, Q = ex["p1"], ex["p2"]
-        h = w * T / 2
-        y = np.where(P != 0, -(Q / P) / np.tanh(h), np.nan)
-        ok2 = (~anch) & np.isfinite(y) & (np.abs(y) < 1)
-        tstar[ok2] = T[ok2] / 2 + np.arctanh(y[ok2]) / w
-    inside = np.isfinite(tstar) & (tstar > 0) & (tstar < T)
-    if inside.any():
-        idx = np.flatnonzero(inside)
-        vs = _extremal_speed(ex, idx, tstar[idx])
-        vmin[idx] = np.minimum(vmin[idx], vs)
-        vmax[idx] = np.maximum(vmax[idx], vs)
-    return vmin, vmax
-
-
-def _extremal_speed(ex, idx, t) -> np.ndarray:
-    """Speed of extremals ``idx`` at times ``t``."""
-    w = ex["w"]
-    p0, p1, p2, T = ex["p0"][idx], ex["p1"][idx], ex["p2"][idx], ex["T"][idx]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        va, _ = anchored_eval(w, p0, p1, p2, t)
-        vs, _ = symmetric_eval(w, p0, p1, p2, T, t)
-    return np.where(ex["form"][idx] == 0, va, vs)
+    """Minimum and maximum speed of each extremal over ``[0, T]`` (:func:`mes_bench.energy._kernels.extremal_range`)."""
+    cols = [np.ascontiguousarray(np.asarray(ex[k]).reshape(-1)) for k in ("form", "p0", "p1", "p2", "v0", "vf", "T")]
+    cols[0] = cols[0].astype(np.int8)
+    shape = np.shape(ex["T"])
+    lo, hi = _kernels().extremal_ranges(float(ex["w"]), *cols)
+    return lo.reshape(shape), hi.reshape(shape)
 
 
 def _extremal_phase(ex, i: int) -> Phase:
@@ -153,25 +91,16 @@ def _extremal_phase(ex, i: int) -> Phase:
 
 
 def _ramp(model: EnergyModel, v_start, u, h):
-    """Ramp between ``v_start`` and the bound ``u`` with Hamiltonian ``h``.
+    """Ramp between ``v_start`` and the bound ``u`` with Hamiltonian ``h``
+    (:func:`mes_bench.energy._kernels.ramp` per entry, broadcast together).
 
     Returns ``(tau, distance, energy, Cr, ok)``; ``ok`` is False where no ramp exists
     (``Cr >= 0``).
     """
-    c1, c2, c3, c4 = model.c1, model.c2, model.c3, model.c4
-    w = np.sqrt(c2 / c1)
-    v_start, u, h = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (v_start, u, h)))
-    Cr = (c2 * u * u - c4 + h) / (2 * c1 * u)
-    ok = (Cr < 0) & (v_start <= u * (1 + _TOL))
-    q = np.where(ok, np.maximum(u - v_start, 0.0) / np.where(ok, -Cr, 1.0), 0.0)
-    y = w * w * q
-    with np.errstate(over="ignore", invalid="ignore"):
-        tau = np.sqrt(2 * q) * acosh1p_over_sqrt2y(y)
-        S1, C1, D1 = basis(w, tau)
-        dist = u * tau + Cr * D1
-        K_c2 = c2 * u - c1 * Cr
-        energy = c1 * v_start * Cr * S1 + K_c2 * dist + c3 * dist + c4 * tau
-    return tau, dist, energy, Cr, ok
+    (v_start, u, h), shape = _flat_all(v_start, u, h)
+    w = float(np.sqrt(model.c2 / model.c1))
+    out = _kernels().ramps(float(model.c1), float(model.c2), float(model.c3), float(model.c4), w, v_start, u, h)
+    return tuple(x.reshape(shape) for x in out)
 
 
 # -- public solvers -------------------------------------------------------------------------

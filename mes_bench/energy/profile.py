@@ -14,7 +14,8 @@ well conditioned for every ``w`` (including ``c2 = 0``, where ``v`` is a parabol
 
 A cruise phase holds ``v = u``. A :class:`Profile` concatenates phases and can be
 sampled (``t``, ``v``, ``a``) or integrated numerically, which the tests use to check
-every closed-form energy.
+every closed-form energy. The closed forms themselves are the compiled kernels'
+(:mod:`mes_bench.energy._kernels`); the functions here are their vectorised entry points.
 """
 
 from __future__ import annotations
@@ -23,53 +24,56 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-_SMALL = 1e-2
+def _kernels():
+    """The compiled kernels, where every closed form is written once (imported on first use: numba)."""
+    from mes_bench.energy import _kernels
+
+    return _kernels
 
 
-def _piecewise(x, series, exact) -> np.ndarray:
-    """``series(x)`` where ``|x| < _SMALL``, ``exact(x)`` elsewhere (vectorised)."""
+def _flat(x) -> tuple[np.ndarray, tuple]:
     x = np.asarray(x, dtype=float)
-    out = np.empty_like(x)
-    small = np.abs(x) < _SMALL
-    out[small] = series(x[small])
-    with np.errstate(over="ignore", invalid="ignore"):
-        out[~small] = exact(x[~small])
-    return out
+    return np.ascontiguousarray(x.reshape(-1)), x.shape
+
+
+def series(name: str, x) -> np.ndarray:
+    """The series-guarded function ``name`` (one of :data:`mes_bench.energy._kernels.SERIES`) of
+    each entry of ``x``, shaped like ``x``: a power series where ``|x| < 1e-2``, the exact
+    expression elsewhere."""
+    k = _kernels()
+    flat, shape = _flat(x)
+    return k.series(k.SERIES.index(name), flat).reshape(shape)
 
 
 def sinhc(x):
     """``sinh(x) / x``."""
-    return _piecewise(x, lambda x: 1 + x**2 / 6 + x**4 / 120 + x**6 / 5040, lambda x: np.sinh(x) / x)
+    return series("sinhc", x)
 
 
 def coshc2(x):
     """``(cosh(x) - 1) / x^2``."""
-    return _piecewise(x, lambda x: 0.5 + x**2 / 24 + x**4 / 720 + x**6 / 40320,
-                      lambda x: (np.cosh(x) - 1.0) / x**2)
+    return series("coshc2", x)
 
 
 def sinhc3(x):
     """``(sinh(x) - x) / x^3``."""
-    return _piecewise(x, lambda x: 1 / 6 + x**2 / 120 + x**4 / 5040 + x**6 / 362880,
-                      lambda x: (np.sinh(x) - x) / x**3)
+    return series("sinhc3", x)
 
 
 def basis(w: float, t):
     """``S1(t) = sinh(w t)/w``, ``C1(t) = (cosh(w t) - 1)/w^2``, ``D1(t) = (sinh(w t) - w t)/w^3``."""
-    t = np.asarray(t, dtype=float)
-    x = w * t
-    return t * sinhc(x), t**2 * coshc2(x), t**3 * sinhc3(x)
+    flat, shape = _flat(t)
+    return tuple(x.reshape(shape) for x in _kernels().bases(float(w), flat))
 
 
 def acosh1p_over_sqrt2y(y):
     """``arccosh(1 + y) / sqrt(2 y)`` for ``y >= 0`` (1 at 0)."""
-    return _piecewise(y, lambda y: 1 - y / 12 + 3 * y**2 / 160 - 5 * y**3 / 896,
-                      lambda y: np.arccosh(1 + y) / np.sqrt(2 * y))
+    return series("acosh1p_over_sqrt2y", y)
 
 
 def artanh_over_x(x):
     """``artanh(x) / x`` (1 at 0)."""
-    return _piecewise(x, lambda x: 1 + x**2 / 3 + x**4 / 5 + x**6 / 7, lambda x: np.arctanh(x) / x)
+    return series("artanh_over_x", x)
 
 
 def anchored_eval(w: float, v0, B, C, t):
@@ -80,17 +84,11 @@ def anchored_eval(w: float, v0, B, C, t):
 
 def symmetric_eval(w: float, K, P, Q, T, t):
     """Speed and acceleration of ``K + P cosh(x)/cosh h + Q sinh(x)/sinh h``, ``x = w (t - T/2)``."""
-    t = np.asarray(t, dtype=float)
-    h = w * np.asarray(T, dtype=float) / 2
-    x = w * (t - np.asarray(T, dtype=float) / 2)
-    ax = np.abs(x)
-    e = np.exp(ax - h)  # cosh(x)/cosh(h) etc. without overflow
-    ep, em = 1 + np.exp(-2 * ax), 1 - np.exp(-2 * ax)
-    hp, hm = 1 + np.exp(-2 * h), 1 - np.exp(-2 * h)
-    sgn = np.sign(x)
-    v = K + P * e * ep / hp + Q * sgn * e * em / hm
-    a = w * (P * sgn * e * em / hp + Q * e * ep / hm)
-    return v, a
+    arrs = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (K, P, Q, T, t)))
+    shape = arrs[0].shape
+    flat = [np.ascontiguousarray(a.reshape(-1)) for a in arrs]
+    v, a = _kernels().symmetric_evals(float(w), *flat)
+    return v.reshape(shape), a.reshape(shape)
 
 
 # -- phases -----------------------------------------------------------------------------

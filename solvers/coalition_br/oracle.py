@@ -8,7 +8,7 @@ import numpy as np
 
 from mes_bench.problem import Problem
 from mes_bench.routes.sets import SetCosts, pool_layout
-from mes_bench.solvers.coalition_br.common import GAIN_TOL, Stopped, objects
+from mes_bench.solvers.coalition_br.common import Stopped, objects
 
 #: Sets priced per call of the exact set costs in the oracle pricer (the clock is checked between calls).
 ENERGY_SLICE = 64

@@ -167,40 +167,53 @@ def test_energy_model_rejects_bad_constants(kw):
 def test_newton_root_stops_at_rounding_noise_in_both_engines(monkeypatch):
     """``h coth h - 1 = q``: where ``g`` loses digits to cancellation (q ~ 1e-4 to 3e-2) the
     relative step test never holds; the root must still be found (residual at the noise
-    floor) in a handful of steps, by numpy and by the compiled kernel alike (the old loop ran
-    all 100 steps there)."""
-    from mes_bench.energy import _kernels, analytic
+    floor) in a handful of steps, by the numpy reference and by the compiled kernel (the one the
+    package runs) alike (the old loop ran all 100 steps there)."""
+    from mes_bench.energy import analytic
+    from tests import reference_energy as R
 
     q = np.logspace(-8, 3, 4001)
     calls = []
-    real_g = analytic._g
+    real_g = R._g
 
     def counting_g(h):
         calls.append(1)
         return real_g(h)
 
-    monkeypatch.setattr(analytic, "_g", counting_g)
-    h = analytic._solve_h(q)
+    monkeypatch.setattr(R, "_g", counting_g)
+    h = R._solve_h(q)
     monkeypatch.undo()
     assert len(calls) <= 30, f"{len(calls)} Newton steps"
-    assert np.max(np.abs(_g(h) - q) / q) < 1e-10
-    hk = np.array([_kernels.solve_h(float(x)) for x in q])
+    assert np.max(np.abs(R._g(h) - q) / q) < 1e-10
+    hk = analytic._solve_h(q)
     assert np.max(np.abs(hk - h) / h) < 1e-10
+    assert np.max(np.abs(_g(hk) - q) / q) < 1e-10
 
 
 @pytest.mark.parametrize("name", [*MODELS, "no-c4"])
 def test_compiled_line_energy_matches_the_numpy_closed_form(name):
-    """``line_energy_only`` (one compiled loop, used by the planner and the segment bounds)
-    against ``line_energy`` (numpy) over ten decades of lengths, both branches of the speed
-    bound and the ``c4 = 0`` infimum; 1e-11 relative (the two Newton loops stop at
-    rounding noise, which reaches ~1e-12 where ``h coth h - 1`` cancels)."""
+    """The compiled free-time line optimum (``line_energy_only``, used by the planner and the
+    segment bounds, and every array of ``line_energy``'s solution) against the numpy reference
+    formulation over ten decades of lengths, both branches of the speed bound and the ``c4 = 0``
+    infimum; 1e-11 relative (the two Newton loops stop at rounding noise, which reaches ~1e-12
+    where ``h coth h - 1`` cancels)."""
+    from mes_bench.energy import analytic
     from mes_bench.energy.analytic import line_energy_only
+    from tests import reference_energy as R
 
     model = MODELS.get(name) or EnergyModel(c1=1.0, c2=0.5, c3=1.0, c4=0.0, v_max=1.0)
     L = np.concatenate([[0.0], np.logspace(-6, 4, 5001)])
-    ref = line_energy(model, L)[0]
+    ref = R.line_energy(model, L)[0]
     got = line_energy_only(model, L)
     assert got.shape == ref.shape
     assert np.all(np.abs(got - ref) <= 1e-11 * np.maximum(ref, 1e-300))
+    np.testing.assert_array_equal(line_energy(model, L)[0], got)
+    mine, theirs = analytic._free_time(model, L), R._free_time(model, L)
+    for field in ("duration_s", "peak_speed", "ramp_s", "ramp_m"):
+        a, b = getattr(mine, field), getattr(theirs, field)
+        finite = np.isfinite(b)
+        assert np.array_equal(np.isfinite(a), finite), field
+        assert np.all(np.abs(a[finite] - b[finite]) <= 1e-10 * np.maximum(np.abs(b[finite]), 1e-12)), field
+    np.testing.assert_array_equal(mine.bound_active, theirs.bound_active)
     with pytest.raises(ValueError, match="finite"):
         line_energy_only(model, np.array([1.0, np.nan]))

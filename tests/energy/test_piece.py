@@ -106,15 +106,21 @@ def test_solve_line_api():
 
 
 @pytest.mark.parametrize("name", list(MODELS))
-def test_compiled_free_time_agrees_with_the_numpy_fixed_time_closed_form(name):
+def test_compiled_free_time_agrees_with_the_numpy_fixed_time_closed_form(name, monkeypatch):
     """The compiled free-time optimum, re-priced at its own duration by the numpy fixed-time code.
 
     The two share no code: the kernel solves ``H(T) = 0`` in scalar compiled code, the
     fixed-time path is the numpy extremal (or ramps). At the free optimum the energies
     agree and, where the bound is not active, the Hamiltonian ``dE/dT`` is zero.
     """
-    from mes_bench.energy.piece import _extremal
+    from mes_bench.energy import piece
+    from tests import reference_energy as R
 
+    # the fixed-time path on the numpy reference's closed forms: nothing shared with the kernels
+    monkeypatch.setattr(piece, "_extremal", R._extremal)
+    monkeypatch.setattr(piece, "_extremal_range", R._extremal_range)
+    monkeypatch.setattr(piece, "_ramp", R._ramp)
+    _extremal = R._extremal
     model = MODELS[name]
     L, v0, vf, u = random_pieces(model, 3000, seed=5)
     r = piece_free_time(model, L, v0, vf, u)
