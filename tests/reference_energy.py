@@ -7,9 +7,9 @@ Vectorised numpy, written apart from the kernels: the tests compare the two to r
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+
+from mes_bench.energy.analytic import _Solution  # the container only: every formula below is numpy
 
 _SMALL = 1e-2
 _TOL = 1e-9
@@ -150,16 +150,6 @@ def _solve_h(q: np.ndarray) -> np.ndarray:
         idx = np.flatnonzero(active)
         active[idx[done]] = False
     return np.where(q > 0, h, 0.0)
-
-
-@dataclass(frozen=True)
-class _Solution:
-    energy_j: np.ndarray
-    duration_s: np.ndarray
-    peak_speed: np.ndarray
-    bound_active: np.ndarray
-    ramp_s: np.ndarray  # duration of each ramp (bound active) or T/2
-    ramp_m: np.ndarray  # length covered by both ramps together
 
 
 def _free_time(model, L: np.ndarray) -> _Solution:
