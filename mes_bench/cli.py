@@ -141,12 +141,19 @@ def cmd_validate(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from mes_bench.errors import InputError
+    from mes_bench.errors import InputError, Issue
     from mes_bench.fileio import atomic_write_text, output_file_problem
     from mes_bench.generate import check_arguments, generate_instance
 
     messages = []
-    issues = check_arguments(args.robots, args.sensors, args.m_max, args.side, args.comm_range, args.seed)
+    if args.family is not None:
+        issues = [Issue(flag, "not used with --family (the family places the points)")
+                  for flag, value in (("--side", args.side), ("--comm-range", args.comm_range)) if value is not None]
+    else:
+        issues = [Issue(flag, "required without --family") for flag, value in
+                  (("--robots", args.robots), ("--m-max", args.m_max)) if value is None]
+        if not issues:
+            issues = check_arguments(args.robots, args.sensors, args.m_max, args.side, args.comm_range, args.seed)
     if issues:
         messages.append(str(InputError("generate arguments", issues)))
     why = output_file_problem(args.out)  # before any work
@@ -155,15 +162,20 @@ def cmd_generate(args) -> int:
     if messages:
         _err("\n".join(messages))
         return EXIT_BAD_INPUT
-    inst = generate_instance(args.robots, args.sensors, args.m_max, args.seed, side=args.side,
-                             comm_range=args.comm_range, name=args.name)
+    if args.family is not None:
+        from mes_bench.families import family_instance
+
+        inst = family_instance(args.family, args.sensors, args.m_max, args.seed, n_robots=args.robots, name=args.name)
+    else:
+        inst = generate_instance(args.robots, args.sensors, args.m_max, args.seed, side=args.side,
+                                 comm_range=args.comm_range, name=args.name)
     try:
         atomic_write_text(args.out, inst.to_json())
     except OSError as exc:
         _err(f"{args.out}: --out: cannot write: {(exc.strerror or str(exc)).lower()}; nothing was written "
              "(any earlier file there is unchanged)")
         return EXIT_WRITE_FAILED
-    print(f"wrote {args.out}: {inst.n_robots} robots, {inst.n_sensors} sensors, m_max {inst.m_max}")
+    print(f"wrote {args.out}: {inst.name}, {inst.n_robots} robots, {inst.n_sensors} sensors, m_max {inst.m_max}")
     return EXIT_OK
 
 
@@ -511,6 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
     from mes_bench.bench.config import ISOLATION, ORACLE_STARTS, PARTITIONS
     from mes_bench.bench.memory import DEFAULT_MEMORY_LIMIT
     from mes_bench.energy.engines import DEFAULT_ENGINE
+    from mes_bench.families import FAMILIES
     from mes_bench.game import UTILITIES
     from mes_bench.importers.common import HEADING_RULES
     from mes_bench.paths import DEFAULT_PLANNER, ENGINES, PLANNERS
@@ -536,10 +549,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("paths", nargs="+", metavar="PATH")
     sp.set_defaults(func=cmd_validate)
 
-    sp = sub.add_parser("generate", help="write a random instance")
-    sp.add_argument("--robots", type=int, required=True)
+    sp = sub.add_parser("generate", help="write a random instance (uniform, or of a family: --family)")
+    sp.add_argument("--family", default=None, choices=list(FAMILIES),
+                    help="; ".join(f"{f.name}: {f.description}" for f in FAMILIES.values()))
+    sp.add_argument("--robots", type=int, default=None, help="required without --family (a family has a default)")
     sp.add_argument("--sensors", type=int, required=True)
-    sp.add_argument("--m-max", type=int, required=True)
+    sp.add_argument("--m-max", type=int, default=None, help="required without --family (a family's default: 4, long: 8)")
     sp.add_argument("--seed", type=_seed, required=True, help="integer >= 0")
     sp.add_argument("--side", type=float, default=None, help="square side in metres (default 5 sqrt(N+M))")
     sp.add_argument("--comm-range", type=float, default=None, help="communication range in metres")

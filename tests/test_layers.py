@@ -24,6 +24,7 @@ STACK = [
     ("paths",),                                          # segment planners
     ("instance", "tours"),                               # the instance format; the heading rule
     ("generate", "partition", "importers"),              # random instances, groups, other formats
+    ("families",),                                       # instance families (built on generate)
     ("routes",),                                         # the route oracle
     ("actions",),                                        # action tables
     ("problem",),                                        # what a solver sees

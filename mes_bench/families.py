@@ -1,0 +1,209 @@
+"""Instance families: seeded generators of the shapes a benchmark library needs.
+
+Every family places ``N`` robots and ``M`` sensors with a :class:`numpy.random.Generator`
+seeded by the caller, rounds positions to 1 mm and headings to 1e-4 rad, and returns a
+validated :class:`~mes_bench.instance.Instance` (the same seed gives the same file). The area
+grows with the number of points, so the density (and a tour's length per sensor) stays that
+of :func:`mes_bench.generate.default_side`.
+
+* ``uniform``: robots and sensors uniform in a square (:func:`mes_bench.generate.generate_instance`);
+* ``clustered``: sensors in Gaussian clusters (about ``sqrt(M)`` of them, spread ``side / 12``),
+  robots uniform;
+* ``depot``: every robot starts near one point (the square's centre: within ``max(2, 0.35 sqrt(N))``
+  m), headings uniform, sensors uniform;
+* ``ring``: sensors along a ring road (a circle whose circumference is about ``2 M`` m, a 1 m
+  lateral spread), robots inside and around it;
+* ``tight``: uniform, with ``N = ceil(M / m_max)`` so that the robots' slots ``N m_max`` are the
+  sensors (no slack);
+* ``long``: uniform, ``m_max = 8`` with ``N = ceil(M / 6)`` robots (long tours);
+* ``light`` and ``heavy``: uniform, with the energy model of a light (3 kg, faster gear, 2 W idle)
+  or heavy (40 kg, 12 W idle) robot from :meth:`~mes_bench.energy.model.EnergyModel.from_dc_motor`
+  (the default robot is the Pioneer-class one of ``uniform``).
+
+Points keep a minimum separation (half the uniform family's) so that no two coincide.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Callable
+
+import numpy as np
+
+from mes_bench.energy.model import DEFAULT_MOTOR, DEFAULT_V_MAX, EnergyModel
+from mes_bench.errors import InputError, Issue
+from mes_bench.generate import check_arguments, default_side, generate_instance
+from mes_bench.instance import SCHEMA_VERSION, Instance, parse_instance
+
+#: Robots other than the default (Pioneer-class) one: a light and a heavy DC-motor robot.
+MOTORS = {
+    "light": (replace(DEFAULT_MOTOR, mass_kg=3.0, gear_ratio=19.7, wheel_radius_m=0.05,
+                      coulomb_friction_n=0.03 * 3.0 * 9.81, idle_power_w=2.0), 1.5),
+    "heavy": (replace(DEFAULT_MOTOR, mass_kg=40.0, gear_ratio=66.0, wheel_radius_m=0.11,
+                      viscous_friction_ns_per_m=2.0, coulomb_friction_n=0.04 * 40.0 * 9.81, idle_power_w=12.0),
+              0.9),
+}
+
+
+@dataclass(frozen=True)
+class Family:
+    """A family: its name, what it is, and ``make(n_robots, n_sensors, m_max, rng) -> (robots, sensors, extra)``."""
+
+    name: str
+    description: str
+    make: Callable
+    #: robots for ``(M, m_max)`` where the family fixes them (``tight``, ``long``), else ``None``
+    robots_for: Callable | None = None
+    #: the family's own ``m_max`` (``long``), else ``None``
+    m_max: int | None = None
+
+
+def _separated(rng: np.random.Generator, draw: Callable[[int], np.ndarray], n: int, min_sep: float,
+               taken: np.ndarray | None = None, max_rounds: int = 200) -> np.ndarray:
+    """``n`` points from ``draw(k) -> (k, 2)``, rounded to 1 mm, each ``min_sep`` from the others
+    and from ``taken`` (rejection sampling in rounds)."""
+    pts = np.zeros((0, 2)) if taken is None else np.asarray(taken, dtype=float).reshape(-1, 2)
+    start = len(pts)
+    for _ in range(max_rounds):
+        need = start + n - len(pts)
+        if need <= 0:
+            break
+        for p in np.round(draw(2 * need + 8), 3):
+            if len(pts) and np.min(np.hypot(*(pts - p).T)) < min_sep:
+                continue
+            pts = np.vstack([pts, p])
+            if len(pts) == start + n:
+                break
+    if len(pts) < start + n:
+        raise InputError("generate arguments", [Issue("--family", f"could not place {n} points {min_sep:.3g} m "
+                                                                  "apart; use fewer points")])
+    return pts[start:]
+
+
+def _uniform_box(rng, side):
+    return lambda k: rng.uniform(0.0, side, size=(k, 2))
+
+
+def _clustered(N, M, m_max, rng):
+    side = default_side(N, M)
+    sep = 0.25 * side / math.sqrt(N + M)
+    k = max(2, int(round(math.sqrt(M))))
+    centres = rng.uniform(0.15 * side, 0.85 * side, size=(k, 2))
+    spread = side / 12.0
+
+    def draw(n):
+        c = centres[rng.integers(0, k, size=n)]
+        return np.clip(c + rng.normal(0.0, spread, size=(n, 2)), 0.0, side)
+
+    sensors = _separated(rng, draw, M, sep)
+    robots = _separated(rng, _uniform_box(rng, side), N, sep, taken=sensors)
+    return robots, sensors, {}
+
+
+def _depot(N, M, m_max, rng):
+    side = default_side(N, M)
+    sep = 0.25 * side / math.sqrt(N + M)
+    sensors = _separated(rng, _uniform_box(rng, side), M, sep)
+    centre = np.array([side / 2, side / 2])
+    radius = max(2.0, 0.35 * math.sqrt(N))
+
+    def near(n):
+        r = radius * np.sqrt(rng.uniform(0, 1, n))
+        a = rng.uniform(-math.pi, math.pi, n)
+        return centre + np.c_[r * np.cos(a), r * np.sin(a)]
+
+    robots = _separated(rng, near, N, min(sep, 0.8 * radius / math.sqrt(N + 1)), taken=sensors)
+    return robots, sensors, {}
+
+
+def _ring(N, M, m_max, rng):
+    R = max(2.0 * M / (2 * math.pi), 5.0)
+    centre = np.array([R + 5.0, R + 5.0])
+    sep = min(0.5, math.pi * R / M)
+
+    def road(n):
+        a = rng.uniform(0, 2 * math.pi, n)
+        r = R + rng.normal(0.0, 1.0, n)
+        return centre + np.c_[r * np.cos(a), r * np.sin(a)]
+
+    sensors = _separated(rng, road, M, sep)
+
+    def around(n):
+        a = rng.uniform(0, 2 * math.pi, n)
+        r = R * np.sqrt(rng.uniform(0.0, 1.4, n))
+        return centre + np.c_[r * np.cos(a), r * np.sin(a)]
+
+    robots = _separated(rng, around, N, sep, taken=sensors)
+    return robots, sensors, {}
+
+
+def _motor(kind):
+    def make(N, M, m_max, rng):
+        motor, v_max = MOTORS[kind]
+        model = EnergyModel.from_dc_motor(motor, v_max)
+        side = default_side(N, M)
+        sep = 0.5 * side / math.sqrt(N + M)
+        pts = _separated(rng, _uniform_box(rng, side), N + M, sep)
+        return pts[:N], pts[N:], {"energy": {"c1": model.c1, "c2": model.c2, "c3": model.c3, "c4": model.c4,
+                                             "v_max": model.v_max}}
+    return make
+
+
+FAMILIES: dict[str, Family] = {f.name: f for f in (
+    Family("uniform", "robots and sensors uniform in a square", None),
+    Family("clustered", "sensors in Gaussian clusters (about sqrt(M), spread side/12), robots uniform", _clustered),
+    Family("depot", "every robot starts near the centre (within max(2, 0.35 sqrt(N)) m; headings uniform), "
+                    "sensors uniform", _depot),
+    Family("ring", "sensors along a ring road (circumference about 2 M m, 1 m spread), robots inside and around",
+           _ring),
+    Family("tight", "uniform with N = ceil(M / m_max): the robots' slots are the sensors, no slack", None,
+           robots_for=lambda M, m: -(-M // m)),
+    Family("long", "uniform with m_max 8 and N = ceil(M / 6): long tours", None,
+           robots_for=lambda M, m: -(-M // 6), m_max=8),
+    Family("light", "uniform, a light robot (3 kg, 2 W idle, 1.5 m/s) from DC-motor constants", _motor("light")),
+    Family("heavy", "uniform, a heavy robot (40 kg, 12 W idle, 0.9 m/s) from DC-motor constants", _motor("heavy")),
+)}
+
+
+def family_instance(family: str, n_sensors: int, m_max: int | None, seed: int, *, n_robots: int | None = None,
+                    name: str | None = None) -> Instance:
+    """An instance of ``family`` with ``n_sensors`` sensors.
+
+    ``m_max`` defaults to the family's own (``long``: 8) or 4; ``n_robots`` to the family's rule
+    (``tight``, ``long``) or ``ceil(M / (m_max - 1))`` (one slot of slack per robot). The name
+    says family, size and ``m_max``: ``<family>_<N>x<M>_m<m_max>_s<seed>``.
+
+    Raises
+    ------
+    InputError
+        An unknown family or arguments no instance can have (the message names the field).
+    """
+    if family not in FAMILIES:
+        raise InputError("generate arguments", [Issue("--family", f"unknown family {family!r}; known: "
+                                                                  f"{', '.join(FAMILIES)}")])
+    fam = FAMILIES[family]
+    if fam.m_max is not None and m_max is not None and m_max != fam.m_max:
+        raise InputError("generate arguments", [Issue("--m-max", f"the {family} family has m_max {fam.m_max}, "
+                                                                 f"got {m_max}")])
+    m = int(fam.m_max or m_max or 4)
+    if n_robots is None:
+        n_robots = fam.robots_for(n_sensors, m) if fam.robots_for else -(-n_sensors // max(m - 1, 1))
+    issues = check_arguments(n_robots, n_sensors, m, None, None, seed)
+    if issues:
+        raise InputError("generate arguments", issues)
+    name = name or f"{family}_{n_robots}x{n_sensors}_m{m}_s{seed}"
+    if fam.make is None:
+        return generate_instance(n_robots, n_sensors, m, seed, name=name)
+    rng = np.random.default_rng([seed, list(FAMILIES).index(family)])
+    robots, sensors, extra = fam.make(n_robots, n_sensors, m, rng)
+    theta = np.round(rng.uniform(-math.pi, math.pi, size=n_robots), 4)
+    data = {
+        "schema_version": SCHEMA_VERSION, "name": name,
+        "robots": [{"id": f"A{i + 1}", "x": float(robots[i, 0]), "y": float(robots[i, 1]), "theta": float(theta[i])}
+                   for i in range(n_robots)],
+        "sensors": [{"id": f"T{j + 1}", "x": float(sensors[j, 0]), "y": float(sensors[j, 1])}
+                    for j in range(n_sensors)],
+        "m_max": m, **extra,
+    }
+    return parse_instance(data, source=f"generated {family} instance")
