@@ -327,6 +327,19 @@ def cmd_report(args) -> int:
     return code
 
 
+def cmd_verify(args) -> int:
+    from mes_bench.instance import load_instance
+    from mes_bench.paths import make_planner
+    from mes_bench.verify import REFERENCES, read_plan, render, verify_plan
+
+    inst = load_instance(args.instance)
+    routes = read_plan(args.plan)
+    references = args.references or (Path(args.instance).parent / REFERENCES)
+    verdict = verify_plan(inst, routes, make_planner(args.planner, inst, args.energy_engine), references=references)
+    sys.stdout.write(render(verdict, str(args.instance), str(args.plan)))
+    return EXIT_OK if verdict.feasible else EXIT_CELL_ERRORS
+
+
 def cmd_plan(args) -> int:
     from mes_bench.instance import load_instance
     from mes_bench.paths import make_planner
@@ -633,6 +646,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("run", metavar="RUN_DIR", help="a folder `mes-bench run` finished (results.csv, run.json)")
     sp.add_argument("--no-figures", action="store_true")
     sp.set_defaults(func=cmd_report)
+
+    sp = sub.add_parser("verify", help="check a plan made by anything: every violation (exit 1), or the "
+                                       "team energy recomputed and the gap to the library's reference (exit 0)")
+    sp.add_argument("instance", metavar="INSTANCE")
+    sp.add_argument("plan", metavar="PLAN.json", help="JSON with a 'routes' object: robot id -> sensor ids in order")
+    sp.add_argument("--references", default=None, metavar="CSV",
+                    help="the references table (default: references.csv beside the instance, if there)")
+    planner_args(sp, cache=False)
+    sp.set_defaults(func=cmd_verify, input_error="cannot verify:")
 
     sp = sub.add_parser("plan", help="plan one robot's tour; print segment energies, draw it")
     sp.add_argument("instance", metavar="INSTANCE")

@@ -33,6 +33,7 @@ STACK = [
     ("solvers",),                                        # the plug-ins
     ("registry",),                                       # the table of solvers
     ("testing", "results"),                              # the conformance kit; the results table
+    ("verify",),                                         # plans made elsewhere, checked
     ("bench",),                                          # runs
     ("plotting",),                                       # figures
     ("report",),                                         # reports

@@ -9,7 +9,9 @@ solution against the table, and writes, in ``out_dir``:
 * ``results.csv``: the merged table, written only when every cell has run;
 * ``groups.csv``: with ``partition="voronoi"``, the rows of each group's cells;
 * ``run.json``: what the report needs besides the tables (:func:`run_record`): the run's
-  settings, each instance, the tours to draw (planned once, here) and each split.
+  settings, each instance, the tours to draw (planned once, here) and each split;
+* ``plans/<instance>/<solver>_seed<k>.json``: each row's plan, in the format ``mes-bench verify``
+  reads (:func:`write_plans`).
 
 The runner never writes the report: :func:`mes_bench.report.run.write_report` reads these
 files (the CLI calls it after :func:`run`).
@@ -67,7 +69,7 @@ from mes_bench.results import REFERENCE_SOLVER, finish_table, team_rows
 from mes_bench.bench.store import (CellLog, RunLock, clear_outputs, mark_running, read_log, read_running,
                                    row_problem, trace_problem)
 from mes_bench.errors import InputError, InputErrors, Issue, TooLargeError
-from mes_bench.fileio import OutputWriteError, atomic_write_text, output_dir_problem
+from mes_bench.fileio import OutputWriteError, atomic_write_text, figure_stems, output_dir_problem, safe_name
 from mes_bench.instance import Instance, find_instance_files, load_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
@@ -386,6 +388,29 @@ def run_record(df: pd.DataFrame, parents: dict[str, Instance], prepared: list[Pr
             "oracle": config.oracle, "figures": bool(config.figures), "instances": instances}
 
 
+def write_plans(df: pd.DataFrame, out_dir: Path) -> int:
+    """Each row's plan as a plan file (:mod:`mes_bench.verify`'s format) under ``out_dir/plans/``:
+    ``<instance>/<solver>_seed<k>.json`` (``_voronoi`` added for plans made within a partition);
+    returns the number written."""
+    stems = figure_stems(df["instance"].unique(), suffixes=("",))
+    n = 0
+    for folder in [out_dir / "plans", *(out_dir / "plans" / s for s in stems.values())]:
+        if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+            raise OSError(f"{folder} is a link or not a folder (never written through)")
+    for row in df.itertuples(index=False):
+        if not isinstance(row.routes, str) or not row.routes:
+            continue
+        part = "" if row.partition == "none" else f"_{safe_name(str(row.partition))}"
+        path = out_dir / "plans" / stems[row.instance] / f"{safe_name(row.solver)}_seed{int(row.seed)}{part}.json"
+        energy = float(row.energy_j) if row.energy_j == row.energy_j else None
+        plan = {"instance": row.instance, "file": row.file, "solver": row.solver, "seed": int(row.seed),
+                "partition": row.partition, "status": row.status, "acceptable": bool(row.acceptable),
+                "energy_j": energy, "routes": json.loads(row.routes)}
+        atomic_write_text(path, json.dumps(plan, indent=1) + "\n")
+        n += 1
+    return n
+
+
 def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, progress: bool = True,
         command: str = "", fresh: bool = False) -> RunResult:
     """Validate, prepare, run every cell and write the results to ``out_dir`` (not the report).
@@ -450,6 +475,8 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
                 written.append("groups.csv")
             atomic_write_text(out_dir / "run.json", json.dumps(record, allow_nan=True) + "\n")
             written.append("run.json")
+            write_plans(df, out_dir)
+            written.append("plans/")
             atomic_write_text(out_dir / "results.csv", df.to_csv(index=False))
         except OSError as exc:
             done = f"{', '.join(written)} written, " if written else ""

@@ -43,6 +43,11 @@ def clear_outputs(out_dir: Path, *, cells: bool = False) -> None:
     if figs.is_dir():
         for f in figs.glob("*.png"):
             f.unlink()
+    plans = out_dir / "plans"
+    if plans.is_dir() and not plans.is_symlink():  # an earlier run's plan files (only those)
+        for f in plans.glob("*/*.json"):
+            if f.is_file() and not f.is_symlink() and not f.parent.is_symlink():
+                f.unlink()
 
 
 # -- reading the logs -------------------------------------------------------------------------------------

@@ -30,7 +30,8 @@ from mes_bench.provenance import now_utc
 from mes_bench.report.load import load_results
 from mes_bench.results import REFERENCE_SOLVER, relative_gap
 from mes_bench.tours import tours_from_json
-from mes_bench.report.format import figure_stems, fmt_range, fmt_time
+from mes_bench.fileio import figure_stems
+from mes_bench.report.format import fmt_range, fmt_time
 from mes_bench.report.summary import RESERVED_FIGURE_STEMS, report_section
 
 

@@ -7,7 +7,8 @@ import math
 import pandas as pd
 import pytest
 
-from mes_bench.report.format import fmt_range, fmt_time, safe_name
+from mes_bench.fileio import safe_name
+from mes_bench.report.format import fmt_range, fmt_time
 
 
 @pytest.mark.parametrize("seconds, text", [
@@ -73,7 +74,7 @@ def test_safe_name(name, stem):
 
 from hypothesis import given, settings, strategies as st  # noqa: E402
 
-from mes_bench.report.format import figure_stems  # noqa: E402
+from mes_bench.fileio import figure_stems  # noqa: E402
 
 
 def _files(stems: dict, suffixes=("", "_groups")) -> list[str]:
