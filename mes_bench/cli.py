@@ -340,6 +340,43 @@ def cmd_verify(args) -> int:
     return EXIT_OK if verdict.feasible else EXIT_CELL_ERRORS
 
 
+def cmd_library(args) -> int:
+    from mes_bench.fileio import output_dir_problem
+    from mes_bench.library import build
+
+    out = Path(args.out)
+    why = output_dir_problem(out)
+    if why is not None:
+        _err(f"{out}: --out: {why}")
+        return EXIT_BAD_INPUT
+    try:
+        paths = build(out)
+    except OSError as exc:
+        _err(f"{out}: cannot write: {(exc.strerror or str(exc)).lower()}")
+        return EXIT_WRITE_FAILED
+    print(f"wrote {len(paths)} instances and README.md to {out}")
+    return EXIT_OK
+
+
+def cmd_references(args) -> int:
+    from mes_bench.library import update_references
+
+    lib = Path(args.library)
+    if not lib.is_dir():
+        _err(f"{lib}: not a folder")
+        return EXIT_BAD_INPUT
+    solvers = [s.strip() for s in args.solvers.split(",") if s.strip()] if args.solvers else None
+    kw = {"solvers": solvers} if solvers else {}
+    try:
+        rows = update_references(lib, time_limit_s=args.time_limit, jobs=args.jobs, progress=not args.quiet, **kw)
+    except KeyError as exc:
+        _err(exc.args[0] if exc.args else str(exc))
+        return EXIT_BAD_INPUT
+    proven = sum(r["status"] == "proven" for r in rows)
+    print(f"{len(rows)} references ({proven} proven) -> {lib / 'references.csv'}")
+    return EXIT_OK
+
+
 def cmd_plan(args) -> int:
     from mes_bench.instance import load_instance
     from mes_bench.paths import make_planner
@@ -646,6 +683,22 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("run", metavar="RUN_DIR", help="a folder `mes-bench run` finished (results.csv, run.json)")
     sp.add_argument("--no-figures", action="store_true")
     sp.set_defaults(func=cmd_report)
+
+    sp = sub.add_parser("library", help="write the benchmark library's instances (mes_bench.library.SPEC)")
+    sp.add_argument("--out", default="instances/lib", metavar="DIR", help="default instances/lib")
+    sp.set_defaults(func=cmd_library)
+
+    sp = sub.add_parser("references", help="improve a library's reference values (best plans that verify, "
+                                           "higher bounds)")
+    sp.add_argument("action", choices=["update"])
+    sp.add_argument("library", nargs="?", default="instances/lib", metavar="DIR", help="default instances/lib")
+    sp.add_argument("--time-limit", type=_positive_seconds, default=600.0, metavar="S",
+                    help="per cell (default 600 s)")
+    sp.add_argument("--solvers", default=None, help="comma-separated (default: milp, branch-price, coalition-rr, "
+                                                    "coalition-br, pyvrp)")
+    sp.add_argument("--jobs", type=_positive_int, default=1)
+    sp.add_argument("--quiet", action="store_true")
+    sp.set_defaults(func=cmd_references, input_error="cannot update the references:")
 
     sp = sub.add_parser("verify", help="check a plan made by anything: every violation (exit 1), or the "
                                        "team energy recomputed and the gap to the library's reference (exit 0)")

@@ -31,7 +31,7 @@ from typing import Callable
 
 import numpy as np
 
-from mes_bench.energy.model import DEFAULT_MOTOR, DEFAULT_V_MAX, EnergyModel
+from mes_bench.energy.model import DEFAULT_MOTOR, EnergyModel
 from mes_bench.errors import InputError, Issue
 from mes_bench.generate import check_arguments, default_side, generate_instance
 from mes_bench.instance import SCHEMA_VERSION, Instance, parse_instance

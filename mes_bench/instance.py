@@ -760,9 +760,13 @@ def json_schema() -> dict:
 INSTANCE_SCHEMA_FILE = "schema.json"
 
 
+#: Files of that name ending are plans (``mes-bench verify``'s format), not instances.
+PLAN_SUFFIX = ".plan.json"
+
+
 def _is_instance_name(name: str) -> bool:
     lower = name.lower()
-    return lower.endswith(".json") and lower != INSTANCE_SCHEMA_FILE
+    return lower.endswith(".json") and lower != INSTANCE_SCHEMA_FILE and not lower.endswith(PLAN_SUFFIX)
 
 
 def _walk_json_files(root: Path) -> tuple[list[Path], list[InputError]]:
@@ -791,7 +795,8 @@ def _walk_json_files(root: Path) -> tuple[list[Path], list[InputError]]:
             except OSError:
                 is_real_dir = is_dir = False
             if is_real_dir:
-                stack.append(path)
+                if not entry.name.startswith("."):  # hidden folders (a library's .runs/) hold no instances
+                    stack.append(path)
             elif not is_dir and _is_instance_name(entry.name):
                 found.append(path)
     return sorted(found), sorted(errors, key=lambda e: e.source)
@@ -801,7 +806,7 @@ def scan_instance_files(paths: list[str | Path]) -> tuple[list[Path], list[Input
     """Expand files and folders into instance files, and the problems found on the way.
 
     Folders are searched recursively for ``*.json`` in any letter case; ``schema.json``
-    (the JSON Schema) is skipped. A path that does not exist, a folder that holds no
+    (the JSON Schema), plan files (``*.plan.json``) and hidden folders (``.name``) are skipped. A path that does not exist, a folder that holds no
     instance and a folder that cannot be listed are problems; nothing is skipped in
     silence. Files are returned sorted per folder, each once.
     """

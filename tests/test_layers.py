@@ -35,6 +35,7 @@ STACK = [
     ("testing", "results"),                              # the conformance kit; the results table
     ("verify",),                                         # plans made elsewhere, checked
     ("bench",),                                          # runs
+    ("library",),                                        # the benchmark library and its references
     ("plotting",),                                       # figures
     ("report",),                                         # reports
     ("studies",),                                        # the reproduction, the scale study

@@ -1,0 +1,113 @@
+"""The benchmark library: a deterministic build, and references that only improve and verify."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from mes_bench.families import FAMILIES
+from mes_bench.instance import find_instance_files, load_instance
+from mes_bench.library import SPEC, Entry, build, read_references, update_references
+from mes_bench.paths import make_planner
+from mes_bench.verify import read_plan, verify_plan
+
+TINY = (Entry("uniform", 8, 3), Entry("ring", 9, 3), Entry("long", 10))
+SOLVERS = ("milp", "branch-price", "greedy")
+
+
+def test_the_library_spec_has_forty_instances_of_every_family_and_size():
+    names = [e.instance().name for e in SPEC]
+    assert len(names) == len(set(names)) >= 40
+    assert {e.family for e in SPEC} == set(FAMILIES) and len(FAMILIES) >= 7
+    sizes = [e.n_sensors for e in SPEC]
+    assert min(sizes) <= 24 and any(40 <= m <= 120 for m in sizes) and any(160 <= m <= 250 for m in sizes)
+    assert any(m >= 500 for m in sizes)
+
+
+def test_build_is_deterministic_and_every_file_validates(tmp_path):
+    spec = SPEC[:6]
+    a = build(tmp_path / "a", spec)
+    b = build(tmp_path / "b", spec)
+    assert [p.read_bytes() for p in a] == [p.read_bytes() for p in b]
+    assert sorted(find_instance_files([tmp_path / "a"])) == sorted(a)  # README and nothing else beside them
+    for p in a:
+        load_instance(p)
+    assert "## Families" in (tmp_path / "a" / "README.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    lib = tmp_path_factory.mktemp("lib")
+    build(lib, TINY)
+    update_references(lib, time_limit_s=30.0, solvers=SOLVERS, progress=False, planner="turn-line")
+    return lib
+
+
+def test_small_instances_get_proven_references_whose_plans_verify_at_the_stored_energy(library):
+    refs = read_references(library / "references.csv")
+    assert set(refs) == {e.instance().name for e in TINY}
+    for name, row in refs.items():
+        assert row["status"] == "proven" and float(row["proven_gap"]) <= 1e-6
+        assert row["lower_bound_j"] <= row["best_known_j"] * (1 + 1e-9)
+        inst = load_instance(library / f"{name}.json")
+        plan = library / "plans" / f"{name}.plan.json"
+        verdict = verify_plan(inst, read_plan(plan), make_planner("turn-line", inst))
+        assert verdict.feasible and verdict.energy_j == pytest.approx(row["best_known_j"], rel=1e-9)
+    # the plans beside the instances are not taken for instances
+    assert all(not p.name.endswith(".plan.json") for p in find_instance_files([library]))
+
+
+def test_an_update_keeps_a_better_plan_and_never_lowers_a_bound(library, tmp_path, monkeypatch):
+    import pandas as pd
+
+    import mes_bench.bench.runner as runner
+
+    lib = tmp_path / "lib"
+    (lib / "plans").mkdir(parents=True)
+    for p in library.glob("*.json"):
+        (lib / p.name).write_bytes(p.read_bytes())
+    for p in (library / "plans").glob("*.plan.json"):
+        (lib / "plans" / p.name).write_bytes(p.read_bytes())
+    (lib / "references.csv").write_bytes((library / "references.csv").read_bytes())
+    before = read_references(lib / "references.csv")
+    # a later run that finds only worse plans and weaker bounds (greedy's rows, with lower bounds)
+    earlier = pd.read_csv(next((library / ".runs").glob("*/results.csv")))
+    worse = earlier[earlier["solver"] == "greedy"].copy()
+    assert len(worse) == len(TINY)
+    worse["kind"], worse["status"] = "exact", "time_limit"
+    worse["lower_bound_j"] = worse["energy_j"] * 0.5
+
+    def fake_run(paths, config, out_dir, **kw):
+        return runner.RunResult(out_dir, worse, False, 0)
+
+    monkeypatch.setattr(runner, "run", fake_run)
+    update_references(lib, time_limit_s=30.0, solvers=("greedy",), progress=False, planner="turn-line")
+    after = read_references(lib / "references.csv")
+    for name in before:
+        assert after[name]["best_known_j"] == pytest.approx(before[name]["best_known_j"], rel=1e-12)
+        assert after[name]["lower_bound_j"] == before[name]["lower_bound_j"]
+        assert after[name]["status"] == "proven"
+        g = worse[worse["instance"] == name]
+        assert float(g["energy_j"].iloc[0]) >= before[name]["best_known_j"] * (1 - 1e-12)  # it was worse
+
+
+def test_a_stored_plan_that_no_longer_verifies_is_dropped_with_a_warning(library, tmp_path):
+    lib = tmp_path / "lib"
+    (lib / "plans").mkdir(parents=True)
+    e = TINY[0]
+    name = e.instance().name
+    (lib / f"{name}.json").write_bytes((library / f"{name}.json").read_bytes())
+    plan = json.loads((library / "plans" / f"{name}.plan.json").read_text())
+    first = next(r for r, route in plan["routes"].items() if route)
+    plan["routes"][first] = plan["routes"][first][1:]  # a sensor left out
+    (lib / "plans" / f"{name}.plan.json").write_text(json.dumps(plan))
+    with pytest.warns(UserWarning, match="no longer verifies"):
+        rows = update_references(lib, time_limit_s=30.0, solvers=("greedy",), progress=False, planner="turn-line")
+    (row,) = rows
+    # the run's plans replace it (milp is added as the exact reference where no exact solver is chosen)
+    best = read_references(library / "references.csv")[name]["best_known_j"]
+    assert row["plan_solver"] in ("milp", "greedy") and row["best_known_j"] == pytest.approx(best, rel=1e-9)
+    stored = read_plan(lib / "plans" / f"{name}.plan.json")
+    assert stored != plan["routes"] and math.isfinite(row["best_known_j"])
