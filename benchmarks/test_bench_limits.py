@@ -19,7 +19,7 @@ import sys
 
 import pytest
 
-from mes_bench.bench.config import default_solvers
+from mes_bench.bench.config import all_solvers
 
 TIME_LIMIT_S = 1.0
 #: The issue's cases (4 x 20 with m_max 5 ran 100 s under a 1 s limit), a smaller one, and a team no
@@ -83,7 +83,7 @@ def _run(size: str, solver: str) -> dict:
 
 
 @pytest.mark.parametrize("size", list(SIZES))
-@pytest.mark.parametrize("solver", default_solvers())
+@pytest.mark.parametrize("solver", all_solvers())
 def test_wall_time_within_the_limit_and_memory_within_the_estimate(benchmark, size, solver):
     result = benchmark.pedantic(_run, args=(size, solver), rounds=1, iterations=1)
     benchmark.extra_info.update(result)

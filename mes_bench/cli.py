@@ -41,6 +41,13 @@ def _positive_float_or_none(text: str) -> float | None:
     return value
 
 
+def _run_time_limit(text: str) -> float | None | str:
+    """``auto`` (a budget that grows with the instance), seconds > 0, or ``none``."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    return _positive_float_or_none(text)
+
+
 def _memory_limit(text: str) -> int | None:
     """A size such as ``4G`` or ``512M``, or ``none`` for no limit."""
     from mes_bench.bench.memory import parse_bytes
@@ -242,6 +249,10 @@ def cmd_run(args) -> int:
     from mes_bench.fileio import OutputWriteError
 
     solvers = [s.strip() for s in args.solvers.split(",") if s.strip()] if args.solvers else None
+    if solvers == ["all"]:
+        from mes_bench.bench.config import all_solvers
+
+        solvers = all_solvers()
     options = {k: v for k, v in (("utility", args.utility), ("penalty", args.penalty),
                                   ("restarts", args.restarts), ("actions", args.actions)) if v is not None}
     try:
@@ -368,7 +379,8 @@ def cmd_references(args) -> int:
     solvers = [s.strip() for s in args.solvers.split(",") if s.strip()] if args.solvers else None
     kw = {"solvers": solvers} if solvers else {}
     try:
-        rows = update_references(lib, time_limit_s=args.time_limit, jobs=args.jobs, progress=not args.quiet, **kw)
+        rows = update_references(lib, time_limit_s=args.time_limit, jobs=args.jobs, progress=not args.quiet,
+                                 memory_limit_bytes=args.memory_limit, **kw)
     except KeyError as exc:
         _err(exc.args[0] if exc.args else str(exc))
         return EXIT_BAD_INPUT
@@ -577,6 +589,7 @@ def build_parser() -> argparse.ArgumentParser:
     from mes_bench.game import UTILITIES
     from mes_bench.importers.common import HEADING_RULES
     from mes_bench.paths import DEFAULT_PLANNER, ENGINES, PLANNERS
+    from mes_bench.registry import MAIN_PANEL
     from mes_bench.solving.actions import ACTION_MODES
 
     p = argparse.ArgumentParser(prog="mes-bench", description=(
@@ -642,11 +655,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("run", help="run solvers on instances; write results, report and figures")
     sp.add_argument("paths", nargs="+", metavar="PATH", help="instance files or folders (recursive)")
-    sp.add_argument("--solvers", default=None, help="comma-separated names (see `mes-bench solvers`)")
+    sp.add_argument("--solvers", default=None, help="comma-separated names (see `mes-bench solvers`), or all; default: "
+                                                    "the main panel (" + ", ".join(MAIN_PANEL) + ")")
     sp.add_argument("--seeds", type=_positive_int, default=1, help="number of seeds (default 1)")
     sp.add_argument("--seed", type=_seed, default=0, help="first seed, an integer >= 0 (default 0)")
-    sp.add_argument("--time-limit", type=_positive_float_or_none, default=60.0,
-                    help="seconds per cell, or 'none' (default 60)")
+    sp.add_argument("--time-limit", type=_run_time_limit, default="auto",
+                    help="seconds per cell, 'none', or 'auto' (default): a budget that grows with the instance, "
+                         "sensors / 50 s, at least 1 s and at most 20 s")
     sp.add_argument("--max-iter", type=_positive_int, default=None, help="iteration cap for learners")
     sp.add_argument("--utility", default=None, choices=list(UTILITIES),
                     help="utility of the game-theoretic learners (default: marginal)")
@@ -697,6 +712,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--solvers", default=None, help="comma-separated (default: milp, branch-price, coalition-rr, "
                                                     "coalition-br, pyvrp)")
     sp.add_argument("--jobs", type=_positive_int, default=1)
+    sp.add_argument("--memory-limit", type=_memory_limit, default=DEFAULT_MEMORY_LIMIT, metavar="SIZE",
+                    help=f"as for run (default {DEFAULT_MEMORY_LIMIT // 1024 ** 3}G)")
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_references, input_error="cannot update the references:")
 

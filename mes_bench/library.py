@@ -141,7 +141,7 @@ def _family_of(name: str) -> str:
 
 def update_references(lib_dir: str | Path, *, time_limit_s: float = 600.0, solvers=DEFAULT_SOLVERS,
                       jobs: int = 1, progress: bool = True, runs_dir: str | Path | None = None,
-                      planner: str = "continuous") -> list[dict]:
+                      planner: str = "continuous", memory_limit_bytes: int | None | str = "default") -> list[dict]:
     """Run ``solvers`` on every instance of ``lib_dir`` and improve its references (module docstring).
 
     The run goes to ``runs_dir`` (default ``lib_dir/.runs/<time limit>``, resumable like any run).
@@ -156,8 +156,9 @@ def update_references(lib_dir: str | Path, *, time_limit_s: float = 600.0, solve
     lib_dir = Path(lib_dir)
     loaded = load_instances([lib_dir])
     runs_dir = Path(runs_dir) if runs_dir is not None else lib_dir / ".runs" / f"limit_{time_limit_s:g}s"
+    memory = {} if memory_limit_bytes == "default" else {"memory_limit_bytes": memory_limit_bytes}
     config = RunConfig(solvers=list(solvers), seeds=1, time_limit_s=time_limit_s, planner=planner, figures=False,
-                       partition="none", jobs=jobs)
+                       partition="none", jobs=jobs, **memory)
     result = run([p for p, _ in loaded], config, runs_dir, progress=progress, command="mes-bench references update")
     df = result.results
     stored = read_references(lib_dir / "references.csv")

@@ -48,6 +48,15 @@ BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
 }
 
 
+#: The main job's panel (``mes-bench run`` without ``--solvers``): the exact references (each where it
+#: can prove within its budget; skipped with the reason where its model does not fit), the strongest
+#: heuristics, the paper's learners (fictitious play and JSFP with inertia, its Algorithm 1) and the
+#: practitioners' peers (skipped, with the extra to install, where they are not installed).
+#: ``--solvers all`` runs every registered solver that takes part in default runs.
+MAIN_PANEL = ("milp", "branch-price", "coalition-rr", "coalition-br", "greedy", "fictitious-play", "jsfp-inertia",
+              "pyvrp", "ortools")
+
+
 @dataclass(frozen=True)
 class SolverSpec:
     """One registered name: its class and the preset options the name stands for."""

@@ -42,7 +42,7 @@ def relative_gap(x, y):
     return np.where((x == y), 0.0, d)
 
 
-def add_gaps(df: pd.DataFrame) -> pd.DataFrame:
+def add_gaps(df: pd.DataFrame, references: dict | None = None) -> pd.DataFrame:
     """Fill ``gap`` against each instance's best proven optimum, and say which optimum (``reference``).
 
     The reference is the whole team's optimum (exact rows with status optimal and
@@ -52,6 +52,11 @@ def add_gaps(df: pd.DataFrame) -> pd.DataFrame:
     exactly once is left empty: it would compare the energy of a different task. A bound's
     gap is that of its value, and a partitioned bound is not compared with the team optimum
     (it bounds the partitioned problem only).
+
+    ``references`` (instance -> a row of a library's ``references.csv``: ``best_known_j``,
+    ``lower_bound_j``, ``status``) serve where the run proved nothing itself: a ``proven``
+    reference is the optimum (``library optimum``); an open one gives the gap to its lower bound,
+    ``(x - LB) / x``, a proven upper bound on the true gap (``library bound``).
     """
     df = df.copy()
     part = df["partition"].fillna("none") if "partition" in df else pd.Series("none", index=df.index)
@@ -68,18 +73,28 @@ def add_gaps(df: pd.DataFrame) -> pd.DataFrame:
     value = np.where(bound_rows, df["lower_bound_j"],
                      np.where(df["acceptable"].astype(bool), df["energy_j"], np.nan))
     value = np.where(bound_rows & (part == "voronoi") & (label == "team optimum"), np.nan, value)
+    if references:
+        lib = df["instance"].map(lambda n: references.get(n))
+        missing = ref.isna() & lib.notna() & (part == "none")
+        proven = missing & lib.map(lambda r: r is not None and r.get("status") == "proven")
+        bound = missing & ~proven & lib.map(lambda r: r is not None and np.isfinite(r.get("lower_bound_j", np.nan)))
+        ref = ref.where(~proven, lib.map(lambda r: r["best_known_j"] if r is not None else np.nan))
+        label = label.where(~proven, "library optimum")
+        ref = ref.where(~bound, lib.map(lambda r: r["lower_bound_j"] if r is not None else np.nan))
+        label = label.where(~bound, "library bound")
     df["gap"] = relative_gap(value, ref.to_numpy(dtype=float))
     df["reference"] = label
     return df
 
 
-def finish_table(rows: list[dict]) -> pd.DataFrame:
-    """Rows -> the results table: provenance columns, gaps, the fixed column order, sorted."""
+def finish_table(rows: list[dict], references: dict | None = None) -> pd.DataFrame:
+    """Rows -> the results table: provenance columns, gaps (:func:`add_gaps`), the fixed column
+    order, sorted."""
     prov = provenance()
     df = pd.DataFrame(rows)
     for k, v in prov.items():
         df[k] = v
-    df = add_gaps(df)
+    df = add_gaps(df, references)
     for col in RESULT_COLUMNS:
         if col not in df:
             df[col] = None

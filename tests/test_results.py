@@ -76,6 +76,26 @@ def test_add_gaps_against_the_best_proven_optimum():
     assert gap["I3", "cbba"] == pytest.approx(5 / 25)       # each instance its own reference
 
 
+def test_where_a_run_proves_nothing_gaps_go_to_the_librarys_reference():
+    df = rows_for_gaps()
+    refs = {"I1": {"best_known_j": 80.0, "lower_bound_j": 80.0, "status": "proven"},   # the run proved I1 itself
+            "I2": {"best_known_j": 48.0, "lower_bound_j": 40.0, "status": "open"},
+            "I3": {"best_known_j": 20.0, "lower_bound_j": 20.0, "status": "proven"}}
+    out = add_gaps(df, refs)
+    gap = dict(zip(zip(out["instance"], out["solver"]), out["gap"]))
+    label = dict(zip(out["instance"], out["reference"]))
+    assert label["I1"] == "team optimum" and gap["I1", "greedy"] == pytest.approx(10 / 110)  # its own proof wins
+    assert label["I2"] == "library bound" and gap["I2", "greedy"] == pytest.approx((50 - 40) / 50)
+    proven_only = add_gaps(df[df["instance"] == "I2"], {"I2": {"best_known_j": 48.0, "lower_bound_j": 48.0,
+                                                               "status": "proven"}})
+    assert set(proven_only["reference"]) == {"library optimum"}
+    assert proven_only.loc[proven_only["solver"] == "greedy", "gap"].iloc[0] == pytest.approx(2 / 50)
+    # an open reference without a bound gives no gap
+    none = add_gaps(df[df["instance"] == "I2"], {"I2": {"best_known_j": 48.0, "lower_bound_j": math.nan,
+                                                        "status": "open"}})
+    assert none["gap"].isna().all() and set(none["reference"]) == {""}
+
+
 # -- team_rows ---------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def team():

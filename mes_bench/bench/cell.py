@@ -145,6 +145,10 @@ def cell_problem(prep: Prepared, config: RunConfig, solver=None) -> Problem:
     return problem.with_oracle(oracle)
 
 
+def _limit_or_nan(limit: float | None) -> float:
+    return math.nan if limit is None else float(limit)
+
+
 def _tail(prep: Prepared, config: RunConfig, wall: float, problem: Problem | None = None) -> dict:
     problem = problem if problem is not None else prep.problem
     table = problem.table if problem.table_built else None
@@ -155,7 +159,7 @@ def _tail(prep: Prepared, config: RunConfig, wall: float, problem: Problem | Non
         "actions_per_robot": problem.n_actions, "planner": planner, "energy_engine": config.energy_engine,
         "table_build_s": table.build_s if table is not None else math.nan,
         "table_cached": table.cached if table is not None else None,
-        "time_limit_s": config.time_limit_s if config.time_limit_s is not None else math.nan,
+        "time_limit_s": _limit_or_nan(config.time_limit_for(prep.instance)),
         "oracle": config.oracle if problem.oracle is not None else "",
     }
     if problem.oracle is not None:
@@ -201,7 +205,7 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
     A learner's per-iteration trace travels in the row under ``_trace`` (the runner
     writes it to ``traces.jsonl`` and drops it from the table).
     """
-    budget = config.budget
+    budget = config.budget_for(prep.instance)
     solver = solver_for(solver_name, config)
     row = _head(prep, solver_name, solver.kind, seed)
     row["options"] = json.dumps({k: jsonable(v) for k, v in solver.options.items()}, sort_keys=True)
@@ -262,5 +266,5 @@ def cell_key(prep: Prepared, solver: str, seed: int, config: RunConfig) -> str:
     options = solver_for(solver, config).options
     return json.dumps({"unit": prep.name, "table": prep.key, "solver": solver, "seed": seed,
                        "options": {k: jsonable(v) for k, v in options.items()},
-                       "time_limit_s": config.time_limit_s, "max_iter": config.max_iter,
+                       "time_limit_s": config.time_limit_for(prep.instance), "max_iter": config.max_iter,
                        "oracle": config.oracle}, sort_keys=True)

@@ -22,9 +22,28 @@ ISOLATION = ("auto", "always", "never")
 ORACLE_STARTS = ("cold", "shared")
 
 
-def default_solvers() -> list[str]:
+#: ``--time-limit auto``: a cell's budget grows with its instance: ``M / AUTO_PER_SENSORS`` seconds for
+#: ``M`` sensors, at least ``AUTO_MIN_S`` and at most ``AUTO_MAX_S`` (1 s up to 50 sensors, 4 s at
+#: 200, 10 s at 500, 20 s from 1,000).
+AUTO_PER_SENSORS, AUTO_MIN_S, AUTO_MAX_S = 50.0, 1.0, 20.0
+
+
+def auto_time_limit(n_sensors: int) -> float:
+    """The ``auto`` budget (s) of a cell on ``n_sensors`` sensors."""
+    return float(min(AUTO_MAX_S, max(AUTO_MIN_S, n_sensors / AUTO_PER_SENSORS)))
+
+
+def all_solvers() -> list[str]:
     """Every registered solver except those that opt out of default runs (``in_default_run``)."""
     return [n for n in solver_names() if solver_spec(n).in_default_run]
+
+
+def default_solvers() -> list[str]:
+    """The main job's panel (:data:`mes_bench.registry.MAIN_PANEL`) and every third-party solver that
+    takes part in default runs."""
+    from mes_bench.registry import BUILTIN, MAIN_PANEL
+
+    return [n for n in all_solvers() if n in MAIN_PANEL or n not in BUILTIN]
 
 
 @dataclass
@@ -35,7 +54,8 @@ class RunConfig:
     solver_options: dict = field(default_factory=dict)
     seeds: int = 1
     seed0: int = 0
-    time_limit_s: float | None = 60.0
+    #: seconds per cell, ``None`` (no limit) or ``"auto"`` (:func:`auto_time_limit` of the cell's unit)
+    time_limit_s: float | None | str = 60.0
     max_iter: int | None = None
     planner: str = DEFAULT_PLANNER
     energy_engine: str = "analytic"
@@ -59,7 +79,12 @@ class RunConfig:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
         if not self.solvers:
             raise ValueError("no solver selected")
-        Budget(self.time_limit_s, self.max_iter)  # validates
+        if isinstance(self.time_limit_s, str) and self.time_limit_s != "auto":
+            raise ValueError(f"time_limit_s must be seconds, None or 'auto', got {self.time_limit_s!r}")
+        if self.time_limit_s != "auto":
+            Budget(self.time_limit_s, self.max_iter)  # validates
+        else:
+            Budget(None, self.max_iter)
         if self.planner not in PLANNERS:
             raise ValueError(f"unknown planner {self.planner!r}; known: {', '.join(PLANNERS)}")
         if self.energy_engine not in ENGINES:
@@ -76,6 +101,20 @@ class RunConfig:
         if self.oracle not in ORACLE_STARTS:
             raise ValueError(f"unknown oracle start {self.oracle!r}; known: {', '.join(ORACLE_STARTS)}")
 
+    def time_limit_for(self, unit) -> float | None:
+        """A cell's time limit (s) on ``unit`` (anything with ``n_sensors``: an instance, a problem,
+        a prepared unit's instance); ``None``: no limit."""
+        if self.time_limit_s == "auto":
+            return auto_time_limit(int(unit.n_sensors))
+        return self.time_limit_s
+
+    def budget_for(self, unit) -> Budget:
+        """A cell's budget on ``unit`` (:meth:`time_limit_for`, the iteration cap)."""
+        return Budget(self.time_limit_for(unit), self.max_iter)
+
     @property
     def budget(self) -> Budget:
+        """The budget of a fixed time limit (``"auto"`` has none without a unit: :meth:`budget_for`)."""
+        if self.time_limit_s == "auto":
+            raise ValueError("time_limit_s = 'auto' depends on the unit: use budget_for(unit)")
         return Budget(self.time_limit_s, self.max_iter)

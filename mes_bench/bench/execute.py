@@ -148,8 +148,11 @@ def _dask(cells, preps, config, scheduler):
     from mes_bench.bench.workers import hard_stop_s, runtime_registration
 
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
-    limit_s = hard_stop_s(config.time_limit_s)
     run_id = uuid.uuid4().hex[:12]
+
+    def stop_of(cell):
+        return hard_stop_s(config.time_limit_for(preps[cell[0]].instance))
+
     try:
         scattered: dict = {}
         regs = {name: runtime_registration(name) for name in {c[1] for c in cells}}
@@ -189,7 +192,7 @@ def _dask(cells, preps, config, scheduler):
                         submit(n, cell)
             for f in done:
                 yield _dask_row(f, futures[f][1], preps, config, started)
-            if limit_s is None or not pending:
+            if not pending or all(stop_of(futures[f][1]) is None for f in pending):
                 continue
             events = client.get_events(DASK_TOPIC)
             now = time.perf_counter()
@@ -198,8 +201,12 @@ def _dask(cells, preps, config, scheduler):
                 if f is not None and f in pending and f not in started:
                     started[f] = (msg.get("worker"), now)
             seen_events = len(events)
-            for f in [f for f in pending if f in started and now - started[f][1] > limit_s]:
+            late = [f for f in pending if f in started and stop_of(futures[f][1]) is not None
+                    and now - started[f][1] > stop_of(futures[f][1])]
+            for f in late:
                 worker, t0 = started[f]
+                cell = futures[f][1]
+                limit_s = stop_of(cell)
                 if not _has_nanny(client, worker):
                     if not warned:
                         warnings.warn(f"a cell ran past its hard stop ({limit_s:.1f} s) on Dask worker {worker}, "
@@ -211,11 +218,11 @@ def _dask(cells, preps, config, scheduler):
                 f.cancel()
                 client.restart_workers([worker], raise_for_error=False)
                 pending.discard(f)
-                cell = futures[f][1]
                 elapsed = now - t0
                 yield cell, failed_row(preps[cell[0]], cell[1], cell[2], config,
                                        error=f"killed: ran {elapsed:.1f} s, past its time limit of "
-                                             f"{config.time_limit_s:g} s (hard stop at {limit_s:.1f} s; "
+                                             f"{config.time_limit_for(preps[cell[0]].instance):g} s "
+                                             f"(hard stop at {limit_s:.1f} s; "
                                              f"Dask worker {worker} restarted)",
                                        info={"killed": "time", "hard_stop_s": limit_s, "dask_worker": worker},
                                        wall_s=elapsed)

@@ -342,10 +342,18 @@ def units_note(units: int, instances: int, partition: str = "voronoi") -> str:
     return f"{'teams + ' if partition == 'both' else ''}groups of {instances} inst."
 
 
-def cells_note(cells: list[tuple[int, str, int]], prepared: list[Prepared]) -> str:
-    """What the cells stage counts in terms of ``results.csv``: group cells merge into team rows."""
+def cells_note(cells: list[tuple[int, str, int]], prepared: list[Prepared], config: RunConfig | None = None) -> str:
+    """What the cells stage counts in terms of ``results.csv`` (group cells merge into team rows), and
+    what the cells' time budgets add up to: the run's length where every cell used its whole budget
+    (cells that finish sooner take less; building action tables comes on top)."""
     rows = {(prepared[i].parent, prepared[i].group is not None, name, seed) for i, name, seed in cells}
-    return "" if len(rows) == len(cells) else f"-> {len(rows)} rows"
+    parts = [] if len(rows) == len(cells) else [f"-> {len(rows)} rows"]
+    if config is not None and cells:
+        limits = [config.time_limit_for(prepared[i].instance) for i, _, _ in cells]
+        if all(x is not None for x in limits):
+            total = sum(limits) / max(1, worker_count(config.jobs, config.scheduler))
+            parts.append(f"time budgets add up to {total / 60:.1f} min")
+    return "; ".join(parts)
 
 
 @dataclass
@@ -358,7 +366,7 @@ class RunResult:
 
 
 def run_record(df: pd.DataFrame, parents: dict[str, Instance], prepared: list[Prepared], config: RunConfig, *,
-               reference_added: bool, command: str) -> dict:
+               reference_added: bool, command: str, references: dict | None = None) -> dict:
     """``run.json``: the run's settings and, per instance, what a report draws and describes.
 
     Per instance: the instance itself (as JSON, so the report needs no input file), the plan
@@ -382,10 +390,24 @@ def run_record(df: pd.DataFrame, parents: dict[str, Instance], prepared: list[Pr
             drawn = {"solver": solver, "energy_j": energy, "what": what, "tours": tours_to_json(tours)}
         part = partitions.get(name)
         instances[name] = {"instance": inst.model_dump(mode="json", exclude_none=True), "drawn": drawn,
+                           "library_reference": (references or {}).get(name),
                            "partition": None if part is None else part.to_dict()}
     return {"command": command, "reference_added": bool(reference_added), "reference_solver": REFERENCE_SOLVER,
             "time_limit_s": config.time_limit_s, "planner": config.planner, "energy_engine": config.energy_engine,
             "oracle": config.oracle, "figures": bool(config.figures), "instances": instances}
+
+
+def library_references(loaded) -> dict[str, dict]:
+    """Instance name -> its row in the ``references.csv`` beside its file, for the instances that
+    have one (a library's; :func:`mes_bench.verify.load_reference`)."""
+    from mes_bench.verify import REFERENCES, load_reference
+
+    out = {}
+    for path, inst in loaded:
+        ref = load_reference(inst.name, Path(path).parent / REFERENCES)
+        if ref is not None:
+            out[inst.name] = ref
+    return out
 
 
 def write_plans(df: pd.DataFrame, out_dir: Path) -> int:
@@ -456,7 +478,7 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
         except OSError as exc:
             raise OutputWriteError(out_dir, f"{out_dir}: cannot remove an earlier run's files: "
                                             f"{(exc.strerror or str(exc)).lower()}; nothing was run") from None
-        bar.start("cells", len(cells), note=cells_note(cells, prepared))
+        bar.start("cells", len(cells), note=cells_note(cells, prepared, config))
         results, _ = execute_cells(cells, prepared, config, out_dir, bar=bar)
         rows = [{k: v for k, v in results[c].items() if k not in ("_key", "_traced")} for c in cells]
         units: dict[str, list[Prepared]] = {}
@@ -465,9 +487,10 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
                 units.setdefault(p.parent, []).append(p)
         parents = {inst.name: inst for _, inst in loaded}
         team, group_rows = team_rows(rows, units, parents)
-        df = finish_table(team)
+        refs = library_references(loaded)
+        df = finish_table(team, refs)
         groups = pd.DataFrame(group_rows) if group_rows else None
-        record = run_record(df, parents, prepared, config, reference_added=added, command=command)
+        record = run_record(df, parents, prepared, config, reference_added=added, command=command, references=refs)
         written = []
         try:
             if groups is not None:

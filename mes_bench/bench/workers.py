@@ -364,7 +364,6 @@ class WorkerPool:
                 except (OSError, ValueError):
                     pass
                 w.units &= tokens
-        limit_s = hard_stop_s(config.time_limit_s)
         mem_limit = config.memory_limit_bytes
         finished = False
         try:
@@ -437,11 +436,13 @@ class WorkerPool:
                             yield self._dead_row(w, failed, f"killed: its process did not start the cell "
                                                             f"within {START_TIMEOUT_S:.0f} s", {"killed": "start"})
                         continue
+                    cell_limit = config.time_limit_for(preps[w.cell[0]].instance)
+                    limit_s = hard_stop_s(cell_limit)
                     if limit_s is not None and elapsed > limit_s:
                         self._drop(w, kill=True)
                         yield self._dead_row(
                             w, failed, f"killed: ran {elapsed:.1f} s, past its time limit of "
-                                       f"{config.time_limit_s:g} s (hard stop at {limit_s:.1f} s)",
+                                       f"{cell_limit:g} s (hard stop at {limit_s:.1f} s)",
                             {"killed": "time", "hard_stop_s": limit_s})
                         continue
                     rss = rss_bytes(w.pid)

@@ -111,7 +111,20 @@ def _rank_key(row) -> tuple:
             _KIND_ORDER.get(row["kind"], 9), row["wall_med"], row["solver"])
 
 
-def _optimum_lines(g: pd.DataFrame) -> list[str]:
+def _library_line(ref: dict) -> str:
+    """What the library's reference (``references.csv`` beside the instance) says, where the run proved nothing."""
+    src = f"`{ref.get('file', 'references.csv')}`"
+    if ref.get("status") == "proven":
+        return (f"Library reference ({src}): optimum **{ref['best_known_j']:.2f} J** (proven); gaps are to it.")
+    bound = ref.get("lower_bound_j")
+    if bound is None or not math.isfinite(bound):
+        return (f"Library reference ({src}): best known {ref['best_known_j']:.2f} J, no bound (open): "
+                "no gap can be given.")
+    return (f"Library reference ({src}): best known {ref['best_known_j']:.2f} J, best bound {bound:.2f} J (open); "
+            "gaps are to the bound, (x - bound) / x, upper bounds on the true gaps.")
+
+
+def _optimum_lines(g: pd.DataFrame, library_reference: dict | None = None) -> list[str]:
     """What was proved about an instance: the team optimum, the best within the partition, the price."""
     part = g["partition"].fillna("none")
     proved = (g["kind"] == "exact") & (g["status"] == "optimal")
@@ -153,13 +166,17 @@ def _optimum_lines(g: pd.DataFrame) -> list[str]:
                              "whole team's best proven bound).")
         else:
             lines.append("No exact solver proved the optimum of every communication group.")
+    if library_reference is not None and not len(team):
+        lines.append(_library_line(library_reference))
     if not lines:
         lines.append("**No exact solver proved an optimum here, so gaps are not available.**")
     return lines
 
 
 _GAP_HEADERS = {"team optimum": "gap to the team optimum",
-                "partition optimum": "gap to the best plan within the partition"}
+                "partition optimum": "gap to the best plan within the partition",
+                "library optimum": "gap to the library's proven optimum",
+                "library bound": "gap to the library's best bound (at most)"}
 
 
 def _gap_header(s: pd.DataFrame) -> str:
@@ -170,7 +187,8 @@ def _gap_header(s: pd.DataFrame) -> str:
     return "gap"
 
 
-def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: str | None) -> str:
+def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: str | None,
+                     library_reference: dict | None = None) -> str:
     r0 = g.iloc[0]
     lines = [f"## {r0['instance']}", ""]
     cached = r0["table_cached"]
@@ -183,7 +201,7 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
                  f"m_max {int(r0['m_max'])}, {int(r0['actions_per_robot']):,} actions per robot; "
                  f"{r0['planner']} planner, {table_note}.")
     lines.append("")
-    lines.extend(_optimum_lines(g))
+    lines.extend(_optimum_lines(g, library_reference))
     lines.append("")
     inst_summary = summary[summary["instance"] == r0["instance"]]
     parts = [p for p in ("none", "voronoi") if (inst_summary["partition"] == p).any()]
@@ -330,7 +348,8 @@ def render_report(df: pd.DataFrame, out_dir: str | Path, record: dict, *, groups
         lines.append(f"Command: `{record['command']}`")
         lines.append("")
     tl = record.get("time_limit_s")
-    limit = "none" if tl is None else f"{tl:g} s"
+    limit = ("none" if tl is None else "auto (sensors / 50 s, from 1 s to 20 s; column `time_limit_s`)"
+             if tl == "auto" else f"{tl:g} s")
     lines.append(f"Seeds: {', '.join(map(str, seeds))} (deterministic solvers run once); "
                  f"time limit per cell: {limit}; segment planner: `{record.get('planner', '?')}`, "
                  f"energy engine: `{record.get('energy_engine', '?')}`"
@@ -363,7 +382,8 @@ def render_report(df: pd.DataFrame, out_dir: str | Path, record: dict, *, groups
         lines.append("")
     lines.append(f"Versions: {r0['versions'].replace(';', ', ')}.")
     lines.append("")
-    across = report_section(df, out_dir, draw=draw)
+    refs = {n: e["library_reference"] for n, e in stored.items() if isinstance(e, dict) and e.get("library_reference")}
+    across = report_section(df, out_dir, draw=draw, references=refs)
     if across is not None:
         lines.append(across)
     stems = figure_stems(df["instance"].unique(), reserved=RESERVED_FIGURE_STEMS)
@@ -378,7 +398,7 @@ def render_report(df: pd.DataFrame, out_dir: str | Path, record: dict, *, groups
             fig_rel = f"figures/{stems[inst_name]}.png"
             tour_figure(instance, tours_from_json(drawn["tours"]), out_dir / fig_rel,
                         title=f"{inst_name}: {drawn['what']} ({drawn['solver']}, {drawn['energy_j']:.1f} J)")
-        lines.append(instance_section(g, summary, instance, fig_rel))
+        lines.append(instance_section(g, summary, instance, fig_rel, entry.get("library_reference")))
         if entry.get("partition") is not None:
             part = Partition.from_dict(entry["partition"])
             gfig = None

@@ -134,16 +134,24 @@ def _entry_labels(df: pd.DataFrame) -> pd.Series:
     return df["solver"].where(~within, df["solver"] + " (partition)")
 
 
-def _problem(g: pd.DataFrame, inst: str) -> dict:
-    """The problem of one instance, its best bound and what the bound is."""
+def _problem(g: pd.DataFrame, inst: str, reference: dict | None = None) -> dict:
+    """The problem of one instance, its best bound and what the bound is (the library's reference,
+    ``reference``, where the run proved nothing and its bound is higher than the run's)."""
     team = g[g["partition"] == "none"]
     rows, which = (team, "team") if len(team) else (g, "partition")
     proved = rows[(rows["kind"] == "exact") & (rows["status"] == "optimal") & rows["energy_j"].notna()]
     bounds = rows[rows["kind"].isin(["exact", "bound"])]["lower_bound_j"].dropna()
     plans = g[g["acceptable"] & g["energy_j"].notna()]
     best_plan = float(plans["energy_j"].min()) if len(plans) else math.nan
+    lib_bound = math.nan
+    if reference is not None and which == "team":
+        lib_bound = float(reference["best_known_j"] if reference.get("status") == "proven"
+                          else reference.get("lower_bound_j", math.nan))
     if len(proved):
         best, kind = float(proved["energy_j"].min()), f"{which} optimum"
+    elif math.isfinite(lib_bound) and not (len(bounds) and float(bounds.max()) > lib_bound):
+        best = lib_bound
+        kind = "library optimum" if reference.get("status") == "proven" else "library bound"
     elif len(bounds):
         best, kind = float(bounds.max()), f"{which} bound"
     elif len(plans):
@@ -155,10 +163,11 @@ def _problem(g: pd.DataFrame, inst: str) -> dict:
                                                        "entry"].unique())) if len(plans) else ""}
 
 
-def across(df: pd.DataFrame, target_gap: float = TARGET_GAP) -> Across:
+def across(df: pd.DataFrame, target_gap: float = TARGET_GAP, references: dict | None = None) -> Across:
     """Profiles and the table per entry of a results table (one row per instance x solver x seed).
 
-    See the module docstring for every definition.
+    See the module docstring for every definition; ``references`` (instance -> a library's
+    ``references.csv`` row) supply the best bound where the run proved nothing.
     """
     if not (target_gap >= 0 and math.isfinite(target_gap)):
         raise ValueError(f"target_gap must be a finite number >= 0, got {target_gap!r}")
@@ -173,7 +182,7 @@ def across(df: pd.DataFrame, target_gap: float = TARGET_GAP) -> Across:
     df["entry"] = _entry_labels(df)
     probs = []
     for inst, g in df.groupby("instance", sort=True):
-        probs.append(_problem(g, inst))
+        probs.append(_problem(g, inst, (references or {}).get(inst)))
     problems = pd.DataFrame(probs).set_index("instance")
     plans = df[df["kind"] != "bound"].copy()
     best = plans["instance"].map(problems["best_bound"]).to_numpy(dtype=float)
@@ -286,6 +295,34 @@ def table_lines(a: Across) -> list[str]:
     return lines
 
 
+def instance_family(name: str) -> str:
+    """The family of a library instance (its name's first word, :mod:`mes_bench.families`), else ``other``."""
+    from mes_bench.families import FAMILIES
+
+    head = str(name).split("_", 1)[0]
+    return head if head in FAMILIES else "other"
+
+
+def family_lines(a: Across) -> list[str]:
+    """Per solver and family: instances solved and the median gap over the family's instances
+    (empty when every instance is of one family)."""
+    fam = pd.Series([instance_family(i) for i in a.gap.index], index=a.gap.index)
+    families = sorted(fam.unique(), key=lambda f: (f == "other", f))
+    if len(families) < 2:
+        return []
+    head = ["solver", *[f"{f} ({int((fam == f).sum())})" for f in families]]
+    lines = ["Per family (instances solved, median gap over the family's instances):", "",
+             "| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
+    for e in a.table["entry"]:
+        cells = []
+        for f in families:
+            idx = fam.index[fam == f]
+            solved = int(np.isfinite(a.time.loc[idx, e]).sum())
+            cells.append(f"{solved}, {_pct(float(np.median(a.gap.loc[idx, e])))}")
+        lines.append("| " + " | ".join([f"`{e}`", *cells]) + " |")
+    return lines
+
+
 def problem_lines(a: Across) -> list[str]:
     """One row per instance: its problem, best bound and what it is, best plan, reference."""
     lines = ["| instance | problem | best bound (J) | which | best plan (J) | by | reference |",
@@ -342,6 +379,10 @@ def section(a: Across, fig_rel: dict[str, str] | None, heading: str = "##") -> s
         lines.append("")
     lines.extend(table_lines(a))
     lines.append("")
+    fam = family_lines(a)
+    if fam:
+        lines.extend(fam)
+        lines.append("")
     if fig_rel:
         lines.append(f"![performance profile]({fig_rel['time']})")
         lines.append("")
@@ -354,11 +395,12 @@ def section(a: Across, fig_rel: dict[str, str] | None, heading: str = "##") -> s
     return "\n".join(lines)
 
 
-def report_section(df: pd.DataFrame, out_dir: Path, draw: bool, target_gap: float = TARGET_GAP) -> str | None:
+def report_section(df: pd.DataFrame, out_dir: Path, draw: bool, target_gap: float = TARGET_GAP,
+                   references: dict | None = None) -> str | None:
     """The run report's section across instances, or ``None`` under :data:`MIN_INSTANCES` instances."""
     if df["instance"].nunique() < MIN_INSTANCES:
         return None
-    a = across(df, target_gap)
+    a = across(df, target_gap, references)
     rel = None
     if draw and len(a.table):
         paths = figures(a, Path(out_dir) / "figures")
@@ -395,7 +437,7 @@ def write_summary(run_dir: str | Path, out: str | Path | None = None, *, draw: b
     src = results_path(run_dir)
     df = load_results(src)
     out = Path(out) if out is not None else src.parent / "summary.md"
-    a = across(df, target_gap)
+    a = across(df, target_gap, _run_references(src.parent))
     rel = None
     if draw and len(a.table):
         paths = figures(a, out.parent / "figures")
@@ -413,6 +455,18 @@ def write_summary(run_dir: str | Path, out: str | Path | None = None, *, draw: b
     lines.append(section(a, rel, heading="##"))
     atomic_write_text(out, "\n".join(lines).rstrip() + "\n")
     return out
+
+
+def _run_references(folder: Path) -> dict:
+    """The library references a run recorded (``run.json``), if it has any."""
+    import json
+
+    try:
+        record = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+        return {name: e["library_reference"] for name, e in record.get("instances", {}).items()
+                if isinstance(e, dict) and e.get("library_reference")}
+    except (OSError, ValueError, AttributeError, TypeError):
+        return {}
 
 
 def _relpath(path: Path, start: Path) -> str:

@@ -261,3 +261,22 @@ def test_a_cold_cell_does_not_depend_on_the_cells_run_before_it():
     shared = _oracle_rows(inst, ["greedy", "coalition-br", "branch-price"], "shared")["branch-price"]
     assert shared["oracle"] == "shared" and shared["energy_j"] == alone["energy_j"]
     assert shared["segments_planned"] > alone["segments_planned"]  # the unit's counter: every cell's segments
+
+
+def test_an_auto_time_limit_grows_with_the_instance_and_is_recorded_per_row():
+    from mes_bench.bench.config import AUTO_MAX_S, AUTO_MIN_S, auto_time_limit
+
+    assert auto_time_limit(10) == AUTO_MIN_S and auto_time_limit(200) == 4.0 and auto_time_limit(10**6) == AUTO_MAX_S
+    assert all(auto_time_limit(m) <= auto_time_limit(m + 1) for m in range(0, 2000, 7))
+    config = RunConfig(solvers=["greedy"], planner="turn-line", figures=False, time_limit_s="auto")
+    with pytest.raises(ValueError, match="auto"):
+        config.budget
+    small, big = generate_instance(2, 6, 3, seed=1), generate_instance(30, 150, 5, seed=1)
+    assert config.budget_for(small).time_limit_s == 1.0 and config.budget_for(big).time_limit_s == 3.0
+    prep = Prepared(small, Path("x.json"), Problem(build_action_table(small, make_planner("turn-line", small),
+                                                                       use_cache=False), small.name))
+    row = run_cell(prep, "greedy", 0, config)
+    assert row["time_limit_s"] == 1.0
+    assert json.loads(cell_key(prep, "greedy", 0, config))["time_limit_s"] == 1.0
+    with pytest.raises(ValueError):
+        RunConfig(solvers=["greedy"], time_limit_s="soon")

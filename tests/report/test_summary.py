@@ -172,3 +172,24 @@ def test_an_entry_solves_when_more_than_half_its_runs_do():
     t = across(pd.DataFrame(rows, columns=RESULT_COLUMNS), target_gap=0.01)
     assert t.table.set_index("entry").loc["cbba", "solved"] == 1
     assert math.isfinite(t.time.loc["a", "cbba"]) and t.time.loc["b", "cbba"] == math.inf
+
+
+def test_library_references_give_the_best_bound_and_families_get_a_table():
+    from mes_bench.report.summary import family_lines
+
+    rows = []
+    for inst in ("ring_3x9_m3_s1", "ring_3x10_m3_s1", "clustered_3x9_m3_s1", "big_one"):
+        rows.append(row(inst, "greedy", "heuristic", "done", 110.0))
+        rows.append(row(inst, "coalition-br", "learner", "converged", 101.0))
+    df = pd.DataFrame(rows, columns=RESULT_COLUMNS)
+    refs = {"ring_3x9_m3_s1": {"best_known_j": 100.0, "lower_bound_j": 100.0, "status": "proven"},
+            "ring_3x10_m3_s1": {"best_known_j": 101.0, "lower_bound_j": 95.0, "status": "open"}}
+    a = across(df, target_gap=0.02, references=refs).problems.set_index("instance")
+    assert a.loc["ring_3x9_m3_s1", "bound_kind"] == "library optimum" and a.loc["ring_3x9_m3_s1", "best_bound"] == 100
+    assert a.loc["ring_3x10_m3_s1", "bound_kind"] == "library bound" and a.loc["ring_3x10_m3_s1", "best_bound"] == 95
+    assert a.loc["big_one", "bound_kind"].startswith("best plan")
+    t = across(df, target_gap=0.02, references=refs)
+    lines = "\n".join(family_lines(t))
+    assert "ring (2)" in lines and "clustered (1)" in lines and "other (1)" in lines
+    cb = next(line for line in family_lines(t) if line.startswith("| `coalition-br`"))
+    assert cb.split(" | ")[1].startswith("1,")  # solves ring_3x9 (1% of the proven 100 J), not ring_3x10 (6%)
