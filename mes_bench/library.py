@@ -84,7 +84,7 @@ def build(out_dir: str | Path, spec: tuple[Entry, ...] = SPEC) -> list[Path]:
     fams = "\n".join(f"- **{f.name}**: {f.description}." for f in FAMILIES.values())
     readme = f"""# The benchmark library
 
-{len(spec)} instances of {len({e.family for e in spec})} families, written by `mes-bench library build`
+{len(spec)} instances of {len({e.family for e in spec})} families, written by `mes-bench library`
 from the list `mes_bench.library.SPEC` (each instance: `mes_bench.families.family_instance(family,
 sensors, m_max, seed)`, a seeded `numpy.random.Generator`; the same command writes the same files).
 Names say family, robots x sensors, `m_max` and seed.
@@ -207,7 +207,8 @@ def update_references(lib_dir: str | Path, *, time_limit_s: float = 600.0, solve
                      "best_known_j": best_e if math.isfinite(best_e) else "",
                      "lower_bound_j": bound if math.isfinite(bound) else "",
                      "status": "proven" if proven else "open",
-                     "proven_gap": (best_e - bound) / best_e if math.isfinite(best_e) and math.isfinite(bound) else "",
+                     "proven_gap": max(0.0, (best_e - bound) / best_e)  # round-off may put the bound a hair above
+                     if math.isfinite(best_e) and math.isfinite(bound) else "",
                      "plan_solver": plan_solver, "plan_options": plan_options, "bound_solver": bound_solver,
                      "wall_s": float(walls.sum()) if len(walls) else "", "time_limit_s": time_limit_s, "commit": commit})
     lines = [",".join(COLUMNS)]

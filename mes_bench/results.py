@@ -94,6 +94,11 @@ def finish_table(rows: list[dict], references: dict | None = None) -> pd.DataFra
     df = pd.DataFrame(rows)
     for k, v in prov.items():
         df[k] = v
+    if "lower_bound_j" in df:
+        # energies are never negative, so 0 bounds every plan: a negative bound (an early Lagrangian
+        # bound of column generation) says less than 0 and is stored as 0
+        lb = pd.to_numeric(df["lower_bound_j"], errors="coerce")
+        df["lower_bound_j"] = lb.where(~(lb < 0), 0.0)
     df = add_gaps(df, references)
     for col in RESULT_COLUMNS:
         if col not in df:

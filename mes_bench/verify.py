@@ -102,6 +102,8 @@ def load_reference(instance_name: str, path: str | Path) -> dict | None:
     if not rows:
         return None
     row = rows[-1]
+    if row.get("best_known_j", "") == "":  # listed, but nothing known yet
+        return None
     try:
         best = float(row["best_known_j"])
         bound = float(row["lower_bound_j"]) if row.get("lower_bound_j") not in (None, "") else math.nan

@@ -111,3 +111,30 @@ def test_a_stored_plan_that_no_longer_verifies_is_dropped_with_a_warning(library
     assert row["plan_solver"] in ("milp", "greedy") and row["best_known_j"] == pytest.approx(best, rel=1e-9)
     stored = read_plan(lib / "plans" / f"{name}.plan.json")
     assert stored != plan["routes"] and math.isfinite(row["best_known_j"])
+
+
+LIB = __import__("pathlib").Path(__file__).resolve().parents[1] / "instances" / "lib"
+
+
+def test_the_committed_library_is_the_spec_and_its_references_hold():
+    """Every committed instance validates and is the spec's (the build is reproducible); every
+    instance of at most 40 sensors has a proven optimum; every reference plan verifies, freshly
+    planned, at its stored energy, and no bound is above its plan."""
+    files = sorted(find_instance_files([LIB]))
+    assert len(files) == len(SPEC)
+    for e in SPEC:
+        inst = e.instance()
+        assert (LIB / f"{inst.name}.json").read_text() == inst.to_json()
+    refs = read_references(LIB / "references.csv")
+    assert set(refs) == {e.instance().name for e in SPEC}
+    for name, row in refs.items():
+        inst = load_instance(LIB / f"{name}.json")
+        if inst.n_sensors <= 40:
+            assert row["status"] == "proven", name
+        if not math.isfinite(row["best_known_j"]):
+            continue
+        verdict = verify_plan(inst, read_plan(LIB / "plans" / f"{name}.plan.json"), make_planner("continuous", inst))
+        assert verdict.feasible, name
+        assert verdict.energy_j == pytest.approx(row["best_known_j"], rel=1e-9), name
+        if math.isfinite(row["lower_bound_j"]):
+            assert row["lower_bound_j"] <= row["best_known_j"] * (1 + 1e-9), name

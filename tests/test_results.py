@@ -254,3 +254,12 @@ def test_finish_table_orders_columns_rows_and_adds_gaps():
     assert table.loc[(table["instance"] == "I1") & (table["solver"] == "greedy"), "gap"].iloc[0] == \
         pytest.approx(10 / 110)
     assert table["git_commit"].notna().all() and table["python"].notna().all()
+
+
+def test_a_negative_bound_is_stored_as_zero():
+    rows = rows_for_gaps().to_dict("records")
+    rows.append({"instance": "I2", "solver": "branch-price", "kind": "exact", "status": "time_limit",
+                 "energy_j": 60.0, "lower_bound_j": -5.0, "acceptable": True})
+    table = finish_table(rows)
+    bp = table[table["solver"] == "branch-price"].iloc[0]
+    assert bp["lower_bound_j"] == 0.0 and (table["lower_bound_j"].dropna() >= 0).all()
