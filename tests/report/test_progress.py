@@ -65,5 +65,7 @@ def test_a_partitioned_run_counts_units_and_cells_as_written(tmp_path, monkeypat
     written = (out / "cells.jsonl").read_text(encoding="utf-8").splitlines()
     assert bar.counts["cells"] == [len(written), len(written)] == [2 * (groups + 1)] * 2  # two solvers
     rows = pd.read_csv(out / "results.csv")
-    assert notes["cells"] == f"-> {len(rows)} rows" and len(rows) == 2 * 2  # per solver: team row, partition row
+    assert len(rows) == 2 * 2  # per solver: team row, partition row
+    # and what the cells' budgets add up to: every cell 60 s, one at a time
+    assert notes["cells"] == f"-> {len(rows)} rows; time budgets add up to {len(written) * 60 / 60:.1f} min"
     assert all(json.loads(line) for line in written)
