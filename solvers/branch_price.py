@@ -153,6 +153,7 @@ class _Master:
 
         silence_highs_banner()
         self.h = h = highspy.Highs()
+        self.retries = 0  # LPs solved again from scratch after a non-optimal warm start (solve)
         h.setOptionValue("output_flag", False)
         self.inf = highspy.kHighsInf
         n = self.N + self.M
@@ -239,6 +240,14 @@ class _Master:
         h.setOptionValue("time_limit", float(h.getRunTime()) + max(float(time_left), 1e-3))
         h.run()
         status = h.modelStatusToString(h.getModelStatus())
+        if status not in ("Optimal", "Time limit reached"):
+            # a warm start gone bad (HiGHS ends with "Unknown" on some long sequences of added
+            # columns): solve the same LP again from scratch, without the basis, once
+            self.retries += 1
+            h.clearSolver()
+            h.setOptionValue("time_limit", float(h.getRunTime()) + max(float(time_left), 1e-3))
+            h.run()
+            status = h.modelStatusToString(h.getModelStatus())
         sol = h.getSolution()
         x = np.asarray(sol.col_value, dtype=float)
         y = np.asarray(sol.row_dual, dtype=float)
@@ -360,7 +369,7 @@ class BranchPrice(SolverBase):
         st = oracle.stats()
         gap = (inc_cost - lower) / inc_cost if lower is not None and inc_cost > 0 else None
         within = [t for t, inc, lb in trace if inc > 0 and math.isfinite(lb) and (inc - lb) / inc <= 0.01]
-        info = {**counters, "columns": len(master.robots), "open_nodes": len(open_bounds),
+        info = {**counters, "columns": len(master.robots), "open_nodes": len(open_bounds), "lp_retries": master.retries,
                 "proven_gap": gap, "root_lower_bound_j": root_lb if math.isfinite(root_lb) else None,
                 "start_energy_j": problem.tours_energy(start),
                 "time_to_1pct_s": within[0] if within else None,

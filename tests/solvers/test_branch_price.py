@@ -214,3 +214,34 @@ def test_one_column_a_round_still_proves_milps_optimum(n, m, k, seed):
     opt = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60)).energy_j
     sol = get_solver("branch-price", columns=1).solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
     assert sol.status == "optimal" and sol.energy_j == pytest.approx(opt, rel=1e-9)
+
+
+def test_a_master_lp_that_ends_unknown_is_solved_again_from_scratch(monkeypatch):
+    """HiGHS can end a warm-started LP with status Unknown (seen on a 67 x 200 depot instance):
+    the master solves it again without the basis instead of failing the whole solve."""
+    import highspy
+
+    inst = generate_instance(4, 9, 3, seed=5)
+    problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("turn-line", inst)))
+    clean = get_solver("branch-price").solve(problem, seed=0, budget=Budget(time_limit_s=60))
+    assert clean.status == "optimal" and clean.info["lp_retries"] == 0
+
+    class Flaky(highspy.Highs):
+        runs = 0
+        faked = 0
+
+        def run(self):
+            Flaky.runs += 1
+            return super().run()
+
+        def getModelStatus(self):
+            if Flaky.runs == 3 and not Flaky.faked:  # the third LP of the solve "fails" once
+                Flaky.faked += 1
+                return highspy.HighsModelStatus.kUnknown
+            return super().getModelStatus()
+
+    monkeypatch.setattr(highspy, "Highs", Flaky)
+    problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("turn-line", inst)))
+    again = get_solver("branch-price").solve(problem, seed=0, budget=Budget(time_limit_s=60))
+    assert Flaky.faked == 1 and again.info["lp_retries"] == 1
+    assert again.status == "optimal" and again.energy_j == pytest.approx(clean.energy_j, rel=1e-12)
