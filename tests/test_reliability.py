@@ -473,3 +473,18 @@ def test_cli_rejects_a_bad_memory_limit(tmp_path, value, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["run", str(f), "--memory-limit", value, "--out", str(tmp_path / "o")])
     assert exc.value.code == 2 and "--memory-limit" in capsys.readouterr().err
+
+
+def test_the_oracle_memo_estimate_grows_with_the_time_limit_up_to_every_possible_segment():
+    from mes_bench.bench.memory import MEMO_ENTRIES_PER_S, memo_bytes
+
+    huge, small = Sizes(334, 1000, 4), Sizes(10, 20, 3)
+    worst = memo_bytes(huge)
+    short, longer = memo_bytes(huge, 5.0), memo_bytes(huge, 50.0)
+    assert short < longer < worst  # hash-mapped tables hold what a solve stores in its time
+    assert longer - short == pytest.approx(112 * MEMO_ENTRIES_PER_S * 45, rel=1e-9)
+    assert memo_bytes(huge, 1e9) == worst  # never above every possible segment
+    assert memo_bytes(small, 1.0) == memo_bytes(small) > 0  # dense tables only: no time term
+    # a cell's estimate follows its own limit: the 1,000-sensor oracle solvers fit 4 GiB at 20 s
+    bp = get_solver("branch-price")
+    assert solver_bytes(bp, huge, has_table=False, time_limit_s=20.0) < 4 * GiB < solver_bytes(bp, huge, has_table=False)

@@ -108,7 +108,8 @@ def memory_skip(solver, prep: Prepared, config: RunConfig) -> tuple[str, dict] |
     if limit is None:
         return None
     problem = prep.problem
-    need = solver_bytes(solver, Sizes.of(problem), has_table=problem.has_table)
+    need = solver_bytes(solver, Sizes.of(problem), has_table=problem.has_table,
+                        time_limit_s=config.time_limit_for(prep.instance))
     reason = skip_reason(need, limit, f"{solver.name} on {Sizes.of(problem).describe()}")
     if reason is None:
         return None

@@ -49,7 +49,8 @@ def wants_isolation(prep, solver, config) -> bool:
     if config.isolate == "never":
         return False
     problem = prep.problem
-    return solver_bytes(solver, Sizes.of(problem), has_table=problem.has_table) >= ISOLATE_ABOVE_BYTES
+    return solver_bytes(solver, Sizes.of(problem), has_table=problem.has_table,
+                        time_limit_s=config.time_limit_for(prep.instance)) >= ISOLATE_ABOVE_BYTES
 
 
 def execute(cells: Iterable[tuple], preps: list, config, *, jobs: int = 1, scheduler=None,

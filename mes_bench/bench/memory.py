@@ -56,13 +56,31 @@ WORK_PER_ENTRY = 128
 CELL_FIXED = 64 * MiB
 
 
-def memo_bytes(s: Sizes) -> int:
-    """The route oracle's segment memo, dense tables of ``float64`` (at most 128 MiB each)."""
+#: Most memo entries (segment energies and segment bounds together) a solve stores per second of its
+#: time limit, in the hash-mapped tables: measured at most 40,000/s (branch-price and coalition-br,
+#: a cold 167 x 500 oracle, 20 s, 2026-12-24: 0.30 and 0.78 million entries), with a margin of 6.
+MEMO_ENTRIES_PER_S = 250_000
+#: Bytes per entry of a hash-mapped memo table (a Python dict of int -> float, with its objects).
+HASH_ENTRY_BYTES = 112
+
+
+def memo_bytes(s: Sizes, time_limit_s: float | None = None) -> int:
+    """The route oracle's two memos (segment energies and segment bounds).
+
+    Tables up to :data:`~mes_bench.routes.segments.DENSE_LIMIT` entries are dense (``float64``
+    and a ``bool`` mask, zeroed pages touched as entries are stored: counted whole); larger ones
+    are hash maps holding only what a solve stores: at most every possible segment in each memo,
+    and under a time limit at most :data:`MEMO_ENTRIES_PER_S` per second of it.
+    """
     from mes_bench.routes.segments import DENSE_LIMIT
 
     N, M = s.n_robots, s.n_sensors
     tables = (M ** 3, N * M * (M + 1), N * M * M, N * M)
-    return int(sum(8 * min(t, DENSE_LIMIT) if t <= DENSE_LIMIT else 64 * s.segments for t in tables))
+    dense = sum(9 * t for t in tables if t <= DENSE_LIMIT)
+    entries = 2 * s.segments if any(t > DENSE_LIMIT for t in tables) else 0
+    if time_limit_s is not None:
+        entries = min(entries, int(MEMO_ENTRIES_PER_S * float(time_limit_s)))
+    return int(2 * dense + HASH_ENTRY_BYTES * entries)
 
 
 def table_bytes(s: Sizes) -> int:
@@ -84,8 +102,9 @@ def table_views_bytes(s: Sizes) -> int:
 
 
 def oracle_bytes(s: Sizes) -> int:
-    """A solver that reads only the route oracle (memo, labels, small per-robot arrays)."""
-    return int(memo_bytes(s) + PLAN_PER_SEGMENT * min(s.segments, 1 << 16) + CELL_FIXED)
+    """A solver that reads only the route oracle, beyond the memos: planning batches, labels, small
+    per-robot arrays."""
+    return int(PLAN_PER_SEGMENT * min(s.segments, 1 << 16) + CELL_FIXED)
 
 
 def reads_table(solver, has_table: bool) -> bool:
@@ -93,12 +112,13 @@ def reads_table(solver, has_table: bool) -> bool:
     return bool(getattr(solver, "needs_table", True) or (getattr(solver, "prefers_table", False) and has_table))
 
 
-def solver_bytes(solver, s: Sizes, *, has_table: bool = True) -> int:
+def solver_bytes(solver, s: Sizes, *, has_table: bool = True, time_limit_s: float | None = None) -> int:
     """Estimated peak memory of one cell of ``solver`` on a unit of sizes ``s``.
 
     A solver's :meth:`~mes_bench.solving.base.SolverBase.memory_bytes` gives its working memory
     beyond a table it reads (which this function adds); where it gives ``None``, table-reading
-    solvers get :func:`table_views_bytes` and the others :func:`oracle_bytes`.
+    solvers get :func:`table_views_bytes` and the others :func:`oracle_bytes`. A solver without
+    the table holds the oracle's memos (:func:`memo_bytes`), which grow with its ``time_limit_s``.
     """
     table = reads_table(solver, has_table)
     hook = getattr(solver, "memory_bytes", None)  # SolverBase declares it; a bare object may not
@@ -109,7 +129,7 @@ def solver_bytes(solver, s: Sizes, *, has_table: bool = True) -> int:
         own = table_views_bytes(s)
     else:
         own = oracle_bytes(s)
-    return int((table_bytes(s) if table else memo_bytes(s)) + own + CELL_FIXED)
+    return int((table_bytes(s) if table else memo_bytes(s, time_limit_s)) + own + CELL_FIXED)
 
 
 def fmt_bytes(n: float | None) -> str:
