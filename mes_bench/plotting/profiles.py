@@ -59,3 +59,46 @@ def profile_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str |
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), ncol=1 if len(curves) <= 16 else 2,
               frameon=False)
     return save_figure(fig, path)
+
+
+def family_profile_figure(panels: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], path: str | Path, *,
+                          xlabel: str, title: str) -> Path:
+    """Gap profiles per instance family: one small panel per family (``panels``: family -> solver
+    -> ``(x, rho)``, fractions drawn in percent), the same colour for a solver in every panel and
+    one legend for all."""
+    names = list(dict.fromkeys(n for curves in panels.values() for n in curves))
+    colour = {n: TOUR_PALETTE[k % len(TOUR_PALETTE)] for k, n in enumerate(names)}
+    style = {n: _STYLES[k % len(_STYLES)] if len(names) > 6 else "-" for k, n in enumerate(names)}
+    cols = min(4, len(panels))
+    rows = -(-len(panels) // cols)
+    fig = new_figure(3.2 * cols + (0.0 if rows * cols > len(panels) else 2.6), 2.6 * rows + 0.6)
+    top = max((float(x[np.isfinite(x)].max()) for curves in panels.values() for x, _ in curves.values()
+               if np.isfinite(x).any()), default=0.01)
+    right = max(top * 1.05, 1e-3)
+    handles = {}
+    for k, (family, curves) in enumerate(panels.items()):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        for n, (x, rho) in curves.items():
+            (line,) = ax.step(np.append(x, right) * 100, np.append(rho, rho[-1] if len(rho) else 0.0), where="post",
+                              color=colour[n], linestyle=style[n], linewidth=1.4, alpha=0.9, label=n)
+            handles.setdefault(n, line)
+        ax.set_xlim(0, right * 100)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(family, fontsize=9)
+        ax.grid(True, linewidth=0.3, alpha=0.5)
+        ax.tick_params(labelsize=7)
+        if k % cols == 0:
+            ax.set_ylabel("fraction within x", fontsize=8)
+        if k >= (rows - 1) * cols:
+            ax.set_xlabel(xlabel, fontsize=8)
+    if rows * cols > len(panels):  # the legend in the first empty panel
+        ax = fig.add_subplot(rows, cols, len(panels) + 1)
+        ax.axis("off")
+        ax.legend([handles[n] for n in names], names, fontsize=8, loc="upper left", frameon=False)
+        fig.subplots_adjust(hspace=0.55, wspace=0.3)
+    else:  # right of the panels
+        fig.legend([handles[n] for n in names], names, fontsize=7, loc="upper left", bbox_to_anchor=(0.80, 0.95),
+                   frameon=False)
+        fig.subplots_adjust(right=0.78, hspace=0.55, wspace=0.3)
+    fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path)

@@ -51,7 +51,7 @@ MIN_INSTANCES = 3
 #: Default gap under which an acceptable plan counts as solving its instance.
 TARGET_GAP = 0.01
 #: Stems of the profile figures (kept free of instance maps in the same folder).
-FIGURE_STEMS = ("profile_time", "profile_gap")
+FIGURE_STEMS = ("profile_time", "profile_gap", "profile_gap_by_family")
 RESERVED_FIGURE_STEMS = FIGURE_STEMS
 #: Shortest wall time (s) a ratio is taken of.
 MIN_WALL_S = 1e-6
@@ -349,7 +349,21 @@ def figures(a: Across, folder: str | Path) -> dict[str, Path]:
     time_curves = {f"{e} ({solved[e]}/{a.n})": profile_curve(a.time[e].to_numpy(), start=1.0) for e in entries}
     gap_curves = {f"{e} ({planned[e]}/{a.n} with a plan)": profile_curve(a.gap[e].to_numpy(), start=0.0)
                   for e in entries}
+    out = {}
+    fam = pd.Series([instance_family(i) for i in a.gap.index], index=a.gap.index)
+    families = sorted(fam.unique(), key=lambda f: (f == "other", f))
+    if len(families) >= 2:
+        from mes_bench.plotting.profiles import family_profile_figure
+
+        panels = {f"{f} ({int((fam == f).sum())})": {e: profile_curve(a.gap.loc[fam.index[fam == f], e].to_numpy(),
+                                                                      start=0.0) for e in entries}
+                  for f in families}
+        out["family"] = family_profile_figure(panels, folder / f"{FIGURE_STEMS[2]}.png",
+                                              xlabel="gap x to the best bound (%)",
+                                              title="Gap profiles per instance family: the fraction of a family's "
+                                                    "instances where the solver's plan is within x")
     return {
+        **out,
         "time": profile_figure(time_curves, folder / f"{FIGURE_STEMS[0]}.png", log_x=True,
                                xlabel="tau: within this factor of the fastest solving time",
                                ylabel=f"fraction of {a.n} instances solved (gap <= {t:g}%)",
@@ -384,6 +398,9 @@ def section(a: Across, fig_rel: dict[str, str] | None, heading: str = "##") -> s
     if fam:
         lines.extend(fam)
         lines.append("")
+        if fig_rel and fig_rel.get("family"):
+            lines.append(f"![gap profiles per family]({fig_rel['family']})")
+            lines.append("")
     if fig_rel:
         lines.append(f"![performance profile]({fig_rel['time']})")
         lines.append("")

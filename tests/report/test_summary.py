@@ -193,3 +193,17 @@ def test_library_references_give_the_best_bound_and_families_get_a_table():
     assert "ring (2)" in lines and "clustered (1)" in lines and "other (1)" in lines
     cb = next(line for line in family_lines(t) if line.startswith("| `coalition-br`"))
     assert cb.split(" | ")[1].startswith("1,")  # solves ring_3x9 (1% of the proven 100 J), not ring_3x10 (6%)
+
+
+def test_runs_over_several_families_get_a_gap_profile_per_family(tmp_path):
+    rows = []
+    for inst in ("ring_3x9_m3_s1", "ring_3x10_m3_s1", "clustered_3x9_m3_s1"):
+        rows.append(row(inst, "milp", "exact", "optimal", 100.0))
+        rows.append(row(inst, "greedy", "heuristic", "done", 110.0))
+    text = report_section(pd.DataFrame(rows, columns=RESULT_COLUMNS), tmp_path, draw=True)
+    assert "![gap profiles per family](figures/profile_gap_by_family.png)" in text
+    assert (tmp_path / "figures" / "profile_gap_by_family.png").read_bytes()[:4] == b"\x89PNG"
+    single = pd.DataFrame(rows, columns=RESULT_COLUMNS)
+    single["instance"] = single["instance"].str.replace("clustered_3x9", "ring_3x11")
+    text = report_section(single, tmp_path / "one", draw=True)
+    assert "per family" not in text  # one family: no table, no figure
