@@ -33,8 +33,8 @@ import numpy as np
 
 from mes_bench.energy.model import DEFAULT_MOTOR, EnergyModel
 from mes_bench.errors import InputError, Issue
-from mes_bench.generate import check_arguments, default_side, generate_instance
-from mes_bench.instance import SCHEMA_VERSION, Instance, parse_instance
+from mes_bench.generate import check_arguments, default_side, generate_instance, points_instance
+from mes_bench.instance import Instance
 
 #: Robots other than the default (Pioneer-class) one: a light and a heavy DC-motor robot.
 MOTORS = {
@@ -166,6 +166,12 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
 )}
 
 
+def family_of(name: str) -> str:
+    """The family of an instance named as :func:`family_instance` names them (its first word), else ``other``."""
+    head = str(name).split("_", 1)[0]
+    return head if head in FAMILIES else "other"
+
+
 def family_instance(family: str, n_sensors: int, m_max: int | None, seed: int, *, n_robots: int | None = None,
                     name: str | None = None) -> Instance:
     """An instance of ``family`` with ``n_sensors`` sensors.
@@ -198,12 +204,4 @@ def family_instance(family: str, n_sensors: int, m_max: int | None, seed: int, *
     rng = np.random.default_rng([seed, list(FAMILIES).index(family)])
     robots, sensors, extra = fam.make(n_robots, n_sensors, m, rng)
     theta = np.round(rng.uniform(-math.pi, math.pi, size=n_robots), 4)
-    data = {
-        "schema_version": SCHEMA_VERSION, "name": name,
-        "robots": [{"id": f"A{i + 1}", "x": float(robots[i, 0]), "y": float(robots[i, 1]), "theta": float(theta[i])}
-                   for i in range(n_robots)],
-        "sensors": [{"id": f"T{j + 1}", "x": float(sensors[j, 0]), "y": float(sensors[j, 1])}
-                    for j in range(n_sensors)],
-        "m_max": m, **extra,
-    }
-    return parse_instance(data, source=f"generated {family} instance")
+    return points_instance(name, robots, theta, sensors, m, source=f"generated {family} instance", **extra)

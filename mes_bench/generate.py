@@ -163,15 +163,20 @@ def generate_instance(n_robots: int, n_sensors: int, m_max: int, seed: int, *, s
     rng = np.random.default_rng(seed)
     rng.uniform(0.0, side, size=(tries, 2))  # the candidates used, so the headings follow them in the stream
     theta = np.round(rng.uniform(-math.pi, math.pi, size=n_robots), 4)
+    extra = {} if comm_range is None else {"comm_range": float(comm_range)}
+    return points_instance(name or f"random_{n_robots}x{n_sensors}_m{m_max}_s{seed}", pts[:n_robots], theta,
+                           pts[n_robots:], m_max, source="generated instance", **extra)
+
+
+def points_instance(name: str, robot_xy: np.ndarray, theta: np.ndarray, sensor_xy: np.ndarray, m_max: int, *,
+                    source: str, **fields) -> Instance:
+    """A validated instance of robots ``A1..AN`` at ``robot_xy`` with headings ``theta`` and sensors
+    ``T1..TM`` at ``sensor_xy`` (``fields``: further instance fields, as ``energy`` or ``comm_range``)."""
     data = {
-        "schema_version": SCHEMA_VERSION,
-        "name": name or f"random_{n_robots}x{n_sensors}_m{m_max}_s{seed}",
-        "robots": [{"id": f"A{i + 1}", "x": float(pts[i, 0]), "y": float(pts[i, 1]), "theta": float(theta[i])}
-                   for i in range(n_robots)],
-        "sensors": [{"id": f"T{j + 1}", "x": float(pts[n_robots + j, 0]), "y": float(pts[n_robots + j, 1])}
-                    for j in range(n_sensors)],
-        "m_max": m_max,
+        "schema_version": SCHEMA_VERSION, "name": name,
+        "robots": [{"id": f"A{i + 1}", "x": float(x), "y": float(y), "theta": float(t)}
+                   for i, ((x, y), t) in enumerate(zip(robot_xy, theta))],
+        "sensors": [{"id": f"T{j + 1}", "x": float(x), "y": float(y)} for j, (x, y) in enumerate(sensor_xy)],
+        "m_max": m_max, **fields,
     }
-    if comm_range is not None:
-        data["comm_range"] = float(comm_range)
-    return parse_instance(data, source="generated instance")
+    return parse_instance(data, source=source)

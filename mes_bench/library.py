@@ -18,6 +18,7 @@ is dropped with a warning (its energy is recomputed on every update, never trust
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import warnings
@@ -25,8 +26,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mes_bench.errors import InputError, Issue
+from mes_bench.families import FAMILIES, family_instance, family_of
 from mes_bench.fileio import atomic_write_text, safe_name
 from mes_bench.provenance import provenance
+from mes_bench.verify import read_plan, read_references, verify_plan
 
 #: Relative tolerance under which a bound proves a plan optimal.
 PROVEN_TOL = 1e-6
@@ -48,8 +51,6 @@ class Entry:
     seed: int = 1
 
     def instance(self):
-        from mes_bench.families import family_instance
-
         return family_instance(self.family, self.n_sensors, self.m_max, self.seed)
 
 
@@ -70,8 +71,6 @@ SPEC = _spec()
 
 def build(out_dir: str | Path, spec: tuple[Entry, ...] = SPEC) -> list[Path]:
     """Write every instance of ``spec`` to ``out_dir`` (``<name>.json``) and ``README.md``."""
-    from mes_bench.families import FAMILIES
-
     out_dir = Path(out_dir)
     paths = []
     rows = []
@@ -114,31 +113,6 @@ only for a better plan that verifies or a higher bound.
 
 
 # -- references ------------------------------------------------------------------------------------
-def read_references(path: str | Path) -> dict[str, dict]:
-    """``references.csv`` by instance (empty where the file is absent)."""
-    path = Path(path)
-    if not path.is_file():
-        return {}
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise InputError(path, [Issue("(file)", f"not a readable references table: {exc}")]) from None
-    out = {}
-    for k, row in enumerate(rows, start=2):
-        for col in ("best_known_j", "lower_bound_j"):
-            try:
-                row[col] = float(row[col]) if row.get(col) not in (None, "") else math.nan
-            except ValueError:
-                raise InputError(path, [Issue(f"line {k}: {col}", f"not a number: {row[col]!r}")]) from None
-        out[row["instance"]] = row
-    return out
-
-
-def _family_of(name: str) -> str:
-    return name.split("_", 1)[0]
-
-
 def update_references(lib_dir: str | Path, *, time_limit_s: float = 600.0, solvers=DEFAULT_SOLVERS,
                       jobs: int = 1, progress: bool = True, runs_dir: str | Path | None = None,
                       planner: str = "continuous", memory_limit_bytes: int | None | str = "default") -> list[dict]:
@@ -151,7 +125,6 @@ def update_references(lib_dir: str | Path, *, time_limit_s: float = 600.0, solve
     from mes_bench.bench.config import RunConfig
     from mes_bench.bench.runner import load_instances, run
     from mes_bench.paths import make_planner
-    from mes_bench.verify import read_plan, verify_plan
 
     lib_dir = Path(lib_dir)
     loaded = load_instances([lib_dir])
@@ -202,7 +175,7 @@ def update_references(lib_dir: str | Path, *, time_limit_s: float = 600.0, solve
             atomic_write_text(plan_file, json.dumps({"instance": name, "solver": plan_solver, "energy_j": best_e,
                                                      "routes": best_plan}, indent=1) + "\n")
         walls = g["wall_s"].astype(float)
-        rows.append({"instance": name, "family": _family_of(name), "n_robots": inst.n_robots,
+        rows.append({"instance": name, "family": family_of(name), "n_robots": inst.n_robots,
                      "n_sensors": inst.n_sensors, "m_max": inst.m_max,
                      "best_known_j": best_e if math.isfinite(best_e) else "",
                      "lower_bound_j": bound if math.isfinite(bound) else "",
@@ -211,16 +184,11 @@ def update_references(lib_dir: str | Path, *, time_limit_s: float = 600.0, solve
                      if math.isfinite(best_e) and math.isfinite(bound) else "",
                      "plan_solver": plan_solver, "plan_options": plan_options, "bound_solver": bound_solver,
                      "wall_s": float(walls.sum()) if len(walls) else "", "time_limit_s": time_limit_s, "commit": commit})
-    lines = [",".join(COLUMNS)]
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
     for r in sorted(rows, key=lambda r: r["instance"]):
-        lines.append(",".join(_csv_field(r[c]) for c in COLUMNS))
-    atomic_write_text(lib_dir / "references.csv", "\n".join(lines) + "\n")
+        # every digit of a float: a stored energy is compared with a recomputed one
+        writer.writerow({c: repr(v) if isinstance(v, float) else v for c, v in r.items()})
+    atomic_write_text(lib_dir / "references.csv", text.getvalue())
     return rows
-
-
-def _csv_field(value) -> str:
-    if isinstance(value, float):
-        text = repr(value)  # every digit: a stored energy is compared with a recomputed one
-    else:
-        text = str(value)
-    return '"' + text.replace('"', '""') + '"' if any(c in text for c in ',"\n') else text

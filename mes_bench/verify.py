@@ -83,34 +83,44 @@ def read_plan(path: str | Path) -> dict[str, list[str]]:
     return {str(r): list(route) for r, route in routes.items()}
 
 
-def load_reference(instance_name: str, path: str | Path) -> dict | None:
-    """The row of ``instance_name`` in a references table (``None`` if the file or the row is absent).
+def read_references(path: str | Path) -> dict[str, dict]:
+    """A references table (``references.csv``) by instance: each row with ``best_known_j`` and
+    ``lower_bound_j`` as floats (``nan`` where empty) and ``file``; empty where the file is absent.
 
     Raises
     ------
     InputError
-        The file exists but its row for the instance is unreadable.
+        The file exists but is not a readable table, or a number field is not a number (line, field).
     """
     path = Path(path)
     if not path.is_file():
-        return None
+        return {}
     try:
         with open(path, newline="", encoding="utf-8") as f:
-            rows = [r for r in csv.DictReader(f) if r.get("instance") == instance_name]
+            reader = csv.DictReader(f)
+            rows = list(reader)
+            fields = reader.fieldnames or []
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise InputError(path, [Issue("(file)", f"not a readable references table: {exc}")]) from None
-    if not rows:
-        return None
-    row = rows[-1]
-    if row.get("best_known_j", "") == "":  # listed, but nothing known yet
-        return None
-    try:
-        best = float(row["best_known_j"])
-        bound = float(row["lower_bound_j"]) if row.get("lower_bound_j") not in (None, "") else math.nan
-    except (KeyError, ValueError) as exc:
-        raise InputError(path, [Issue(f"{instance_name}: best_known_j", f"not a number ({exc})")]) from None
-    return {"instance": instance_name, "best_known_j": best, "lower_bound_j": bound,
-            "status": row.get("status", ""), "file": str(path)}
+    if rows and "instance" not in fields:
+        raise InputError(path, [Issue("instance", "missing column (a references.csv has one row per instance)")])
+    out = {}
+    for k, row in enumerate(rows, start=2):
+        for col in ("best_known_j", "lower_bound_j"):
+            try:
+                row[col] = float(row[col]) if row.get(col) not in (None, "") else math.nan
+            except ValueError:
+                raise InputError(path, [Issue(f"line {k}: {col}", f"not a number: {row[col]!r}")]) from None
+        row["file"] = str(path)
+        out[row["instance"]] = row
+    return out
+
+
+def load_reference(instance_name: str, path: str | Path) -> dict | None:
+    """The row of ``instance_name`` in a references table (:func:`read_references`); ``None`` if the
+    file or the row is absent, or the row knows no energy yet."""
+    row = read_references(path).get(instance_name)
+    return row if row is not None and math.isfinite(row["best_known_j"]) else None
 
 
 def verify_plan(instance: Instance, routes: dict[str, list[str]], planner, *,

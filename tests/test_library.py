@@ -9,9 +9,9 @@ import pytest
 
 from mes_bench.families import FAMILIES
 from mes_bench.instance import find_instance_files, load_instance
-from mes_bench.library import SPEC, Entry, build, read_references, update_references
+from mes_bench.library import SPEC, Entry, build, update_references
 from mes_bench.paths import make_planner
-from mes_bench.verify import read_plan, verify_plan
+from mes_bench.verify import read_plan, read_references, verify_plan
 
 TINY = (Entry("uniform", 8, 3), Entry("ring", 9, 3), Entry("long", 10))
 SOLVERS = ("milp", "branch-price", "greedy")

@@ -81,10 +81,7 @@ class RunConfig:
             raise ValueError("no solver selected")
         if isinstance(self.time_limit_s, str) and self.time_limit_s != "auto":
             raise ValueError(f"time_limit_s must be seconds, None or 'auto', got {self.time_limit_s!r}")
-        if self.time_limit_s != "auto":
-            Budget(self.time_limit_s, self.max_iter)  # validates
-        else:
-            Budget(None, self.max_iter)
+        Budget(None if self.time_limit_s == "auto" else self.time_limit_s, self.max_iter)  # validates
         if self.planner not in PLANNERS:
             raise ValueError(f"unknown planner {self.planner!r}; known: {', '.join(PLANNERS)}")
         if self.energy_engine not in ENGINES:

@@ -362,7 +362,6 @@ class RunResult:
     results: pd.DataFrame
     reference_added: bool
     errors: int
-    groups: pd.DataFrame | None = None
 
 
 def run_record(df: pd.DataFrame, parents: dict[str, Instance], prepared: list[Prepared], config: RunConfig, *,
@@ -399,13 +398,17 @@ def run_record(df: pd.DataFrame, parents: dict[str, Instance], prepared: list[Pr
 
 def library_references(loaded) -> dict[str, dict]:
     """Instance name -> its row in the ``references.csv`` beside its file, for the instances that
-    have one (a library's; :func:`mes_bench.verify.load_reference`)."""
-    from mes_bench.verify import REFERENCES, load_reference
+    have one with a known energy (a library's; each folder's table read once)."""
+    from mes_bench.verify import REFERENCES, read_references
 
+    tables: dict[Path, dict] = {}
     out = {}
     for path, inst in loaded:
-        ref = load_reference(inst.name, Path(path).parent / REFERENCES)
-        if ref is not None:
+        folder = Path(path).parent
+        if folder not in tables:
+            tables[folder] = read_references(folder / REFERENCES)
+        ref = tables[folder].get(inst.name)
+        if ref is not None and math.isfinite(ref["best_known_j"]):
             out[inst.name] = ref
     return out
 
@@ -459,6 +462,7 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
     if why is not None:
         raise OutputPathError(f"{out_dir}: --out: {why}; nothing was run")
     loaded = load_instances(paths)
+    refs = library_references(loaded)  # a damaged references table is bad input: refused before any work
     solvers, added = resolve_solvers(config.solvers)
     chosen = [solver_for(name, config) for name in solvers]  # options are valid
     try:
@@ -487,7 +491,6 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
                 units.setdefault(p.parent, []).append(p)
         parents = {inst.name: inst for _, inst in loaded}
         team, group_rows = team_rows(rows, units, parents)
-        refs = library_references(loaded)
         df = finish_table(team, refs)
         groups = pd.DataFrame(group_rows) if group_rows else None
         record = run_record(df, parents, prepared, config, reference_added=added, command=command, references=refs)
@@ -508,4 +511,4 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
                          f"results.csv; kept: every cell in {out_dir / 'cells.jsonl'}; free some space and run the "
                          "same command again to write them (no cell runs again)") from None
     errors = int((df["status"] == "error").sum())
-    return RunResult(out_dir, df, added, errors, groups)
+    return RunResult(out_dir, df, added, errors)

@@ -7,6 +7,7 @@ message instead of a traceback or a silently wrong summary.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -125,3 +126,23 @@ def load_results(path: str | Path) -> pd.DataFrame:
         if col not in df:
             df[col] = math.nan
     return df
+
+
+def read_record(out_dir: Path) -> dict:
+    """A run folder's ``run.json`` (the run's settings, instances, drawings and splits), checked."""
+    path = Path(out_dir) / "run.json"
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, [Issue("(file)", "no such file (is this a finished mes-bench run folder?)")]) from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(path, [Issue("(file)", f"not a run record: {exc}")]) from None
+    if not isinstance(record, dict) or not isinstance(record.get("instances"), dict):
+        raise InputError(path, [Issue("instances", "missing: a run.json written by `mes-bench run` has it")])
+    return record
+
+
+def record_references(record: dict) -> dict[str, dict]:
+    """Instance -> the library reference a run record (``run.json``) holds for it, where it holds one."""
+    return {name: e["library_reference"] for name, e in record.get("instances", {}).items()
+            if isinstance(e, dict) and e.get("library_reference")}

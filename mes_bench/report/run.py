@@ -22,12 +22,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.errors import InputError, Issue
 from mes_bench.fileio import atomic_write_text
 from mes_bench.instance import parse_instance
 from mes_bench.partition import Partition
 from mes_bench.provenance import now_utc
-from mes_bench.report.load import load_results
+from mes_bench.report.load import load_results, read_record, record_references
 from mes_bench.results import REFERENCE_SOLVER, relative_gap
 from mes_bench.tours import tours_from_json
 from mes_bench.fileio import figure_stems
@@ -294,20 +293,6 @@ def group_section(name: str, part, groups: pd.DataFrame | None, fig_rel: str | N
     return "\n".join(lines)
 
 
-def read_record(out_dir: Path) -> dict:
-    """A run folder's ``run.json`` (the run's settings, instances, drawings and splits), checked."""
-    path = Path(out_dir) / "run.json"
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, [Issue("(file)", "no such file (is this a finished mes-bench run folder?)")]) from None
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(path, [Issue("(file)", f"not a run record: {exc}")]) from None
-    if not isinstance(record, dict) or not isinstance(record.get("instances"), dict):
-        raise InputError(path, [Issue("instances", "missing: a run.json written by `mes-bench run` has it")])
-    return record
-
-
 def write_report(out_dir: str | Path, *, figures: bool | None = None) -> Path:
     """Write ``out_dir/report.md`` (and ``figures/*.png``) from a finished run folder's files.
 
@@ -382,8 +367,7 @@ def render_report(df: pd.DataFrame, out_dir: str | Path, record: dict, *, groups
         lines.append("")
     lines.append(f"Versions: {r0['versions'].replace(';', ', ')}.")
     lines.append("")
-    refs = {n: e["library_reference"] for n, e in stored.items() if isinstance(e, dict) and e.get("library_reference")}
-    across = report_section(df, out_dir, draw=draw, references=refs)
+    across = report_section(df, out_dir, draw=draw, references=record_references(record))
     if across is not None:
         lines.append(across)
     stems = figure_stems(df["instance"].unique(), reserved=RESERVED_FIGURE_STEMS)

@@ -296,19 +296,18 @@ def table_lines(a: Across) -> list[str]:
     return lines
 
 
-def instance_family(name: str) -> str:
-    """The family of a library instance (its name's first word, :mod:`mes_bench.families`), else ``other``."""
-    from mes_bench.families import FAMILIES
+def _families(a: Across) -> tuple[pd.Series, list[str]]:
+    """Each instance's family (:func:`mes_bench.families.family_of`) and the families, ``other`` last."""
+    from mes_bench.families import family_of
 
-    head = str(name).split("_", 1)[0]
-    return head if head in FAMILIES else "other"
+    fam = pd.Series([family_of(i) for i in a.gap.index], index=a.gap.index)
+    return fam, sorted(fam.unique(), key=lambda f: (f == "other", f))
 
 
 def family_lines(a: Across) -> list[str]:
     """Per solver and family: instances solved and the median gap over the family's instances
     (empty when every instance is of one family)."""
-    fam = pd.Series([instance_family(i) for i in a.gap.index], index=a.gap.index)
-    families = sorted(fam.unique(), key=lambda f: (f == "other", f))
+    fam, families = _families(a)
     if len(families) < 2:
         return []
     head = ["solver", *[f"{f} ({int((fam == f).sum())})" for f in families]]
@@ -350,8 +349,7 @@ def figures(a: Across, folder: str | Path) -> dict[str, Path]:
     gap_curves = {f"{e} ({planned[e]}/{a.n} with a plan)": profile_curve(a.gap[e].to_numpy(), start=0.0)
                   for e in entries}
     out = {}
-    fam = pd.Series([instance_family(i) for i in a.gap.index], index=a.gap.index)
-    families = sorted(fam.unique(), key=lambda f: (f == "other", f))
+    fam, families = _families(a)
     if len(families) >= 2:
         from mes_bench.plotting.profiles import family_profile_figure
 
@@ -450,12 +448,17 @@ def write_summary(run_dir: str | Path, out: str | Path | None = None, *, draw: b
     """
     from mes_bench.fileio import atomic_write_text
     from mes_bench.provenance import git_commit, now_utc
-    from mes_bench.report.load import load_results, results_path
+    from mes_bench.errors import InputError
+    from mes_bench.report.load import load_results, read_record, record_references, results_path
 
     src = results_path(run_dir)
     df = load_results(src)
     out = Path(out) if out is not None else src.parent / "summary.md"
-    a = across(df, target_gap, _run_references(src.parent))
+    try:  # the library references the run recorded, where it recorded any
+        references = record_references(read_record(src.parent))
+    except InputError:
+        references = {}
+    a = across(df, target_gap, references)
     rel = None
     if draw and len(a.table):
         paths = figures(a, out.parent / "figures")
@@ -473,18 +476,6 @@ def write_summary(run_dir: str | Path, out: str | Path | None = None, *, draw: b
     lines.append(section(a, rel, heading="##"))
     atomic_write_text(out, "\n".join(lines).rstrip() + "\n")
     return out
-
-
-def _run_references(folder: Path) -> dict:
-    """The library references a run recorded (``run.json``), if it has any."""
-    import json
-
-    try:
-        record = json.loads((folder / "run.json").read_text(encoding="utf-8"))
-        return {name: e["library_reference"] for name, e in record.get("instances", {}).items()
-                if isinstance(e, dict) and e.get("library_reference")}
-    except (OSError, ValueError, AttributeError, TypeError):
-        return {}
 
 
 def _relpath(path: Path, start: Path) -> str:
