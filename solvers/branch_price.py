@@ -30,16 +30,28 @@ has its cost raised tenfold (only that row), until the LP does without them or t
 lower bound is valid whatever the costs are (artificials only relax the master; their
 reduced costs are nonnegative at the LP's optimum).
 
-**Integer solutions.** A start plan (each sensor to its nearest robot with room, each robot
-its cheapest ordering: :func:`nearest_start`) gives an incumbent before the first LP; the
-restricted master is solved as a MIP over the generated columns (HiGHS) at the root and then
-every ``mip_every`` nodes, improving the incumbent. Before each such MIP a price-and-dive
+**Integer solutions.** The first incumbent comes from ``coalition-rr`` (ruin and recreate over
+the heading-free bounds, then pair descent: :meth:`BranchPrice._start_plan`) on ``start_share``
+of the time limit, or from the nearest-robot plan (:func:`nearest_start`; ``start = "nearest"``,
+and the fallback), which is 20-25% above the optimum where coalition-rr's is within 0-2% on the
+library. The restricted master is solved as a MIP over the generated columns (HiGHS) at the root
+and then every ``mip_every`` nodes, improving the incumbent. Before each such MIP a price-and-dive
 (:meth:`BranchPrice._dive`, option ``dive_time_share`` of the time left, 0 turns it off)
 fixes the routes the node's LP flies at 1 and its most flown fractional one, prices again and
-repeats until the LP is integral: a plan, and columns that fit together for the MIP. (The
-nearest-robot start is 20-25% above the optimum on the instances measured; the root MIP alone
-left ``big_50x200`` 3.3% above its bound after 10 minutes.) ``info["dive_s"]`` includes the
-dive's pricing and LP time, which are also in ``pricing_s`` and ``lp_s``.
+repeats until the LP is integral: a plan, and columns that fit together for the MIP.
+``info["dive_s"]`` includes the dive's pricing and LP time, which are also in ``pricing_s``
+and ``lp_s``.
+
+**Route enumeration** (Baldacci, Christofides and Mingozzi 2008). With the converged root's
+duals, a plan costs the root LP's value plus the reduced costs of its routes, all nonnegative;
+so a route of any plan cheaper than the incumbent has a reduced cost of at most the root gap
+(incumbent minus root bound). :meth:`BranchPrice._enumerate` asks the oracle for every such
+route (exact labelling with ``k`` one more than the budget left, so a robot's list is complete
+when it is shorter); when they fit in ``enumerate_columns``, HiGHS solves the set partitioning
+over them and its optimum is the optimum (``info["enumeration"]`` says ``closed``). Stopped on
+its clock (``enumerate_time_share`` of the time left), its MIP bound is still a valid bound.
+A failed enumeration is tried again once a better incumbent has shrunk the root gap to
+:data:`ENUM_RETRY` of the last try's.
 
 **Branching** on robot-sensor assignments ``y_rs = sum_{p of r visits s} x_p``: the most
 fractional one (closest to 1/2; ties by index) gives a child where robot ``r`` must visit ``s``
@@ -52,12 +64,15 @@ bound is below the incumbent (status ``optimal``) or on the time limit (status
 gap in ``info``).
 
 The action table is never built; ``--time-limit`` bounds the whole solve, segment planning
-included (the deadline is checked between pricing calls, LPs and nodes). Pricing also has a
-memory budget (option ``max_labels``, the labels of one level of the oracle's search): when a level would exceed it, the
-search stops as on the clock (status ``time_limit``, the incumbent and the bound proved so
-far, with the round's bound from
-:meth:`~mes_bench.routes.RouteOracle.route_value_bounds` in place of exact pricing) and
-``info["stopped_by"]`` says which limit stopped it.
+included (the deadline is checked between pricing calls, LPs and nodes). Pricing has a memory
+budget (option ``max_labels``, the labels of one level of the oracle's search), which never ends
+the solve: a search over it is split into halves of the robots, then one robot asks for its
+single best route, then it is priced heuristically over a restricted candidate list with its
+planning-free route value bound in the Lagrangian bound (:meth:`BranchPrice._price`). A node
+whose last round was priced that way has a relaxed but valid bound; it is branched on like any
+other, and only an integral LP under inexact pricing is left unresolved (its bound stays in the
+final bound, ``info["stopped_by"]`` says so). ``info`` counts ``label_limit_hits``,
+``heuristic_pricings`` and ``relaxed_nodes``.
 """
 
 from __future__ import annotations
@@ -81,6 +96,10 @@ TOL = 1e-9
 #: Largest artificial cost tried before a node is called infeasible (times the incumbent's energy;
 #: beyond about this HiGHS' tolerances stop telling the artificials' costs from the routes').
 BIG_CAP = 1e3
+#: A failed enumeration is tried again once the root's gap has shrunk to this share of the last try's.
+ENUM_RETRY = 0.7
+#: Robots labelled together by the enumeration (one planner batch per level for all of them).
+ENUM_BATCH = 8
 
 
 class _LPFailure(RuntimeError):
@@ -130,6 +149,20 @@ class _Node:
     bound: float
     decisions: tuple  # ((robot, sensor, must_visit), ...)
     depth: int = 0
+
+
+@dataclass
+class _CG:
+    """What column generation at a node gives (:meth:`BranchPrice._column_generation`)."""
+
+    done: bool                 # converged (False: the time limit cut it short)
+    lower: float               # a valid lower bound on the node's optimum (-inf: none yet)
+    value: float = math.nan    # the restricted master LP's value
+    x: np.ndarray | None = None    # route columns' values
+    art: np.ndarray | None = None  # artificials' values
+    mu: np.ndarray | None = None   # robot rows' duals
+    pi: np.ndarray | None = None   # sensor rows' duals
+    exact: bool = True         # the last round priced every robot exactly
 
 
 @dataclass
@@ -263,7 +296,8 @@ class BranchPrice(SolverBase):
     deterministic = True
     needs_table = False
     defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2, "max_labels": MAX_LABELS,
-                "artificial_cost": 3.0, "dive_time_share": 0.3}
+                "artificial_cost": 3.0, "dive_time_share": 0.3, "start": "ruin", "start_share": 0.1,
+                "enumerate_columns": 200_000, "enumerate_time_share": 0.25}
     description = "exact branch-and-price over routes (column generation by the route oracle, HiGHS), no action table"
 
     def __init__(self, **options):
@@ -271,15 +305,21 @@ class BranchPrice(SolverBase):
         o = self.options
         if (int(o["columns"]) < 1 or int(o["mip_every"]) < 1 or not 0 < float(o["mip_time_share"]) <= 1
                 or int(o["max_labels"]) < 1 or not float(o["artificial_cost"]) > 0
-                or not 0 <= float(o["dive_time_share"]) <= 1):
+                or not 0 <= float(o["dive_time_share"]) <= 1 or o["start"] not in ("ruin", "nearest")
+                or not 0 < float(o["start_share"]) <= 1 or int(o["enumerate_columns"]) < 0
+                or not 0 < float(o["enumerate_time_share"]) <= 1):
             raise ValueError(f"solver {self.name!r}: columns, mip_every and max_labels must be >= 1, "
-                             f"0 < mip_time_share <= 1, artificial_cost > 0, 0 <= dive_time_share <= 1")
+                             f"0 < mip_time_share <= 1, artificial_cost > 0, 0 <= dive_time_share <= 1, "
+                             f"start 'ruin' or 'nearest', 0 < start_share <= 1, enumerate_columns >= 0 "
+                             f"(0: off), 0 < enumerate_time_share <= 1")
 
     @classmethod
     def warmup(cls) -> None:
         from mes_bench.solvers._setpart import silence_highs_banner
+        from mes_bench.solvers.coalition_br import CoalitionBR
 
         silence_highs_banner()
+        CoalitionBR.warmup()  # the start plan's kernels
 
     def skip(self, problem: Problem) -> str | None:
         if problem.oracle is None:
@@ -296,70 +336,111 @@ class BranchPrice(SolverBase):
         oracle = problem.oracle
         st0 = oracle.stats()
         N, M = problem.n_robots, problem.n_sensors
-        clock = {"pricing_s": 0.0, "lp_s": 0.0, "mip_s": 0.0, "dive_s": 0.0}
-        start = nearest_start(problem)
-        inc_tours = start
-        inc_cost = problem.tours_energy(start)
-        master = _Master(N, M, art_cost=float(self.options["artificial_cost"]) * max(inc_cost, 1.0) / max(M, 1))
+        clock = {"pricing_s": 0.0, "lp_s": 0.0, "mip_s": 0.0, "dive_s": 0.0, "start_s": 0.0, "enumerate_s": 0.0}
+        nearest = nearest_start(problem)
+        near_cost = problem.tours_energy(nearest)
+        inc_tours, inc_cost = nearest, near_cost
+        t = time.perf_counter()
+        found = self._start_plan(problem, seed, deadline)
+        clock["start_s"] = time.perf_counter() - t
+        if found is not None and found[0] < inc_cost:
+            inc_cost, inc_tours = found
+        start_cost = inc_cost
+        # the artificials' cost follows the nearest-robot plan whatever the start: the duals it caps
+        # (module docstring) do not depend on how good the first incumbent is
+        master = _Master(N, M, art_cost=float(self.options["artificial_cost"]) * max(near_cost, 1.0) / max(M, 1))
         for r in range(N):
             master.add(r, (), 0.0)
-            if start[r]:
-                master.add(r, start[r], oracle.tour_energy(r, start[r]))
+            for plan in (nearest, inc_tours):
+                if plan[r]:
+                    master.add(r, plan[r], oracle.tour_energy(r, plan[r]))
         build_s = time.perf_counter() - t0
-        counters = {"rounds": 0, "nodes": 0, "mips": 0, "dive_nodes": 0, "stopped_by": None}
+        counters = {"rounds": 0, "nodes": 0, "mips": 0, "dive_nodes": 0, "stopped_by": None, "label_limit_hits": 0,
+                    "heuristic_pricings": 0, "relaxed_nodes": 0, "enumerations": 0, "enumerated_routes": 0,
+                    "enumeration": None}
         heap: list = [(-math.inf, 0, _Node(-math.inf, ()))]
         serial = 1
         trace: list[tuple[float, float, float]] = []  # (seconds, incumbent, global lower bound)
         root_lb = -math.inf
+        root = None          # the root's converged column generation (its duals serve the enumeration)
+        enum_gap = math.inf  # the gap of the last enumeration that could not close the search
+        enum_lower = -math.inf  # a bound proved by an enumeration's MIP stopped on the clock
+        relaxed: list[float] = []  # bounds of nodes left unresolved (pricing inexact, LP integral)
 
         def record(lower: float) -> None:
             if not trace or trace[-1][1] != inc_cost or trace[-1][2] != lower:
                 trace.append((time.perf_counter() - t0, inc_cost, lower))
 
-        stopped = False
+        def enumerate_now() -> bool:
+            """Close the search by enumeration (:meth:`_enumerate`) if the root's gap shrank enough since the last try."""
+            nonlocal inc_cost, inc_tours, enum_gap, enum_lower
+            if root is None or not self.options["enumerate_columns"]:
+                return False
+            gap = inc_cost - (root.value - TOL * max(inc_cost, 1.0) * N)
+            if not 0 < gap <= ENUM_RETRY * enum_gap:
+                return False
+            out = self._enumerate(problem, master, root, gap, inc_cost, inc_tours, deadline, clock, counters)
+            if out.get("tours") is not None and out["cost"] < inc_cost:
+                inc_cost, inc_tours = out["cost"], out["tours"]
+            if out.get("lower") is not None:
+                enum_lower = max(enum_lower, out["lower"])
+            if out.get("closed"):
+                return True
+            enum_gap = gap
+            return False
+
+        stopped = closed = False
         while heap:
             bound, _, node = heapq.heappop(heap)
-            if bound >= inc_cost * (1 - TOL):
+            if bound >= inc_cost * (1 - TOL) or bound >= enum_lower and enum_lower >= inc_cost * (1 - TOL):
                 continue  # cannot improve the incumbent
             if deadline.expired():
                 heapq.heappush(heap, (bound, 0, node))
                 stopped = True
                 break
             counters["nodes"] += 1
-            done, lb, value, x, art = self._column_generation(problem, master, node.decisions, inc_cost, deadline,
-                                                               clock, counters)
-            lb = max(lb, node.bound)
+            cg = self._column_generation(problem, master, node.decisions, inc_cost, deadline, clock, counters)
+            lb = max(cg.lower, node.bound)
             if node.depth == 0:
                 root_lb = lb
-            if not done:  # the time limit cut the node short: it stays open with the bound it proved
+                root = cg if cg.done and cg.exact else None
+            if not cg.done:  # the time limit cut the node short: it stays open with the bound it proved
                 heapq.heappush(heap, (lb, serial, _Node(lb, node.decisions, node.depth)))
                 stopped = True
                 break
             if lb < inc_cost * (1 - TOL):
-                tours = self._integral(master, x, art, N)
+                tours = self._integral(master, cg.x, cg.art, N)
                 if tours is not None:
                     cost = problem.tours_energy(tours)
                     if cost < inc_cost:
                         inc_cost, inc_tours = cost, tours
+                    if not cg.exact and lb < inc_cost * (1 - TOL):
+                        relaxed.append(lb)  # an integral LP that pricing could not prove: nothing to branch on
                 else:
                     if counters["nodes"] == 1 or counters["nodes"] % int(self.options["mip_every"]) == 0:
-                        found = self._dive(problem, master, node.decisions, x, inc_cost, deadline, clock, counters)
+                        found = self._dive(problem, master, node.decisions, cg.x, inc_cost, deadline, clock, counters)
                         if found is not None and found[0] < inc_cost:
                             inc_cost, inc_tours = found
                         found = self._restricted_mip(problem, master, inc_cost, deadline, clock, counters)
                         if found is not None and found[0] < inc_cost:
                             inc_cost, inc_tours = found
+                    if enumerate_now():
+                        closed = True
+                        break
                     if lb < inc_cost * (1 - TOL):
-                        r, s = self._branching(master, x, N, M)
+                        r, s = self._branching(master, cg.x, N, M)
                         for must in (True, False):
                             child = _Node(lb, node.decisions + ((r, s, must),), node.depth + 1)
                             heapq.heappush(heap, (lb, serial, child))
                             serial += 1
-            record(min([inc_cost] + [b for b, _, _ in heap]))
-        open_bounds = [b for b, _, _ in heap if b < inc_cost * (1 - TOL)]
-        if stopped and open_bounds:
-            lower = min(open_bounds)
+            record(max(enum_lower, min([inc_cost] + [b for b, _, _ in heap] + relaxed)))
+        open_bounds = [] if closed else [b for b, _, _ in heap if b < inc_cost * (1 - TOL)]
+        open_bounds += [] if closed else [b for b in relaxed if b < inc_cost * (1 - TOL)]
+        if open_bounds and enum_lower < inc_cost * (1 - TOL):
+            lower = max(min(open_bounds), enum_lower)
             status = "time_limit"
+            if not stopped:
+                counters["stopped_by"] = "label limit: nodes left unresolved by heuristic pricing"
             counters["stopped_by"] = counters["stopped_by"] or "time limit"
         else:
             lower = inc_cost
@@ -371,7 +452,7 @@ class BranchPrice(SolverBase):
         within = [t for t, inc, lb in trace if inc > 0 and math.isfinite(lb) and (inc - lb) / inc <= 0.01]
         info = {**counters, "columns": len(master.robots), "open_nodes": len(open_bounds), "lp_retries": master.retries,
                 "proven_gap": gap, "root_lower_bound_j": root_lb if math.isfinite(root_lb) else None,
-                "start_energy_j": problem.tours_energy(start),
+                "start_energy_j": start_cost, "nearest_start_energy_j": near_cost,
                 "time_to_1pct_s": within[0] if within else None,
                 "gap_trace": [[round(t, 4), inc, lb if math.isfinite(lb) else None] for t, inc, lb in trace],
                 "segments_planned": st["segments_planned"] - st0["segments_planned"],
@@ -380,12 +461,147 @@ class BranchPrice(SolverBase):
         return make_solution(self, problem, status, tours=inc_tours, lower_bound_j=lower, build_s=build_s,
                              solve_s=time.perf_counter() - t0 - build_s, info=info)
 
+    def _start_plan(self, problem, seed: int, deadline):
+        """``(energy, tours)`` of the first incumbent from ruin and recreate plus pair descent, or ``None``.
+
+        ``start = "ruin"``: ``coalition-rr`` (:mod:`mes_bench.solvers.coalition_br` with
+        ``presolve = "ruin"``) on ``start_share`` of the time limit (unlimited: run to its end),
+        seeded by the run's seed; ``"nearest"``: none (the nearest-robot plan stays the start).
+        """
+        if self.options["start"] != "ruin" or problem.n_sensors == 0:
+            return None
+        from mes_bench.solvers.coalition_br import CoalitionBR
+
+        left = deadline.remaining()
+        limit = None if math.isinf(left) else float(self.options["start_share"]) * left
+        if limit is not None and limit < 1e-3:
+            return None
+        sol = CoalitionBR(presolve="ruin", restarts=0, actions="oracle").solve(
+            problem, seed=seed, budget=Budget(time_limit_s=limit))
+        if not sol.acceptable or sol.tours is None:
+            return None
+        tours = [tuple(int(s) for s in t) for t in sol.tours]
+        return problem.tours_energy(tours), tours
+
+    def _enumerate(self, problem, master: _Master, root: _CG, gap: float, inc_cost, inc_tours, deadline, clock,
+                   counters) -> dict:
+        """Every route that can be in a plan cheaper than the incumbent, then the exact MIP over them.
+
+        With the root's duals ``(mu, pi)`` (exact pricing, converged: every reduced cost at least
+        ``-tol``), any plan ``x`` costs ``sum mu + sum pi + sum of its routes' reduced costs``, and
+        the first two terms are the root LP's value; so a route of a plan cheaper than the
+        incumbent has a reduced cost of at most ``gap`` = incumbent - root bound (Baldacci,
+        Christofides and Mingozzi 2008). The oracle enumerates, per robot, every route of value
+        at least ``-mu_r - gap`` (exact labelling, ``k`` routes: complete when a robot has fewer);
+        if the routes of every robot fit in ``enumerate_columns``, HiGHS solves the set
+        partitioning over them (with the incumbent's routes): its optimum is the optimum
+        (``closed``), or, stopped on the clock, its bound is a valid bound. Time: a share
+        ``enumerate_time_share`` of what is left.
+        """
+        import highspy
+
+        N, M = problem.n_robots, problem.n_sensors
+        total = int(self.options["enumerate_columns"])
+        left = deadline.remaining()
+        sub = Deadline(None if math.isinf(left) else left * float(self.options["enumerate_time_share"]))
+        counters["enumerations"] += 1
+        t = time.perf_counter()
+        out: dict = {}
+        try:
+            min_value = -root.mu - gap - TOL * max(inc_cost, 1.0)
+            routes = self._enumerate_routes(problem.oracle, root.pi, min_value, total, sub)
+            if isinstance(routes, str):
+                counters["enumeration"] = routes
+                return out
+            counters["enumerated_routes"] = sum(len(rs) for rs in routes)
+            cols: dict = {}
+            for r, rs in enumerate(routes):
+                for route in rs:
+                    key = (r, frozenset(route.seq))
+                    if key not in cols or route.energy_j < cols[key][0]:
+                        cols[key] = (route.energy_j, tuple(route.seq))
+            for r, tour in enumerate(inc_tours):  # feasible, whatever the tolerances
+                key = (r, frozenset(tour))
+                if key not in cols:
+                    cols[key] = (problem.oracle.tour_energy(r, tour) if tour else 0.0, tuple(tour))
+            keys = list(cols)
+            h = highspy.Highs()
+            h.setOptionValue("output_flag", False)
+            h.setOptionValue("time_limit", float(min(max(sub.remaining(), 1e-3), 3600.0)))
+            h.setOptionValue("mip_rel_gap", 0.0)
+            rows = N + M
+            empty = np.array([], dtype=np.int32)
+            h.addRows(rows, np.ones(rows), np.ones(rows), 0, empty, empty, np.array([], dtype=float))
+            starts, index = [], []
+            for r, S in keys:
+                starts.append(len(index))
+                index.append(r)
+                index.extend(N + s for s in sorted(S))
+            n = len(keys)
+            h.addCols(n, np.array([cols[key][0] for key in keys], dtype=float), np.zeros(n), np.ones(n), len(index),
+                      np.asarray(starts, dtype=np.int32), np.asarray(index, dtype=np.int32), np.ones(len(index)))
+            h.changeColsIntegrality(n, np.arange(n, dtype=np.int32), np.array([highspy.HighsVarType.kInteger] * n))
+            h.run()
+            status = h.modelStatusToString(h.getModelStatus())
+            info = h.getInfo()
+            if info.primal_solution_status == int(highspy.SolutionStatus.kSolutionStatusFeasible):
+                x = np.asarray(h.getSolution().col_value)
+                tours: list = [()] * N
+                for j in np.flatnonzero(x > 0.5):
+                    tours[keys[j][0]] = cols[keys[j]][1]
+                if problem.tours_acceptable(tours):
+                    out["cost"], out["tours"] = problem.tours_energy(tours), tours
+            if status == "Optimal" and "tours" in out:
+                out["closed"] = True
+                counters["enumeration"] = f"closed: {n:,} routes, MIP optimal"
+            else:
+                bound = float(info.mip_dual_bound)
+                if math.isfinite(bound):
+                    out["lower"] = bound
+                counters["enumeration"] = f"{n:,} routes, MIP stopped ({status})"
+            return out
+        finally:
+            clock["enumerate_s"] += time.perf_counter() - t
+
+    def _enumerate_routes(self, oracle, pi, min_value, total: int, deadline):
+        """Each robot's routes of value at least ``min_value[r]``, at most ``total`` in all, or why not.
+
+        Robots go in batches of :data:`ENUM_BATCH` (a batch over the label limit is halved), each
+        robot asked for one route more than the budget has left: it returns fewer exactly when
+        its enumeration is complete.
+        """
+        N = len(min_value)
+        limit = int(self.options["max_labels"])
+        routes: list = [[] for _ in range(N)]
+        left = total
+        todo = [np.arange(lo, min(lo + ENUM_BATCH, N)) for lo in range(0, N, ENUM_BATCH)][::-1]
+        while todo:
+            batch = todo.pop()
+            try:
+                out = oracle.best_routes(batch, pi, k=left + 1, min_value=min_value[batch], deadline=deadline,
+                                         max_labels=limit)
+            except PricingTimeout:
+                return "the enumeration's time share ran out"
+            except LabelLimitError:
+                if len(batch) == 1:
+                    return f"robot {int(batch[0])}'s enumeration exceeds the label limit"
+                todo += [batch[len(batch) // 2:], batch[:len(batch) // 2]]
+                continue
+            for r, rs in zip(batch, out):
+                routes[r] = rs
+            left -= sum(len(rs) for rs in out)
+            if left < 0:
+                return f"more than enumerate_columns ({total:,}) routes within the gap"
+        return routes
+
     def _column_generation(self, problem, master: _Master, decisions, inc_cost, deadline, clock, counters,
-                           art_cap: float | None = None):
-        """Column generation at one node: ``(done, lower bound, LP value, x, artificials)``.
+                           art_cap: float | None = None) -> _CG:
+        """Column generation at one node (:class:`_CG`).
 
         ``done`` is False when the time limit stopped it; the lower bound is then the best
-        Lagrangian bound of the rounds that finished (``-inf`` if none did).
+        Lagrangian bound of the rounds that finished (``-inf`` if none did). ``exact`` is False
+        when the last round priced some robot only heuristically (:meth:`_price`): the LP may
+        then not be optimal over every route, and the bound holds the relaxed terms.
         """
         art_cap = BIG_CAP * max(inc_cost, 1.0) if art_cap is None else art_cap
         oracle = problem.oracle
@@ -396,13 +612,13 @@ class BranchPrice(SolverBase):
         best_lb = -math.inf
         while True:
             if deadline.expired():
-                return False, best_lb, math.nan, None, None
+                return _CG(False, best_lb)
             t = time.perf_counter()
             status, value, x, art, mu, pi = master.solve(deadline.remaining())
             clock["lp_s"] += time.perf_counter() - t
             if status != "Optimal":
                 if deadline.expired():
-                    return False, best_lb, math.nan, None, None
+                    return _CG(False, best_lb)
                 raise _LPFailure(f"branch-price: the restricted master LP ended with status {status!r} "
                                    f"({deadline.remaining():.1f} s left)")
             counters["rounds"] += 1
@@ -411,19 +627,10 @@ class BranchPrice(SolverBase):
             beat = -mu
             t = time.perf_counter()
             try:
-                k = int(self.options["columns"])
-                found = oracle.best_routes(np.arange(N), pi, k=k, forbidden=forbidden, required=required,
-                                           min_value=beat + TOL * scale, deadline=deadline,
-                                           max_labels=int(self.options["max_labels"]),
-                                           hints=master.hints(pi, k + 2))
+                found, upper = self._price(oracle, pi, beat + TOL * scale, forbidden, required, deadline,
+                                           master.hints(pi, int(self.options["columns"]) + 2), counters)
             except PricingTimeout:
-                return False, best_lb, math.nan, None, None
-            except LabelLimitError as exc:  # the memory budget of pricing: stop as on the clock, say why
-                counters["stopped_by"] = f"label limit: {exc}"
-                # a weaker but valid bound: each robot's best route value bounded without labelling
-                upper = oracle.route_value_bounds(np.arange(N), pi, forbidden=forbidden)
-                best_lb = max(best_lb, value + float(np.minimum(0.0, beat - upper).sum()))
-                return False, best_lb, math.nan, None, None
+                return _CG(False, best_lb)
             finally:
                 clock["pricing_s"] += time.perf_counter() - t
             added = 0
@@ -432,8 +639,13 @@ class BranchPrice(SolverBase):
                 for route in routes:
                     min_rc[r] = min(min_rc[r], beat[r] - route.value)
                     added += master.add(r, tuple(route.seq), route.energy_j)
-            # robots with no route above mu_r + tol have reduced costs of at least -tol
-            lb = value + float(min_rc.sum()) - TOL * scale * int(np.sum(min_rc == 0))
+            inexact = np.isfinite(upper)
+            # robots with no route above mu_r + tol have reduced costs of at least -tol; a robot priced
+            # only heuristically (its labelling over the label budget) has no route worth more than the
+            # planning-free bound ``upper``: a weaker but valid term
+            tol_terms = TOL * scale * int(np.sum((min_rc == 0) & ~inexact))
+            min_rc[inexact] = np.minimum(min_rc[inexact], beat[inexact] - upper[inexact])
+            lb = value + float(min_rc.sum()) - tol_terms
             best_lb = max(best_lb, lb)
             if added == 0:
                 used = art > 1e-9
@@ -441,7 +653,80 @@ class BranchPrice(SolverBase):
                 if used.any() and best_lb < inc_cost * (1 - TOL) and master.art_costs[used].min() < art_cap:
                     master.raise_artificials(used & (master.art_costs < art_cap))
                     continue
-                return True, max(best_lb, value - TOL * scale * N), value, x, art
+                if inexact.any():
+                    counters["relaxed_nodes"] += 1
+                    return _CG(True, best_lb, value, x, art, mu, pi, exact=False)
+                return _CG(True, max(best_lb, value - TOL * scale * N), value, x, art, mu, pi)
+
+    def _price(self, oracle, pi, min_value, forbidden, required, deadline, hints, counters):
+        """Every robot's best routes under the prizes ``pi``, within the label budget: ``(found, upper)``.
+
+        All robots are labelled in one search (one planner batch per level); a search over the
+        label budget (``max_labels``: one level's labels or candidate extensions) is split into
+        two halves of the robots, each with the whole budget, down to one robot; one robot over
+        the budget is labelled for its single best route, and if that too exceeds it, priced
+        heuristically over a restricted candidate list (:meth:`_restricted`). ``upper[r]`` is
+        ``inf`` where robot ``r`` was priced exactly, else the planning-free upper bound on its
+        best route value (:meth:`~mes_bench.routes.RouteOracle.route_value_bounds`).
+        """
+        N = len(min_value)
+        k, limit = int(self.options["columns"]), int(self.options["max_labels"])
+        found: list = [[] for _ in range(N)]
+        upper = np.full(N, math.inf)
+        todo = [np.arange(N)]
+        while todo:
+            batch = todo.pop()
+            if len(batch) == 0:
+                continue
+            try:
+                out = oracle.best_routes(batch, pi, k=k, forbidden=forbidden[batch], required=required[batch],
+                                         min_value=min_value[batch], deadline=deadline, max_labels=limit,
+                                         hints=[hints[r] for r in batch])
+                for r, routes in zip(batch, out):
+                    found[r] = routes
+                continue
+            except LabelLimitError:
+                counters["label_limit_hits"] += 1
+            if len(batch) > 1:
+                half = len(batch) // 2
+                todo += [batch[half:], batch[:half]]
+                continue
+            r = int(batch[0])
+            try:
+                if k > 1:  # its one best route: dominance and the threshold both tighten
+                    found[r] = oracle.best_routes(r, pi, k=1, forbidden=forbidden[r], required=required[r],
+                                                  min_value=min_value[r], deadline=deadline, max_labels=limit,
+                                                  hints=hints[r])
+                    continue
+            except LabelLimitError:
+                counters["label_limit_hits"] += 1
+            counters["heuristic_pricings"] += 1
+            found[r] = self._restricted(oracle, r, pi, min_value[r], forbidden[r], required[r], deadline, limit)
+            upper[r] = float(oracle.route_value_bounds([r], pi, forbidden=forbidden[r][None])[0])
+        return found, upper
+
+    @staticmethod
+    def _restricted(oracle, r, pi, min_value, forbidden, required, deadline, limit):
+        """Good routes of robot ``r`` (not proven best) over its most promising sensors.
+
+        The candidate list: the required sensors and the allowed ones of highest prize less
+        the planning-free bound of a one-sensor tour, ``2 m_max`` of them, halved while its
+        labelling still exceeds the label budget (empty when even ``m_max`` do).
+        """
+        P_home = oracle.bounds.pairs()[1][r]
+        score = np.where(forbidden, -np.inf, pi - 2.0 * P_home)
+        score[required] = np.inf
+        width = 2 * oracle.m_max
+        while width >= max(oracle.m_max, 1):
+            keep = np.argsort(-score, kind="stable")[:width]
+            mask = np.ones(len(pi), dtype=bool)
+            mask[keep[np.isfinite(score[keep]) | required[keep]]] = False
+            try:
+                return oracle.best_routes(r, pi, k=1, forbidden=mask | forbidden, required=required,
+                                          min_value=min_value, deadline=deadline, max_labels=limit)
+            except LabelLimitError:
+                width //= 2
+        return []
 
     def _dive(self, problem, master: _Master, decisions, x, inc_cost, deadline, clock, counters):
         """Price-and-dive from a node's LP: a better incumbent, or ``None``.
@@ -486,12 +771,13 @@ class BranchPrice(SolverBase):
                     # the artificials are not raised: a dive whose LP needs them (its fixings left a sensor
                     # no free robot covers cheaply) ends; raising them prices under duals that large, which
                     # on big_50x200 planned 80,000 segments in one dive
-                    done, lb, _, x, art = self._column_generation(problem, master, tuple(d), inc_cost, sub, clock,
-                                                                  counters, art_cap=master.art_cost)
+                    cg = self._column_generation(problem, master, tuple(d), inc_cost, sub, clock, counters,
+                                                 art_cap=master.art_cost)
                 except _LPFailure:  # a dive is a heuristic: a numerically failed LP ends it, not the search
                     break
-                if not done or lb >= inc_cost * (1 - TOL) or art.sum() > 1e-9:
+                if not cg.done or cg.lower >= inc_cost * (1 - TOL) or cg.art.sum() > 1e-9:
                     break
+                x, art = cg.x, cg.art
                 tours = self._integral(master, x, art, N)
                 if tours is not None:
                     found = (problem.tours_energy(tours), tours)

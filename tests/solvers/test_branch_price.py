@@ -47,12 +47,17 @@ def _line(n_sensors: int, m_max: int, robots: int = 2):
     return parse_instance(data, "line.json")
 
 
+#: The tree alone: the nearest-robot start, no enumeration (so the branching is what proves).
+TREE = {"start": "nearest", "enumerate_columns": 0}
+
+
+@pytest.mark.parametrize("options", [{}, TREE], ids=["default", "tree"])
 @pytest.mark.parametrize("n,m,k,seed", _shapes())
-def test_branch_price_equals_milp_and_brute_force(n, m, k, seed):
+def test_branch_price_equals_milp_and_brute_force(n, m, k, seed, options):
     inst = generate_instance(n, m, k, seed)
     with_table, oracle_only = _pair(inst)
     milp = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60))
-    bp = get_solver("branch-price").solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
+    bp = get_solver("branch-price", **options).solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
     assert milp.status == "optimal" and bp.status == "optimal" and bp.acceptable
     assert bp.energy_j == pytest.approx(milp.energy_j, rel=1e-9)
     assert bp.lower_bound_j <= bp.energy_j * (1 + 1e-12)
@@ -108,6 +113,38 @@ def test_the_start_plan_is_feasible():
         assert problem.tours_acceptable(tours) and all(len(t) <= inst.m_max for t in tours)
 
 
+@pytest.mark.parametrize("n,m,k,seed", [(5, 12, 3, 0), (6, 14, 3, 1), (4, 12, 4, 2), (7, 16, 3, 3), (3, 12, 5, 4)])
+def test_enumeration_closes_at_milps_optimum(n, m, k, seed):
+    """Routes within the root's gap, then HiGHS over them: the same optimum as milp and the tree.
+
+    With a column budget too small for the routes within the gap, the enumeration says so and
+    the tree proves the optimum instead.
+    """
+    inst = generate_instance(n, m, k, seed)
+    with_table, _ = _pair(inst)
+    opt = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60)).energy_j
+    runs = {name: get_solver("branch-price", **{"start": "nearest", **o}).solve(_pair(inst)[1], seed=0,
+                                                                           budget=Budget(time_limit_s=60))
+            for name, o in (("enumerate", {}), ("small", {"enumerate_columns": 1}), ("tree", TREE))}
+    for sol in runs.values():
+        assert sol.status == "optimal" and sol.energy_j == pytest.approx(opt, rel=1e-9)
+        assert sol.lower_bound_j == pytest.approx(opt, rel=1e-6)
+    e = runs["enumerate"].info
+    if e["enumerations"]:  # the root LP was not integral at the start plan's energy
+        assert e["enumeration"].startswith("closed") and e["nodes"] == 1
+        assert runs["small"].info["enumeration"].startswith("more than enumerate_columns")
+    assert runs["tree"].info["enumerations"] == 0
+
+
+def test_the_ruin_start_is_never_worse_than_the_nearest_robot_plan():
+    for seed in range(3):
+        inst = generate_instance(6, 18, 3, seed)
+        sol = get_solver("branch-price").solve(_pair(inst)[1], seed=0, budget=Budget(time_limit_s=30))
+        assert sol.status == "optimal"
+        assert sol.info["start_energy_j"] <= sol.info["nearest_start_energy_j"] * (1 + 1e-12)
+        assert sol.energy_j <= sol.info["start_energy_j"] * (1 + 1e-12)
+
+
 def test_the_label_limit_stops_the_search_honestly():
     """Pricing's memory budget stops branch-price like the clock: an incumbent, never 'optimal'."""
     inst = generate_instance(4, 9, 4, seed=3)
@@ -141,9 +178,10 @@ def test_cheap_artificials_keep_the_duals_and_the_labelling_small():
 
     3 x 14 with ``m_max`` 7 under a 20,000-label budget: artificials at the textbook big M (ten
     times the start plan's energy; ``artificial_cost`` is per sensor, so ``10 M``) put every
-    sensor's dual at that cap and pricing runs out of labels; the default cheap artificials,
-    raised only where a converged LP still uses them, prove the optimum, the same one as a
-    run with an ample label budget.
+    sensor's dual at that cap and pricing runs over the label budget (the fallbacks of
+    ``_price`` carry the search on to the same proof); the default cheap artificials, raised
+    only where a converged LP still uses them, never meet the limit and prove the optimum,
+    the same one as a run with an ample label budget.
     """
     inst = generate_instance(3, 14, 7, seed=3)
     budget = Budget(time_limit_s=120)
@@ -152,13 +190,18 @@ def test_cheap_artificials_keep_the_duals_and_the_labelling_small():
         return Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("turn-line", inst)))
     big_m = get_solver("branch-price", artificial_cost=10.0 * inst.n_sensors, max_labels=20_000)
     stuck = big_m.solve(fresh(), seed=0, budget=budget)
-    assert stuck.status == "time_limit" and stuck.info["stopped_by"].startswith("label limit")
+    assert stuck.info["label_limit_hits"] > 0
     cheap = get_solver("branch-price", max_labels=20_000).solve(fresh(), seed=0, budget=budget)
     assert cheap.status == "optimal" and cheap.info["stopped_by"] is None
+    assert cheap.info["label_limit_hits"] == 0
     ample = get_solver("branch-price", max_labels=10**7).solve(fresh(), seed=0, budget=budget)
     assert ample.status == "optimal"
     assert cheap.energy_j == pytest.approx(ample.energy_j, rel=1e-9)
     assert cheap.lower_bound_j == pytest.approx(cheap.energy_j, rel=1e-9)
+    # past the limit the search goes on: proven the same, or stopped with a valid bound
+    assert stuck.lower_bound_j <= ample.energy_j * (1 + 1e-9)
+    if stuck.status == "optimal":
+        assert stuck.energy_j == pytest.approx(ample.energy_j, rel=1e-9)
 
 
 def test_the_dive_finds_plans_and_leaves_the_proof_unchanged():
@@ -188,7 +231,8 @@ def test_required_sensors_branches_price_with_the_right_sign(n, m, k, seed, colu
     """
     with_table, oracle_only = _pair(generate_instance(n, m, k, seed))
     opt = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60))
-    sol = get_solver("branch-price", columns=columns).solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
+    sol = get_solver("branch-price", columns=columns, **TREE).solve(oracle_only, seed=0,
+                                                                    budget=Budget(time_limit_s=60))
     assert opt.status == sol.status == "optimal"
     assert sol.energy_j == pytest.approx(opt.energy_j, rel=1e-9)
     for t, inc, lb in sol.info["gap_trace"]:
@@ -212,7 +256,7 @@ def test_one_column_a_round_still_proves_milps_optimum(n, m, k, seed):
     """One column per robot and round: the longest column generation and the deepest trees."""
     with_table, oracle_only = _pair(generate_instance(n, m, k, seed))
     opt = get_solver("milp").solve(with_table, seed=0, budget=Budget(time_limit_s=60)).energy_j
-    sol = get_solver("branch-price", columns=1).solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
+    sol = get_solver("branch-price", columns=1, **TREE).solve(oracle_only, seed=0, budget=Budget(time_limit_s=60))
     assert sol.status == "optimal" and sol.energy_j == pytest.approx(opt, rel=1e-9)
 
 
