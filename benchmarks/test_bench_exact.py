@@ -31,6 +31,24 @@ CASES = {
 }
 
 
+#: The library's targets for branch-price (issue: every instance of at most 120 sensors proven
+#: within 10 minutes; at most 250 sensors within 0.5%; 500-1,000 within 2%; after 10 s a plan
+#: within 1% of the best-known value on every large instance). Each case: (file, limit, the
+#: largest proven gap the target allows, or None when the target is on the plan's energy).
+LIBRARY = {
+    **{f"lib {name} 600 s": (f"instances/lib/{name}.json", 600, 0.0) for name in (
+        "depot_27x80_m4_s1", "long_14x80_m8_s1", "clustered_27x80_m4_s1", "tight_30x120_m4_s1",
+        "heavy_40x120_m4_s1")},
+    **{f"lib {name} 600 s": (f"instances/lib/{name}.json", 600, 0.005) for name in (
+        "ring_67x200_m4_s1", "clustered_67x200_m4_s1", "depot_67x200_m4_s1", "long_34x200_m8_s1")},
+    **{f"lib {name} 600 s": (f"instances/lib/{name}.json", 600, 0.02) for name in (
+        "uniform_167x500_m4_s1", "clustered_334x1000_m4_s1")},
+    **{f"lib {name} 10 s": (f"instances/lib/{name}.json", 10, None) for name in (
+        "ring_67x200_m4_s1", "clustered_67x200_m4_s1", "tight_50x200_m4_s1", "long_34x200_m8_s1",
+        "uniform_167x500_m4_s1")},
+}
+
+
 def _run(args, limit):
     cmd = [sys.executable, str(SCRIPT), *args, "--time-limit", str(limit)]
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=limit * 2 + 300)
@@ -49,3 +67,26 @@ def test_exact_end_to_end(benchmark, case):
                                  if isinstance(v, (int, float, str)) or v is None})
     assert result["peak_rss_mb"] < 4096, "peak memory above 4 GB"
     assert result["status"] in ("optimal", "time_limit")
+
+
+@pytest.mark.benchmark(group="library targets")
+@pytest.mark.parametrize("case", list(LIBRARY))
+def test_library_targets(benchmark, case):
+    """branch-price on the library against the issue's targets; ``meets_target`` says whether it held."""
+    from mes_bench.verify import read_references
+
+    path, limit, max_gap = LIBRARY[case]
+    result = benchmark.pedantic(lambda: _run([path, "--solver", "branch-price"], limit), rounds=1, iterations=1)
+    ref = read_references(REPO / "instances" / "lib" / "references.csv")[Path(path).stem]
+    best = float(ref["best_known_j"])
+    above = result["energy_j"] / best - 1
+    meets = (result["proven_gap"] is not None and result["proven_gap"] <= max_gap + 1e-12) if max_gap is not None \
+        else above <= 0.01
+    benchmark.extra_info.update({k: v for k, v in result.items() if k != "info"})
+    benchmark.extra_info.update({"best_known_j": best, "above_best_known": above, "target_gap": max_gap,
+                                 "meets_target": meets})
+    for key in ("stopped_by", "enumeration", "nodes", "label_limit_hits", "start_energy_j"):
+        benchmark.extra_info[f"info_{key}"] = result["info"].get(key)
+    assert result["peak_rss_mb"] < 4096, "peak memory above 4 GB"
+    assert result["status"] in ("optimal", "time_limit")
+    assert not str(result["info"].get("stopped_by") or "").startswith("label limit"), "ended on the label limit"

@@ -42,14 +42,25 @@ repeats until the LP is integral: a plan, and columns that fit together for the 
 ``info["dive_s"]`` includes the dive's pricing and LP time, which are also in ``pricing_s``
 and ``lp_s``.
 
+**Subset-row cuts** (Jepsen, Petersen, Spoorendonk and Pisinger 2008) at the root: for a
+triple ``S`` of sensors, ``sum_p floor(|p & S| / 2) x_p <= 1`` holds for every plan (two routes
+that each visit two sensors of ``S`` would share one). After the root converges,
+:meth:`BranchPrice._separate` finds the most violated triples of the LP solution, they join the
+master as rows, and column generation runs again with their duals ``sigma_S <= 0`` in pricing
+(a route visiting two or three sensors of ``S`` loses ``|sigma_S|``:
+:class:`~mes_bench.routes.pricing.Cuts`, exact in the labelling because the penalty depends on
+the visited set alone); rounds go on while they close the gap (``max_cuts``, 0 turns them off).
+The cuts stay for the whole tree, and the MIPs over the columns get them too.
+
 **Route enumeration** (Baldacci, Christofides and Mingozzi 2008). With the converged root's
-duals, a plan costs the root LP's value plus the reduced costs of its routes, all nonnegative;
-so a route of any plan cheaper than the incumbent has a reduced cost of at most the root gap
-(incumbent minus root bound). :meth:`BranchPrice._enumerate` asks the oracle for every such
-route (exact labelling with ``k`` one more than the budget left, so a robot's list is complete
-when it is shorter); when they fit in ``enumerate_columns``, HiGHS solves the set partitioning
-over them and its optimum is the optimum (``info["enumeration"]`` says ``closed``). Stopped on
-its clock (``enumerate_time_share`` of the time left), its MIP bound is still a valid bound.
+duals, a plan costs at least the root LP's value plus the reduced costs of its routes, all
+nonnegative; so a route of any plan cheaper than the incumbent has a reduced cost of at most the
+root gap (incumbent minus root bound). :meth:`BranchPrice._enumerate` asks the oracle for every
+such route (exact labelling with ``k`` one more than the budget left, so a robot's list is
+complete when it is shorter); when they fit in ``enumerate_columns``, HiGHS solves the set
+partitioning over them and its optimum is the optimum (``info["enumeration"]`` says ``closed``).
+The labelling has ``enumerate_time_share`` of the time left; the MIP, the whole problem once the
+routes are complete, has all of it, and stopped on the clock its bound is still a valid bound.
 A failed enumeration is tried again once a better incumbent has shrunk the root gap to
 :data:`ENUM_RETRY` of the last try's.
 
@@ -80,12 +91,12 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from mes_bench.problem import Problem, nearest_sets
-from mes_bench.routes import LabelLimitError, PricingTimeout
+from mes_bench.routes import Cuts, LabelLimitError, PricingTimeout
 from mes_bench.routes.pricing import MAX_LABELS
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, make_solution
@@ -98,6 +109,11 @@ TOL = 1e-9
 BIG_CAP = 1e3
 #: A failed enumeration is tried again once the root's gap has shrunk to this share of the last try's.
 ENUM_RETRY = 0.7
+#: Subset-row cuts: the least violation separated, the most added per round, and the tail-off
+#: rule (a round that closes less than this share of the root gap left is the last).
+CUT_MIN_VIOLATION = 0.05
+CUTS_PER_ROUND = 100
+CUT_TAIL = 0.02
 #: Robots labelled together by the enumeration (one planner batch per level for all of them).
 ENUM_BATCH = 8
 
@@ -163,6 +179,7 @@ class _CG:
     mu: np.ndarray | None = None   # robot rows' duals
     pi: np.ndarray | None = None   # sensor rows' duals
     exact: bool = True         # the last round priced every robot exactly
+    cuts: Cuts | None = None   # the subset-row cuts under the LP's duals
 
 
 @dataclass
@@ -198,6 +215,8 @@ class _Master:
         self.cover = np.zeros((64, self.M), dtype=bool)  # column x sensor incidence (rows past the count unused)
         h.addCols(n, self.art_costs, np.zeros(n), np.full(n, self.inf), n, idx, idx, np.ones(n))
         self.n_art = n
+        self.trios: list[tuple[int, int, int]] = []  # subset-row cuts, rows N + M + c
+        self.trio_inc = np.zeros((self.M, 0), dtype=np.int8)  # sensor x cut incidence
 
     def add(self, robot: int, order: tuple, cost: float) -> bool:
         key = (robot, frozenset(order))
@@ -218,9 +237,49 @@ class _Master:
         self.cover[j, list(order)] = True
         if self.ok is not None:  # generated at the current node, so allowed there
             self.ok = np.append(self.ok, True)
-        rows = np.array([robot] + [self.N + s for s in sorted(order)], dtype=np.int32)
+        rows = [robot] + [self.N + s for s in sorted(order)]
+        if self.trios and order:
+            rows += [self.N + self.M + int(c) for c in np.flatnonzero(self.trio_inc[list(order)].sum(axis=0) >= 2)]
+        rows = np.array(rows, dtype=np.int32)
         self.h.addCol(float(cost), 0.0, self.inf, len(rows), rows, np.ones(len(rows)))
         return True
+
+    def add_cuts(self, trios) -> None:
+        """Subset-row cuts ``sum_p floor(|p & S| / 2) x_p <= 1`` over the sensor triples ``trios``."""
+        n = len(self.robots)
+        cover = self.cover[:n]
+        new = np.zeros((self.M, len(trios)), dtype=np.int8)
+        for c, trio in enumerate(trios):
+            cols = np.flatnonzero(cover[:, list(trio)].sum(axis=1) >= 2)
+            idx = (self.n_art + cols).astype(np.int32)
+            self.h.addRow(-self.inf, 1.0, len(idx), idx, np.ones(len(idx)))
+            new[list(trio), c] = 1
+        self.trios += [tuple(int(s) for s in t) for t in trios]
+        self.trio_inc = np.concatenate([self.trio_inc, new], axis=1)
+
+    def add_cut_rows(self, h, sets) -> None:
+        """The master's subset-row cuts as rows of another HiGHS model whose columns are the sensor ``sets``
+        (valid inequalities: they tighten its LP, never cut off a plan)."""
+        if not self.trios or not len(sets):
+            return
+        rows, cols = [], []
+        for j, S in enumerate(sets):
+            if len(S) >= 2:
+                hit = np.flatnonzero(self.trio_inc[list(S)].sum(axis=0) >= 2)
+                rows += hit.tolist()
+                cols += [j] * len(hit)
+        C = len(self.trios)
+        rows, cols = np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int32)
+        order = np.argsort(rows, kind="stable")
+        starts = np.searchsorted(rows[order], np.arange(C)).astype(np.int32)
+        h.addRows(C, np.full(C, -self.inf), np.ones(C), len(cols), starts, cols[order], np.ones(len(cols)))
+
+    def cuts(self, sigma: np.ndarray):
+        """The cuts as pricing sees them under the LP's cut duals ``sigma`` (``None`` without cuts)."""
+        if not self.trios:
+            return None
+        # duals of <= rows are <= 0 in a minimisation; HiGHS' roundoff can leave a few at +1e-12
+        return Cuts(np.array(self.trios), np.minimum(sigma, 0.0), self.M)
 
     def hints(self, pi: np.ndarray, per_robot: int) -> list[list[tuple[int, ...]]]:
         """Each robot's ``per_robot`` best allowed columns under the prizes ``pi`` (seeds for pricing)."""
@@ -267,7 +326,7 @@ class _Master:
         return ~(cover & forbidden[rob]).any(axis=1) & ~(required[rob] & ~cover).any(axis=1)
 
     def solve(self, time_left: float):
-        """LP: ``(status, value, x routes, art, mu, pi)``."""
+        """LP: ``(status, value, x routes, art, mu, pi, sigma)`` (``sigma``: the cuts' duals)."""
         h = self.h
         # HiGHS compares its limit with the run time accumulated over every run of this object
         h.setOptionValue("time_limit", float(h.getRunTime()) + max(float(time_left), 1e-3))
@@ -285,7 +344,8 @@ class _Master:
         x = np.asarray(sol.col_value, dtype=float)
         y = np.asarray(sol.row_dual, dtype=float)
         value = float(h.getInfo().objective_function_value)
-        return status, value, x[self.n_art:], x[: self.n_art], y[: self.N], y[self.N:]
+        return status, value, x[self.n_art:], x[: self.n_art], y[: self.N], y[self.N:self.N + self.M], \
+            y[self.N + self.M:]
 
 
 class BranchPrice(SolverBase):
@@ -297,7 +357,7 @@ class BranchPrice(SolverBase):
     needs_table = False
     defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2, "max_labels": MAX_LABELS,
                 "artificial_cost": 3.0, "dive_time_share": 0.3, "start": "ruin", "start_share": 0.1,
-                "enumerate_columns": 200_000, "enumerate_time_share": 0.25}
+                "enumerate_columns": 200_000, "enumerate_time_share": 0.25, "max_cuts": 1000}
     description = "exact branch-and-price over routes (column generation by the route oracle, HiGHS), no action table"
 
     def __init__(self, **options):
@@ -307,11 +367,11 @@ class BranchPrice(SolverBase):
                 or int(o["max_labels"]) < 1 or not float(o["artificial_cost"]) > 0
                 or not 0 <= float(o["dive_time_share"]) <= 1 or o["start"] not in ("ruin", "nearest")
                 or not 0 < float(o["start_share"]) <= 1 or int(o["enumerate_columns"]) < 0
-                or not 0 < float(o["enumerate_time_share"]) <= 1):
+                or not 0 < float(o["enumerate_time_share"]) <= 1 or int(o["max_cuts"]) < 0):
             raise ValueError(f"solver {self.name!r}: columns, mip_every and max_labels must be >= 1, "
                              f"0 < mip_time_share <= 1, artificial_cost > 0, 0 <= dive_time_share <= 1, "
                              f"start 'ruin' or 'nearest', 0 < start_share <= 1, enumerate_columns >= 0 "
-                             f"(0: off), 0 < enumerate_time_share <= 1")
+                             f"(0: off), 0 < enumerate_time_share <= 1, max_cuts >= 0 (0: off)")
 
     @classmethod
     def warmup(cls) -> None:
@@ -336,7 +396,7 @@ class BranchPrice(SolverBase):
         oracle = problem.oracle
         st0 = oracle.stats()
         N, M = problem.n_robots, problem.n_sensors
-        clock = {"pricing_s": 0.0, "lp_s": 0.0, "mip_s": 0.0, "dive_s": 0.0, "start_s": 0.0, "enumerate_s": 0.0}
+        clock = {"pricing_s": 0.0, "lp_s": 0.0, "mip_s": 0.0, "dive_s": 0.0, "start_s": 0.0, "enumerate_s": 0.0, "cuts_s": 0.0}
         nearest = nearest_start(problem)
         near_cost = problem.tours_energy(nearest)
         inc_tours, inc_cost = nearest, near_cost
@@ -357,7 +417,7 @@ class BranchPrice(SolverBase):
         build_s = time.perf_counter() - t0
         counters = {"rounds": 0, "nodes": 0, "mips": 0, "dive_nodes": 0, "stopped_by": None, "label_limit_hits": 0,
                     "heuristic_pricings": 0, "relaxed_nodes": 0, "enumerations": 0, "enumerated_routes": 0,
-                    "enumeration": None}
+                    "enumeration": None, "cuts": 0, "cut_rounds": 0}
         heap: list = [(-math.inf, 0, _Node(-math.inf, ()))]
         serial = 1
         trace: list[tuple[float, float, float]] = []  # (seconds, incumbent, global lower bound)
@@ -400,6 +460,8 @@ class BranchPrice(SolverBase):
                 break
             counters["nodes"] += 1
             cg = self._column_generation(problem, master, node.decisions, inc_cost, deadline, clock, counters)
+            if node.depth == 0 and cg.done and cg.exact and int(self.options["max_cuts"]) > 0:
+                cg = self._cut_rounds(problem, master, cg, inc_cost, deadline, clock, counters)
             lb = max(cg.lower, node.bound)
             if node.depth == 0:
                 root_lb = lb
@@ -494,9 +556,12 @@ class BranchPrice(SolverBase):
         Christofides and Mingozzi 2008). The oracle enumerates, per robot, every route of value
         at least ``-mu_r - gap`` (exact labelling, ``k`` routes: complete when a robot has fewer);
         if the routes of every robot fit in ``enumerate_columns``, HiGHS solves the set
-        partitioning over them (with the incumbent's routes): its optimum is the optimum
-        (``closed``), or, stopped on the clock, its bound is a valid bound. Time: a share
-        ``enumerate_time_share`` of what is left.
+        partitioning over them (with the incumbent's routes and the root's subset-row cuts): its
+        optimum is the optimum (``closed``), or, stopped on the clock, its bound is a valid bound.
+        With cuts the same holds: their duals are ``<= 0`` and a plan's cut rows are at most 1, so
+        a plan costs at least the LP's value plus its routes' reduced costs. Time: the labelling
+        gets ``enumerate_time_share`` of what is left; the MIP, being the whole problem once the
+        routes are complete, everything that is left.
         """
         import highspy
 
@@ -509,7 +574,7 @@ class BranchPrice(SolverBase):
         out: dict = {}
         try:
             min_value = -root.mu - gap - TOL * max(inc_cost, 1.0)
-            routes = self._enumerate_routes(problem.oracle, root.pi, min_value, total, sub)
+            routes = self._enumerate_routes(problem.oracle, root.pi, min_value, total, sub, root.cuts)
             if isinstance(routes, str):
                 counters["enumeration"] = routes
                 return out
@@ -527,7 +592,8 @@ class BranchPrice(SolverBase):
             keys = list(cols)
             h = highspy.Highs()
             h.setOptionValue("output_flag", False)
-            h.setOptionValue("time_limit", float(min(max(sub.remaining(), 1e-3), 3600.0)))
+            # the routes are complete: this MIP is the whole problem, and it gets the whole time left
+            h.setOptionValue("time_limit", float(min(max(deadline.remaining(), 1e-3), 1e6)))
             h.setOptionValue("mip_rel_gap", 0.0)
             rows = N + M
             empty = np.array([], dtype=np.int32)
@@ -540,7 +606,14 @@ class BranchPrice(SolverBase):
             n = len(keys)
             h.addCols(n, np.array([cols[key][0] for key in keys], dtype=float), np.zeros(n), np.ones(n), len(index),
                       np.asarray(starts, dtype=np.int32), np.asarray(index, dtype=np.int32), np.ones(len(index)))
+            master.add_cut_rows(h, [S for _, S in keys])
             h.changeColsIntegrality(n, np.arange(n, dtype=np.int32), np.array([highspy.HighsVarType.kInteger] * n))
+            where = {key: j for j, key in enumerate(keys)}
+            start = highspy.HighsSolution()
+            x0 = np.zeros(n)
+            x0[[where[(r, frozenset(tour))] for r, tour in enumerate(inc_tours)]] = 1.0
+            start.col_value = x0.tolist()
+            h.setSolution(start)  # the incumbent: HiGHS prunes against it from the first node
             h.run()
             status = h.modelStatusToString(h.getModelStatus())
             info = h.getInfo()
@@ -563,7 +636,7 @@ class BranchPrice(SolverBase):
         finally:
             clock["enumerate_s"] += time.perf_counter() - t
 
-    def _enumerate_routes(self, oracle, pi, min_value, total: int, deadline):
+    def _enumerate_routes(self, oracle, pi, min_value, total: int, deadline, cuts=None):
         """Each robot's routes of value at least ``min_value[r]``, at most ``total`` in all, or why not.
 
         Robots go in batches of :data:`ENUM_BATCH` (a batch over the label limit is halved), each
@@ -579,7 +652,7 @@ class BranchPrice(SolverBase):
             batch = todo.pop()
             try:
                 out = oracle.best_routes(batch, pi, k=left + 1, min_value=min_value[batch], deadline=deadline,
-                                         max_labels=limit)
+                                         max_labels=limit, cuts=cuts)
             except PricingTimeout:
                 return "the enumeration's time share ran out"
             except LabelLimitError:
@@ -614,7 +687,7 @@ class BranchPrice(SolverBase):
             if deadline.expired():
                 return _CG(False, best_lb)
             t = time.perf_counter()
-            status, value, x, art, mu, pi = master.solve(deadline.remaining())
+            status, value, x, art, mu, pi, sigma = master.solve(deadline.remaining())
             clock["lp_s"] += time.perf_counter() - t
             if status != "Optimal":
                 if deadline.expired():
@@ -627,8 +700,9 @@ class BranchPrice(SolverBase):
             beat = -mu
             t = time.perf_counter()
             try:
+                cuts = master.cuts(sigma)
                 found, upper = self._price(oracle, pi, beat + TOL * scale, forbidden, required, deadline,
-                                           master.hints(pi, int(self.options["columns"]) + 2), counters)
+                                           master.hints(pi, int(self.options["columns"]) + 2), counters, cuts)
             except PricingTimeout:
                 return _CG(False, best_lb)
             finally:
@@ -655,10 +729,87 @@ class BranchPrice(SolverBase):
                     continue
                 if inexact.any():
                     counters["relaxed_nodes"] += 1
-                    return _CG(True, best_lb, value, x, art, mu, pi, exact=False)
-                return _CG(True, max(best_lb, value - TOL * scale * N), value, x, art, mu, pi)
+                    return _CG(True, best_lb, value, x, art, mu, pi, exact=False, cuts=cuts)
+                return _CG(True, max(best_lb, value - TOL * scale * N), value, x, art, mu, pi, cuts=cuts)
 
-    def _price(self, oracle, pi, min_value, forbidden, required, deadline, hints, counters):
+    def _cut_rounds(self, problem, master: _Master, cg: _CG, inc_cost, deadline, clock, counters) -> _CG:
+        """Subset-row cuts at the root: separate, add, price again, while they raise the bound.
+
+        Rounds stop when no triple is violated by at least :data:`CUT_MIN_VIOLATION`, the cut
+        budget ``max_cuts`` is spent, a round closes less than :data:`CUT_TAIL` of the gap left,
+        the bound reaches the incumbent, or the clock or a pricing that is not exact ends them.
+        Every bound proved on the way stays valid (cuts are valid inequalities).
+        """
+        limit = int(self.options["max_cuts"])
+        t = time.perf_counter()
+        try:
+            while len(master.trios) < limit and cg.lower < inc_cost * (1 - TOL) and not deadline.expired():
+                trios = self._separate(master, cg.x, limit - len(master.trios))
+                if not trios:
+                    break
+                master.add_cuts(trios)
+                counters["cut_rounds"] += 1
+                new = self._column_generation(problem, master, (), inc_cost, deadline, clock, counters)
+                if not new.done:
+                    return replace(cg, lower=max(cg.lower, new.lower))
+                gain = new.lower - cg.lower
+                cg = replace(new, lower=max(cg.lower, new.lower))
+                if not new.exact or gain < CUT_TAIL * (inc_cost - cg.lower + gain):
+                    break
+        finally:
+            counters["cuts"] = len(master.trios)
+            clock["cuts_s"] += time.perf_counter() - t
+        return cg
+
+    @staticmethod
+    def _separate(master: _Master, x: np.ndarray, room: int) -> list[tuple[int, int, int]]:
+        """The most violated subset-row cuts on sensor triples of the LP solution ``x`` (at most ``room``).
+
+        A triple's left side is the flow of the columns that visit at least two of its sensors;
+        candidates are the triples with two sensors joined in a fractional column and the third
+        joined to one of them, scored exactly over the columns in use.
+        """
+        used = np.flatnonzero(x > 1e-6)
+        frac = used[x[used] < 1 - 1e-6]
+        if len(frac) < 2:
+            return []
+        M = master.M
+        cover = master.cover[used].astype(np.float64)  # used columns x sensors
+        w = x[used]
+        W = (cover * w[:, None]).T @ cover  # pair flows: W[a, b] = flow of columns with a and b
+        np.fill_diagonal(W, 0.0)
+        fcover = master.cover[frac]
+        pairs = set()
+        for j in range(len(frac)):
+            sensors = np.flatnonzero(fcover[j])
+            for i, a in enumerate(sensors):
+                for b in sensors[i + 1:]:
+                    pairs.add((int(a), int(b)))
+        have = set(master.trios)
+        cand = set()
+        nbr = [np.flatnonzero(W[a] > 1e-6) for a in range(M)]
+        for a, b in pairs:
+            for c in np.union1d(nbr[a], nbr[b]):
+                c = int(c)
+                if c != a and c != b:
+                    trio = tuple(sorted((a, b, c)))
+                    if trio not in have:
+                        cand.add(trio)
+        if not cand:
+            return []
+        trios = np.array(sorted(cand), dtype=np.int64)
+        lhs = np.zeros(len(trios))
+        step = max(1, (1 << 22) // max(len(used), 1))
+        for lo in range(0, len(trios), step):
+            t = trios[lo:lo + step]
+            hits = cover[:, t[:, 0]] + cover[:, t[:, 1]] + cover[:, t[:, 2]]  # columns x triples
+            lhs[lo:lo + step] = w @ (hits >= 2)
+        viol = lhs - 1.0
+        order = np.argsort(-viol, kind="stable")
+        order = order[viol[order] >= CUT_MIN_VIOLATION][:min(room, CUTS_PER_ROUND)]
+        return [tuple(int(s) for s in trios[i]) for i in order]
+
+    def _price(self, oracle, pi, min_value, forbidden, required, deadline, hints, counters, cuts=None):
         """Every robot's best routes under the prizes ``pi``, within the label budget: ``(found, upper)``.
 
         All robots are labelled in one search (one planner batch per level); a search over the
@@ -681,7 +832,7 @@ class BranchPrice(SolverBase):
             try:
                 out = oracle.best_routes(batch, pi, k=k, forbidden=forbidden[batch], required=required[batch],
                                          min_value=min_value[batch], deadline=deadline, max_labels=limit,
-                                         hints=[hints[r] for r in batch])
+                                         hints=[hints[r] for r in batch], cuts=cuts)
                 for r, routes in zip(batch, out):
                     found[r] = routes
                 continue
@@ -696,17 +847,18 @@ class BranchPrice(SolverBase):
                 if k > 1:  # its one best route: dominance and the threshold both tighten
                     found[r] = oracle.best_routes(r, pi, k=1, forbidden=forbidden[r], required=required[r],
                                                   min_value=min_value[r], deadline=deadline, max_labels=limit,
-                                                  hints=hints[r])
+                                                  hints=hints[r], cuts=cuts)
                     continue
             except LabelLimitError:
                 counters["label_limit_hits"] += 1
             counters["heuristic_pricings"] += 1
-            found[r] = self._restricted(oracle, r, pi, min_value[r], forbidden[r], required[r], deadline, limit)
+            found[r] = self._restricted(oracle, r, pi, min_value[r], forbidden[r], required[r], deadline, limit,
+                                        cuts)
             upper[r] = float(oracle.route_value_bounds([r], pi, forbidden=forbidden[r][None])[0])
         return found, upper
 
     @staticmethod
-    def _restricted(oracle, r, pi, min_value, forbidden, required, deadline, limit):
+    def _restricted(oracle, r, pi, min_value, forbidden, required, deadline, limit, cuts=None):
         """Good routes of robot ``r`` (not proven best) over its most promising sensors.
 
         The candidate list: the required sensors and the allowed ones of highest prize less
@@ -723,7 +875,7 @@ class BranchPrice(SolverBase):
             mask[keep[np.isfinite(score[keep]) | required[keep]]] = False
             try:
                 return oracle.best_routes(r, pi, k=1, forbidden=mask | forbidden, required=required,
-                                          min_value=min_value, deadline=deadline, max_labels=limit)
+                                          min_value=min_value, deadline=deadline, max_labels=limit, cuts=cuts)
             except LabelLimitError:
                 width //= 2
         return []
@@ -845,6 +997,7 @@ class BranchPrice(SolverBase):
             index.extend(N + s for s in sorted(master.sets[j]))
         h.addCols(n, np.asarray(master.costs, dtype=float), np.zeros(n), np.ones(n), len(index),
                   np.asarray(starts, dtype=np.int32), np.asarray(index, dtype=np.int32), np.ones(len(index)))
+        master.add_cut_rows(h, master.sets)
         h.changeColsIntegrality(n, np.arange(n, dtype=np.int32),
                                 np.array([highspy.HighsVarType.kInteger] * n))
         h.run()

@@ -22,6 +22,6 @@ sequence; :meth:`RouteOracle.from_table` seeds an oracle from a (cached) table.
 """
 
 from mes_bench.routes.oracle import RouteOracle
-from mes_bench.routes.pricing import LabelLimitError, PricingTimeout, Route
+from mes_bench.routes.pricing import Cuts, LabelLimitError, PricingTimeout, Route
 
-__all__ = ["LabelLimitError", "PricingTimeout", "Route", "RouteOracle"]
+__all__ = ["Cuts", "LabelLimitError", "PricingTimeout", "Route", "RouteOracle"]

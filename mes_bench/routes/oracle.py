@@ -339,7 +339,8 @@ class RouteOracle:
         return _pricing.value_bounds(self, robots, p, allowed, cap)
 
     def best_routes(self, robot, prizes, k: int = 1, forbidden=None, required=None, max_len: int | None = None,
-                    min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS, deadline=None, hints=None):
+                    min_value=-math.inf, max_labels: int = _pricing.MAX_LABELS, deadline=None, hints=None,
+                    cuts=None):
         """The ``k`` best routes of ``robot`` under node prizes (exact).
 
         Maximises ``sum of prizes[s] over the route - its energy`` over elementary routes of
@@ -373,6 +374,10 @@ class RouteOracle:
             Routes expected to be good, one sequence of sequences per priced robot (or
             ``None``): the valid ones seed the search beside its planning-free beam (a good
             seed only speeds the search; the answer is the same).
+        cuts
+            Subset-row cuts and their duals (:class:`~mes_bench.routes.pricing.Cuts`, or
+            ``None``): a route's value also loses each cut's ``|dual|`` where it visits at
+            least two sensors of the cut's triple.
 
         Returns
         -------
@@ -425,8 +430,12 @@ class RouteOracle:
                 raise ValueError("hints: sensor indices out of range")
             hint_arrays = (np.asarray(pos, dtype=np.int64), arr)
         with self.planning_deadline(deadline):  # the planner batches of this search check it between chunks
+            if cuts is not None and not isinstance(cuts, _pricing.Cuts):
+                raise ValueError(f"cuts must be a mes_bench.routes.pricing.Cuts or None, got {type(cuts).__name__}")
+            if cuts is not None and cuts.M != M:
+                raise ValueError(f"cuts are over {cuts.M} sensors, this oracle has {M}")
             routes, st = _pricing.best_routes(self, robots, p, allowed, req, int(k), cap, mv, int(max_labels),
-                                              deadline, hint_arrays)
+                                              deadline, hint_arrays, cuts if cuts is not None and len(cuts) else None)
         self.last_pricing = st
         self._pricing["calls"] += 1
         for key in self._pricing:

@@ -248,6 +248,78 @@ class _Pool:
         self.tau[self.robot[last]] = np.where(full[self.robot[last]], value[last], -np.inf)
 
 
+class Cuts:
+    """Subset-row cuts on sensor triples and their duals, as pricing sees them.
+
+    The master's cut ``sum_p floor(|p & S| / 2) x_p <= 1`` over a triple ``S`` has a dual
+    ``sigma_S <= 0``; a route visiting at least two sensors of ``S`` loses ``|sigma_S|`` of its
+    value. The penalty depends on the visited set alone, so two labels that dominance compares
+    (same robot, same visited set, same last two nodes) carry the same penalty and dominance
+    stays exact; and since penalties only lower values, every upper bound of the search (the
+    completion bounds, the pair and segment bounds) stays valid without them. A label pays a
+    cut's penalty when it takes the second sensor of the triple (:meth:`delta`); closed routes
+    are valued whole (:meth:`penalty`).
+    """
+
+    def __init__(self, members, duals, n_sensors: int):
+        members = np.asarray(members, dtype=np.int64).reshape(-1, 3)
+        duals = np.asarray(duals, dtype=float).reshape(-1)
+        if len(members) != len(duals):
+            raise ValueError(f"cuts: {len(members)} triples but {len(duals)} duals")
+        if not np.all(np.isfinite(duals)) or np.any(duals > 0):
+            raise ValueError("cuts: the duals of subset-row cuts must be finite and <= 0")
+        if len(members) and (members.min() < 0 or members.max() >= n_sensors
+                             or np.any(np.diff(np.sort(members, axis=1), axis=1) == 0)):
+            raise ValueError(f"cuts: each cut is three distinct sensor indices in [0, {n_sensors})")
+        keep = duals < 0  # a cut of dual 0 changes no value
+        self.members, self.duals, self.M = members[keep], duals[keep], int(n_sensors)
+        C, M = len(self.members), self.M
+        self.incidence = np.zeros((M + 1, C), dtype=np.int8)  # row M: the padding
+        for j in range(3):
+            self.incidence[self.members[:, j], np.arange(C)] = 1
+        per_node = self.incidence[:M].sum(axis=1)
+        D = int(per_node.max()) if C else 0
+        self.node_cuts = np.full((M, D), -1, dtype=np.int64)
+        self.others = np.full((M, D, 2), M, dtype=np.int64)
+        fill = np.zeros(M, dtype=np.int64)
+        for c, trio in enumerate(self.members):
+            for j, n in enumerate(trio):
+                self.node_cuts[n, fill[n]] = c
+                self.others[n, fill[n]] = np.delete(trio, j)
+                fill[n] += 1
+
+    def __len__(self) -> int:
+        return len(self.members)
+
+    def penalty(self, seqs: np.ndarray) -> np.ndarray:
+        """The cuts' penalty (``<= 0``) of each ``-1``-padded route."""
+        n = len(seqs)
+        out = np.zeros(n)
+        if not len(self) or n == 0:
+            return out
+        step = max(1, _CHUNK // max(len(self) * max(seqs.shape[1], 1), 1))
+        for lo in range(0, n, step):
+            sq = seqs[lo:lo + step]
+            counts = self.incidence[np.where(sq >= 0, sq, self.M)].sum(axis=1)
+            out[lo:lo + step] = (counts >= 2) @ self.duals
+        return out
+
+    def delta(self, nodes: np.ndarray, nn: np.ndarray) -> np.ndarray:
+        """The penalty a label visiting ``nodes`` pays when it goes on to ``nn``."""
+        out = np.zeros(len(nn))
+        if not len(self) or len(nn) == 0:
+            return out
+        for d in range(self.node_cuts.shape[1]):
+            c = self.node_cuts[nn, d]
+            live = c >= 0
+            if not live.any():
+                continue
+            o = self.others[nn, d]
+            seen = (nodes == o[:, :1]).any(axis=1).astype(np.int8) + (nodes == o[:, 1:]).any(axis=1)
+            out += np.where(live & (seen == 1), self.duals[np.maximum(c, 0)], 0.0)
+        return out
+
+
 def _dominance(rob, nodes, psum, e, k):
     """Keep the best ``k`` labels per (robot, visited set, last two nodes) (module docstring)."""
     n, L = nodes.shape
@@ -267,7 +339,7 @@ def _dominance(rob, nodes, psum, e, k):
 
 def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndarray, required: np.ndarray,
                 k: int, cap: int, min_value: np.ndarray, max_labels: int = MAX_LABELS, deadline=None,
-                hints=None):
+                hints=None, cuts: Cuts | None = None):
     """The ``k`` best routes of each robot (module docstring); arguments already validated.
 
     Parameters
@@ -330,7 +402,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
             seed_rob, seed_seq = np.concatenate([seed_rob, hint_rob]), np.concatenate([seed_seq, hint_seq])
         st["seeds"] = len(seed_rob)
         if len(seed_rob):  # batch 0: the seeds, so that tau is a real value from the first level on
-            pool.add(seed_rob, seed_seq, _prize_sums(prizes, seed_rob, seed_seq),
+            pool.add(seed_rob, seed_seq, _prize_sums(prizes, seed_rob, seed_seq, cuts),
                      oracle._tour_energies(robots[seed_rob], seed_seq))
         level = 1
     else:
@@ -412,6 +484,8 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         new_rob = rob[lab]
         new_nodes = np.concatenate([nodes[lab], nn[:, None]], axis=1)
         new_psum = psum[lab] + prizes[new_rob, nn]
+        if cuts is not None:
+            new_psum += cuts.delta(nodes[lab], nn)
         new_e = e[lab] + e_ext
         keep = _dominance(new_rob, new_nodes, new_psum, new_e, k)
         st["labels_dominated"] += len(new_rob) - len(keep)
@@ -423,7 +497,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         st["labels"] += len(rob)
         st["max_level_labels"] = max(st["max_level_labels"], len(rob))
         level += 1
-    out = _finish(oracle, robots, prizes, pool, k, min_value)
+    out = _finish(oracle, robots, prizes, pool, k, min_value, cuts)
     st["segments_planned"] = oracle._planned - planned0
     st["planning_s"] = oracle._planning_s - plan_s0
     st["seconds"] = time.perf_counter() - t0
@@ -445,12 +519,14 @@ def _g_rows(rob, b, r_rem, prizes, allowed, p_ss, f1, s1, f2):
     return rows, inv.reshape(-1)
 
 
-def _prize_sums(prizes, rob, seqs):
-    """Prize sums of ``-1``-padded sequences, added in visiting order."""
+def _prize_sums(prizes, rob, seqs, cuts: Cuts | None = None):
+    """Prize sums of ``-1``-padded sequences, added in visiting order (with the cuts' penalties)."""
     psum = np.zeros(len(rob))
     for c in range(seqs.shape[1]):
         s = seqs[:, c]
         psum = np.where(s >= 0, psum + prizes[rob, np.maximum(s, 0)], psum)
+    if cuts is not None:
+        psum += cuts.penalty(seqs)
     return psum
 
 
@@ -580,7 +656,7 @@ def _valid_hints(hints, allowed: np.ndarray, required: np.ndarray, cap: int):
     return rob[ok], out
 
 
-def _finish(oracle, robots, prizes, pool, k, min_value) -> list[list[Route]]:
+def _finish(oracle, robots, prizes, pool, k, min_value, cuts=None) -> list[list[Route]]:
     """Re-price the pool's routes exactly as the action table adds them; sort; filter."""
     R = len(robots)
     out: list[list[Route]] = [[] for _ in range(R)]
@@ -588,7 +664,7 @@ def _finish(oracle, robots, prizes, pool, k, min_value) -> list[list[Route]]:
         return out
     energy = oracle._tour_energies(robots[pool.robot], pool.seq)
     length = (pool.seq >= 0).sum(axis=1)
-    value = _prize_sums(prizes, pool.robot, pool.seq) - energy
+    value = _prize_sums(prizes, pool.robot, pool.seq, cuts) - energy
     order = np.lexsort(tuple(pool.seq[:, c] for c in range(pool.seq.shape[1] - 1, -1, -1))
                        + (length, -value, pool.robot))
     for i in order:

@@ -15,11 +15,25 @@ def route_values(table, robot: int, prizes: np.ndarray) -> np.ndarray:
     return masks @ prizes - table.energy_j[robot]
 
 
-def brute_best(table, robot, prizes, k=1, forbidden=(), required=(), max_len=None, min_value=-np.inf):
-    """The ``k`` best actions as ``[(value, seq)]`` under the oracle's rules and tie order."""
+def cut_penalties(table, cuts) -> np.ndarray:
+    """Each action's subset-row penalty: the sum of the duals of the triples it visits twice or more."""
+    out = np.zeros(table.n_actions)
+    for i, row in enumerate(table.seqs):
+        seen = set(int(s) for s in row[row >= 0])
+        out[i] = sum(d for trio, d in cuts if len(seen & set(trio)) >= 2)
+    return out
+
+
+def brute_best(table, robot, prizes, k=1, forbidden=(), required=(), max_len=None, min_value=-np.inf, cuts=()):
+    """The ``k`` best actions as ``[(value, seq)]`` under the oracle's rules and tie order.
+
+    ``cuts``: ``[(triple, dual <= 0)]``, subset-row penalties on the values.
+    """
     sizes = table.sizes
     cap = table.m_max if max_len is None else max_len
     values = route_values(table, robot, np.asarray(prizes, dtype=float))
+    if len(cuts):
+        values = values + cut_penalties(table, cuts)
     rows = []
     for i in range(table.n_actions):
         seq = tuple(table.sequence(i))

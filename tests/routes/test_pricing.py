@@ -9,7 +9,7 @@ import pytest
 
 from mes_bench.actions import build_action_table
 from mes_bench.paths import make_planner
-from mes_bench.routes import LabelLimitError, Route, RouteOracle
+from mes_bench.routes import Cuts, LabelLimitError, Route, RouteOracle
 from mes_bench.routes.pricing import completion_bounds
 from tests.helpers import make_instance
 from tests.routes.brute import brute_best, line_instance
@@ -288,3 +288,34 @@ def test_a_deadline_stops_a_long_planner_batch_between_chunks(monkeypatch):
     fresh = RouteOracle(inst, make_planner("turn-line", inst)).best_routes([0, 1, 2], prizes, k=3)
     assert [[(r.seq, r.value) for r in rs] for rs in got] == [[(r.seq, r.value) for r in rs] for rs in fresh]
     assert oracle._deadline is None  # the search's deadline does not outlive it
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_best_routes_with_subset_row_cuts_equal_brute_force(seed):
+    """Cut penalties depend on the visited set: the labelling stays exact against brute force."""
+    rng = np.random.default_rng(500 + seed)
+    M, K = int(rng.integers(4, 9)), int(rng.integers(2, 5))
+    inst = make_instance(max(int(rng.integers(1, 4)), -(-M // K)), M, K, seed=seed)
+    table, oracle, rng, scale = _setup(inst, "turn-line", seed)
+    tol = 1e-9 * scale
+    for q in range(6):
+        n_cuts = int(rng.integers(1, 8))
+        trios = [tuple(int(x) for x in rng.choice(M, 3, replace=False)) for _ in range(n_cuts)]
+        duals = -rng.uniform(0, scale, n_cuts) * (rng.random(n_cuts) < 0.8)  # some of dual 0
+        cuts = Cuts(np.array(trios), duals, M)
+        robot = int(rng.integers(inst.n_robots))
+        prizes = _prizes(rng, scale, M, ["normal", "large", "tied"][q % 3])
+        k = int(rng.choice([1, 3, 10]))
+        required = [int(rng.integers(M))] if q % 3 == 2 else []
+        got = oracle.best_routes(robot, prizes, k=k, required=required, cuts=cuts)
+        expected = brute_best(table, robot, prizes, k, (), required, None, -math.inf, list(zip(trios, duals)))
+        _check(got, expected, table, robot, tol)
+
+
+def test_bad_cuts_are_named():
+    with pytest.raises(ValueError, match="<= 0"):
+        Cuts(np.array([[0, 1, 2]]), np.array([1.0]), 4)
+    with pytest.raises(ValueError, match="distinct"):
+        Cuts(np.array([[0, 1, 1]]), np.array([-1.0]), 4)
+    with pytest.raises(ValueError, match="triples"):
+        Cuts(np.array([[0, 1, 2]]), np.array([-1.0, -2.0]), 4)

@@ -13,7 +13,7 @@ from mes_bench.problem import Problem
 from mes_bench.registry import get_solver
 from mes_bench.routes import RouteOracle
 from mes_bench.solving.contract import Budget
-from mes_bench.solvers.branch_price import nearest_start
+from mes_bench.solvers.branch_price import BranchPrice as BranchPriceCls, nearest_start
 
 
 def _pair(inst, planner="turn-line"):
@@ -47,11 +47,13 @@ def _line(n_sensors: int, m_max: int, robots: int = 2):
     return parse_instance(data, "line.json")
 
 
-#: The tree alone: the nearest-robot start, no enumeration (so the branching is what proves).
-TREE = {"start": "nearest", "enumerate_columns": 0}
+#: The tree alone: the nearest-robot start, no cuts, no enumeration (so the branching is what proves).
+TREE = {"start": "nearest", "enumerate_columns": 0, "max_cuts": 0}
+#: The tree under the root's subset-row cuts (their duals priced at every node).
+CUT_TREE = {"start": "nearest", "enumerate_columns": 0}
 
 
-@pytest.mark.parametrize("options", [{}, TREE], ids=["default", "tree"])
+@pytest.mark.parametrize("options", [{}, TREE, CUT_TREE], ids=["default", "tree", "cut-tree"])
 @pytest.mark.parametrize("n,m,k,seed", _shapes())
 def test_branch_price_equals_milp_and_brute_force(n, m, k, seed, options):
     inst = generate_instance(n, m, k, seed)
@@ -209,7 +211,7 @@ def test_the_dive_finds_plans_and_leaves_the_proof_unchanged():
     dived = 0
     for seed in range(4):
         inst = generate_instance(5, 12, 3, seed=seed)
-        runs = {share: get_solver("branch-price", dive_time_share=share).solve(
+        runs = {share: get_solver("branch-price", dive_time_share=share, **TREE).solve(
             _pair(inst)[1], seed=0, budget=Budget(time_limit_s=60)) for share in (0.0, 0.3)}
         assert all(sol.status == "optimal" and sol.acceptable for sol in runs.values())
         assert runs[0.3].energy_j == pytest.approx(runs[0.0].energy_j, rel=1e-9)
@@ -289,3 +291,56 @@ def test_a_master_lp_that_ends_unknown_is_solved_again_from_scratch(monkeypatch)
     again = get_solver("branch-price").solve(problem, seed=0, budget=Budget(time_limit_s=60))
     assert Flaky.faked == 1 and again.info["lp_retries"] == 1
     assert again.status == "optimal" and again.energy_j == pytest.approx(clean.energy_j, rel=1e-12)
+
+
+def test_separated_cuts_are_violated_by_the_lp_and_hold_for_every_plan():
+    """Separation against brute force on LP points (mixtures of plans, so every sensor's flow is 1):
+    each triple's left side is the flow of the columns visiting two of its sensors; every triple
+    violated by at least the threshold is found, and none below; no plan violates a cut."""
+    from itertools import combinations
+
+    from mes_bench.solvers.branch_price import CUT_MIN_VIOLATION, _Master
+
+    rng = np.random.default_rng(11)
+
+    def plan(M, N):
+        perm = rng.permutation(M)
+        cuts_at = np.sort(rng.choice(np.arange(1, M), min(N - 1, M - 1), replace=False))
+        return [tuple(int(s) for s in p) for p in np.split(perm, cuts_at)]
+
+    found = 0
+    for trial in range(30):
+        N, M = int(rng.integers(2, 5)), int(rng.integers(4, 10))
+        plans = [plan(M, N) for _ in range(int(rng.integers(2, 4)))]
+        weights = list(rng.dirichlet(np.ones(len(plans))))
+        master = _Master(N + 3, M, art_cost=1.0)
+        flow: dict = {}
+        for p, w in zip(plans, weights):
+            for r, route in enumerate(p):
+                master.add(r, route, 1.0)
+                key = (r, frozenset(route))
+                flow[key] = flow.get(key, 0.0) + w
+        if trial % 2:  # the odd cycle of the set-partitioning polytope: {a, b}, {b, c}, {a, c} at 1/2
+            a, b, c = (int(v) for v in rng.choice(M, 3, replace=False))
+            plans = []
+            master = _Master(N + 3, M, art_cost=1.0)
+            flow = {}
+            for r, route in zip(range(N, N + 3), ((a, b), (b, c), (a, c))):
+                master.add(r, route, 1.0)
+                flow[(r, frozenset(route))] = 0.5
+            for v in range(M):
+                if v not in (a, b, c):
+                    master.add(0, (v,), 1.0)
+                    flow[(0, frozenset((v,)))] = 1.0
+        x = np.array([flow[(r, S)] for r, S in zip(master.robots, master.sets)])
+        got = BranchPriceCls._separate(master, x, 1000)
+        lhs = {t: sum(x[j] for j, S in enumerate(master.sets) if len(S & set(t)) >= 2)
+               for t in combinations(range(M), 3)}
+        violated = sorted((t for t, v in lhs.items() if v - 1 >= CUT_MIN_VIOLATION + 1e-9), key=lambda t: -lhs[t])
+        assert all(lhs[t] - 1 >= CUT_MIN_VIOLATION - 1e-9 for t in got)
+        assert set(violated[:100]) <= set(got) or len(violated) > 100
+        found += len(got)
+        for p in plans:  # validity: a plan never visits two sensors of a triple in two routes
+            for t in combinations(range(M), 3):
+                assert sum(len(set(route) & set(t)) >= 2 for route in p) <= 1
+    assert found > 0
