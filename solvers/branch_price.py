@@ -411,9 +411,12 @@ class BranchPrice(SolverBase):
         master = _Master(N, M, art_cost=float(self.options["artificial_cost"]) * max(near_cost, 1.0) / max(M, 1))
         for r in range(N):
             master.add(r, (), 0.0)
-            for plan in (nearest, inc_tours):
-                if plan[r]:
-                    master.add(r, plan[r], oracle.tour_energy(r, plan[r]))
+            if nearest[r]:
+                master.add(r, nearest[r], oracle.tour_energy(r, nearest[r]))
+        # the start plan's routes join the master only once the root has converged: a good plan among
+        # the first columns makes the first LPs sit at its degenerate vertex, whose duals (measured on
+        # long_34x200, m_max 8) made the root's pricing run out of time where it converged without them
+        late = [(r, t) for r, t in enumerate(inc_tours) if t and t != nearest[r]]
         build_s = time.perf_counter() - t0
         counters = {"rounds": 0, "nodes": 0, "mips": 0, "dive_nodes": 0, "stopped_by": None, "label_limit_hits": 0,
                     "heuristic_pricings": 0, "relaxed_nodes": 0, "enumerations": 0, "enumerated_routes": 0,
@@ -460,6 +463,9 @@ class BranchPrice(SolverBase):
                 break
             counters["nodes"] += 1
             cg = self._column_generation(problem, master, node.decisions, inc_cost, deadline, clock, counters)
+            if node.depth == 0 and cg.done:
+                for r, t in late:  # reduced costs >= 0 at the converged root: the LP stays as it is
+                    master.add(r, t, oracle.tour_energy(r, t))
             if node.depth == 0 and cg.done and cg.exact and int(self.options["max_cuts"]) > 0:
                 cg = self._cut_rounds(problem, master, cg, inc_cost, deadline, clock, counters)
             lb = max(cg.lower, node.bound)
