@@ -356,7 +356,7 @@ class BranchPrice(SolverBase):
     deterministic = True
     needs_table = False
     defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2, "max_labels": MAX_LABELS,
-                "artificial_cost": 3.0, "dive_time_share": 0.3, "start": "ruin", "start_share": 0.1,
+                "artificial_cost": 3.0, "dive_time_share": 0.3, "start": "ruin", "start_share": 0.25,
                 "enumerate_columns": 200_000, "enumerate_time_share": 0.25, "max_cuts": 1000}
     description = "exact branch-and-price over routes (column generation by the route oracle, HiGHS), no action table"
 
