@@ -376,6 +376,8 @@ def cmd_references(args) -> int:
     if not lib.is_dir():
         _err(f"{lib}: not a folder")
         return EXIT_BAD_INPUT
+    if args.action == "report":
+        return _references_report(args, lib)
     solvers = [s.strip() for s in args.solvers.split(",") if s.strip()] if args.solvers else None
     kw = {"solvers": solvers} if solvers else {}
     try:
@@ -386,6 +388,25 @@ def cmd_references(args) -> int:
         return EXIT_BAD_INPUT
     proven = sum(r["status"] == "proven" for r in rows)
     print(f"{len(rows)} references ({proven} proven) -> {lib / 'references.csv'}")
+    return EXIT_OK
+
+
+def _references_report(args, lib: Path) -> int:
+    from mes_bench.fileio import output_dir_problem
+    from mes_bench.report.library import write_library_report
+
+    run_dir = Path(args.run) if args.run else lib / ".runs" / f"limit_{args.time_limit:g}s"
+    if not (run_dir / "results.csv").is_file():
+        _err(f"{run_dir}: not a finished run of `mes-bench references update` (no results.csv); "
+             "give it with --run")
+        return EXIT_BAD_INPUT
+    out = Path(args.out)
+    why = output_dir_problem(out, files=("report.md",), folders=("figures",))
+    if why is not None:
+        _err(f"{out}: {why}")
+        return EXIT_BAD_INPUT
+    path = write_library_report(run_dir, lib, out)
+    print(f"report -> {path}")
     return EXIT_OK
 
 
@@ -705,10 +726,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("references", help="improve a library's reference values (best plans that verify, "
                                            "higher bounds)")
-    sp.add_argument("action", choices=["update"])
+    sp.add_argument("action", choices=["update", "report"],
+                    help="update: run and improve references.csv; report: write a report of such a run")
     sp.add_argument("library", nargs="?", default="instances/lib", metavar="DIR", help="default instances/lib")
     sp.add_argument("--time-limit", type=_positive_seconds, default=600.0, metavar="S",
-                    help="per cell (default 600 s)")
+                    help="per cell (default 600 s); report: which run (DIR/.runs/limit_<S>s)")
+    sp.add_argument("--run", default=None, metavar="RUN_DIR", help="report: the run folder (default from --time-limit)")
+    sp.add_argument("--out", default="reports/library", metavar="DIR", help="report: default reports/library")
     sp.add_argument("--solvers", default=None, help="comma-separated (default: milp, branch-price, coalition-rr, "
                                                     "coalition-br, pyvrp)")
     sp.add_argument("--jobs", type=_positive_int, default=1)

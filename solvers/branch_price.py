@@ -100,6 +100,7 @@ from mes_bench.routes import Cuts, LabelLimitError, PricingTimeout
 from mes_bench.routes.pricing import MAX_LABELS
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, make_solution
+from mes_bench.solving.sizes import planning_bytes
 from mes_bench.solving.stop import Deadline
 
 #: Relative tolerance on reduced costs and bounds (of the incumbent's energy).
@@ -109,6 +110,13 @@ TOL = 1e-9
 BIG_CAP = 1e3
 #: A failed enumeration is tried again once the root's gap has shrunk to this share of the last try's.
 ENUM_RETRY = 0.7
+#: Bytes per unit of the label budget (a level's candidate extensions, the first count to reach
+#: ``max_labels``, with their labels: robot, nodes, sums, pending arcs, bounds, the dominance
+#: sort's keys): tracemalloc peaks of 350-355 B per candidate (6 x 40, m_max 8, random prizes,
+#: 15,000-56,000 candidates a level), with a margin; and per enumerated route (its Route, tuple
+#: and dict entry, the labelling pool's rows), not measured: a generous allowance.
+LABEL_BYTES = 512
+ROUTE_BYTES = 1024
 #: Subset-row cuts: the least violation separated, the most added per round, and the tail-off
 #: rule (a round that closes less than this share of the root gap left is the last).
 CUT_MIN_VIOLATION = 0.05
@@ -372,6 +380,18 @@ class BranchPrice(SolverBase):
                              f"0 < mip_time_share <= 1, artificial_cost > 0, 0 <= dive_time_share <= 1, "
                              f"start 'ruin' or 'nearest', 0 < start_share <= 1, enumerate_columns >= 0 "
                              f"(0: off), 0 < enumerate_time_share <= 1, max_cuts >= 0 (0: off)")
+
+    def memory_bytes(self, sizes, *, table: bool = True) -> int:
+        """Working memory beyond the oracle's memos: the planner's batches, one pricing level at the
+        label budget (``max_labels`` labels and as many candidates), and the enumeration at its
+        column budget (the routes, then HiGHS' MIP over them: ``MILP_PER_*`` of ``_setpart``)."""
+        from mes_bench.solvers._setpart import MILP_PER_COLUMN, MILP_PER_NONZERO
+
+        o = self.options
+        labels = LABEL_BYTES * int(o["max_labels"])
+        enum = int(o["enumerate_columns"]) * (ROUTE_BYTES + MILP_PER_COLUMN
+                                              + MILP_PER_NONZERO * (sizes.k + 1))
+        return int(planning_bytes(sizes) + labels + enum)
 
     @classmethod
     def warmup(cls) -> None:

@@ -138,3 +138,40 @@ def test_the_committed_library_is_the_spec_and_its_references_hold():
         assert verdict.energy_j == pytest.approx(row["best_known_j"], rel=1e-9), name
         if math.isfinite(row["lower_bound_j"]):
             assert row["lower_bound_j"] <= row["best_known_j"] * (1 + 1e-9), name
+
+
+def test_the_library_report_reads_the_run_and_the_targets(library, tmp_path):
+    """``mes-bench references report``: one row per instance with the run's own figures."""
+    import pandas as pd
+
+    from mes_bench.cli import main
+    from mes_bench.report.library import gap_target, incumbent_at, library_rows
+
+    run = library / ".runs" / "limit_30s"
+    out = tmp_path / "report"
+    assert main(["references", "report", str(library), "--time-limit", "30", "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    assert (out / "figures" / "proven_gap.png").stat().st_size > 0
+    refs = read_references(library / "references.csv")
+    res = pd.read_csv(run / "results.csv")
+    bp = res[res["solver"] == "branch-price"]
+    rows = library_rows(run, refs)
+    assert sorted(r["instance"] for r in rows) == sorted(bp["instance"]) and len(rows) == len(TINY)
+    for r in rows:
+        row = bp[bp["instance"] == r["instance"]].iloc[0]
+        assert r["energy_j"] == row["energy_j"] and f"| {r['instance']} |" in text
+        assert f"{row['energy_j']:.2f}" in text
+        assert r["status"] == "optimal" and r["meets_gap"] and r["how"] in ("tree", "enumeration")
+    assert f"1-120 sensors proven optimal: {len(rows)} of {len(rows)}" in text
+    # the pieces: targets by size, the incumbent read off a gap trace
+    assert gap_target(24) == 0.0 and gap_target(200) == 0.005 and gap_target(1000) == 0.02
+    assert gap_target(5000) is None
+    trace = [[0.5, 120.0, 90.0], [4.0, 110.0, 95.0], [12.0, 100.0, 99.0]]
+    assert incumbent_at(trace, 10.0) == 110.0 and incumbent_at(trace, 0.1) is None
+    # no such run, or a file as the output folder: exit 2, nothing written
+    assert main(["references", "report", str(library), "--time-limit", "7", "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
+    blocker = tmp_path / "file"
+    blocker.write_text("keep")
+    assert main(["references", "report", str(library), "--time-limit", "30", "--out", str(blocker)]) == 2
+    assert blocker.read_text() == "keep"

@@ -34,7 +34,7 @@ import math
 import os
 import re
 
-from mes_bench.solving.sizes import Sizes
+from mes_bench.solving.sizes import PLAN_PER_SEGMENT, Sizes, planning_bytes
 
 #: Default per-cell memory limit: 4 GiB, well under a 16-32 GiB machine running two cells.
 DEFAULT_MEMORY_LIMIT = 4 * 1024 ** 3
@@ -46,8 +46,7 @@ GiB, MiB = 1024 ** 3, 1024 ** 2
 BUILD_PER_SLOT = 400
 #: table build: per energy entry ``N n`` (the energy matrix and one robot's temporaries)
 BUILD_PER_ENTRY = 24
-#: segment planning: per segment planned in one batch (poses, profiles, unique rows)
-PLAN_PER_SEGMENT = 4096
+#: segment planning: per segment planned in one batch (``PLAN_PER_SEGMENT``, in ``solving/sizes.py``)
 #: a table-reading learner or heuristic: per segment slot (bitmasks, incidence, sets)
 VIEWS_PER_SLOT = 160
 #: a table-reading learner or heuristic: per energy entry (utilities, best replies)
@@ -104,7 +103,7 @@ def table_views_bytes(s: Sizes) -> int:
 def oracle_bytes(s: Sizes) -> int:
     """A solver that reads only the route oracle, beyond the memos: planning batches, labels, small
     per-robot arrays."""
-    return int(PLAN_PER_SEGMENT * min(s.segments, 1 << 16) + CELL_FIXED)
+    return int(planning_bytes(s) + CELL_FIXED)
 
 
 def reads_table(solver, has_table: bool) -> bool:

@@ -9,6 +9,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+#: Segment planning: bytes per segment planned in one batch (poses, profiles, unique rows; measured
+#: peaks in docs/design-measurements.md, with margins). Batches hold at most ``1 << 16`` segments.
+PLAN_PER_SEGMENT = 4096
+PLAN_BATCH = 1 << 16
+
 
 @dataclass(frozen=True)
 class Sizes:
@@ -68,3 +73,8 @@ class Sizes:
     def describe(self) -> str:
         return (f"{self.n_robots} robots x {self.n_actions:,} actions "
                 f"({self.n_sensors} sensors, m_max {self.m_max})")
+
+
+def planning_bytes(s: Sizes) -> int:
+    """The planner's batches of a solver that plans segments through the route oracle."""
+    return int(PLAN_PER_SEGMENT * min(s.segments, PLAN_BATCH))

@@ -93,13 +93,19 @@ def test_it_never_builds_the_table_and_plans_a_share_of_the_segments():
     assert sol.info["proven_gap"] == 0.0
 
 
-def test_a_time_limited_run_never_calls_an_unproven_plan_optimal():
+@pytest.mark.parametrize("options", [{}, TREE, {"enumerate_time_share": 0.01}], ids=["default", "tree", "enum"])
+def test_a_time_limited_run_never_calls_an_unproven_plan_optimal(options):
+    """Stopped by the clock anywhere (start plan, root, cuts, enumeration, its MIP, the tree): the
+    incumbent is a plan and the bound, and every bound of the gap trace, is at most milp's optimum."""
     inst = generate_instance(8, 16, 3, seed=21)
-    for limit in (0.2, 0.6, 1.5):
+    opt = get_solver("milp").solve(_pair(inst)[0], seed=0, budget=Budget(time_limit_s=60)).energy_j
+    for limit in (0.05, 0.2, 0.6, 1.5):
         _, problem = _pair(inst)
-        sol = get_solver("branch-price").solve(problem, seed=0, budget=Budget(time_limit_s=limit))
+        sol = get_solver("branch-price", **options).solve(problem, seed=0, budget=Budget(time_limit_s=limit))
         assert sol.acceptable  # the start plan is an incumbent from the first second
-        assert sol.lower_bound_j is None or sol.lower_bound_j <= sol.energy_j * (1 + 1e-12)
+        assert sol.energy_j >= opt * (1 - 1e-9)
+        assert sol.lower_bound_j is None or sol.lower_bound_j <= opt * (1 + 1e-9)
+        assert all(lb is None or lb <= opt * (1 + 1e-9) for _, _, lb in sol.info["gap_trace"])
         if sol.status == "optimal":
             assert sol.lower_bound_j == pytest.approx(sol.energy_j, rel=1e-9)
         else:
