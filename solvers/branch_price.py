@@ -388,9 +388,11 @@ class BranchPrice(SolverBase):
         from mes_bench.solvers._setpart import MILP_PER_COLUMN, MILP_PER_NONZERO
 
         o = self.options
-        labels = LABEL_BYTES * int(o["max_labels"])
-        enum = int(o["enumerate_columns"]) * (ROUTE_BYTES + MILP_PER_COLUMN
-                                              + MILP_PER_NONZERO * (sizes.k + 1))
+        # a level's labels and candidates are ordered sensor sequences of one robot, and the enumerated
+        # routes sensor sets of one robot: neither can outnumber the instance's own
+        labels = LABEL_BYTES * min(int(o["max_labels"]), sizes.n_robots * sizes.n_actions)
+        enum = min(int(o["enumerate_columns"]), sizes.n_robots * sizes.n_sets) * (
+            ROUTE_BYTES + MILP_PER_COLUMN + MILP_PER_NONZERO * (sizes.k + 1))
         return int(planning_bytes(sizes) + labels + enum)
 
     @classmethod
@@ -420,11 +422,13 @@ class BranchPrice(SolverBase):
         nearest = nearest_start(problem)
         near_cost = problem.tours_energy(nearest)
         inc_tours, inc_cost = nearest, near_cost
+        trace: list[tuple[float, float, float]] = [(time.perf_counter() - t0, inc_cost, -math.inf)]
         t = time.perf_counter()
         found = self._start_plan(problem, seed, deadline)
         clock["start_s"] = time.perf_counter() - t
         if found is not None and found[0] < inc_cost:
             inc_cost, inc_tours = found
+            trace.append((time.perf_counter() - t0, inc_cost, -math.inf))
         start_cost = inc_cost
         # the artificials' cost follows the nearest-robot plan whatever the start: the duals it caps
         # (module docstring) do not depend on how good the first incumbent is
@@ -442,8 +446,7 @@ class BranchPrice(SolverBase):
                     "heuristic_pricings": 0, "relaxed_nodes": 0, "enumerations": 0, "enumerated_routes": 0,
                     "enumeration": None, "cuts": 0, "cut_rounds": 0}
         heap: list = [(-math.inf, 0, _Node(-math.inf, ()))]
-        serial = 1
-        trace: list[tuple[float, float, float]] = []  # (seconds, incumbent, global lower bound)
+        serial = 1  # trace: (seconds, incumbent, global lower bound), from the nearest-robot plan on
         root_lb = -math.inf
         root = None          # the root's converged column generation (its duals serve the enumeration)
         enum_gap = math.inf  # the gap of the last enumeration that could not close the search

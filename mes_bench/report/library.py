@@ -90,6 +90,10 @@ def _pct(x) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{100 * x:.2f}%"
 
 
+def _early(x) -> str:
+    return "start plan still running" if x is None or not math.isfinite(x) else _pct(x)
+
+
 def _figure(rows: list[dict], path: Path) -> Path:
     from mes_bench.plotting.figure import new_figure, save_figure
 
@@ -100,8 +104,10 @@ def _figure(rows: list[dict], path: Path) -> Path:
         sel = [r for r in rows if r["family"] == fam and math.isfinite(r["proven_gap"])]
         ax.scatter([r["n_sensors"] for r in sel], [max(100 * r["proven_gap"], 1e-3) for r in sel],
                    label=fam, marker="os^vD<>p"[i % 8], s=28)
-    for most, gap in GAP_TARGETS:
-        ax.hlines(max(100 * gap, 1e-3), 0, most, colors="grey", linestyles="dotted", linewidth=1)
+    lo = min(r["n_sensors"] for r in rows) * 0.8
+    for most, gap in GAP_TARGETS:  # each target over its range of sizes
+        ax.hlines(max(100 * gap, 1e-3), lo, most, colors="grey", linestyles="dotted", linewidth=1)
+        lo = most
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("sensors")
@@ -130,7 +136,8 @@ def write_library_report(run_dir: str | Path, lib_dir: str | Path, out_dir: str 
     lines = [
         "# The library's reference run",
         "",
-        f"Generated from the run in `{run_dir}` (`{record.get('command', 'mes-bench references update')}`, "
+        f"Written by `mes-bench references report` from the run in `{run_dir}` "
+        f"(`{record.get('command', 'mes-bench references update')}`, "
         f"`{solver}`), commit `{one('git_commit')}`, {one('machine')}; time limit per cell: "
         f"{record.get('time_limit_s', 'see run.json')} s; cold route oracle per cell; up to {workers} cells at "
         "once (sharing the machine's cores). Every figure below is read from that run's "
@@ -155,14 +162,15 @@ def write_library_report(run_dir: str | Path, lib_dir: str | Path, out_dir: str 
         lines.append(f"- runs ending on the label limit: {ends} of {len(df)}")
         large = df[df["n_sensors"] >= 160]
         ok = large[large["early_above"] <= EARLY_SHARE + 1e-12]
-        missed = ", ".join(f"`{r.instance}` {_pct(r.early_above)}" for r in large.itertuples()
+        missed = ", ".join(f"`{r.instance}` {_early(r.early_above)}" for r in large.itertuples()
                            if not r.early_above <= EARLY_SHARE + 1e-12)
         lines.append(f"- a plan within {100 * EARLY_SHARE:g}% of the best-known value {EARLY_S:g} s into the run, "
                      f"160 sensors and more: {len(ok)} of {len(large)}" + (f" (missed: {missed})" if missed else ""))
     lines += ["", "## Per instance", "",
               "How: `enumeration` (the routes within the root gap, closed by HiGHS), `tree` (branching), `open` "
               "(stopped on the time limit; the column says what the enumeration found). At 10 s: the plan the run "
-              "held 10 s in, above the best-known value.", "",
+              "held 10 s in, above the best-known value (read off the run's gap trace; a run with a 10 s limit "
+              "differs, since the start plan's share and the MIPs' follow the limit).", "",
               "| instance | N x M, m_max | status | plan (J) | bound (J) | proven gap | wall (s) | how | cuts | nodes "
               "| at 10 s | enumeration |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -170,7 +178,7 @@ def write_library_report(run_dir: str | Path, lib_dir: str | Path, out_dir: str 
         lines.append(f"| {r['instance']} | {r['n_robots']} x {r['n_sensors']}, {r['m_max']} | {r['status']} | "
                      f"{r['energy_j']:.2f} | {r['lower_bound_j']:.2f} | {_pct(r['proven_gap'])} | {r['wall_s']:.1f} | "
                      f"{r['how']} | {r['cuts'] if r['cuts'] is not None else '-'} | "
-                     f"{r['nodes'] if r['nodes'] is not None else '-'} | {_pct(r['early_above'])} | "
+                     f"{r['nodes'] if r['nodes'] is not None else '-'} | {_early(r['early_above'])} | "
                      f"{r['enumeration'] or '-'} |")
     out_dir.mkdir(parents=True, exist_ok=True)
     if rows:
