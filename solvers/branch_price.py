@@ -265,6 +265,43 @@ class _Master:
         self.trios += [tuple(int(s) for s in t) for t in trios]
         self.trio_inc = np.concatenate([self.trio_inc, new], axis=1)
 
+    def partition_mip(self, robots, sets, costs, time_limit_s: float, *, start=None, objective_bound=None):
+        """Solve the set partitioning over the columns ``(robots, sets, costs)`` as a MIP in a new HiGHS
+        model (rows robots then sensors, with this master's subset-row cuts): ``(highs, status, x)``,
+        ``x`` the columns' values when HiGHS holds a feasible solution, else ``None``. ``start``:
+        the columns of a known plan (HiGHS prunes against it from the first node)."""
+        import highspy
+
+        n = len(robots)
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("time_limit", float(min(max(time_limit_s, 1e-3), 1e6)))
+        h.setOptionValue("mip_rel_gap", 0.0)
+        if objective_bound is not None:
+            h.setOptionValue("objective_bound", float(objective_bound))
+        rows = self.N + self.M
+        empty = np.array([], dtype=np.int32)
+        h.addRows(rows, np.ones(rows), np.ones(rows), 0, empty, empty, np.array([], dtype=float))
+        starts, index = [], []
+        for r, S in zip(robots, sets):
+            starts.append(len(index))
+            index.append(int(r))
+            index.extend(self.N + s for s in sorted(S))
+        h.addCols(n, np.asarray(costs, dtype=float), np.zeros(n), np.ones(n), len(index),
+                  np.asarray(starts, dtype=np.int32), np.asarray(index, dtype=np.int32), np.ones(len(index)))
+        self.add_cut_rows(h, sets)
+        h.changeColsIntegrality(n, np.arange(n, dtype=np.int32), np.array([highspy.HighsVarType.kInteger] * n))
+        if start is not None:
+            sol = highspy.HighsSolution()
+            x0 = np.zeros(n)
+            x0[list(start)] = 1.0
+            sol.col_value = x0.tolist()
+            h.setSolution(sol)
+        h.run()
+        status = h.modelStatusToString(h.getModelStatus())
+        feasible = h.getInfo().primal_solution_status == int(highspy.SolutionStatus.kSolutionStatusFeasible)
+        return h, status, (np.asarray(h.getSolution().col_value) if feasible else None)
+
     def add_cut_rows(self, h, sets) -> None:
         """The master's subset-row cuts as rows of another HiGHS model whose columns are the sensor ``sets``
         (valid inequalities: they tighten its LP, never cut off a plan)."""
@@ -592,9 +629,7 @@ class BranchPrice(SolverBase):
         gets ``enumerate_time_share`` of what is left; the MIP, being the whole problem once the
         routes are complete, everything that is left.
         """
-        import highspy
-
-        N, M = problem.n_robots, problem.n_sensors
+        N = problem.n_robots
         total = int(self.options["enumerate_columns"])
         left = deadline.remaining()
         sub = Deadline(None if math.isinf(left) else left * float(self.options["enumerate_time_share"]))
@@ -619,35 +654,13 @@ class BranchPrice(SolverBase):
                 if key not in cols:
                     cols[key] = (problem.oracle.tour_energy(r, tour) if tour else 0.0, tuple(tour))
             keys = list(cols)
-            h = highspy.Highs()
-            h.setOptionValue("output_flag", False)
-            # the routes are complete: this MIP is the whole problem, and it gets the whole time left
-            h.setOptionValue("time_limit", float(min(max(deadline.remaining(), 1e-3), 1e6)))
-            h.setOptionValue("mip_rel_gap", 0.0)
-            rows = N + M
-            empty = np.array([], dtype=np.int32)
-            h.addRows(rows, np.ones(rows), np.ones(rows), 0, empty, empty, np.array([], dtype=float))
-            starts, index = [], []
-            for r, S in keys:
-                starts.append(len(index))
-                index.append(r)
-                index.extend(N + s for s in sorted(S))
-            n = len(keys)
-            h.addCols(n, np.array([cols[key][0] for key in keys], dtype=float), np.zeros(n), np.ones(n), len(index),
-                      np.asarray(starts, dtype=np.int32), np.asarray(index, dtype=np.int32), np.ones(len(index)))
-            master.add_cut_rows(h, [S for _, S in keys])
-            h.changeColsIntegrality(n, np.arange(n, dtype=np.int32), np.array([highspy.HighsVarType.kInteger] * n))
             where = {key: j for j, key in enumerate(keys)}
-            start = highspy.HighsSolution()
-            x0 = np.zeros(n)
-            x0[[where[(r, frozenset(tour))] for r, tour in enumerate(inc_tours)]] = 1.0
-            start.col_value = x0.tolist()
-            h.setSolution(start)  # the incumbent: HiGHS prunes against it from the first node
-            h.run()
-            status = h.modelStatusToString(h.getModelStatus())
+            # the routes are complete: this MIP is the whole problem, and it gets the whole time left
+            h, status, x = master.partition_mip(
+                [r for r, _ in keys], [S for _, S in keys], [cols[key][0] for key in keys], deadline.remaining(),
+                start=[where[(r, frozenset(tour))] for r, tour in enumerate(inc_tours)])
             info = h.getInfo()
-            if info.primal_solution_status == int(highspy.SolutionStatus.kSolutionStatusFeasible):
-                x = np.asarray(h.getSolution().col_value)
+            if x is not None:
                 tours: list = [()] * N
                 for j in np.flatnonzero(x > 0.5):
                     tours[keys[j][0]] = cols[keys[j]][1]
@@ -655,12 +668,12 @@ class BranchPrice(SolverBase):
                     out["cost"], out["tours"] = problem.tours_energy(tours), tours
             if status == "Optimal" and "tours" in out:
                 out["closed"] = True
-                counters["enumeration"] = f"closed: {n:,} routes, MIP optimal"
+                counters["enumeration"] = f"closed: {len(keys):,} routes, MIP optimal"
             else:
                 bound = float(info.mip_dual_bound)
                 if math.isfinite(bound):
                     out["lower"] = bound
-                counters["enumeration"] = f"{n:,} routes, MIP stopped ({status})"
+                counters["enumeration"] = f"{len(keys):,} routes, MIP stopped ({status})"
             return out
         finally:
             clock["enumerate_s"] += time.perf_counter() - t
@@ -1003,38 +1016,17 @@ class BranchPrice(SolverBase):
 
     def _restricted_mip(self, problem, master: _Master, inc_cost, deadline, clock, counters):
         """The master as a MIP over the generated columns: a better incumbent, or ``None``."""
-        import highspy
-
         left = deadline.remaining() * float(self.options["mip_time_share"])
         if left < 0.05:
             return None
         t = time.perf_counter()
-        n = len(master.robots)
-        h = highspy.Highs()
-        h.setOptionValue("output_flag", False)
-        h.setOptionValue("time_limit", float(min(left, 3600.0)))
-        h.setOptionValue("mip_rel_gap", 0.0)
-        h.setOptionValue("objective_bound", float(inc_cost))
-        N, M = master.N, master.M
-        rows = N + M
-        empty = np.array([], dtype=np.int32)
-        h.addRows(rows, np.ones(rows), np.ones(rows), 0, empty, empty, np.array([], dtype=float))
-        starts, index = [], []
-        for j in range(n):
-            starts.append(len(index))
-            index.append(master.robots[j])
-            index.extend(N + s for s in sorted(master.sets[j]))
-        h.addCols(n, np.asarray(master.costs, dtype=float), np.zeros(n), np.ones(n), len(index),
-                  np.asarray(starts, dtype=np.int32), np.asarray(index, dtype=np.int32), np.ones(len(index)))
-        master.add_cut_rows(h, master.sets)
-        h.changeColsIntegrality(n, np.arange(n, dtype=np.int32),
-                                np.array([highspy.HighsVarType.kInteger] * n))
-        h.run()
+        N = master.N
+        _, _, x = master.partition_mip(master.robots, master.sets, master.costs, min(left, 3600.0),
+                                       objective_bound=inc_cost)
         clock["mip_s"] += time.perf_counter() - t
         counters["mips"] += 1
-        if h.getInfo().primal_solution_status != int(highspy.SolutionStatus.kSolutionStatusFeasible):
+        if x is None:
             return None
-        x = np.asarray(h.getSolution().col_value)
         tours: list = [()] * N
         for j in np.flatnonzero(x > 0.5):
             tours[master.robots[j]] = master.orders[j]

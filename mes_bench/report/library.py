@@ -143,7 +143,7 @@ def write_library_report(run_dir: str | Path, lib_dir: str | Path, out_dir: str 
         "once (sharing the machine's cores). Every figure below is read from that run's "
         f"rows; the best-known values are those of `{lib_dir / 'references.csv'}` after the run.",
         "",
-        f"![proven gap per instance](figures/proven_gap.png)",
+        "![proven gap per instance](figures/proven_gap.png)",
         "",
         "## Targets",
         "",
