@@ -455,7 +455,7 @@ class BranchPrice(SolverBase):
         oracle = problem.oracle
         st0 = oracle.stats()
         N, M = problem.n_robots, problem.n_sensors
-        clock = {"pricing_s": 0.0, "lp_s": 0.0, "mip_s": 0.0, "dive_s": 0.0, "start_s": 0.0, "enumerate_s": 0.0, "cuts_s": 0.0}
+        clock = {key: 0.0 for key in ("pricing_s", "lp_s", "mip_s", "dive_s", "start_s", "enumerate_s", "cuts_s")}
         nearest = nearest_start(problem)
         near_cost = problem.tours_energy(nearest)
         inc_tours, inc_cost = nearest, near_cost
@@ -495,7 +495,7 @@ class BranchPrice(SolverBase):
                 trace.append((time.perf_counter() - t0, inc_cost, lower))
 
         def enumerate_now() -> bool:
-            """Close the search by enumeration (:meth:`_enumerate`) if the root's gap shrank enough since the last try."""
+            """Close the search by enumeration (:meth:`_enumerate`) if the root gap shrank enough since the last try."""
             nonlocal inc_cost, inc_tours, enum_gap, enum_lower
             if root is None or not self.options["enumerate_columns"]:
                 return False

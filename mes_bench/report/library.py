@@ -149,15 +149,17 @@ def write_library_report(run_dir: str | Path, lib_dir: str | Path, out_dir: str 
         "",
     ]
     if rows:
+        lo = 0
         for most, gap in GAP_TARGETS:
-            lo = 0 if most == GAP_TARGETS[0][0] else [m for m, _ in GAP_TARGETS][[m for m, _ in GAP_TARGETS].index(most) - 1]
-            sel = df[(df["n_sensors"] > lo) & (df["n_sensors"] <= most)]
+            lo, prev = most, lo
+            sel = df[(df["n_sensors"] > prev) & (df["n_sensors"] <= most)]
             if not len(sel):
                 continue
             met = int(sel["meets_gap"].sum())
             what = "proven optimal" if gap == 0 else f"proven within {100 * gap:g}%"
             missed = ", ".join(f"`{r.instance}` {_pct(r.proven_gap)}" for r in sel.itertuples() if not r.meets_gap)
-            lines.append(f"- {lo + 1}-{most} sensors {what}: {met} of {len(sel)}" + (f" (missed: {missed})" if missed else ""))
+            lines.append(f"- {prev + 1}-{most} sensors {what}: {met} of {len(sel)}"
+                         + (f" (missed: {missed})" if missed else ""))
         ends = int(df["label_limit_end"].sum())
         lines.append(f"- runs ending on the label limit: {ends} of {len(df)}")
         large = df[df["n_sensors"] >= 160]
