@@ -155,7 +155,7 @@ def test_the_library_report_reads_the_run_and_the_targets(library, tmp_path):
     refs = read_references(library / "references.csv")
     res = pd.read_csv(run / "results.csv")
     bp = res[res["solver"] == "branch-price"]
-    rows = library_rows(run, refs)
+    rows = library_rows(bp, refs)
     assert sorted(r["instance"] for r in rows) == sorted(bp["instance"]) and len(rows) == len(TINY)
     for r in rows:
         row = bp[bp["instance"] == r["instance"]].iloc[0]

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from mes_bench.families import family_of
 from mes_bench.fileio import atomic_write_text
 from mes_bench.report.load import load_results, read_record
 from mes_bench.verify import read_references
@@ -52,10 +53,8 @@ def incumbent_at(trace, seconds: float) -> float | None:
     return best
 
 
-def library_rows(run_dir: str | Path, references: dict[str, dict], solver: str = "branch-price") -> list[dict]:
-    """One row per instance of the run: the exact solver's result and the targets it met."""
-    df = load_results(run_dir)
-    df = df[df["solver"] == solver]
+def library_rows(df: pd.DataFrame, references: dict[str, dict]) -> list[dict]:
+    """One row per instance of a run's rows ``df`` (one solver's): its result and the targets it met."""
     rows = []
     for _, r in df.sort_values(["n_sensors", "instance"]).iterrows():
         info = _info(r)
@@ -74,7 +73,7 @@ def library_rows(run_dir: str | Path, references: dict[str, dict], solver: str =
         if r["status"] == "optimal":
             how = "enumeration" if enum.startswith("closed") else "tree"
         rows.append({
-            "instance": r["instance"], "family": r["instance"].split("_")[0], "n_robots": int(r["n_robots"]),
+            "instance": r["instance"], "family": family_of(r["instance"]), "n_robots": int(r["n_robots"]),
             "n_sensors": int(r["n_sensors"]), "m_max": int(r["m_max"]), "status": r["status"], "energy_j": energy,
             "lower_bound_j": lower, "proven_gap": gap, "wall_s": float(r["wall_s"]), "how": how,
             "stopped_by": stopped or None, "enumeration": enum or None, "cuts": info.get("cuts"),
@@ -123,10 +122,10 @@ def write_library_report(run_dir: str | Path, lib_dir: str | Path, out_dir: str 
     run_dir, lib_dir, out_dir = Path(run_dir), Path(lib_dir), Path(out_dir)
     record = read_record(run_dir)
     refs = read_references(lib_dir / "references.csv")
-    rows = library_rows(run_dir, refs, solver)
-    df = pd.DataFrame(rows)
     res = load_results(run_dir)
     res = res[res["solver"] == solver]
+    rows = library_rows(res, refs)
+    df = pd.DataFrame(rows)
 
     def one(col: str) -> str:
         vals = sorted({str(v) for v in res[col].dropna()}) if col in res else []
