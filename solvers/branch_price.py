@@ -393,6 +393,26 @@ class _Master:
             y[self.N + self.M:]
 
 
+def _by_halves(batches, label, counters: dict | None = None):
+    """``(batch, label(batch))`` for each batch of robots, in order; a batch whose labelling exceeds
+    the label budget is split into two halves, each labelled with the whole budget, and a single
+    robot still over it gives ``(batch, None)``. ``counters["label_limit_hits"]`` counts the overruns."""
+    todo = [b for b in batches if len(b)][::-1]
+    while todo:
+        batch = todo.pop()
+        try:
+            out = label(batch)
+        except LabelLimitError:
+            if counters is not None:
+                counters["label_limit_hits"] += 1
+            if len(batch) > 1:
+                half = len(batch) // 2
+                todo += [batch[half:], batch[:half]]
+                continue
+            out = None
+        yield batch, out
+
+
 class BranchPrice(SolverBase):
     """Branch-and-price over routes priced by the route oracle (module docstring)."""
 
@@ -681,32 +701,31 @@ class BranchPrice(SolverBase):
     def _enumerate_routes(self, oracle, pi, min_value, total: int, deadline, cuts=None):
         """Each robot's routes of value at least ``min_value[r]``, at most ``total`` in all, or why not.
 
-        Robots go in batches of :data:`ENUM_BATCH` (a batch over the label limit is halved), each
-        robot asked for one route more than the budget has left: it returns fewer exactly when
-        its enumeration is complete.
+        Robots go in batches of :data:`ENUM_BATCH` (a batch over the label limit is halved:
+        :func:`_by_halves`), each robot asked for one route more than the budget has left: it
+        returns fewer exactly when its enumeration is complete.
         """
         N = len(min_value)
         limit = int(self.options["max_labels"])
         routes: list = [[] for _ in range(N)]
         left = total
-        todo = [np.arange(lo, min(lo + ENUM_BATCH, N)) for lo in range(0, N, ENUM_BATCH)][::-1]
-        while todo:
-            batch = todo.pop()
-            try:
-                out = oracle.best_routes(batch, pi, k=left + 1, min_value=min_value[batch], deadline=deadline,
-                                         max_labels=limit, cuts=cuts)
-            except PricingTimeout:
-                return "the enumeration's time share ran out"
-            except LabelLimitError:
-                if len(batch) == 1:
+
+        def label(batch):  # reads ``left`` when called: after the batches before it
+            return oracle.best_routes(batch, pi, k=left + 1, min_value=min_value[batch], deadline=deadline,
+                                      max_labels=limit, cuts=cuts)
+
+        try:
+            for batch, out in _by_halves([np.arange(lo, min(lo + ENUM_BATCH, N)) for lo in range(0, N, ENUM_BATCH)],
+                                         label):
+                if out is None:
                     return f"robot {int(batch[0])}'s enumeration exceeds the label limit"
-                todo += [batch[len(batch) // 2:], batch[:len(batch) // 2]]
-                continue
-            for r, rs in zip(batch, out):
-                routes[r] = rs
-            left -= sum(len(rs) for rs in out)
-            if left < 0:
-                return f"more than enumerate_columns ({total:,}) routes within the gap"
+                for r, rs in zip(batch, out):
+                    routes[r] = rs
+                left -= sum(len(rs) for rs in out)
+                if left < 0:
+                    return f"more than enumerate_columns ({total:,}) routes within the gap"
+        except PricingTimeout:
+            return "the enumeration's time share ran out"
         return routes
 
     def _column_generation(self, problem, master: _Master, decisions, inc_cost, deadline, clock, counters,
@@ -866,23 +885,16 @@ class BranchPrice(SolverBase):
         k, limit = int(self.options["columns"]), int(self.options["max_labels"])
         found: list = [[] for _ in range(N)]
         upper = np.full(N, math.inf)
-        todo = [np.arange(N)]
-        while todo:
-            batch = todo.pop()
-            if len(batch) == 0:
-                continue
-            try:
-                out = oracle.best_routes(batch, pi, k=k, forbidden=forbidden[batch], required=required[batch],
-                                         min_value=min_value[batch], deadline=deadline, max_labels=limit,
-                                         hints=[hints[r] for r in batch], cuts=cuts)
+
+        def label(batch):
+            return oracle.best_routes(batch, pi, k=k, forbidden=forbidden[batch], required=required[batch],
+                                      min_value=min_value[batch], deadline=deadline, max_labels=limit,
+                                      hints=[hints[r] for r in batch], cuts=cuts)
+
+        for batch, out in _by_halves([np.arange(N)], label, counters):
+            if out is not None:
                 for r, routes in zip(batch, out):
                     found[r] = routes
-                continue
-            except LabelLimitError:
-                counters["label_limit_hits"] += 1
-            if len(batch) > 1:
-                half = len(batch) // 2
-                todo += [batch[half:], batch[:half]]
                 continue
             r = int(batch[0])
             try:
