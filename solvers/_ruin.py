@@ -26,6 +26,7 @@ caller checks its clock between them.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -202,7 +203,8 @@ def tour_costs(D, H, tours, lens) -> np.ndarray:
 
 
 def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int, *, t0: float, t1: float,
-                      qmin: int, qmax: int, chains: int = 1, deadline=None) -> tuple[list[tuple[int, ...]], dict]:
+                      qmin: int, qmax: int, chains: int = 1, deadline=None,
+                      fill: bool = False) -> tuple[list[tuple[int, ...]], dict]:
     """The cheapest plan (under the bounds) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
@@ -230,6 +232,12 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     deadline
         Optional :class:`~mes_bench.solving.stop.Deadline`: expired on entry, no step runs (the
         start is returned); else checked between chunks (:data:`CHUNK`).
+    fill
+        Under a ``deadline`` with a limit: each chain gets an equal share of the time left and
+        stretches its temperature schedule over it (its steps re-projected after every chunk
+        from the chain's measured pace), to at most ``steps``. Where the clock does not bind,
+        nothing changes. Without ``fill``, a chain the clock cuts ends the stage with its
+        schedule unfinished.
 
     Returns
     -------
@@ -265,31 +273,43 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         return unit * t0 * (t1 / t0) ** (np.arange(at, at + n) / max(steps - 1, 1))
 
     timed = deadline is not None and deadline.limit_s is not None
+    fill = bool(fill) and timed
+    cap = steps
     rate = None  # steps per second, measured on the first chunk
-    for _ in range(max(1, int(chains))):
+    chains = max(1, int(chains))
+    for chain in range(chains):
         if info["ruin_chains"] and timed and deadline.expired():
             break
         info["ruin_chains"] += 1
         t, ln, c, o = tours.copy(), lens.copy(), rcost.copy(), owner.copy()
         at = 0
+        chain_s = deadline.remaining() / (chains - chain) if fill else math.inf  # this chain's share of the time
+        began = time.perf_counter()
+        spent = 0.0  # seconds in the kernel, this chain
         while at < steps:
             if timed and deadline.expired():
                 break
             n = CHUNK
             if timed:  # a first small chunk, then chunks of at most half the time left at the measured pace
                 n = FIRST_CHUNK if rate is None else int(min(CHUNK, max(MIN_CHUNK, 0.5 * rate * deadline.remaining())))
+            if fill and at:  # the schedule stretched over the chain's share at the chain's pace, up to the cap
+                left = chain_s - (time.perf_counter() - began)
+                steps = int(min(cap, max(at + 1, at + at / max(spent, 1e-9) * left)))
             n = min(n, steps - at)
             # one draw per chunk: the uniforms a step sees do not depend on the chunks (row-major draws)
             U = rng.random((n, 3 + qmax))
             begun = time.perf_counter()
             info["ruin_accepted"] += int(ruin_recreate(D, H, K, near, t, ln, c, o, best_t, best_l, best_c,
                                                        U, temps(at, n), qmin, qmax))
+            took = time.perf_counter() - begun
+            spent += took
             if rate is None:
-                rate = n / max(time.perf_counter() - begun, 1e-9)
+                rate = n / max(took, 1e-9)
             info["ruin_steps"] += n
             at += n
-        if at < steps:
+        if at < steps and not fill:
             break
+        steps = cap
     info["ruin_best_bound"] = float(best_c[0])
     return [tuple(sorted(t)) for t in _rows(best_t, best_l)], info
 

@@ -31,6 +31,7 @@ class RuinParams:
     t1: float
     q: tuple[int, int]
     share: float
+    fill: bool = False
 
 
 @dataclass(frozen=True)
@@ -84,8 +85,10 @@ class Params:
         share = o["ruin_share"]
         if not (isinstance(share, _REAL) and not isinstance(share, bool) and 0 < share <= 1):
             raise ValueError(f"solver {name!r}: ruin_share must be a number in (0, 1], got {share!r}")
+        if not isinstance(o["ruin_fill"], (bool, np.bool_)):
+            raise ValueError(f"solver {name!r}: ruin_fill must be true or false, got {o['ruin_fill']!r}")
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
-                          (int(q[0]), int(q[1])), float(share)) if o["presolve"] == "ruin" else None
+                          (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"])) if o["presolve"] == "ruin" else None
         return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
                    kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),
                    presolve=o["presolve"], start=o["start"],

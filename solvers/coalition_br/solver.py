@@ -30,8 +30,9 @@ class CoalitionBR(SolverBase):
     prefers_table = True
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
-                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 400,
-                "ruin_chains": 4, "ruin_t0": 0.4, "ruin_t1": 0.008, "ruin_q": (5, 15), "ruin_share": 0.5}
+                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
+                "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.008, "ruin_q": (5, 15), "ruin_share": 0.8,
+                "ruin_fill": True}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -76,7 +77,7 @@ class CoalitionBR(SolverBase):
             left = deadline.remaining()
             clock = Deadline(None if math.isinf(left) else rp.share * left)
             return _ruin.ruin_and_recreate(D, H, problem.m_max, start, rng, steps, t0=rp.t0, t1=rp.t1,
-                                           qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock)
+                                           qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock, fill=rp.fill)
 
         return stage
 

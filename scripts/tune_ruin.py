@@ -1,0 +1,126 @@
+"""Choose coalition-rr's annealing temperatures on some library families and report on the others.
+
+Usage: ``python scripts/tune_ruin.py [--budget 10] [--seeds 3] [--quick] > docs/ruin-tuning.md``
+
+The split is fixed here, before any measurement: the temperatures are chosen on the
+**training families** (:data:`TRAIN`) and the chosen setting is then reported on the
+**test families** (:data:`TEST`), which took no part in the choice. Every run is
+``coalition-rr`` on a cold route oracle (``continuous`` planner) under the budget, one
+seed at a time, on the library's instances of :data:`SIZES` sensors; a run's gap is its
+exact energy against the instance's best-known value in ``instances/lib/references.csv``.
+The setting with the lowest median gap over the training runs wins (ties: the lower
+worst gap). The old defaults (four chains of a fixed length, half the time) are reported
+beside it on both splits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mes_bench.families import family_of  # noqa: E402
+from mes_bench.instance import load_instance  # noqa: E402
+from mes_bench.paths import make_planner  # noqa: E402
+from mes_bench.problem import Problem  # noqa: E402
+from mes_bench.provenance import git_commit, now_utc  # noqa: E402
+from mes_bench.registry import get_solver  # noqa: E402
+from mes_bench.routes import RouteOracle  # noqa: E402
+from mes_bench.solving.contract import Budget  # noqa: E402
+from mes_bench.verify import read_references  # noqa: E402
+
+TRAIN = ("clustered", "uniform", "heavy", "light")
+TEST = ("depot", "ring", "tight", "long")
+SIZES = (160, 250)
+#: the grid: first and last temperature, in units of the instance's mean single-sensor tour bound
+T0 = (0.4, 0.8, 1.6)
+T1 = (0.002, 0.008)
+#: what is not tuned: one chain stretched over 0.8 of the time (measured beside the grid: the longer
+#: chain beats the best of several short ones at equal steps)
+FIXED = {"ruin_chains": 1, "ruin_share": 0.8, "ruin_fill": True, "ruin_steps": 20000}
+OLD = {"ruin_chains": 4, "ruin_share": 0.5, "ruin_fill": False, "ruin_steps": 400, "ruin_t0": 0.4, "ruin_t1": 0.008}
+
+
+def instances(families, lib: Path):
+    refs = read_references(lib / "references.csv")
+    out = []
+    for path in sorted(lib.glob("*.json")):
+        inst = load_instance(path)
+        if family_of(inst.name) in families and SIZES[0] <= inst.n_sensors <= SIZES[1] and inst.name in refs:
+            out.append((inst, refs[inst.name]["best_known_j"]))
+    return out
+
+
+def run(inst, options: dict, seed: int, budget: float) -> tuple[float, float]:
+    oracle = RouteOracle(inst, make_planner("continuous", inst))
+    problem = Problem(None, inst.name, oracle=oracle)
+    began = time.perf_counter()
+    sol = get_solver("coalition-rr", **options).solve(problem, seed=seed, budget=Budget(time_limit_s=budget))
+    return float(sol.energy_j), time.perf_counter() - began
+
+
+def measure(cases, options, seeds, budget):
+    gaps, walls = [], []
+    for inst, best in cases:
+        for seed in range(seeds):
+            energy, wall = run(inst, options, seed, budget)
+            gaps.append(100.0 * (energy / best - 1.0))
+            walls.append(wall)
+            print(f"  {inst.name} seed {seed} {options}: {gaps[-1]:.2f}% in {wall:.1f} s", file=sys.stderr, flush=True)
+    return np.array(gaps), np.array(walls)
+
+
+def row(label, gaps, walls):
+    return f"| {label} | {np.median(gaps):.2f}% | {gaps.max():.2f}% | {np.median(walls):.1f} |"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budget", type=float, default=10.0, help="time limit per run, s (default 10)")
+    ap.add_argument("--seeds", type=int, default=3, help="seeds per instance (default 3)")
+    ap.add_argument("--quick", action="store_true", help="one seed and the first grid point only (a smoke run)")
+    args = ap.parse_args(argv)
+    lib = ROOT / "instances" / "lib"
+    seeds = 1 if args.quick else args.seeds
+    grid = list(itertools.product(T0, T1))[:1 if args.quick else None]
+    get_solver("coalition-rr").warmup()
+    train, test = instances(TRAIN, lib), instances(TEST, lib)
+    print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
+    print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
+          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
+          f"Gaps are against the best-known values of `instances/lib/references.csv`.\n")
+    print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
+    print(f"- test families: {', '.join(TEST)} ({', '.join(i.name for i, _ in test)})")
+    print(f"- fixed: {FIXED}; grid: `ruin_t0` in {list(T0)}, `ruin_t1` in {list(T1)}\n")
+    print("## Training\n")
+    print("| setting | median gap | worst gap | median wall (s) |")
+    print("|---|---|---|---|")
+    scores = []
+    for t0, t1 in grid:
+        options = {**FIXED, "ruin_t0": t0, "ruin_t1": t1}
+        gaps, walls = measure(train, options, seeds, args.budget)
+        scores.append(((float(np.median(gaps)), float(gaps.max())), (t0, t1)))
+        print(row(f"t0 {t0:g}, t1 {t1:g}", gaps, walls), flush=True)
+    gaps, walls = measure(train, OLD, seeds, args.budget)
+    print(row("old defaults (4 chains, half the time, t0 0.4, t1 0.008)", gaps, walls))
+    (_, (t0, t1)) = min(scores)
+    print(f"\nChosen: `ruin_t0 = {t0:g}`, `ruin_t1 = {t1:g}` (lowest median training gap).\n")
+    print("## Test (families that took no part in the choice)\n")
+    print("| setting | median gap | worst gap | median wall (s) |")
+    print("|---|---|---|---|")
+    for label, options in ((f"chosen (t0 {t0:g}, t1 {t1:g})", {**FIXED, "ruin_t0": t0, "ruin_t1": t1}),
+                           ("old defaults", OLD)):
+        gaps, walls = measure(test, options, seeds, args.budget)
+        print(row(label, gaps, walls), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
