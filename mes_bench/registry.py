@@ -44,7 +44,9 @@ BUILTIN: dict[str, tuple[str, dict[str, Any]]] = {
     "milp-compact": ("mes_bench.solvers.milp_compact:MilpCompact", {}),
     "milp-full": ("mes_bench.solvers.milp:MilpFull", {}),
     "ortools": ("mes_bench.solvers.peer_ortools:ORToolsPeer", {}),
+    "ortools-capped": ("mes_bench.solvers.peer_ortools:ORToolsPeer", {"solution_limit": "auto"}),
     "pyvrp": ("mes_bench.solvers.peer_pyvrp:PyVRPPeer", {}),
+    "pyvrp-capped": ("mes_bench.solvers.peer_pyvrp:PyVRPPeer", {"no_improvement": 300}),
 }
 
 

@@ -69,8 +69,17 @@ def _factory(name_or_class) -> tuple[str, Callable[..., SolverBase]]:
     return cls.name, lambda **kw: cls(**kw)
 
 
-def _solve(make, problem, seed=0, limit=30.0, **options) -> Solution:
-    return make(**options).solve(problem, seed=seed, budget=Budget(time_limit_s=limit))
+#: The checks' time limit, and the shorter one an anytime solver (``is_anytime()``: it searches until
+#: its limit) gets, so that the kit's dozen solves of tiny problems stay short.
+CHECK_LIMIT_S = 30.0
+ANYTIME_LIMIT_S = 1.0
+
+
+def _solve(make, problem, seed=0, limit=None, **options) -> Solution:
+    solver = make(**options)
+    if limit is None:
+        limit = ANYTIME_LIMIT_S if solver.is_anytime() else CHECK_LIMIT_S
+    return solver.solve(problem, seed=seed, budget=Budget(time_limit_s=limit))
 
 
 def check_declaration(name: str, make) -> None:
@@ -168,7 +177,7 @@ def check_skip(name: str, make, problem: Problem) -> None:
         reason = make().skip(p)
         assert reason is None or (isinstance(reason, str) and reason.strip()), f"{name}: skip() returned {reason!r}"
         if reason is not None:
-            sol = make().solve(p, seed=0, budget=Budget(time_limit_s=30))
+            sol = _solve(make, p)
             assert sol.status == "skipped", f"{name}: skip() gave {reason!r} but solve() returned {sol.status!r}"
 
 

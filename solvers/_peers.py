@@ -95,9 +95,7 @@ WARM_SHARE = 0.25
 #: at least :data:`MIN_MARGIN_S`, plus the predicted pricing time.
 MARGIN_SHARE = 0.05
 MIN_MARGIN_S = 0.02
-#: Segments planned to measure the planner's speed before committing to an arc-state build.
-PROBE_SEGMENTS = 64
-#: Seconds per segment assumed when nothing about the planner's speed is known yet.
+#: Seconds per segment assumed for a planner that declares no ``segment_s``.
 DEFAULT_SEGMENT_S = 1e-3
 
 #: The extra that brings the peers (pyproject.toml).
@@ -501,54 +499,52 @@ class PeerSolver(SolverBase):
         """Whether the peer stops by itself without a time limit (an iteration or solution cap)."""
         raise NotImplementedError
 
+    def is_anytime(self) -> bool:
+        """Without a count cap the search runs until its time limit."""
+        return not self._count_limited()
+
     # -- the cost model --------------------------------------------------------------------------
     def _choose(self, problem: Problem, deadline: Deadline) -> tuple[str, str, object]:
         """``(model, why, prepared)``: the cost model to use and, for arc-state, its layout and
         segments (prepared here so that the segments are planned once).
 
         ``auto`` takes ``line`` when the time limit is below :data:`AUTO_MIN_TIME_S`, and
-        ``arc-state`` when the graph has at most :data:`AUTO_MAX_NODES` nodes and
-        building it is predicted to take at most :data:`AUTO_BUILD_SHARE` of the time left:
-        :data:`BUILD_S_PER_ENTRY` per arc, plus planning the segments the oracle does not know
-        yet at the speed measured on a sample of them. ``arc-state`` asked for is built when
-        the prediction fits in 90% of the time left, else the solve ends without a plan.
+        ``arc-state`` when the graph has at most :data:`AUTO_MAX_NODES` nodes and building it
+        is predicted to take at most :data:`AUTO_BUILD_SHARE` of the time limit:
+        :data:`BUILD_S_PER_ENTRY` per arc plus, for every distinct segment of the graph, the
+        seconds per segment the planner declares (``segment_s``, :mod:`mes_bench.paths`;
+        :data:`DEFAULT_SEGMENT_S` where it declares none). The choice reads neither the clock nor
+        what the oracle already holds, so it is the same on every machine and in every run.
+        ``arc-state`` asked for is built when the prediction fits in 90% of the time limit, else
+        the solve ends without a plan.
         """
         opt = self.options["cost_model"]
-        oracle = problem.oracle
         N, M, k = problem.n_robots, problem.n_sensors, problem.m_max
         nodes = arc_state_nodes(N, M) if k >= 2 else N + N * M
+        limit = deadline.limit_s
         if opt == "line":
             return "line", "asked for", None
-        if opt == "auto" and deadline.limit_s is not None and deadline.limit_s < AUTO_MIN_TIME_S:
+        if opt == "auto" and limit is not None and limit < AUTO_MIN_TIME_S:
             return "line", f"auto: the time limit is below {AUTO_MIN_TIME_S} s", None
         if opt == "auto" and nodes > AUTO_MAX_NODES:
             return "line", f"auto: the arc-state graph would have {nodes} nodes, more than {AUTO_MAX_NODES}", None
         share = AUTO_BUILD_SHARE if opt == "auto" else 0.9
         arcs_s = BUILD_S_PER_ENTRY * nodes * nodes
-        if deadline.limit_s is not None and arcs_s > share * deadline.remaining():
+        if limit is not None and arcs_s > share * limit:
             text = (f"building the {nodes}-node arc-state graph is predicted to take {arcs_s:.2g} s, more than "
-                    f"{share:.0%} of the {deadline.remaining():.2g} s left")
+                    f"{share:.0%} of the {limit:.2g} s limit")
             return ("line", f"auto: {text}", None) if opt == "auto" else ("none", text, None)
         lay = arc_state_layout(N, M, k)
         segs, inverse = unique_segments(lay)
-        missing = missing_segments(oracle, segs)
-        n_missing = int(missing.sum())
         why = "asked for" if opt == "arc-state" else f"auto: {nodes} nodes, at most {AUTO_MAX_NODES}"
-        if n_missing and deadline.limit_s is not None:
-            # measure the planner on a sample of the segments needed anyway, then predict the rest
-            sample = segs[np.flatnonzero(missing)[:PROBE_SEGMENTS]]
-            t = time.perf_counter()
-            oracle.segment_energy(sample[:, 0], sample[:, 1], sample[:, 2], sample[:, 3])
-            per = (time.perf_counter() - t) / len(sample)
-            rest = n_missing - len(sample)
-            predicted = rest * per + arcs_s
-            left = deadline.remaining()
-            if predicted > share * left:
-                text = (f"planning the {rest} segments the arc-state graph still needs would take about "
-                        f"{rest * per:.2g} s (speed measured on {len(sample)}), and with the arcs "
-                        f"{predicted:.2g} s, more than {share:.0%} of the {left:.2g} s left")
+        if limit is not None:
+            per = float(getattr(problem.oracle.planner, "segment_s", DEFAULT_SEGMENT_S))
+            predicted = len(segs) * per + arcs_s
+            if predicted > share * limit:
+                text = (f"planning the arc-state graph's {len(segs)} segments at the {per:.2g} s each its planner "
+                        f"declares, with the arcs, is predicted to take {predicted:.2g} s, more than {share:.0%} "
+                        f"of the {limit:.2g} s limit")
                 return ("line", f"auto: {text}", None) if opt == "auto" else ("none", text, None)
-            why += f"; {n_missing} segments planned for it"
         return "arc-state", why, (lay, segs, inverse)
 
     def _pricing_estimate(self, oracle, n_segments: int) -> float:
@@ -592,8 +588,9 @@ class PeerSolver(SolverBase):
             return make_solution(self, problem, "skipped", None, info={"reason": reason})
         deadline = Deadline(budget.time_limit_s)
         if budget.time_limit_s is None and not self._count_limited():
-            raise ValueError(f"solver {self.name!r}: without a time limit it needs an iteration or solution "
-                             "cap (see its options), or it would not stop")
+            return make_solution(self, problem, "skipped", None, info={
+                "reason": f"{self.name} stops on its time limit alone, and the run has none: give a time limit, "
+                          f"or use {self.name}-capped (an iteration or solution cap)"})
         t0 = time.perf_counter()
         oracle = problem.oracle
         N, M, k = problem.n_robots, problem.n_sensors, problem.m_max

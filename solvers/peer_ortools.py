@@ -13,10 +13,11 @@ Graphs, integer costs, decoding, repair and pricing: :mod:`mes_bench.solvers._pe
 
 **Search.** First solution by ``first_solution`` (default ``PATH_CHEAPEST_ARC``), then the
 ``metaheuristic`` (default guided local search) until the time limit (the budget less a
-margin for building and pricing) or ``solution_limit`` solutions (``None``: no cap;
-``"auto"``, the default: :data:`AUTO_SOLUTION_LIMIT`, 100 on the ``line`` graph and 10 on
-the ``arc-state`` graph, where one solution costs about ten times as much; measured on
-6 x 10 to 10 x 20, docs/peers.md).
+margin for building and pricing) or ``solution_limit`` solutions (``None``, the default: no
+cap, so guided local search uses the whole budget as practitioners run it; ``"auto"``:
+:data:`AUTO_SOLUTION_LIMIT`, 100 on the ``line`` graph and 10 on the ``arc-state`` graph,
+where one solution costs about ten times as much, measured on 6 x 10 to 10 x 20,
+docs/peers.md; ``ortools-capped`` is the preset with ``"auto"``).
 Guided local search never stops by itself, so without a time limit a solution cap is
 needed; ``greedy_descent`` stops at its first local optimum.
 
@@ -51,7 +52,7 @@ class ORToolsPeer(PeerSolver):
     deterministic = True
     package = ("ortools.constraint_solver.pywrapcp", "ortools")
     defaults = {"cost_model": "auto", "warm_start": True, "metaheuristic": "guided_local_search", "first_solution": "path_cheapest_arc",
-                "solution_limit": "auto"}
+                "solution_limit": None}
     description = ("OR-Tools routing (guided local search), each robot a vehicle at its own depot; cost model "
                    "line (straight-line energies) or arc-state (exact), plans priced by the route oracle")
 

@@ -21,7 +21,9 @@ counts the warnings.
 
 **Stopping and seeds.** The search stops at the first of: the time limit (the budget less a
 margin for building and pricing), ``no_improvement`` iterations without a better solution,
-``max_iterations`` iterations (``None``: no cap). The seed is PyVRP's. With a given seed the
+``max_iterations`` iterations (``None``: no cap; both are ``None`` by default, so the search
+uses the whole budget, PyVRP's own ``MaxRuntime`` practice; ``pyvrp-capped`` is the preset
+with ``no_improvement = 300``, which stops long before a 10 s budget). The seed is PyVRP's. With a given seed the
 result is the same whenever a count criterion stops the search before the clock does;
 when the clock stops it, the number of iterations (hence the plan) depends on the machine.
 The seed changes the result, so the runner runs every seed.
@@ -69,7 +71,7 @@ class PyVRPPeer(PeerSolver):
     name = "pyvrp"
     deterministic = False
     package = ("pyvrp", "pyvrp")
-    defaults = {"cost_model": "auto", "warm_start": True, "no_improvement": 300, "max_iterations": None,
+    defaults = {"cost_model": "auto", "warm_start": True, "no_improvement": None, "max_iterations": None,
                 "demand": 1000}
     description = ("PyVRP iterated local search, each robot a vehicle at its own depot; cost model line "
                    "(straight-line energies) or arc-state (exact), plans priced by the route oracle")

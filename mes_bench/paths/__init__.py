@@ -6,7 +6,10 @@ admissible path-length bound that holds for its paths: ``"dubins"``, ``"turn-lin
 ``"euclid"``, :mod:`mes_bench.routes.bounds`), ``cache_key() -> dict`` (everything its
 results depend on), ``batch(starts, goals) -> (energy_j, length_m, duration_s)`` over arrays
 of poses, ``plan(start, goal) -> PathPlan`` for one segment with its geometry and profile,
-and ``warmup()`` (load its compiled kernels before any timed solve).
+``warmup()`` (load its compiled kernels before any timed solve) and, optionally, ``segment_s``
+(the seconds one planned segment takes, an order of magnitude declared with the planner and
+measured once on the README's machine with a few times' margin: what a solver may assume
+without timing the planner, so that its choices do not depend on the clock).
 
 :data:`PLANNERS` (planner name -> factory) and :data:`ENGINES` (the names of the
 engines that can price a segment, from the engine table) are what a command line offers
@@ -29,6 +32,7 @@ class Planner(Protocol):
     name: str
     engines: tuple[str, ...]
     length_bound: str
+    segment_s: float
 
     def cache_key(self) -> dict: ...
 

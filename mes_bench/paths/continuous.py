@@ -75,6 +75,9 @@ class ContinuousPlanner:
     #: The shortest path it may return between two poses is at least this long
     #: (:mod:`mes_bench.routes.bounds`): what the route oracle's admissible bounds use.
     length_bound = "dubins"
+    #: Seconds per planned segment (``segment_s``) by engine: 25 us and 17 ms measured in a batch of
+    #: random segments on the README's machine (2026-12-24), with margin.
+    SEGMENT_S = {"analytic": 1e-4, "casadi": 5e-2}
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float, max_lateral_accel: float, *,
                  radii=None, engine: str = DEFAULT_ENGINE, grid: int = 5, probe: int = 3,
@@ -98,6 +101,7 @@ class ContinuousPlanner:
             raise ValueError(f"radii must be >= min_turn_radius {self.min_turn_radius}")
         self.radii = radii
         self.engine = engine
+        self.segment_s = self.SEGMENT_S.get(engine, max(self.SEGMENT_S.values()))
         self.grid, self.probe, self.refine_margin = int(grid), int(probe), float(refine_margin)
 
     def warmup(self) -> None:

@@ -395,6 +395,9 @@ class LatticePlanner:
     #: The shortest path it may return between two poses is at least this long
     #: (:mod:`mes_bench.routes.bounds`): what the route oracle's admissible bounds use.
     length_bound = "dubins"
+    #: Seconds per planned segment: 0.34 s measured on random segments of ``r10x20_m3`` on the README's
+    #: machine (2026-12-24), with margin.
+    segment_s = 1.0
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float, max_lateral_accel: float, *,
                  grid_m: float = 0.25, n_headings: int = 20, n_speeds: int = 4, arc_chord_max_m: float = 3.0,

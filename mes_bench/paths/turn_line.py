@@ -70,6 +70,8 @@ class TurnLinePlanner:
     #: The shortest path it may return between two poses is at least this long
     #: (:mod:`mes_bench.routes.bounds`): what the route oracle's admissible bounds use.
     length_bound = "turn-line"
+    #: Seconds per planned segment: under 1 us measured in a batch on the README's machine (2026-12-24).
+    segment_s = 1e-5
 
     def __init__(self, energy: EnergyModel, min_turn_radius: float):
         if not (min_turn_radius > 0 and math.isfinite(min_turn_radius)):

@@ -12,6 +12,9 @@ Every solver has the shape of :class:`Solver` (``name``, ``kind``, ``solve``). M
 ``is_deterministic()``
     whether the seed can change the result *with these options* (a CBBA with one restart is
     deterministic, with three it is not); the runner runs deterministic cells for one seed only.
+``is_anytime()``
+    whether, with these options, it searches until its time limit whatever it has found (the
+    peers by default): the conformance kit gives such a solver short limits.
 ``in_default_run``
     whether ``mes-bench run`` without ``--solvers`` includes it.
 ``needs_table``
@@ -45,6 +48,7 @@ class SolverBase:
     name: str = ""
     kind: str = ""
     deterministic: bool = False
+    anytime: bool = False
     in_default_run: bool = True
     needs_table: bool = True
     prefers_table: bool = False
@@ -71,6 +75,10 @@ class SolverBase:
     def is_deterministic(self) -> bool:
         """Whether ``solve`` gives the same result for every seed, with these options."""
         return bool(self.deterministic)
+
+    def is_anytime(self) -> bool:
+        """Whether ``solve`` runs until its time limit whatever it has found, with these options."""
+        return bool(self.anytime)
 
     def skip(self, problem: Problem) -> str | None:
         """Why this solver declines ``problem`` (``None``: it will solve it)."""

@@ -31,7 +31,7 @@ class CoalitionBR(SolverBase):
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
                 "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
-                "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.008, "ruin_q": (5, 15), "ruin_share": 0.8,
+                "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
                 "ruin_fill": True}
 
     def __init__(self, **options):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -216,7 +217,7 @@ def test_skip_without_an_oracle(name):
 def test_arc_state_reaches_the_milp_optimum_on_small_instances(name, n, m, k, seed):
     problem = small_problem(n, m, k, seed=seed)
     opt = get_solver("milp").solve(problem, seed=0, budget=Budget(time_limit_s=60))
-    sol = get_solver(name, cost_model="arc-state").solve(problem, seed=0, budget=Budget(time_limit_s=20))
+    sol = get_solver(f"{name}-capped", cost_model="arc-state").solve(problem, seed=0, budget=Budget(time_limit_s=20))
     assert sol.info["cost_model"] == "arc-state" and sol.acceptable and sol.info["peer_plan_valid"]
     assert sol.energy_j <= opt.energy_j * (1 + 1e-9) + sol.info["rounding_bound_j"]
     assert sol.energy_j >= opt.energy_j * (1 - 1e-9)
@@ -227,7 +228,7 @@ def test_arc_state_reaches_the_milp_optimum_on_small_instances(name, n, m, k, se
 @pytest.mark.parametrize("name", PEERS)
 def test_line_model_tours_are_priced_by_the_oracle_in_their_cheaper_direction(name):
     problem = small_problem(5, 10, 3, seed=31, table=False)
-    sol = get_solver(name, cost_model="line").solve(problem, seed=0, budget=Budget(time_limit_s=10))
+    sol = get_solver(f"{name}-capped", cost_model="line").solve(problem, seed=0, budget=Budget(time_limit_s=10))
     o = problem.oracle
     assert sol.info["cost_model"] == "line" and sol.acceptable
     assert sol.energy_j == pytest.approx(sum(o.tour_energy(r, t) for r, t in enumerate(sol.tours)), rel=1e-12)
@@ -262,7 +263,7 @@ def test_cost_model_choice_follows_the_time_left(name):
     tiny = Budget(time_limit_s=0.01)
     asked = get_solver(name, cost_model="arc-state").solve(problem, seed=0, budget=tiny)
     assert asked.status == "no_solution" and not asked.has_plan and "predicted" in asked.info["cost_model_why"]
-    auto = get_solver(name).solve(problem, seed=0, budget=Budget(time_limit_s=10))
+    auto = get_solver(f"{name}-capped").solve(problem, seed=0, budget=Budget(time_limit_s=10))
     assert auto.info["cost_model"] == "arc-state" and auto.info["cost_model_option"] == "auto"
     assert auto.info["variant"] == "cost model arc-state"
     big = small_problem(10, 40, 4, seed=1, table=False)  # 10 + 400 + 1560 nodes
@@ -279,11 +280,53 @@ def _deadline(s):
 
 
 @pytest.mark.parametrize("name", PEERS)
+def test_cost_model_choice_reads_neither_the_clock_nor_the_oracle(name):
+    """The same choice on a cold oracle and on one that holds every segment, and the planner's declared
+    speed (not a measured one) decides whether the arc-state graph fits."""
+    cold = small_problem(6, 10, 3, seed=5, table=False)
+    warm = small_problem(6, 10, 3, seed=5)  # its oracle is seeded from the full table
+    solver = get_solver(name)
+    a, b = solver._choose(cold, _deadline(10)), solver._choose(warm, _deadline(10))
+    assert a[:2] == b[:2] and a[0] == "arc-state"
+    assert cold.oracle.stats()["segments_planned"] == 0  # choosing planned nothing
+
+    class Slow:  # the same planner, declared a thousand times slower
+        def __init__(self, inner):
+            self.inner = inner
+            self.segment_s = 1000 * inner.segment_s
+
+        def __getattr__(self, key):
+            return getattr(self.inner, key)
+
+    cold.oracle.planner = Slow(cold.oracle.planner)
+    model, why, _ = solver._choose(cold, _deadline(10))
+    assert model == "line" and "declares" in why
+
+
+@pytest.mark.parametrize("name", PEERS)
+def test_default_peers_use_their_whole_budget_and_capped_ones_stop_early(name):
+    assert get_solver(name).is_anytime() and not get_solver(f"{name}-capped").is_anytime()
+    problem = small_problem(5, 10, 3, seed=31, table=False)
+    limit = 3.0
+    t = time.perf_counter()
+    whole = get_solver(name, cost_model="line").solve(problem, seed=0, budget=Budget(time_limit_s=limit))
+    wall = time.perf_counter() - t
+    assert whole.acceptable and whole.info["stopped_by"] == "time_limit"
+    assert 0.6 * limit <= wall <= limit + 1.0
+    capped = get_solver(f"{name}-capped", cost_model="line").solve(problem, seed=0, budget=Budget(time_limit_s=limit))
+    assert capped.acceptable and capped.info["stopped_by"] != "time_limit"
+    # the same search, seed and start, stopped earlier: the whole budget's best is never worse
+    assert capped.energy_j >= whole.energy_j * (1 - 1e-9)
+    none = get_solver(name).solve(problem, seed=0, budget=Budget())
+    assert none.status == "skipped" and f"{name}-capped" in none.info["reason"]
+
+
+@pytest.mark.parametrize("name", PEERS)
 def test_all_robots_idle_or_one_robot(name):
     for shape in ((1, 4, 4), (4, 2, 1)):
         problem = small_problem(*shape, seed=3)
         for cm in ("line", "arc-state"):
-            sol = get_solver(name, cost_model=cm).solve(problem, seed=0, budget=Budget(time_limit_s=10))
+            sol = get_solver(f"{name}-capped", cost_model=cm).solve(problem, seed=0, budget=Budget(time_limit_s=10))
             assert sol.acceptable, (shape, cm)
             opt = get_solver("brute-force").solve(problem, seed=0, budget=Budget())
             assert sol.energy_j >= opt.energy_j * (1 - 1e-9)
@@ -338,7 +381,7 @@ def test_distance_regime_exact_optimum_equals_the_peers_best(n, m, k, seed, exac
     assert np.all(np.abs(g.cost[off] / d[off] - 1) <= 3e-3)
     opt = get_solver(exact).solve(problem, seed=0, budget=Budget(time_limit_s=60))
     assert opt.status == "optimal"
-    peers = [get_solver("pyvrp", cost_model="line").solve(problem, seed=0, budget=Budget(time_limit_s=20)),
+    peers = [get_solver("pyvrp-capped", cost_model="line").solve(problem, seed=0, budget=Budget(time_limit_s=20)),
              get_solver("ortools", cost_model="line", solution_limit=100).solve(problem, seed=0,
                                                                                 budget=Budget(time_limit_s=20))]
     for sol in peers:
