@@ -31,6 +31,7 @@ def main(argv=None) -> int:
     p.add_argument("--solver", default="branch-price")
     p.add_argument("--time-limit", type=float, default=600.0)
     p.add_argument("--planner", default="continuous")
+    p.add_argument("--seed", type=int, default=0, help="the solve's seed (default 0)")
     args = p.parse_args(argv)
 
     from mes_bench.actions import build_action_table
@@ -63,12 +64,12 @@ def main(argv=None) -> int:
         problem = Problem(table, inst.name, oracle=oracle)
     else:
         problem = Problem(None, inst.name, oracle=oracle)
-    sol = solver.solve(problem, seed=0, budget=Budget(time_limit_s=args.time_limit))
+    sol = solver.solve(problem, seed=args.seed, budget=Budget(time_limit_s=args.time_limit))
     wall = time.perf_counter() - t0
     gap = None
     if sol.lower_bound_j is not None and sol.energy_j == sol.energy_j and sol.energy_j > 0:
         gap = (sol.energy_j - sol.lower_bound_j) / sol.energy_j
-    out = {"solver": args.solver, "instance": inst.name, "robots": inst.n_robots, "sensors": inst.n_sensors,
+    out = {"solver": args.solver, "seed": args.seed, "instance": inst.name, "robots": inst.n_robots, "sensors": inst.n_sensors,
            "m_max": inst.m_max, "status": sol.status, "energy_j": sol.energy_j, "lower_bound_j": sol.lower_bound_j,
            "proven_gap": gap, "wall_s": wall, "table_s": table_s, "solve_s": sol.solve_s,
            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,

@@ -110,6 +110,12 @@ TOL = 1e-9
 BIG_CAP = 1e3
 #: A failed enumeration is tried again once the root's gap has shrunk to this share of the last try's.
 ENUM_RETRY = 0.7
+#: The start's ruin stage (:meth:`BranchPrice._start_plan`): four fixed chains of 400 steps per sensor on
+#: half of its time, not the filling chain of ``coalition-rr``'s defaults. With the filling chain the start
+#: was better (0.68-0.92% above the best-known plan of clustered_67x200 against 1.78%) but the enumeration's
+#: MIP then closed in 265 s in one of three 600 s runs and not at all in two, where with this start it
+#: closes in 72 s (HiGHS's time on the enumerated routes varies widely with the columns; docs/branch-price.md).
+START_OPTIONS = {"ruin_chains": 4, "ruin_steps": 400, "ruin_share": 0.5, "ruin_fill": False, "ruin_t1": 0.008}
 #: Bytes per unit of the label budget (a level's candidate extensions, the first count to reach
 #: ``max_labels``, with their labels: robot, nodes, sums, pending arcs, bounds, the dominance
 #: sort's keys): tracemalloc peaks of 350-355 B per candidate (6 x 40, m_max 8, random prizes,
@@ -624,7 +630,7 @@ class BranchPrice(SolverBase):
         limit = None if math.isinf(left) else float(self.options["start_share"]) * left
         if limit is not None and limit < 1e-3:
             return None
-        sol = CoalitionBR(presolve="ruin", restarts=0, actions="oracle").solve(
+        sol = CoalitionBR(presolve="ruin", restarts=0, actions="oracle", **START_OPTIONS).solve(
             problem, seed=seed, budget=Budget(time_limit_s=limit))
         if not sol.acceptable or sol.tours is None:
             return None

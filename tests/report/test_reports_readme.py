@@ -23,7 +23,11 @@ def test_every_committed_report_states_its_command_and_commit():
     assert reports  # the paper's reproduction at least
     for p in reports:
         head = "\n".join(p.read_text(encoding="utf-8").splitlines()[:HEADER_LINES])
-        assert re.search(r"`(mes-bench|pytest) [^`]+`", head), f"{p}: no command in its first {HEADER_LINES} lines"
+        # a command: the CLI, pytest, or one of the committed measurement scripts (scripts/*.py)
+        command = re.search(r"`(mes-bench|pytest) [^`]+`", head) or re.search(r"`python (scripts/\w+\.py)[^`]*`", head)
+        assert command, f"{p}: no command in its first {HEADER_LINES} lines"
+        if command.group(1).startswith("scripts/"):
+            assert (REPORTS.parent / command.group(1)).is_file(), f"{p}: names a script the repository has not"
         assert re.search(r"commit `[0-9a-f]{7,40}`", head), f"{p}: no commit in its first {HEADER_LINES} lines"
 
 

@@ -1,0 +1,63 @@
+"""The measurement scripts' arithmetic (``scripts/anytime.py``): rendered from rows, nothing run."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"script_{name}", ROOT / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _rows(cells):
+    rows = []
+    for (solver, inst, budget, seed), gap in cells.items():
+        rows.append({"instance": inst, "family": inst.split("_")[0], "n_sensors": 200, "solver": solver,
+                     "kind": "heuristic", "seed": seed, "budget_s": budget, "status": "done",
+                     "energy_j": 100.0 * (1 + gap), "wall_s": budget, "gap": gap, "source": "run"})
+    return rows
+
+
+def test_anytime_report_counts_wins_thresholds_and_missing_plans(tmp_path):
+    anytime = _load("anytime")
+    cells = {
+        # instance a: ours better at 1 s, pyvrp better at 10 s
+        ("coalition-rr", "uniform_a", 1.0, 0): 0.010, ("coalition-rr", "uniform_a", 1.0, 1): 0.012,
+        ("coalition-rr", "uniform_a", 10.0, 0): 0.008, ("coalition-rr", "uniform_a", 10.0, 1): 0.008,
+        ("pyvrp", "uniform_a", 1.0, 0): 0.030, ("pyvrp", "uniform_a", 10.0, 0): 0.001,
+        # instance b: pyvrp has no plan at 1 s; a tie at 10 s
+        ("coalition-rr", "ring_b", 1.0, 0): 0.025, ("coalition-rr", "ring_b", 10.0, 0): 0.005,
+        ("pyvrp", "ring_b", 1.0, 0): math.nan, ("pyvrp", "ring_b", 10.0, 0): 0.005,
+    }
+    rows = _rows(cells)
+    path = tmp_path / "runs.csv"
+    anytime.write_rows(rows, path)
+    again = anytime.read_rows(path)
+    assert len(again) == len(rows) and again[0]["budget_s"] == rows[0]["budget_s"]
+    text = anytime.report(again, tmp_path, "header").read_text()
+    assert (tmp_path / "figures" / "gap_vs_budget.png").is_file()
+    # ours at 1 s: medians 1.1% and 2.5%; pyvrp at 1 s: 3.0% and one instance without a plan
+    assert "| `coalition-rr` | heuristic | 1.80% / 2.50% / 0 | 0.65% / 0.80% / 0 |" in text
+    assert "| `pyvrp` | heuristic | 3.00% / 3.00% / 1 | 0.30% / 0.50% / 0 |" in text
+    # within 1%: ours at 10 s on both; within 2%: ours at 1 s on a (1.1%), 10 s on b
+    assert "| `coalition-rr` | 10 s / 10 s | 5.5 s / 10 s |" in text
+    assert "| 1 s | 2 | 0 | 0 | 100% |" in text
+    assert "| 10 s | 0 | 1 | 1 | 0% |" in text
+
+
+def test_anytime_time_to_threshold_says_when_never_reached(tmp_path):
+    anytime = _load("anytime")
+    rows = _rows({("coalition-rr", "tight_c", 1.0, 0): 0.05, ("coalition-rr", "tight_c", 10.0, 0): 0.03})
+    text = anytime.report(rows, tmp_path, "header").read_text()
+    assert "| `coalition-rr` | > 10 s / > 10 s | > 10 s / > 10 s |" in text
+    with pytest.raises(KeyError):
+        anytime.report([{k: v for k, v in rows[0].items() if k != "gap"}], tmp_path, "header")
