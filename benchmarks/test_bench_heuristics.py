@@ -23,13 +23,9 @@ SEEDS = (0, 1, 2)
 
 
 def _instances():
-    from mes_bench.instance import load_instance
+    from mes_bench.library import reference_cases
 
-    out = []
-    for path in sorted((REPO / "instances" / "lib").glob("*.json")):
-        if 160 <= load_instance(path).n_sensors <= 250:
-            out.append(path)
-    return out
+    return [path for path, _, _ in reference_cases(REPO / "instances" / "lib", min_sensors=160, max_sensors=250)]
 
 
 INSTANCES = _instances()

@@ -28,6 +28,7 @@ from pathlib import Path
 from mes_bench.errors import InputError, Issue
 from mes_bench.families import FAMILIES, family_instance, family_of
 from mes_bench.fileio import atomic_write_text, safe_name
+from mes_bench.instance import load_instance
 from mes_bench.provenance import provenance
 from mes_bench.verify import read_plan, read_references, verify_plan
 
@@ -67,6 +68,23 @@ def _spec() -> tuple[Entry, ...]:
 #: The library: 8 families at 16, 24 (small: the action table fits where m_max allows), 80 (medium)
 #: and 200 (large) sensors, 40 sensors for four of them, 120 for two, and two huge instances.
 SPEC = _spec()
+
+
+def reference_cases(lib_dir: str | Path, *, min_sensors: int = 0, max_sensors: float = math.inf,
+                    families=None) -> list[tuple[Path, object, dict]]:
+    """``(path, instance, reference row)`` of every instance of ``lib_dir`` (in file-name order) with
+    ``min_sensors <= M <= max_sensors``, of one of ``families`` (all by default), and a row in its
+    ``references.csv`` (:func:`mes_bench.verify.read_references`): what the measurement scripts and
+    benchmarks run on."""
+    lib_dir = Path(lib_dir)
+    refs = read_references(lib_dir / "references.csv")
+    out = []
+    for path in sorted(lib_dir.glob("*.json")):
+        inst = load_instance(path)
+        if (min_sensors <= inst.n_sensors <= max_sensors and inst.name in refs
+                and (families is None or family_of(inst.name) in families)):
+            out.append((path, inst, refs[inst.name]))
+    return out
 
 
 def build(out_dir: str | Path, spec: tuple[Entry, ...] = SPEC) -> list[Path]:

@@ -32,14 +32,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mes_bench.families import family_of  # noqa: E402
-from mes_bench.instance import load_instance  # noqa: E402
+from mes_bench.library import reference_cases  # noqa: E402
 from mes_bench.paths import make_planner  # noqa: E402
 from mes_bench.problem import Problem  # noqa: E402
 from mes_bench.provenance import git_commit, machine, now_utc  # noqa: E402
 from mes_bench.registry import get_solver, solver_spec  # noqa: E402
 from mes_bench.routes import RouteOracle  # noqa: E402
 from mes_bench.solving.contract import Budget  # noqa: E402
-from mes_bench.verify import read_references  # noqa: E402
 
 SOLVERS = ("coalition-rr", "pyvrp", "ortools", "branch-price")
 FIELDS = ("instance", "family", "n_sensors", "solver", "kind", "seed", "budget_s", "status", "energy_j", "wall_s",
@@ -47,12 +46,7 @@ FIELDS = ("instance", "family", "n_sensors", "solver", "kind", "seed", "budget_s
 
 
 def cases(lib: Path, min_sensors: int):
-    refs = read_references(lib / "references.csv")
-    out = []
-    for path in sorted(lib.glob("*.json")):
-        inst = load_instance(path)
-        if inst.n_sensors >= min_sensors and inst.name in refs:
-            out.append((inst, float(refs[inst.name]["best_known_j"])))
+    out = [(inst, float(ref["best_known_j"])) for _, inst, ref in reference_cases(lib, min_sensors=min_sensors)]
     return sorted(out, key=lambda c: (c[0].n_sensors, c[0].name))
 
 
@@ -70,13 +64,11 @@ def measure(args) -> list[dict]:
     budgets = sorted(args.budgets)
     rows = []
     for name in args.solvers:
-        cls = solver_spec(name).cls
-        if hasattr(cls, "warmup"):
-            cls.warmup()
+        solver_spec(name).cls.warmup()
     for inst, best in cases(lib, args.min_sensors):
         for solver in args.solvers:
             kind = solver_spec(solver).kind
-            seeds = 1 if solver_spec(solver).cls.deterministic else args.seeds
+            seeds = 1 if get_solver(solver).is_deterministic() else args.seeds
             for seed in range(seeds):
                 for budget in budgets:
                     sol, energy, wall = run_cell(inst, solver, seed, budget)
@@ -208,8 +200,7 @@ def report(rows, out: Path, header: str) -> Path:
             lines.append(f"| {b:g} s | {win} | {lose} | {tie} | {win / n:.0%} |" if n else f"| {b:g} s | - | - | - | - |")
 
     lines.append("\n## Per instance (median over seeds)\n")
-    lines.append("| instance | " + " | ".join(f"`{s}` {b:g} s" for s in solvers for b in budgets
-                                              if (s, instances[0], b) in gap or True) + " |")
+    lines.append("| instance | " + " | ".join(f"`{s}` {b:g} s" for s in solvers for b in budgets) + " |")
     lines.append("|---|" + "---|" * (len(solvers) * len(budgets)))
     for i in instances:
         lines.append(f"| {i} | " + " | ".join(_pct(med(s, i, b)) for s in solvers for b in budgets) + " |")

@@ -26,15 +26,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mes_bench.families import family_of  # noqa: E402
-from mes_bench.instance import load_instance  # noqa: E402
+from mes_bench.library import reference_cases  # noqa: E402
 from mes_bench.paths import make_planner  # noqa: E402
 from mes_bench.problem import Problem  # noqa: E402
 from mes_bench.provenance import git_commit, now_utc  # noqa: E402
 from mes_bench.registry import get_solver  # noqa: E402
 from mes_bench.routes import RouteOracle  # noqa: E402
 from mes_bench.solving.contract import Budget  # noqa: E402
-from mes_bench.verify import read_references  # noqa: E402
 
 TRAIN = ("clustered", "uniform", "heavy", "light")
 TEST = ("depot", "ring", "tight", "long")
@@ -49,13 +47,8 @@ OLD = {"ruin_chains": 4, "ruin_share": 0.5, "ruin_fill": False, "ruin_steps": 40
 
 
 def instances(families, lib: Path):
-    refs = read_references(lib / "references.csv")
-    out = []
-    for path in sorted(lib.glob("*.json")):
-        inst = load_instance(path)
-        if family_of(inst.name) in families and SIZES[0] <= inst.n_sensors <= SIZES[1] and inst.name in refs:
-            out.append((inst, refs[inst.name]["best_known_j"]))
-    return out
+    return [(inst, float(ref["best_known_j"]))
+            for _, inst, ref in reference_cases(lib, min_sensors=SIZES[0], max_sensors=SIZES[1], families=families)]
 
 
 def run(inst, options: dict, seed: int, budget: float) -> tuple[float, float]:

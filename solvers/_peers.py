@@ -95,7 +95,8 @@ WARM_SHARE = 0.25
 #: at least :data:`MIN_MARGIN_S`, plus the predicted pricing time.
 MARGIN_SHARE = 0.05
 MIN_MARGIN_S = 0.02
-#: Seconds per segment assumed for a planner that declares no ``segment_s``.
+#: Seconds per segment assumed for a planner that declares no ``segment_s`` (the cost-model choice), and
+#: for the margin's pricing estimate before the oracle has planned any segment.
 DEFAULT_SEGMENT_S = 1e-3
 
 #: The extra that brings the peers (pyproject.toml).

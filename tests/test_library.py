@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
 from mes_bench.families import FAMILIES
 from mes_bench.instance import find_instance_files, load_instance
-from mes_bench.library import SPEC, Entry, build, update_references
+from mes_bench.library import SPEC, Entry, build, reference_cases, update_references
 from mes_bench.paths import make_planner
 from mes_bench.verify import read_plan, read_references, verify_plan
 
@@ -175,3 +176,14 @@ def test_the_library_report_reads_the_run_and_the_targets(library, tmp_path):
     blocker.write_text("keep")
     assert main(["references", "report", str(library), "--time-limit", "30", "--out", str(blocker)]) == 2
     assert blocker.read_text() == "keep"
+
+
+def test_reference_cases_filter_the_committed_library_by_size_and_family():
+    lib = Path(__file__).resolve().parents[1] / "instances" / "lib"
+    large = reference_cases(lib, min_sensors=160, max_sensors=250)
+    assert len(large) == sum(160 <= e.n_sensors <= 250 for e in SPEC)
+    assert all(160 <= inst.n_sensors <= 250 and ref["best_known_j"] > 0 for _, inst, ref in large)
+    assert [p.name for p, _, _ in large] == sorted(p.name for p, _, _ in large)
+    ring = reference_cases(lib, families=("ring",))
+    assert {inst.name.split("_")[0] for _, inst, _ in ring} == {"ring"}
+    assert len(ring) == sum(e.family == "ring" for e in SPEC)
