@@ -1,5 +1,11 @@
-"""Issue 23's heuristic target as benchmarks: ``coalition-rr`` on the library's instances of 160-250
-sensors, 10 s, seeds 0-2, each case a fresh process on a cold route oracle (``scripts/exact_at_scale.py``).
+"""Issue 23's heuristic targets as benchmarks.
+
+* ``coalition-rr`` on the library's instances of 160-250 sensors, 10 s, seeds 0-2, each case a
+  fresh process on a cold route oracle (``scripts/exact_at_scale.py``).
+* ``greedy`` in oracle mode at 250 sensors, one generated instance of every family
+  (:func:`mes_bench.families.family_instance`, seed 7), a fresh route oracle each round (planner
+  kernels loaded first, outside the timing): the target is 1 s; ``extra_info`` holds the solve's
+  seconds and the segments it planned.
 
 The target: per instance the median over the three seeds within 1% of the best-known value
 (``instances/lib/references.csv``) and every run within 2%; ``meets_target`` in each case's record
@@ -62,3 +68,43 @@ def test_coalition_rr_within_the_target(benchmark, path, seed):
         median = float(np.median(list(_RESULTS[path.stem].values())))
         benchmark.extra_info["median_above_best_known"] = median
         benchmark.extra_info["median_meets_target"] = median <= 0.01
+
+
+GREEDY_SENSORS = 250
+
+
+def _families():
+    from mes_bench.families import FAMILIES
+
+    return list(FAMILIES)
+
+
+@pytest.mark.benchmark(group="greedy at 250 sensors, cold oracle")
+@pytest.mark.parametrize("family", _families())
+def test_greedy_at_250_sensors(benchmark, family):
+    from mes_bench.families import family_instance
+    from mes_bench.paths import make_planner
+    from mes_bench.problem import Problem
+    from mes_bench.registry import get_solver
+    from mes_bench.routes import RouteOracle
+    from mes_bench.solving.contract import Budget
+
+    inst = family_instance(family, GREEDY_SENSORS, None, 7)
+    make_planner("continuous", inst).warmup()
+    runs = []
+
+    def setup():
+        problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("continuous", inst)))
+        return (problem,), {}
+
+    def run(problem):
+        sol = get_solver("greedy").solve(problem, seed=0, budget=Budget(time_limit_s=30))
+        runs.append({"solve_s": sol.solve_s, "planned": problem.oracle.stats()["segments_planned"],
+                     "energy_j": sol.energy_j})
+        return sol
+
+    sol = benchmark.pedantic(run, setup=setup, rounds=3, iterations=1)
+    assert sol.acceptable and sol.info["actions"] == "oracle"
+    benchmark.extra_info.update({"instance": inst.name, "runs": runs,
+                                 "median_solve_s": float(np.median([r["solve_s"] for r in runs])),
+                                 "within_1s": bool(np.median([r["solve_s"] for r in runs]) <= 1.0)})

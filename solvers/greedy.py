@@ -15,6 +15,14 @@ steps and re-priced only when its tour changes (the only robot whose costs chang
 visited sensor is struck out of every robot's costs), so a step prices at most one
 robot's ``M x m_max`` insertions.
 
+In oracle mode the insertions are priced lazily: a robot's candidates first get an
+admissible lower bound that plans nothing (:meth:`~mes_bench.routes.RouteOracle.trusted_tour_lower_bounds`:
+the tour's planned segments exactly, its new ones by their segment bounds), and a
+candidate's tour is planned only while its bound could still beat the cheapest exact
+insertion. The step taken is the lowest-indexed exact minimum with no bound below or equal
+to it left unplanned, so the plan is the one full pricing gives, bit for bit, while far
+fewer segments are planned (most insertions are far from any tour and never planned).
+
 Time limit: the clock is checked before every step; when it runs out the partial plan is
 returned with status ``time_limit`` (not acceptable: some sensors are not visited).
 """
@@ -48,6 +56,10 @@ def insertion_sequences(seq: list[int], M: int, K: int) -> np.ndarray:
     return out
 
 
+#: Oracle mode: most candidate tours planned in one batch while settling a step.
+SETTLE_BATCH = 4
+
+
 class GreedyInsertion(SolverBase):
     name = "greedy"
     kind = "heuristic"
@@ -79,10 +91,14 @@ class GreedyInsertion(SolverBase):
             cost = np.full((N, M, K), np.inf)          # insertion costs, cached per robot
             visited = np.zeros(M, dtype=bool)
 
+            exact = np.ones((N, M, K), dtype=bool)     # oracle mode: which costs are planned, not bounds
+            oracle = problem.oracle
+
             def price(r: int) -> None:
                 L = len(seqs[r])
                 if L >= K:
                     cost[r] = np.inf
+                    exact[r] = True
                     return
                 cand = insertion_sequences(seqs[r], M, K)            # (M, K, L + 1)
                 ok = (np.arange(K) <= L)[None, :] & ~np.isin(np.arange(M), seqs[r])[:, None]
@@ -91,8 +107,36 @@ class GreedyInsertion(SolverBase):
                 if mode == "table":
                     new[ok] = [E[r, table.index_of(list(s))] for s in rows]
                 else:
-                    new[ok] = problem.oracle.tour_energies(r, rows)
+                    lower, known = oracle.trusted_tour_lower_bounds(np.full(len(rows), r, dtype=np.int64), rows)
+                    new[ok] = lower
+                    exact[r] = True
+                    exact[r][ok] = known
                 cost[r] = new - base[r]
+
+            def settle(live: np.ndarray) -> None:
+                """Plan candidates until the first minimum of ``live`` is exact and no bound at or
+                below it is left (oracle mode; ``live`` is updated with ``cost``)."""
+                while True:
+                    open_ = ~exact & np.isfinite(live)
+                    if not open_.any():
+                        return
+                    known = np.where(exact, live, np.inf)
+                    best = known.min()
+                    todo = np.flatnonzero(open_ & (live <= best))
+                    if todo.size == 0:
+                        return
+                    if todo.size > SETTLE_BATCH:
+                        todo = todo[np.argsort(live.flat[todo], kind="stable")[:SETTLE_BATCH]]
+                    r, s, pos = np.unravel_index(todo, live.shape)
+                    cand = np.full((len(todo), K), -1, dtype=np.int64)
+                    for rr in np.unique(r):
+                        sel = np.flatnonzero(r == rr)
+                        L = len(seqs[rr])
+                        cand[sel, :L + 1] = insertion_sequences(seqs[rr], M, K)[s[sel], pos[sel]]
+                    e = oracle.trusted_tour_energies(r.astype(np.int64), cand)
+                    cost[r, s, pos] = e - base[r]
+                    live[r, s, pos] = cost[r, s, pos]
+                    exact[r, s, pos] = True
 
             status, steps = "done", 0
             for r in range(N):
@@ -105,6 +149,8 @@ class GreedyInsertion(SolverBase):
                     status = "time_limit"
                     break
                 live = np.where(visited[None, :, None], np.inf, cost)
+                if mode == "oracle":
+                    settle(live)
                 k = int(np.argmin(live))                 # first minimum: lowest robot, sensor, position
                 if not np.isfinite(live.flat[k]):        # cannot happen for validated instances
                     break

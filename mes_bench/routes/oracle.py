@@ -285,6 +285,34 @@ class RouteOracle:
         seg[valid] = self._energy(robot[rows], codes[:, 0], codes[:, 1], codes[:, 2])
         return seg.sum(axis=1)
 
+    def trusted_tour_lower_bounds(self, robot: np.ndarray, seqs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Admissible lower bounds on :meth:`tour_energies` of valid ``int64`` tours, planning nothing.
+
+        Each segment counts its planned energy where the memo holds it and its segment bound
+        otherwise, added left to right in the same positions as :meth:`tour_energies`. Rounded
+        addition is monotone, so a bound is never above the tour's energy in floating point
+        either, and it equals it bit for bit when every segment was planned: the second array
+        says which tours those are (their bound *is* their energy).
+        """
+        n, width = seqs.shape
+        w = max(width, self.m_max)
+        padded = np.full((n, w), -1, dtype=np.int64)
+        padded[:, :width] = seqs
+        triples, valid = sequence_triples(padded, self.n_sensors)
+        rows = np.nonzero(valid)[0]
+        codes = triples[valid]
+        kind, idx = self.memo.keys(robot[rows], codes[:, 0], codes[:, 1], codes[:, 2], check=False)
+        known = self.memo.get(kind, idx)
+        missing = np.isnan(known)
+        if missing.any():
+            m = np.flatnonzero(missing)
+            known[m] = self._bound(robot[rows[m]], codes[m, 0], codes[m, 1], codes[m, 2])
+        seg = np.zeros(valid.shape)
+        seg[valid] = known
+        exact = np.ones(n, dtype=bool)
+        exact[rows[missing]] = False
+        return seg.sum(axis=1), exact
+
     def tour_energy(self, robot: int, seq) -> float:
         """Energy (J) of one tour: sensor indices in visiting order (0 for the empty tour)."""
         seq = [int(s) for s in seq]

@@ -133,3 +133,28 @@ def test_seeding_from_a_cached_table_makes_the_oracle_free(tmp_path):
     other = other.model_copy(update={"sensors": [s.model_copy(update={"id": f"S{i}"}) for i, s in enumerate(other.sensors)]})
     with pytest.raises(ValueError, match="another instance"):
         RouteOracle.from_table(other, planner, table)
+
+
+@pytest.mark.parametrize("planner_name", ["continuous", "turn-line"])
+def test_tour_lower_bounds_plan_nothing_never_exceed_and_are_exact_once_planned(planner_name):
+    inst = make_instance(3, 7, 3, 4)
+    counting = CountingPlanner(make_planner(planner_name, inst))
+    oracle = RouteOracle(inst, counting)
+    rng = np.random.default_rng(0)
+    seqs = np.full((40, 3), -1, dtype=np.int64)
+    for i in range(len(seqs)):
+        k = int(rng.integers(1, 4))
+        seqs[i, :k] = rng.choice(7, size=k, replace=False)
+    robot = rng.integers(0, 3, size=len(seqs)).astype(np.int64)
+    oracle.trusted_tour_energies(robot[:10], seqs[:10])         # some tours planned, the rest not
+    calls = counting.calls
+    lower, exact = oracle.trusted_tour_lower_bounds(robot, seqs)
+    assert counting.calls == calls                               # nothing planned
+    assert exact[:10].all() and not exact[10:].all()
+    energy = oracle.trusted_tour_energies(robot, seqs)
+    assert np.all(lower <= energy)
+    np.testing.assert_array_equal(lower[exact], energy[exact])   # bit for bit where planned
+    assert np.all(lower[~exact] < energy[~exact])
+    lower2, exact2 = oracle.trusted_tour_lower_bounds(robot, seqs)
+    assert exact2.all()
+    np.testing.assert_array_equal(lower2, energy)

@@ -47,6 +47,18 @@ def test_table_oracle_and_reference_agree(shape, seed):
     assert a.iterations == shape[1]
 
 
+def test_oracle_mode_plans_only_insertions_that_could_win():
+    """Lazy pricing: on 60 spread sensors, the oracle plans fewer segments than the eager first
+    round alone would (every robot's single-sensor tours: ``2 N M`` segments), and the plan is
+    still the reference's."""
+    N, M, K = 20, 60, 3
+    problem = small_problem(N, M, K, seed=5, table=False)
+    sol = get_solver("greedy").solve(problem, seed=0, budget=Budget())
+    planned = problem.oracle.stats()["segments_planned"]
+    assert sol.acceptable and planned < 2 * N * M
+    assert sol.tours == slow_greedy(problem.oracle, N, M, K)
+
+
 def test_forced_table_mode_without_a_table_is_skipped():
     problem = small_problem(2, 4, 2, seed=0, table=False)
     sol = get_solver("greedy", actions="table").solve(problem, seed=0, budget=Budget())
