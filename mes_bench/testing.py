@@ -35,6 +35,7 @@ KIND_STATUSES = {
     "bound": {"optimal", "time_limit", "no_solution", "infeasible"},
     "heuristic": {"done", "time_limit", "no_solution"},
     "learner": {"converged", "max_iter", "time_limit", "done"},
+    "local-search": {"converged", "max_iter", "time_limit", "done"},
 }
 
 
@@ -164,8 +165,8 @@ def check_degenerate_instances(name: str, make) -> None:
             continue
         if sol.kind == "exact":
             assert sol.status == "optimal" and sol.acceptable, f"{name}: {shape}: {sol.status}"
-        if sol.kind == "heuristic":
-            assert sol.acceptable, f"{name}: {shape}: heuristic plan not acceptable"
+        if sol.kind in ("heuristic", "local-search"):
+            assert sol.acceptable, f"{name}: {shape}: {sol.kind} plan not acceptable"
         if sol.kind == "bound":
             assert sol.lower_bound_j is not None and sol.lower_bound_j > 0, f"{name}: {shape}: no positive bound"
 

@@ -72,3 +72,11 @@ def test_default_run_and_determinism_flags():
     assert solver_spec("milp").in_default_run
     assert get_solver("cbba").is_deterministic() and not get_solver("cbba", restarts=3).is_deterministic()
     assert get_solver("milp").is_deterministic() and not get_solver("fictitious-play").is_deterministic()
+
+
+def test_kind_tells_the_papers_learners_from_local_search():
+    paper = ("best-response", "fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1", "geometric-fp-0.05",
+             "jsfp-inertia")
+    assert {solver_spec(n).kind for n in paper} == {"learner"}
+    assert {solver_spec(n).kind for n in ("coalition-br", "coalition-rr")} == {"local-search"}
+    assert solver_spec("greedy").kind == "heuristic"

@@ -9,9 +9,16 @@ import pandas as pd
 
 from mes_bench.plotting.figure import new_figure, save_figure
 
-#: One colour per solver of the study (4 exact models and a panel of 9: 13 names); more would repeat.
+#: One colour per solver of the study (4 exact models and a panel of 15: 19 names); more would repeat.
 PALETTE = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
-           "tab:gray", "tab:olive", "tab:cyan", "black", "gold", "navy", "lime", "magenta", "teal"]
+           "tab:gray", "tab:olive", "tab:cyan", "black", "gold", "navy", "lime", "magenta", "teal",
+           "darkred", "slateblue", "sandybrown", "darkgreen"]
+
+
+def solver_colours(names) -> dict:
+    """A colour per solver, from its place in ``names`` (the study's full list): the same solver has
+    the same colour in every figure drawn from the same list."""
+    return {n: PALETTE[i % len(PALETTE)] for i, n in enumerate(names)}
 
 
 def _size_axis(ax, sizes) -> None:
@@ -29,7 +36,7 @@ def scale_figure(wall: pd.DataFrame, gap: pd.DataFrame, sizes, exact, panel, pat
     ``wall`` and ``gap`` are indexed by ``(m_max, n_sensors)`` with one column per solver.
     """
     names = list(exact) + list(panel)
-    colour = {n: PALETTE[i % len(PALETTE)] for i, n in enumerate(names)}
+    colour = solver_colours(names)
     ms = sorted(wall.index.get_level_values(0).unique())
     fig = new_figure(6.0 * max(2, len(ms)), 9.5)
     for col, k in enumerate(ms):
@@ -62,13 +69,14 @@ def scale_figure(wall: pd.DataFrame, gap: pd.DataFrame, sizes, exact, panel, pat
     return save_figure(fig, path)
 
 
-def reference_figure(ref: pd.DataFrame, learners, path: Path) -> Path:
+def reference_figure(ref: pd.DataFrame, learners, path: Path, names=None) -> Path:
     """Speed-up over ``branch-price`` to a 1% proven gap and gap to its bound, one column per ``m_max``.
 
     ``ref`` is :func:`mes_bench.studies.scale.reference_frame`; hollow markers are lower bounds
-    on the speed-up (branch-price never reached 1% within its limit).
+    on the speed-up (branch-price never reached 1% within its limit). ``names``: the study's full
+    list of solvers, which fixes the colours (as in :func:`scale_figure`); default ``learners``.
     """
-    colour = {n: PALETTE[i % len(PALETTE)] for i, n in enumerate(learners)}
+    colour = solver_colours(list(names) if names is not None else list(learners))
     ms = sorted(ref["m_max"].unique())
     fig = new_figure(6.0 * max(2, len(ms)), 9.5)
     for col, k in enumerate(ms):

@@ -97,7 +97,7 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-_KIND_ORDER = {"exact": 0, "heuristic": 1, "learner": 2, "bound": 3}
+_KIND_ORDER = {"exact": 0, "local-search": 1, "heuristic": 2, "learner": 3, "bound": 4}
 
 
 def _rank_key(row) -> tuple:

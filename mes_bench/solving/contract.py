@@ -4,7 +4,7 @@
 
     class Solver(Protocol):
         name: str      # "milp", "jsfp-inertia", ...
-        kind: str      # "learner" | "exact" | "bound" | "heuristic"
+        kind: str      # "learner" | "local-search" | "exact" | "bound" | "heuristic"
         def solve(self, problem: Problem, *, seed: int, budget: Budget) -> Solution: ...
 
 Statuses (a few honest words, like cvxpy's status map):
@@ -35,7 +35,7 @@ import numpy as np
 
 from mes_bench.problem import Problem
 
-KINDS = ("learner", "exact", "bound", "heuristic")
+KINDS = ("learner", "local-search", "exact", "bound", "heuristic")
 STATUSES = ("optimal", "time_limit", "no_solution", "infeasible", "converged", "max_iter",
             "done", "skipped", "error")
 

@@ -58,7 +58,11 @@ DEFAULT_LARGE_SIZES = (40, 80, 120, 200)
 DEFAULT_LARGE_M = (3, 5)
 DEFAULT_LARGE_TIME_LIMIT = 300.0
 EXACT = ("milp", "milp-full", "milp-compact", "branch-price")
-PANEL = ("coalition-br", "coalition-rr", "jsfp-marden", "log-linear", "fictitious-play", "cbba", "lp-round", "greedy", "lp-bound")
+#: The learners the paper names (best response, FP, the three geometric FPs, JSFP with inertia).
+PAPER_LEARNERS = ("best-response", "fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1", "geometric-fp-0.05",
+                  "jsfp-inertia")
+PANEL = ("coalition-br", "coalition-rr") + PAPER_LEARNERS + ("jsfp-marden", "log-linear", "cbba", "lp-round", "greedy",
+                                                              "lp-bound")
 REFERENCE = "branch-price"
 #: Gaps to a proven bound below ``-GAP_TOL`` mean a wrong bound or a mispriced plan.
 GAP_TOL = 1e-9
@@ -169,7 +173,7 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
                  exact, panel, out_dir / "figures" / "scale.png")
     learners = [n for n in panel if n in set(ref["solver"])] if len(ref) else []
     if learners:
-        reference_figure(ref, learners, out_dir / "figures" / "reference.png")
+        reference_figure(ref, learners, out_dir / "figures" / "reference.png", names=exact + panel)
     limits = {"table": time_limit_s, "oracle": large_time_limit_s, "bp_max_labels": bp_max_labels}
     atomic_write_text(out_dir / "report.md", render(df, exact, panel, dropped, seeds, limits,
                                                     time.perf_counter() - t_start, ref=ref))
@@ -253,7 +257,7 @@ def reference_frame(df: pd.DataFrame, learners) -> pd.DataFrame:
     (True: branch-price never got there, so the speed-up is at least the value given).
     Instances where branch-price did not run (or found nothing) are left out.
     """
-    cols = ["m_max", "n_sensors", "n_robots", "instance", "oracle_only", "solver", "bp_status", "bp_stopped_by", "bp_energy_j",
+    cols = ["m_max", "n_sensors", "n_robots", "instance", "oracle_only", "solver", "kind", "bp_status", "bp_stopped_by", "bp_energy_j",
             "bound_j", "bp_gap", "bp_s", "bp_1pct_s", "bp_segments", "bp_planning_s", "wall_s", "gap_bound", "acceptable",
             "speedup_opt", "opt_censored", "speedup_1pct", "pct_censored", "min_gap_bound"]
     bp = df[(df["solver"] == REFERENCE) & df["status"].isin(["optimal", "time_limit"])]
@@ -282,6 +286,7 @@ def reference_frame(df: pd.DataFrame, learners) -> pd.DataFrame:
             out.append({
                 "m_max": int(b["m_max"]), "n_sensors": int(b["n_sensors"]), "n_robots": int(b["n_robots"]),
                 "instance": inst, "oracle_only": bool(b.get("oracle_only", False)), "solver": name,
+                "kind": str(runs["kind"].iloc[0]),
                 "bp_status": b["status"], "bp_stopped_by": info.get("stopped_by") or "", "bp_energy_j": e_bp, "bound_j": lb, "bp_gap": gap_bp, "bp_s": bp_s,
                 "bp_1pct_s": t1 if t1 is not None else math.nan,
                 "bp_segments": info.get("segments_planned", math.nan),
@@ -395,13 +400,14 @@ def render_reference(ref: pd.DataFrame, limits) -> list[str]:
     L.append("Smallest size from which the median speed-up stays at or above the threshold at every larger size "
              "measured (a `>=` value counts only if its bound does; `never`: not at the largest size).")
     L.append("")
-    L.append("| learner | m_max | to opt. >= 1x from M = | to opt. >= 10x from M = | to 1% >= 1x from M = | "
+    kinds = dict(zip(ref["solver"], ref["kind"]))
+    L.append("| solver | kind | m_max | to opt. >= 1x from M = | to opt. >= 10x from M = | to 1% >= 1x from M = | "
              "to 1% >= 10x from M = |")
-    L.append("|---|---|---|---|---|---|")
+    L.append("|---|---|---|---|---|---|---|")
     for _, r in cr.iterrows():
         f = ["never" if (v is None or (isinstance(v, float) and not np.isfinite(v))) else str(int(v))
              for v in (r["opt_1x"], r["opt_10x"], r["1pct_1x"], r["1pct_10x"])]
-        L.append(f"| `{r['solver']}` | {r['m_max']} | " + " | ".join(f) + " |")
+        L.append(f"| `{r['solver']}` | {kinds.get(r['solver'], '')} | {r['m_max']} | " + " | ".join(f) + " |")
     L.append("")
     for k in sorted(ref["m_max"].unique()):
         part = ref[ref["m_max"] == k]
@@ -439,6 +445,7 @@ def render_reference(ref: pd.DataFrame, limits) -> list[str]:
         L.append("Cells: median wall time, median gap to the bound, speed-up to optimality / to a 1% proven gap.")
         L.append("")
     L.extend(best_learners(ref))
+    L.extend(paper_learners_at_largest(ref))
     worst = ref["min_gap_bound"].min()
     if np.isfinite(worst) and worst < -GAP_TOL:
         L.append(f"**Warning**: a plan is below the proven bound (gap {100 * worst:.3g}%): a bound or a price is wrong.")
@@ -448,8 +455,10 @@ def render_reference(ref: pd.DataFrame, limits) -> list[str]:
 
 def best_learners(ref: pd.DataFrame, within: float = 0.02) -> list[str]:
     """Per size: the learner closest to the bound, and the fastest one within ``within`` of it (the issue's target)."""
-    L = [f"### Best learner per size (the target: within {100 * within:g}% of the bound, 10x faster than "
+    L = [f"### Best solver per size (the target: within {100 * within:g}% of the bound, 10x faster than "
          "`branch-price` to 1%)", "",
+         "Each solver is named with its kind: `learner` (game-theoretic, as in the paper), `local-search`, "
+         "`heuristic`.", "",
          f"| m_max | sensors | closest to the bound | its speed-up to 1% | fastest within {100 * within:g}% | "
          "its gap, speed-up to 1% |", "|---|---|---|---|---|---|"]
     for (k, M), g in ref.groupby(["m_max", "n_sensors"], sort=True):
@@ -460,10 +469,35 @@ def best_learners(ref: pd.DataFrame, within: float = 0.02) -> list[str]:
         best = g.loc[g["gap_bound"].idxmin()]
         near = g[g["gap_bound"] <= within + GAP_TOL]
         fast = near.loc[near["speedup_1pct"].idxmax()] if len(near) else None
-        L.append(f"| {k} | {M} | `{best['solver']}` {_fmt_pct(best['gap_bound'])} | "
+        L.append(f"| {k} | {M} | `{best['solver']}` ({best['kind']}) {_fmt_pct(best['gap_bound'])} | "
                  f"{_fmt_x(best['speedup_1pct'], best['pct_censored'])} | "
-                 + (f"`{fast['solver']}` | {_fmt_pct(fast['gap_bound'])}, {_fmt_x(fast['speedup_1pct'], fast['pct_censored'])} |"
+                 + (f"`{fast['solver']}` ({fast['kind']}) | {_fmt_pct(fast['gap_bound'])}, "
+                    f"{_fmt_x(fast['speedup_1pct'], fast['pct_censored'])} |"
                     if fast is not None else "none | - |"))
+    L.append("")
+    return L
+
+
+def paper_learners_at_largest(ref: pd.DataFrame) -> list[str]:
+    """The paper's learners at the largest size of each ``m_max``: gap to the bound and speed-ups, and the best of them."""
+    part = ref[ref["solver"].isin(PAPER_LEARNERS)]
+    if part.empty:
+        return []
+    L = ["### The paper's learners at the largest size", "",
+         "The learners the paper names (`kind` learner), at the largest size of each `m_max`: median wall time, "
+         "median gap to the bound, speed-up over `branch-price` to optimality and to a 1% proven gap. **Best**: "
+         "the one closest to the bound.", "",
+         "| m_max | sensors | learner | wall (s) | gap to bound | speed-up to opt. | speed-up to 1% |",
+         "|---|---|---|---|---|---|---|"]
+    for k, g in part.groupby("m_max", sort=True):
+        top = g[g["n_sensors"] == g["n_sensors"].max()]
+        finite = top[np.isfinite(top["gap_bound"])]
+        best = finite.loc[finite["gap_bound"].idxmin(), "solver"] if len(finite) else None
+        for _, r in top.iterrows():
+            mark = " (best)" if r["solver"] == best else ""
+            L.append(f"| {k} | {r['n_sensors']} | `{r['solver']}`{mark} | {_fmt_s(r['wall_s'])} | "
+                     f"{_fmt_pct(r['gap_bound'])} | {_fmt_x(r['speedup_opt'], r['opt_censored'])} | "
+                     f"{_fmt_x(r['speedup_1pct'], r['pct_censored'])} |")
     L.append("")
     return L
 

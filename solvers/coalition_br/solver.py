@@ -24,7 +24,7 @@ from mes_bench.solvers.coalition_br.table import TABLE_MAX_SENSORS, TablePricer,
 
 class CoalitionBR(SolverBase):
     name = "coalition-br"
-    kind = "learner"
+    kind = "local-search"
     description = "two-robot coalitional best response (pairwise re-split; two-route exchange) with kicks"
     needs_table = False
     prefers_table = True

@@ -13,7 +13,8 @@ from mes_bench.problem import sensor_cost_scale
 from tests.helpers import make_problem
 
 #: Table-only problems here; ``coalition-rr`` needs the route oracle's bounds (tests/solvers/test_ruin.py).
-LEARNERS = [n for n in solver_names("learner") if solver_spec(n).defaults.get("presolve") != "ruin"]
+LEARNERS = [n for n in solver_names("learner") + solver_names("local-search")
+            if solver_spec(n).defaults.get("presolve") != "ruin"]
 #: Learners whose theory promises convergence to a pure Nash equilibrium in potential games
 #: (Marden et al. 2009 for JSFP with inertia; Monderer and Shapley 1996 for FP; log-linear
 #: freezes at a potential maximiser as the temperature falls).

@@ -108,7 +108,7 @@ def test_every_status_of_the_table_is_accepted(problem):
     documented = {"optimal", "time_limit", "no_solution", "infeasible", "converged", "max_iter", "done",
                   "skipped", "error"}
     assert set(STATUSES) == documented
-    assert set(KINDS) == {"learner", "exact", "bound", "heuristic"}
+    assert set(KINDS) == {"learner", "local-search", "exact", "bound", "heuristic"}
     for status in documented:
         assert make_solution(Fake(), problem, status, None).status == status
 

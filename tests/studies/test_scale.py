@@ -16,7 +16,8 @@ from mes_bench.bench.runner import prepare
 from mes_bench.cli import main
 from mes_bench.generate import generate_instance
 from mes_bench.studies.scale import (GAP_TOL, _run_cold, best_bounds, crossing, large_robots, reference_crossings,
-                                     reference_frame, run_scale, time_to_gap)
+                                     reference_frame, run_scale, time_to_gap,
+                                     PAPER_LEARNERS, paper_learners_at_largest)
 
 
 # -- time to a proven gap, read from the trace ------------------------------------------------------
@@ -110,6 +111,24 @@ def test_best_bound_prefers_a_proved_optimum_and_ignores_heuristics():
     assert r["pct_censored"] and r["speedup_1pct"] == pytest.approx(4.0)
 
 
+def test_paper_learners_at_largest_marks_the_closest_to_the_bound():
+    rows = []
+    for M, gaps in ((40, {"fictitious-play": 0.01, "jsfp-inertia": 0.20}), (200, {"fictitious-play": 0.08,
+                                                                               "jsfp-inertia": 0.05})):
+        for name, g in gaps.items():
+            rows.append({"m_max": 5, "n_sensors": M, "solver": name, "kind": "learner", "wall_s": 1.0,
+                         "gap_bound": g, "speedup_opt": 3.0, "opt_censored": True, "speedup_1pct": 2.0,
+                         "pct_censored": False})
+    rows.append({"m_max": 5, "n_sensors": 200, "solver": "coalition-rr", "kind": "local-search", "wall_s": 1.0,
+                 "gap_bound": 0.001, "speedup_opt": 3.0, "opt_censored": True, "speedup_1pct": 2.0,
+                 "pct_censored": False})
+    lines = paper_learners_at_largest(pd.DataFrame(rows))
+    body = [x for x in lines if x.startswith("| 5 |")]
+    assert len(body) == 2 and all("| 200 |" in x for x in body)      # the largest size only, paper learners only
+    assert any("`jsfp-inertia` (best)" in x and "5.00%" in x for x in body)
+    assert not any("coalition-rr" in x for x in body)
+
+
 # -- a real tiny study: bounds hold, times read right, each oracle cell cold --------------------------
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
@@ -130,6 +149,9 @@ def test_tiny_study_gaps_to_the_bound_are_never_negative(tiny):
     assert (ok["energy_j"] >= ok["instance"].map(bounds) * (1 - GAP_TOL)).all()
     text = (out / "report.md").read_text()
     assert "## Against `branch-price`" in text and "What the times include" in text
+    assert set(PAPER_LEARNERS) <= set(df["solver"])            # the paper's learners are in the panel
+    assert set(df.loc[df["solver"].isin(PAPER_LEARNERS), "kind"]) == {"learner"}
+    assert "### The paper's learners at the largest size" in text
     assert (out / "figures" / "reference.png").stat().st_size > 5000
 
 
