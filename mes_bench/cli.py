@@ -189,6 +189,8 @@ def cmd_generate(args) -> int:
 def cmd_import(args) -> int:
     from mes_bench.importers import write_instance
 
+    if _unusable_output(args.out):  # before reading anything: never a folder, a device, a pipe
+        return EXIT_BAD_INPUT
     kw = {"m_max": args.m_max, "heading": args.heading, "scale": args.scale, "name": args.name,
           "comm_range": args.comm_range}
     if args.format == "cordeau":
@@ -199,7 +201,12 @@ def cmd_import(args) -> int:
         from mes_bench.importers.vrplib_files import import_vrplib
 
         result = import_vrplib(args.file, robots=args.robots, **kw)
-    write_instance(result.instance, args.out, source=args.file)
+    try:
+        write_instance(result.instance, args.out, source=args.file)
+    except OSError as exc:
+        _err(f"{args.out}: --out: cannot write: {(exc.strerror or str(exc)).lower()}; nothing was written "
+             "(any earlier file there is unchanged)")
+        return EXIT_WRITE_FAILED
     inst = result.instance
     print(f"wrote {args.out}: {inst.name}, {inst.n_robots} robots, {inst.n_sensors} sensors, m_max {inst.m_max}")
     for note in result.notes:

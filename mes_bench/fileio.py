@@ -94,9 +94,49 @@ def _reason(exc: OSError) -> str:
     return (exc.strerror or str(exc)).lower()
 
 
-#: Entries of a run folder that must be regular files if they exist, and folders that must be folders.
-RUN_FILES = ("cells.jsonl", "traces.jsonl", "results.csv", "groups.csv", "report.md")
-RUN_FOLDERS = ("figures",)
+#: Entries of a run folder that must be regular files if they exist, and folders that must be folders
+#: (neither may be a symbolic link: a run never writes through one).
+RUN_FILES = ("cells.jsonl", "traces.jsonl", "results.csv", "groups.csv", "report.md", "run.json", ".lock",
+             ".running")
+RUN_FOLDERS = ("figures", "plans")
+
+
+def open_regular(path: str | Path, mode: str):
+    """``open(path, mode)`` for a run folder's own files, refusing to follow a symbolic link or to
+    open anything but a regular file (a FIFO, a device, a socket).
+
+    ``mode`` is one of ``"r"``, ``"rb"``, ``"rb+"``, ``"w"``, ``"a"``, ``"a+"`` (text modes UTF-8).
+    The file is opened without following a link (``O_NOFOLLOW``) and without blocking on a FIFO
+    (``O_NONBLOCK``, cleared once it is known to be a regular file), so a link or a special file
+    planted under the name raises :class:`OSError` before a byte is read or written.
+    """
+    flags = {"r": os.O_RDONLY, "rb": os.O_RDONLY, "rb+": os.O_RDWR, "w": os.O_WRONLY | os.O_CREAT | os.O_TRUNC,
+             "a": os.O_WRONLY | os.O_CREAT | os.O_APPEND, "a+": os.O_RDWR | os.O_CREAT | os.O_APPEND}[mode]
+    flags |= getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    if "w" in mode and not stat_is_regular_or_absent(path):
+        raise OSError(f"{path} is not a regular file")
+    fd = os.open(path, flags & ~os.O_TRUNC if "w" in mode else flags, 0o666)
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(f"{path} is not a regular file")
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        if "w" in mode:
+            os.ftruncate(fd, 0)
+    except BaseException:
+        os.close(fd)
+        raise
+    if "b" in mode:
+        return os.fdopen(fd, mode)
+    return os.fdopen(fd, mode, encoding="utf-8")
+
+
+def stat_is_regular_or_absent(path: str | Path) -> bool:
+    """Whether ``path`` does not exist or is a regular file itself (a link is neither)."""
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except FileNotFoundError:
+        return True
 
 
 def output_dir_problem(path: str | Path, files: tuple[str, ...] = RUN_FILES,
@@ -116,10 +156,14 @@ def output_dir_problem(path: str | Path, files: tuple[str, ...] = RUN_FILES,
                 return f"is {kind}; expected a folder"
             for name in files:
                 p = path / name
-                if (p.exists() or p.is_symlink()) and not p.is_file():
+                if p.is_symlink():
+                    return f"{p} is a symbolic link; a run never writes through one: move it away"
+                if p.exists() and not p.is_file():
                     return f"{p} is not a regular file (a folder?); move it away"
             for name in folders:
                 p = path / name
+                if p.is_symlink():
+                    return f"{p} is a symbolic link; a run never writes through one: move it away"
                 if p.exists() and not p.is_dir():
                     return f"{p} is not a folder; move it away"
             probe_in = path

@@ -38,7 +38,7 @@ field                           range                unit
 ``energy.c1``                   ``[1e-6, 1e6]``      J s^3/m^2
 ``energy.c2``                   ``[0, 1e6]``         J s/m^2
 ``energy.c3``                   ``[0, 1e6]``         J/m
-``energy.c4``                   ``[0, 1e6]``         W
+``energy.c4``                   ``[1e-6, 1e6]``      W
 ``energy.v_max``                ``[1e-3, 100]``      m/s
 ``vehicle.min_turn_radius``     ``[1e-3, 1e3]``      m
 ``vehicle.max_lateral_accel``   ``[1e-3, 1e3]``      m/s^2
@@ -103,8 +103,11 @@ COORD_LIMIT_M = 1e6
 #: ``energy.c1`` range, J s^3/m^2 (must be > 0: it is the only term that penalises
 #: acceleration).
 C1_RANGE = (1e-6, 1e6)
-#: Upper bound of ``energy.c2`` (J s/m^2), ``c3`` (J/m) and ``c4`` (W); each may be 0.
+#: Upper bound of ``energy.c2`` (J s/m^2), ``c3`` (J/m) and ``c4`` (W); ``c2`` and ``c3`` may be 0.
 C234_MAX = 1e6
+#: ``energy.c4`` range, W (must be > 0: without a cost of time the free-time optimum is not attained,
+#: every segment would last forever and an optimum of 0 J could be "proved").
+C4_RANGE = (1e-6, C234_MAX)
 #: ``energy.v_max`` range, m/s.
 V_MAX_RANGE_M_S = (1e-3, 100.0)
 #: ``vehicle.min_turn_radius`` range, m.
@@ -173,7 +176,7 @@ class EnergyParams(_Strict):
     c1: Annotated[float, Field(ge=C1_RANGE[0], le=C1_RANGE[1], description="J s^3/m^2")] = DEFAULT_ENERGY.c1
     c2: Annotated[float, Field(ge=0, le=C234_MAX, description="J s/m^2")] = DEFAULT_ENERGY.c2
     c3: Annotated[float, Field(ge=0, le=C234_MAX, description="J/m")] = DEFAULT_ENERGY.c3
-    c4: Annotated[float, Field(ge=0, le=C234_MAX, description="W")] = DEFAULT_ENERGY.c4
+    c4: Annotated[float, Field(ge=C4_RANGE[0], le=C4_RANGE[1], description="W")] = DEFAULT_ENERGY.c4
     v_max: Annotated[float, Field(ge=V_MAX_RANGE_M_S[0], le=V_MAX_RANGE_M_S[1],
                                   description="m/s")] = DEFAULT_ENERGY.v_max
 
@@ -273,7 +276,7 @@ _RANGES = {
     "x": f"m, |x| <= {_num(COORD_LIMIT_M)}", "y": f"m, |y| <= {_num(COORD_LIMIT_M)}",
     "theta": "theta is in radians, |theta| <= 2 pi",
     "c1": f"J s^3/m^2, {_num(C1_RANGE[0])} to {_num(C1_RANGE[1])}",
-    "c2": f"J s/m^2, 0 to {_num(C234_MAX)}", "c3": f"J/m, 0 to {_num(C234_MAX)}", "c4": f"W, 0 to {_num(C234_MAX)}",
+    "c2": f"J s/m^2, 0 to {_num(C234_MAX)}", "c3": f"J/m, 0 to {_num(C234_MAX)}", "c4": f"W, {_num(C4_RANGE[0])} to {_num(C4_RANGE[1])}",
     "v_max": f"m/s, {_num(V_MAX_RANGE_M_S[0])} to {_num(V_MAX_RANGE_M_S[1])}",
     "min_turn_radius": f"m, {_num(TURN_RADIUS_RANGE_M[0])} to {_num(TURN_RADIUS_RANGE_M[1])}",
     "max_lateral_accel": f"m/s^2, {_num(LATERAL_ACCEL_RANGE_M_S2[0])} to {_num(LATERAL_ACCEL_RANGE_M_S2[1])}",

@@ -10,7 +10,8 @@ Every cell is one solver, one instance, one seed and one budget, run on a cold r
 the oracle's exact energy of the plan returned within the budget; its gap is against the
 instance's best-known value in ``instances/lib/references.csv``. A heuristic that fills its
 budget (``coalition-rr``, the peers) is a different run at each budget, so the curve of a
-solver is the sweep over budgets, not the trace of one run. ``branch-price``'s incumbent is
+solver is the sweep over budgets, not the trace of one run; so is a learner's (stopped by the
+budget it returns its plan of that moment, or none when that plan misses a sensor). ``branch-price``'s incumbent is
 also read off its own gap trace at each budget of its longest run.
 
 The rows go to ``runs.csv`` in the output folder (``--rows`` re-renders a report from such a
@@ -40,7 +41,11 @@ from mes_bench.registry import get_solver, solver_spec  # noqa: E402
 from mes_bench.routes import RouteOracle  # noqa: E402
 from mes_bench.solving.contract import Budget  # noqa: E402
 
-SOLVERS = ("coalition-rr", "pyvrp", "ortools", "branch-price")
+#: Our local search, our construction, the learners the paper names, the peers and the exact reference.
+SOLVERS = ("coalition-rr", "greedy", "best-response", "fictitious-play", "geometric-fp-0.3", "geometric-fp-0.1",
+           "geometric-fp-0.05", "jsfp-inertia", "pyvrp", "ortools", "branch-price")
+#: Kinds that count as "ours" against the peers (the peers are heuristics too: told apart by class).
+OURS_KINDS = ("local-search", "heuristic", "learner")
 FIELDS = ("instance", "family", "n_sensors", "solver", "kind", "seed", "budget_s", "status", "energy_j", "wall_s",
           "gap", "source")
 
@@ -105,6 +110,16 @@ def read_rows(path: Path) -> list[dict]:
         for k in ("budget_s", "energy_j", "wall_s", "gap"):
             r[k] = float(r[k])
     return rows
+
+
+def is_peer(name: str) -> bool:
+    """Whether ``name`` is one of the practitioners' tools (a :class:`PeerSolver`), not ours."""
+    from mes_bench.solvers._peers import PeerSolver
+
+    try:
+        return issubclass(solver_spec(name).cls, PeerSolver)
+    except (KeyError, ValueError):
+        return False
 
 
 def _pct(x: float) -> str:
@@ -177,12 +192,30 @@ def report(rows, out: Path, header: str) -> Path:
             cells.append(f"{m:g} s / {w:g} s".replace("inf s", f"> {budgets[-1]:g} s"))
         lines.append(f"| `{s}` | " + " | ".join(cells) + " |")
 
-    ours = [s for s in solvers if s.startswith("coalition")]
+    families = list(dict.fromkeys(r["family"] for r in rows))
+    fam_of = {r["instance"]: r["family"] for r in rows}
+    if len(families) > 1:
+        lines.append("\n## By family\n")
+        lines.append("Median / worst over the family's instances of each instance's median gap over seeds "
+                     "(`-`: no plan on any).\n")
+        lines.append("| family | solver | " + " | ".join(f"{b:g} s" for b in budgets) + " |")
+        lines.append("|---|---|" + "---|" * len(budgets))
+        for f in families:
+            members = [i for i in instances if fam_of[i] == f]
+            for s in solvers:
+                cells = []
+                for b in budgets:
+                    g = np.array([med(s, i, b) for i in members])
+                    g = g[np.isfinite(g)]
+                    cells.append(f"{_pct(float(np.median(g)))} / {_pct(float(g.max()))}" if g.size else "-")
+                lines.append(f"| {f} | `{s}` | " + " | ".join(cells) + " |")
+
+    ours = [s for s in solvers if kinds[s] in OURS_KINDS and not is_peer(s)]
     if "pyvrp" in solvers and ours:
         lines.append("\n## Our best heuristic against `pyvrp` at equal budgets\n")
-        lines.append(f"Per instance, the better of {', '.join(f'`{s}`' for s in ours)} (median over seeds) "
-                     "against `pyvrp`'s (median over seeds), at each budget; a tie within 0.01% counts for "
-                     "neither.\n")
+        lines.append(f"Per instance, the best of {', '.join(f'`{s}` ({kinds[s]})' for s in ours)} (each its "
+                     "median over seeds) against `pyvrp`'s (median over seeds), at each budget; a tie within "
+                     "0.01% counts for neither.\n")
         lines.append("| budget | ours better | pyvrp better | ties | ours better, share |")
         lines.append("|---|---|---|---|---|")
         for b in budgets:

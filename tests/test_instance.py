@@ -159,6 +159,8 @@ def test_non_finite_numbers(tmp_path, literal):
 @pytest.mark.parametrize("energy, path", [
     ({"c1": -1.0}, "energy.c1"), ({"c1": 0.0}, "energy.c1"), ({"c2": -0.1}, "energy.c2"),
     ({"c3": -2.0}, "energy.c3"), ({"c4": -5.0}, "energy.c4"), ({"v_max": 0.0}, "energy.v_max"),
+    ({"c4": 0.0}, "energy.c4"), ({"c4": 1e-300}, "energy.c4"),   # no cost of time: segments would never end
+    ({"c2": 0.0, "c3": 0.0, "c4": 0.0}, "energy.c4"),             # an "optimum" of 0 J
 ])
 def test_negative_or_zero_constants(tmp_path, energy, path):
     msg = errors_of(tmp_path, mutate(energy=energy))
@@ -449,7 +451,7 @@ def _corner_instance(corner: dict, scale: float) -> Instance:
 
 
 _BOX = {"c1": instance_module.C1_RANGE, "c2": (0.0, instance_module.C234_MAX),
-        "c3": (0.0, instance_module.C234_MAX), "c4": (0.0, instance_module.C234_MAX),
+        "c3": (0.0, instance_module.C234_MAX), "c4": instance_module.C4_RANGE,
         "v_max": instance_module.V_MAX_RANGE_M_S, "R": instance_module.TURN_RADIUS_RANGE_M,
         "a": instance_module.LATERAL_ACCEL_RANGE_M_S2}
 _CORNERS = [dict(zip(_BOX, (_BOX[k][b] for k, b in zip(_BOX, bits))))

@@ -61,3 +61,18 @@ def test_anytime_time_to_threshold_says_when_never_reached(tmp_path):
     assert "| `coalition-rr` | > 10 s / > 10 s | > 10 s / > 10 s |" in text
     with pytest.raises(KeyError):
         anytime.report([{k: v for k, v in rows[0].items() if k != "gap"}], tmp_path, "header")
+
+
+def test_anytime_report_by_family_and_peers_are_not_ours(tmp_path):
+    anytime = _load("anytime")
+    rows = _rows({("greedy", "ring_a", 1.0, 0): 0.10, ("greedy", "ring_b", 1.0, 0): 0.20,
+                  ("greedy", "depot_c", 1.0, 0): 0.05, ("ortools", "ring_a", 1.0, 0): 0.01,
+                  ("ortools", "ring_b", 1.0, 0): 0.01, ("ortools", "depot_c", 1.0, 0): 0.01,
+                  ("pyvrp", "ring_a", 1.0, 0): 0.02, ("pyvrp", "ring_b", 1.0, 0): 0.30,
+                  ("pyvrp", "depot_c", 1.0, 0): 0.30})
+    text = anytime.report(rows, tmp_path, "header").read_text()
+    assert "| ring | `greedy` | 15.00% / 20.00% |" in text and "| depot | `greedy` | 5.00% / 5.00% |" in text
+    # ortools is a peer: it never counts as ours, so greedy alone faces pyvrp (better on b and c)
+    assert anytime.is_peer("ortools") and anytime.is_peer("pyvrp-capped") and not anytime.is_peer("greedy")
+    assert "the best of `greedy` (heuristic)" in text
+    assert "| 1 s | 2 | 1 | 0 | 67% |" in text

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mes_bench.bench.cell import jsonable
-from mes_bench.fileio import OutputWriteError
+from mes_bench.fileio import OutputWriteError, open_regular
 from mes_bench.solving.contract import KINDS, STATUSES
 
 REPORT_FILES = ("results.csv", "groups.csv", "run.json", "report.md")
@@ -213,7 +213,7 @@ def trace_problem(trace: dict | None) -> str | None:
 # -- writing the logs -------------------------------------------------------------------------------------
 def _end_with_newline(path: Path) -> None:
     if path.exists() and path.stat().st_size:
-        with open(path, "rb+") as f:
+        with open_regular(path, "rb+") as f:
             f.seek(-1, 2)
             if f.read(1) != b"\n":
                 f.write(b"\n")
@@ -235,8 +235,8 @@ class CellLog:
         try:
             for name in CELL_FILES:  # a line torn by an interruption must not swallow the next one
                 _end_with_newline(self.out_dir / name)
-            self._cells = open(self.out_dir / "cells.jsonl", "a", encoding="utf-8")
-            self._traces = open(self.out_dir / "traces.jsonl", "a", encoding="utf-8")
+            self._cells = open_regular(self.out_dir / "cells.jsonl", "a")
+            self._traces = open_regular(self.out_dir / "traces.jsonl", "a")
         except OSError as exc:
             raise self._error(exc, "cells.jsonl") from exc
         return self
@@ -275,7 +275,8 @@ class CellLog:
 def read_running(out_dir: Path) -> str | None:
     """The key of a cell whose run in the runner's process never ended (its process died), if any."""
     try:
-        return (out_dir / RUNNING_FILE).read_text(encoding="utf-8").strip() or None
+        with open_regular(out_dir / RUNNING_FILE, "r") as f:
+            return f.read().strip() or None
     except (OSError, UnicodeDecodeError):
         return None
 
@@ -286,7 +287,7 @@ def mark_running(out_dir: Path, key: str | None) -> None:
     if key is None:
         path.unlink(missing_ok=True)
         return
-    with open(path, "w", encoding="utf-8") as f:
+    with open_regular(path, "w") as f:
         f.write(key)
 
 
@@ -319,7 +320,11 @@ class RunLock:
         except ImportError:  # pragma: no cover - not POSIX: no lock
             _held[key] = [None, 1]
             return self
-        f = open(self.path, "a+", encoding="utf-8")
+        try:
+            f = open_regular(self.path, "a+")
+        except OSError as exc:
+            raise FolderBusyError(f"{self.path}: cannot take the run folder's lock: {exc.strerror or exc}; "
+                                  "a run never writes through a link or onto a special file: move it away") from None
         try:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

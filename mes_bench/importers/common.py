@@ -151,6 +151,8 @@ def write_instance(instance: Instance, out: str | Path, *, source: str | Path | 
         raise InputError(out, [Issue("--out", "is the file being imported; choose another output file")])
     if out.is_dir():
         raise InputError(out, [Issue("--out", "is a folder; give a file name")])
+    if out.exists() and not out.is_file():  # a device, a pipe, a socket: never replaced by a file
+        raise InputError(out, [Issue("--out", "exists and is not a regular file")])
     text = instance.to_json()
     parse_instance(json.loads(text), source=out)
     atomic_write_text(out, text)

@@ -345,7 +345,7 @@ def test_arc_state_route_numbering_matches_the_layout():
 
 # -- the distance regime ----------------------------------------------------------------------
 def _distance_problem(n, m, k, seed, *, table):
-    """A random instance where energy is path length: c1 = 1e-6, c2 = c4 = 0, c3 = 1, v_max = 1, R = 1 mm."""
+    """A random instance where energy is path length: c1 = c4 = 1e-6 (their least), c2 = 0, c3 = 1, v_max = 1, R = 1 mm."""
     import json
 
     from mes_bench.actions import build_action_table
@@ -356,7 +356,7 @@ def _distance_problem(n, m, k, seed, *, table):
     from mes_bench.routes import RouteOracle
 
     data = json.loads(generate_instance(n, m, k, seed).to_json())
-    data["energy"] = {"c1": 1e-6, "c2": 0.0, "c3": 1.0, "c4": 0.0, "v_max": 1.0}
+    data["energy"] = {"c1": 1e-6, "c2": 0.0, "c3": 1.0, "c4": 1e-6, "v_max": 1.0}  # c4 at its least: energy ~ c3 L
     data["vehicle"] = {"min_turn_radius": 0.001}
     inst = parse_instance(data, source="distance regime")
     planner = make_planner("turn-line", inst)

@@ -1,0 +1,124 @@
+"""Reliability (issue 25): outputs never replace special files, and a run never writes through a link.
+
+* ``import --out`` gets the output check every other command has: a FIFO, a device, a folder or
+  a path under a file is refused before anything is read (exit 2, the file named, no traceback),
+  and the special file is still what it was.
+* Every file and folder a run writes in its folder (``.lock``, ``.running``, the cell logs, the
+  report files, ``figures/``, ``plans/``) is refused when it is a symbolic link, and the files the
+  run keeps open are opened without following links (``fileio.open_regular``): a link planted in a
+  folder someone else prepared never lets a run touch the link's target.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+
+import pytest
+
+from mes_bench.cli import main
+from mes_bench.fileio import RUN_FILES, RUN_FOLDERS, open_regular
+from mes_bench.generate import generate_instance
+from tests.importers.conftest import CORDEAU
+
+TINY = CORDEAU / "tiny_mdvrp.txt"
+
+
+def _instance(folder):
+    inst = generate_instance(2, 4, 2, 3)
+    path = folder / "inst.json"
+    path.write_text(inst.to_json())
+    return path
+
+
+# -- import --out -----------------------------------------------------------------------------------
+def _special_outs(tmp_path):
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    return {"a FIFO": fifo, "/dev/null": "/dev/null", "under a file": a_file / "x.json", "a folder": folder}
+
+
+def test_import_refuses_special_and_impossible_outputs_before_reading(tmp_path, capsys):
+    assert TINY.is_file()
+    for what, out in _special_outs(tmp_path).items():
+        code = main(["import", "cordeau", str(TINY), "--m-max", "2", "--out", str(out)])
+        err = capsys.readouterr().err
+        assert code == 2, what
+        assert str(out) in err and "--out" in err and "Traceback" not in err, what
+    assert stat.S_ISFIFO(os.lstat(tmp_path / "fifo").st_mode)      # still a FIFO, not a JSON file
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    assert (tmp_path / "a_file").read_text() == "x" and not any((tmp_path / "folder").iterdir())
+
+
+def test_import_into_a_regular_file_still_works(tmp_path):
+    out = tmp_path / "t.json"
+    out.write_text("old")
+    assert main(["import", "cordeau", str(TINY), "--m-max", "2", "--out", str(out)]) == 0
+    assert out.read_text().startswith("{")
+
+
+# -- links planted in a run folder ------------------------------------------------------------------
+@pytest.mark.parametrize("name", RUN_FILES + RUN_FOLDERS)
+def test_a_link_planted_in_a_run_folder_is_refused_and_its_target_untouched(tmp_path, capsys, name):
+    f = _instance(tmp_path)
+    out = tmp_path / "run"
+    out.mkdir()
+    victim = tmp_path / ("victim_dir" if name in RUN_FOLDERS else "victim.txt")
+    if name in RUN_FOLDERS:
+        victim.mkdir()
+        (victim / "keep.png").write_bytes(b"precious")
+        (victim / "x").mkdir()
+        (victim / "x" / "keep.json").write_text("{}")
+    else:
+        victim.write_text("precious\n")
+    (out / name).symlink_to(victim)
+    code = main(["run", str(f), "--out", str(out), "--planner", "turn-line", "--solvers", "greedy",
+                 "--cache-dir", str(tmp_path / "cache"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "symbolic link" in err and name in err and "Traceback" not in err
+    if name in RUN_FOLDERS:
+        assert (victim / "keep.png").read_bytes() == b"precious" and (victim / "x" / "keep.json").exists()
+    else:
+        assert victim.read_text() == "precious\n"
+    assert (out / name).is_symlink()                                  # the link itself left as it was
+    assert name == "results.csv" or not (out / "results.csv").exists()  # nothing run, nothing written
+
+
+@pytest.mark.parametrize("name", [".lock", ".running"])
+def test_a_folder_where_the_lock_or_the_running_mark_goes_is_a_clear_error(tmp_path, capsys, name):
+    f = _instance(tmp_path)
+    out = tmp_path / "run"
+    (out / name).mkdir(parents=True)
+    code = main(["run", str(f), "--out", str(out), "--planner", "turn-line", "--solvers", "greedy",
+                 "--cache-dir", str(tmp_path / "cache"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and name in err and "Traceback" not in err
+
+
+def test_open_regular_refuses_links_and_special_files_without_blocking(tmp_path):
+    target = tmp_path / "target"
+    target.write_text("keep")
+    link = tmp_path / "link"
+    link.symlink_to(target)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for mode in ("r", "rb", "rb+", "w", "a", "a+"):
+        with pytest.raises(OSError):
+            open_regular(link, mode)
+        with pytest.raises(OSError):
+            open_regular(fifo, mode)      # no reader or writer on the other end: would block with open()
+    assert target.read_text() == "keep"
+    plain = tmp_path / "plain"
+    with open_regular(plain, "w") as fh:
+        fh.write("one\n")
+    with open_regular(plain, "a") as fh:
+        fh.write("two\n")
+    with open_regular(plain, "r") as fh:
+        assert fh.read() == "one\ntwo\n"
+    with open_regular(plain, "w") as fh:  # "w" truncates, as open() does
+        fh.write("three")
+    assert plain.read_text() == "three"
