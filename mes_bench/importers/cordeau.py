@@ -100,15 +100,14 @@ def read_cordeau(path: str | Path) -> CordeauFile:
     InputError
         Every problem found, each with ``line N (what)`` as the field and the reason.
     """
+    from mes_bench.instance import read_bounded
+
     path = Path(path)
+    raw = read_bounded(path)  # a folder, device, pipe or socket refused unopened; at most MAX_FILE_BYTES
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, [Issue("(file)", "no such file")]) from None
-    except IsADirectoryError:
-        raise InputError(path, [Issue("(file)", "is a folder, expected a Cordeau instance file")]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, [Issue("(file)", f"cannot read: {exc}")]) from None
+        text = raw.decode("utf-8-sig")  # a leading byte-order mark is not part of the header
+    except UnicodeDecodeError as exc:
+        raise InputError(path, [Issue("(file)", f"cannot read: not UTF-8 ({exc.reason} at byte {exc.start})")]) from None
     lines = _content_lines(text)
     if not lines:
         raise InputError(path, [Issue("(file)", "is empty; expected the header line 'type m n t'")])

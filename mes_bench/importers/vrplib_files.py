@@ -12,7 +12,10 @@ The mapping: the nodes of ``DEPOT_SECTION`` become robot starts, every other nod
 kept as metres, times ``--scale``. Capacities, demands, service times and time windows are
 dropped (``m_max`` bounds each tour).
 
-Refused, with file, field and reason: a file ``vrplib`` cannot read; no ``NODE_COORD_SECTION``
+Node numbers are read from ``NODE_COORD_SECTION`` (``vrplib`` drops them): rows may come in any
+order, and node ``k`` is the row numbered ``k`` wherever it is; numbers that are not exactly
+``1..n`` once each are refused. Refused, with file, field and reason: a file ``vrplib`` cannot read,
+larger than the instance-file limit, or not a regular file; no ``NODE_COORD_SECTION``
 (an ``EXPLICIT`` distance matrix alone gives no positions); coordinates that are not planar
 (``GEO`` latitude/longitude, 3-D); ``DIMENSION`` not matching the coordinates; a missing or
 bad ``DEPOT_SECTION``; no customer; two customers at one point; a customer on a depot;
@@ -54,21 +57,104 @@ def _vrplib():
     return vrplib
 
 
+#: Key of :func:`read_vrplib`'s result holding the node numbers of ``NODE_COORD_SECTION``, row by row
+#: (``vrplib`` drops them and assumes rows ``1..n`` in order).
+NODE_IDS = "_node_ids"
+
+
+def _group(lines: list[str]) -> tuple[list[str], list[list[str]]]:
+    """Specification lines and sections (header line first), up to a line that is ``EOF`` alone.
+
+    ``vrplib``'s own grouping stops at any line containing ``EOF`` (a ``COMMENT`` that mentions it
+    cut the file short); otherwise the same rules: a section runs to the next ``_SECTION`` line, and
+    a specification after a section is refused.
+    """
+    specs, sections, current = [], [], None
+    for line in lines:
+        if line.strip().upper() == "EOF":
+            break
+        if "_SECTION" in line:
+            current = [line]
+            sections.append(current)
+        elif current is not None:
+            if ":" in line:
+                raise ValueError("Specification presented after section.")
+            current.append(line)
+        elif ":" in line:
+            specs.append(line)
+        else:
+            raise RuntimeError("Instance does not conform to the VRPLIB format.")
+    return specs, sections
+
+
 def read_vrplib(path: str | Path) -> dict:
-    """``vrplib.read_instance(path)`` with every failure turned into an :class:`InputError`."""
+    """A VRPLIB file as ``vrplib.read_instance`` reads it, every failure an :class:`InputError`.
+
+    The file is read with the size and file-type checks of instance files
+    (:func:`mes_bench.instance.read_bounded`: a folder, device, pipe or socket is refused without
+    being opened, nothing above ``MAX_FILE_BYTES`` is read), its lines grouped by :func:`_group`
+    and each part parsed by ``vrplib``'s own parsers. The node numbers of ``NODE_COORD_SECTION``
+    are kept under :data:`NODE_IDS`.
+    """
+    import sys
+
+    from mes_bench.instance import read_bounded
+
     path = Path(path)
-    vrplib = _vrplib()
-    if not path.exists():
-        raise InputError(path, [Issue("(file)", "no such file")])
-    if path.is_dir():
-        raise InputError(path, [Issue("(file)", "is a folder, expected a VRPLIB file")])
+    _vrplib()
+    raw = read_bounded(path)
     try:
-        return vrplib.read_instance(path, compute_edge_weights=False)
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise InputError(path, [Issue("(file)", f"cannot read: {exc}")]) from None
+        raise InputError(path, [Issue("(file)", f"cannot read: not UTF-8 ({exc.reason} at byte {exc.start})")]) from None
+    parser = sys.modules["vrplib.parse.parse_vrplib"]
+    utils = sys.modules["vrplib.parse.parse_utils"]
+    try:
+        specs, sections = _group(utils.text2lines(text))
+        data: dict = {}
+        for spec in specs:
+            key, value = parser.parse_specification(spec)
+            data[key] = value
+        for section in sections:
+            name, values = parser.parse_section(section, data)
+            if name in data:
+                raise ValueError(f"{name.upper()} is used both as specification and section.")
+            data[name] = values
+            if name == "node_coord":
+                data[NODE_IDS] = [line.split()[0] if line.split() else "" for line in section[1:]]
     except Exception as exc:  # noqa: BLE001 - the third-party parser fails in many ways on bad text
         reason = str(exc) or type(exc).__name__
         raise InputError(path, [Issue("(file)", f"not a readable VRPLIB file ({type(exc).__name__}: {reason})")]) from None
+    return data
+
+
+def _node_order(ids: list[str], n_nodes: int, issues: list[Issue]) -> np.ndarray | None:
+    """Row of each node ``1..n`` from the section's node numbers, or ``None`` (with issues) when they
+    are not exactly ``1..n`` once each."""
+    numbers = []
+    for row, token in enumerate(ids, start=1):
+        try:
+            k = int(token, 10) if token.isascii() else None
+        except ValueError:
+            k = None
+        if k is None:
+            issues.append(Issue("NODE_COORD_SECTION", f"row {row}: node number {token!r} is not an integer"))
+            return None
+        numbers.append(k)
+    seen: dict[int, int] = {}
+    for row, k in enumerate(numbers, start=1):
+        if k in seen:
+            issues.append(Issue("NODE_COORD_SECTION", f"node {k} is listed twice (rows {seen[k]} and {row})"))
+            return None
+        seen[k] = row
+    outside = sorted(k for k in numbers if not 1 <= k <= n_nodes)
+    if outside:
+        issues.append(Issue("NODE_COORD_SECTION", f"node number(s) {outside[:5]} outside 1..{n_nodes} "
+                                                  f"({n_nodes} rows)"))
+        return None
+    order = np.empty(n_nodes, dtype=np.int64)
+    order[np.asarray(numbers) - 1] = np.arange(n_nodes)
+    return order
 
 
 def _int_field(data: dict, key: str, issues: list[Issue]) -> int | None:
@@ -134,6 +220,14 @@ def vrplib_to_instance(data: dict, *, source: str | Path, m_max: int, robots: in
         bad = int(np.flatnonzero(~np.isfinite(xy).all(axis=1))[0]) + 1
         raise InputError(source, [Issue("NODE_COORD_SECTION", f"node {bad}: coordinates must be finite")])
     n_nodes = len(xy)
+    ids = data.get(NODE_IDS)
+    if ids is not None:  # rows may list the nodes in any order: node k is the row numbered k
+        if len(ids) != n_nodes:
+            raise InputError(source, [Issue("NODE_COORD_SECTION", "rows and coordinates differ in number")])
+        order = _node_order(list(ids), n_nodes, issues)
+        if order is None:
+            raise InputError(source, issues)
+        xy = xy[order]
     dim = _int_field(data, "dimension", issues)
     if dim is not None and dim != n_nodes:
         issues.append(Issue("DIMENSION", f"says {dim} nodes, NODE_COORD_SECTION has {n_nodes}"))
@@ -209,6 +303,7 @@ def vrplib_to_instance(data: dict, *, source: str | Path, m_max: int, robots: in
              f"units: the file's coordinates x {scale:g} = metres" if scale != 1 else
              "units: the file's coordinates kept as metres (--scale to change)"]
     dropped = [k.upper() for k in ("capacity", "demand", "service_time", "time_window", "edge_weight") if k in data]
+    # (NODE_IDS is ours: the node numbers, used above)
     if dropped:
         notes.append(f"dropped: {', '.join(dropped)} (m_max bounds each tour)")
     return ImportResult(inst, notes)
@@ -216,6 +311,6 @@ def vrplib_to_instance(data: dict, *, source: str | Path, m_max: int, robots: in
 
 def import_vrplib(path: str | Path, *, m_max: int, robots: int | None = None, heading: str = "centroid",
                   scale: float = 1.0, name: str | None = None, comm_range: float | None = None) -> ImportResult:
-    """Read a VRPLIB file with ``vrplib`` and map it (:func:`vrplib_to_instance`)."""
+    """Read a VRPLIB file (:func:`read_vrplib`) and map it (:func:`vrplib_to_instance`)."""
     return vrplib_to_instance(read_vrplib(path), source=path, m_max=m_max, robots=robots, heading=heading,
                               scale=scale, name=name, comm_range=comm_range)

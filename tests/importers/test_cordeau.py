@@ -151,3 +151,22 @@ def test_imported_file_validates_and_runs_with_exact_solvers(tmp_path):
     routes = json.loads(exact.iloc[0].routes)
     assert sorted(s for r in routes.values() for s in r) == [f"C{i}" for i in range(1, 7)]
     assert max(len(r) for r in routes.values()) <= 2
+
+
+def test_cordeau_refuses_a_fifo_or_an_oversized_file_without_reading_and_takes_a_bom(tmp_path, capsys):
+    import os
+
+    from mes_bench.instance import MAX_FILE_BYTES
+
+    fifo = tmp_path / "p.txt"
+    os.mkfifo(fifo)
+    big = tmp_path / "big.txt"
+    with open(big, "wb") as f:
+        f.truncate(MAX_FILE_BYTES + 1)
+    for path, needle in ((fifo, "named pipe"), (big, "MiB")):
+        assert run_cli("import", "cordeau", path, "--m-max", 2, "--out", tmp_path / "o.json") == 2
+        err = capsys.readouterr().err
+        assert str(path) in err and needle in err and "Traceback" not in err
+    bom = tmp_path / "bom.txt"
+    bom.write_bytes(b"\xef\xbb\xbf" + TINY.read_bytes())
+    assert run_cli("import", "cordeau", bom, "--m-max", 2, "--out", tmp_path / "b.json") == 0

@@ -116,3 +116,64 @@ def test_missing_vrplib_names_the_extra_and_exits_2(tmp_path, capsys, monkeypatc
     err = capsys.readouterr().err
     assert "optional package 'vrplib'" in err and 'pip install "mes-bench[peers]"' in err and "Traceback" not in err
     assert not out.exists()
+
+
+def _tiny_rows():
+    text = TINY.read_text()
+    head, rest = text.split("NODE_COORD_SECTION\n")
+    rows, tail = rest.split("DEMAND_SECTION\n")
+    return head, rows.strip().splitlines(), "DEMAND_SECTION\n" + tail
+
+
+@needs_vrplib
+@pytest.mark.parametrize("order", [[2, 0, 5, 1, 4, 3], [5, 4, 3, 2, 1, 0]])
+def test_node_numbers_not_row_order_say_which_node_is_which(tmp_path, order):
+    """Rows listed in any order give the instance of the ordered file: node 1 stays the depot."""
+    head, rows, tail = _tiny_rows()
+    shuffled = tmp_path / "shuffled.vrp"
+    shuffled.write_text(head + "NODE_COORD_SECTION\n" + "\n".join(rows[i] for i in order) + "\n" + tail)
+    a = import_vrplib(TINY, m_max=3).instance
+    b = import_vrplib(shuffled, m_max=3).instance
+    assert [(r.x, r.y) for r in b.robots] == [(r.x, r.y) for r in a.robots] == [(0.0, 0.0)] * 2
+    assert sorted((t.id, t.x, t.y) for t in b.sensors) == sorted((t.id, t.x, t.y) for t in a.sensors)
+
+
+@needs_vrplib
+@pytest.mark.parametrize("bad, needle", [
+    ({2: "2 8 8"}, "node 2 is listed twice (rows 2 and 3)"),
+    ({5: "9 1 7"}, "node number(s) [9] outside 1..6"),
+    ({0: "x 0 0"}, "row 1: node number 'x' is not an integer"),
+])
+def test_node_numbers_that_are_not_one_to_n_once_each_are_refused(tmp_path, capsys, bad, needle):
+    head, rows, tail = _tiny_rows()
+    rows = [bad.get(i, r) for i, r in enumerate(rows)]
+    path = tmp_path / "bad.vrp"
+    path.write_text(head + "NODE_COORD_SECTION\n" + "\n".join(rows) + "\n" + tail)
+    out = tmp_path / "out.json"
+    assert run_cli("import", "vrplib", path, "--m-max", 3, "--out", out) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: NODE_COORD_SECTION: {needle}" in err and "Traceback" not in err and not out.exists()
+
+
+@needs_vrplib
+def test_a_comment_mentioning_eof_does_not_cut_the_file(tmp_path):
+    path = tmp_path / "c.vrp"
+    path.write_text(TINY.read_text().replace("hand-written fixture", "ends at EOF; hand-written fixture"))
+    assert import_vrplib(path, m_max=3).instance.n_sensors == 5
+
+
+@needs_vrplib
+def test_a_fifo_or_an_oversized_file_is_refused_without_reading(tmp_path, capsys):
+    import os
+
+    from mes_bench.instance import MAX_FILE_BYTES
+
+    fifo = tmp_path / "p.vrp"
+    os.mkfifo(fifo)
+    big = tmp_path / "big.vrp"
+    with open(big, "wb") as f:
+        f.truncate(MAX_FILE_BYTES + 1)  # sparse: nothing to read if the size is checked first
+    for path, needle in ((fifo, "named pipe"), (big, "MiB")):
+        assert run_cli("import", "vrplib", path, "--m-max", 3, "--out", tmp_path / "o.json") == 2
+        err = capsys.readouterr().err
+        assert str(path) in err and needle in err and "Traceback" not in err
