@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from mes_bench.errors import InputError, Issue
-from mes_bench.instance import SAME_POINT_M, SCHEMA_VERSION, Instance, parse_instance
+from mes_bench.instance import (COORD_LIMIT_M, MAX_ROBOTS, MAX_SENSORS, SAME_POINT_M, SCHEMA_VERSION, Instance,
+                                parse_instance)
 
 #: Heading rules for robots placed at depots (``--heading``):
 #:
@@ -111,6 +112,28 @@ def coincidences(xy: np.ndarray, other: np.ndarray | None = None) -> list[tuple[
         return sorted((int(i), int(j)) for i, j in pairs)
     hits = tree.query_ball_tree(cKDTree(np.asarray(other, dtype=float).reshape(-1, 2)), SAME_POINT_M)
     return sorted((i, int(k)) for i, ks in enumerate(hits) for k in ks)
+
+
+def size_issues(n_robots: int, n_customers: int, robots_field: str, customers_field: str) -> list[Issue]:
+    """The limits of instance files (robots, sensors), checked before anything is built from the counts."""
+    out = []
+    if n_robots > MAX_ROBOTS:
+        out.append(Issue(robots_field, f"{n_robots:,} robots exceed the limit of {MAX_ROBOTS:,} of an instance file"))
+    if n_customers > MAX_SENSORS:
+        out.append(Issue(customers_field, f"{n_customers:,} customers exceed the limit of {MAX_SENSORS:,} sensors"))
+    return out
+
+
+def coordinate_issues(xy: np.ndarray, field_name: str, label) -> list[Issue]:
+    """Points (already scaled to metres) outside ``|x|, |y| <= COORD_LIMIT_M``: the first five, by ``label(i)``.
+
+    Checked before any distance is computed (a k-d tree over ``1e300`` overflows).
+    """
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = np.flatnonzero(~(np.abs(xy) <= COORD_LIMIT_M).all(axis=1))
+    return [Issue(field_name, f"{label(int(i))}: coordinates ({xy[i, 0]:.6g}, {xy[i, 1]:.6g}) m are outside "
+                              f"|x|, |y| <= {COORD_LIMIT_M:g} m (after --scale)") for i in bad[:5]]
 
 
 def capacity_issue(n_robots: int, m_max: int, n_customers: int, how: str) -> Issue | None:

@@ -38,6 +38,8 @@ from mes_bench.importers.common import (
     capacity_issue,
     check_options,
     coincidences,
+    coordinate_issues,
+    size_issues,
     default_name,
     depot_headings,
 )
@@ -244,11 +246,20 @@ def cordeau_to_instance(cf: CordeauFile, *, source: str | Path, m_max: int, robo
         raise InputError(source, issues)
     n, t = len(cf.customers), len(cf.depots)
     r, r_note = choose_robots_per_depot(cf, m_max, robots_per_depot)
+    too_big = size_issues(t * r, n, "--robots-per-depot" if robots_per_depot is not None else "line 1 (m)",
+                          "line 1 (n)")
+    if too_big:  # before a robot is built
+        raise InputError(source, too_big)
     cap = capacity_issue(t * r, m_max, n, f"{t} depots x {r} per depot")
     if cap is not None:
         raise InputError(source, [cap])
-    cxy = np.array([[c.x, c.y] for c in cf.customers], dtype=float) * scale
-    dxy = np.array([[d.x, d.y] for d in cf.depots], dtype=float) * scale
+    with np.errstate(over="ignore"):
+        cxy = np.array([[c.x, c.y] for c in cf.customers], dtype=float) * scale
+        dxy = np.array([[d.x, d.y] for d in cf.depots], dtype=float) * scale
+    far = (coordinate_issues(cxy, "customers", lambda i: f"line {cf.customers[i].line} (customer {cf.customers[i].number})")
+           + coordinate_issues(dxy, "depots", lambda k: f"line {cf.depots[k].line} (depot {cf.depots[k].number})"))
+    if far:
+        raise InputError(source, far)
     for i, j in coincidences(cxy):
         a, b = cf.customers[i], cf.customers[j]
         issues.append(Issue(f"line {b.line} (customer {b.number})",

@@ -38,6 +38,8 @@ from mes_bench.importers.common import (
     capacity_issue,
     check_options,
     coincidences,
+    coordinate_issues,
+    size_issues,
     default_name,
     depot_headings,
 )
@@ -271,10 +273,17 @@ def vrplib_to_instance(data: dict, *, source: str | Path, m_max: int, robots: in
                   + ("" if n_robots == need else ", raised to one per depot") + " (the file has no VEHICLES field)")
     how = ("--robots" if robots is not None else "the VEHICLES field" if vehicles is not None
            else "ceil(customers / m_max)")
+    too_big = size_issues(n_robots, n_cust, "--robots" if robots is not None else "VEHICLES", "NODE_COORD_SECTION")
+    if too_big:  # before a robot is built
+        raise InputError(source, too_big)
     cap = capacity_issue(n_robots, m_max, n_cust, how)
     if cap is not None:
         raise InputError(source, [cap])
-    xy = xy * scale
+    with np.errstate(over="ignore"):
+        xy = xy * scale
+    far = coordinate_issues(xy, "NODE_COORD_SECTION", lambda i: f"node {i + 1}")
+    if far:
+        raise InputError(source, far)
     cxy, dxy = xy[customers], xy[depots]
     for i, j in coincidences(cxy):
         issues.append(Issue("NODE_COORD_SECTION", f"node {customers[j] + 1} is at the same point as node "

@@ -84,3 +84,28 @@ def test_write_instance_keeps_an_existing_file_when_the_write_fails(tmp_path, mo
         write_instance(parse_instance(VALID), out)
     assert json.loads(out.read_text()) == {"old": True}
     assert [p.name for p in tmp_path.iterdir()] == ["w.json"]
+
+
+def test_counts_and_coordinates_past_the_file_limits_are_refused_before_anything_is_built(tmp_path, capsys):
+    """``VEHICLES : 100000000`` or ``--robots-per-depot 1e8`` grew to gigabytes before the limit was checked;
+    a coordinate (or ``--scale``) of 1e300 overflowed the k-d tree into a traceback."""
+    import importlib.util
+
+    from tests.importers.conftest import CORDEAU, VRPLIB, run_cli
+
+    tiny_vrp, tiny_cordeau = VRPLIB / "tiny_cvrp.vrp", CORDEAU / "tiny_mdvrp.txt"
+    many = tmp_path / "many.vrp"
+    many.write_text(tiny_vrp.read_text().replace("VEHICLES : 2", "VEHICLES : 100000000"))
+    far = tmp_path / "far.vrp"
+    far.write_text(tiny_vrp.read_text().replace("\n2 3 4\n", "\n2 1e300 4\n"))
+    cases = [(["cordeau", tiny_cordeau, "--m-max", 2, "--robots-per-depot", 100_000_000], "exceed the limit"),
+             (["cordeau", tiny_cordeau, "--m-max", 2, "--scale", 1e300], "outside |x|, |y| <= 1e+06 m")]
+    if importlib.util.find_spec("vrplib") is not None:
+        cases += [(["vrplib", many, "--m-max", 3], "VEHICLES: 100,000,000 robots exceed the limit"),
+                  (["vrplib", far, "--m-max", 3], "node 2: coordinates (1e+300, 4) m are outside"),
+                  (["vrplib", tiny_vrp, "--m-max", 3, "--scale", 1e300], "are outside |x|, |y|")]
+    for argv, needle in cases:
+        out = tmp_path / "o.json"
+        assert run_cli("import", *argv, "--out", out) == 2, argv
+        err = capsys.readouterr().err
+        assert needle in err and "Traceback" not in err and not out.exists(), (argv, err)
