@@ -122,3 +122,34 @@ def test_open_regular_refuses_links_and_special_files_without_blocking(tmp_path)
     with open_regular(plain, "w") as fh:  # "w" truncates, as open() does
         fh.write("three")
     assert plain.read_text() == "three"
+
+
+# -- names that matplotlib would read as mathtext ------------------------------------------------------
+def test_names_with_dollar_signs_are_drawn_as_written_and_the_run_completes(tmp_path, capsys):
+    import csv
+    import json
+
+    inst = json.loads(generate_instance(2, 4, 2, 3).to_json())
+    inst["name"] = r"odd $\frac{$ name"
+    inst["robots"][0]["id"] = r"$\frac{$"
+    inst["sensors"][1]["id"] = r"$x^{$"
+    path = tmp_path / "odd.json"
+    path.write_text(json.dumps(inst))
+    out = tmp_path / "run"
+    code = main(["run", str(path), "--out", str(out), "--planner", "turn-line", "--solvers", "greedy,milp",
+                 "--cache-dir", str(tmp_path / "cache"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 0 and "Traceback" not in err
+    assert (out / "results.csv").is_file() and list((out / "figures").glob("*.png"))
+    # a solver name read back from a run's table goes through the summary's figures too
+    rows = list(csv.DictReader(open(out / "results.csv", encoding="utf-8")))
+    for r in rows:
+        if r["solver"] == "greedy":
+            r["solver"] = r"$\frac{$"
+    with open(out / "results.csv", "w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    code = main(["summary", str(out), "--out", str(tmp_path / "s.md")])
+    err = capsys.readouterr().err
+    assert code == 0 and "Traceback" not in err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 ROBOT_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple",
@@ -25,3 +26,22 @@ def new_figure(width: float = 6.0, height: float = 6.0):
     fig = Figure(figsize=(width, height), dpi=110)
     FigureCanvasAgg(fig)
     return fig
+
+
+def plain_text(draw):
+    """Decorator: every text the figure function creates is drawn as written.
+
+    Names come from files (instance, robot and sensor ids, solver names read back from a run); with
+    matplotlib's default a name holding dollar signs is parsed as mathtext, and ``$\\frac{$`` made
+    every figure of a run fail. Text objects keep the setting they were created with, so the
+    figure can be saved after the function returns.
+    """
+
+    @functools.wraps(draw)
+    def wrapper(*args, **kwargs):
+        import matplotlib
+
+        with matplotlib.rc_context({"text.parse_math": False}):
+            return draw(*args, **kwargs)
+
+    return wrapper

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mes_bench.plotting.figure import ROBOT_COLOURS, new_figure, save_figure
+from mes_bench.plotting.figure import ROBOT_COLOURS, new_figure, plain_text, save_figure
 
 #: Most robots that get a per-robot legend (robot: tour energy); above it, a small table.
 LEGEND_ROBOTS_UP_TO = 12
@@ -294,6 +294,7 @@ def energy_table(energies: dict[str, float], n_robots: int) -> str:
     ])
 
 
+@plain_text
 def tour_map(instance, tours, title: str = "", *, labels: bool | None = None,
              legend: bool | None = None):
     """A map of ``instance`` with ``tours`` (robot id -> planned segments, :func:`draw_map`)
@@ -334,6 +335,7 @@ def _line(colour, label, width: float = 1.6):
     return Line2D([0], [0], color=colour, linewidth=width, label=label)
 
 
+@plain_text
 def plan_figure(instance, robot_id: str, route: list[str], plans: list, path: str | Path) -> Path:
     """Map of one robot's tour and, under it, speed and power against time."""
     model = instance.energy_model()

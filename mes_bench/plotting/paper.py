@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.plotting.figure import new_figure, save_figure
+from mes_bench.plotting.figure import new_figure, plain_text, save_figure
 from mes_bench.plotting.maps import tour_figure
 from mes_bench.tours import plan_tours
 
 
+@plain_text
 def cost_figure(res, path: Path, title: str, learners, readings, labels: dict, variant_of=None) -> Path:
     """Team cost against iteration, median and interquartile band over seeds, per reading.
 

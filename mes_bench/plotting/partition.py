@@ -9,7 +9,7 @@ import shapely
 
 from mes_bench.instance import Instance
 from mes_bench.partition import Partition
-from mes_bench.plotting.figure import ROBOT_COLOURS, new_figure, save_figure
+from mes_bench.plotting.figure import ROBOT_COLOURS, new_figure, plain_text, save_figure
 
 
 def group_colours(n: int) -> list:
@@ -23,6 +23,7 @@ def group_colours(n: int) -> list:
     return [order[k % len(order)] for k in range(n)]
 
 
+@plain_text
 def partition_figure(instance: Instance, partition: Partition, path: str | Path, title: str | None = None) -> Path:
     """Write a PNG like the seed paper's Fig. 1.
 

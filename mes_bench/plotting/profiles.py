@@ -6,12 +6,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mes_bench.plotting.figure import new_figure, save_figure
+from mes_bench.plotting.figure import new_figure, plain_text, save_figure
 from mes_bench.plotting.maps import TOUR_PALETTE
 
 _STYLES = ("-", "--", "-.", ":")
 
 
+@plain_text
 def profile_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path, *, xlabel: str,
                    ylabel: str, title: str, log_x: bool = False, percent_x: bool = False) -> Path:
     """Write one profile figure: a step curve per solver.
@@ -61,6 +62,7 @@ def profile_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str |
     return save_figure(fig, path)
 
 
+@plain_text
 def family_profile_figure(panels: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], path: str | Path, *,
                           xlabel: str, title: str) -> Path:
     """Gap profiles per instance family: one small panel per family (``panels``: family -> solver

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.plotting.figure import new_figure, save_figure
+from mes_bench.plotting.figure import new_figure, plain_text, save_figure
 
 #: One colour per solver of the study (4 exact models and a panel of 15: 19 names); more would repeat.
 PALETTE = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
@@ -30,6 +30,7 @@ def _size_axis(ax, sizes) -> None:
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
+@plain_text
 def scale_figure(wall: pd.DataFrame, gap: pd.DataFrame, sizes, exact, panel, path: Path) -> Path:
     """Median wall time and gap against the number of sensors, one column per ``m_max``.
 
@@ -69,6 +70,7 @@ def scale_figure(wall: pd.DataFrame, gap: pd.DataFrame, sizes, exact, panel, pat
     return save_figure(fig, path)
 
 
+@plain_text
 def reference_figure(ref: pd.DataFrame, learners, path: Path, names=None) -> Path:
     """Speed-up over ``branch-price`` to a 1% proven gap and gap to its bound, one column per ``m_max``.
 

@@ -19,6 +19,7 @@ import pandas as pd
 
 from mes_bench.families import family_of
 from mes_bench.fileio import atomic_write_text
+from mes_bench.plotting.figure import plain_text
 from mes_bench.report.load import load_results, read_record
 from mes_bench.verify import read_references
 
@@ -93,6 +94,7 @@ def _early(x) -> str:
     return "start plan still running" if x is None or not math.isfinite(x) else _pct(x)
 
 
+@plain_text
 def _figure(rows: list[dict], path: Path) -> Path:
     from mes_bench.plotting.figure import new_figure, save_figure
 
