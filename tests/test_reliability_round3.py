@@ -1,4 +1,4 @@
-"""Reliability (issue 25): outputs never replace special files, and a run never writes through a link.
+"""Reliability, third round (issue 25): special files, planted links, names, and numbers the cache can fake.
 
 * ``import --out`` gets the output check every other command has: a FIFO, a device, a folder or
   a path under a file is refused before anything is read (exit 2, the file named, no traceback),
@@ -153,3 +153,46 @@ def test_names_with_dollar_signs_are_drawn_as_written_and_the_run_completes(tmp_
     code = main(["summary", str(out), "--out", str(tmp_path / "s.md")])
     err = capsys.readouterr().err
     assert code == 0 and "Traceback" not in err
+
+
+# -- a forged cache never becomes a proven number --------------------------------------------------------
+def test_a_forged_table_that_passes_the_spot_check_cannot_prove_an_optimum(tmp_path, monkeypatch, capsys):
+    """Every action's energy halved and the checksum recomputed; the spot-check told to miss it (as a
+    fixed sample of 257 actions did). The run re-plans each plan's segments: the rows are errors with
+    both figures, and no halved number is reported as an optimum."""
+    import csv
+    import json
+
+    import numpy as np
+
+    import mes_bench.actions as actions
+    from mes_bench.actions import content_checksum
+
+    f = _instance(tmp_path)
+    cache = tmp_path / "cache"
+    argv = ["run", str(f), "--planner", "turn-line", "--solvers", "milp,greedy", "--cache-dir", str(cache), "--quiet"]
+    assert main(argv + ["--out", str(tmp_path / "honest")]) == 0
+    honest = {r["solver"]: float(r["energy_j"]) for r in csv.DictReader(open(tmp_path / "honest" / "results.csv"))}
+    (path,) = sorted((cache / "tables").glob("*.npz"))
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: np.array(z[k]) for k in z.files}
+    meta = json.loads(str(arrays.pop("meta")))
+    arrays["energy_j"] *= 0.5
+    arrays["segment_energy_j"] *= 0.5
+    meta["checksum"] = content_checksum(arrays)
+    np.savez(path.with_suffix(".tmp.npz"), **arrays, meta=np.array(json.dumps(meta)))
+    os.replace(path.with_suffix(".tmp.npz"), path)
+    monkeypatch.setattr(actions, "_spot_check", lambda *a, **k: None)
+    out = tmp_path / "forged"
+    from mes_bench.bench.runner import EnergyCheckWarning
+
+    with pytest.warns(EnergyCheckWarning, match="2 plan"):
+        code = main(argv + ["--out", str(out)])
+    capsys.readouterr()
+    assert code == 1  # the run finishes, and says cells failed
+    rows = {r["solver"]: r for r in csv.DictReader(open(out / "results.csv"))}
+    for name in ("milp", "greedy"):
+        assert rows[name]["status"] == "error" and "energy check failed" in rows[name]["error"]
+        assert float(rows[name]["energy_j"]) == pytest.approx(honest[name], rel=1e-9)  # the fresh figure
+    report = (out / "report.md").read_text()
+    assert f"{0.5 * honest['milp']:.2f} J" not in report
