@@ -196,3 +196,36 @@ def test_a_forged_table_that_passes_the_spot_check_cannot_prove_an_optimum(tmp_p
         assert float(rows[name]["energy_j"]) == pytest.approx(honest[name], rel=1e-9)  # the fresh figure
     report = (out / "report.md").read_text()
     assert f"{0.5 * honest['milp']:.2f} J" not in report
+
+
+# -- names in markdown ---------------------------------------------------------------------------------
+def test_hostile_names_cannot_break_tables_open_html_or_embed_images(tmp_path, capsys):
+    import json
+    import re
+
+    hostile = "a|b <img src=x onerror=alert(1)> ![p](http://e.vil/x.png) `tick`"
+    inst = json.loads(generate_instance(2, 4, 2, 3).to_json())
+    inst["name"] = hostile
+    inst["robots"][0]["id"] = "R|1<b>"
+    path = tmp_path / "hostile.json"
+    path.write_text(json.dumps(inst))
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--out", str(out), "--planner", "turn-line", "--solvers", "greedy,milp",
+                 "--cache-dir", str(tmp_path / "cache"), "--quiet"]) == 0
+    assert main(["summary", str(out), "--out", str(tmp_path / "s.md")]) == 0
+    assert main(["compare", str(out), str(out), "--out", str(tmp_path / "c.md")]) == 0
+    capsys.readouterr()
+    for page in (out / "report.md", tmp_path / "s.md", tmp_path / "c.md"):
+        text = page.read_text()
+        prose = re.sub(r"(`+)(.+?)\1", "", text)                        # code spans are inert: drop them
+        assert not re.search(r"(?<!\\)<(img|b)\b", prose), page           # no raw HTML
+        assert not re.search(r"(?<!\\)\]\(http://e\.vil", prose), page   # no link or image to it
+        width = None                                                      # every table row keeps its cells
+        for line in text.splitlines():
+            if line.startswith("|---"):
+                width = line.count("|") - 1
+            elif line.startswith("|") and width is not None:
+                cells = re.split(r"(?<!\\)\|", line.strip())[1:-1]
+                assert len(cells) == width, (page, line)
+            elif not line.startswith("|"):
+                width = None

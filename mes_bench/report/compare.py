@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 
 from mes_bench.errors import InputError, Issue
-from mes_bench.report.format import fmt_time
+from mes_bench.report.format import fmt_time, md_code, md_text
 
 KEY = ["instance", "partition", "solver", "seed", "options"]
 GROUP = ["instance", "partition", "solver", "options"]
@@ -143,7 +143,7 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, *, source_a: str = "A", source_b: 
                 and np.isfinite(r["energy_j_a"]) and np.isfinite(r["energy_j_b"])
                 and _differ(r["energy_j_a"], r["energy_j_b"], energy_rtol)):
             out.errors.append({"instance": r["instance"], "partition": r["partition"], "what":
-                               f"`{r['solver']}` seed {r['seed']}: its proven optimum changed",
+                               f"{md_code(r['solver'])} seed {r['seed']}: its proven optimum changed",
                                "a": r["energy_j_a"], "b": r["energy_j_b"]})
     opt_a = a[_proved(a)].groupby(["instance", "partition"])["energy_j"].min()
     opt_b = b[_proved(b)].groupby(["instance", "partition"])["energy_j"].min()
@@ -161,7 +161,7 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, *, source_a: str = "A", source_b: 
                 if len(cheap):
                     r = cheap.loc[cheap["energy_j"].idxmin()]
                     out.errors.append({"instance": key[0], "partition": key[1],
-                                       "what": f"a plan of `{r['solver']}` (seed {r['seed']}) in {label} is cheaper "
+                                       "what": f"a plan of {md_code(r['solver'])} (seed {r['seed']}) in {label} is cheaper "
                                                f"than {other}'s proven optimum",
                                        "a": r["energy_j"] if label == "A" else opt[key],
                                        "b": opt[key] if label == "A" else r["energy_j"]})
@@ -239,13 +239,13 @@ def render(c: Comparison, source_a: str, source_b: str, a: pd.DataFrame, b: pd.D
     from mes_bench.provenance import git_commit, now_utc
 
     def commits(df):
-        return ", ".join(f"`{x}`" for x in sorted({str(v) for v in df.get("git_commit", pd.Series()).dropna()})) or "?"
+        return ", ".join(f"{md_code(x)}" for x in sorted({str(v) for v in df.get("git_commit", pd.Series()).dropna()})) or "?"
 
     L = ["# mes-bench compare", ""]
-    L.append(f"Generated {now_utc()} by `{command or 'mes-bench compare'}` with mes-bench commit `{git_commit()}`.")
+    L.append(f"Generated {now_utc()} by {md_code(command or 'mes-bench compare')} with mes-bench commit {md_code(git_commit())}.")
     L.append("")
-    L.append(f"- A: `{source_a}`, {len(a)} rows, commit {commits(a)}")
-    L.append(f"- B: `{source_b}`, {len(b)} rows, commit {commits(b)}")
+    L.append(f"- A: {md_code(source_a)}, {len(a)} rows, commit {commits(a)}")
+    L.append(f"- B: {md_code(source_b)}, {len(b)} rows, commit {commits(b)}")
     L.append("")
     L.append(f"{c.matched} cells matched on instance, partition, solver, seed and options; {len(c.only_a)} only in A, "
              f"{len(c.only_b)} only in B. Solver cells (over their matched seeds): {len(c.regressions)} regression(s), "
@@ -285,15 +285,15 @@ def render(c: Comparison, source_a: str, source_b: str, a: pd.DataFrame, b: pd.D
         L.append("| instance | partition | solver | seeds | what | A | B | change |")
         L.append("|---|---|---|---|---|---|---|---|")
         for r in items:
-            opts = "" if r["options"] == "{}" else f" `{r['options']}`"
-            L.append(f"| {r['instance']} | {r['partition']} | `{r['solver']}`{opts} | {r['seeds']} | {r['what']} | "
+            opts = "" if r["options"] == "{}" else f" {md_code(r['options'])}"
+            L.append(f"| {md_text(r['instance'])} | {md_text(r['partition'])} | {md_code(r['solver'])}{opts} | {r['seeds']} | {r['what']} | "
                      f"{r['a']} | {r['b']} | {r['change']} |")
         L.append("")
     for label, frame in (("A", c.only_a), ("B", c.only_b)):
         if len(frame):
             L.append(f"## Cells only in {label}")
             L.append("")
-            L.append(", ".join(f"{r.instance}/{r.partition}/`{r.solver}`/seed {r.seed}"
+            L.append(", ".join(f"{md_text(r.instance)}/{md_text(r.partition)}/{md_code(r.solver)}/seed {r.seed}"
                                for r in frame.head(max_listed).itertuples())
                      + (f", and {len(frame) - max_listed} more" if len(frame) > max_listed else "") + ".")
             L.append("")

@@ -1,8 +1,15 @@
-"""Number and time formatting shared by every report (file-name stems: :mod:`mes_bench.fileio`)."""
+"""Number, time and name formatting shared by every report (file-name stems: :mod:`mes_bench.fileio`).
+
+Names come from files a user may not have written (instance names, robot and sensor ids, solver
+names and errors read back from a run): :func:`md_code` and :func:`md_text` put them into markdown
+so that they show as written and can neither break a table (``|``), open raw HTML (``<``) nor
+link or embed anything (``](http://...)``).
+"""
 
 from __future__ import annotations
 
 import math
+import re
 
 import pandas as pd
 
@@ -29,3 +36,28 @@ def fmt_range(values: pd.Series, spec: str = ".2f", pct: bool = False) -> str:
     return f"{f(v.median())} [{f(v.min())}, {f(v.max())}]"
 
 
+
+
+#: What markdown (GitHub's, with its math) or HTML could read in a name: escaped. ``_`` and ``-``, common
+#: in names and inert inside words, are left alone.
+_MD_SPECIAL = re.compile(r"([\\`*\[\]<>|~$])")
+
+
+def _one_line(x) -> str:
+    return " ".join(str(x).split())  # line breaks and tabs fold to single spaces: a cell stays one line
+
+
+def md_text(x) -> str:
+    """``x`` as markdown text that shows as written: every character markdown or HTML could read
+    escaped with a backslash, on one line."""
+    return _MD_SPECIAL.sub(r"\\\1", _one_line(x))
+
+
+def md_code(x) -> str:
+    """``x`` as an inline code span (nothing inside is markup), on one line: a fence longer than any
+    run of backticks in it, and ``|`` escaped so that a table cell stays one cell."""
+    s = _one_line(x).replace("|", "\\|")
+    longest = max((len(m) for m in re.findall("`+", s)), default=0)
+    fence = "`" * (longest + 1)
+    pad = " " if longest else ""
+    return f"{fence}{pad}{s}{pad}{fence}"

@@ -30,7 +30,7 @@ from mes_bench.report.load import load_results, read_record, record_references
 from mes_bench.results import REFERENCE_SOLVER, relative_gap
 from mes_bench.tours import tours_from_json
 from mes_bench.fileio import figure_stems
-from mes_bench.report.format import fmt_range, fmt_time
+from mes_bench.report.format import fmt_range, fmt_time, md_code, md_text
 from mes_bench.report.summary import RESERVED_FIGURE_STEMS, report_section
 
 
@@ -112,7 +112,7 @@ def _rank_key(row) -> tuple:
 
 def _library_line(ref: dict) -> str:
     """What the library's reference (``references.csv`` beside the instance) says, where the run proved nothing."""
-    src = f"`{ref.get('file', 'references.csv')}`"
+    src = f"{md_code(ref.get('file', 'references.csv'))}"
     if ref.get("status") == "proven":
         return (f"Library reference ({src}): optimum **{ref['best_known_j']:.2f} J** (proven); gaps are to it.")
     bound = ref.get("lower_bound_j")
@@ -144,7 +144,7 @@ def _optimum_lines(g: pd.DataFrame, library_reference: dict | None = None) -> li
         team_lb = float(bounds.max()) if len(bounds) else None
         if len(plans):
             best = plans.loc[plans["energy_j"].idxmin()]
-            text = f"No optimum of the whole team was proved. Best plan: **{best['energy_j']:.2f} J** (`{best['solver']}`)"
+            text = f"No optimum of the whole team was proved. Best plan: **{best['energy_j']:.2f} J** ({md_code(best['solver'])})"
             if team_lb is not None:
                 text += (f"; best proven bound: {team_lb:.2f} J, so the best plan is within "
                          f"{100 * relative_gap(best['energy_j'], team_lb):.2f}% of the optimum")
@@ -189,14 +189,14 @@ def _gap_header(s: pd.DataFrame) -> str:
 def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: str | None,
                      library_reference: dict | None = None) -> str:
     r0 = g.iloc[0]
-    lines = [f"## {r0['instance']}", ""]
+    lines = [f"## {md_text(r0['instance'])}", ""]
     cached = r0["table_cached"]
     if isinstance(cached, (bool, np.bool_)) or cached in ("True", "False"):
         table_note = ("action table read from the cache" if str(cached) == "True"
                       else f"action table built in {fmt_time(float(r0['table_build_s']))}")
     else:
         table_note = "no action table (route oracle only)"
-    lines.append(f"`{r0['file']}`: {int(r0['n_robots'])} robots, {int(r0['n_sensors'])} sensors, "
+    lines.append(f"{md_code(r0['file'])}: {int(r0['n_robots'])} robots, {int(r0['n_sensors'])} sensors, "
                  f"m_max {int(r0['m_max'])}, {int(r0['actions_per_robot']):,} actions per robot; "
                  f"{r0['planner']} planner, {table_note}.")
     lines.append("")
@@ -212,7 +212,7 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
             lines.append("")
         ref = next((x for x in s["reference_solver"] if x), "")
         head = ["rank", "solver", "kind", "status", "energy (J)", _gap_header(s), "acceptable", "NE", "iterations",
-                "wall", f"speed-up vs `{ref}`" if ref else "speed-up"]
+                "wall", f"speed-up vs {md_code(ref)}" if ref else "speed-up"]
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "|".join(["---"] * len(head)) + "|")
         for rank, (_, row) in enumerate(s.iterrows(), start=1):
@@ -220,20 +220,20 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
             speed = (f"{row['speedup']:.2f}x" if ref and row["answered"] and math.isfinite(row["speedup"]) else "-")
             acceptable = "-" if row["kind"] == "bound" else row["acceptable"]
             lines.append("| " + " | ".join([
-                str(rank), f"`{row['solver']}`" + (f" ({row['variant']})" if row["variant"] else ""), row["kind"], row["status"], energy, row["gap"],
+                str(rank), f"{md_code(row['solver'])}" + (f" ({md_text(row['variant'])})" if row["variant"] else ""), row["kind"], row["status"], energy, row["gap"],
                 acceptable, row["nash"], row["iterations"], fmt_time(row["wall_med"]), speed]) + " |")
         lines.append("")
     errs = g[g["error"].fillna("") != ""]
     for _, e in errs.iterrows():
-        lines.append(f"- `{e['solver']}` seed {e['seed']} failed: {e['error']}")
+        lines.append(f"- {md_code(e['solver'])} seed {e['seed']} failed: {md_text(e['error'])}")
     skipped = g[g["status"] == "skipped"]
     for _, e in skipped.drop_duplicates("solver").iterrows():
         reason = json.loads(e["info"] or "{}").get("reason", "")
-        lines.append(f"- `{e['solver']}` skipped: {reason}")
+        lines.append(f"- {md_code(e['solver'])} skipped: {md_text(reason)}")
     if len(errs) or len(skipped):
         lines.append("")
     if fig_rel:
-        lines.append(f"![{r0['instance']}: tours]({fig_rel})")
+        lines.append(f"![{md_text(r0['instance'])}: tours]({fig_rel})")
         lines.append("")
     return "\n".join(lines)
 
@@ -253,7 +253,7 @@ def _group_result(gr: pd.DataFrame) -> tuple[str, str]:
     parts = []
     if len(plans):
         best = plans.loc[plans["energy_j"].idxmin()]
-        parts.append(f"best plan {best['energy_j']:.2f} (`{best['solver']}`)")
+        parts.append(f"best plan {best['energy_j']:.2f} ({md_code(best['solver'])})")
     if len(bounds):
         parts.append(f"bound {bounds.max():.2f}")
     return ("not proved" + (": " + ", ".join(parts) if parts else "")), "-"
@@ -276,8 +276,8 @@ def group_section(name: str, part, groups: pd.DataFrame | None, fig_rel: str | N
         if groups is not None and len(groups):
             gr = groups[(groups["parent"] == name) & (groups["group"] == g.index)]
         opt, who = _group_result(gr) if g.sensor_ids else ("no sensors", "-")
-        who = who if who == "-" else ", ".join(f"`{w}`" for w in who.split(", "))
-        lines.append(f"| {g.index} | {', '.join(g.robot_ids)} | {len(g.sensor_ids)} | {g.capacity} | {opt} | {who} |")
+        who = who if who == "-" else ", ".join(f"{md_code(w)}" for w in who.split(", "))
+        lines.append(f"| {g.index} | {md_text(', '.join(g.robot_ids))} | {len(g.sensor_ids)} | {g.capacity} | {opt} | {who} |")
     lines.append("")
     if part.moves:
         ids = {i: sid for g in part.groups for i, sid in zip(g.sensors, g.sensor_ids)}
@@ -288,7 +288,7 @@ def group_section(name: str, part, groups: pd.DataFrame | None, fig_rel: str | N
         lines.append("No region held more sensors than its group can visit; no sensor moved.")
     lines.append("")
     if fig_rel:
-        lines.append(f"![{name}: groups and generalized Voronoi regions]({fig_rel})")
+        lines.append(f"![{md_text(name)}: groups and generalized Voronoi regions]({fig_rel})")
         lines.append("")
     return "\n".join(lines)
 
@@ -327,17 +327,17 @@ def render_report(df: pd.DataFrame, out_dir: str | Path, record: dict, *, groups
     seeds = sorted(df["seed"].unique())
     lines = ["# mes-bench run report", ""]
     lines.append(f"Generated {now_utc()} by mes-bench {r0['mes_bench_version']} "
-                 f"(commit `{r0['git_commit']}`), Python {r0['python']}, on {r0['machine']}.")
+                 f"(commit {md_code(r0['git_commit'])}), Python {r0['python']}, on {r0['machine']}.")
     lines.append("")
     if record.get("command"):
-        lines.append(f"Command: `{record['command']}`")
+        lines.append(f"Command: {md_code(record['command'])}")
         lines.append("")
     tl = record.get("time_limit_s")
     limit = ("none" if tl is None else "auto (sensors / 50 s, from 1 s to 20 s; column `time_limit_s`)"
              if tl == "auto" else f"{tl:g} s")
     lines.append(f"Seeds: {', '.join(map(str, seeds))} (deterministic solvers run once); "
-                 f"time limit per cell: {limit}; segment planner: `{record.get('planner', '?')}`, "
-                 f"energy engine: `{record.get('energy_engine', '?')}`"
+                 f"time limit per cell: {limit}; segment planner: {md_code(record.get('planner', '?'))}, "
+                 f"energy engine: {md_code(record.get('energy_engine', '?'))}"
                  + (f"; route oracle: {record['oracle']} (`--oracle`)" if record.get("oracle") else "") + ".")
     lines.append("")
     lines.append("How to read it: energy is the team's total energy (J) of the returned plan; "
@@ -353,7 +353,7 @@ def render_report(df: pd.DataFrame, out_dir: str | Path, record: dict, *, groups
                  "penalty). Over several seeds: median [min, max].")
     if record.get("reference_added"):
         lines.append("")
-        lines.append(f"`{record.get('reference_solver', REFERENCE_SOLVER)}` was added to the selection as the exact "
+        lines.append(f"{md_code(record.get('reference_solver', REFERENCE_SOLVER))} was added to the selection as the exact "
                      "reference for gaps.")
     lines.append("")
     if "workers" in df and pd.to_numeric(df["workers"], errors="coerce").max() > 1:

@@ -44,7 +44,7 @@ import numpy as np
 import pandas as pd
 
 from mes_bench.results import relative_gap
-from mes_bench.report.format import fmt_time
+from mes_bench.report.format import fmt_time, md_code, md_text
 
 #: A run's report gets the section across instances from this many instances on.
 MIN_INSTANCES = 3
@@ -291,7 +291,7 @@ def table_lines(a: Across) -> list[str]:
         worst = f"no plan on {r['no_plan']}" if r["no_plan"] else _pct(r["worst_gap"])
         ratio = _ratio(r["geo_ratio"]) + (f" over {r['ratio_over']}" if r["ratio_over"] and r["ratio_over"] < r["n"]
                                           else "")
-        lines.append("| " + " | ".join([f"`{r['entry']}`", r["kind"], solved, _pct(r["median_gap"]), worst, ratio,
+        lines.append("| " + " | ".join([f"{md_code(r['entry'])}", r["kind"], solved, _pct(r["median_gap"]), worst, ratio,
                                          str(r["wins"]), str(r["fastest"])]) + " |")
     return lines
 
@@ -310,7 +310,7 @@ def family_lines(a: Across) -> list[str]:
     fam, families = _families(a)
     if len(families) < 2:
         return []
-    head = ["solver", *[f"{f} ({int((fam == f).sum())})" for f in families]]
+    head = ["solver", *[f"{md_text(f)} ({int((fam == f).sum())})" for f in families]]
     lines = ["Per family (instances solved, median gap over the family's instances):", "",
              "| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
     for e in a.table["entry"]:
@@ -319,7 +319,7 @@ def family_lines(a: Across) -> list[str]:
             idx = fam.index[fam == f]
             solved = int(np.isfinite(a.time.loc[idx, e]).sum())
             cells.append(f"{solved}, {_pct(float(np.median(a.gap.loc[idx, e])))}")
-        lines.append("| " + " | ".join([f"`{e}`", *cells]) + " |")
+        lines.append("| " + " | ".join([f"{md_code(e)}", *cells]) + " |")
     return lines
 
 
@@ -330,9 +330,9 @@ def problem_lines(a: Across) -> list[str]:
     for _, p in a.problems.iterrows():
         bb = "-" if not math.isfinite(p["best_bound"]) else f"{p['best_bound']:.2f}"
         bp = "-" if not math.isfinite(p["best_plan"]) else f"{p['best_plan']:.2f}"
-        ref = f"`{p['reference']}`" if p["reference"] else "-"
-        by = ", ".join(f"`{x}`" for x in p["best_plan_by"].split(", ")) if p["best_plan_by"] else "-"
-        lines.append(f"| {p['instance']} | {p['problem']} | {bb} | {p['bound_kind']} | {bp} | {by} | {ref} |")
+        ref = f"{md_code(p['reference'])}" if p["reference"] else "-"
+        by = ", ".join(f"{md_code(x)}" for x in p["best_plan_by"].split(", ")) if p["best_plan_by"] else "-"
+        lines.append(f"| {md_text(p['instance'])} | {p['problem']} | {bb} | {p['bound_kind']} | {bp} | {by} | {ref} |")
     return lines
 
 
@@ -465,9 +465,9 @@ def write_summary(run_dir: str | Path, out: str | Path | None = None, *, draw: b
         rel = {k: Path(_relpath(p, out.parent)).as_posix() for k, p in paths.items()}
     commits = sorted({str(c) for c in df["git_commit"].dropna()}) if "git_commit" in df else []
     lines = ["# mes-bench summary across instances", ""]
-    lines.append(f"Generated {now_utc()} by `{command or 'mes-bench summary ' + str(run_dir)}` with mes-bench commit "
-                 f"`{git_commit()}`, from `{src}` ({len(df)} rows; the run's commit: "
-                 f"{', '.join(f'`{c}`' for c in commits) or 'unknown'}).")
+    lines.append(f"Generated {now_utc()} by {md_code(command or 'mes-bench summary ' + str(run_dir))} with mes-bench commit "
+                 f"{md_code(git_commit())}, from {md_code(src)} ({len(df)} rows; the run's commit: "
+                 f"{', '.join(f'{md_code(c)}' for c in commits) or 'unknown'}).")
     lines.append("")
     if "time_limit_s" in df and df["time_limit_s"].notna().any():
         limits = sorted({float(x) for x in pd.to_numeric(df["time_limit_s"], errors="coerce").dropna()})
