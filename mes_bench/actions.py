@@ -111,6 +111,8 @@ class ActionTable:
     segment_energy_j: np.ndarray | None = field(default=None, repr=False)
     _masks: np.ndarray | None = field(default=None, repr=False)
     _index: dict | None = field(default=None, repr=False)
+    _codes: np.ndarray | None = field(default=None, repr=False)   # sorted sequence codes (build_index)
+    _order: np.ndarray | None = field(default=None, repr=False)   # the row of each sorted code
 
     @property
     def n_robots(self) -> int:
@@ -144,11 +146,61 @@ class ActionTable:
         """Sensor ids joined by ``-`` (empty string for the empty action)."""
         return "-".join(self.sensor_ids[s] for s in self.sequence(action))
 
+    def _encode(self, seqs: np.ndarray) -> np.ndarray | None:
+        """One int64 per ``-1``-padded sequence (digits ``s + 1`` in base ``M + 1``), or ``None`` where
+        ``(M + 1)^m_max`` does not fit."""
+        base, width = self.n_sensors + 1, seqs.shape[1]
+        if base ** max(width, 1) >= 1 << 62:
+            return None
+        codes = np.zeros(len(seqs), dtype=np.int64)
+        for j in range(width):  # column by column: one int64 per row at a time, never (n, width) of them
+            codes *= base
+            codes += seqs[:, j]
+            codes += 1
+        return codes
+
+    def build_index(self) -> None:
+        """Build what :meth:`index_of` and :meth:`indices_of` read: the sorted codes of every row (two
+        int64 per action, numpy, about 0.1 s per million actions), or a dict where codes would not
+        fit. Called once when the table is built or read, so no solver pays for it inside its clock."""
+        if self._codes is not None or self._index is not None:
+            return
+        codes = self._encode(self.seqs)
+        if codes is None:
+            self._index = {tuple(int(s) for s in row[row >= 0]): i for i, row in enumerate(self.seqs)}
+            return
+        order = np.argsort(codes, kind="stable")
+        self._codes, self._order = codes[order], order.astype(np.int64)
+
+    def indices_of(self, seqs) -> np.ndarray:
+        """Rows of sequences (``(n, w)`` sensor indices, ``-1``-padded, ``w <= m_max``); ``KeyError``
+        naming the first that is not an action."""
+        seqs = np.asarray(seqs, dtype=np.int64)
+        if seqs.ndim != 2 or seqs.shape[1] > self.m_max:
+            raise KeyError(f"expected an (n, <= {self.m_max}) array of sensor indices, got shape {seqs.shape}")
+        self.build_index()
+        padded = np.full((len(seqs), self.m_max), -1, dtype=np.int64)
+        padded[:, :seqs.shape[1]] = seqs
+        if self._index is not None:
+            return np.array([self.index_of(row[row >= 0]) for row in padded], dtype=np.int64)
+        ok = (padded >= -1) & (padded < self.n_sensors)
+        codes = self._encode(np.where(ok, padded, -1))
+        pos = np.minimum(np.searchsorted(self._codes, codes), len(self._codes) - 1)
+        found = ok.all(axis=1) & (self._codes[pos] == codes)
+        if not found.all():
+            bad = padded[int(np.flatnonzero(~found)[0])]
+            raise KeyError(tuple(int(s) for s in bad[bad >= 0]))
+        return self._order[pos]
+
     def index_of(self, sequence) -> int:
         """Row of a sequence of sensor indices (``KeyError`` if not an action)."""
-        if self._index is None:
-            self._index = {tuple(int(s) for s in row[row >= 0]): i for i, row in enumerate(self.seqs)}
-        return self._index[tuple(int(s) for s in sequence)]
+        seq = [int(s) for s in sequence]
+        if len(seq) > self.m_max:
+            raise KeyError(tuple(seq))
+        self.build_index()
+        if self._index is not None:
+            return self._index[tuple(seq)]
+        return int(self.indices_of(np.array([seq], dtype=np.int64).reshape(1, len(seq)))[0])
 
     def to_frame(self):
         """Long table: ``robot, action, n_sensors, energy_j`` (one row per robot x action)."""
@@ -219,6 +271,7 @@ def build_action_table(instance, planner, *, cache_dir: str | Path | None = None
     if use_cache and (cache_file.exists() or cache_file.is_symlink()):
         table = _read_cache(cache_file, key, instance, planner)
         if table is not None:
+            table.build_index()  # here, not inside the first solver's clock
             return table
     t0 = time.perf_counter()
     seqs = enumerate_sequences(M, K)
@@ -229,6 +282,7 @@ def build_action_table(instance, planner, *, cache_dir: str | Path | None = None
                         segment_triples=triples, segment_energy_j=seg_energy)
     if use_cache:
         _write_cache(cache_file, table)
+    table.build_index()
     return table
 
 

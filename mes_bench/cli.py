@@ -41,6 +41,24 @@ def _positive_float_or_none(text: str) -> float | None:
     return value
 
 
+def _positive_finite(text: str) -> float:
+    """A positive finite number (``inf``, ``nan``, ``0`` and negatives are usage errors)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a positive finite number, got {text!r}")
+    return value
+
+
+def _solver_names(text: str) -> str:
+    """``--solvers``: comma-separated names; an empty list is a usage error, not "every solver"."""
+    if not [s for s in text.split(",") if s.strip()]:
+        raise argparse.ArgumentTypeError("expected solver names (comma-separated), got none")
+    return text
+
+
 def _run_time_limit(text: str) -> float | None | str:
     """``auto`` (a budget that grows with the instance), seconds > 0, or ``none``."""
     if text.strip().lower() == "auto":
@@ -423,6 +441,8 @@ def cmd_plan(args) -> int:
     from mes_bench.plotting.maps import plan_figure
     from mes_bench.tours import route_indices, tour_plans
 
+    if args.out and _unusable_output(args.out):  # before any planning
+        return EXIT_BAD_INPUT
     inst = load_instance(args.instance)
     route = [s.strip() for s in args.route.split(",") if s.strip()] if args.route else []
     try:
@@ -443,7 +463,11 @@ def cmd_plan(args) -> int:
     print(f"{'total':<16} {sum(p.length_m for p in plans):>11.3f} {sum(p.duration_s for p in plans):>9.3f} "
           f"{total:>11.3f}")
     if args.out:
-        plan_figure(inst, args.robot, route, plans, args.out)
+        try:
+            plan_figure(inst, args.robot, route, plans, args.out)
+        except OSError as exc:
+            _err(f"{args.out}: --out: cannot write: {(exc.strerror or str(exc)).lower()}")
+            return EXIT_WRITE_FAILED
         print(f"wrote {args.out}")
     return EXIT_OK
 
@@ -505,14 +529,37 @@ def cmd_bench_report(args) -> int:
     return _emit(text, args.out)
 
 
+def _a_run_file(out, *run_dirs) -> bool:
+    """Say so when ``out`` is one of the runs' own files (its table, logs, record or report); ``True`` if it is."""
+    from mes_bench.fileio import RUN_FILES
+
+    if not out:
+        return False
+    target = Path(out).resolve()
+    for run_dir in run_dirs:
+        base = Path(run_dir)
+        if base.is_file():  # a results.csv given instead of its folder
+            base = base.parent
+        if target in {(base / name).resolve() for name in RUN_FILES}:
+            _err(f"{out}: --out: is {target.name} of the run {run_dir}; choose another file (the run's own files "
+                 "are never overwritten)")
+            return True
+    return False
+
+
 def cmd_summary(args) -> int:
     from mes_bench.provenance import command_line
     from mes_bench.report.summary import write_summary
 
-    if args.out and _unusable_output(args.out):
+    if args.out and (_unusable_output(args.out) or _a_run_file(args.out, args.run_dir)):
         return EXIT_BAD_INPUT
-    path = write_summary(args.run_dir, args.out, draw=not args.no_figures, target_gap=args.target_gap,
-                         command=command_line())
+    try:
+        path = write_summary(args.run_dir, args.out, draw=not args.no_figures, target_gap=args.target_gap,
+                             command=command_line())
+    except OSError as exc:
+        _err(f"{args.out or args.run_dir}: cannot write the summary: {(exc.strerror or str(exc)).lower()}; "
+             "the run's files are unchanged")
+        return EXIT_WRITE_FAILED
     print(f"summary -> {path}")
     return EXIT_OK
 
@@ -521,11 +568,13 @@ def cmd_compare(args) -> int:
     from mes_bench.provenance import command_line
     from mes_bench.report.compare import compare_runs, render
 
-    if args.out and _unusable_output(args.out):
+    if args.out and (_unusable_output(args.out) or _a_run_file(args.out, args.run_a, args.run_b)):
         return EXIT_BAD_INPUT
     c, a, b, fa, fb = compare_runs(args.run_a, args.run_b, time_band=args.time_band, min_time_s=args.min_time,
                                    gap_band=args.gap_band)
-    _emit(render(c, fa, fb, a, b, command=command_line()), args.out)
+    code = _emit(render(c, fa, fb, a, b, command=command_line()), args.out)
+    if code != EXIT_OK:  # a failed write is never a clean comparison
+        return code
     if c.errors:
         _err(f"{len(c.errors)} proven optimum/optima changed between the runs (see the Errors table)")
     return c.exit_code
@@ -683,7 +732,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("run", help="run solvers on instances; write results, report and figures")
     sp.add_argument("paths", nargs="+", metavar="PATH", help="instance files or folders (recursive)")
-    sp.add_argument("--solvers", default=None, help="comma-separated names (see `mes-bench solvers`), or all; default: "
+    sp.add_argument("--solvers", type=_solver_names, default=None, help="comma-separated names (see `mes-bench solvers`), or all; default: "
                                                     "the main panel (" + ", ".join(MAIN_PANEL) + ")")
     sp.add_argument("--seeds", type=_positive_int, default=1, help="number of seeds (default 1)")
     sp.add_argument("--seed", type=_seed, default=0, help="first seed, an integer >= 0 (default 0)")
@@ -693,7 +742,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--max-iter", type=_positive_int, default=None, help="iteration cap for learners")
     sp.add_argument("--utility", default=None, choices=list(UTILITIES),
                     help="utility of the game-theoretic learners (default: marginal)")
-    sp.add_argument("--penalty", type=float, default=None,
+    sp.add_argument("--penalty", type=_positive_finite, default=None,
                     help="marginal utility's penalty C, in units of the sensor cost scale (the dearest sensor "
                          "to visit alone: max over sensors of the cheapest single-sensor tour)")
     sp.add_argument("--restarts", type=_positive_int, default=None, help="independent runs per learner cell")
@@ -740,7 +789,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="per cell (default 600 s); report: which run (DIR/.runs/limit_<S>s)")
     sp.add_argument("--run", default=None, metavar="RUN_DIR", help="report: the run folder (default from --time-limit)")
     sp.add_argument("--out", default="reports/library", metavar="DIR", help="report: default reports/library")
-    sp.add_argument("--solvers", default=None, help="comma-separated (default: milp, branch-price, coalition-rr, "
+    sp.add_argument("--solvers", type=_solver_names, default=None, help="comma-separated (default: milp, branch-price, coalition-rr, "
                                                     "coalition-br, pyvrp)")
     sp.add_argument("--jobs", type=_positive_int, default=1)
     sp.add_argument("--memory-limit", type=_memory_limit, default=DEFAULT_MEMORY_LIMIT, metavar="SIZE",
@@ -768,7 +817,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("analyze", help="enumerate a small game's equilibria and check its potential")
     sp.add_argument("instance", metavar="INSTANCE")
     sp.add_argument("--utility", default="marginal", choices=list(UTILITIES))
-    sp.add_argument("--penalty", type=float, default=2.0,
+    sp.add_argument("--penalty", type=_positive_finite, default=2.0,
                     help="marginal utility's C in units of the sensor cost scale (default 2)")
     planner_args(sp)
     sp.set_defaults(func=cmd_analyze)

@@ -171,7 +171,11 @@ class Problem:
 
     def rows_of(self, tours) -> np.ndarray:
         """Table rows of a plan's tours (the table must exist)."""
-        return np.array([self.table.index_of(t) for t in tours], dtype=np.int64)
+        width = max([len(t) for t in tours] + [1])
+        seqs = np.full((len(tours), width), -1, dtype=np.int64)
+        for r, t in enumerate(tours):
+            seqs[r, :len(t)] = t
+        return self.table.indices_of(seqs)
 
     def routes_of(self, tours) -> dict[str, list[str]]:
         """Robot id -> sensor ids, in visiting order."""

@@ -87,13 +87,38 @@ def add_gaps(df: pd.DataFrame, references: dict | None = None) -> pd.DataFrame:
     return df
 
 
+#: A text cell starting with one of these is read as a formula by spreadsheets (``=``, ``+``, ``-``,
+#: ``@``, tab, carriage return); ``'`` is the escape itself. Such cells are written with a leading ``'``.
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r", "'")
+
+
+def to_csv_text(df: pd.DataFrame) -> str:
+    """``df`` as CSV text with every text cell that a spreadsheet would run as a formula prefixed with
+    ``'`` (names come from files: an instance named ``=HYPERLINK(...)``); :func:`from_csv_frame` undoes it."""
+    out = df.copy()
+    for col in out.columns:
+        if out[col].dtype == object or pd.api.types.is_string_dtype(out[col]):
+            out[col] = out[col].map(lambda v: "'" + v if isinstance(v, str) and v.startswith(FORMULA_START) else v)
+    return out.to_csv(index=False)
+
+
+def from_csv_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """Undo :func:`to_csv_text`'s escape on a table read back (a leading ``'`` of a text cell dropped)."""
+    for col in df.columns:
+        if df[col].dtype == object or pd.api.types.is_string_dtype(df[col]):
+            hit = df[col].map(lambda v: isinstance(v, str) and v.startswith("'")).astype(bool)
+            if hit.any():  # only the escaped cells change: the column keeps its dtype
+                df.loc[hit, col] = df.loc[hit, col].str[1:]
+    return df
+
+
 def finish_table(rows: list[dict], references: dict | None = None) -> pd.DataFrame:
     """Rows -> the results table: provenance columns, gaps (:func:`add_gaps`), the fixed column
     order, sorted."""
     prov = provenance()
     df = pd.DataFrame(rows)
-    for k, v in prov.items():
-        df[k] = v
+    for k, v in prov.items():  # rows that carry their own (the runner stamps each cell as it runs) keep it
+        df[k] = df[k].fillna(v) if k in df else v
     if "lower_bound_j" in df:
         # energies are never negative, so 0 bounds every plan: a negative bound (an early Lagrangian
         # bound of column generation) says less than 0 and is stored as 0

@@ -105,7 +105,7 @@ class GreedyInsertion(SolverBase):
                 new = np.full((M, K), np.inf)
                 rows = cand[ok]
                 if mode == "table":
-                    new[ok] = [E[r, table.index_of(list(s))] for s in rows]
+                    new[ok] = E[r, table.indices_of(rows)] if len(rows) else []
                 else:
                     lower, known = oracle.trusted_tour_lower_bounds(np.full(len(rows), r, dtype=np.int64), rows)
                     new[ok] = lower

@@ -142,7 +142,8 @@ def test_names_with_dollar_signs_are_drawn_as_written_and_the_run_completes(tmp_
     assert code == 0 and "Traceback" not in err
     assert (out / "results.csv").is_file() and list((out / "figures").glob("*.png"))
     # a solver name read back from a run's table goes through the summary's figures too
-    rows = list(csv.DictReader(open(out / "results.csv", encoding="utf-8")))
+    with open(out / "results.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
     for r in rows:
         if r["solver"] == "greedy":
             r["solver"] = r"$\frac{$"
@@ -172,7 +173,8 @@ def test_a_forged_table_that_passes_the_spot_check_cannot_prove_an_optimum(tmp_p
     cache = tmp_path / "cache"
     argv = ["run", str(f), "--planner", "turn-line", "--solvers", "milp,greedy", "--cache-dir", str(cache), "--quiet"]
     assert main(argv + ["--out", str(tmp_path / "honest")]) == 0
-    honest = {r["solver"]: float(r["energy_j"]) for r in csv.DictReader(open(tmp_path / "honest" / "results.csv"))}
+    with open(tmp_path / "honest" / "results.csv", encoding="utf-8") as fh:
+        honest = {r["solver"]: float(r["energy_j"]) for r in csv.DictReader(fh)}
     (path,) = sorted((cache / "tables").glob("*.npz"))
     with np.load(path, allow_pickle=False) as z:
         arrays = {k: np.array(z[k]) for k in z.files}
@@ -190,7 +192,8 @@ def test_a_forged_table_that_passes_the_spot_check_cannot_prove_an_optimum(tmp_p
         code = main(argv + ["--out", str(out)])
     capsys.readouterr()
     assert code == 1  # the run finishes, and says cells failed
-    rows = {r["solver"]: r for r in csv.DictReader(open(out / "results.csv"))}
+    with open(out / "results.csv", encoding="utf-8") as fh:
+        rows = {r["solver"]: r for r in csv.DictReader(fh)}
     for name in ("milp", "greedy"):
         assert rows[name]["status"] == "error" and "energy check failed" in rows[name]["error"]
         assert float(rows[name]["energy_j"]) == pytest.approx(honest[name], rel=1e-9)  # the fresh figure
@@ -229,3 +232,147 @@ def test_hostile_names_cannot_break_tables_open_html_or_embed_images(tmp_path, c
                 assert len(cells) == width, (page, line)
             elif not line.startswith("|"):
                 width = None
+
+
+# -- resumed rows keep where they ran; another code version never reuses them ----------------------------
+def test_resumed_rows_keep_their_own_provenance_and_another_code_version_reruns_them(tmp_path, monkeypatch):
+    import pandas as pd
+
+    import mes_bench.bench.runner as runner
+    from mes_bench.bench import cell
+
+    f = _instance(tmp_path)
+    out = tmp_path / "run"
+    argv = ["run", str(f), "--out", str(out), "--planner", "turn-line", "--solvers", "milp,greedy",
+            "--cache-dir", str(tmp_path / "cache"), "--no-figures", "--quiet"]
+    assert main(argv) == 0
+    first = pd.read_csv(out / "results.csv")
+    # the same code on another machine: rows reused, each keeps the machine it ran on
+    real = runner.provenance()
+    monkeypatch.setattr(runner, "provenance", lambda: {**real, "machine": "another machine"})
+    import mes_bench.results as results
+
+    monkeypatch.setattr(results, "provenance", lambda: {**real, "machine": "another machine"})
+    assert main(argv) == 0
+    again = pd.read_csv(out / "results.csv")
+    assert again["resumed"].all() and (again["machine"] == first["machine"]).all()
+    # another commit: nothing reused, every row says the commit it ran with
+    cell.code_version.cache_clear()
+    monkeypatch.setattr(cell, "code_version", lambda: "0.0.0+another-commit")
+    assert main(argv) == 0
+    third = pd.read_csv(out / "results.csv")
+    assert not third["resumed"].any() and (third["machine"] == "another machine").all()
+
+
+# -- outputs that would overwrite a run's own files, failed writes, usage errors ---------------------------
+def test_summary_and_compare_never_overwrite_a_runs_own_files_and_a_failed_write_is_not_exit_0(
+        tmp_path, monkeypatch, capsys):
+    import errno
+
+    f = _instance(tmp_path)
+    out = tmp_path / "run"
+    assert main(["run", str(f), "--out", str(out), "--planner", "turn-line", "--solvers", "greedy",
+                 "--cache-dir", str(tmp_path / "cache"), "--no-figures", "--quiet"]) == 0
+    table = (out / "results.csv").read_bytes()
+    for name in ("results.csv", "cells.jsonl", "run.json", "report.md"):
+        assert main(["summary", str(out), "--out", str(out / name), "--no-figures"]) == 2
+        assert main(["compare", str(out), str(out), "--out", str(out / name)]) == 2
+        err = capsys.readouterr().err
+        assert "the run's own files are never overwritten" in err and "Traceback" not in err
+    assert (out / "results.csv").read_bytes() == table
+
+    import mes_bench.fileio as fileio
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(fileio, "atomic_write_text", full)
+    assert main(["compare", str(out), str(out), "--out", str(tmp_path / "c.md")]) == 3
+    assert main(["summary", str(out), "--out", str(tmp_path / "s.md"), "--no-figures"]) == 3
+    err = capsys.readouterr().err
+    assert "no space left on device" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", "{f}", "--penalty", "inf"], "--penalty"),
+    (["run", "{f}", "--penalty", "0"], "--penalty"),
+    (["run", "{f}", "--solvers", ""], "--solvers"),
+    (["run", "{f}", "--solvers", " , "], "--solvers"),
+    (["plan", "{f}", "--robot", "A1", "--route", "T1", "--out", "{file}/x.png"], "--out"),
+])
+def test_usage_errors_exit_2_before_any_work(tmp_path, capsys, argv, needle):
+    f = _instance(tmp_path)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    argv = [a.format(f=f, file=a_file) for a in argv]
+    with pytest.raises(SystemExit) as exc:  # argparse's usage errors
+        code = main(argv + ["--out", str(tmp_path / "o")] if argv[0] == "run" else argv)
+        raise SystemExit(code)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("token", ["3_7", "\\u0663", "1e5x", "inf"])
+def test_cordeau_numbers_are_ascii_numbers_only(tmp_path, capsys, token):
+    lines = TINY.read_text().splitlines()
+    row = lines[3].split()
+    row[1] = token.encode().decode("unicode_escape")
+    lines[3] = " ".join(row)
+    path = tmp_path / "odd.txt"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    assert main(["import", "cordeau", str(path), "--m-max", "2", "--out", str(tmp_path / "o.json")]) == 2
+    err = capsys.readouterr().err
+    assert "line 4" in err and "Traceback" not in err
+
+
+def test_an_unreachable_scheduler_is_refused_before_any_table_is_built(tmp_path, capsys):
+    pytest.importorskip("dask.distributed")
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    f = _instance(tmp_path)
+    cache = tmp_path / "cache"
+    code = main(["run", str(f), "--out", str(tmp_path / "run"), "--planner", "turn-line", "--solvers", "milp",
+                 "--cache-dir", str(cache), "--scheduler", f"tcp://127.0.0.1:{port}", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--scheduler" in err and "cannot reach" in err and "Traceback" not in err
+    assert not (cache / "tables").exists() or not list((cache / "tables").glob("*.npz"))
+
+
+def test_text_cells_a_spreadsheet_would_run_are_escaped_and_read_back_as_written(tmp_path, capsys):
+    import csv
+    import json
+
+    from mes_bench.report.load import load_results
+
+    inst = json.loads(generate_instance(2, 4, 2, 3).to_json())
+    inst["name"] = '=HYPERLINK("http://e.vil","x")'
+    path = tmp_path / "formula.json"
+    path.write_text(json.dumps(inst))
+    out = tmp_path / "run"
+    assert main(["run", str(path), "--out", str(out), "--planner", "turn-line", "--solvers", "greedy",
+                 "--cache-dir", str(tmp_path / "cache"), "--no-figures", "--quiet"]) == 0
+    with open(out / "results.csv", encoding="utf-8") as fh:
+        raw = list(csv.DictReader(fh))
+    assert all(r["instance"] == "'" + inst["name"] for r in raw)                 # no cell starts with '='
+    assert not any(v.startswith(("=", "+", "@")) for r in raw for v in r.values())
+    assert set(load_results(out)["instance"]) == {inst["name"]}                   # read back as written
+    assert main(["summary", str(out), "--out", str(tmp_path / "s.md"), "--no-figures"]) == 0
+
+
+def test_points_exactly_the_loaders_distance_apart_pass_the_importers_as_they_pass_the_loader(tmp_path):
+    from mes_bench.instance import SAME_POINT_M, load_instance
+
+    lines = TINY.read_text().splitlines()
+    a, b = lines[3].split(), lines[4].split()
+    a[1], a[2] = "0", "5"
+    b[1], b[2] = repr(SAME_POINT_M), "5"   # |a - b| = 1e-6 exactly: not closer than the loader's limit
+    lines[3], lines[4] = " ".join(a), " ".join(b)
+    path = tmp_path / "near.txt"
+    path.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "near.json"
+    assert main(["import", "cordeau", str(path), "--m-max", "2", "--out", str(out)]) == 0
+    assert load_instance(out).n_sensors == 6

@@ -10,6 +10,7 @@ identity used to resume.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -262,10 +263,21 @@ def failed_row(prep: Prepared, solver_name: str, seed: int, config: RunConfig, *
     return row
 
 
+@functools.lru_cache(maxsize=1)
+def code_version() -> str:
+    """The code a cell ran: mes-bench's version and commit (``+dirty`` with uncommitted changes), read
+    once per process (two ``git`` calls per cell would add seconds to a run of hundreds)."""
+    from mes_bench import __version__
+    from mes_bench.provenance import git_commit
+
+    return f"{__version__}+{git_commit()}"
+
+
 def cell_key(prep: Prepared, solver: str, seed: int, config: RunConfig) -> str:
-    """Identity of a cell for resuming: unit, instance and planner key, solver, effective options, seed, budget."""
+    """Identity of a cell for resuming: unit, instance and planner key, solver, effective options, seed, budget,
+    and the code (:func:`code_version`): a row another version of the code produced is never reused."""
     options = solver_for(solver, config).options
     return json.dumps({"unit": prep.name, "table": prep.key, "solver": solver, "seed": seed,
                        "options": {k: jsonable(v) for k, v in options.items()},
                        "time_limit_s": config.time_limit_for(prep.instance), "max_iter": config.max_iter,
-                       "oracle": config.oracle}, sort_keys=True)
+                       "oracle": config.oracle, "code": code_version()}, sort_keys=True)

@@ -253,6 +253,31 @@ def _has_nanny(client, worker) -> bool:
         return False
 
 
+#: Seconds to wait for a Dask scheduler to answer before a run refuses it (before any table is built).
+SCHEDULER_TIMEOUT_S = 5.0
+
+
+def scheduler_problem(scheduler, timeout_s: float = SCHEDULER_TIMEOUT_S) -> str | None:
+    """Why the Dask ``scheduler`` (an address) cannot be used, or ``None``: checked before any work,
+    so an unreachable one is a clear error and not a wait and a traceback after every table was built."""
+    if scheduler is None or not isinstance(scheduler, str):
+        return None
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        return "needs dask.distributed, which is not installed (pip install \"dask[distributed]\")"
+    try:
+        client = Client(scheduler, timeout=timeout_s)
+    except (OSError, TimeoutError, ValueError) as exc:
+        return f"cannot reach the scheduler within {timeout_s:g} s ({type(exc).__name__}: {exc})"
+    try:
+        if not client.nthreads():
+            return "the scheduler has no workers"
+    finally:
+        client.close()
+    return None
+
+
 def worker_count(jobs: int, scheduler) -> int:
     """How many cells run at once under these settings."""
     if scheduler is None:

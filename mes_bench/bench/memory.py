@@ -83,8 +83,10 @@ def memo_bytes(s: Sizes, time_limit_s: float | None = None) -> int:
 
 
 def table_bytes(s: Sizes) -> int:
-    """A built action table held in memory: sequences, energies, segment table, memo."""
-    return int(4 * s.n_actions * s.m_max + 8 * s.n_robots * s.n_actions
+    """A built action table held in memory: sequences, energies, the index of its rows (sorted int64
+    codes and their rows, :meth:`~mes_bench.actions.ActionTable.build_index`, and the argsort's
+    int64 while it is built), segment table, memo."""
+    return int(4 * s.n_actions * s.m_max + 8 * s.n_robots * s.n_actions + 24 * s.n_actions
                + s.segments * (12 + 8 * s.n_robots) + memo_bytes(s))
 
 

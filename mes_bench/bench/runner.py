@@ -62,10 +62,10 @@ import pandas as pd
 from mes_bench.actions import build_action_table, table_key
 from mes_bench.bench.cell import Prepared, cell_key, solver_for
 from mes_bench.bench.config import RunConfig
-from mes_bench.bench.execute import execute, wants_isolation, worker_count
+from mes_bench.bench.execute import execute, scheduler_problem, wants_isolation, worker_count
 from mes_bench.bench.memory import fmt_bytes, reads_table, skip_reason, solver_bytes, table_build_bytes
 from mes_bench.solving.sizes import Sizes
-from mes_bench.results import REFERENCE_SOLVER, finish_table, team_rows
+from mes_bench.results import REFERENCE_SOLVER, finish_table, team_rows, to_csv_text
 from mes_bench.bench.store import (CellLog, RunLock, clear_outputs, mark_running, read_log, read_running,
                                    row_problem, trace_problem)
 from mes_bench.errors import InputError, InputErrors, Issue, TooLargeError
@@ -74,6 +74,7 @@ from mes_bench.instance import Instance, find_instance_files, load_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
 from mes_bench.progress import Progress
+from mes_bench.provenance import provenance
 from mes_bench.registry import solver_names, solver_spec
 from mes_bench.routes import RouteOracle
 
@@ -84,6 +85,10 @@ class ResumeWarning(UserWarning):
 
 class OutputPathError(ValueError):
     """The output folder cannot be used (checked before any work)."""
+
+
+class SchedulerError(ValueError):
+    """The Dask scheduler named by ``--scheduler`` cannot be used (checked before any work)."""
 
 
 def load_instances(paths: list[str | Path]) -> list[tuple[Path, Instance]]:
@@ -353,12 +358,14 @@ def _execute_locked(cells, prepared, config, out_dir, bar):
     def ended(cell):
         mark_running(out_dir, None)
 
+    stamp = provenance()
     with CellLog(out_dir) as log:
         try:
             for cell, row in execute(todo, prepared, config, jobs=config.jobs, scheduler=config.scheduler,
                                      isolated=isolated, on_start=started, on_end=ended):
                 trace = row.pop("_trace", None)
                 row.update({"workers": workers, "resumed": False, "_key": keys[cell]})
+                row.update(stamp)  # where and with what this cell ran, kept with the row when reused
                 row.setdefault("isolated", False)
                 if trace is not None:  # the trace first: a logged learner cell always has its trace
                     item = {"_key": keys[cell], "instance": row["instance"], "solver": cell[1], "seed": cell[2],
@@ -507,6 +514,9 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
     if why is not None:
         raise OutputPathError(f"{out_dir}: --out: {why}; nothing was run")
     loaded = load_instances(paths)
+    why = scheduler_problem(config.scheduler)
+    if why is not None:
+        raise SchedulerError(f"--scheduler {config.scheduler}: {why}; nothing was run")
     refs = library_references(loaded)  # a damaged references table is bad input: refused before any work
     solvers, added = resolve_solvers(config.solvers)
     chosen = [solver_for(name, config) for name in solvers]  # options are valid
@@ -548,13 +558,13 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
         written = []
         try:
             if groups is not None:
-                atomic_write_text(out_dir / "groups.csv", groups.to_csv(index=False))
+                atomic_write_text(out_dir / "groups.csv", to_csv_text(groups))
                 written.append("groups.csv")
             atomic_write_text(out_dir / "run.json", json.dumps(record, allow_nan=True) + "\n")
             written.append("run.json")
             write_plans(df, out_dir)
             written.append("plans/")
-            atomic_write_text(out_dir / "results.csv", df.to_csv(index=False))
+            atomic_write_text(out_dir / "results.csv", to_csv_text(df))
         except OSError as exc:
             done = f"{', '.join(written)} written, " if written else ""
             raise OutputWriteError(

@@ -106,12 +106,16 @@ def coincidences(xy: np.ndarray, other: np.ndarray | None = None) -> list[tuple[
     """
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(np.asarray(xy, dtype=float).reshape(-1, 2))
+    a = np.asarray(xy, dtype=float).reshape(-1, 2)
+    b = a if other is None else np.asarray(other, dtype=float).reshape(-1, 2)
+    radius = SAME_POINT_M * (1 + 1e-6)  # the tree only narrows: the test is the loader's, below
+    tree = cKDTree(a)
     if other is None:
-        pairs = tree.query_pairs(SAME_POINT_M, output_type="ndarray")
-        return sorted((int(i), int(j)) for i, j in pairs)
-    hits = tree.query_ball_tree(cKDTree(np.asarray(other, dtype=float).reshape(-1, 2)), SAME_POINT_M)
-    return sorted((i, int(k)) for i, ks in enumerate(hits) for k in ks)
+        cand = [(int(i), int(j)) for i, j in tree.query_pairs(radius, output_type="ndarray")]
+    else:
+        cand = [(i, int(k)) for i, ks in enumerate(tree.query_ball_tree(cKDTree(b), radius)) for k in ks]
+    # exactly the loader's rule (norm < SAME_POINT_M): a pair the loader accepts is never refused here
+    return sorted((i, j) for i, j in cand if np.linalg.norm(a[i] - b[j]) < SAME_POINT_M)
 
 
 def size_issues(n_robots: int, n_customers: int, robots_field: str, customers_field: str) -> list[Issue]:

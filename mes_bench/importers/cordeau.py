@@ -26,6 +26,7 @@ customer on a depot, ``m_max`` above the number of customers, and
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -87,7 +88,15 @@ def _content_lines(text: str) -> list[tuple[int, list[str]]]:
     return [(k, line.split()) for k, line in enumerate(text.splitlines(), start=1) if line.strip()]
 
 
+#: What a number of a Cordeau file looks like: ASCII digits, an optional sign, point and exponent
+#: (Python's ``int()`` and ``float()`` alone also take ``3_7``, non-ASCII digits and ``inf``).
+_INT = re.compile(r"[+-]?[0-9]+")
+_FLOAT = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?")
+
+
 def _number(token: str, kind: type = float):
+    if not (_INT if kind is int else _FLOAT).fullmatch(token):
+        raise ValueError(token)
     value = kind(token)
     if kind is float and not math.isfinite(value):
         raise ValueError(token)

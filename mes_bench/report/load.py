@@ -75,6 +75,9 @@ def load_results(path: str | Path) -> pd.DataFrame:
         raise InputError(f, [Issue("(file)", "empty file, not a results table")]) from None
     except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
         raise InputError(f, [Issue("(file)", f"not a readable CSV table: {str(exc).strip().splitlines()[0]}")]) from None
+    from mes_bench.results import from_csv_frame
+
+    df = from_csv_frame(df)  # the formula escape of text cells (results.to_csv_text) undone
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
         raise InputError(f, [Issue(c, "missing column (a results.csv written by `mes-bench run` has it)")

@@ -311,7 +311,10 @@ def write_report(out_dir: str | Path, *, figures: bool | None = None) -> Path:
     record = read_record(out_dir)
     groups = None
     if (out_dir / "groups.csv").is_file():
-        groups = pd.read_csv(out_dir / "groups.csv", dtype={"instance": str, "solver": str, "parent": str})
+        from mes_bench.results import from_csv_frame
+
+        groups = from_csv_frame(pd.read_csv(out_dir / "groups.csv", dtype={"instance": str, "solver": str,
+                                                                           "parent": str}))
     return render_report(df, out_dir, record, groups=groups, figures=figures)
 
 

@@ -32,7 +32,7 @@ import pandas as pd
 
 from mes_bench.bench.cell import Prepared
 from mes_bench.bench.config import RunConfig
-from mes_bench.results import relative_gap
+from mes_bench.results import relative_gap, to_csv_text
 from mes_bench.bench.runner import execute_cells, load_instances, prepare
 from mes_bench.bench.store import clear_outputs
 from mes_bench.fileio import atomic_write_text
@@ -461,7 +461,7 @@ def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
         if not drawn[n]:
             (figs / name).unlink(missing_ok=True)  # not an earlier run's figure passed off as this one's
     all_rows = pd.concat(frames.values(), ignore_index=True)
-    atomic_write_text(out_dir / "results.csv", all_rows.to_csv(index=False))
+    atomic_write_text(out_dir / "results.csv", to_csv_text(all_rows))
     elapsed = time.perf_counter() - t_start
     text = render(results, summaries, frames, seed_list, fig1_note, elapsed, actions, drawn)
     atomic_write_text(out_dir / "report.md", text)

@@ -46,7 +46,7 @@ from mes_bench.generate import generate_instance
 from mes_bench.provenance import command_line, git_commit, machine, now_utc, package_versions
 from mes_bench.registry import get_solver, solver_names
 from mes_bench.bench.config import RunConfig
-from mes_bench.results import add_gaps
+from mes_bench.results import add_gaps, to_csv_text
 from mes_bench.bench.runner import execute_cells, prepare
 from mes_bench.bench.store import clear_outputs
 from mes_bench.progress import Progress
@@ -166,7 +166,7 @@ def run_scale(out_dir: str | Path, *, sizes=DEFAULT_SIZES, seeds: int = 3, time_
     df["oracle_only"] = df["table_build_s"].isna() if "table_build_s" in df else True
     df = add_gaps(df)
     out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out_dir / "results.csv", df.to_csv(index=False))
+    atomic_write_text(out_dir / "results.csv", to_csv_text(df))
     compared = [n for n in panel if get_solver(n).kind != "bound"]
     ref = reference_frame(df, compared)
     scale_figure(_median_table(df, "wall_s"), _median_table(df, "gap"), sorted(df["n_sensors"].unique()),
