@@ -41,17 +41,6 @@ def _positive_float_or_none(text: str) -> float | None:
     return value
 
 
-def _positive_finite(text: str) -> float:
-    """A positive finite number (``inf``, ``nan``, ``0`` and negatives are usage errors)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected a positive finite number, got {text!r}")
-    return value
-
-
 def _solver_names(text: str) -> str:
     """``--solvers``: comma-separated names; an empty list is a usage error, not "every solver"."""
     if not [s for s in text.split(",") if s.strip()]:
@@ -90,6 +79,9 @@ def _checked(parse, ok, malformed: str, out_of_range: str):
 
 
 _positive_int = _checked(int, lambda v: v >= 1, "expected an integer", "expected an integer >= 1")
+#: A positive finite number (``inf``, ``nan``, ``0`` and negatives are usage errors).
+_positive_finite = _checked(float, lambda v: v > 0 and math.isfinite(v), "expected a positive number",
+                            "expected a positive finite number")
 
 
 #: Largest seed accepted (seeds are stored as 64-bit integers in results).
