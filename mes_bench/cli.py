@@ -84,11 +84,13 @@ _positive_finite = _checked(float, lambda v: v > 0 and math.isfinite(v), "expect
                             "expected a positive finite number")
 
 
-#: Largest seed accepted (seeds are stored as 64-bit integers in results).
-MAX_SEED = 2**63 - 1
+def _seed_ok(v: int) -> bool:
+    from mes_bench.bench.config import MAX_SEED  # the one limit (results store seeds as 64-bit integers)
+
+    return 0 <= v <= MAX_SEED
 
 
-_seed = _checked(int, lambda v: 0 <= v <= MAX_SEED, "expected an integer seed", "expected a seed from 0 to 2^63 - 1")
+_seed = _checked(int, _seed_ok, "expected an integer seed", "expected a seed from 0 to 2^63 - 1")
 
 
 def _default_out_dir() -> Path:

@@ -112,6 +112,16 @@ def from_csv_frame(df: pd.DataFrame) -> pd.DataFrame:
     return df
 
 
+def exact_disagreement(proved_energies) -> float:
+    """How far apart the optima that exact solvers proved for one problem are (J): 0 when they agree
+    within ``1e-6`` relative (round-off), else the spread, which means a wrong bound or price."""
+    e = pd.Series(proved_energies, dtype=float).dropna()
+    if len(e) < 2:
+        return 0.0
+    spread = float(e.max() - e.min())
+    return spread if spread > 1e-6 * max(float(e.min()), 1.0) else 0.0
+
+
 def finish_table(rows: list[dict], references: dict | None = None) -> pd.DataFrame:
     """Rows -> the results table: provenance columns, gaps (:func:`add_gaps`), the fixed column
     order, sorted."""

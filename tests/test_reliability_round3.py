@@ -376,3 +376,16 @@ def test_points_exactly_the_loaders_distance_apart_pass_the_importers_as_they_pa
     out = tmp_path / "near.json"
     assert main(["import", "cordeau", str(path), "--m-max", "2", "--out", str(out)]) == 0
     assert load_instance(out).n_sensors == 6
+
+
+def test_seeds_that_would_run_past_the_largest_seed_are_refused(tmp_path, capsys):
+    f = _instance(tmp_path)
+    top = 2**63 - 1
+    code = main(["run", str(f), "--out", str(tmp_path / "run"), "--planner", "turn-line", "--solvers", "greedy",
+                 "--seed", str(top - 1), "--seeds", "3", "--cache-dir", str(tmp_path / "cache"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "past the largest seed" in err and "Traceback" not in err
+    assert not (tmp_path / "run" / "results.csv").exists()
+    assert main(["run", str(f), "--out", str(tmp_path / "ok"), "--planner", "turn-line", "--solvers", "greedy",
+                 "--seed", str(top - 2), "--seeds", "3", "--cache-dir", str(tmp_path / "cache"), "--quiet",
+                 "--no-figures"]) == 0

@@ -46,6 +46,10 @@ def default_solvers() -> list[str]:
     return [n for n in all_solvers() if n in MAIN_PANEL or n not in BUILTIN]
 
 
+#: Largest seed a run may use (results store seeds as 64-bit integers).
+MAX_SEED = 2**63 - 1
+
+
 @dataclass
 class RunConfig:
     """What to run. ``seeds`` seeds starting at ``seed0``; deterministic solvers run once."""
@@ -77,6 +81,10 @@ class RunConfig:
             self.solvers = default_solvers()
         if self.seeds < 1:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
+        if not 0 <= self.seed0 or self.seed0 + self.seeds - 1 > MAX_SEED:
+            raise ValueError(f"--seed {self.seed0} --seeds {self.seeds}: seeds run from {self.seed0} to "
+                             f"{self.seed0 + self.seeds - 1}, past the largest seed 2^63 - 1 (results store seeds "
+                             "as 64-bit integers)")
         if not self.solvers:
             raise ValueError("no solver selected")
         if isinstance(self.time_limit_s, str) and self.time_limit_s != "auto":

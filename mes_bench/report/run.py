@@ -27,7 +27,7 @@ from mes_bench.instance import parse_instance
 from mes_bench.partition import Partition
 from mes_bench.provenance import now_utc
 from mes_bench.report.load import load_results, read_record, record_references
-from mes_bench.results import REFERENCE_SOLVER, relative_gap
+from mes_bench.results import REFERENCE_SOLVER, exact_disagreement, relative_gap
 from mes_bench.tours import tours_from_json
 from mes_bench.fileio import figure_stems
 from mes_bench.report.format import fmt_range, fmt_time, md_code, md_text
@@ -135,8 +135,8 @@ def _optimum_lines(g: pd.DataFrame, library_reference: dict | None = None) -> li
         team_best = float(team["energy_j"].min())
         who = ", ".join(sorted(team.loc[np.isclose(team["energy_j"], team_best, rtol=1e-9, atol=1e-9), "solver"].unique()))
         lines.append(f"Optimum of the whole team: **{team_best:.2f} J** (proved by {who}).")
-        spread = team["energy_j"].max() - team_best
-        if spread > 1e-6 * max(team_best, 1.0):
+        spread = exact_disagreement(team["energy_j"])
+        if spread:
             lines.append(f"**Warning: exact solvers disagree by {spread:.6g} J on this instance.**")
     elif has_team_rows:
         plans = g[(part == "none") & g["acceptable"].astype(bool)]

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.results import relative_gap
+from mes_bench.results import exact_disagreement, relative_gap
 from mes_bench.report.format import fmt_time, md_code, md_text
 
 #: A run's report gets the section across instances from this many instances on.
@@ -159,6 +159,7 @@ def _problem(g: pd.DataFrame, inst: str, reference: dict | None = None) -> dict:
     else:
         best, kind = math.nan, "nothing"
     return {"instance": inst, "problem": which, "best_bound": best, "bound_kind": kind, "best_plan": best_plan,
+            "disagree_j": exact_disagreement(proved["energy_j"]),
             "best_plan_by": ", ".join(sorted(plans.loc[np.isclose(plans["energy_j"], best_plan, rtol=_TIE, atol=0),
                                                        "entry"].unique())) if len(plans) else ""}
 
@@ -386,7 +387,7 @@ def section(a: Across, fig_rel: dict[str, str] | None, heading: str = "##") -> s
         lines.append("")
     bad = a.problems[a.problems["below_bound"] != ""]
     for _, p in bad.iterrows():
-        lines.append(f"**Warning: on {p['instance']} a plan of {p['below_bound']} is cheaper than the best bound "
+        lines.append(f"**Warning: on {md_text(p['instance'])} a plan of {md_text(p['below_bound'])} is cheaper than the best bound "
                      f"({p['bound_kind']}, {p['best_bound']:.6g} J); an optimum or bound is wrong.**")
     if len(bad):
         lines.append("")
@@ -407,6 +408,12 @@ def section(a: Across, fig_rel: dict[str, str] | None, heading: str = "##") -> s
     lines.append("Per instance: the problem, its best bound and the reference for wall-time ratios.")
     lines.append("")
     lines.extend(problem_lines(a))
+    odd = a.problems[a.problems["disagree_j"] > 0] if "disagree_j" in a.problems else a.problems.iloc[:0]
+    if len(odd):
+        lines.append("")
+        lines.append("**Warning: exact solvers disagree** (their proven optima differ: a wrong bound or price) on "
+                     + ", ".join(f"{md_text(r['instance'])} (by {r['disagree_j']:.6g} J)" for _, r in odd.iterrows())
+                     + ".")
     lines.append("")
     return "\n".join(lines)
 

@@ -109,6 +109,14 @@ def test_a_plan_below_the_best_bound_is_reported():
     assert "Warning: on b a plan of greedy is cheaper than the best bound" in text
 
 
+def test_exact_solvers_that_prove_different_optima_are_flagged():
+    rows = [row(i, "milp", "exact", "optimal", 100.0) for i in "abc"]
+    rows.append(row("b", "branch-price", "exact", "optimal", 97.0))    # a wrong bound or price somewhere
+    rows.append(row("c", "branch-price", "exact", "optimal", 100.0 + 1e-7))  # round-off: agreement
+    text = report_section(pd.DataFrame(rows, columns=RESULT_COLUMNS), None, draw=False)
+    assert "**Warning: exact solvers disagree**" in text and "b (by 3 J)" in text and "c (by" not in text
+
+
 def test_the_run_section_needs_three_instances():
     df = three_instances()
     assert report_section(df[df["instance"] != "c"], None, draw=False) is None
