@@ -24,7 +24,7 @@ from mes_bench.provenance import provenance
 REFERENCE_SOLVER = "milp"
 
 RESULT_COLUMNS = [
-    "instance", "file", "partition", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j",
+    "instance", "file", "instance_hash", "partition", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j",
     "acceptable", "gap", "reference", "actions", "oracle", "iterations", "converged_at", "build_s", "solve_s", "wall_s",
     "routes", "options", "n_robots", "n_sensors", "m_max", "actions_per_robot", "planner", "energy_engine",
     "table_build_s", "table_cached", "segments_planned", "time_limit_s", "groups", "workers", "isolated", "resumed",

@@ -389,3 +389,26 @@ def test_seeds_that_would_run_past_the_largest_seed_are_refused(tmp_path, capsys
     assert main(["run", str(f), "--out", str(tmp_path / "ok"), "--planner", "turn-line", "--solvers", "greedy",
                  "--seed", str(top - 2), "--seeds", "3", "--cache-dir", str(tmp_path / "cache"), "--quiet",
                  "--no-figures"]) == 0
+
+
+def test_compare_tells_a_changed_instance_from_a_changed_optimum(tmp_path, capsys):
+    import json
+
+    import pandas as pd
+
+    from mes_bench.instance import load_instance
+
+    f = _instance(tmp_path)
+    argv = ["--planner", "turn-line", "--solvers", "milp", "--cache-dir", str(tmp_path / "cache"), "--no-figures",
+            "--quiet"]
+    assert main(["run", str(f), "--out", str(tmp_path / "a"), *argv]) == 0
+    table = pd.read_csv(tmp_path / "a" / "results.csv")
+    assert set(table["instance_hash"]) == {load_instance(f).content_hash()}
+    data = json.loads(f.read_text())
+    data["sensors"][0]["x"] += 3.0          # same name, other content: another optimum
+    f.write_text(json.dumps(data))
+    assert main(["run", str(f), "--out", str(tmp_path / "b"), *argv]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "c.md")]) == 0
+    text = (tmp_path / "c.md").read_text()
+    assert "its content hash changed" in text and "None: every optimum proved in both runs agrees." in text

@@ -552,6 +552,10 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
                 units.setdefault(p.parent, []).append(p)
         parents = {inst.name: inst for _, inst in loaded}
         team, group_rows = team_rows(rows, units, parents)
+        hashes = {p.name: p.instance.content_hash() for p in prepared}
+        hashes.update({name: inst.content_hash() for name, inst in parents.items()})
+        for row in [*team, *group_rows]:  # the content a row was computed on: `compare` tells a changed
+            row["instance_hash"] = hashes.get(row["instance"])  # instance from a changed optimum
         df = finish_table(team, refs)
         groups = pd.DataFrame(group_rows) if group_rows else None
         record = run_record(df, parents, prepared, config, reference_added=added, command=command, references=refs)

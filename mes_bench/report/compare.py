@@ -104,6 +104,16 @@ class Comparison:
         return 1 if self.errors else 0
 
 
+def changed_instances(a: pd.DataFrame, b: pd.DataFrame) -> set[str]:
+    """Instances of both tables whose content hash (column ``instance_hash``) differs: the same name over
+    other data, whose optima are expected to differ. Tables without the column (older runs) give none."""
+    if "instance_hash" not in a or "instance_hash" not in b:
+        return set()
+    ha = a.dropna(subset=["instance_hash"]).groupby("instance")["instance_hash"].first()
+    hb = b.dropna(subset=["instance_hash"]).groupby("instance")["instance_hash"].first()
+    return {i for i in set(ha.index) & set(hb.index) if ha[i] != hb[i]}
+
+
 def compare(a: pd.DataFrame, b: pd.DataFrame, *, source_a: str = "A", source_b: str = "B",
             time_band: float = TIME_BAND, min_time_s: float = MIN_TIME_S, gap_band: float = GAP_BAND,
             energy_rtol: float = ENERGY_RTOL) -> Comparison:
@@ -130,6 +140,7 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, *, source_a: str = "A", source_b: 
         if not (v >= 0 and math.isfinite(v)):
             raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
     a, b = _keyed(a, source_a), _keyed(b, source_b)
+    changed = changed_instances(a, b)
     m = a.merge(b, on=KEY, how="outer", suffixes=("_a", "_b"), indicator=True)
     both = m[m["_merge"] == "both"].copy()
     only_a = m[m["_merge"] == "left_only"][KEY]
@@ -137,8 +148,11 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, *, source_a: str = "A", source_b: 
     out = Comparison(matched=len(both), only_a=only_a, only_b=only_b,
                      bands={"time_band": time_band, "min_time_s": min_time_s, "gap_band": gap_band,
                             "energy_rtol": energy_rtol})
+
     # -- errors: proven optima -------------------------------------------------------------
     for _, r in both.iterrows():
+        if r["instance"] in changed:
+            continue
         if (r["kind_a"] == "exact" and r["status_a"] == "optimal" and r["status_b"] == "optimal"
                 and np.isfinite(r["energy_j_a"]) and np.isfinite(r["energy_j_b"])
                 and _differ(r["energy_j_a"], r["energy_j_b"], energy_rtol)):
@@ -148,6 +162,8 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, *, source_a: str = "A", source_b: 
     opt_a = a[_proved(a)].groupby(["instance", "partition"])["energy_j"].min()
     opt_b = b[_proved(b)].groupby(["instance", "partition"])["energy_j"].min()
     for key in sorted(set(opt_a.index) & set(opt_b.index)):
+        if key[0] in changed:
+            continue
         if _differ(opt_a[key], opt_b[key], energy_rtol):
             out.errors.append({"instance": key[0], "partition": key[1],
                                "what": "the problem's proven optimum (lowest over its exact solvers) changed",
@@ -156,7 +172,7 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, *, source_a: str = "A", source_b: 
     for plans, opt, label, other in ((a, opt_b, "A", "B"), (b, opt_a, "B", "A")):
         ok = plans[plans["acceptable"] & plans["energy_j"].notna()]
         for key, g in ok.groupby(["instance", "partition"]):
-            if key in opt.index and key not in flagged:
+            if key in opt.index and key not in flagged and key[0] not in changed:
                 cheap = g[g["energy_j"] < opt[key] * (1 - energy_rtol)]
                 if len(cheap):
                     r = cheap.loc[cheap["energy_j"].idxmin()]
@@ -174,7 +190,8 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, *, source_a: str = "A", source_b: 
                 {**base, "what": what, "a": va, "b": vb, "change": change})
         if not found:
             out.unchanged += 1
-    out.notes = _notes(a, b)
+    out.notes = _notes(a, b) + [f"instance {md_text(inst)} differs between the runs (its content hash changed): its "
+                                "optima and plans are not compared as errors" for inst in sorted(changed)]
     return out
 
 
@@ -270,7 +287,7 @@ def render(c: Comparison, source_a: str, source_b: str, a: pd.DataFrame, b: pd.D
         L.append("|---|---|---|---|---|---|")
         for e in c.errors:
             rel = (e["b"] - e["a"]) / max(abs(e["a"]), 1e-12)
-            L.append(f"| {e['instance']} | {e['partition']} | {e['what']} | {e['a']:.6f} | {e['b']:.6f} | "
+            L.append(f"| {md_text(e['instance'])} | {md_text(e['partition'])} | {e['what']} | {e['a']:.6f} | {e['b']:.6f} | "
                      f"{100 * rel:+.4g}% |")
     else:
         L.append("None: every optimum proved in both runs agrees.")
