@@ -22,6 +22,19 @@ from mes_bench.solvers.coalition_br.run import Run, projection
 from mes_bench.solvers.coalition_br.table import TABLE_MAX_SENSORS, TablePricer, table_descend, table_price
 
 
+#: Where each option's default comes from (``info["parameters_from"]``): the ruin stage's temperatures and
+#: share were chosen by a committed script on some library families and checked on the others; the rest
+#: are the solver's own defaults, not tuned on an instance.
+PARAMETER_SOURCES = {
+    "ruin_t0": "scripts/tune_ruin.py (tuned on clustered, uniform, heavy, light; checked on depot, ring, tight, "
+               "long: docs/ruin-tuning.md)",
+    "ruin_t1": "scripts/tune_ruin.py (as ruin_t0)",
+    "ruin_share": "docs/coalition-br.md, one chain that fills the clock (measured on clustered_67x200, "
+                  "uniform_67x200: training families)",
+    "ruin_fill": "docs/coalition-br.md (as ruin_share)",
+}
+
+
 class CoalitionBR(SolverBase):
     name = "coalition-br"
     kind = "local-search"
@@ -143,7 +156,11 @@ class CoalitionBR(SolverBase):
                 "presolve": presolve is not None or ruin is not None, "kicks_run": best["kicks"],
                 "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
                 "start": "nearest" if first is not None else "random",
-                "kept_kicking": bool(kept), "pairs": int(len(I)), **best["ruin"]}
+                "kept_kicking": bool(kept), "pairs": int(len(I)), **best["ruin"],
+                "parameters": {k: (list(v) if isinstance(v, tuple) else v) for k, v in sorted(self.options.items())},
+                "parameters_from": {k: ("given" if self.options[k] != self.defaults[k] else
+                                        PARAMETER_SOURCES.get(k, "default"))
+                                    for k in sorted(self.options) if k in self.defaults}}
         # the penalty only serves the Nash check (sensor_cost_scale plans every single-sensor tour: 0.5 s
         # of a cold 50 x 200 oracle, after the deadline), so it is computed only where the check runs
         if mode == "table":

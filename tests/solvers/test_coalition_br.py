@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -276,3 +277,15 @@ def test_compiled_table_descent_across_chunks_and_move_caps_is_the_python_loop(p
             assert a.tours == b.tours and a.status == b.status
             np.testing.assert_array_equal(a.trace_energy, b.trace_energy)
             assert (a.info["moves"], a.converged_at) == (b.info["moves"], b.converged_at)
+
+
+def test_info_says_which_parameters_were_used_and_where_each_came_from():
+    from mes_bench.testing import small_problem
+
+    problem = small_problem(3, 6, 3, seed=2, table=False)
+    sol = get_solver("coalition-rr", ruin_t1=0.01).solve(problem, seed=0, budget=Budget(time_limit_s=5))
+    params, source = sol.info["parameters"], sol.info["parameters_from"]
+    assert params["ruin_t1"] == 0.01 and params["presolve"] == "ruin" and params["ruin_q"] == [5, 15]
+    assert source["ruin_t1"] == "given" and source["presolve"] == "given"       # coalition-rr's preset sets it
+    assert "scripts/tune_ruin.py" in source["ruin_t0"] and source["kicks"] == "default"
+    json.dumps(sol.info)                                                           # it goes into results.csv
