@@ -401,8 +401,25 @@ def _spot_check(seqs, energy, triples, seg, instance, planner) -> str | None:
     return None
 
 
+#: Cache folders already said to be links (one warning per folder and process).
+_LINKED_CACHE_SAID: set[str] = set()
+
+
+def _say_if_linked(folder: Path) -> None:
+    """A cache folder (or its ``tables/``) that is a symbolic link is used, but never silently: the tables
+    go where the link points, which is said once."""
+    import warnings
+
+    for f in (folder.parent, folder):
+        if f.is_symlink() and str(f) not in _LINKED_CACHE_SAID:
+            _LINKED_CACHE_SAID.add(str(f))
+            warnings.warn(f"{f}: the cache folder is a symbolic link; action tables are written to {f.resolve()}",
+                          CacheWarning, stacklevel=4)
+
+
 def _write_cache(path: Path, table: ActionTable) -> None:
     """Write ``table`` to ``path`` atomically, with its key and a checksum of its content."""
+    _say_if_linked(path.parent)
     arrays = {"seqs": table.seqs, "energy_j": table.energy_j, "segment_triples": table.segment_triples,
               "segment_energy_j": table.segment_energy_j}
     meta = {"key": table.key, "planner": table.planner, "mes_bench": __version__,

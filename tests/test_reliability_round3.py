@@ -412,3 +412,22 @@ def test_compare_tells_a_changed_instance_from_a_changed_optimum(tmp_path, capsy
     assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "c.md")]) == 0
     text = (tmp_path / "c.md").read_text()
     assert "its content hash changed" in text and "None: every optimum proved in both runs agrees." in text
+
+
+def test_a_cache_folder_that_is_a_link_is_used_but_said(tmp_path):
+    import warnings
+
+    from mes_bench.actions import CacheWarning, build_action_table
+    from mes_bench.paths import make_planner
+
+    real = tmp_path / "real_cache"
+    real.mkdir()
+    link = tmp_path / "cache"
+    link.symlink_to(real)
+    inst = generate_instance(2, 4, 2, 3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        build_action_table(inst, make_planner("turn-line", inst), cache_dir=link)
+    said = [w for w in caught if issubclass(w.category, CacheWarning) and "symbolic link" in str(w.message)]
+    assert len(said) == 1 and str(real) in str(said[0].message)
+    assert list((real / "tables").glob("*.npz"))
