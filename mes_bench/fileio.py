@@ -110,18 +110,17 @@ def open_regular(path: str | Path, mode: str):
     (``O_NONBLOCK``, cleared once it is known to be a regular file), so a link or a special file
     planted under the name raises :class:`OSError` before a byte is read or written.
     """
-    flags = {"r": os.O_RDONLY, "rb": os.O_RDONLY, "rb+": os.O_RDWR, "w": os.O_WRONLY | os.O_CREAT | os.O_TRUNC,
+    # "w" truncates only once the file is known to be regular (never a planted FIFO or device)
+    flags = {"r": os.O_RDONLY, "rb": os.O_RDONLY, "rb+": os.O_RDWR, "w": os.O_WRONLY | os.O_CREAT,
              "a": os.O_WRONLY | os.O_CREAT | os.O_APPEND, "a+": os.O_RDWR | os.O_CREAT | os.O_APPEND}[mode]
     flags |= getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
-    if "w" in mode and not stat_is_regular_or_absent(path):
-        raise OSError(f"{path} is not a regular file")
-    fd = os.open(path, flags & ~os.O_TRUNC if "w" in mode else flags, 0o666)
+    fd = os.open(path, flags, 0o666)
     try:
         if not stat.S_ISREG(os.fstat(fd).st_mode):
             raise OSError(f"{path} is not a regular file")
         if hasattr(os, "set_blocking"):
             os.set_blocking(fd, True)
-        if "w" in mode:
+        if mode == "w":
             os.ftruncate(fd, 0)
     except BaseException:
         os.close(fd)
@@ -129,14 +128,6 @@ def open_regular(path: str | Path, mode: str):
     if "b" in mode:
         return os.fdopen(fd, mode)
     return os.fdopen(fd, mode, encoding="utf-8")
-
-
-def stat_is_regular_or_absent(path: str | Path) -> bool:
-    """Whether ``path`` does not exist or is a regular file itself (a link is neither)."""
-    try:
-        return stat.S_ISREG(os.lstat(path).st_mode)
-    except FileNotFoundError:
-        return True
 
 
 def output_dir_problem(path: str | Path, files: tuple[str, ...] = RUN_FILES,

@@ -14,11 +14,10 @@ from pathlib import Path
 import pandas as pd
 
 from mes_bench.errors import InputError, Issue
+from mes_bench.solving.contract import KINDS
 
 #: Columns every results table must have.
 REQUIRED = ("instance", "solver", "kind", "seed", "status", "energy_j", "acceptable", "wall_s")
-#: Solver kinds (``registry``).
-KINDS = ("exact", "local-search", "heuristic", "learner", "bound")
 _TRUE, _FALSE = {"true", "1", "1.0", "yes"}, {"false", "0", "0.0", "no", ""}
 #: At most this many issues are listed (the rest are counted).
 MAX_ISSUES = 20
