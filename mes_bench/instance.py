@@ -383,7 +383,7 @@ def _capped(issues: list[Issue]) -> list[Issue]:
 # Cross-field checks
 
 
-def _coincident_pairs(a: np.ndarray, b: np.ndarray | None) -> tuple[np.ndarray, int]:
+def coincident_pairs(a: np.ndarray, b: np.ndarray | None) -> tuple[np.ndarray, int]:
     """Pairs of points closer than :data:`SAME_POINT_M`, by a k-d tree (never all pairs).
 
     ``b is None``: pairs ``(i, j)``, ``i < j``, within ``a``; else pairs ``(i, j)`` of
@@ -452,7 +452,7 @@ def _semantic_issues(inst: Instance) -> list[Issue]:
                 first[item.id] = i
     sxy = inst.sensor_xy()
     rxy = inst.robot_poses()[:, :2]
-    pairs, total = _coincident_pairs(sxy, None)
+    pairs, total = coincident_pairs(sxy, None)
     for i, j in pairs:
         issues.append(Issue(f"sensors[{j}]",
                             f"sensor {inst.sensors[j].id!r} is at the same point as sensor "
@@ -460,7 +460,7 @@ def _semantic_issues(inst: Instance) -> list[Issue]:
     if total > len(pairs):
         issues.append(Issue("sensors", f"about {total:,} pairs of sensors are closer than {SAME_POINT_M:g} m "
                                        f"(the first {len(pairs)} are listed)"))
-    pairs, total = _coincident_pairs(sxy, rxy)
+    pairs, total = coincident_pairs(sxy, rxy)
     for j, i in pairs:
         issues.append(Issue(f"sensors[{j}]",
                             f"sensor {inst.sensors[j].id!r} is on the start of robot "

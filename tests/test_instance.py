@@ -596,9 +596,9 @@ def test_coincidence_check_agrees_with_all_pairs(seed, n, n_b, scale):
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     a[: len(k)] = a[k] + offsets * direction
     b = np.concatenate([a[rng.integers(0, n, size=n_b // 2)], rng.uniform(-scale, scale, size=(n_b - n_b // 2, 2))])
-    pairs, total = instance_module._coincident_pairs(a, None)
+    pairs, total = instance_module.coincident_pairs(a, None)
     assert [tuple(p) for p in pairs.tolist()] == _all_pairs(a) and total == len(pairs)
-    pairs, total = instance_module._coincident_pairs(a, b)
+    pairs, total = instance_module.coincident_pairs(a, b)
     assert [tuple(p) for p in pairs.tolist()] == _all_pairs(a, b) and total == len(pairs)
 
 

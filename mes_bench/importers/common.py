@@ -11,7 +11,7 @@ import numpy as np
 
 from mes_bench.errors import InputError, Issue
 from mes_bench.instance import (COORD_LIMIT_M, MAX_ROBOTS, MAX_SENSORS, SAME_POINT_M, SCHEMA_VERSION, Instance,
-                                parse_instance)
+                                coincident_pairs, parse_instance)
 
 #: Heading rules for robots placed at depots (``--heading``):
 #:
@@ -98,24 +98,17 @@ def depot_headings(depots_xy: np.ndarray, customers_xy: np.ndarray, rule: str) -
 
 
 def coincidences(xy: np.ndarray, other: np.ndarray | None = None) -> list[tuple[int, int]]:
-    """Pairs of points closer than :data:`SAME_POINT_M`.
+    """Pairs of points closer than :data:`SAME_POINT_M`, by the loader's own search and test
+    (:func:`mes_bench.instance.coincident_pairs`), so that a pair the loader accepts is never refused
+    here; like the loader, at most :data:`~mes_bench.instance.MAX_ISSUES_SHOWN` pairs are listed.
 
     With ``other`` ``None``: pairs ``(i, j)``, ``i < j``, within ``xy``; otherwise pairs
-    ``(i, k)`` of a point of ``xy`` and a point of ``other``. Sorted. A k-d tree keeps this
-    cheap for the largest VRPLIB files (tens of thousands of nodes).
+    ``(i, k)`` of a point of ``xy`` and a point of ``other``. Sorted.
     """
-    from scipy.spatial import cKDTree
-
     a = np.asarray(xy, dtype=float).reshape(-1, 2)
-    b = a if other is None else np.asarray(other, dtype=float).reshape(-1, 2)
-    radius = SAME_POINT_M * (1 + 1e-6)  # the tree only narrows: the test is the loader's, below
-    tree = cKDTree(a)
-    if other is None:
-        cand = [(int(i), int(j)) for i, j in tree.query_pairs(radius, output_type="ndarray")]
-    else:
-        cand = [(i, int(k)) for i, ks in enumerate(tree.query_ball_tree(cKDTree(b), radius)) for k in ks]
-    # exactly the loader's rule (norm < SAME_POINT_M): a pair the loader accepts is never refused here
-    return sorted((i, j) for i, j in cand if np.linalg.norm(a[i] - b[j]) < SAME_POINT_M)
+    b = None if other is None else np.asarray(other, dtype=float).reshape(-1, 2)
+    pairs, _ = coincident_pairs(a, b)
+    return [(int(i), int(j)) for i, j in pairs]
 
 
 def size_issues(n_robots: int, n_customers: int, robots_field: str, customers_field: str) -> list[Issue]:
