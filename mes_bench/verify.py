@@ -123,6 +123,20 @@ def load_reference(instance_name: str, path: str | Path) -> dict | None:
     return row if row is not None and math.isfinite(row["best_known_j"]) else None
 
 
+def robot_energies(instance: Instance, routes: dict[str, list[str]], oracle) -> dict[str, float]:
+    """Energy (J) of each robot's tour in ``routes`` (robots with a tour only) through ``oracle``,
+    summed per robot as the action table and the oracle sum them. Give a new oracle
+    (:class:`~mes_bench.routes.RouteOracle` of ``instance``) for energies planned afresh; the plan
+    need not visit every sensor."""
+    index = {sid: j for j, sid in enumerate(instance.sensor_ids)}
+    out = {}
+    for i, rid in enumerate(instance.robot_ids):
+        seq = [index[s] for s in routes.get(rid, [])]
+        if seq:
+            out[rid] = float(oracle.tour_energy(i, seq))
+    return out
+
+
 def verify_plan(instance: Instance, routes: dict[str, list[str]], planner, *,
                 references: str | Path | None = None) -> Verdict:
     """Check ``routes`` against ``instance``; for a solution, recompute its energy with ``planner``.
@@ -135,12 +149,7 @@ def verify_plan(instance: Instance, routes: dict[str, list[str]], planner, *,
     verdict = Verdict(instance, routes, plan_issues(instance, routes), planner=getattr(planner, "name", ""))
     if not verdict.feasible:
         return verdict
-    oracle = RouteOracle(instance, planner)
-    index = {sid: j for j, sid in enumerate(instance.sensor_ids)}
-    for i, rid in enumerate(instance.robot_ids):
-        seq = [index[s] for s in routes.get(rid, [])]
-        if seq:
-            verdict.robot_energy_j[rid] = float(oracle.tour_energy(i, seq))
+    verdict.robot_energy_j = robot_energies(instance, routes, RouteOracle(instance, planner))
     verdict.energy_j = float(sum(verdict.robot_energy_j.values()))
     if references is not None:
         verdict.reference = load_reference(instance.name, references)

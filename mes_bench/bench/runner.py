@@ -221,44 +221,41 @@ def _plan_problem(row: dict, prep: Prepared) -> str | None:
     return None
 
 
-def recheck_energies(rows: list[dict], cells: list[tuple], prepared: list[Prepared], config: RunConfig) -> int:
-    """Every plan's energy recomputed from freshly planned segments before it is written; the number of
-    rows that disagreed.
+def recheck_energies(rows: list[dict], cells: list[tuple], prepared: list[Prepared], config: RunConfig) -> list[dict]:
+    """Every plan's energy recomputed from freshly planned segments before it is written; the rows
+    that disagreed.
 
     A row's energy came from its unit's action table or route oracle, which may have been read from
     the cache (checked by a checksum and a spot-check of a sample of actions, which a forged file can
     pass). Here one new route oracle per unit, with a new planner, plans every segment of every plan
-    afresh; a plan whose team energy differs (relative ``1e-9``) turns its row into an ``error`` with
-    both figures and the fresh energy, and drops its lower bound (proved on the same energies), so it
-    can never be reported as an optimum, a bound or a plan's cost.
+    afresh (:func:`mes_bench.verify.robot_energies`, what ``mes-bench verify`` recomputes); a plan
+    whose team energy differs (relative ``1e-9``) turns its row into an ``error`` with both figures
+    and the fresh energy, and drops its lower bound (proved on the same energies), so it can never be
+    reported as an optimum, a bound or a plan's cost.
     """
+    from mes_bench.verify import robot_energies
+
     by_unit: dict[int, list[dict]] = {}
     for row, cell in zip(rows, cells):
         energy = row.get("energy_j")
         if row.get("routes") and isinstance(energy, (int, float)) and math.isfinite(energy):
             by_unit.setdefault(cell[0], []).append(row)
-    bad = 0
+    bad = []
     for i, group in by_unit.items():
         inst = prepared[i].instance
         oracle = RouteOracle(inst, make_planner(config.planner, inst, config.energy_engine))
-        index = {sid: j for j, sid in enumerate(inst.sensor_ids)}
+        source = "action table" if prepared[i].problem.table_built else "route oracle"
         for row in group:
-            routes = json.loads(row["routes"])
-            fresh = 0.0
-            for r, rid in enumerate(inst.robot_ids):
-                seq = [index[s] for s in routes.get(rid, [])]
-                if seq:
-                    fresh += float(oracle.tour_energy(r, seq))
+            fresh = sum(robot_energies(inst, json.loads(row["routes"]), oracle).values())
             if math.isclose(fresh, row["energy_j"], rel_tol=1e-9, abs_tol=1e-9):
                 continue
-            bad += 1
             row["error"] = (f"energy check failed: this plan costs {fresh:.9g} J with every segment planned afresh, "
-                            f"not the {row['energy_j']:.9g} J its {'action table' if prepared[i].problem.table_built else 'route oracle'} "
-                            "gave; the table cache is damaged or was edited: run again with --no-cache (or clear "
-                            "the cache folder)")
+                            f"not the {row['energy_j']:.9g} J its {source} gave; the table cache is damaged or "
+                            "was edited: run again with --no-cache (or clear the cache folder)")
             row["status"] = "error"
             row["energy_j"] = fresh
             row["lower_bound_j"] = math.nan  # a bound proved on those energies proves nothing
+            bad.append(row)
     return bad
 
 
@@ -542,10 +539,9 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
         rows = [{k: v for k, v in results[c].items() if k not in ("_key", "_traced")} for c in cells]
         forged = recheck_energies(rows, cells, prepared, config)
         if forged:
-            warnings.warn(f"{forged} plan(s) cost other than their table said when every segment was planned afresh; "
-                          "their rows are errors (first: "
-                          f"{next(r['error'] for r in rows if r['status'] == 'error' and r['error'].startswith('energy check'))})",
-                          EnergyCheckWarning, stacklevel=2)
+            warnings.warn(f"{len(forged)} plan(s) cost other than their table said when every segment was planned "
+                          f"afresh; their rows are errors (first: {forged[0]['error']})", EnergyCheckWarning,
+                          stacklevel=2)
         units: dict[str, list[Prepared]] = {}
         for p in prepared:
             if p.group is not None:  # team_rows merges the groups (with "both", not the whole-team unit)
