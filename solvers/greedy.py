@@ -129,10 +129,9 @@ class GreedyInsertion(SolverBase):
                         todo = todo[np.argsort(live.flat[todo], kind="stable")[:SETTLE_BATCH]]
                     r, s, pos = np.unravel_index(todo, live.shape)
                     cand = np.full((len(todo), K), -1, dtype=np.int64)
-                    for rr in np.unique(r):
-                        sel = np.flatnonzero(r == rr)
-                        L = len(seqs[rr])
-                        cand[sel, :L + 1] = insertion_sequences(seqs[rr], M, K)[s[sel], pos[sel]]
+                    for q, (rq, sq, pq) in enumerate(zip(r.tolist(), s.tolist(), pos.tolist())):
+                        tour = seqs[rq]
+                        cand[q, :len(tour) + 1] = tour[:pq] + [sq] + tour[pq:]  # sq inserted before position pq
                     e = oracle.trusted_tour_energies(r.astype(np.int64), cand)
                     cost[r, s, pos] = e - base[r]
                     live[r, s, pos] = cost[r, s, pos]
@@ -156,7 +155,6 @@ class GreedyInsertion(SolverBase):
                     break
                 r, s, pos = np.unravel_index(k, live.shape)
                 r, s, pos = int(r), int(s), int(pos)
-                base[r] = base[r] + cost[r, s, pos]
                 seqs[r].insert(pos, s)
                 if mode == "oracle":
                     base[r] = problem.oracle.tour_energy(r, seqs[r])   # exact, not a running sum

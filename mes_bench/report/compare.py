@@ -256,7 +256,7 @@ def render(c: Comparison, source_a: str, source_b: str, a: pd.DataFrame, b: pd.D
     from mes_bench.provenance import git_commit, now_utc
 
     def commits(df):
-        return ", ".join(f"{md_code(x)}" for x in sorted({str(v) for v in df.get("git_commit", pd.Series()).dropna()})) or "?"
+        return ", ".join(md_code(x) for x in sorted({str(v) for v in df.get("git_commit", pd.Series()).dropna()})) or "?"
 
     L = ["# mes-bench compare", ""]
     L.append(f"Generated {now_utc()} by {md_code(command or 'mes-bench compare')} with mes-bench commit {md_code(git_commit())}.")

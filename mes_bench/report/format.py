@@ -36,8 +36,6 @@ def fmt_range(values: pd.Series, spec: str = ".2f", pct: bool = False) -> str:
     return f"{f(v.median())} [{f(v.min())}, {f(v.max())}]"
 
 
-
-
 #: What markdown (GitHub's, with its math) or HTML could read in a name: escaped. ``_`` and ``-``, common
 #: in names and inert inside words, are left alone.
 _MD_SPECIAL = re.compile(r"([\\`*\[\]<>|~$])")

@@ -112,7 +112,7 @@ def _rank_key(row) -> tuple:
 
 def _library_line(ref: dict) -> str:
     """What the library's reference (``references.csv`` beside the instance) says, where the run proved nothing."""
-    src = f"{md_code(ref.get('file', 'references.csv'))}"
+    src = md_code(ref.get('file', 'references.csv'))
     if ref.get("status") == "proven":
         return (f"Library reference ({src}): optimum **{ref['best_known_j']:.2f} J** (proven); gaps are to it.")
     bound = ref.get("lower_bound_j")
@@ -220,7 +220,7 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
             speed = (f"{row['speedup']:.2f}x" if ref and row["answered"] and math.isfinite(row["speedup"]) else "-")
             acceptable = "-" if row["kind"] == "bound" else row["acceptable"]
             lines.append("| " + " | ".join([
-                str(rank), f"{md_code(row['solver'])}" + (f" ({md_text(row['variant'])})" if row["variant"] else ""), row["kind"], row["status"], energy, row["gap"],
+                str(rank), md_code(row['solver']) + (f" ({md_text(row['variant'])})" if row["variant"] else ""), row["kind"], row["status"], energy, row["gap"],
                 acceptable, row["nash"], row["iterations"], fmt_time(row["wall_med"]), speed]) + " |")
         lines.append("")
     errs = g[g["error"].fillna("") != ""]
@@ -276,7 +276,7 @@ def group_section(name: str, part, groups: pd.DataFrame | None, fig_rel: str | N
         if groups is not None and len(groups):
             gr = groups[(groups["parent"] == name) & (groups["group"] == g.index)]
         opt, who = _group_result(gr) if g.sensor_ids else ("no sensors", "-")
-        who = who if who == "-" else ", ".join(f"{md_code(w)}" for w in who.split(", "))
+        who = who if who == "-" else ", ".join(md_code(w) for w in who.split(", "))
         lines.append(f"| {g.index} | {md_text(', '.join(g.robot_ids))} | {len(g.sensor_ids)} | {g.capacity} | {opt} | {who} |")
     lines.append("")
     if part.moves:

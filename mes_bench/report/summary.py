@@ -292,7 +292,7 @@ def table_lines(a: Across) -> list[str]:
         worst = f"no plan on {r['no_plan']}" if r["no_plan"] else _pct(r["worst_gap"])
         ratio = _ratio(r["geo_ratio"]) + (f" over {r['ratio_over']}" if r["ratio_over"] and r["ratio_over"] < r["n"]
                                           else "")
-        lines.append("| " + " | ".join([f"{md_code(r['entry'])}", r["kind"], solved, _pct(r["median_gap"]), worst, ratio,
+        lines.append("| " + " | ".join([md_code(r['entry']), r["kind"], solved, _pct(r["median_gap"]), worst, ratio,
                                          str(r["wins"]), str(r["fastest"])]) + " |")
     return lines
 
@@ -320,7 +320,7 @@ def family_lines(a: Across) -> list[str]:
             idx = fam.index[fam == f]
             solved = int(np.isfinite(a.time.loc[idx, e]).sum())
             cells.append(f"{solved}, {_pct(float(np.median(a.gap.loc[idx, e])))}")
-        lines.append("| " + " | ".join([f"{md_code(e)}", *cells]) + " |")
+        lines.append("| " + " | ".join([md_code(e), *cells]) + " |")
     return lines
 
 
@@ -331,8 +331,8 @@ def problem_lines(a: Across) -> list[str]:
     for _, p in a.problems.iterrows():
         bb = "-" if not math.isfinite(p["best_bound"]) else f"{p['best_bound']:.2f}"
         bp = "-" if not math.isfinite(p["best_plan"]) else f"{p['best_plan']:.2f}"
-        ref = f"{md_code(p['reference'])}" if p["reference"] else "-"
-        by = ", ".join(f"{md_code(x)}" for x in p["best_plan_by"].split(", ")) if p["best_plan_by"] else "-"
+        ref = md_code(p['reference']) if p["reference"] else "-"
+        by = ", ".join(md_code(x) for x in p["best_plan_by"].split(", ")) if p["best_plan_by"] else "-"
         lines.append(f"| {md_text(p['instance'])} | {p['problem']} | {bb} | {p['bound_kind']} | {bp} | {by} | {ref} |")
     return lines
 
@@ -474,7 +474,7 @@ def write_summary(run_dir: str | Path, out: str | Path | None = None, *, draw: b
     lines = ["# mes-bench summary across instances", ""]
     lines.append(f"Generated {now_utc()} by {md_code(command or 'mes-bench summary ' + str(run_dir))} with mes-bench commit "
                  f"{md_code(git_commit())}, from {md_code(src)} ({len(df)} rows; the run's commit: "
-                 f"{', '.join(f'{md_code(c)}' for c in commits) or 'unknown'}).")
+                 f"{', '.join(md_code(c) for c in commits) or 'unknown'}).")
     lines.append("")
     if "time_limit_s" in df and df["time_limit_s"].notna().any():
         limits = sorted({float(x) for x in pd.to_numeric(df["time_limit_s"], errors="coerce").dropna()})

@@ -272,15 +272,20 @@ class RouteOracle:
             raise ValueError("a tour visits each sensor at most once")
         return self._tour_energies(robot.astype(np.int64), seqs)
 
-    def _tour_energies(self, robot: np.ndarray, seqs: np.ndarray) -> np.ndarray:
-        """:meth:`tour_energies` of tours known to be valid."""
+    def _tour_segments(self, seqs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The segments of valid tours, laid out as the action table sums them: ``valid`` (which
+        of the ``max(width, m_max) + 1`` positions of each tour holds a segment), the tour of each
+        segment (``rows``) and its node triple (``codes``, ``(k, 3)``)."""
         n, width = seqs.shape
         w = max(width, self.m_max)  # the table's width: same summation
         padded = np.full((n, w), -1, dtype=np.int64)
         padded[:, :width] = seqs
         triples, valid = sequence_triples(padded, self.n_sensors)
-        rows = np.nonzero(valid)[0]
-        codes = triples[valid]
+        return valid, np.nonzero(valid)[0], triples[valid]
+
+    def _tour_energies(self, robot: np.ndarray, seqs: np.ndarray) -> np.ndarray:
+        """:meth:`tour_energies` of tours known to be valid."""
+        valid, rows, codes = self._tour_segments(seqs)
         seg = np.zeros(valid.shape)
         seg[valid] = self._energy(robot[rows], codes[:, 0], codes[:, 1], codes[:, 2])
         return seg.sum(axis=1)
@@ -294,13 +299,7 @@ class RouteOracle:
         either, and it equals it bit for bit when every segment was planned: the second array
         says which tours those are (their bound *is* their energy).
         """
-        n, width = seqs.shape
-        w = max(width, self.m_max)
-        padded = np.full((n, w), -1, dtype=np.int64)
-        padded[:, :width] = seqs
-        triples, valid = sequence_triples(padded, self.n_sensors)
-        rows = np.nonzero(valid)[0]
-        codes = triples[valid]
+        valid, rows, codes = self._tour_segments(seqs)
         kind, idx = self.memo.keys(robot[rows], codes[:, 0], codes[:, 1], codes[:, 2], check=False)
         known = self.memo.get(kind, idx)
         missing = np.isnan(known)
@@ -309,7 +308,7 @@ class RouteOracle:
             known[m] = self._bound(robot[rows[m]], codes[m, 0], codes[m, 1], codes[m, 2])
         seg = np.zeros(valid.shape)
         seg[valid] = known
-        exact = np.ones(n, dtype=bool)
+        exact = np.ones(len(seqs), dtype=bool)
         exact[rows[missing]] = False
         return seg.sum(axis=1), exact
 
