@@ -4,7 +4,8 @@ Exit codes: 0 success; 1 the run finished but some cell raised an error, died or
 killed (see the report); 2 bad input or usage, an output location that cannot be used or a
 run folder another run holds (checked before any work: nothing was run); 3 an output could
 not be written on the way (a full disk, an I/O error: the message says what was kept);
-130 interrupted.
+4 mes-bench itself failed (out of memory, or a bug: the message names it, and
+``MES_BENCH_DEBUG=1`` shows the traceback); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import sys
 from pathlib import Path
 
 EXIT_OK, EXIT_CELL_ERRORS, EXIT_BAD_INPUT, EXIT_WRITE_FAILED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_INTERNAL = 4
 
 
 def _err(msg: str) -> None:
@@ -226,13 +228,28 @@ def cmd_import(args) -> int:
     return EXIT_OK
 
 
-def _instance_and_table(args):
-    """The instance of ``args.instance`` and its action table under the planner options."""
+def _instance_and_table(args, *, csv_rows: bool = False):
+    """The instance of ``args.instance`` and its action table under the planner options.
+
+    The table is built only if its estimated peak memory (and, with ``csv_rows``, that of its CSV
+    text) is within ``--memory-limit``; otherwise :class:`TooLargeError` names the estimate."""
     from mes_bench.actions import build_action_table
+    from mes_bench.bench.memory import CSV_PER_ROW, fmt_bytes, table_build_bytes
+    from mes_bench.errors import TooLargeError
     from mes_bench.instance import load_instance
     from mes_bench.paths import make_planner
+    from mes_bench.solving.sizes import Sizes
 
     inst = load_instance(args.instance)
+    from mes_bench.bench.memory import DEFAULT_MEMORY_LIMIT
+
+    limit = getattr(args, "memory_limit", DEFAULT_MEMORY_LIMIT)
+    sizes = Sizes.of(inst)
+    need = table_build_bytes(sizes) + (CSV_PER_ROW * sizes.n_robots * sizes.n_actions if csv_rows else 0)
+    if limit is not None and need > limit:
+        raise TooLargeError(f"{args.instance}: the action table ({sizes.describe()}) needs about {fmt_bytes(need)} "
+                            f"to build{' and write' if csv_rows else ''}, more than --memory-limit {fmt_bytes(limit)}; "
+                            "lower m_max, or raise --memory-limit (none: no limit)")
     table = build_action_table(inst, make_planner(args.planner, inst, args.energy_engine),
                                cache_dir=args.cache_dir, use_cache=not args.no_cache)
     return inst, table
@@ -242,7 +259,7 @@ def cmd_actions(args) -> int:
     if args.csv and _unusable_output(args.csv, "--csv"):  # before the table is built
         return EXIT_BAD_INPUT
     try:
-        inst, table = _instance_and_table(args)
+        inst, table = _instance_and_table(args, csv_rows=bool(args.csv))
     except ValueError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
@@ -721,6 +738,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("actions", help="build an instance's action table")
     sp.add_argument("instance", metavar="INSTANCE")
     sp.add_argument("--csv", default=None, metavar="OUT", help="write robot, action, n_sensors, energy_j")
+    sp.add_argument("--memory-limit", type=_memory_limit, default=DEFAULT_MEMORY_LIMIT, metavar="SIZE",
+                    help=f"refuse a table whose estimated build (and CSV) exceeds it (default "
+                         f"{DEFAULT_MEMORY_LIMIT // 1024 ** 3}G; none: no limit)")
     planner_args(sp)
     sp.set_defaults(func=cmd_actions)
 
@@ -914,6 +934,22 @@ def _guarded(args) -> int:
         context = getattr(args, "input_error", "")
         _err(f"{context}\n{exc}" if context else str(exc))
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return EXIT_INTERRUPTED
+    except MemoryError:
+        _err("out of memory: this machine could not hold what the command needed (lower the instance's size "
+             "or m_max, or give --memory-limit where the command has it)")
+        return EXIT_INTERNAL
+    except Exception as exc:  # noqa: BLE001 - the last resort: a bug is named, never a traceback
+        import os
+        import traceback
+
+        if os.environ.get("MES_BENCH_DEBUG"):
+            traceback.print_exc()
+        _err(f"internal error, a bug in mes-bench ({type(exc).__name__}: {exc}); please report it with the "
+             "command; MES_BENCH_DEBUG=1 shows the traceback")
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

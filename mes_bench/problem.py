@@ -89,6 +89,7 @@ class Problem:
         if self.table_built:
             for name in self.TABLE_VIEWS:
                 getattr(self, name)
+            self.table.masks  # the sensor bitmasks, cached on the table itself
 
     def with_oracle(self, oracle) -> "Problem":
         """The same problem seen through another route oracle: the same action table, if any, and
@@ -202,11 +203,18 @@ class Problem:
         M = self.n_sensors
         keyed = np.where(seqs >= 0, seqs, M)
         keyed.sort(axis=1)
-        uniq, inv = np.unique(keyed, axis=0, return_inverse=True)
+        K = keyed.shape[1]
+        if (M + 1) ** K < 2 ** 62:  # each sorted row as one integer (base M + 1): a 1-D unique, 10x faster
+            codes = keyed.astype(np.int64) @ ((M + 1) ** np.arange(K - 1, -1, -1, dtype=np.int64))
+            _, first, inv = np.unique(codes, return_index=True, return_inverse=True)
+            uniq = keyed[first]
+        else:
+            uniq, inv = np.unique(keyed, axis=0, return_inverse=True)
+        # rows are now in lexicographic order (padding M last); order sets like actions: by size, then
+        # lexicographically (empty set first; within one size the padding sits in the same places)
+        sizes = (uniq < M).sum(axis=1)
         uniq = np.where(uniq == M, -1, uniq).astype(np.int32)
-        # order sets like actions: by size, then lexicographically (empty set first)
-        sizes = (uniq >= 0).sum(axis=1)
-        order = np.lexsort(tuple(uniq[:, j] for j in range(uniq.shape[1] - 1, -1, -1)) + (sizes,))
+        order = np.argsort(sizes, kind="stable")
         rank = np.empty_like(order)
         rank[order] = np.arange(len(order))
         return uniq[order], rank[inv.reshape(-1)]
@@ -218,11 +226,15 @@ class Problem:
         E = self.table.energy_j
         N, S = self.n_robots, len(set_seqs)
         best = np.empty((N, S), dtype=np.int64)
+        order = np.argsort(set_id, kind="stable")  # by set, then row (shared by every robot)
+        sid = set_id[order]
+        starts = np.flatnonzero(np.r_[True, sid[1:] != sid[:-1]])  # every set has an ordering
+        counts = np.diff(np.r_[starts, len(sid)])
         for r in range(N):
-            order = np.lexsort((np.arange(self.n_actions), E[r], set_id))  # by set, energy, row
-            first = np.ones(len(order), dtype=bool)
-            first[1:] = set_id[order[1:]] != set_id[order[:-1]]
-            best[r, set_id[order[first]]] = order[first]
+            e = E[r, order]
+            hit = np.flatnonzero(e == np.repeat(np.minimum.reduceat(e, starts), counts))
+            first = hit[np.r_[True, sid[hit[1:]] != sid[hit[:-1]]]]  # the lowest row at the minimum
+            best[r, sid[first]] = order[first]
         return PrunedTable(set_seqs, best, np.take_along_axis(E, best, axis=1))
 
     # -- evaluating joint actions -------------------------------------------------------

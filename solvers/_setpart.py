@@ -42,9 +42,8 @@ def setpart_bytes(s: Sizes, *, prune: bool) -> int:
     column in its robot's row and one per sensor it visits.
     """
     per_robot = s.n_sets if prune else s.n_actions
-    sensors = s.set_sensors if prune else s.action_sensors
     cols = s.n_robots * per_robot
-    nnz = cols + s.n_robots * sensors
+    nnz = model_nonzeros(s, prune=prune)
     pruning = (16 * s.n_actions + 8 * cols + 4 * per_robot * s.m_max) if prune else 0
     return int(MILP_PER_COLUMN * cols + MILP_PER_NONZERO * nnz + pruning)
 
@@ -104,20 +103,33 @@ class SetPartitionData:
 
 
 def build_data(problem: Problem, prune: bool) -> SetPartitionData:
-    N, M = problem.n_robots, problem.n_sensors
     if prune:
         pr = problem.pruned
         seqs, energy, col_action = pr.set_seqs, pr.energy_j, pr.best_action
     else:
         seqs, energy = problem.table.seqs, problem.energy_j
-        col_action = np.broadcast_to(np.arange(problem.n_actions), (N, problem.n_actions))
-    C = len(seqs)
+        col_action = np.broadcast_to(np.arange(problem.n_actions), (problem.n_robots, problem.n_actions))
+    return assemble(seqs, energy, problem.n_sensors, col_action)
+
+
+def assemble(seqs: np.ndarray, energy: np.ndarray, n_sensors: int, col_action: np.ndarray) -> SetPartitionData:
+    """The model's matrices from the columns' sensor sequences (``(C, m_max)``, ``-1`` padded) and
+    their energies per robot (``(N, C)``)."""
+    N, C = energy.shape
     rows, cols = np.nonzero(seqs >= 0)
-    B = sp.csr_matrix((np.ones(len(rows)), (rows, seqs[rows, cols])), shape=(C, M))
+    B = sp.csr_matrix((np.ones(len(rows)), (rows, seqs[rows, cols])), shape=(C, n_sensors))
     a_robot = sp.kron(sp.eye(N, format="csr"), sp.csr_matrix(np.ones((1, C))), format="csr")
     a_sensor = sp.kron(sp.csr_matrix(np.ones((1, N))), B.T.tocsr(), format="csr")
     a_eq = sp.vstack([a_robot, a_sensor], format="csr")
     return SetPartitionData(energy.reshape(-1).astype(float), a_eq, N, C, np.asarray(col_action))
+
+
+def model_nonzeros(s: Sizes, *, prune: bool) -> int:
+    """Nonzeros of the model's constraint matrix: one per column in its robot's row and one per
+    sensor it visits (known from the sizes, before anything is built)."""
+    per_robot = s.n_sets if prune else s.n_actions
+    sensors = s.set_sensors if prune else s.action_sensors
+    return int(s.n_robots * (per_robot + sensors))
 
 
 def highs_info(prob) -> dict:
@@ -138,12 +150,94 @@ def highs_info(prob) -> dict:
 
 
 def warmup_cvxpy_highs() -> None:
-    """Import cvxpy, silence the banner and solve one tiny MILP, outside any timing."""
+    """Import cvxpy, silence the banner, solve one tiny MILP and measure this process's model
+    rates (:func:`model_rates`), outside any timing."""
     import cvxpy as cp
 
     silence_highs_banner()
     x = cp.Variable(2, boolean=True)
     cp.Problem(cp.Minimize(x[0] + 2 * x[1]), [cp.sum(x) == 1]).solve(solver=cp.HIGHS, output_flag=False)
+    model_rates()
+
+
+#: cvxpy's canonicalisation backend: SciPy's is 1.7-2.5x faster than the default C++ one on these
+#: models (1,066,580 columns, 6.3 million nonzeros: 2.0 s against 3.5 s) and peaks lower.
+CANON_BACKEND = "SCIPY"
+
+
+@dataclass(frozen=True)
+class ModelRates:
+    """Seconds per constraint nonzero this process spends before HiGHS' own clock can stop it:
+    building and compiling a model (``build_compile``), and handing it to HiGHS, which reads and
+    presolves it (``handoff``). Measured once per process on a set-partitioning model of
+    :data:`CALIBRATION_SHAPE`."""
+
+    build_compile: float
+    handoff: float
+    nonzeros: int
+
+    def before_highs_s(self, nonzeros: int) -> float:
+        """What a model of ``nonzeros`` would take before HiGHS can stop, with :data:`RATE_SAFETY`."""
+        return RATE_SAFETY * (self.build_compile + self.handoff) * nonzeros
+
+    def handoff_s(self, nonzeros: int) -> float:
+        return RATE_SAFETY * self.handoff * nonzeros
+
+
+#: The calibration model: robots, columns per robot, sensors, sensors per column (120,000 columns,
+#: 600,000 nonzeros; 0.2 s on the 2-core development machine).
+CALIBRATION_SHAPE = (4, 30_000, 24, 4)
+#: The rates grow with the model (cache misses): on the full models of 3 x 11 to 4 x 14 (m_max 5,
+#: 1.1-6.3 million nonzeros) the time before HiGHS could stop was 0.42-0.67 microseconds per
+#: nonzero, against 0.44 measured on the calibration model at warm-up; the estimate takes 1.5 x.
+RATE_SAFETY = 1.5
+
+_RATES: ModelRates | None = None
+
+
+def model_rates() -> ModelRates:
+    """This process's :class:`ModelRates`, measured on first call (the solvers' warm-up calls it)."""
+    global _RATES
+    if _RATES is None:
+        import cvxpy as cp
+
+        silence_highs_banner()
+        N, C, M, k = CALIBRATION_SHAPE
+        rng = np.random.default_rng(0)
+        seqs = np.argsort(rng.random((C, M)), axis=1)[:, :k]
+        t0 = time.perf_counter()
+        data = assemble(seqs, rng.random((N, C)), M, np.zeros((N, C), dtype=np.int64))
+        x = cp.Variable(len(data.cost), boolean=True)
+        prob = cp.Problem(cp.Minimize(data.cost @ x), [data.a_eq @ x == 1])
+        compiled, chain, inverse = prob.get_problem_data(cp.HIGHS, canon_backend=CANON_BACKEND)
+        t1 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            chain.solve_via_data(prob, compiled, warm_start=False, verbose=False,
+                                 solver_opts={"output_flag": False, "time_limit": 1e-3})
+        t2 = time.perf_counter()
+        nnz = int(data.a_eq.nnz)
+        _RATES = ModelRates((t1 - t0) / nnz, (t2 - t1) / nnz, nnz)
+    return _RATES
+
+
+def too_slow_to_start(nonzeros: int, time_limit_s: float | None) -> dict | None:
+    """Why a model of ``nonzeros`` is not built under ``time_limit_s`` (``None``: it is).
+
+    cvxpy's compilation and HiGHS' reading and presolve cannot be interrupted: a model whose
+    estimated cost before HiGHS can stop (:class:`ModelRates`) exceeds the whole limit would
+    overrun it whatever follows, so it is not started. The returned ``info`` says so, with the
+    estimate and the rates it came from."""
+    limit = time_limit_s or DEFAULT_TIME_LIMIT_S
+    rates = model_rates()
+    need = rates.before_highs_s(nonzeros)
+    if need <= limit:
+        return None
+    return {"reason": (f"the model has {nonzeros:,} nonzeros: building, compiling and handing it to HiGHS "
+                       f"would take about {need:.2f} s on this machine (rates measured at warm-up, x 1.5), "
+                       f"more than the time limit of {limit:g} s, and cannot be interrupted; not started"),
+            "estimated_start_s": need, "model_nonzeros": nonzeros,
+            "rate_build_compile_us": rates.build_compile * 1e6, "rate_handoff_us": rates.handoff * 1e6}
 
 
 #: Used when the budget gives no time limit.
@@ -191,12 +285,15 @@ def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_opt
         prob._status = cp.USER_LIMIT
         return 0.0, 0.0, info
     t1 = time.perf_counter()
-    data, chain, inverse_data = prob.get_problem_data(cp.HIGHS)
+    data, chain, inverse_data = prob.get_problem_data(cp.HIGHS, canon_backend=CANON_BACKEND)
     compile_s = time.perf_counter() - t1
     # handing the compiled model to HiGHS (cvxpy builds and passes its HighsLp), reading and
     # presolving it run past HiGHS' own clock: charge them to the budget, estimated from the
-    # compile time (HANDOFF_SHARE); when nothing is left, HiGHS is not started
-    left = limit - elapsed_s - compile_s - HANDOFF_SHARE * compile_s
+    # compile time (HANDOFF_SHARE) or the measured handoff rate, whichever is larger; when nothing
+    # is left, HiGHS is not started
+    nnz = sum(int(getattr(c, "nnz", 0)) for c in (data.get("A"), data.get("G")) if c is not None)
+    handoff = max(HANDOFF_SHARE * compile_s, model_rates().handoff_s(nnz))
+    left = limit - elapsed_s - compile_s - handoff
     info["compile_s"] = compile_s
     if left <= 0:
         info["cvxpy_status"] = cp.USER_LIMIT
@@ -254,14 +351,27 @@ def exact_solution(solver, problem: Problem, prob, info: dict, decode, build_s: 
 
 def solve_model(problem: Problem, *, prune: bool, integer: bool, time_limit_s: float | None,
                 **highs_options) -> SolvedModel:
-    """Build the model (binary or LP relaxation), solve it with HiGHS, collect statistics."""
+    """Build the model (binary or LP relaxation), solve it with HiGHS, collect statistics.
+
+    A model too large to start within the time limit (:func:`too_slow_to_start`) is not built:
+    the result has no solution and ``info`` says why."""
     import cvxpy as cp
 
+    nnz = model_nonzeros(Sizes.of(problem), prune=prune)
     t0 = time.perf_counter()
+    slow = too_slow_to_start(nnz, time_limit_s)
+    if slow is not None:
+        data = SetPartitionData(np.zeros(0), sp.csr_matrix((0, 0)), problem.n_robots, 0, np.zeros((problem.n_robots, 0)))
+        x = cp.Variable(1)
+        prob = cp.Problem(cp.Minimize(x))
+        prob._status = cp.USER_LIMIT
+        info = {"cvxpy_status": cp.USER_LIMIT, "compile_s": 0.0, **slow}
+        return SolvedModel(data, x, prob, info, time.perf_counter() - t0, 0.0)
     data = build_data(problem, prune=prune)
     x = cp.Variable(len(data.cost), boolean=True) if integer else cp.Variable(len(data.cost), nonneg=True)
     prob = cp.Problem(cp.Minimize(data.cost @ x), [data.a_eq @ x == 1])
     build_s = time.perf_counter() - t0
     run_s, compile_s, info = run_highs(prob, time_limit_s=time_limit_s, elapsed_s=build_s, **highs_options)
-    info.update({"columns": int(len(data.cost)), "columns_per_robot": int(data.n_cols), "model_build_s": build_s})
+    info.update({"columns": int(len(data.cost)), "columns_per_robot": int(data.n_cols), "model_build_s": build_s,
+                 "model_nonzeros": nnz})
     return SolvedModel(data, x, prob, info, build_s + compile_s, max(run_s - compile_s, 0.0))

@@ -77,6 +77,7 @@ class FictitiousPlay(Learner):
         return {"sigma": sigma, "t": 1, "B": B}
 
     def _expected(self, game, i, sigma, B, rng):
+        game.check_time()
         if game.rule.linear:
             p = np.asarray((B.T @ sigma.T).T)  # (N, M): P(opponent j visits s)
             others = np.delete(np.arange(game.N), i)

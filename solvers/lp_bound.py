@@ -52,6 +52,6 @@ class LpBound(SolverBase):
             status = "infeasible"
         else:
             status = "no_solution"
-            info["reason"] = f"HiGHS stopped ({prob.status}) without an LP optimum"
+            info.setdefault("reason", f"HiGHS stopped ({prob.status}) without an LP optimum")
         return make_solution(self, problem, status, None, lower_bound_j=lower,
                              build_s=m.build_s, solve_s=m.solve_s, info=info)

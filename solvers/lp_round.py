@@ -164,7 +164,7 @@ class LpRound(SolverBase):
             m = solve_model(problem, prune=True, integer=False, time_limit_s=budget.time_limit_s)
             info = m.info
             if m.prob.status != cp.OPTIMAL or m.x.value is None:
-                info["reason"] = f"HiGHS stopped ({m.prob.status}) without an LP optimum"
+                info.setdefault("reason", f"HiGHS stopped ({m.prob.status}) without an LP optimum")
                 status = "infeasible" if m.prob.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) \
                     else "no_solution"
                 return make_solution(self, problem, status, None, build_s=m.build_s,

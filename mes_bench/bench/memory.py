@@ -42,8 +42,9 @@ DEFAULT_MEMORY_LIMIT = 4 * 1024 ** 3
 GiB, MiB = 1024 ** 3, 1024 ** 2
 
 # Fitted constants (bytes); measured peaks in docs/design-measurements.md, with margins.
-#: table build: per segment slot ``n (K + 1)`` (triples, codes, unique, index, per-robot sums)
-BUILD_PER_SLOT = 400
+#: table build: per segment slot ``n (K + 1)`` (triples, codes, unique, index, per-robot sums):
+#: measured 68-84 B beyond the other terms (1 x 9 to 4 x 20, m_max 5-9; docs/design-measurements.md)
+BUILD_PER_SLOT = 120
 #: table build: per energy entry ``N n`` (the energy matrix and one robot's temporaries)
 BUILD_PER_ENTRY = 24
 #: segment planning: per segment planned in one batch (``PLAN_PER_SEGMENT``, in ``solving/sizes.py``)
@@ -51,6 +52,9 @@ BUILD_PER_ENTRY = 24
 VIEWS_PER_SLOT = 160
 #: a table-reading learner or heuristic: per energy entry (utilities, best replies)
 WORK_PER_ENTRY = 128
+#: ``mes-bench actions --csv``: per row of the table's CSV (the frame's labels and the text; measured
+#: 243-316 B)
+CSV_PER_ROW = 400
 #: a process's fixed share for one cell (solver state, small arrays, allocator slack)
 CELL_FIXED = 64 * MiB
 

@@ -60,7 +60,7 @@ from typing import Callable
 import pandas as pd
 
 from mes_bench.actions import build_action_table, table_key
-from mes_bench.bench.cell import Prepared, cell_key, solver_for
+from mes_bench.bench.cell import Prepared, cell_key, memory_skip, solver_for
 from mes_bench.bench.config import RunConfig
 from mes_bench.bench.execute import execute, scheduler_problem, wants_isolation, worker_count
 from mes_bench.bench.memory import fmt_bytes, reads_table, skip_reason, solver_bytes, table_build_bytes
@@ -138,7 +138,9 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
     ``solvers`` (solver objects; ``None``: any) that reads it fitting the limit too. A unit
     whose table is not built gets none, and the solvers that need it are skipped there with
     the reason. ``on_units(n)`` is told the number of units once the instances are split,
-    before any is prepared; ``on_table(name)`` after each unit.
+    before any is prepared; ``on_table(name)`` after each unit. A built table's views
+    (:meth:`~mes_bench.problem.Problem.table_views`) are computed with it when one of ``solvers``
+    that reads it fits the memory limit.
     """
     limit = config.memory_limit_bytes
     readers = [s for s in (solvers or []) if reads_table(s, True)]
@@ -181,6 +183,8 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
             prep = Prepared(sub, f, None, parent=inst.name, group=group, partition=part,
                             key=table_key(sub, planner), no_table_reason=reason, no_table_limit=no_limit)
             prep.problem = Problem(table, prep.name, oracle=oracle)
+            if table is not None and any(memory_skip(s, prep, config) is None for s in readers):
+                prep.problem.table_views()  # with the table, before any cell: no cell's clock pays for them
             out.append(prep)
             if on_table:
                 on_table(prep.name)

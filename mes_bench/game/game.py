@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mes_bench.game.routes import OutOfTime
 from mes_bench.game.utilities import sensor_terms, utility_rule
 from mes_bench.problem import Problem
 
@@ -33,11 +34,17 @@ class Game:
         One of :data:`UTILITIES`.
     penalty
         ``C`` of the marginal utility and of the global reward, J per sensor.
+    deadline
+        Optional :class:`~mes_bench.solving.stop.Deadline`: once it has expired, every utility
+        computation (one pass over a player's actions) raises :class:`OutOfTime`, so a learner
+        whose iteration is longer than its time limit stops inside the iteration, as it does over
+        routes.
     """
 
     problem: Problem
     utility: str = "marginal"
     penalty: float = 0.0
+    deadline: object = None
 
     def __post_init__(self) -> None:
         self.rule = utility_rule(self.utility)
@@ -72,6 +79,7 @@ class Game:
 
     def marginal_from_terms(self, i: int, g: np.ndarray, penalty: float | None = None) -> np.ndarray:
         """``-E_i(x) + C sum_{s in x} g(s)`` for every action ``x`` (``g`` may be an average)."""
+        self.check_time()
         C = self.penalty if penalty is None else penalty
         padded = np.zeros(self.M + 1)
         padded[: self.M] = g
@@ -79,6 +87,7 @@ class Game:
 
     def acceptable_with(self, c_other: np.ndarray) -> np.ndarray:
         """Whether each action completes an acceptable joint action with the others' counts."""
+        self.check_time()
         if np.any(c_other > 1):
             return np.zeros(self.n, dtype=bool)
         free = c_other == 0
@@ -99,8 +108,14 @@ class Game:
         ``others_ratio`` (:meth:`others_ratio`) is needed by ``paper-global`` only, whose
         payoff depends on the others' tours and not just on which sensors they visit.
         """
+        self.check_time()
         C = self.penalty if penalty is None else penalty
         return self.rule.values(self, i, c_other, C, others_ratio)
+
+    def check_time(self) -> None:
+        """Raise :class:`OutOfTime` once the game's deadline (if any) has expired."""
+        if self.deadline is not None and self.deadline.expired():
+            raise OutOfTime("time limit reached before a pass over a player's actions")
 
     def overlaps(self, occupied: np.ndarray) -> np.ndarray:
         """Whether each action visits a sensor in the boolean set ``occupied`` (bitmask if M <= 64)."""

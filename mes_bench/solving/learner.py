@@ -275,7 +275,7 @@ class Learner(SolverBase):
                 changed = (new != a) if routes else not np.array_equal(new, a)
                 # the equilibrium check (is_nash(a)) only runs after an unchanged iteration: a == new
                 status = rule.update(t, changed)
-            except OutOfTime:  # oracle mode: the iteration could not finish; keep the last joint action
+            except OutOfTime:  # the iteration could not finish in time: keep the last joint action
                 run.status = "time_limit"
                 break
             run.trace_energy.append(energy)
@@ -379,7 +379,7 @@ class Learner(SolverBase):
             scale = sensor_cost_scale(problem)
             enumerated = self.enumerates(problem, mode)
             if mode == "table":
-                game = Game(problem, o["utility"], penalty=0.0)
+                game = Game(problem, o["utility"], penalty=0.0, deadline=deadline)
             elif enumerated:  # every route through the oracle: the table's game, no table read
                 oracle = problem.oracle
                 try:
