@@ -45,9 +45,9 @@ from mes_bench.bench.runner import prepare
 from mes_bench.generate import generate_instance
 from mes_bench.solving.sizes import Sizes
 
-N, M, K, seed, name, limit = sys.argv[1:7]
+N, M, K, seed, name, limit, cache = sys.argv[1:8]
 inst = generate_instance(int(N), int(M), int(K), int(seed))
-config = RunConfig(solvers=[name], planner="continuous", figures=False, time_limit_s=float(limit), use_cache=False)
+config = RunConfig(solvers=[name], planner="continuous", figures=False, time_limit_s=float(limit), cache_dir=cache)
 solver = solver_for(name, config)
 prep = prepare([(Path("case.json"), inst)], config, need_table=True, solvers=[solver])[0]
 problem = prep.problem
@@ -77,17 +77,23 @@ def _cases():
                 yield pytest.param(size, solver, limit, id=f"{solver}-{size}-{limit:g}s")
 
 
-def _run(size: str, solver: str, limit: float) -> dict:
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """One table cache for the module's cases (a table is built once, then read as a run reads it)."""
+    return str(tmp_path_factory.mktemp("tables"))
+
+
+def _run(size: str, solver: str, limit: float, cache: str) -> dict:
     n, m, k, seed = SIZES[size]
-    proc = subprocess.run([sys.executable, "-c", _CASE, str(n), str(m), str(k), str(seed), solver, str(limit)],
+    proc = subprocess.run([sys.executable, "-c", _CASE, str(n), str(m), str(k), str(seed), solver, str(limit), cache],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 @pytest.mark.parametrize("size, solver, limit", list(_cases()))
-def test_wall_time_within_the_limit_and_memory_within_the_estimate(benchmark, size, solver, limit):
-    result = benchmark.pedantic(_run, args=(size, solver, limit), rounds=1, iterations=1)
+def test_wall_time_within_the_limit_and_memory_within_the_estimate(benchmark, cache, size, solver, limit):
+    result = benchmark.pedantic(_run, args=(size, solver, limit, cache), rounds=1, iterations=1)
     benchmark.extra_info.update(result)
     if "skipped" in result:
         pytest.skip(result["skipped"])
