@@ -156,3 +156,48 @@ def test_an_unexpected_failure_is_named_without_a_traceback(monkeypatch, capsys,
     assert main(["schema", "--out", str(tmp_path / "s.json")]) == EXIT_INTERNAL
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err
+
+
+def test_the_oracle_solvers_fit_the_default_limit_on_the_issues_100_by_500_team():
+    """100 x 500 (m_max 5) was skipped by every oracle solver as needing 62.7 GiB (it peaked at 490 MB):
+    under the run's auto time limit each default solver's estimate fits the default 4 GiB."""
+    from mes_bench.bench.config import auto_time_limit, default_solvers
+    from mes_bench.bench.memory import DEFAULT_MEMORY_LIMIT, solver_bytes
+
+    sizes = Sizes(100, 500, 5)
+    limit = auto_time_limit(500)
+    for name in default_solvers():
+        solver = get_solver(name)
+        if solver.needs_table:
+            continue
+        assert solver_bytes(solver, sizes, has_table=False, time_limit_s=limit) < DEFAULT_MEMORY_LIMIT, name
+
+
+def test_a_solver_that_prefers_the_table_goes_without_it_where_only_that_fits(tmp_path):
+    """``greedy`` prefers the table but prices through the oracle too: under a memory limit that its
+    table cell exceeds and its oracle cell fits, it runs on the oracle (the table stays for `milp`),
+    instead of being skipped; without the limit it reads the table."""
+    from mes_bench.bench.cell import uses_table
+    from mes_bench.bench.memory import solver_bytes
+    from mes_bench.bench.runner import prepare
+
+    inst = generate_instance(6, 12, 5, 1, name="prefers")
+    sizes = Sizes.of(inst)
+    greedy = get_solver("greedy")
+    with_t = solver_bytes(greedy, sizes, has_table=True, time_limit_s=30.0)
+    others = max(solver_bytes(greedy, sizes, has_table=False, time_limit_s=30.0), table_build_bytes(sizes),
+                 solver_bytes(get_solver("milp"), sizes, has_table=True))
+    assert others < with_t  # a limit between: the table and milp fit, greedy only without the table
+    between = (with_t + others) // 2
+    rows = {}
+    for limit in (None, between):
+        config = RunConfig(solvers=["milp", "greedy"], planner="turn-line", figures=False, time_limit_s=30.0,
+                           use_cache=False, memory_limit_bytes=limit)
+        prep = prepare([(Path("p.json"), inst)], config, need_table=True,
+                       solvers=[get_solver("milp"), greedy])[0]
+        assert prep.problem.table_built and uses_table(greedy, prep, config) == (limit is None)
+        rows[limit] = {name: run_cell(prep, name, 0, config) for name in ("milp", "greedy")}
+    fits, tight = rows[None], rows[between]
+    assert fits["greedy"]["actions"] == "table" and tight["greedy"]["actions"] == "oracle"
+    assert tight["greedy"]["status"] == "done" and tight["milp"]["status"] == "optimal"
+    assert tight["greedy"]["energy_j"] == pytest.approx(fits["greedy"]["energy_j"], rel=1e-9)

@@ -103,13 +103,34 @@ _NO_SOLUTION = {"energy_j": math.nan, "lower_bound_j": math.nan, "acceptable": F
                 "converged_at": None, "build_s": math.nan, "solve_s": math.nan, "routes": ""}
 
 
+def uses_table(solver, prep: Prepared, config: RunConfig) -> bool:
+    """Whether ``solver``'s cell reads the unit's action table.
+
+    A solver that needs the table reads it; one that only prefers it (it can price through the
+    route oracle) reads it where the unit has one, unless reading it would exceed the memory limit
+    and going without fits: then it runs on the route oracle alone, as on a unit without a table."""
+    problem = prep.problem
+    if problem is None or not problem.has_table:
+        return False
+    if getattr(solver, "needs_table", True):
+        return True
+    if not getattr(solver, "prefers_table", False):
+        return False
+    limit = config.memory_limit_bytes
+    if limit is None or problem.oracle is None:
+        return True
+    sizes, t = Sizes.of(problem), config.time_limit_for(prep.instance)
+    return (solver_bytes(solver, sizes, has_table=True, time_limit_s=t) <= limit
+            or solver_bytes(solver, sizes, has_table=False, time_limit_s=t) > limit)
+
+
 def memory_skip(solver, prep: Prepared, config: RunConfig) -> tuple[str, dict] | None:
     """``(reason, info)`` when the cell's memory estimate exceeds the run's limit, else ``None``."""
     limit = config.memory_limit_bytes
     if limit is None:
         return None
     problem = prep.problem
-    need = solver_bytes(solver, Sizes.of(problem), has_table=problem.has_table,
+    need = solver_bytes(solver, Sizes.of(problem), has_table=uses_table(solver, prep, config),
                         time_limit_s=config.time_limit_for(prep.instance))
     reason = skip_reason(need, limit, f"{solver.name} on {Sizes.of(problem).describe()}")
     if reason is None:
@@ -128,23 +149,29 @@ def cell_problem(prep: Prepared, config: RunConfig, solver=None) -> Problem:
     route oracle (a new planner, seeded with the segments of the unit's action table where there
     is one, as the unit's own oracle was before any cell ran); with "shared" the unit's problem.
 
-    For a ``solver`` that reads the action table, the table's views (:meth:`Problem.table_views`)
+    A ``solver`` that prefers the table but does not fit the memory limit with it sees the problem
+    without it (:func:`uses_table`). For a ``solver`` that reads the action table, the table's views (:meth:`Problem.table_views`)
     are computed first, once per unit and outside the cell's clock, like the table itself: no
     cell pays for them because it happens to be the first to read them.
     """
     problem = prep.problem
-    if (problem is not None and solver is not None and problem.table_built and reads_table(solver, True)
-            and memory_skip(solver, prep, config) is None):
+    # only a solver that would read the table but goes without it (uses_table) sees the problem without it
+    with_table = solver is None or not (reads_table(solver, True) and problem is not None and problem.has_table) \
+        or uses_table(solver, prep, config)
+    if (problem is not None and solver is not None and problem.table_built and with_table
+            and reads_table(solver, True) and memory_skip(solver, prep, config) is None):
         problem.table_views()
-    if config.oracle == "shared" or problem is None or problem.oracle is None:
+    if problem is None or problem.oracle is None:
         return problem
+    if config.oracle == "shared":
+        return problem if with_table else Problem(None, problem.name, oracle=problem.oracle)
     from mes_bench.paths import make_planner
     from mes_bench.routes import RouteOracle
 
     oracle = RouteOracle(prep.instance, make_planner(config.planner, prep.instance, config.energy_engine))
     if problem.table_built:
         oracle.seed(problem.table)
-    return problem.with_oracle(oracle)
+    return problem.with_oracle(oracle) if with_table else Problem(None, problem.name, oracle=oracle)
 
 
 def _limit_or_nan(limit: float | None) -> float:

@@ -31,7 +31,7 @@ import dataclasses
 import time
 from typing import Callable, Iterable, Iterator
 
-from mes_bench.bench.cell import failed_row, run_job
+from mes_bench.bench.cell import failed_row, run_job, uses_table
 from mes_bench.bench.memory import MiB, solver_bytes
 from mes_bench.solving.sizes import Sizes
 
@@ -49,7 +49,7 @@ def wants_isolation(prep, solver, config) -> bool:
     if config.isolate == "never":
         return False
     problem = prep.problem
-    return solver_bytes(solver, Sizes.of(problem), has_table=problem.has_table,
+    return solver_bytes(solver, Sizes.of(problem), has_table=uses_table(solver, prep, config),
                         time_limit_s=config.time_limit_for(prep.instance)) >= ISOLATE_ABOVE_BYTES
 
 
