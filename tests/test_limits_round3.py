@@ -16,7 +16,7 @@ import pytest
 
 import mes_bench.solvers._setpart as setpart
 from mes_bench.actions import build_action_table
-from mes_bench.bench.cell import run_cell
+from mes_bench.bench.cell import run_cell, run_job
 from mes_bench.bench.config import RunConfig
 from mes_bench.bench.memory import CSV_PER_ROW, table_build_bytes
 from mes_bench.cli import EXIT_BAD_INPUT, EXIT_INTERNAL, main
@@ -87,7 +87,7 @@ def _rows(inst, order):
 
     config = RunConfig(solvers=list(order), planner="turn-line", figures=False, time_limit_s=60.0, use_cache=False)
     prep = prepare([(Path(f"{inst.name}.json"), inst)], config, need_table=True)[0]
-    return {name: run_cell(prep, name, 0, config) for name in order}
+    return {name: run_job(prep, name, 0, config) for name in order}
 
 
 def test_the_table_views_are_ready_before_the_first_readers_clock_starts(monkeypatch):

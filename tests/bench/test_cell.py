@@ -11,7 +11,7 @@ import pytest
 
 import mes_bench.registry as registry
 from mes_bench.actions import build_action_table
-from mes_bench.bench.cell import Prepared, cell_key, jsonable, run_cell
+from mes_bench.bench.cell import Prepared, cell_key, jsonable, run_cell, run_job
 from mes_bench.bench.config import RunConfig
 from mes_bench.results import RESULT_COLUMNS
 from mes_bench.generate import generate_instance
@@ -247,7 +247,10 @@ def _oracle_rows(inst, order, oracle):
 
     config = RunConfig(solvers=list(order), planner="turn-line", figures=False, oracle=oracle, time_limit_s=60.0)
     prep = prepare([(Path(f"{inst.name}.json"), inst)], config, need_table=False)[0]
-    return {name: run_cell(prep, name, 0, config) for name in order}
+    # as a run does, each solver is warmed before its clock (run_job): in a fresh environment numba
+    # compiles branch-price's start-plan kernels on first use, and a first cell that paid that
+    # inside its time shares would take another path
+    return {name: run_job(prep, name, 0, config) for name in order}
 
 
 def test_a_cold_cell_does_not_depend_on_the_cells_run_before_it():
