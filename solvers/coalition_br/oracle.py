@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import weakref
 from contextlib import contextmanager
 
 import numpy as np
@@ -12,6 +13,11 @@ from mes_bench.solvers.coalition_br.common import Stopped, objects
 
 #: Sets priced per call of the exact set costs in the oracle pricer (the clock is checked between calls).
 ENERGY_SLICE = 64
+
+#: The exact best re-split of a pair, memoised per route oracle (its :class:`SetCosts`) like the set
+#: energies it is computed from: ``(i, j, set_i, set_j) -> (gain, set_i', set_j')``. It is a function of
+#: the instance and the planner alone, so every solve on one oracle shares it; a cold cell has its own.
+_PAIR_MEMOS: "weakref.WeakKeyDictionary[SetCosts, dict]" = weakref.WeakKeyDictionary()
 
 
 class OraclePricer:
@@ -36,7 +42,7 @@ class OraclePricer:
         self.level = "exact"
         self.deadline = None  # set by the solve: checked between rounds of exact pricing
         self._start = dict(self.costs_.counters)  # the shared memo's counters: this solve's share only
-        self._pair_memo: dict = {}
+        self._pair_memo: dict = _PAIR_MEMOS.setdefault(self.costs_, {})
         self.counters = {"pairs_memo": 0, "pairs_priced": 0, "splits_bounded": 0, "splits_candidate": 0, "splits_checked": 0,
                          "splits_priced": 0}
 
@@ -100,7 +106,8 @@ class OraclePricer:
 
         At the exact level the answer of a pair is a function of its two robots and their
         two sets alone (``cost`` holds their exact energies), so it is memoised by
-        ``(i, j, set_i, set_j)`` for the whole solve: restarts and kicks revisit pair states.
+        ``(i, j, set_i, set_j)`` per route oracle (:data:`_PAIR_MEMOS`): restarts, kicks and later
+        solves on the same oracle revisit pair states.
         """
         if self.level != "exact":
             return self._price(I, J, sets, cost)
