@@ -231,6 +231,14 @@ class SetCosts:
             self._compute(todo)
         return np.array([self._exact[k][0] for k in keys], dtype=float)
 
+    def energy_of(self, key) -> float:
+        """:meth:`energy` of one key, as a float (no array for a key already priced)."""
+        hit = self._exact.get(key)
+        if hit is None:
+            self._compute([key])
+            hit = self._exact[key]
+        return hit[0]
+
     def order(self, key) -> tuple[int, ...]:
         """The cheapest ordering of a key (computed if needed)."""
         if key not in self._exact:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import weakref
 from contextlib import contextmanager
 
@@ -18,6 +19,14 @@ ENERGY_SLICE = 64
 #: energies it is computed from: ``(i, j, set_i, set_j) -> (gain, set_i', set_j')``. It is a function of
 #: the instance and the planner alone, so every solve on one oracle shares it; a cold cell has its own.
 _PAIR_MEMOS: "weakref.WeakKeyDictionary[SetCosts, dict]" = weakref.WeakKeyDictionary()
+
+
+@functools.lru_cache(maxsize=1 << 18)
+def split_of(pool: tuple, m: int) -> tuple[tuple, tuple]:
+    """The two sides of ``pool`` (a sorted tuple) under bit mask ``m``: bit ``t`` sends ``pool[t]`` to
+    the first side (cached: a solve examines the same pools' splits many times)."""
+    return (tuple(s for t, s in enumerate(pool) if (m >> t) & 1),
+            tuple(s for t, s in enumerate(pool) if not (m >> t) & 1))
 
 
 class OraclePricer:
@@ -152,9 +161,7 @@ class OraclePricer:
                 c = tot[np.arange(len(rows)), best]
                 gain[rows] = cost[I[rows]] + cost[J[rows]] - c
                 for b, k in enumerate(rows):
-                    m = int(masks[best[b]])
-                    split_a[k] = tuple(s for t, s in enumerate(pools[k]) if (m >> t) & 1)
-                    split_b[k] = tuple(s for t, s in enumerate(pools[k]) if not (m >> t) & 1)
+                    split_a[k], split_b[k] = split_of(pools[k], int(masks[best[b]]))
                 continue
             cur = cost[I[rows]] + cost[J[rows]]
             for b, k in enumerate(rows):
@@ -175,9 +182,7 @@ class OraclePricer:
         self.counters["splits_candidate"] += sum(len(m) for _, m, _ in work)
 
         def sides(k, m):
-            pool = pools[k]
-            a = tuple(s for t, s in enumerate(pool) if (m >> t) & 1)
-            b = tuple(s for t, s in enumerate(pool) if not (m >> t) & 1)
+            a, b = split_of(pools[k], m)
             return (int(I[k]), a), (int(J[k]), b)
 
         open_ = list(work)
@@ -209,9 +214,8 @@ class OraclePricer:
                 for q, (k, m, ka, kb) in enumerate(batch):
                     if lbd[q] > best_val[k]:
                         continue
-                    e = sc.energy([ka, kb])
                     self.counters["splits_priced"] += 1
-                    val = float(e[0] + e[1])
+                    val = sc.energy_of(ka) + sc.energy_of(kb)
                     bm = best_mask[k]
                     if val < best_val[k] or (val == best_val[k] and bm is not None and m < bm):
                         best_val[k], best_mask[k] = val, m
