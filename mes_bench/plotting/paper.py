@@ -51,24 +51,30 @@ def cost_figure(res, path: Path, title: str, learners, readings, labels: dict, v
     return save_figure(fig, path)
 
 
-def trajectory_figure(res, solver: str, utility: str, path: Path, planner, labels: dict,
-                      variant: str | None = None) -> Path | None:
-    """The tours of one learner run (the first seed's with a plan) of a case under one utility reading.
+def trajectory_figure(res, solver: str, utilities, path: Path, planner, labels: dict,
+                      variant: str | None = None) -> tuple[Path, str, int, bool] | None:
+    """The tours of one learner run of a case: the first run with an acceptable plan in the order of
+    ``utilities`` (readings, a name or a list), then of seeds; if no run is acceptable, the first run
+    with a plan at all.
 
-    ``None`` (nothing written) when no run of it has a plan (every one skipped or failed).
+    Returns ``(path, utility, seed, acceptable)`` of the run drawn, or ``None`` (nothing written) when
+    no run of it has a plan (every one skipped or failed).
     """
+    utilities = [utilities] if isinstance(utilities, str) else list(utilities)
     df = pd.DataFrame(res.rows)
-    g = df[(df["solver"] == solver) & (df["utility"] == utility)]
+    g = df[(df["solver"] == solver) & df["utility"].isin(utilities)]
     if variant is not None:
         g = g[g["variant"] == variant]
-    g = g.sort_values("seed")
     g = g[g["routes"].astype(str) != ""]  # skipped or failed runs have no plan to draw
     if g.empty:
         return None
-    row = g.iloc[0]
+    g = g.assign(_u=g["utility"].map(utilities.index), _bad=~g["acceptable"].astype(bool))
+    row = g.sort_values(["_bad", "_u", "seed"], kind="stable").iloc[0]
+    utility = str(row["utility"])
     routes = json.loads(row["routes"])
     acc = "acceptable" if bool(row["acceptable"]) else "NOT acceptable"
-    return tour_figure(res.prep.instance, plan_tours(res.prep.instance, routes, planner), path,
+    drawn = tour_figure(res.prep.instance, plan_tours(res.prep.instance, routes, planner), path,
                        title=f"{res.name}: {labels.get(solver, solver)} ({utility}"
                              + (f", {variant}" if variant and variant != "-" else "") + f"), seed {int(row['seed'])}: "
                              f"{row['energy_j']:.1f} J, {acc}")
+    return drawn, utility, int(row["seed"]), bool(row["acceptable"])

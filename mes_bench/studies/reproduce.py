@@ -199,9 +199,12 @@ def summary(df: pd.DataFrame, res: CaseResult) -> pd.DataFrame:
                "gap_q3": g.loc[acc, "gap"].quantile(0.75) if acc.any() else math.nan,
                "conv_med": g["converged_at"].median(), "conv_max": g["converged_at"].max(),
                "converged": int((g["status"] == "converged").sum()),
-               "wall_med": g["wall_s"].median()}
+               "wall_med": g["wall_s"].median(),
+               "wall_med_acceptable": g.loc[acc, "wall_s"].median() if acc.any() else math.nan}
         for name, ex in res.exact.items():
             row[f"speedup_{name}"] = ex["wall_s"] / row["wall_med"]
+            # the claims compare plans: a speed-up counts only the runs that produced an acceptable one
+            row[f"speedup_ok_{name}"] = ex["wall_s"] / row["wall_med_acceptable"]
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -291,14 +294,49 @@ def _jsfp_variant(r: dict) -> str:
     return f"t0 {r['t0']}" if r["t0"] is not None else default_variant("jsfp-inertia")
 
 
-def _claim_table(title: str, paper: str, rows: list[tuple[str, bool, str]]) -> list[str]:
-    """A claim as a table: one row per reading, its verdict and the numbers behind it."""
-    hits = [label for label, ok, _ in rows if ok]
+#: A claim's verdict under one reading: reproduced (True), not reproduced (False), or cannot be judged
+#: (None: what it compares has no acceptable run to compare).
+VERDICT_WORDS = {True: "**reproduced**", False: "not reproduced", None: "cannot be judged"}
+
+
+def _claim_table(title: str, paper: str, rows: list[tuple[str, bool | None, str]]) -> list[str]:
+    """A claim as a table: one row per reading, its verdict (:data:`VERDICT_WORDS`) and the numbers behind it."""
+    hits = [label for label, ok, _ in rows if ok is True]
+    open_ = sum(ok is None for _, ok, _ in rows)
     lines = [f"### {title}", "", f"The paper: {paper}", "",
-             f"Reproduced under {len(hits)} of {len(rows)} readings" + (f": {'; '.join(hits)}." if hits else "."), "",
+             f"Reproduced under {len(hits)} of {len(rows)} readings" + (f": {'; '.join(hits)}" if hits else "")
+             + (f"; {open_} cannot be judged (no acceptable run to compare)" if open_ else "") + ".", "",
              "| reading | verdict | what we measured |", "|---|---|---|"]
-    lines += [f"| {label} | {'**reproduced**' if ok else 'not reproduced'} | {text} |" for label, ok, text in rows]
+    lines += [f"| {label} | {VERDICT_WORDS[ok]} | {text} |" for label, ok, text in rows]
     return lines + [""]
+
+
+def cheaper_verdict(gap, others) -> bool | None:
+    """Whether ``gap`` (a median gap over acceptable runs, NaN when there is none) is below every one of
+    ``others``; ``None`` (cannot be judged) when it or any of them has no acceptable run."""
+    values = [gap, *others]
+    if any(v is None or (isinstance(v, float) and math.isnan(v)) for v in values):
+        return None
+    return all(gap < o for o in others)
+
+
+def both(a: bool | None, b: bool | None) -> bool | None:
+    """Two parts of one claim: false if either is false, else cannot be judged if either cannot, else true."""
+    if a is False or b is False:
+        return False
+    if a is None or b is None:
+        return None
+    return True
+
+
+def speedup_verdict(speedups, at_least: float = 10.0) -> tuple[bool | None, float]:
+    """Median of ``speedups`` over runs with an acceptable plan (NaN entries: learners without one) and
+    whether it reaches ``at_least``; ``(None, nan)`` when no learner has an acceptable run."""
+    values = [float(v) for v in speedups if not math.isnan(float(v))]
+    if not values:
+        return None, math.nan
+    med = float(np.median(values))
+    return med >= at_least, med
 
 
 def claims(results: dict[str, CaseResult], summaries: dict[str, pd.DataFrame],
@@ -343,9 +381,8 @@ def claims(results: dict[str, CaseResult], summaries: dict[str, pd.DataFrame],
         j = _get(s1, "jsfp-inertia", u, _jsfp_variant(r))
         fps = [_get(s1, n, u, _fp_variant(r)) for n in FP_FAMILY]
         more = all(j["conv_med"] > f["conv_med"] for f in fps)
-        cheaper = all((not math.isnan(j["gap_med"])) and (math.isnan(f["gap_med"]) or j["gap_med"] < f["gap_med"])
-                      for f in fps)
-        rows.append((_label(r), more and cheaper,
+        cheaper = cheaper_verdict(float(j["gap_med"]), [float(f["gap_med"]) for f in fps])
+        rows.append((_label(r), both(more, cheaper),
                      f"JSFP converges at {j['conv_med']:.0f} (median) against "
                      + ", ".join(f"{PAPER_LABELS[f['solver']]} {f['conv_med']:.0f}" for f in fps)
                      + f"; median gap JSFP {_pct(j['gap_med'])} against "
@@ -366,9 +403,8 @@ def claims(results: dict[str, CaseResult], summaries: dict[str, pd.DataFrame],
         ok_fail = all(g["acceptable"] <= g["runs"] / 2 for g in fail.values())
         ok_succ = all(g["acceptable"] > g["runs"] / 2 for g in succ.values())
         j, g3, g1 = succ["jsfp-inertia"], succ["geometric-fp-0.3"], succ["geometric-fp-0.1"]
-        cheaper = not math.isnan(j["gap_med"]) and all(
-            math.isnan(g["gap_med"]) or j["gap_med"] < g["gap_med"] for g in (g3, g1))
-        rows.append((_label(r), ok_fail and ok_succ and cheaper,
+        cheaper = cheaper_verdict(float(j["gap_med"]), [float(g3["gap_med"]), float(g1["gap_med"])])
+        rows.append((_label(r), both(ok_fail and ok_succ, cheaper),
                      "acceptable runs: " + ", ".join(f"{PAPER_LABELS[n]} {g['acceptable']}/{g['runs']}"
                                                      for n, g in {**fail, **succ}.items())
                      + f"; median gaps JSFP {_pct(j['gap_med'])}, GFP 0.3 {_pct(g3['gap_med'])}, "
@@ -382,12 +418,16 @@ def claims(results: dict[str, CaseResult], summaries: dict[str, pd.DataFrame],
         paper_rows = s[s["solver"].isin(PAPER_LEARNERS)]
         parts = []
         ok = True
+        judged = paper_rows[paper_rows["acceptable"] > 0]
+        parts.append(f"over the {len(judged)} of {len(paper_rows)} learner and reading rows with an acceptable run "
+                     f"(their acceptable runs' median time)")
         for name in results[case].exact:
-            med = float(paper_rows[f"speedup_{name}"].median())
-            parts.append(f"median speed-up over `{name}` {med:.1f}x (range {paper_rows[f'speedup_{name}'].min():.1f}-"
-                         f"{paper_rows[f'speedup_{name}'].max():.1f}x)")
+            verdict, med = speedup_verdict(paper_rows[f"speedup_ok_{name}"])
+            col = judged[f"speedup_ok_{name}"]
+            parts.append(f"median speed-up over `{name}` {med:.1f}x" + (
+                f" (range {col.min():.1f}-{col.max():.1f}x)" if len(judged) else ""))
             if name == classical:
-                ok = med >= 10
+                ok = verdict
         rows.append((f"{case}, every reading", ok, "; ".join(parts)))
     out += _claim_table("5. The learners are about ten times faster than the classical MILP",
                         f"\"a typical tenfold reduction of time\"; judged against `{classical}`, the route MILP "
@@ -453,12 +493,13 @@ def reproduce(out_dir: str | Path, *, seeds: int = 20, seed0: int = 0,
                 PAPER_LEARNERS, READINGS, PAPER_LABELS, default_variant)
     planner1 = make_planner("continuous", results["case1"].prep.instance)
     planner2 = make_planner("continuous", results["case2"].prep.instance)
-    drawn = {4: trajectory_figure(results["case1"], "fictitious-play", "paper-gated", figs / "fig4_case1_fp.png",
-                                  planner1, PAPER_LABELS, default_variant("fictitious-play")) is not None,
-             5: trajectory_figure(results["case2"], "jsfp-inertia", "paper-gated", figs / "fig5_case2_jsfp.png",
-                                  planner2, PAPER_LABELS, default_variant("jsfp-inertia")) is not None}
+    # the paper draws a plan: the first reading (in READINGS' order) and seed whose run is acceptable
+    drawn = {4: trajectory_figure(results["case1"], "fictitious-play", READINGS, figs / "fig4_case1_fp.png",
+                                  planner1, PAPER_LABELS, default_variant("fictitious-play")),
+             5: trajectory_figure(results["case2"], "jsfp-inertia", READINGS, figs / "fig5_case2_jsfp.png",
+                                  planner2, PAPER_LABELS, default_variant("jsfp-inertia"))}
     for n, name in ((4, "fig4_case1_fp.png"), (5, "fig5_case2_jsfp.png")):
-        if not drawn[n]:
+        if drawn[n] is None:
             (figs / name).unlink(missing_ok=True)  # not an earlier run's figure passed off as this one's
     all_rows = pd.concat(frames.values(), ignore_index=True)
     atomic_write_text(out_dir / "results.csv", to_csv_text(all_rows))
@@ -547,15 +588,20 @@ def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float, ac
                  "learners (FP and GFPs with the uniform prior, JSFP with t0 0), one panel per utility reading; "
                  "runs that stopped early hold their last value.")
         L.append("")
-    drawn = drawn or {4: True, 5: True}
+    drawn = drawn or {}
+    order = ", ".join(f"`{u}`" for u in READINGS)
     for n, f, what in ((4, "fig4_case1_fp.png", "case 1 with fictitious play"),
                        (5, "fig5_case2_jsfp.png", "case 2 with joint-strategy fictitious play")):
-        if drawn[n]:
+        got = drawn.get(n)
+        if got is not None:
+            _, utility, seed, acceptable = got
             L.append(f"![Fig. {n}](figures/{f})")
             L.append("")
-            L.append(f"Fig. {n}, trajectories for {what} (paper-gated reading, first seed).")
+            L.append(f"Fig. {n}, trajectories for {what}: the `{utility}` reading, seed {seed}, "
+                     + ("the first run with an acceptable plan in the readings' order (" + order + "), then the seeds'."
+                        if acceptable else "no run under any reading has an acceptable plan: the first run with a plan."))
         else:
-            L.append(f"Fig. {n} (trajectories for {what}, paper-gated reading) is not drawn: no run of it has a "
+            L.append(f"Fig. {n} (trajectories for {what}) is not drawn: no run of it has a "
                      "plan (every one was skipped; the results table says why).")
         L.append("")
     return "\n".join(L)

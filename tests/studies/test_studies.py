@@ -29,12 +29,16 @@ def test_reproduce_tiny_run(tmp_path):
         assert claim in text
     # a verdict per reading: BR under 4 utilities, the FP claim under 4 x 2 priors, the two JSFP
     # claims under 4 x 2 priors x 2 averaging starts, and the speed claim once per case
-    verdicts = text.count("| **reproduced** |") + text.count("| not reproduced |")
+    verdicts = text.count("| **reproduced** |") + text.count("| not reproduced |") + text.count("| cannot be judged |")
     assert verdicts == 4 + 4 * 2 + 2 * (4 * 2 * 2) + 2
     assert text.count("Reproduced under ") == 5
     for reading in ("prior uniform", "prior random-play", "t0 0", "t0 1"):
         assert reading in text
     assert "| best acceptable (enumeration) |" in text and "493.2" in text and "660.7 J, 25.30%" in text
+    # Figs. 4-5 draw a plan: an acceptable run (the first reading and seed with one), named in the caption
+    for n in (4, 5):
+        caption = next(x for x in text.splitlines() if x.startswith(f"Fig. {n}, trajectories"))
+        assert "the first run with an acceptable plan" in caption and "seed " in caption
     for fig in ("fig1_groups", "fig2_case1_cost", "fig3_case2_cost", "fig4_case1_fp", "fig5_case2_jsfp"):
         assert png_ok(out / "figures" / f"{fig}.png") and f"figures/{fig}.png" in text
     df = pd.read_csv(out / "results.csv")
