@@ -70,6 +70,7 @@ def test_actions_csv(tmp_path, capsys):
     assert "from the cache" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_run_end_to_end(tmp_path):
     out = tmp_path / "run"
     code = run_cli("run", PAPER, "--out", out, "--quiet")

@@ -14,6 +14,9 @@ from mes_bench.library import SPEC, Entry, build, reference_cases, update_refere
 from mes_bench.paths import make_planner
 from mes_bench.verify import read_plan, read_references, verify_plan
 
+#: the module's fixture runs the references' update (about 27 s): the whole module is slow
+pytestmark = pytest.mark.slow
+
 TINY = (Entry("uniform", 8, 3), Entry("ring", 9, 3), Entry("long", 10))
 SOLVERS = ("milp", "branch-price", "greedy")
 

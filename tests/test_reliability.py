@@ -124,6 +124,7 @@ def test_no_table_is_built_when_building_it_would_exceed_the_limit(tmp_path):
 
 
 # -- 1 and 3: cells in worker processes --------------------------------------------------------------------
+@pytest.mark.slow
 def test_cells_that_crash_overrun_or_outgrow_are_error_rows_the_run_finishes_and_a_resume_reruns_none(
         tmp_path, monkeypatch, misbehaving):
     """Essential and the slowest here (a few seconds): real processes die and are killed."""
@@ -151,6 +152,7 @@ def test_cells_that_crash_overrun_or_outgrow_are_error_rows_the_run_finishes_and
     assert again["resumed"].astype(bool).all()
 
 
+@pytest.mark.slow
 def test_on_dask_a_cell_past_its_hard_stop_is_killed_and_its_worker_restarted(tmp_path, monkeypatch, misbehaving):
     """The hard stop on a Dask cluster: one worker process under a nanny (what restarting needs)."""
     distributed = pytest.importorskip("dask.distributed")

@@ -326,6 +326,7 @@ def test_cordeau_numbers_are_ascii_numbers_only(tmp_path, capsys, token):
     assert "line 4" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_is_refused_before_any_table_is_built(tmp_path, capsys):
     pytest.importorskip("dask.distributed")
     import socket

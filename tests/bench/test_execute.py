@@ -33,6 +33,7 @@ def reference(tmp_path_factory):
     return results(out)
 
 
+@pytest.mark.slow
 def test_worker_processes_give_the_same_table(tmp_path, reference):
     run([PAPER], config(jobs=2), tmp_path, progress=False)
     write_report(tmp_path)
@@ -98,6 +99,7 @@ def test_changed_options_are_not_reused(tmp_path):
     assert json.loads(df.loc[df["solver"] == "jsfp-marden", "options"].iloc[0])["utility"] == "paper"
 
 
+@pytest.mark.slow
 def test_partitioned_team_rows_add_up(tmp_path):
     inst = generate_instance(8, 16, 3, seed=4, comm_range=8.0, name="split8")
     path = tmp_path / "split8.json"

@@ -41,6 +41,7 @@ def qp_energy(model: EnergyModel, L: float, T: float, n: int | None = None) -> f
     return float(prob.value) + model.c3 * L + model.c4 * T
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(MODELS))
 @pytest.mark.parametrize("L", [0.3, 2.0, 12.0])
 def test_free_time_closed_form_matches_qp(name, L):

@@ -85,6 +85,7 @@ def test_line_cases_cover_both_bound_regimes():
 
 # Observed over this grid: CasADi 4e-8..7.7e-5 above the closed form (free time at most
 # 5.7e-5), the QP 2.5e-9..8.4e-5 above it (free time at most 1.9e-5); neither ever below.
+@pytest.mark.slow
 @pytest.mark.parametrize("name, L, ends, timing", LINE_CASES, ids=[f"{n}-{L}m-{e}-{t}" for n, L, e, t in LINE_CASES])
 def test_line_closed_form_matches_casadi_and_qp(name, L, ends, timing):
     model, v0, vf, T = line_case(name, L, ends, timing)

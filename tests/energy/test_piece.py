@@ -36,6 +36,7 @@ def test_rest_to_rest_matches_the_rest_to_rest_closed_form(name):
     np.testing.assert_allclose(r["duration"], T, rtol=1e-7)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(MODELS))
 @pytest.mark.parametrize("short", [False, True])
 def test_free_time_is_the_best_over_every_fixed_duration(name, short):

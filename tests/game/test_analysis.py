@@ -221,6 +221,7 @@ def test_too_large_a_game_is_refused():
 
 
 # -- the marginal utility -----------------------------------------------------------------------
+@pytest.mark.slow
 def test_marginal_utility_is_an_exact_potential_game_for_any_penalty(problems, paper_problems):
     # every penalty on the two small games; the paper's case 2 (68,921 joint actions, each
     # potential a Python call) at the penalty its learners use, to keep the suite's time down
@@ -249,6 +250,7 @@ def test_exact_check_finds_a_broken_potential(problems):
     assert abs(dev.d_utility - dev.d_potential) == pytest.approx(1.0, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_marginal_best_equilibrium_is_the_milp_optimum(problems, paper_problems):
     """With ``C`` above every tour cost, the equilibrium of largest welfare is the energy optimum."""
     for problem in [problems[(3, 4, 3, 3)], problems[(3, 5, 2, 2)], *paper_problems.values()]:

@@ -113,6 +113,7 @@ def test_energies_match_the_reference_on_random_segments():
     np.testing.assert_allclose(energy, ref["random/energy"], rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 def test_energies_match_the_reference_on_every_table_of_instances():
     """Every ``batch`` call of every action table the reference holds, against it."""
     from tests.reference_continuous import table_batches

@@ -29,6 +29,7 @@ def test_planners_agree_on_aligned_poses(heading, distance):
     assert len(c.pieces) == len(lat.pieces) == 1
 
 
+@pytest.mark.slow
 def test_continuous_never_worse_than_the_lattice_beyond_its_tolerance():
     rng = np.random.default_rng(2026)
     ratios = []

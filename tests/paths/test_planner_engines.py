@@ -18,6 +18,7 @@ def case1():
     return load_instance(PAPER / "case1.json")
 
 
+@pytest.mark.slow
 def test_casadi_and_analytic_tables_agree(case1):
     analytic = build_action_table(case1, make_planner("continuous", case1, "analytic"), use_cache=False)
     casadi = build_action_table(case1, make_planner("continuous", case1, "casadi"), use_cache=False)
@@ -29,6 +30,7 @@ def test_casadi_and_analytic_tables_agree(case1):
     assert np.all(c >= a * (1 - 1e-6))
 
 
+@pytest.mark.slow
 def test_run_with_the_casadi_engine_end_to_end(tmp_path):
     out = tmp_path / "run"
     assert main(["run", str(PAPER), "--energy-engine", "casadi", "--solvers", "milp,greedy",

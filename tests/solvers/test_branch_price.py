@@ -53,6 +53,7 @@ TREE = {"start": "nearest", "enumerate_columns": 0, "max_cuts": 0}
 CUT_TREE = {"start": "nearest", "enumerate_columns": 0}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("options", [{}, TREE, CUT_TREE], ids=["default", "tree", "cut-tree"])
 @pytest.mark.parametrize("n,m,k,seed", _shapes())
 def test_branch_price_equals_milp_and_brute_force(n, m, k, seed, options):
@@ -93,6 +94,7 @@ def test_it_never_builds_the_table_and_plans_a_share_of_the_segments():
     assert sol.info["proven_gap"] == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("options", [{}, TREE, {"enumerate_time_share": 0.01}], ids=["default", "tree", "enum"])
 def test_a_time_limited_run_never_calls_an_unproven_plan_optimal(options):
     """Stopped by the clock anywhere (start plan, root, cuts, enumeration, its MIP, the tree): the
@@ -121,6 +123,7 @@ def test_the_start_plan_is_feasible():
         assert problem.tours_acceptable(tours) and all(len(t) <= inst.m_max for t in tours)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n,m,k,seed", [(5, 12, 3, 0), (6, 14, 3, 1), (4, 12, 4, 2), (7, 16, 3, 3), (3, 12, 5, 4)])
 def test_enumeration_closes_at_milps_optimum(n, m, k, seed):
     """Routes within the root's gap, then HiGHS over them: the same optimum as milp and the tree.
@@ -181,6 +184,7 @@ def test_a_label_limit_still_gives_a_valid_bound():
         assert sol.lower_bound_j is not None and sol.lower_bound_j <= opt * (1 + 1e-9)
 
 
+@pytest.mark.slow
 def test_cheap_artificials_keep_the_duals_and_the_labelling_small():
     """Degenerate first rounds price at the artificials' cost: a big M there exhausts the labels.
 
@@ -226,6 +230,7 @@ def test_the_dive_finds_plans_and_leaves_the_proof_unchanged():
     assert dived > 0  # some root LP was fractional, and the dive ran there
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n,m,k,seed", [(4, 8, 4, 92), (4, 11, 4, 215), (5, 10, 3, 41), (6, 11, 2, 17)])
 @pytest.mark.parametrize("columns", [1, 3])
 def test_required_sensors_branches_price_with_the_right_sign(n, m, k, seed, columns):
@@ -259,6 +264,7 @@ def _stress_shapes(count: int = 16):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n,m,k,seed", _stress_shapes())
 def test_one_column_a_round_still_proves_milps_optimum(n, m, k, seed):
     """One column per robot and round: the longest column generation and the deepest trees."""

@@ -54,6 +54,7 @@ def _slow_insertion(table, energy_r, path):
 
 # -- both solvers ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["cbba", "lp-round"])
 def test_plans_are_acceptable_and_never_below_the_optimum(name, small_cases):
     for problem, optimum in small_cases:
@@ -248,6 +249,7 @@ def test_lp_round_with_many_rounds_mostly_reaches_the_optimum(small_cases):
     assert frac >= 5 and frac_hits >= 0.7 * frac
 
 
+@pytest.mark.slow
 def test_lp_round_time_budget_is_respected():
     seed = next(s for s in range(10) if not get_solver("lp-bound").solve(
         make_problem(10, 20, 3, seed=s), seed=0, budget=Budget()).info["integral"])

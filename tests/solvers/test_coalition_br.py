@@ -24,6 +24,7 @@ def pairs_of_problems():
     return [(small_problem(*shape, seed), small_problem(*shape, seed, table=False)) for shape, seed in SHAPES]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("presolve", ["none", "bounds", "ruin"])
 def test_table_and_oracle_modes_give_the_same_plan(pairs_of_problems, presolve):
     for with_table, without in pairs_of_problems:
@@ -210,6 +211,7 @@ def test_keep_kicking_changes_nothing_where_the_restarts_fit(pairs_of_problems):
         np.testing.assert_array_equal(auto.trace_energy, no.trace_energy)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["table", "oracle"])
 def test_keep_kicking_spends_the_clock_on_the_nearest_run_when_restarts_cannot_finish(pairs_of_problems, mode):
     with_table, without = pairs_of_problems[2]

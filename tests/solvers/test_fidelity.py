@@ -95,6 +95,7 @@ def test_uniform_prior_first_move_under_the_paper_reward(case1):
         assert int(sol.actions[i]) in best
 
 
+@pytest.mark.slow
 def test_geometric_fp_recursion_from_the_uniform_prior(case1):
     gamma = 0.3
     solver = get_solver("geometric-fp-0.3", penalty_schedule="fixed")

@@ -47,6 +47,7 @@ def test_table_oracle_and_reference_agree(shape, seed):
     assert a.iterations == shape[1]
 
 
+@pytest.mark.slow
 def test_oracle_mode_plans_only_insertions_that_could_win():
     """Lazy pricing: on 60 spread sensors, the oracle plans fewer segments than the eager first
     round alone would (every robot's single-sensor tours: ``2 N M`` segments), and the plan is

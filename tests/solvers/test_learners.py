@@ -38,6 +38,7 @@ def test_the_promise_list_is_what_we_think():
     assert "best-response" not in PROMISE_NE and "jsfp-inertia" not in PROMISE_NE
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PROMISE_NE)
 def test_learners_that_promise_it_reach_an_enumerated_pure_equilibrium(name, small_games):
     """The final joint action is one of the pure NE found by enumerating the joint space."""
@@ -55,6 +56,7 @@ def test_learners_that_promise_it_reach_an_enumerated_pure_equilibrium(name, sma
     assert converged >= len(small_games) - 1  # at most one run may exhaust max_iter
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["jsfp-marden", "log-linear"])
 def test_marginal_learners_reach_the_milp_optimum_on_most_small_instances(name, small_games):
     """With 10 restarts: at least half the runs end at the optimum.

@@ -303,6 +303,7 @@ def test_cost_model_choice_reads_neither_the_clock_nor_the_oracle(name):
     assert model == "line" and "declares" in why
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PEERS)
 def test_default_peers_use_their_whole_budget_and_capped_ones_stop_early(name):
     assert get_solver(name).is_anytime() and not get_solver(f"{name}-capped").is_anytime()

@@ -206,6 +206,7 @@ def test_chains_are_independent_runs_from_the_start_and_the_best_is_kept():
     assert three["ruin_accepted"] == sum(o["ruin_accepted"] for o in ones)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape,seed", [((3, 6, 3), 1), ((4, 8, 2), 2), ((5, 9, 3), 3)])
 def test_presolve_ruin_gives_acceptable_plans_never_below_the_optimum(shape, seed):
     problem = small_problem(*shape, seed, table=False)

@@ -97,6 +97,7 @@ def test_bad_finish_is_refused():
         get_solver("best-response", finish="repair")
 
 
+@pytest.mark.slow
 def test_the_finish_has_time_left_under_a_time_limit():
     """The learning phase stops by the clock at 80% of the limit, and the finish uses the rest.
 

@@ -7,6 +7,7 @@ import math
 import re
 
 import pandas as pd
+import pytest
 
 from mes_bench.cli import main
 from mes_bench.registry import solver_spec
@@ -31,6 +32,7 @@ def _results(report: str) -> str:
     return TIMES.sub("T", "\n".join(keep))
 
 
+@pytest.mark.slow
 def test_table_and_oracle_reproductions_agree_run_by_run(tmp_path):
     frames, reports = {}, {}
     for mode in ("table", "oracle"):

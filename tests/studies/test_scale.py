@@ -138,6 +138,7 @@ def tiny(tmp_path_factory):
     return out, pd.read_csv(out / "results.csv")
 
 
+@pytest.mark.slow
 def test_tiny_study_gaps_to_the_bound_are_never_negative(tiny):
     out, df = tiny
     ref = reference_frame(df, ["coalition-br", "jsfp-marden", "log-linear", "fictitious-play", "cbba", "greedy"])
@@ -208,6 +209,7 @@ def test_scale_cli_rejects_bad_sizes(tmp_path, capsys, argv, message):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_label_budget_reaches_branch_price_at_oracle_sizes_only(tmp_path):
     """``bp_max_labels`` (``mes-bench scale --bp-max-labels``) is branch-price's budget at oracle sizes."""
     run_scale(tmp_path, sizes=(4,), large_sizes=(6,), large_m=(3,), seeds=1, time_limit_s=20, large_time_limit_s=20,

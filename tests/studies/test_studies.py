@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pandas as pd
+import pytest
 
 from mes_bench.cli import main
 from tests.helpers import PAPER
@@ -16,6 +17,7 @@ def png_ok(path) -> bool:
     return path.exists() and path.read_bytes()[:8] == PNG and path.stat().st_size > 5000
 
 
+@pytest.mark.slow
 def test_reproduce_tiny_run(tmp_path):
     out = tmp_path / "paper"
     assert main(["reproduce", "--out", str(out), "--seeds", "2", "--instances", str(PAPER), "--quiet"]) == 0
@@ -57,6 +59,7 @@ def test_reproduce_needs_both_cases(tmp_path, capsys):
     assert "case2" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_scale_tiny_run(tmp_path):
     out = tmp_path / "scale"
     assert main(["scale", "--out", str(out), "--sizes", "4,5", "--large-sizes", "8", "--large-m-max", "3,4",
