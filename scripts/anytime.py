@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 from mes_bench.families import family_of  # noqa: E402
 from mes_bench.library import reference_cases  # noqa: E402
 from mes_bench.paths import make_planner  # noqa: E402
+from mes_bench.plotting.figure import solver_colour  # noqa: E402
 from mes_bench.problem import Problem  # noqa: E402
 from mes_bench.provenance import git_commit, machine, now_utc  # noqa: E402
 from mes_bench.registry import get_solver, solver_spec  # noqa: E402
@@ -145,6 +146,10 @@ def report(rows, out: Path, header: str) -> Path:
 
     lines = [f"# Energy against budget: heuristics, learners and peers at equal budgets\n", header, ""]
     lines.append("![median gap against budget](figures/gap_vs_budget.png)\n")
+    lines.append("Each solver's median over instances of its gap E / best-known - 1 (each instance's gap the median "
+                 "over seeds, exact energies from the route oracle) against the budget (log scale); an instance "
+                 "where it returned no plan is left out of its median (the table below counts them). A solver has "
+                 "one colour in every figure.\n")
     lines.append("## Median and worst gap over instances, by budget\n")
     lines.append("Each instance's gap is its median over seeds; `no plan` counts the instances where the "
                  "solver returned none within the budget.\n")
@@ -164,7 +169,7 @@ def report(rows, out: Path, header: str) -> Path:
                          f"{_pct(float(finite.max())) if finite.size else '-'} / {none}")
             ys.append(100 * float(np.median(finite)) if finite.size else np.nan)
         lines.append(f"| `{s}` | {kinds[s]} | " + " | ".join(cells) + " |")
-        ax.plot(budgets, ys, marker="o", label=s)
+        ax.plot(budgets, ys, marker="o", label=s, color=solver_colour(s))
     ax.set_xscale("log")
     ax.set_xlabel("budget (s)")
     ax.set_ylabel("median gap to best-known (%)")

@@ -9,6 +9,29 @@ ROBOT_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple",
                  "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
 
 
+#: Solver colours: the main panel first (the ten tab10 colours), then the other registered solvers,
+#: then a few for names no registry knows (third-party solvers), all distinct.
+SOLVER_PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+                  "tab:gray", "tab:olive", "tab:cyan", "black", "gold", "navy", "lime", "magenta", "teal",
+                  "darkred", "slateblue", "sandybrown", "darkgreen", "dodgerblue", "crimson", "orchid",
+                  "saddlebrown", "darkkhaki", "lightcoral", "mediumaquamarine", "indigo", "peru", "steelblue")
+
+
+def solver_colour(name: str) -> str:
+    """The colour of solver ``name`` in every figure of every report: the main panel's solvers and then
+    the other registered ones in the registry's order each have their own; another name one of the
+    remaining colours, chosen by a stable hash of the name."""
+    import zlib
+
+    from mes_bench.registry import BUILTIN, MAIN_PANEL
+
+    known = list(dict.fromkeys([*MAIN_PANEL, *BUILTIN]))
+    if name in known:
+        return SOLVER_PALETTE[known.index(name)]
+    spare = SOLVER_PALETTE[len(known):]
+    return spare[zlib.crc32(str(name).encode()) % len(spare)]
+
+
 def save_figure(fig, path: str | Path) -> Path:
     """Lay out and write a figure (PNG), creating the folder."""
     fig.tight_layout()

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.plotting.figure import new_figure, plain_text, save_figure
+from mes_bench.plotting.figure import new_figure, plain_text, save_figure, solver_colour
 from mes_bench.plotting.maps import tour_figure
 from mes_bench.tours import plan_tours
 
@@ -23,7 +23,7 @@ def cost_figure(res, path: Path, title: str, learners, readings, labels: dict, v
     """
     fig = new_figure(16.0, 4.2)
     en = res.enumeration
-    colours = dict(zip(learners, ("tab:red", "tab:blue", "tab:green", "tab:olive", "tab:cyan", "tab:purple")))
+    colours = {name: solver_colour(name) for name in learners}
     for k, u in enumerate(readings):
         ax = fig.add_subplot(1, len(readings), k + 1)
         for name in learners:

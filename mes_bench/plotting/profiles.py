@@ -6,8 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mes_bench.plotting.figure import new_figure, plain_text, save_figure
-from mes_bench.plotting.maps import TOUR_PALETTE
+from mes_bench.plotting.figure import new_figure, plain_text, save_figure, solver_colour
 
 _STYLES = ("-", "--", "-.", ":")
 
@@ -46,7 +45,7 @@ def profile_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str |
     for k, (name, (x, rho)) in enumerate(curves.items()):
         xs = np.append(x, right) * scale
         ys = np.append(rho, rho[-1] if len(rho) else 0.0)
-        ax.step(xs, ys, where="post", color=TOUR_PALETTE[k % len(TOUR_PALETTE)],
+        ax.step(xs, ys, where="post", color=solver_colour(_solver(name)),
                 linestyle=_STYLES[k % len(_STYLES)] if len(curves) > 6 else "-",
                 linewidth=max(3.2 - 2.0 * k / max(len(curves) - 1, 1), 1.2), label=name, alpha=0.9)
     if log_x:
@@ -62,6 +61,12 @@ def profile_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str |
     return save_figure(fig, path)
 
 
+def _solver(curve: str) -> str:
+    """The solver a curve is named after (``"milp (3/4)"``, ``"greedy (partition) (2/4 with a plan)"``): its
+    colour is that solver's in every figure."""
+    return curve.split(" (")[0]
+
+
 @plain_text
 def family_profile_figure(panels: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]], path: str | Path, *,
                           xlabel: str, title: str) -> Path:
@@ -69,7 +74,7 @@ def family_profile_figure(panels: dict[str, dict[str, tuple[np.ndarray, np.ndarr
     -> ``(x, rho)``, fractions drawn in percent), the same colour for a solver in every panel and
     one legend for all."""
     names = list(dict.fromkeys(n for curves in panels.values() for n in curves))
-    colour = {n: TOUR_PALETTE[k % len(TOUR_PALETTE)] for k, n in enumerate(names)}
+    colour = {n: solver_colour(_solver(n)) for n in names}
     style = {n: _STYLES[k % len(_STYLES)] if len(names) > 6 else "-" for k, n in enumerate(names)}
     cols = min(4, len(panels))
     rows = -(-len(panels) // cols)

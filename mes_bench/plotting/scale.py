@@ -7,18 +7,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mes_bench.plotting.figure import new_figure, plain_text, save_figure
-
-#: One colour per solver of the study (4 exact models and a panel of 15: 19 names); more would repeat.
-PALETTE = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
-           "tab:gray", "tab:olive", "tab:cyan", "black", "gold", "navy", "lime", "magenta", "teal",
-           "darkred", "slateblue", "sandybrown", "darkgreen"]
-
+from mes_bench.plotting.figure import new_figure, plain_text, save_figure, solver_colour
 
 def solver_colours(names) -> dict:
-    """A colour per solver, from its place in ``names`` (the study's full list): the same solver has
-    the same colour in every figure drawn from the same list."""
-    return {n: PALETTE[i % len(PALETTE)] for i, n in enumerate(names)}
+    """Each solver's colour (:func:`~mes_bench.plotting.figure.solver_colour`): the same in every figure."""
+    return {n: solver_colour(n) for n in names}
 
 
 def _size_axis(ax, sizes) -> None:

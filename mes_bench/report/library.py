@@ -146,6 +146,11 @@ def write_library_report(run_dir: str | Path, lib_dir: str | Path, out_dir: str 
         "",
         "![proven gap per instance](figures/proven_gap.png)",
         "",
+        f"Proven gap at the end of each `{solver}` run, (its plan's energy - its lower bound) / its plan's energy, "
+        "against the "
+        "instance's sensors (log scales, one marker per family; a proven optimum is drawn at 0.001%); the dotted "
+        "steps are the library's targets over their ranges of sizes.",
+        "",
         "## Targets",
         "",
     ]

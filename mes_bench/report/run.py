@@ -187,7 +187,7 @@ def _gap_header(s: pd.DataFrame) -> str:
 
 
 def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: str | None,
-                     library_reference: dict | None = None) -> str:
+                     library_reference: dict | None = None, caption: str | None = None) -> str:
     r0 = g.iloc[0]
     lines = [f"## {md_text(r0['instance'])}", ""]
     cached = r0["table_cached"]
@@ -235,6 +235,9 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
     if fig_rel:
         lines.append(f"![{md_text(r0['instance'])}: tours]({fig_rel})")
         lines.append("")
+        if caption:
+            lines.append(caption)
+            lines.append("")
     return "\n".join(lines)
 
 
@@ -289,6 +292,11 @@ def group_section(name: str, part, groups: pd.DataFrame | None, fig_rel: str | N
     lines.append("")
     if fig_rel:
         lines.append(f"![{md_text(name)}: groups and generalized Voronoi regions]({fig_rel})")
+        lines.append("")
+        lines.append(f"{md_text(name)}: each communication group in its own colour (its robots as arrows at their start "
+                     "poses, its links as lines, its hull shaded and numbered); sensors as black triangles, the "
+                     "generalized Voronoi boundaries dashed grey, and a sensor moved by rebalancing ringed in the "
+                     "colour of the group that took it, with a dotted line to that group's hull.")
         lines.append("")
     return "\n".join(lines)
 
@@ -385,7 +393,12 @@ def render_report(df: pd.DataFrame, out_dir: str | Path, record: dict, *, groups
             fig_rel = f"figures/{stems[inst_name]}.png"
             tour_figure(instance, tours_from_json(drawn["tours"]), out_dir / fig_rel,
                         title=f"{inst_name}: {drawn['what']} ({drawn['solver']}, {drawn['energy_j']:.1f} J)")
-        lines.append(instance_section(g, summary, instance, fig_rel, entry.get("library_reference")))
+        caption = None
+        if fig_rel:
+            caption = (f"{md_text(inst_name)}: robots at their start poses (arrows), sensors (squares) and the tours of "
+                       f"{md_text(drawn['what'])} ({md_code(drawn['solver'])}, {drawn['energy_j']:.1f} J), one colour "
+                       "per robot, each tour's energy in the legend.")
+        lines.append(instance_section(g, summary, instance, fig_rel, entry.get("library_reference"), caption))
         if entry.get("partition") is not None:
             part = Partition.from_dict(entry["partition"])
             gfig = None

@@ -400,10 +400,22 @@ def section(a: Across, fig_rel: dict[str, str] | None, heading: str = "##") -> s
         if fig_rel and fig_rel.get("family"):
             lines.append(f"![gap profiles per family]({fig_rel['family']})")
             lines.append("")
+            lines.append("Gap profiles per instance family: for each solver, the fraction of the family's instances "
+                         "on which its (median) plan is within x of the instance's best bound (Delta); one colour "
+                         "per solver in every panel.")
+            lines.append("")
     if fig_rel:
         lines.append(f"![performance profile]({fig_rel['time']})")
         lines.append("")
+        lines.append(f"Performance profile (Dolan and More): for each solver, the fraction of the {a.n} instances on "
+                     f"which it reaches an acceptable plan within {100 * a.target_gap:g}% of the best bound in at most "
+                     "tau times the fastest solver's time (log scale); the legend counts the instances it solved.")
+        lines.append("")
         lines.append(f"![gap profile]({fig_rel['gap']})")
+        lines.append("")
+        lines.append(f"Gap profile: for each solver, the fraction of the {a.n} instances on which its (median) plan "
+                     "is within x of the instance's best bound (Delta, in %); the legend counts the instances where "
+                     "it returned a plan.")
         lines.append("")
     lines.append("Per instance: the problem, its best bound and the reference for wall-time ratios.")
     lines.append("")

@@ -535,8 +535,17 @@ def render(df, exact, panel, dropped, seeds, limits, elapsed, ref=None) -> str:
         L.append("")
     L.append("![scale](figures/scale.png)")
     L.append("")
+    L.append("Against the number of sensors (one column per m_max): the median wall time of each solver (top, log "
+             "scale; solid lines the exact models, dashed the others) and the median gap Delta of its acceptable "
+             "plans to the proven optimum (bottom), at the sizes where an exact model proved one. A solver has one "
+             "colour in every figure.")
+    L.append("")
     if ref is not None and len(ref):
         L.append("![reference](figures/reference.png)")
+        L.append("")
+        L.append("Past the action table, against `branch-price`: each learner's speed-up over branch-price's time to "
+                 "a 1% proven gap (top; hollow markers: branch-price did not reach 1% within its limit, so the "
+                 "speed-up is at least this) and its median gap (E - bound) / E to the best proven bound (bottom).")
         L.append("")
         L.extend(render_reference(ref, limits))
     L.append("## Where the speed-up over each exact model crosses 1x and 10x")

@@ -1,4 +1,4 @@
-"""The scale study's figures give each solver one colour, the same in both figures."""
+"""Each solver has one colour in every figure (the scale study's two, the profiles, the anytime curves)."""
 
 from __future__ import annotations
 
@@ -33,4 +33,17 @@ def test_the_reference_figure_colours_a_solver_as_the_scale_figure_does(tmp_path
     plots.reference_figure(ref, subset, tmp_path / "r.png", names=names)
     want = plots.solver_colours(names)
     assert drawn == {n: {mcolors.to_hex(want[n])} for n in subset}
-    assert want[subset[0]] != plots.solver_colours(subset)[subset[0]]  # from the subset alone it would differ
+    # a solver's colour no longer depends on which others are drawn: the subset alone gives the same
+    assert plots.solver_colours(subset) == {n: want[n] for n in subset}
+
+
+def test_every_registered_solver_has_its_own_colour_in_every_figure():
+    from mes_bench.plotting.figure import SOLVER_PALETTE, solver_colour
+    from mes_bench.registry import BUILTIN, MAIN_PANEL
+
+    known = list(dict.fromkeys([*MAIN_PANEL, *BUILTIN]))
+    colours = [solver_colour(n) for n in known]
+    assert len(set(colours)) == len(known) and len(set(SOLVER_PALETTE)) == len(SOLVER_PALETTE)
+    assert [solver_colour(n) for n in MAIN_PANEL] == list(SOLVER_PALETTE[:len(MAIN_PANEL)])
+    other = solver_colour("my-solver")
+    assert other == solver_colour("my-solver") and other not in colours  # stable, and no registered one's
