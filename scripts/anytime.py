@@ -262,8 +262,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.rows:
         rows = read_rows(Path(args.rows))
-        # the rows' provenance travels beside them (measured.md, written by the run that measured them)
-        measured = Path(args.rows).with_name("measured.md")
+        # the rows' provenance travels beside them (measured.txt, written by the run that measured them)
+        measured = Path(args.rows).with_name("measured.txt")
         header = (measured.read_text(encoding="utf-8").strip() + " " if measured.exists() else "") + \
             f"Rendered from `{args.rows}` at commit `{git_commit()}`."
     else:
@@ -275,7 +275,7 @@ def main(argv=None) -> int:
                   f"at commit `{git_commit()}`, {machine()}, started {began}: one cell at a time on a cold "
                   f"route oracle (`continuous` planner, no action table); gaps against the best-known values of "
                   f"`instances/lib/references.csv`; the rows are in `runs.csv`.")
-        (out / "measured.md").write_text(header + "\n", encoding="utf-8")
+        (out / "measured.txt").write_text(header + "\n", encoding="utf-8")
     print(report(rows, out, header))
     return 0
 
