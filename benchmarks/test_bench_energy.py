@@ -27,6 +27,9 @@ from mes_bench.energy.engines import solve_line
 from mes_bench.energy.path import arc_speed_bound, path_profile
 from mes_bench.instance import DEFAULT_MAX_LATERAL_ACCEL
 
+#: part of the quick subset (`pytest benchmarks --benchmark-only -m quick`)
+pytestmark = pytest.mark.quick
+
 MODEL = DEFAULT_ENERGY
 LINE_M = 5.0
 RADIUS_M = 0.5

@@ -17,6 +17,9 @@ from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
 from mes_bench.registry import get_solver, solver_class
 
+#: part of the quick subset (`pytest benchmarks --benchmark-only -m quick`)
+pytestmark = pytest.mark.quick
+
 ROOT = Path(__file__).resolve().parents[1] / "instances"
 CASES = {"paper-case2": ROOT / "paper" / "case2.json", "10x20": ROOT / "random" / "r10x20_m3.json"}
 

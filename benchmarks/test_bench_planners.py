@@ -32,6 +32,9 @@ from mes_bench.paths.continuous import ContinuousPlanner
 from mes_bench.paths.geometry import Pose
 from mes_bench.paths.lattice import LatticePlanner
 
+#: part of the quick subset (`pytest benchmarks --benchmark-only -m quick`)
+pytestmark = pytest.mark.quick
+
 INSTANCES = Path(__file__).resolve().parents[1] / "instances"
 
 SEGMENTS = {

@@ -28,6 +28,9 @@ from mes_bench.paths import make_planner
 from mes_bench.routes import RouteOracle
 from tests.helpers import REPO
 
+#: part of the quick subset (`pytest benchmarks --benchmark-only -m quick`)
+pytestmark = pytest.mark.quick
+
 INSTANCES = {"r10x20_m3": REPO / "instances" / "random" / "r10x20_m3.json",
              "big_50x200": REPO / "instances" / "large" / "big_50x200.json"}
 

@@ -536,7 +536,8 @@ def cmd_reproduce(args) -> int:
 def cmd_bench_report(args) -> int:
     from mes_bench.report.bench import load_benchmarks, render
 
-    text = render(load_benchmarks(args.json), source=str(args.json), out=str(args.out) if args.out else None)
+    text = render(load_benchmarks(args.json), source=str(args.json), out=str(args.out) if args.out else None,
+                  written_by=args.written_by)
     return _emit(text, args.out)
 
 
@@ -852,6 +853,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("bench-report", help="turn a pytest-benchmark JSON file into a markdown table")
     sp.add_argument("json", metavar="BENCH.json")
     sp.add_argument("--out", default=None, metavar="FILE.md")
+    sp.add_argument("--written-by", default=None, metavar="COMMAND",
+                    help="the pytest command that wrote the JSON file, for the header (default: the whole benchmark run)")
     sp.set_defaults(func=cmd_bench_report)
 
     sp = sub.add_parser("summary", help="a finished run across its instances: performance and gap profiles, "

@@ -10,13 +10,57 @@ from mes_bench.errors import InputError, Issue
 from mes_bench.report.format import fmt_time
 
 
-def _extra(info: dict) -> str:
-    parts = []
-    for k, v in sorted(info.items()):
-        if isinstance(v, float):
-            v = f"{v:.4g}"
-        parts.append(f"{k}={v}")
-    return ", ".join(parts) or "-"
+#: ``extra_info`` keys shown as columns, in this order of preference (at most :data:`EXTRA_COLUMNS` per
+#: group, those most of its benchmarks have); the JSON file keeps every key.
+EXTRA_PREFERENCE = ("solver", "sizes", "time_limit_s", "status", "gap", "proven_gap", "median_gap", "max_gap",
+                    "energy_j", "acceptable", "segments_planned", "peak_bytes", "estimate_bytes", "peak_rss_mb",
+                    "stopped_by", "meets_target")
+EXTRA_COLUMNS = 5
+#: The solver's own time, where a benchmark times a whole process (one round): shown as the headline.
+OWN_TIME_KEYS = ("wall_s", "solve_s")
+
+
+def _cell(v) -> str:
+    if isinstance(v, bool) or v is None:
+        return str(v)
+    if isinstance(v, float):
+        return "-" if math.isnan(v) else f"{v:.4g}"
+    if isinstance(v, (list, dict)):
+        text = json.dumps(v, separators=(",", ":"))
+        return text if len(text) <= 40 else text[:37] + "..."
+    text = str(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _extra_columns(items: list) -> list[str]:
+    counts: dict[str, int] = {}
+    for b in items:
+        for k in b.get("extra_info", {}):
+            counts[k] = counts.get(k, 0) + 1
+    common = [k for k in EXTRA_PREFERENCE if counts.get(k, 0) * 2 >= len(items)]
+    return common[:EXTRA_COLUMNS]
+
+
+def _own_time(b: dict) -> float | None:
+    """The solver's own time of a one-round benchmark that recorded it (a timed subprocess), else ``None``."""
+    if b["stats"].get("rounds", 0) != 1:
+        return None
+    info = b.get("extra_info", {})
+    for key in OWN_TIME_KEYS:
+        v = info.get(key)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            return float(v)
+    return None
+
+
+def _group(b: dict) -> str:
+    """The benchmark's group, or for one without: its file and test function."""
+    if b.get("group"):
+        return str(b["group"])
+    full = b.get("fullname", b["name"])
+    file, _, test = full.partition("::")
+    stem = Path(file).stem.removeprefix("test_bench_")
+    return f"{stem}: {test.split('[')[0]}" if test else stem
 
 
 def load_benchmarks(path: str | Path) -> dict:
@@ -35,20 +79,22 @@ def load_benchmarks(path: str | Path) -> dict:
     return data
 
 
-def render(data: dict, source: str = "", out: str | None = None) -> str:
+def render(data: dict, source: str = "", out: str | None = None, written_by: str | None = None) -> str:
     """Markdown: one table per benchmark group, rows sorted by median time.
 
     With ``source`` the header states how the file was made: the pytest-benchmark command that
-    writes such a JSON file and the ``bench-report`` command that rendered it (to ``out``).
+    wrote it (``written_by``; default the whole benchmark run) and the ``bench-report`` command that
+    rendered it (to ``out``).
     """
     info = data.get("machine_info", {})
     commit = data.get("commit_info", {})
     lines = ["# Benchmarks", ""]
     cpu = info.get("cpu", {}).get("brand_raw") or info.get("processor") or "?"
     if source:
-        render_cmd = f"mes-bench bench-report {source}" + (f" --out {out}" if out else "")
-        lines.append(f"From `{source}`, written by `pytest benchmarks --benchmark-only --benchmark-json={source}` "
-                     f"and rendered by `{render_cmd}`.")
+        render_cmd = f"mes-bench bench-report {source}" + (f" --out {out}" if out else "") + \
+            (f" --written-by '{written_by}'" if written_by else "")
+        wrote = written_by or f"pytest benchmarks --benchmark-only --benchmark-json={source}"
+        lines.append(f"From `{source}`, written by `{wrote}` and rendered by `{render_cmd}`.")
     else:
         lines.append("")
     lines.append(f"{data.get('datetime', '?')}; Python {info.get('python_version', '?')} on {cpu}; "
@@ -56,16 +102,31 @@ def render(data: dict, source: str = "", out: str | None = None) -> str:
     lines.append("")
     groups: dict[str, list] = {}
     for b in data["benchmarks"]:
-        group = b.get("group") or b.get("fullname", b["name"]).split("::")[0]
-        groups.setdefault(group, []).append(b)
+        groups.setdefault(_group(b), []).append(b)
+    lines.append("`time` is the solver's own time where a benchmark times a whole process in one round (its "
+                 "`wall_s` or `solve_s`; the process's time is in `process`), else pytest-benchmark's median. "
+                 "A few `extra_info` keys are columns; the JSON file holds every one.")
+    lines.append("")
     for group, items in groups.items():
+        extra = _extra_columns(items)
+        own = any(_own_time(b) is not None for b in items)
         lines.append(f"## {group}")
         lines.append("")
-        lines.append("| benchmark | median | IQR | min | rounds | extra |")
-        lines.append("|---|---|---|---|---|---|")
-        for b in sorted(items, key=lambda b: b["stats"].get("median", math.inf)):
-            st = b["stats"]
-            lines.append(f"| `{b['name']}` | {fmt_time(st.get('median'))} | {fmt_time(st.get('iqr'))} | "
-                         f"{fmt_time(st.get('min'))} | {st.get('rounds', '-')} | {_extra(b.get('extra_info', {}))} |")
+        head = ["benchmark", "time"] + (["process"] if own else []) + ["IQR", "min", "rounds"] + extra
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+
+        def headline(b):
+            t = _own_time(b)
+            return t if t is not None else b["stats"].get("median", math.inf)
+
+        for b in sorted(items, key=headline):
+            st, info = b["stats"], b.get("extra_info", {})
+            row = [f"`{b['name']}`", fmt_time(headline(b))]
+            if own:
+                row.append(fmt_time(st.get("median")) if _own_time(b) is not None else "-")
+            row += [fmt_time(st.get("iqr")), fmt_time(st.get("min")), str(st.get("rounds", "-"))]
+            row += [_cell(info[k]) if k in info else "-" for k in extra]
+            lines.append("| " + " | ".join(row) + " |")
         lines.append("")
     return "\n".join(lines).rstrip() + "\n"

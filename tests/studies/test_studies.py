@@ -90,10 +90,31 @@ def test_bench_report(tmp_path, capsys):
     path.write_text(json.dumps(bench))
     assert main(["bench-report", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "## g1" in out and out.index("`test_b`") < out.index("`test_a`") and "gap=0.01" in out
+    assert "## g1" in out and out.index("`test_b`") < out.index("`test_a`")
+    assert "| benchmark | time | IQR | min | rounds | gap |" in out and "| 5 | 0.01 |" in out  # extra keys as columns
     # the header states the commands that write and render such a file (the reports' README test reads them)
     assert f"`pytest benchmarks --benchmark-only --benchmark-json={path}`" in out
     assert main(["bench-report", str(path), "--out", str(tmp_path / "b.md")]) == 0
     assert f"`mes-bench bench-report {path} --out {tmp_path / 'b.md'}`" in (tmp_path / "b.md").read_text()
     (tmp_path / "bad.json").write_text('{"no": 1}')
     assert main(["bench-report", str(tmp_path / "bad.json")]) == 2
+
+
+def test_bench_report_headlines_the_solvers_own_time_and_groups_every_benchmark(tmp_path, capsys):
+    """A one-round benchmark that times a process and records the solver's ``wall_s`` is ranked and shown
+    by that time, the process's in its own column; a benchmark without a group gets its file and test."""
+    bench = {"machine_info": {}, "commit_info": {"id": "abc"}, "datetime": "now", "benchmarks": [
+        {"name": "test_p[x]", "fullname": "benchmarks/test_bench_limits.py::test_p[x]",
+         "stats": {"median": 4.8, "iqr": 0.0, "min": 4.8, "rounds": 1}, "extra_info": {"wall_s": 2.1, "status": "ok"}},
+        {"name": "test_p[y]", "fullname": "benchmarks/test_bench_limits.py::test_p[y]",
+         "stats": {"median": 3.0, "iqr": 0.0, "min": 3.0, "rounds": 1}, "extra_info": {"wall_s": 2.5, "status": "ok"}},
+        {"name": "test_q", "fullname": "benchmarks/test_bench_x.py::test_q", "group": None,
+         "stats": {"median": 0.1, "iqr": 0.0, "min": 0.1, "rounds": 7}, "extra_info": {"wall_s": 9.0}}]}
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps(bench))
+    assert main(["bench-report", str(path), "--written-by", "pytest benchmarks/test_bench_limits.py"]) == 0
+    out = capsys.readouterr().out
+    assert "written by `pytest benchmarks/test_bench_limits.py`" in out
+    assert "## limits: test_p" in out and "## x: test_q" in out
+    assert "| `test_p[x]` | 2.10 s | 4.80 s |" in out and out.index("test_p[x]") < out.index("test_p[y]")
+    assert "| `test_q` | 100.0 ms |" in out  # many rounds: pytest-benchmark's median, not one round's wall_s
