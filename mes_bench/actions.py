@@ -72,6 +72,21 @@ def sequence_masks(seqs: np.ndarray, n_sensors: int) -> np.ndarray:
     return masks
 
 
+def sequence_codes(seqs: np.ndarray, n_sensors: int) -> np.ndarray | None:
+    """One int64 per ``-1``-padded sequence of sensor indices (digits ``s + 1`` in base ``n_sensors + 1``,
+    padding 0: distinct sequences get distinct codes, and sequences padded in the same places sort as
+    their sensors do), or ``None`` where ``(n_sensors + 1)^width`` does not fit."""
+    base, width = n_sensors + 1, seqs.shape[1]
+    if base ** max(width, 1) >= 1 << 62:
+        return None
+    codes = np.zeros(len(seqs), dtype=np.int64)
+    for j in range(width):  # column by column: one int64 per row at a time, never (n, width) of them
+        codes *= base
+        codes += seqs[:, j]
+        codes += 1
+    return codes
+
+
 @dataclass
 class ActionTable:
     """All robots' actions and energies for one instance.
@@ -146,26 +161,13 @@ class ActionTable:
         """Sensor ids joined by ``-`` (empty string for the empty action)."""
         return "-".join(self.sensor_ids[s] for s in self.sequence(action))
 
-    def _encode(self, seqs: np.ndarray) -> np.ndarray | None:
-        """One int64 per ``-1``-padded sequence (digits ``s + 1`` in base ``M + 1``), or ``None`` where
-        ``(M + 1)^m_max`` does not fit."""
-        base, width = self.n_sensors + 1, seqs.shape[1]
-        if base ** max(width, 1) >= 1 << 62:
-            return None
-        codes = np.zeros(len(seqs), dtype=np.int64)
-        for j in range(width):  # column by column: one int64 per row at a time, never (n, width) of them
-            codes *= base
-            codes += seqs[:, j]
-            codes += 1
-        return codes
-
     def build_index(self) -> None:
         """Build what :meth:`index_of` and :meth:`indices_of` read: the sorted codes of every row (two
         int64 per action, numpy, about 0.1 s per million actions), or a dict where codes would not
         fit. Called once when the table is built or read, so no solver pays for it inside its clock."""
         if self._codes is not None or self._index is not None:
             return
-        codes = self._encode(self.seqs)
+        codes = sequence_codes(self.seqs, self.n_sensors)
         if codes is None:
             self._index = {tuple(int(s) for s in row[row >= 0]): i for i, row in enumerate(self.seqs)}
             return
@@ -184,7 +186,7 @@ class ActionTable:
         if self._index is not None:
             return np.array([self.index_of(row[row >= 0]) for row in padded], dtype=np.int64)
         ok = (padded >= -1) & (padded < self.n_sensors)
-        codes = self._encode(np.where(ok, padded, -1))
+        codes = sequence_codes(np.where(ok, padded, -1), self.n_sensors)
         pos = np.minimum(np.searchsorted(self._codes, codes), len(self._codes) - 1)
         found = ok.all(axis=1) & (self._codes[pos] == codes)
         if not found.all():

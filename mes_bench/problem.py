@@ -12,7 +12,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from mes_bench.actions import ActionTable, count_actions
+from mes_bench.actions import ActionTable, count_actions, sequence_codes
 from mes_bench.tours import check_tour, home_code, none_code
 
 
@@ -203,15 +203,14 @@ class Problem:
         M = self.n_sensors
         keyed = np.where(seqs >= 0, seqs, M)
         keyed.sort(axis=1)
-        K = keyed.shape[1]
-        if (M + 1) ** K < 2 ** 62:  # each sorted row as one integer (base M + 1): a 1-D unique, 10x faster
-            codes = keyed.astype(np.int64) @ ((M + 1) ** np.arange(K - 1, -1, -1, dtype=np.int64))
+        codes = sequence_codes(np.where(keyed < M, keyed, -1), M)
+        if codes is not None:  # each sorted row as one integer: a 1-D unique, 10x faster than by rows
             _, first, inv = np.unique(codes, return_index=True, return_inverse=True)
             uniq = keyed[first]
         else:
             uniq, inv = np.unique(keyed, axis=0, return_inverse=True)
-        # rows are now in lexicographic order (padding M last); order sets like actions: by size, then
-        # lexicographically (empty set first; within one size the padding sits in the same places)
+        # within one size the padding sits in the same places, so both orders are lexicographic there;
+        # order sets like actions: by size, then lexicographically (empty set first)
         sizes = (uniq < M).sum(axis=1)
         uniq = np.where(uniq == M, -1, uniq).astype(np.int32)
         order = np.argsort(sizes, kind="stable")
