@@ -124,6 +124,13 @@ def uses_table(solver, prep: Prepared, config: RunConfig) -> bool:
             or solver_bytes(solver, sizes, has_table=False, time_limit_s=t) > limit)
 
 
+def reads_views(solver, prep: Prepared, config: RunConfig) -> bool:
+    """Whether ``solver``'s cell reads the unit's built table, and so its views, within the memory limit."""
+    problem = prep.problem
+    return (problem is not None and problem.table_built and uses_table(solver, prep, config)
+            and memory_skip(solver, prep, config) is None)
+
+
 def memory_skip(solver, prep: Prepared, config: RunConfig) -> tuple[str, dict] | None:
     """``(reason, info)`` when the cell's memory estimate exceeds the run's limit, else ``None``."""
     limit = config.memory_limit_bytes
@@ -155,14 +162,13 @@ def cell_problem(prep: Prepared, config: RunConfig, solver=None) -> Problem:
     cell pays for them because it happens to be the first to read them.
     """
     problem = prep.problem
-    # only a solver that would read the table but goes without it (uses_table) sees the problem without it
-    with_table = solver is None or not (reads_table(solver, True) and problem is not None and problem.has_table) \
-        or uses_table(solver, prep, config)
-    if (problem is not None and solver is not None and problem.table_built and with_table
-            and reads_table(solver, True) and memory_skip(solver, prep, config) is None):
+    if solver is not None and reads_views(solver, prep, config):
         problem.table_views()
     if problem is None or problem.oracle is None:
         return problem
+    # a solver that would read the table but goes without it (uses_table) sees the problem without it
+    with_table = solver is None or not (problem.has_table and reads_table(solver, True)) \
+        or uses_table(solver, prep, config)
     if config.oracle == "shared":
         return problem if with_table else Problem(None, problem.name, oracle=problem.oracle)
     from mes_bench.paths import make_planner

@@ -60,7 +60,7 @@ from typing import Callable
 import pandas as pd
 
 from mes_bench.actions import build_action_table, table_key
-from mes_bench.bench.cell import Prepared, cell_key, memory_skip, solver_for, uses_table
+from mes_bench.bench.cell import Prepared, cell_key, reads_views, solver_for
 from mes_bench.bench.config import RunConfig
 from mes_bench.bench.execute import execute, scheduler_problem, wants_isolation, worker_count
 from mes_bench.bench.memory import fmt_bytes, reads_table, skip_reason, solver_bytes, table_build_bytes
@@ -183,8 +183,7 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
             prep = Prepared(sub, f, None, parent=inst.name, group=group, partition=part,
                             key=table_key(sub, planner), no_table_reason=reason, no_table_limit=no_limit)
             prep.problem = Problem(table, prep.name, oracle=oracle)
-            if table is not None and any(uses_table(s, prep, config) and memory_skip(s, prep, config) is None
-                                         for s in readers):
+            if any(reads_views(s, prep, config) for s in readers):
                 prep.problem.table_views()  # with the table, before any cell: no cell's clock pays for them
             out.append(prep)
             if on_table:
