@@ -263,6 +263,20 @@ class SolvedModel:
 HANDOFF_SHARE = 0.5
 
 
+#: Why HiGHS was not started when building or compiling the model used the time limit.
+OUT_OF_TIME = "the time limit ran out while the model was built"
+
+
+def _not_started(prob, info: dict, reason: str) -> dict:
+    """Mark ``prob`` as stopped by its time limit before HiGHS ran (cvxpy's ``user_limit``, no
+    solution) and say why in ``info``, which is returned."""
+    import cvxpy as cp
+
+    prob._status = cp.USER_LIMIT
+    info.update({"cvxpy_status": cp.USER_LIMIT, "reason": reason})
+    return info
+
+
 def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_options) -> tuple[float, float, dict]:
     """Solve a built cvxpy problem with HiGHS inside what is left of the time budget.
 
@@ -280,10 +294,7 @@ def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_opt
     limit = time_limit_s or DEFAULT_TIME_LIMIT_S
     info: dict = {"compile_s": 0.0}
     if limit - elapsed_s <= 0:  # building the model used the whole budget: do not compile it
-        info["cvxpy_status"] = cp.USER_LIMIT
-        info["reason"] = "the time limit ran out while the model was built"
-        prob._status = cp.USER_LIMIT
-        return 0.0, 0.0, info
+        return 0.0, 0.0, _not_started(prob, info, OUT_OF_TIME)
     t1 = time.perf_counter()
     data, chain, inverse_data = prob.get_problem_data(cp.HIGHS, canon_backend=CANON_BACKEND)
     compile_s = time.perf_counter() - t1
@@ -296,10 +307,7 @@ def run_highs(prob, *, time_limit_s: float | None, elapsed_s: float, **highs_opt
     left = limit - elapsed_s - compile_s - handoff
     info["compile_s"] = compile_s
     if left <= 0:
-        info["cvxpy_status"] = cp.USER_LIMIT
-        info["reason"] = "the time limit ran out while the model was built"
-        prob._status = cp.USER_LIMIT
-        return time.perf_counter() - t1, compile_s, info
+        return time.perf_counter() - t1, compile_s, _not_started(prob, info, OUT_OF_TIME)
     info["highs_time_limit_s"] = left
     opts = {"output_flag": False, "time_limit": left, **highs_options}
     with warnings.catch_warnings():
@@ -364,8 +372,7 @@ def solve_model(problem: Problem, *, prune: bool, integer: bool, time_limit_s: f
         data = SetPartitionData(np.zeros(0), sp.csr_matrix((0, 0)), problem.n_robots, 0, np.zeros((problem.n_robots, 0)))
         x = cp.Variable(1)
         prob = cp.Problem(cp.Minimize(x))
-        prob._status = cp.USER_LIMIT
-        info = {"cvxpy_status": cp.USER_LIMIT, "compile_s": 0.0, **slow}
+        info = _not_started(prob, {"compile_s": 0.0, **slow}, slow["reason"])
         return SolvedModel(data, x, prob, info, time.perf_counter() - t0, 0.0)
     data = build_data(problem, prune=prune)
     x = cp.Variable(len(data.cost), boolean=True) if integer else cp.Variable(len(data.cost), nonneg=True)
