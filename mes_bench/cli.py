@@ -234,15 +234,13 @@ def _instance_and_table(args, *, csv_rows: bool = False):
     The table is built only if its estimated peak memory (and, with ``csv_rows``, that of its CSV
     text) is within ``--memory-limit``; otherwise :class:`TooLargeError` names the estimate."""
     from mes_bench.actions import build_action_table
-    from mes_bench.bench.memory import CSV_PER_ROW, fmt_bytes, table_build_bytes
+    from mes_bench.bench.memory import CSV_PER_ROW, DEFAULT_MEMORY_LIMIT, fmt_bytes, table_build_bytes
     from mes_bench.errors import TooLargeError
     from mes_bench.instance import load_instance
     from mes_bench.paths import make_planner
     from mes_bench.solving.sizes import Sizes
 
     inst = load_instance(args.instance)
-    from mes_bench.bench.memory import DEFAULT_MEMORY_LIMIT
-
     limit = getattr(args, "memory_limit", DEFAULT_MEMORY_LIMIT)
     sizes = Sizes.of(inst)
     need = table_build_bytes(sizes) + (CSV_PER_ROW * sizes.n_robots * sizes.n_actions if csv_rows else 0)

@@ -9,6 +9,7 @@ import pandas as pd
 
 from mes_bench.plotting.figure import new_figure, plain_text, save_figure, solver_colour
 
+
 def solver_colours(names) -> dict:
     """Each solver's colour (:func:`~mes_bench.plotting.figure.solver_colour`): the same in every figure."""
     return {n: solver_colour(n) for n in names}

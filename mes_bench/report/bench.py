@@ -21,14 +21,10 @@ OWN_TIME_KEYS = ("wall_s", "solve_s")
 
 
 def _cell(v) -> str:
-    if isinstance(v, bool) or v is None:
-        return str(v)
+    """An ``extra_info`` value in a table cell: floats to 4 digits, anything longer than 40 characters cut."""
     if isinstance(v, float):
         return "-" if math.isnan(v) else f"{v:.4g}"
-    if isinstance(v, (list, dict)):
-        text = json.dumps(v, separators=(",", ":"))
-        return text if len(text) <= 40 else text[:37] + "..."
-    text = str(v)
+    text = json.dumps(v, separators=(",", ":")) if isinstance(v, (list, dict)) else str(v)
     return text if len(text) <= 40 else text[:37] + "..."
 
 
@@ -80,7 +76,8 @@ def load_benchmarks(path: str | Path) -> dict:
 
 
 def render(data: dict, source: str = "", out: str | None = None, written_by: str | None = None) -> str:
-    """Markdown: one table per benchmark group, rows sorted by median time.
+    """Markdown: one table per benchmark group, rows sorted by their headline time (:func:`_own_time`,
+    else the median).
 
     With ``source`` the header states how the file was made: the pytest-benchmark command that
     wrote it (``written_by``; default the whole benchmark run) and the ``bench-report`` command that
