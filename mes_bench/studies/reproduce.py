@@ -422,8 +422,8 @@ def claims(results: dict[str, CaseResult], summaries: dict[str, pd.DataFrame],
         parts.append(f"over the {len(judged)} of {len(paper_rows)} learner and reading rows with an acceptable run "
                      f"(their acceptable runs' median time)")
         for name in results[case].exact:
-            verdict, med = speedup_verdict(paper_rows[f"speedup_ok_{name}"])
             col = judged[f"speedup_ok_{name}"]
+            verdict, med = speedup_verdict(col)
             parts.append(f"median speed-up over `{name}` {med:.1f}x" + (
                 f" (range {col.min():.1f}-{col.max():.1f}x)" if len(judged) else ""))
             if name == classical:
