@@ -31,9 +31,10 @@ LIMITS_S = (0.05, 1.0, 10.0)
 PANEL = [*default_solvers(), "milp-full"]
 #: With a table: the issue's cases (4 x 20 with m_max 5 ran 100 s under a 1 s limit), smaller ones,
 #: and 4 x 14 (m_max 5), whose full model (1.07 million columns) took 3.4 s to start at a 1 s limit;
-#: without one: 50 x 200 (m_max 5), from a cold oracle.
+#: without one: 50 x 200 (m_max 5) and 34 x 200 (m_max 8, pairs pool up to 16 sensors: the first pricing
+#: of every pair took 3.2 s in one uninterrupted call), from a cold oracle.
 SIZES = {"4x12_m4": (4, 12, 4, 1), "4x20_m5": (4, 20, 5, 2), "3x11_m5": (3, 11, 5, 1), "4x14_m5": (4, 14, 5, 1),
-         "50x200_m5": (50, 200, 5, 1)}
+         "50x200_m5": (50, 200, 5, 1), "34x200_m8": (34, 200, 8, 1)}
 
 _CASE = r"""
 import json, sys, time

@@ -128,6 +128,9 @@ ROUTE_BYTES = 1024
 CUT_MIN_VIOLATION = 0.05
 CUTS_PER_ROUND = 100
 CUT_TAIL = 0.02
+#: Robots whose nearest-robot sets of at most 4 sensors are ordered per call by :func:`nearest_start`
+#: (the clock checked between calls; a quarter as many per sensor beyond 4).
+NEAREST_SLICE = 64
 #: Robots labelled together by the enumeration (one planner batch per level for all of them).
 ENUM_BATCH = 8
 
@@ -136,24 +139,39 @@ class _LPFailure(RuntimeError):
     """HiGHS ended a restricted master LP neither optimal nor on the clock."""
 
 
-def nearest_start(problem: Problem) -> list[tuple[int, ...]]:
+def nearest_start(problem: Problem, deadline: Deadline | None = None) -> list[tuple[int, ...]]:
     """A feasible plan fast: sensors to their nearest robot with room, each set in its cheapest order.
 
     Sensors are taken in order of their distance to the nearest robot (closest first) and
     given to the nearest robot with spare capacity (``m_max``); each robot then flies the
-    exact cheapest ordering of its set (:meth:`~mes_bench.routes.RouteOracle.cheapest_orders`).
+    exact cheapest ordering of its set (:meth:`~mes_bench.routes.RouteOracle.cheapest_orders`),
+    in slices of robots with ``deadline`` checked before each (a cold oracle's cheapest orderings of
+    34 sets of 8 took 0.5 s): once it has run out, the robots left fly their sets in insertion order
+    on the pair bounds (:func:`~mes_bench.solvers._ruin.insertion_order`). Where the clock does not
+    bind, the plan is the same as in one call.
     """
+    from mes_bench.solvers._ruin import insertion_order
+
     oracle = problem.oracle
     sets = nearest_sets(problem)
     tours: list[tuple[int, ...]] = [()] * problem.n_robots
     busy = [r for r in range(problem.n_robots) if sets[r]]
-    if busy:
-        width = max(len(sets[r]) for r in busy)
-        arr = np.full((len(busy), width), -1, dtype=np.int64)
-        for i, r in enumerate(busy):
+    if not busy:
+        return tours
+    width = max(len(sets[r]) for r in busy)
+    step = len(busy) if deadline is None else max(1, NEAREST_SLICE >> 2 * max(0, width - 4))
+    for a in range(0, len(busy), step):
+        part = busy[a:a + step]
+        if deadline is not None and deadline.expired():
+            D, H = oracle.set_costs.pair_bounds()
+            for r in busy[a:]:
+                tours[r] = tuple(insertion_order(D, H, r, sets[r]))
+            break
+        arr = np.full((len(part), width), -1, dtype=np.int64)
+        for i, r in enumerate(part):
             arr[i, :len(sets[r])] = sets[r]
-        _, orders = oracle.cheapest_orders(np.array(busy), arr)
-        for i, r in enumerate(busy):
+        _, orders = oracle.cheapest_orders(np.array(part), arr)
+        for i, r in enumerate(part):
             tours[r] = tuple(int(s) for s in orders[i] if s >= 0)
     return tours
 
@@ -482,7 +500,7 @@ class BranchPrice(SolverBase):
         st0 = oracle.stats()
         N, M = problem.n_robots, problem.n_sensors
         clock = {key: 0.0 for key in ("pricing_s", "lp_s", "mip_s", "dive_s", "start_s", "enumerate_s", "cuts_s")}
-        nearest = nearest_start(problem)
+        nearest = nearest_start(problem, deadline)
         near_cost = problem.tours_energy(nearest)
         inc_tours, inc_cost = nearest, near_cost
         trace: list[tuple[float, float, float]] = [(time.perf_counter() - t0, inc_cost, -math.inf)]

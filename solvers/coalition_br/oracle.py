@@ -14,6 +14,9 @@ from mes_bench.solvers.coalition_br.common import Stopped, objects
 
 #: Sets priced per call of the exact set costs in the oracle pricer (the clock is checked between calls).
 ENERGY_SLICE = 64
+#: DP steps (pools x subsets x last x previous sensor) of the pool bounds per call, the clock checked
+#: between calls: about 20 ms.
+POOL_CHUNK_WORK = 1 << 24
 
 #: The exact best re-split of a pair, memoised per route oracle (its :class:`SetCosts`) like the set
 #: energies it is computed from: ``(i, j, set_i, set_j) -> (gain, set_i', set_j')``. It is a function of
@@ -87,8 +90,39 @@ class OraclePricer:
             out[rows] = lb[:, -1]
         return out
 
+    def start_costs(self, sets, robots) -> np.ndarray:
+        """:meth:`costs` of a run's start plan, exact, in slices with the clock checked before each
+        (:class:`Stopped` once it has run out: the cheapest orderings of a cold oracle's sets of 8 take
+        about 50 ms each). A slice holds :data:`ENERGY_SLICE` sets of at most 4 sensors, a quarter as many
+        per sensor beyond (one set of 7 or more)."""
+        keys = [(int(r), t) for r, t in zip(robots, sets)]
+        width = max([len(t) for _, t in keys] + [0])
+        step = max(1, ENERGY_SLICE >> 2 * max(0, width - 4))
+        out = np.zeros(len(keys))
+        for a in range(0, len(keys), step):
+            if self.deadline is not None and self.deadline.expired():
+                raise Stopped
+            out[a:a + step] = self.costs_.energy(keys[a:a + step])
+        return out
+
     def orders(self, sets) -> list[tuple[int, ...]]:
         return [self.costs_.order((r, t)) for r, t in enumerate(sets)]
+
+    def quick_plan(self, sets) -> tuple[list[tuple[int, ...]], np.ndarray]:
+        """``(tours, energies)`` of the sets for a run whose clock ran out before they were all priced:
+        each set in its cheapest order where that is known, else in its insertion order on the pair
+        bounds (:func:`~mes_bench.solvers._ruin.insertion_order`), priced as it is (``m_max + 1``
+        segments a tour, where the cheapest ordering of a set of 8 plans thousands)."""
+        from mes_bench.solvers._ruin import insertion_order
+
+        D, H = self.costs_.pair_bounds()
+        tours = [self.costs_.order((r, tuple(t))) if self.costs_.known((r, tuple(t)))
+                 else tuple(insertion_order(D, H, r, t)) for r, t in enumerate(sets)]
+        width = max([len(t) for t in tours] + [1])
+        seqs = np.full((len(tours), width), -1, dtype=np.int64)
+        for r, t in enumerate(tours):
+            seqs[r, :len(t)] = t
+        return tours, self.problem.oracle.tour_energies(np.arange(len(tours)), seqs)
 
     def is_nash(self, sets, penalty: float) -> bool:
         """No robot gains more than ``1e-9`` (relative) by a lone deviation under the marginal utility.
@@ -149,8 +183,7 @@ class OraclePricer:
                 continue
             rows = np.array(rows)
             P = np.array([pools[k] for k in rows], dtype=np.int64)
-            lbi = self.costs_.pool_bounds(P, I[rows])
-            lbj = self.costs_.pool_bounds(P, J[rows])
+            lbi, lbj = self._pool_bounds(P, I[rows]), self._pool_bounds(P, J[rows])
             pop, _ = pool_layout(p, self.K)
             full = (1 << p) - 1
             masks = np.flatnonzero((pop <= self.K) & (p - pop <= self.K))
@@ -172,6 +205,19 @@ class OraclePricer:
         if work:
             self._exact_splits(work, pools, I, J, cost, gain, split_a, split_b)
         return gain, split_a, split_b
+
+    def _pool_bounds(self, P, robots) -> np.ndarray:
+        """:meth:`SetCosts.pool_bounds` of the pools ``P`` in chunks of about :data:`POOL_CHUNK_WORK` DP
+        steps, the clock checked before each (a pool of 16 sensors, ``m_max`` 8, costs about 15 ms: the
+        first pricing of every pair at 200 sensors took 3.2 s at a 2.5 s limit in one call)."""
+        B, p = P.shape
+        step = max(1, POOL_CHUNK_WORK // max(1, (1 << p) * p * p))
+        out = np.empty((B, 1 << p))
+        for a in range(0, B, step):
+            if self.deadline is not None and self.deadline.expired():
+                raise Stopped
+            out[a:a + step] = self.costs_.pool_bounds(P[a:a + step], robots[a:a + step])
+        return out
 
     def _exact_splits(self, work, pools, I, J, cost, gain, split_a, split_b) -> None:
         """The exact best split of each pair in ``work``, in rounds of batched bounds and energies."""

@@ -57,10 +57,22 @@ class Run:
             with ps.on_bounds():
                 rep = ps.from_sets(start)
                 cost = ps.costs(rep, robots)
-                state = self._descend(ps, rep, cost, *ps.price(self.I, self.J, rep, cost), record=False)
-                start = ps.to_sets(state[0])
+                try:
+                    self._descend(ps, rep, cost, *ps.price(self.I, self.J, rep, cost), record=False)
+                except Stopped:  # the pool bounds check the clock: moves apply in place, rep is the plan so far
+                    self.status = "time_limit"
+                start = ps.to_sets(rep)
         sets = pricer.from_sets(start)
-        cost = pricer.costs(sets, robots)
+        try:
+            cost = pricer.start_costs(sets, robots) if hasattr(pricer, "start_costs") else pricer.costs(sets, robots)
+        except Stopped:
+            # no time left for the cheapest orderings (thousands of segments a set at m_max 8 on a cold
+            # oracle): each set in its cheapest order where known, else its insertion order, priced as it is
+            self.status = "time_limit"
+            tours, cost = pricer.quick_plan(sets)
+            return {"energy": float(cost.sum()), "sets": sets, "orders": tours, "trace": self.trace,
+                    "moves": 0, "presolve_moves": self.presolve_moves, "status": self.status, "converged_at": 0,
+                    "kicks": 0, "accepted": 0, "ruin": self.ruin_info}
         try:
             state = (sets, cost, *pricer.price(self.I, self.J, sets, cost)) if self.status == "converged" else None
             if state is not None:

@@ -171,7 +171,7 @@ class CoalitionBR(SolverBase):
             info["nash"] = Game(problem, "marginal", penalty=penalty).is_nash(actions)
             plan = {"actions": actions}
         else:
-            tours = pricer.orders(sets)
+            tours = best.get("orders") or pricer.orders(sets)  # "orders": the run's clock ran out first
             # exact through best_routes, whose labelling plans many segments at scale: checked where
             # a table could exist, else None (not checked)
             info["nash"] = pricer.is_nash(sets, p.penalty * sensor_cost_scale(problem)) \

@@ -123,6 +123,30 @@ def test_the_start_plan_is_feasible():
         assert problem.tours_acceptable(tours) and all(len(t) <= inst.m_max for t in tours)
 
 
+def test_the_start_plan_orders_its_sets_in_slices_under_a_clock_and_falls_back_to_insertion_orders(monkeypatch):
+    """Under a clock that does not bind, the slices give the one call's plan; once it has run out, the
+    robots left fly their sets in insertion order on the pair bounds: the same sets, a feasible plan."""
+    from mes_bench.solvers import branch_price as bp
+    from mes_bench.solvers._ruin import insertion_order
+    from mes_bench.solving.stop import Deadline
+
+    monkeypatch.setattr(bp, "NEAREST_SLICE", 2)  # one robot a slice at m_max 5
+    inst = generate_instance(6, 22, 5, 3)
+
+    def fresh():
+        return Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("turn-line", inst)))
+
+    whole = nearest_start(fresh())
+    assert nearest_start(fresh(), Deadline(None)) == whole
+    problem = fresh()
+    late = nearest_start(problem, Deadline(0.0))
+    assert [sorted(t) for t in late] == [sorted(t) for t in whole]
+    D, H = problem.oracle.set_costs.pair_bounds()
+    assert late == [tuple(insertion_order(D, H, r, t)) for r, t in enumerate(whole)]
+    assert problem.tours_acceptable(late)
+    assert late != whole  # the cheapest orders differ from the insertion orders somewhere here
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("n,m,k,seed", [(5, 12, 3, 0), (6, 14, 3, 1), (4, 12, 4, 2), (7, 16, 3, 3), (3, 12, 5, 4)])
 def test_enumeration_closes_at_milps_optimum(n, m, k, seed):

@@ -131,6 +131,37 @@ def test_oracle_mode_stops_inside_a_cold_pricing_at_its_time_limit():
     assert full.info["splits_priced"] > 0
 
 
+def test_the_pair_pricing_bounds_its_pools_in_chunks_and_checks_the_clock_before_each(monkeypatch):
+    """The pools' bounds in chunks are the one call's, row for row; an expired clock stops the pricing
+    before any chunk, and the plan reached by the bound presolve is kept (no leak past the limit on the
+    first pricing of every pair, which at m_max 8 and 200 sensors took 3.2 s in one call)."""
+    from mes_bench.solvers.coalition_br import oracle as cbo
+    from mes_bench.solvers.coalition_br.common import Stopped
+    from mes_bench.solving.stop import Deadline
+
+    problem = small_problem(4, 12, 3, seed=4, table=False)
+    pricer = cbo.OraclePricer(problem, SetCosts(problem.oracle))
+    rng = np.random.default_rng(2)
+    P = np.array([rng.choice(12, size=6, replace=False) for _ in range(7)], dtype=np.int64)
+    robots = rng.integers(0, 4, size=7)
+    whole = pricer.costs_.pool_bounds(P, robots)
+    monkeypatch.setattr(cbo, "POOL_CHUNK_WORK", 2 * (1 << 6) * 36)  # two pools a chunk: four chunks
+    calls = []
+    real = pricer.costs_.pool_bounds
+    monkeypatch.setattr(pricer.costs_, "pool_bounds", lambda *a: calls.append(len(a[0])) or real(*a))
+    assert np.array_equal(pricer._pool_bounds(P, robots), whole)
+    assert calls == [2, 2, 2, 1]
+    pricer.deadline = Deadline(0.0)
+    with pytest.raises(Stopped):
+        pricer._pool_bounds(P, robots)
+    assert calls == [2, 2, 2, 1]
+    # through the solve: stopped in the presolve's first pricing, the plan is still whole and priced
+    monkeypatch.setattr(cbo.OraclePricer, "_pool_bounds", lambda self, *a: (_ for _ in ()).throw(Stopped))
+    sol = get_solver("coalition-br", actions="oracle", presolve="bounds", restarts=0).solve(
+        small_problem(4, 12, 3, seed=4, table=False), seed=0, budget=Budget(time_limit_s=30))
+    assert sol.status == "time_limit" and sol.acceptable
+
+
 def test_pool_bounds_are_the_cheapest_ordering_under_the_pair_bounds():
     """The compiled subset DP of ``SetCosts.pool_bounds`` = min over every ordering, summed as it sums.
 
