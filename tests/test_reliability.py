@@ -198,7 +198,9 @@ def test_worker_processes_exit_with_their_parent(tmp_path):
               "w = pool._spawn()\n"
               "print(w.pid, flush=True)\n"
               "time.sleep(120)\n")
-    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    # the killed parent cannot remove its pool's folder: it goes under tmp_path, not the machine's /tmp
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=env)
     try:
         pid = int(parent.stdout.readline())
         parent.kill()
