@@ -36,8 +36,9 @@ Definitions (the report states them too):
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +96,9 @@ class Across:
     entries: pd.DataFrame
     table: pd.DataFrame
     target_gap: float
+    #: solvers skipped on every instance (not installed, too large everywhere): solver -> the first reason;
+    #: they are listed under the table, not ranked in it
+    not_run: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -173,8 +177,14 @@ def across(df: pd.DataFrame, target_gap: float = TARGET_GAP, references: dict | 
     if not (target_gap >= 0 and math.isfinite(target_gap)):
         raise ValueError(f"target_gap must be a finite number >= 0, got {target_gap!r}")
     used = ["instance", "partition", "solver", "kind", "seed", "status", "energy_j", "lower_bound_j", "acceptable",
-            "wall_s"]
+            "wall_s", "info"]
     df = df[[c for c in used if c in df]].copy()  # only what is read: a results table has 40 columns
+    # a solver skipped on every instance is not ranked (no plan anywhere would rank it last): it is named
+    idle = df.groupby("solver", sort=False)["status"].agg(lambda s: bool((s == "skipped").all()))
+    not_run = {str(name): _skip_reason(df.loc[df["solver"] == name]) for name in idle[idle].index}
+    if len(not_run) == len(idle):  # nothing ran at all: every solver stays in the table, with no plan
+        not_run = {}
+    df = df[~df["solver"].isin(list(not_run))]
     df["partition"] = df["partition"].fillna("none") if "partition" in df else "none"
     df["acceptable"] = df["acceptable"].fillna(False).astype(bool)
     df["energy_j"] = pd.to_numeric(df["energy_j"], errors="coerce")
@@ -242,7 +252,19 @@ def across(df: pd.DataFrame, target_gap: float = TARGET_GAP, references: dict | 
             ["solved", "_k", "_r", "entry"], ascending=[False, True, True, True], kind="stable").drop(columns=["_k", "_r"])
         table = table.reset_index(drop=True)
     entries = table[["entry", "solver", "kind"]] if len(table) else pd.DataFrame(columns=["entry", "solver", "kind"])
-    return Across(problems.reset_index(), perf, gaps, wall, ran, entries, table, target_gap)
+    return Across(problems.reset_index(), perf, gaps, wall, ran, entries, table, target_gap, not_run)
+
+
+def _skip_reason(rows: pd.DataFrame) -> str:
+    """The first skip reason recorded in the rows' ``info`` (``"skipped"`` without one)."""
+    for info in rows.get("info", pd.Series(dtype=object)):
+        try:
+            reason = json.loads(info).get("reason") if isinstance(info, str) else None
+        except (ValueError, AttributeError):
+            reason = None
+        if reason:
+            return str(reason)
+    return "skipped"
 
 
 def _pct(x: float) -> str:
@@ -393,6 +415,10 @@ def section(a: Across, fig_rel: dict[str, str] | None, heading: str = "##") -> s
         lines.append("")
     lines.extend(table_lines(a))
     lines.append("")
+    if a.not_run:
+        lines.append("**Not run** (skipped on every instance, so not ranked): " + "; ".join(
+            f"{md_code(name)}: {md_text(reason)}" for name, reason in a.not_run.items()) + ".")
+        lines.append("")
     fam = family_lines(a)
     if fam:
         lines.extend(fam)

@@ -215,3 +215,22 @@ def test_runs_over_several_families_get_a_gap_profile_per_family(tmp_path):
     single["instance"] = single["instance"].str.replace("clustered_3x9", "ring_3x11")
     text = report_section(single, tmp_path / "one", draw=True)
     assert "per family" not in text  # one family: no table, no figure
+
+
+def test_a_solver_skipped_on_every_instance_is_named_with_its_reason_not_ranked_last():
+    """A peer without its extra is skipped everywhere: it gets a line under the table, not a ranked row
+    of "no plan"; a solver skipped on some instances only stays in the table."""
+    df = three_instances()
+    reason = '{"reason": "pyvrp needs the \'peers\' extra: pip install mes-bench[peers]"}'
+    extra = [row(i, "pyvrp", "heuristic", "skipped", NAN, acceptable=False, info=reason) for i in "abc"]
+    extra += [row("a", "ortools", "heuristic", "skipped", NAN, acceptable=False, info=reason),
+              row("b", "ortools", "heuristic", "done", 201.0), row("c", "ortools", "heuristic", "done", 50.0)]
+    a = across(pd.concat([df, pd.DataFrame(extra, columns=RESULT_COLUMNS)], ignore_index=True))
+    assert "pyvrp" not in set(a.table["entry"]) and "ortools" in set(a.table["entry"])
+    assert a.not_run == {"pyvrp": "pyvrp needs the 'peers' extra: pip install mes-bench[peers]"}
+    only_pyvrp = across(pd.concat([df, pd.DataFrame(extra[:3], columns=RESULT_COLUMNS)], ignore_index=True))
+    assert only_pyvrp.table.equals(across(three_instances()).table)  # the others' rows are as without it
+    text = report_section(pd.concat([df, pd.DataFrame(extra, columns=RESULT_COLUMNS)], ignore_index=True),
+                          None, draw=False)
+    assert "**Not run** (skipped on every instance, so not ranked): `pyvrp`: pyvrp needs the 'peers' extra" in text
+    assert "| `pyvrp` |" not in text
