@@ -1,6 +1,8 @@
-"""Choose coalition-rr's annealing temperatures on some library families and report on the others.
+"""Choose coalition-rr's annealing temperatures and run length on some library families and report on the others.
 
-Usage: ``python scripts/tune_ruin.py [--budget 10] [--seeds 3] [--quick] > docs/ruin-tuning.md``
+Usage: ``python scripts/tune_ruin.py [--budget 10] [--seeds 3] [--quick] > docs/ruin-tuning.md`` (the
+temperatures, one run) and ``python scripts/tune_ruin.py --runs [...] > docs/ruin-runs.md`` (the seconds
+per sensor of one of the independent runs the clock is split into, ``RUN_S_PER_SENSOR``).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -42,7 +44,10 @@ T0 = (0.4, 0.8, 1.6)
 T1 = (0.002, 0.008)
 #: what is not tuned: one chain stretched over 0.8 of the time (measured beside the grid: the longer
 #: chain beats the best of several short ones at equal steps)
-FIXED = {"ruin_chains": 1, "ruin_share": 0.8, "ruin_fill": True, "ruin_steps": 20000}
+FIXED = {"ruin_chains": 1, "ruin_share": 0.8, "ruin_fill": True, "ruin_steps": 20000, "ruin_runs": 1}
+#: ``--runs``: seconds per sensor of one run (``None``: one run, the clock not split), the temperatures
+#: at their defaults
+RUN_S = (None, 1 / 40, 1 / 60, 1 / 80, 1 / 120, 1 / 160)
 OLD = {"ruin_chains": 4, "ruin_share": 0.5, "ruin_fill": False, "ruin_steps": 400, "ruin_t0": 0.4, "ruin_t1": 0.008}
 
 
@@ -70,6 +75,52 @@ def measure(cases, options, seeds, budget):
     return np.array(gaps), np.array(walls)
 
 
+def measure_runs(cases, per_sensor, seeds, budget):
+    """:func:`measure` with the clock split into ``budget / (per_sensor x sensors)`` runs (at least one)."""
+    gaps, walls = [], []
+    for inst, best in cases:
+        runs = 1 if per_sensor is None else max(1, int(budget / (per_sensor * inst.n_sensors)))
+        g, w = measure([(inst, best)], {"ruin_runs": runs}, seeds, budget)
+        gaps.extend(g)
+        walls.extend(w)
+    return np.array(gaps), np.array(walls)
+
+
+def _label(per_sensor) -> str:
+    return "one run" if per_sensor is None else f"1/{round(1 / per_sensor)} s per sensor"
+
+
+def tune_runs(args, train, test, seeds) -> int:
+    grid = RUN_S[:2] if args.quick else RUN_S
+    print("# coalition-rr's runs: how long one of them is, chosen on some families, reported on the others\n")
+    print(f"Written by `python scripts/tune_ruin.py --runs --budget {args.budget:g} --seeds {seeds}` at commit "
+          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
+          f"Gaps are against the best-known values of `instances/lib/references.csv`. The clock is split into "
+          f"`budget / (s x sensors)` independent runs from the nearest-robot start (at least one), each its "
+          f"ruin chain, exact pair descent and kicks on an equal share of the time left; the best exact plan "
+          f"is kept. The temperatures are the defaults (`docs/ruin-tuning.md`).\n")
+    print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
+    print(f"- test families: {', '.join(TEST)} ({', '.join(i.name for i, _ in test)})")
+    print(f"- grid: s in {', '.join(_label(x) for x in grid)}\n")
+    print("## Training\n")
+    print("| seconds per sensor of a run | median gap | worst gap | median wall (s) |")
+    print("|---|---|---|---|")
+    scores = []
+    for k, per in enumerate(grid):
+        gaps, walls = measure_runs(train, per, seeds, args.budget)
+        scores.append(((float(np.median(gaps)), float(gaps.max())), k))
+        print(row(_label(per), gaps, walls), flush=True)
+    chosen = grid[min(scores)[1]]
+    print(f"\nChosen: {_label(chosen)} (lowest median training gap; ties: the lower worst gap).\n")
+    print("## Test (families that took no part in the choice)\n")
+    print("| seconds per sensor of a run | median gap | worst gap | median wall (s) |")
+    print("|---|---|---|---|")
+    for per in dict.fromkeys((chosen, None)):
+        gaps, walls = measure_runs(test, per, seeds, args.budget)
+        print(row(("chosen: " if per == chosen else "") + _label(per), gaps, walls), flush=True)
+    return 0
+
+
 def row(label, gaps, walls):
     return f"| {label} | {np.median(gaps):.2f}% | {gaps.max():.2f}% | {np.median(walls):.1f} |"
 
@@ -79,12 +130,15 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=float, default=10.0, help="time limit per run, s (default 10)")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per instance (default 3)")
     ap.add_argument("--quick", action="store_true", help="one seed and the first grid point only (a smoke run)")
+    ap.add_argument("--runs", action="store_true", help="tune the length of a run (RUN_S_PER_SENSOR) instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds
     grid = list(itertools.product(T0, T1))[:1 if args.quick else None]
     get_solver("coalition-rr").warmup()
     train, test = instances(TRAIN, lib), instances(TEST, lib)
+    if args.runs:
+        return tune_runs(args, train, test, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
     print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
           f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "

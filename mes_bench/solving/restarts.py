@@ -18,14 +18,16 @@ def plan_better(new_acceptable: bool, new_energy: float, old_acceptable: bool, o
 
 def best_of_runs(n_runs: int, run: Callable[[int], R], better: Callable[[R, R], bool],
                  deadline: Deadline | None = None,
-                 then: Callable[[list[R], list[float]], Callable[[], R] | None] | None = None) -> tuple[R, list[R]]:
+                 then: Callable[[list[R], list[float]], Callable[[], R] | None] | None = None,
+                 stop: Callable[[list[R]], bool] | None = None) -> tuple[R, list[R]]:
     """Call ``run(k)`` for ``k = 0 .. n_runs - 1`` and keep the best by ``better(new, best)``.
 
     Each run draws its own randomness (from the caller's seeded generator, in order), so the
     kept run depends only on the seed. Stops early, after a finished run, once ``deadline``
     has expired; at least one run is made. ``then(runs, seconds)``, if given, is asked after
     each run (with every run so far and the wall seconds each took): a callable it returns
-    replaces the runs left (its result is the last run). Returns the best run and every run made.
+    replaces the runs left (its result is the last run); ``stop(runs)``, if given, is asked first and
+    ends the runs when true. Returns the best run and every run made.
     """
     best: R | None = None
     runs: list[R] = []
@@ -38,7 +40,7 @@ def best_of_runs(n_runs: int, run: Callable[[int], R], better: Callable[[R, R], 
         times.append(clock.elapsed() - begun)
         if best is None or better(result, best):
             best = result
-        if deadline is not None and deadline.expired():
+        if deadline is not None and deadline.expired() or stop is not None and stop(runs):
             break
         instead = then(runs, times) if then is not None else None
         if instead is not None:

@@ -32,6 +32,9 @@ class RuinParams:
     q: tuple[int, int]
     share: float
     fill: bool = False
+    #: independent runs from the nearest start the clock is split into (``None``: from the budget and
+    #: the sensors, :data:`~mes_bench.solvers.coalition_br.solver.RUN_S_PER_SENSOR`)
+    runs: int | None = 1
 
 
 @dataclass(frozen=True)
@@ -87,8 +90,12 @@ class Params:
             raise ValueError(f"solver {name!r}: ruin_share must be a number in (0, 1], got {share!r}")
         if not isinstance(o["ruin_fill"], (bool, np.bool_)):
             raise ValueError(f"solver {name!r}: ruin_fill must be true or false, got {o['ruin_fill']!r}")
+        runs = o["ruin_runs"]
+        if not (runs == "auto" or (_is_int(runs) and runs >= 1)):
+            raise ValueError(f"solver {name!r}: ruin_runs must be 'auto' or an integer >= 1, got {runs!r}")
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
-                          (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"])) if o["presolve"] == "ruin" else None
+                          (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"]),
+                          None if runs == "auto" else int(runs)) if o["presolve"] == "ruin" else None
         return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
                    kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),
                    presolve=o["presolve"], start=o["start"],

@@ -32,7 +32,16 @@ PARAMETER_SOURCES = {
     "ruin_share": "docs/coalition-br.md, one chain that fills the clock (measured on clustered_67x200, "
                   "uniform_67x200: training families)",
     "ruin_fill": "docs/coalition-br.md (as ruin_share)",
+    "ruin_runs": "scripts/tune_ruin.py --runs (RUN_S_PER_SENSOR tuned on clustered, uniform, heavy, light; checked "
+                 "on depot, ring, tight, long: docs/ruin-tuning.md)",
 }
+#: ``ruin_runs = "auto"``: the clock is split into independent runs from the nearest start (each its ruin
+#: chain, exact descent and kicks; the best exact plan is kept), one per this many seconds per sensor of
+#: the time limit, at least one and at most :data:`MAX_RUNS` (no limit: one run to its end). Tuned by
+#: ``scripts/tune_ruin.py --runs`` on the training families at 200 sensors and 10 s (docs/ruin-runs.md).
+RUN_S_PER_SENSOR = 1 / 120
+#: The most runs ``"auto"`` splits the clock into (the tuning's grid reached 8 at 200 sensors, 15 at 80).
+MAX_RUNS = 16
 
 
 class CoalitionBR(SolverBase):
@@ -45,7 +54,7 @@ class CoalitionBR(SolverBase):
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
                 "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
-                "ruin_fill": True}
+                "ruin_fill": True, "ruin_runs": "auto"}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -94,6 +103,21 @@ class CoalitionBR(SolverBase):
 
         return stage
 
+    def nearest_runs(self, problem, deadline) -> int:
+        """Runs from the nearest start: ``ruin_runs``, or under ``"auto"`` one per :data:`RUN_S_PER_SENSOR`
+        x sensors of the time limit, from one to :data:`MAX_RUNS` (one without a limit, without the ruin
+        stage, or with random restarts, which then are the runs). Read off the limit, not the clock, so that a seed gives the same runs in table and
+        oracle mode; under ``"auto"`` the runs also end once one ends on the best plan found before it
+        (two independent runs agree: the next would most likely too)."""
+        rp = self.params.ruin
+        if rp is None:
+            return 1
+        if rp.runs is not None:
+            return rp.runs
+        if deadline.limit_s is None or self.params.restarts:
+            return 1
+        return int(min(MAX_RUNS, max(1, deadline.limit_s // (RUN_S_PER_SENSOR * max(problem.n_sensors, 1)))))
+
     def solve(self, problem, *, seed: int, budget: Budget):
         p = self.params
         reason = self.skip(problem)
@@ -117,19 +141,27 @@ class CoalitionBR(SolverBase):
             # start "nearest": one run more, first, from the nearest-robot sets, with a generator of its
             # own (spawned: the random restarts draw exactly what they drew without it)
             first = nearest_sets(problem) if p.start == "nearest" else None
-            extra = int(first is not None)
+            extra = self.nearest_runs(problem, deadline) if first is not None else 0
             # spawned children do not move rng's stream; the first is the same as spawn(1)'s
             first_rng, more_rng = rng.spawn(2)
+            # the nearest runs after the first (ruin_runs): generators of their own, first_rng's draws unchanged
+            nearest_rngs = [first_rng, *first_rng.spawn(extra - 1)] if extra > 1 else [first_rng]
 
             restarts = p.restarts
             keep = p.keep_kicking == "auto" and deadline.limit_s is not None
             kept = []
 
             def one_run(k):
-                if k < extra:
-                    return Run(pricer, I, J, N, M, K, first_rng, max_moves, p.nearest_kicks, p.kick_robots,
-                               deadline, presolve, start=first, ruin=ruin, layout=layout,
-                               extend=projection(restarts, deadline, kept) if keep else None).result()
+                if k < extra:  # run k of the nearest runs: an equal share of the time left
+                    left = deadline.remaining()
+                    clock = deadline if extra == 1 or math.isinf(left) else Deadline(left / (extra - k))
+                    pricer.deadline = clock
+                    return Run(pricer, I, J, N, M, K, nearest_rngs[k], max_moves, p.nearest_kicks, p.kick_robots,
+                               clock, presolve, start=first, ruin=ruin if extra == 1 else self.ruin(problem, clock),
+                               layout=layout,
+                               extend=projection(restarts, deadline, kept) if keep and k == extra - 1 else None
+                               ).result()
+                pricer.deadline = deadline
                 return Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
                            p.kicks, p.kick_robots, deadline, presolve, ruin=ruin, layout=layout).result()
 
@@ -150,9 +182,17 @@ class CoalitionBR(SolverBase):
                           extend=lambda: True)  # the clock ends it
                 return run.result
 
-            best, runs = best_of_runs(restarts + extra, one_run, better, deadline, then=go_on)
+            def agreed(runs):
+                """``ruin_runs = "auto"``: the nearest runs end once one ends on the best plan found before it."""
+                if p.ruin is None or p.ruin.runs is not None or not 2 <= len(runs) <= extra:
+                    return False
+                before = min(r["energy"] for r in runs[:-1])
+                return abs(runs[-1]["energy"] - before) <= 1e-9 * max(1.0, abs(before))
+
+            best, runs = best_of_runs(restarts + extra, one_run, better, deadline, then=go_on, stop=agreed)
+            pricer.deadline = deadline
         sets = pricer.to_sets(best["sets"])
-        info = {"restarts_run": len(runs), "moves": best["moves"], "presolve_moves": best["presolve_moves"],
+        info = {"restarts_run": len(runs), "nearest_runs": extra, "moves": best["moves"], "presolve_moves": best["presolve_moves"],
                 "presolve": presolve is not None or ruin is not None, "kicks_run": best["kicks"],
                 "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
                 "start": "nearest" if first is not None else "random",
