@@ -2,7 +2,8 @@
 
 Usage: ``python scripts/tune_ruin.py [--budget 10] [--seeds 3] [--quick] > docs/ruin-tuning.md`` (the
 temperatures, one run) and ``python scripts/tune_ruin.py --runs [...] > docs/ruin-runs.md`` (the seconds
-per sensor of one of the independent runs the clock is split into, ``RUN_S_PER_SENSOR``).
+per sensor of one of the independent runs the clock could be split into equally; measured, the split
+did not beat one run on the test families, and the default runs on the time left instead).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -130,7 +131,7 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=float, default=10.0, help="time limit per run, s (default 10)")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per instance (default 3)")
     ap.add_argument("--quick", action="store_true", help="one seed and the first grid point only (a smoke run)")
-    ap.add_argument("--runs", action="store_true", help="tune the length of a run (RUN_S_PER_SENSOR) instead")
+    ap.add_argument("--runs", action="store_true", help="tune the length of a run of an equal split instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds

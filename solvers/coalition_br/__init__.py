@@ -28,9 +28,11 @@ Parts, in the manner of PyVRP's ``search``/``stop`` packages:
 ``presolve``: ``none`` (default); ``bounds`` (pair descent on the heading-free bounds first,
 nothing planned); ``auto`` (``bounds`` in oracle mode); ``ruin`` (:mod:`mes_bench.solvers._ruin`:
 annealing chains of ruin and recreate on the bounds before the exact descent; the registered
-``coalition-rr`` is coalition-br with it and ``restarts = 0``).
+``coalition-rr`` is coalition-br with it and ``restarts = 0``). With ``ruin`` and no restarts, the clock
+is split into ``ruin_runs`` independent runs from the nearest start (``auto``: from the limit and the
+sensors, ending once two runs agree), the best exact plan kept.
 
-``info``: ``actions``, ``restarts_run``, ``moves``, ``presolve_moves``, ``presolve``, ``kicks_run``,
+``info``: ``actions``, ``restarts_run``, ``nearest_runs``, ``moves``, ``presolve_moves``, ``presolve``, ``kicks_run``,
 ``kicks_accepted``, ``pairs``, ``kept_kicking``, ``start``, the ruin stage's counters, ``nash``
 (no robot gains by a lone deviation under the marginal utility; ``None`` where not checked) and,
 in oracle mode, the pricer's counters. How each default was chosen, with the measurements:

@@ -32,8 +32,8 @@ class RuinParams:
     q: tuple[int, int]
     share: float
     fill: bool = False
-    #: independent runs from the nearest start the clock is split into (``None``: from the budget and
-    #: the sensors, :data:`~mes_bench.solvers.coalition_br.solver.RUN_S_PER_SENSOR`)
+    #: independent runs from the nearest start the clock is split into equally (``None``: runs on the
+    #: time left, :meth:`~mes_bench.solvers.coalition_br.solver.CoalitionBR.nearest_runs`)
     runs: int | None = 1
 
 

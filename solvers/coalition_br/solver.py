@@ -32,16 +32,16 @@ PARAMETER_SOURCES = {
     "ruin_share": "docs/coalition-br.md, one chain that fills the clock (measured on clustered_67x200, "
                   "uniform_67x200: training families)",
     "ruin_fill": "docs/coalition-br.md (as ruin_share)",
-    "ruin_runs": "scripts/tune_ruin.py --runs (RUN_S_PER_SENSOR tuned on clustered, uniform, heavy, light; checked "
-                 "on depot, ring, tight, long: docs/ruin-tuning.md)",
+    "ruin_runs": "docs/coalition-br.md: runs on the time left (an equal split, tuned by scripts/tune_ruin.py --runs "
+                 "on clustered, uniform, heavy, light, did not beat one run on depot, ring, tight, long: docs/ruin-runs.md)",
 }
-#: ``ruin_runs = "auto"``: the clock is split into independent runs from the nearest start (each its ruin
-#: chain, exact descent and kicks; the best exact plan is kept), one per this many seconds per sensor of
-#: the time limit, at least one and at most :data:`MAX_RUNS` (no limit: one run to its end). Tuned by
-#: ``scripts/tune_ruin.py --runs`` on the training families at 200 sensors and 10 s (docs/ruin-runs.md).
-RUN_S_PER_SENSOR = 1 / 120
-#: The most runs ``"auto"`` splits the clock into (the tuning's grid reached 8 at 200 sensors, 15 at 80).
+#: ``ruin_runs = "auto"``: the most runs from the nearest start, each on the time the runs before it left
+#: (the first has the whole clock; a run that ends early leaves the rest to the next).
 MAX_RUNS = 16
+#: ``"auto"``: the runs end once this many in a row end on the best plan found before them (one was not
+#: enough: on clustered_27x80 and heavy_27x80 at 10 s the second run re-found the first's plan, 0.31-0.41%
+#: above the best-known one, where five runs of an equal split reached 0.09-0.12%).
+AGREE = 2
 
 
 class CoalitionBR(SolverBase):
@@ -104,19 +104,16 @@ class CoalitionBR(SolverBase):
         return stage
 
     def nearest_runs(self, problem, deadline) -> int:
-        """Runs from the nearest start: ``ruin_runs``, or under ``"auto"`` one per :data:`RUN_S_PER_SENSOR`
-        x sensors of the time limit, from one to :data:`MAX_RUNS` (one without a limit, without the ruin
-        stage, or with random restarts, which then are the runs). Read off the limit, not the clock, so that a seed gives the same runs in table and
-        oracle mode; under ``"auto"`` the runs also end once one ends on the best plan found before it
-        (two independent runs agree: the next would most likely too)."""
+        """Runs from the nearest start: ``ruin_runs`` (the clock split equally), or under ``"auto"`` up to
+        :data:`MAX_RUNS`, each on the time the runs before it left, ending once one ends on the best plan
+        found before it (two independent runs agree: the next would most likely too). One without a
+        limit, without the ruin stage, or with random restarts (which then are the runs)."""
         rp = self.params.ruin
         if rp is None:
             return 1
         if rp.runs is not None:
             return rp.runs
-        if deadline.limit_s is None or self.params.restarts:
-            return 1
-        return int(min(MAX_RUNS, max(1, deadline.limit_s // (RUN_S_PER_SENSOR * max(problem.n_sensors, 1)))))
+        return 1 if deadline.limit_s is None or self.params.restarts else MAX_RUNS
 
     def solve(self, problem, *, seed: int, budget: Budget):
         p = self.params
@@ -152,9 +149,10 @@ class CoalitionBR(SolverBase):
             kept = []
 
             def one_run(k):
-                if k < extra:  # run k of the nearest runs: an equal share of the time left
+                if k < extra:  # run k of the nearest runs: the time left ("auto") or an equal share of it
                     left = deadline.remaining()
-                    clock = deadline if extra == 1 or math.isinf(left) else Deadline(left / (extra - k))
+                    split = p.ruin is not None and p.ruin.runs is not None
+                    clock = deadline if extra == 1 or not split or math.isinf(left) else Deadline(left / (extra - k))
                     pricer.deadline = clock
                     return Run(pricer, I, J, N, M, K, nearest_rngs[k], max_moves, p.nearest_kicks, p.kick_robots,
                                clock, presolve, start=first, ruin=ruin if extra == 1 else self.ruin(problem, clock),
@@ -183,11 +181,12 @@ class CoalitionBR(SolverBase):
                 return run.result
 
             def agreed(runs):
-                """``ruin_runs = "auto"``: the nearest runs end once one ends on the best plan found before it."""
-                if p.ruin is None or p.ruin.runs is not None or not 2 <= len(runs) <= extra:
+                """``ruin_runs = "auto"``: the nearest runs end once :data:`AGREE` runs in a row end on the
+                best plan found before them."""
+                if p.ruin is None or p.ruin.runs is not None or not AGREE < len(runs) <= extra:
                     return False
-                before = min(r["energy"] for r in runs[:-1])
-                return abs(runs[-1]["energy"] - before) <= 1e-9 * max(1.0, abs(before))
+                before = min(r["energy"] for r in runs[:-AGREE])
+                return all(abs(r["energy"] - before) <= 1e-9 * max(1.0, abs(before)) for r in runs[-AGREE:])
 
             best, runs = best_of_runs(restarts + extra, one_run, better, deadline, then=go_on, stop=agreed)
             pricer.deadline = deadline

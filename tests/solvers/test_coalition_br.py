@@ -342,20 +342,17 @@ def test_pair_resplits_are_shared_by_the_solves_of_one_oracle_and_change_no_plan
     assert second.info["pairs_memo"] > fresh.info["pairs_memo"]
 
 
-def test_the_clock_is_split_into_runs_from_the_nearest_start_by_the_limit_and_the_sensors():
-    """``ruin_runs = "auto"``: one run per RUN_S_PER_SENSOR x sensors of the limit, from 1 to MAX_RUNS; one
-    without a limit or with random restarts; a given number as given."""
+def test_runs_from_the_nearest_start_follow_the_option_the_limit_and_the_restarts():
+    """``ruin_runs = "auto"``: up to MAX_RUNS under a limit (each on the time left), one without a limit
+    or with random restarts; a given number as given; bad values refused."""
     from mes_bench.solvers.coalition_br import solver as cbs
     from mes_bench.solving.stop import Deadline
 
     problem = small_problem(4, 12, 3, seed=4, table=False)
     rr = get_solver("coalition-rr")
-    per_run = cbs.RUN_S_PER_SENSOR * 12
     assert rr.nearest_runs(problem, Deadline(None)) == 1
-    assert rr.nearest_runs(problem, Deadline(0.5 * per_run)) == 1
-    assert rr.nearest_runs(problem, Deadline(3.5 * per_run)) == 3
-    assert rr.nearest_runs(problem, Deadline(1e6)) == cbs.MAX_RUNS
-    assert get_solver("coalition-rr", restarts=2).nearest_runs(problem, Deadline(3.5 * per_run)) == 1
+    assert rr.nearest_runs(problem, Deadline(0.01)) == rr.nearest_runs(problem, Deadline(1e6)) == cbs.MAX_RUNS
+    assert get_solver("coalition-rr", restarts=2).nearest_runs(problem, Deadline(10.0)) == 1
     assert get_solver("coalition-rr", ruin_runs=5).nearest_runs(problem, Deadline(None)) == 5
     assert get_solver("coalition-br").nearest_runs(problem, Deadline(1e6)) == 1  # no ruin stage
     for bad in (0, -1, 1.5, "two", True):
@@ -365,15 +362,15 @@ def test_the_clock_is_split_into_runs_from_the_nearest_start_by_the_limit_and_th
 
 def test_more_runs_from_the_nearest_start_keep_the_first_and_take_the_best(pairs_of_problems):
     """Where no clock binds, run 0 of several is the one run of ``ruin_runs = 1`` (the same generator),
-    so the best of three is never worse; the auto rule's runs end once two agree."""
+    so the best of three is never worse; the auto rule's runs end once AGREE in a row re-find the best."""
     for with_table, without in pairs_of_problems:
         for problem in (with_table, without):
             one = get_solver("coalition-rr", ruin_runs=1).solve(problem, seed=3, budget=Budget())
             three = get_solver("coalition-rr", ruin_runs=3).solve(problem, seed=3, budget=Budget())
             assert three.info["nearest_runs"] == 3 and three.info["restarts_run"] == 3
             assert three.energy_j <= one.energy_j * (1 + 1e-12)
-    from mes_bench.solvers.coalition_br.solver import MAX_RUNS
+    from mes_bench.solvers.coalition_br.solver import AGREE, MAX_RUNS
 
-    tiny = small_problem(2, 3, 2, seed=1, table=False)  # every run finds the optimum: the second agrees
+    tiny = small_problem(2, 3, 2, seed=1, table=False)  # every run finds the optimum: the runs after it agree
     auto = get_solver("coalition-rr").solve(tiny, seed=0, budget=Budget(time_limit_s=60))
-    assert auto.info["nearest_runs"] == MAX_RUNS and auto.info["restarts_run"] == 2
+    assert auto.info["nearest_runs"] == MAX_RUNS and auto.info["restarts_run"] == AGREE + 1
