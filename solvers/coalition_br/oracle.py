@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import itertools
 import weakref
 from contextlib import contextmanager
 
@@ -17,6 +18,9 @@ ENERGY_SLICE = 64
 #: DP steps (pools x subsets x last x previous sensor) of the pool bounds per call, the clock checked
 #: between calls: about 20 ms.
 POOL_CHUNK_WORK = 1 << 24
+#: :meth:`OraclePricer.quick_plan` orders sets of up to this many sensors by the least lower bound over
+#: every ordering (720 orderings of 7 segment bounds at 6), larger ones by insertion.
+QUICK_ENUMERATE = 6
 
 #: The exact best re-split of a pair, memoised per route oracle (its :class:`SetCosts`) like the set
 #: energies it is computed from: ``(i, j, set_i, set_j) -> (gain, set_i', set_j')``. It is a function of
@@ -93,8 +97,8 @@ class OraclePricer:
     def start_costs(self, sets, robots) -> np.ndarray:
         """:meth:`costs` of a run's start plan, exact, in slices with the clock checked before each
         (:class:`Stopped` once it has run out: the cheapest orderings of a cold oracle's sets of 8 take
-        about 50 ms each). A slice holds :data:`ENERGY_SLICE` sets of at most 4 sensors, a quarter as many
-        per sensor beyond (one set of 7 or more)."""
+        50-600 ms each, so no grace past the clock is given). A slice holds :data:`ENERGY_SLICE` sets of
+        at most 4 sensors, a quarter as many per sensor beyond (one set of 7 or more)."""
         keys = [(int(r), t) for r, t in zip(robots, sets)]
         width = max([len(t) for _, t in keys] + [0])
         step = max(1, ENERGY_SLICE >> 2 * max(0, width - 4))
@@ -110,19 +114,42 @@ class OraclePricer:
 
     def quick_plan(self, sets) -> tuple[list[tuple[int, ...]], np.ndarray]:
         """``(tours, energies)`` of the sets for a run whose clock ran out before they were all priced:
-        each set in its cheapest order where that is known, else in its insertion order on the pair
-        bounds (:func:`~mes_bench.solvers._ruin.insertion_order`), priced as it is (``m_max + 1``
-        segments a tour, where the cheapest ordering of a set of 8 plans thousands)."""
+        each set in its cheapest order where that is known; else, up to :data:`QUICK_ENUMERATE` sensors,
+        the order with the least lower bound (:meth:`~mes_bench.routes.RouteOracle.trusted_tour_lower_bounds`:
+        planned segments where the memo holds them, segment bounds elsewhere; nothing planned), beyond
+        that its insertion order on the pair bounds (:func:`~mes_bench.solvers._ruin.insertion_order`).
+        Each is priced as it is: ``m_max + 1`` segments a tour, where the cheapest ordering of a set of 8
+        plans thousands."""
         from mes_bench.solvers._ruin import insertion_order
 
+        oracle = self.problem.oracle
         D, H = self.costs_.pair_bounds()
-        tours = [self.costs_.order((r, tuple(t))) if self.costs_.known((r, tuple(t)))
-                 else tuple(insertion_order(D, H, r, t)) for r, t in enumerate(sets)]
+        tours: list[tuple[int, ...] | None] = [None] * len(sets)
+        by_k: dict[int, list[int]] = {}
+        for r, t in enumerate(sets):
+            t = tuple(t)
+            if not t:
+                tours[r] = ()
+            elif self.costs_.known((r, t)):
+                tours[r] = tuple(self.costs_.order((r, t)))
+            elif len(t) <= QUICK_ENUMERATE:
+                by_k.setdefault(len(t), []).append(r)
+            else:
+                tours[r] = tuple(insertion_order(D, H, r, t))
+        for k, rows in by_k.items():
+            perms = np.array(list(itertools.permutations(range(k))), dtype=np.int64)
+            base = np.array([sets[r] for r in rows], dtype=np.int64)               # (B, k)
+            seqs = base[:, perms].reshape(-1, k)                                    # (B k!, k)
+            robot = np.repeat(np.array(rows, dtype=np.int64), len(perms))
+            lb, _ = oracle.trusted_tour_lower_bounds(robot, seqs)
+            best = lb.reshape(len(rows), len(perms)).argmin(axis=1)
+            for b, r in enumerate(rows):
+                tours[r] = tuple(int(x) for x in base[b, perms[best[b]]])
         width = max([len(t) for t in tours] + [1])
         seqs = np.full((len(tours), width), -1, dtype=np.int64)
         for r, t in enumerate(tours):
             seqs[r, :len(t)] = t
-        return tours, self.problem.oracle.tour_energies(np.arange(len(tours)), seqs)
+        return tours, oracle.tour_energies(np.arange(len(tours)), seqs)
 
     def is_nash(self, sets, penalty: float) -> bool:
         """No robot gains more than ``1e-9`` (relative) by a lone deviation under the marginal utility.

@@ -374,3 +374,28 @@ def test_more_runs_from_the_nearest_start_keep_the_first_and_take_the_best(pairs
     tiny = small_problem(2, 3, 2, seed=1, table=False)  # every run finds the optimum: the runs after it agree
     auto = get_solver("coalition-rr").solve(tiny, seed=0, budget=Budget(time_limit_s=60))
     assert auto.info["nearest_runs"] == MAX_RUNS and auto.info["restarts_run"] == AGREE + 1
+
+
+def test_the_quick_plan_orders_each_set_by_its_least_lower_bound_and_prices_it_as_it_is():
+    """A run whose clock ran out before its plan was priced: each set in the order with the least lower
+    bound over every ordering (the cheapest order where already known), the same sensors, energies of
+    those very tours."""
+    from mes_bench.solvers.coalition_br.oracle import OraclePricer
+
+    problem = small_problem(4, 12, 3, seed=4, table=False)
+    sets = [tuple(t) for t in nearest_sets(problem)]
+    expected = {}  # on a fresh oracle of the same instance, before anything is planned
+    fresh = small_problem(4, 12, 3, seed=4, table=False).oracle
+    for r, t in enumerate(sets[1:], start=1):
+        if t:
+            perms = list(itertools.permutations(t))
+            lb, _ = fresh.trusted_tour_lower_bounds(np.full(len(perms), r), np.array(perms, dtype=np.int64))
+            expected[r] = perms[int(np.argmin(lb))]
+    pricer = OraclePricer(problem, SetCosts(problem.oracle))
+    pricer.costs_.energy([(0, sets[0])])  # robot 0's cheapest order is known
+    tours, energy = pricer.quick_plan(sets)
+    assert tours[0] == tuple(pricer.costs_.order((0, sets[0])))
+    assert {r: tours[r] for r in expected} == expected
+    for r, t in enumerate(sets):
+        assert sorted(tours[r]) == sorted(t)
+        assert energy[r] == pytest.approx(problem.oracle.tour_energy(r, tours[r]), rel=1e-12)
