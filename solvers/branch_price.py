@@ -97,6 +97,7 @@ import numpy as np
 
 from mes_bench.problem import Problem, nearest_sets
 from mes_bench.routes import Cuts, LabelLimitError, PricingTimeout
+from mes_bench.routes.orders import sets_per_call
 from mes_bench.routes.pricing import MAX_LABELS
 from mes_bench.solving.base import SolverBase
 from mes_bench.solving.contract import Budget, make_solution
@@ -130,7 +131,7 @@ CUT_MIN_VIOLATION = 0.05
 CUTS_PER_ROUND = 100
 CUT_TAIL = 0.02
 #: Robots whose nearest-robot sets of at most 4 sensors are ordered per call by :func:`nearest_start`
-#: (the clock checked between calls; a quarter as many per sensor beyond 4).
+#: (the clock checked between calls; :func:`~mes_bench.routes.orders.sets_per_call` beyond 4).
 NEAREST_SLICE = 64
 #: Robots labelled together by the enumeration (one planner batch per level for all of them).
 ENUM_BATCH = 8
@@ -160,7 +161,7 @@ def nearest_start(problem: Problem, deadline: Deadline | None = None) -> list[tu
     if not busy:
         return tours
     width = max(len(sets[r]) for r in busy)
-    step = len(busy) if deadline is None else max(1, NEAREST_SLICE >> 2 * max(0, width - 4))
+    step = len(busy) if deadline is None else sets_per_call(width, NEAREST_SLICE)
     for a in range(0, len(busy), step):
         part = busy[a:a + step]
         if deadline is not None and deadline.expired():

@@ -40,14 +40,29 @@ DP_MAX = 16
 _DP_CHUNK = 1 << 22
 
 
-def _permutations(k: int) -> np.ndarray:
-    return np.array(list(itertools.permutations(range(k))), dtype=np.int64).reshape(math.factorial(k), k)
+_PERMS: dict[int, np.ndarray] = {}
+
+
+def permutations(k: int) -> np.ndarray:
+    """Every ordering of ``range(k)``, ``(k!, k)`` in lexicographic order (cached, read-only)."""
+    if k not in _PERMS:
+        perms = np.array(list(itertools.permutations(range(k))), dtype=np.int64).reshape(math.factorial(k), k)
+        perms.flags.writeable = False
+        _PERMS[k] = perms
+    return _PERMS[k]
+
+
+def sets_per_call(width: int, at_four: int) -> int:
+    """Sets of up to ``width`` sensors to order per call of a sliced caller that checks its clock between
+    calls: ``at_four`` sets of at most 4 sensors, a quarter as many per sensor beyond (one set of 7 or
+    more; a cold oracle's cheapest orderings of a set of 8 take 50-600 ms)."""
+    return max(1, int(at_four) >> 2 * max(0, int(width) - 4))
 
 
 def enumerate_orders(oracle, robot: np.ndarray, sets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Cheapest orderings of equal-size sorted sets ``(n, k)`` by pricing all ``k!`` orderings."""
     n, k = sets.shape
-    perms = _permutations(k)
+    perms = permutations(k)
     seqs = sets[:, perms].reshape(-1, k)  # (n k!, k), each set's orderings in lexicographic order
     energy = oracle._tour_energies(np.repeat(robot, len(perms)), seqs).reshape(n, len(perms))
     best = np.argmin(energy, axis=1)  # first minimum: lexicographically smallest

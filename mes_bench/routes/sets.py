@@ -27,24 +27,16 @@ subsets; table lookups only). Both are admissible: ``lbp <= lbd <= energy``.
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
 from numba import njit
 
-from mes_bench.routes.orders import ENUMERATE_MAX
+from mes_bench.routes.orders import ENUMERATE_MAX, permutations
 from mes_bench.tours import sequence_triples
 
 
-_PERMS: dict[int, np.ndarray] = {}
 _POOL: dict[tuple[int, int], tuple] = {}
-
-
-def _perms(k: int) -> np.ndarray:
-    if k not in _PERMS:
-        _PERMS[k] = np.array(list(itertools.permutations(range(k))), dtype=np.int64).reshape(math.factorial(k), k)
-    return _PERMS[k]
 
 
 def pool_layout(p: int, K: int):
@@ -199,7 +191,7 @@ class SetCosts:
                 for key in group:  # no ordering bound: the DP prices these
                     self._lbd[key] = -math.inf
                 continue
-            perms = _perms(k)
+            perms = permutations(k)
             sets = np.array([key[1] for key in group], dtype=np.int64)
             robots = np.array([key[0] for key in group], dtype=np.int64)
             seqs = sets[:, perms].reshape(-1, k)
@@ -281,7 +273,7 @@ class SetCosts:
                 pos[key] = stop
                 if len(take) == 0:
                     continue
-                perms = _perms(len(key[1]))[take]
+                perms = permutations(len(key[1]))[take]
                 s = np.asarray(key[1], dtype=np.int64)[perms]
                 seqs_list.append(s)
                 rows.append(np.full(len(take), key[0], dtype=np.int64))
@@ -306,7 +298,7 @@ class SetCosts:
                     still.append(key)
                 else:
                     val, pi = best[key]
-                    perm = _perms(len(key[1]))[pi]
+                    perm = permutations(len(key[1]))[pi]
                     self._exact[key] = (float(val), tuple(int(key[1][t]) for t in perm))
                     self.counters["sets_exact"] += 1
             open_ = still

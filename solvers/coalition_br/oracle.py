@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import functools
-import itertools
 import weakref
 from contextlib import contextmanager
 
 import numpy as np
 
 from mes_bench.problem import Problem
+from mes_bench.routes.orders import permutations, sets_per_call
 from mes_bench.routes.sets import SetCosts, pool_layout
 from mes_bench.solvers.coalition_br.common import Stopped, objects
 
@@ -98,10 +98,9 @@ class OraclePricer:
         """:meth:`costs` of a run's start plan, exact, in slices with the clock checked before each
         (:class:`Stopped` once it has run out: the cheapest orderings of a cold oracle's sets of 8 take
         50-600 ms each, so no grace past the clock is given). A slice holds :data:`ENERGY_SLICE` sets of
-        at most 4 sensors, a quarter as many per sensor beyond (one set of 7 or more)."""
+        at most 4 sensors (:func:`~mes_bench.routes.orders.sets_per_call`)."""
         keys = [(int(r), t) for r, t in zip(robots, sets)]
-        width = max([len(t) for _, t in keys] + [0])
-        step = max(1, ENERGY_SLICE >> 2 * max(0, width - 4))
+        step = sets_per_call(max([len(t) for _, t in keys] + [0]), ENERGY_SLICE)
         out = np.zeros(len(keys))
         for a in range(0, len(keys), step):
             if self.deadline is not None and self.deadline.expired():
@@ -137,7 +136,7 @@ class OraclePricer:
             else:
                 tours[r] = tuple(insertion_order(D, H, r, t))
         for k, rows in by_k.items():
-            perms = np.array(list(itertools.permutations(range(k))), dtype=np.int64)
+            perms = permutations(k)
             base = np.array([sets[r] for r in rows], dtype=np.int64)               # (B, k)
             seqs = base[:, perms].reshape(-1, k)                                    # (B k!, k)
             robot = np.repeat(np.array(rows, dtype=np.int64), len(perms))

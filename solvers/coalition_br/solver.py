@@ -155,7 +155,7 @@ class CoalitionBR(SolverBase):
                     clock = deadline if extra == 1 or not split or math.isinf(left) else Deadline(left / (extra - k))
                     pricer.deadline = clock
                     return Run(pricer, I, J, N, M, K, nearest_rngs[k], max_moves, p.nearest_kicks, p.kick_robots,
-                               clock, presolve, start=first, ruin=ruin if extra == 1 else self.ruin(problem, clock),
+                               clock, presolve, start=first, ruin=ruin if clock is deadline else self.ruin(problem, clock),
                                layout=layout,
                                extend=projection(restarts, deadline, kept) if keep and k == extra - 1 else None
                                ).result()
