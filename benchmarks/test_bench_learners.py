@@ -188,6 +188,6 @@ def test_solver_side_by_side(benchmark, problem_with_oracle, optimum, name):
     sol = benchmark.pedantic(lambda: get_solver(name).solve(problem, seed=next(seeds), budget=Budget(time_limit_s=120)),
                              rounds=3 if slow else 5, iterations=1, warmup_rounds=0)
     if sol.actions is not None and sol.acceptable:
-        benchmark.extra_info["gap"] = abs(sol.energy_j - optimum) / max(sol.energy_j, optimum)
+        benchmark.extra_info["delta"] = abs(sol.energy_j - optimum) / max(sol.energy_j, optimum)
     benchmark.extra_info["acceptable"] = bool(sol.acceptable)
     benchmark.extra_info["status"] = sol.status

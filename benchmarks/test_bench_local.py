@@ -57,8 +57,9 @@ def r10() -> dict:
 
 
 def _gaps(benchmark, gaps):
-    benchmark.extra_info["median_gap"] = float(np.median(gaps))
-    benchmark.extra_info["max_gap"] = float(np.max(gaps))
+    """The runs' ratios ``E / opt - 1`` (docs/running.md), median and largest."""
+    benchmark.extra_info["median_above_opt"] = float(np.median(gaps))
+    benchmark.extra_info["max_above_opt"] = float(np.max(gaps))
 
 
 @pytest.mark.benchmark(group="r10x20_m3, table vs oracle")
@@ -137,13 +138,13 @@ def test_coalition_rr_big(benchmark):
         sol = get_solver("coalition-rr").solve(problem, seed=seed, budget=Budget(time_limit_s=60))
         walls.append(sol.build_s + sol.solve_s)
         assert sol.energy_j >= BIG_OPTIMUM_J - 0.01  # below the proven optimum would be a pricing bug
-        gap = (sol.energy_j - BIG_OPTIMUM_J) / sol.energy_j
-        runs.append({"seed": seed, "energy_j": sol.energy_j, "gap": gap, "status": sol.status,
+        gap = sol.energy_j / BIG_OPTIMUM_J - 1
+        runs.append({"seed": seed, "energy_j": sol.energy_j, "above_opt": gap, "status": sol.status,
                      "ruin_steps": sol.info["ruin_steps"], "moves": sol.info["moves"]})
         assert sol.acceptable
         return sol
 
     benchmark.pedantic(run, rounds=5, iterations=1, warmup_rounds=0)
-    gaps = [r["gap"] for r in runs]
+    gaps = [r["above_opt"] for r in runs]
     benchmark.extra_info.update({"walls_s": walls, "runs": runs})
     _gaps(benchmark, gaps)

@@ -62,7 +62,7 @@ def test_peer_gap_and_time(benchmark, path, name, cost_model, limit):
                              rounds=1, iterations=1)
     info = sol.info
     benchmark.extra_info.update({
-        "gap": (sol.energy_j / opt - 1) if sol.acceptable else None, "status": sol.status,
+        "above_opt": (sol.energy_j / opt - 1) if sol.acceptable else None, "status": sol.status,
         "cost_model": info.get("cost_model"), "cost_model_why": info.get("cost_model_why"),
         "stopped_by": info.get("stopped_by"), "peer_plan_valid": info.get("peer_plan_valid"),
         "wall_s": sol.build_s + sol.solve_s})

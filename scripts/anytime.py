@@ -153,7 +153,7 @@ def report(rows, out: Path, header: str) -> Path:
     lines.append("## Median and worst gap over instances, by budget\n")
     lines.append("Each instance's gap is its median over seeds; `no plan` counts the instances where the "
                  "solver returned none within the budget.\n")
-    lines.append("| solver | kind | " + " | ".join(f"{b:g} s: median / worst / no plan" for b in budgets) + " |")
+    lines.append("| solver | kind | " + " | ".join(f"{b:g} s, E / best-known - 1: median / worst / no plan" for b in budgets) + " |")
     lines.append("|---|---|" + "---|" * len(budgets))
     kinds = {r["solver"]: r["kind"] for r in rows}
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
@@ -183,7 +183,7 @@ def report(rows, out: Path, header: str) -> Path:
     lines.append("\n## Time to within 1% and 2%\n")
     lines.append("The smallest budget of the sweep at which the instance's median gap is within the "
                  "threshold (`>` the largest budget where none is); median and worst over instances.\n")
-    lines.append("| solver | within 1%: median / worst | within 2%: median / worst |")
+    lines.append("| solver | within 1% of best-known: median / worst | within 2% of best-known: median / worst |")
     lines.append("|---|---|---|")
     for s in solvers:
         cells = []
@@ -203,7 +203,7 @@ def report(rows, out: Path, header: str) -> Path:
         lines.append("\n## By family\n")
         lines.append("Median / worst over the family's instances of each instance's median gap over seeds "
                      "(`-`: no plan on any).\n")
-        lines.append("| family | solver | " + " | ".join(f"{b:g} s" for b in budgets) + " |")
+        lines.append("| family | solver (cells: E / best-known - 1) | " + " | ".join(f"{b:g} s" for b in budgets) + " |")
         lines.append("|---|---|" + "---|" * len(budgets))
         for f in families:
             members = [i for i in instances if fam_of[i] == f]
@@ -238,7 +238,7 @@ def report(rows, out: Path, header: str) -> Path:
             lines.append(f"| {b:g} s | {win} | {lose} | {tie} | {win / n:.0%} |" if n else f"| {b:g} s | - | - | - | - |")
 
     lines.append("\n## Per instance (median over seeds)\n")
-    lines.append("| instance | " + " | ".join(f"`{s}` {b:g} s" for s in solvers for b in budgets) + " |")
+    lines.append("| instance (cells: E / best-known - 1) | " + " | ".join(f"`{s}` {b:g} s" for s in solvers for b in budgets) + " |")
     lines.append("|---|" + "---|" * (len(solvers) * len(budgets)))
     for i in instances:
         lines.append(f"| {i} | " + " | ".join(_pct(med(s, i, b)) for s in solvers for b in budgets) + " |")

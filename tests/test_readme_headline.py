@@ -30,7 +30,7 @@ REPORT = """# A report
 
 Some text.
 
-| solver | kind | 1 s: median / worst / no plan |
+| solver | kind | 1 s, E / best-known - 1: median / worst / no plan |
 |---|---|---|
 | `a` | learner | 1.00% / 2.00% / 0 |
 | `b` | heuristic | 3.00% / 4.00% / 2 |
@@ -46,7 +46,7 @@ Reproduced under 1 of 4 readings: `paper`.
 def test_figures_are_read_where_the_rows_say_and_a_missing_one_is_named():
     r = Report("r.md", REPORT)
     assert r.bullet("1-120 sensors proven optimal") == "3 of 4 (missed: `x` 1.00%)"
-    assert r.cell("Median and worst gap", "1 s: median / worst / no plan", solver="b") == "3.00% / 4.00% / 2"
+    assert r.cell("Median and worst gap", "1 s, E / best-known - 1: median / worst / no plan", solver="b") == "3.00% / 4.00% / 2"
     assert r.cell("Median and worst gap", "kind", solver="a") == "learner"
     assert r.after("1. Best response") == "Reproduced under 1 of 4 readings: `paper`."
     with pytest.raises(HeadlineError, match="r.md.*no row"):

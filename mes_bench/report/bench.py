@@ -12,10 +12,15 @@ from mes_bench.report.format import fmt_time
 
 #: ``extra_info`` keys shown as columns, in this order of preference (at most :data:`EXTRA_COLUMNS` per
 #: group, those most of its benchmarks have); the JSON file keeps every key.
-EXTRA_PREFERENCE = ("solver", "sizes", "time_limit_s", "status", "gap", "proven_gap", "median_gap", "max_gap",
-                    "energy_j", "acceptable", "segments_planned", "peak_bytes", "estimate_bytes", "peak_rss_mb",
+EXTRA_PREFERENCE = ("solver", "sizes", "time_limit_s", "status", "delta", "above_opt", "proven_gap",
+                    "above_best_known", "median_above_opt", "max_above_opt", "energy_j", "acceptable", "segments_planned", "peak_bytes", "estimate_bytes", "peak_rss_mb",
                     "stopped_by", "meets_target")
 EXTRA_COLUMNS = 5
+#: Column headers of the gap keys, each naming its gap (docs/running.md: Delta, bound gap, ratio); other keys
+#: are their own header.
+EXTRA_HEADERS = {"delta": "Delta to opt.", "above_opt": "E / opt - 1", "proven_gap": "bound gap (proven)",
+                 "above_best_known": "E / best-known - 1", "median_above_opt": "median E / opt - 1",
+                 "max_above_opt": "max E / opt - 1"}
 #: The solver's own time, where a benchmark times a whole process (one round): shown as the headline.
 OWN_TIME_KEYS = ("wall_s", "solve_s")
 
@@ -109,7 +114,7 @@ def render(data: dict, source: str = "", out: str | None = None, written_by: str
         own = any(_own_time(b) is not None for b in items)
         lines.append(f"## {group}")
         lines.append("")
-        head = ["benchmark", "time"] + (["process"] if own else []) + ["IQR", "min", "rounds"] + extra
+        head = ["benchmark", "time"] + (["process"] if own else []) + ["IQR", "min", "rounds"] + [EXTRA_HEADERS.get(k, k) for k in extra]
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "---|" * len(head))
 

@@ -138,7 +138,7 @@ def _best_learner(r: Report) -> tuple[str, ...]:
         raise HeadlineError(f"{r.path}: none of the paper's learners ({', '.join(PAPER_LEARNERS)}) under {_GAPS!r}")
 
     def median(s):
-        m = rows[s]["10 s: median / worst / no plan"].split("/")[0].strip().rstrip("%")
+        m = rows[s]["10 s, E / best-known - 1: median / worst / no plan"].split("/")[0].strip().rstrip("%")
         return float(m) if m not in ("-", "") else float("inf")
 
     return (min(have, key=median),)
@@ -149,7 +149,7 @@ def _gaps(solvers: Callable[[Report], tuple[str, ...]] | tuple[str, ...], scope:
         out = []
         for s in (solvers(r) if callable(solvers) else solvers):
             kind = r.cell(_GAPS, "kind", solver=s)
-            at = [r.cell(_GAPS, f"{b} s: median / worst / no plan", solver=s)
+            at = [r.cell(_GAPS, f"{b} s, E / best-known - 1: median / worst / no plan", solver=s)
                   for b in (1, 10)]
             out.append(f"`{s}` ({kind}) {_median_worst(at[0])} at 1 s, {_median_worst(at[1])} at 10 s")
         return "; ".join(out) + (f" ({_scope(r)})" if scope else "")
@@ -179,7 +179,7 @@ def _learners_at_scale(r: Report) -> str:
         raise HeadlineError(f"{r.path}: no single '(best)' learner at {n} sensors under {head!r}")
     b = best[0]
     return (f"at {n} sensors (m_max {m}) the best of them is {b['learner'].replace(' (best)', '')}, "
-            f"{b['gap to bound']} above the bound and {b['speed-up to 1%']} faster than `branch-price` to a "
+            f"{b['bound gap']} above the bound and {b['speed-up to 1%']} faster than `branch-price` to a "
             f"proven 1%; the closest to the bound there is "
             f"{r.cell('Best solver per size', 'closest to the bound', m_max=m, sensors=n)}")
 

@@ -179,8 +179,8 @@ def write_library_report(run_dir: str | Path, lib_dir: str | Path, out_dir: str 
               "(stopped on the time limit; the column says what the enumeration found). At 10 s: the plan the run "
               "held 10 s in, above the best-known value (read off the run's gap trace; a run with a 10 s limit "
               "differs, since the start plan's share and the MIPs' follow the limit).", "",
-              "| instance | N x M, m_max | status | plan (J) | bound (J) | proven gap | wall (s) | how | cuts | nodes "
-              "| at 10 s | enumeration |",
+              "| instance | N x M, m_max | status | plan (J) | bound (J) | proven bound gap | wall (s) | how | cuts | nodes "
+              "| at 10 s, E / best-known - 1 | enumeration |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['instance']} | {r['n_robots']} x {r['n_sensors']}, {r['m_max']} | {r['status']} | "

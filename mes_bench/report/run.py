@@ -172,18 +172,18 @@ def _optimum_lines(g: pd.DataFrame, library_reference: dict | None = None) -> li
     return lines
 
 
-_GAP_HEADERS = {"team optimum": "gap to the team optimum",
-                "partition optimum": "gap to the best plan within the partition",
-                "library optimum": "gap to the library's proven optimum",
-                "library bound": "gap to the library's best bound (at most)"}
+_GAP_HEADERS = {"team optimum": "Delta to the team optimum",
+                "partition optimum": "Delta to the best plan within the partition",
+                "library optimum": "Delta to the library's proven optimum",
+                "library bound": "bound gap to the library's best bound"}
 
 
 def _gap_header(s: pd.DataFrame) -> str:
-    """The gap column's header: which proven value the gaps of this table are against."""
+    """The gap column's header: which gap (docs/running.md) against which proven value."""
     refs = {r for r in s["reference"] if r} if "reference" in s else set()
     if len(refs) == 1:
-        return _GAP_HEADERS.get(next(iter(refs)), f"gap to the {next(iter(refs))}")
-    return "gap"
+        return _GAP_HEADERS.get(next(iter(refs)), f"Delta to the {next(iter(refs))}")
+    return "Delta (bound gap where only a bound is known)"
 
 
 def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: str | None,

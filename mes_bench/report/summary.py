@@ -307,7 +307,8 @@ def definitions(a: Across) -> list[str]:
 
 def table_lines(a: Across) -> list[str]:
     """The summary table per solver."""
-    head = ["solver", "kind", "solved", "median gap", "worst gap", "wall / reference (geo. mean)", "wins", "fastest"]
+    head = ["solver", "kind", "solved", "median Delta", "worst Delta", "wall / reference (geo. mean)", "wins",
+            "fastest"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
     for _, r in a.table.iterrows():
         solved = f"{r['solved']}/{r['n']}" + (f" (ran on {r['ran']})" if r["ran"] < r["n"] else "")
@@ -334,7 +335,7 @@ def family_lines(a: Across) -> list[str]:
     if len(families) < 2:
         return []
     head = ["solver", *[f"{md_text(f)} ({int((fam == f).sum())})" for f in families]]
-    lines = ["Per family (instances solved, median gap over the family's instances):", "",
+    lines = ["Per family (instances solved, median Delta over the family's instances):", "",
              "| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
     for e in a.table["entry"]:
         cells = []

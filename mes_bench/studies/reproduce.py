@@ -224,7 +224,7 @@ def _ms(s: float) -> str:
 def case_table(s: pd.DataFrame, res: CaseResult, case: str) -> list[str]:
     paper = PAPER_NUMBERS.get(case, {})
     ex = list(res.exact)
-    head = ["learner", "utility", "reading", "acceptable", "energy (J), median [min, max]", "gap, median [IQR]",
+    head = ["learner", "utility", "reading", "acceptable", "energy (J), median [min, max]", "Delta, median [IQR]",
             "converged at, median (max)", "wall, median"] + [f"speed-up vs `{n}`" for n in ex] + ["paper"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
     en = res.enumeration

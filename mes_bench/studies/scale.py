@@ -413,7 +413,7 @@ def render_reference(ref: pd.DataFrame, limits) -> list[str]:
         part = ref[ref["m_max"] == k]
         L.append(f"### m_max = {k}")
         L.append("")
-        L.append("| sensors | robots | oracle only | `branch-price` | bound (J) | proven gap | time (s) | "
+        L.append("| sensors | robots | oracle only | `branch-price` | bound (J) | proven bound gap | time (s) | "
                  "to 1% (s) | segments planned | planning (s) |")
         L.append("|---|---|---|---|---|---|---|---|---|---|")
         for M, g in part.groupby("n_sensors"):
@@ -442,7 +442,7 @@ def render_reference(ref: pd.DataFrame, limits) -> list[str]:
                              f"{_fmt_x(r['speedup_opt'], r['opt_censored'])} / {_fmt_x(r['speedup_1pct'], r['pct_censored'])}")
             L.append(f"| {M} | " + " | ".join(cells) + " |")
         L.append("")
-        L.append("Cells: median wall time, median gap to the bound, speed-up to optimality / to a 1% proven gap.")
+        L.append("Cells: median wall time, median bound gap (E - bound) / E, speed-up to optimality / to a 1% proven gap.")
         L.append("")
     L.extend(best_learners(ref))
     L.extend(paper_learners_at_largest(ref))
@@ -460,7 +460,7 @@ def best_learners(ref: pd.DataFrame, within: float = 0.02) -> list[str]:
          "Each solver is named with its kind: `learner` (game-theoretic, as in the paper), `local-search`, "
          "`heuristic`.", "",
          f"| m_max | sensors | closest to the bound | its speed-up to 1% | fastest within {100 * within:g}% | "
-         "its gap, speed-up to 1% |", "|---|---|---|---|---|---|"]
+         "its bound gap, speed-up to 1% |", "|---|---|---|---|---|---|"]
     for (k, M), g in ref.groupby(["m_max", "n_sensors"], sort=True):
         g = g[np.isfinite(g["gap_bound"])]
         if g.empty:
@@ -487,7 +487,7 @@ def paper_learners_at_largest(ref: pd.DataFrame) -> list[str]:
          "The learners the paper names (`kind` learner), at the largest size of each `m_max`: median wall time, "
          "median gap to the bound, speed-up over `branch-price` to optimality and to a 1% proven gap. **Best**: "
          "the one closest to the bound.", "",
-         "| m_max | sensors | learner | wall (s) | gap to bound | speed-up to opt. | speed-up to 1% |",
+         "| m_max | sensors | learner | wall (s) | bound gap | speed-up to opt. | speed-up to 1% |",
          "|---|---|---|---|---|---|---|"]
     for k, g in part.groupby("m_max", sort=True):
         top = g[g["n_sensors"] == g["n_sensors"].max()]

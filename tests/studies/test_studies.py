@@ -83,7 +83,7 @@ def test_bench_report(tmp_path, capsys):
              "commit_info": {"id": "abc", "dirty": False}, "datetime": "now",
              "benchmarks": [
                  {"name": "test_a", "group": "g1", "stats": {"median": 0.002, "iqr": 0.0001, "min": 0.0019, "rounds": 5},
-                  "extra_info": {"gap": 0.01}},
+                  "extra_info": {"delta": 0.01}},
                  {"name": "test_b", "group": "g1", "stats": {"median": 0.0005, "iqr": 0.0, "min": 0.0004, "rounds": 9},
                   "extra_info": {}}]}
     path = tmp_path / "b.json"
@@ -91,7 +91,8 @@ def test_bench_report(tmp_path, capsys):
     assert main(["bench-report", str(path)]) == 0
     out = capsys.readouterr().out
     assert "## g1" in out and out.index("`test_b`") < out.index("`test_a`")
-    assert "| benchmark | time | IQR | min | rounds | gap |" in out and "| 5 | 0.01 |" in out  # extra keys as columns
+    # extra keys as columns, a gap's header naming which gap it is
+    assert "| benchmark | time | IQR | min | rounds | Delta to opt. |" in out and "| 5 | 0.01 |" in out
     # the header states the commands that write and render such a file (the reports' README test reads them)
     assert f"`pytest benchmarks --benchmark-only --benchmark-json={path}`" in out
     assert main(["bench-report", str(path), "--out", str(tmp_path / "b.md")]) == 0
