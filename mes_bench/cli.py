@@ -295,7 +295,7 @@ def cmd_run(args) -> int:
                            max_iter=args.max_iter, planner=args.planner, energy_engine=args.energy_engine,
                            cache_dir=args.cache_dir,
                            use_cache=not args.no_cache, figures=not args.no_figures,
-                           partition=args.partition, jobs=args.jobs, scheduler=args.scheduler,
+                           partition=args.partition, groups=args.groups, jobs=args.jobs, scheduler=args.scheduler,
                            memory_limit_bytes=args.memory_limit, isolate=args.isolate, oracle=args.oracle)
     except ValueError as exc:
         _err(str(exc))
@@ -669,7 +669,7 @@ def cmd_schema(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from mes_bench import __version__
-    from mes_bench.bench.config import ISOLATION, ORACLE_STARTS, PARTITIONS
+    from mes_bench.bench.config import GROUPS, ISOLATION, ORACLE_STARTS, PARTITIONS
     from mes_bench.bench.memory import DEFAULT_MEMORY_LIMIT
     from mes_bench.energy.engines import DEFAULT_ENGINE
     from mes_bench.families import FAMILIES
@@ -767,6 +767,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--partition", default="voronoi", choices=list(PARTITIONS),
                     help="teams with a comm_range: voronoi solves each communication group alone (default), "
                          "none the whole team, both both (the report gives the price of partitioning)")
+    sp.add_argument("--groups", default="clique", choices=list(GROUPS),
+                    help="a communication group (the paper's 'fully connected'): clique, robots all in range of "
+                         "each other (default), or component, robots that reach each other by relay")
     sp.add_argument("--jobs", type=_positive_int, default=1, help="cells run at once in local processes (default 1)")
     sp.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run cells on a Dask scheduler")
     sp.add_argument("--memory-limit", type=_memory_limit, default=DEFAULT_MEMORY_LIMIT, metavar="SIZE",

@@ -12,10 +12,16 @@ the groups' plans. The steps, each a function here:
 
 1. :func:`communication_graph`: robots within ``comm_range`` metres of each other
    (inclusive) are linked; without ``comm_range`` every pair is linked.
-2. :func:`clique_cover`: groups whose communication graph is complete (a clique cover,
-   found by DSATUR colouring of the complement graph; see its docstring for the guarantee),
-   and :func:`clique_cover_lower_bound`, a certificate of how far it can be from the
-   minimum.
+2. :func:`team_groups`: the groups, under one of two readings of the paper's "robots whose
+   communication graph is fully connected" (:data:`GROUPINGS`):
+
+   * ``clique`` (the default): every two robots of a group are linked, so a group talks
+     directly; :func:`clique_cover` finds such groups (DSATUR colouring of the complement
+     graph; see its docstring for the guarantee), and :func:`clique_cover_lower_bound` is a
+     certificate of how far the cover can be from the minimum;
+   * ``component``: a group is a connected component of the graph (its robots can relay
+     messages), :func:`connected_groups`; fewer, larger groups than cliques, and the same
+     ones wherever every component is a clique.
 3. :func:`convex_hull`: a group's hull, a shapely ``Point``, ``LineString`` or ``Polygon``.
 4. :func:`hull_distances` and :func:`nearest_group`: each sensor goes to the group whose
    hull is nearest (exact point-to-geometry distance; ties to the lowest group index).
@@ -53,6 +59,8 @@ DEFAULT_BOUNDARY_CELLS = 300
 MARGIN_FRACTION = 0.1
 #: Smallest bounding-box margin, metres.
 MIN_MARGIN_M = 1.0
+#: The readings of "a group's communication graph is fully connected" (:func:`team_groups`).
+GROUPINGS = ("clique", "component")
 
 
 class PlanError(ValueError):
@@ -160,6 +168,8 @@ class Partition:
     cover_lower_bound
         No clique cover of the communication graph has fewer groups than this
         (:func:`clique_cover_lower_bound`).
+    reading
+        How the groups were formed (:data:`GROUPINGS`): ``clique`` or ``component``.
     bbox
         ``(xmin, ymin, xmax, ymax)`` (m) of the region the boundaries are traced in.
     boundaries
@@ -174,6 +184,7 @@ class Partition:
     cover_lower_bound: int
     bbox: tuple[float, float, float, float]
     boundaries: tuple[Boundary, ...]
+    reading: str = "clique"
 
     def to_dict(self) -> dict:
         """A JSON-ready form (hulls as WKT; the groups' sub-instances are left out): what a run
@@ -187,7 +198,7 @@ class Partition:
             "assignment": list(self.assignment),
             "moves": [{"sensor": m.sensor, "from_group": m.from_group, "to_group": m.to_group,
                        "distance_m": m.distance_m, "nearest_distance_m": m.nearest_distance_m} for m in self.moves],
-            "cover_lower_bound": self.cover_lower_bound, "bbox": list(self.bbox),
+            "cover_lower_bound": self.cover_lower_bound, "reading": self.reading, "bbox": list(self.bbox),
             "boundaries": [{"groups": list(b.groups), "xy": np.asarray(b.xy, dtype=float).tolist()}
                            for b in self.boundaries],
         }
@@ -208,7 +219,8 @@ class Partition:
                                     float(m["nearest_distance_m"])) for m in data["moves"]),
                    cover_lower_bound=int(data["cover_lower_bound"]), bbox=tuple(float(x) for x in data["bbox"]),
                    boundaries=tuple(Boundary((int(b["groups"][0]), int(b["groups"][1])), np.asarray(b["xy"], dtype=float))
-                                    for b in data["boundaries"]))
+                                    for b in data["boundaries"]),
+                   reading=str(data.get("reading", "clique")))
 
 
 # ---------------------------------------------------------------------------------------
@@ -308,6 +320,22 @@ def clique_cover(graph: nx.Graph) -> list[tuple[int, ...]]:
         saturation[newly] += 1
     cliques = [tuple(int(i) for i in np.flatnonzero(group_of == g)) for g in range(n_groups)]
     return sorted(cliques)
+
+
+def connected_groups(graph: nx.Graph) -> list[tuple[int, ...]]:
+    """The connected components of the communication graph, each sorted, sorted by their smallest node:
+    the ``component`` reading of a group (robots that can reach each other, directly or by relay)."""
+    return sorted(tuple(sorted(int(i) for i in c)) for c in nx.connected_components(graph))
+
+
+def team_groups(graph: nx.Graph, reading: str = "clique") -> list[tuple[int, ...]]:
+    """The communication groups under ``reading`` (:data:`GROUPINGS`): :func:`clique_cover` or
+    :func:`connected_groups`."""
+    if reading == "clique":
+        return clique_cover(graph)
+    if reading == "component":
+        return connected_groups(graph)
+    raise ValueError(f"unknown grouping {reading!r}; known: {', '.join(GROUPINGS)}")
 
 
 def clique_cover_lower_bound(graph: nx.Graph) -> int:
@@ -551,16 +579,19 @@ def _sub_instance(instance: Instance, index: int, robots: Sequence[int], sensors
     return parse_instance(data, source=f"group {index} of {instance.name or 'instance'}")
 
 
-def split(instance: Instance, *, boundary_cells: int | None = DEFAULT_BOUNDARY_CELLS) -> Partition:
+def split(instance: Instance, *, groups: str = "clique",
+          boundary_cells: int | None = DEFAULT_BOUNDARY_CELLS) -> Partition:
     """Split ``instance`` into communication groups, each with its region's sensors.
 
-    Communication graph, clique cover, convex hulls, nearest-hull assignment, capacity
-    rebalancing and one sub-instance per group with sensors (see the module docstring).
+    Communication graph, groups (:func:`team_groups`), convex hulls, nearest-hull assignment,
+    capacity rebalancing and one sub-instance per group with sensors (see the module docstring).
 
     Parameters
     ----------
     instance
         A validated instance.
+    groups
+        The reading of a group (:data:`GROUPINGS`): ``clique`` (default) or ``component``.
     boundary_cells
         Raster resolution for :attr:`Partition.boundaries` (see
         :func:`voronoi_boundaries`); ``None`` skips them (only drawing needs them).
@@ -574,8 +605,9 @@ def split(instance: Instance, *, boundary_cells: int | None = DEFAULT_BOUNDARY_C
     ValueError
         If ``robots x m_max < sensors`` (a validated instance never has this).
     """
+    reading = groups
     graph = communication_graph(instance)
-    cliques = clique_cover(graph)
+    cliques = team_groups(graph, reading)
     xy = instance.robot_poses()[:, :2]
     hulls = [convex_hull(xy[list(c)]) for c in cliques]
     distances = hull_distances(instance.sensor_xy(), hulls)
@@ -594,7 +626,7 @@ def split(instance: Instance, *, boundary_cells: int | None = DEFAULT_BOUNDARY_C
     return Partition(groups=tuple(groups), links=tuple(sorted((int(i), int(j)) for i, j in graph.edges)),
                      nearest=tuple(int(g) for g in nearest), assignment=tuple(int(g) for g in assignment),
                      moves=tuple(moves), cover_lower_bound=clique_cover_lower_bound(graph),
-                     bbox=bbox, boundaries=boundaries)
+                     bbox=bbox, boundaries=boundaries, reading=reading)
 
 
 def plan_issues(instance: Instance, plan: Mapping[str, Sequence[str]]) -> list[str]:

@@ -210,3 +210,24 @@ def test_analyze_command(capsys):
     out = capsys.readouterr().out
     assert "exact potential game (with the game's potential): no; counterexample:" in out
     assert "generalized ordinal potential exists: no" in out
+
+
+def test_run_groups_component_reaches_the_split_and_a_bad_reading_is_exit_2(tmp_path, capsys):
+    """``--groups component``: the run's groups are the communication graph's connected components."""
+    from mes_bench.fileio import atomic_write_text
+    from mes_bench.generate import generate_instance
+    from mes_bench.partition import communication_graph, connected_groups
+
+    inst = generate_instance(8, 16, 3, seed=4, comm_range=8.0, name="split8")
+    path = tmp_path / "split8.json"
+    atomic_write_text(path, inst.to_json())
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--solvers", "greedy", "--planner", "turn-line", "--groups", "component",
+                 "--no-figures", "--quiet", "--out", str(out)]) == 0
+    groups = pd.read_csv(out / "groups.csv")
+    comps = connected_groups(communication_graph(inst))
+    assert groups["group"].nunique() == sum(1 for c in comps) and len(comps) == 3  # cliques: 5
+    with pytest.raises(SystemExit) as exc:
+        main(["run", str(path), "--groups", "cliques", "--out", str(tmp_path / "bad")])
+    assert exc.value.code == 2 and "invalid choice: 'cliques'" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()

@@ -16,11 +16,13 @@ from hypothesis import strategies as st
 
 from mes_bench.instance import parse_instance
 from mes_bench.partition import (
+    Partition,
     Move,
     PlanError,
     clique_cover,
     clique_cover_lower_bound,
     communication_graph,
+    connected_groups,
     merge_plans,
     plan_issues,
     rebalance,
@@ -264,6 +266,60 @@ def test_a_team_that_cannot_visit_every_sensor_is_an_error():
     inst = make_instance([(0, 0)], [(1, 1), (2, 2)], 2)
     with pytest.raises(ValueError, match="no plan visits every sensor"):
         split(inst.model_copy(update={"m_max": 1}))
+
+
+def chain_and_pair():
+    """Drawn by hand: A0 - A1 - A2 a chain 4 m apart (A0 and A2 8 m apart, out of the 5 m range), and
+    A3 - A4 a linked pair 30 m away. Cliques: {A0, A1}, {A2}, {A3, A4} (DSATUR takes the robots with
+    the fewest links first: A0 opens a group, A1 joins it, A2 cannot); components: {A0, A1, A2}, {A3, A4}."""
+    robots = [(0, 0), (4, 0), (8, 0), (38, 0), (38, 4)]
+    sensors = [(1, 3), (5, 3), (9, 3), (7, -3), (36, 2), (40, 2)]
+    return make_instance(robots, sensors, 2, comm_range=5.0)
+
+
+def test_the_component_reading_joins_robots_that_relay():
+    inst = chain_and_pair()
+    graph = communication_graph(inst)
+    assert sorted(graph.edges) == [(0, 1), (1, 2), (3, 4)]
+    assert clique_cover(graph) == [(0, 1), (2,), (3, 4)]
+    assert connected_groups(graph) == [(0, 1, 2), (3, 4)]
+    clique, component = split(inst, boundary_cells=None), split(inst, groups="component", boundary_cells=None)
+    assert (clique.reading, component.reading) == ("clique", "component")
+    assert [g.robots for g in clique.groups] == [(0, 1), (2,), (3, 4)]
+    assert [g.robots for g in component.groups] == [(0, 1, 2), (3, 4)]
+    # the chain's four sensors go to its one group, the far pair's two to the other; capacities follow
+    assert [g.sensors for g in component.groups] == [(0, 1, 2, 3), (4, 5)]
+    assert [g.capacity for g in component.groups] == [6, 4]
+    assert component.groups[0].instance.robot_ids == ["A0", "A1", "A2"]
+    # the reading survives the run's record
+    again = Partition.from_dict(component.to_dict(), inst)
+    assert again.reading == "component" and [g.robots for g in again.groups] == [(0, 1, 2), (3, 4)]
+    with pytest.raises(ValueError, match="unknown grouping"):
+        split(inst, groups="components")
+
+
+@settings(max_examples=60, deadline=None)
+@given(layouts())
+def test_components_are_the_unions_of_linked_cliques(instance):
+    """Every component is a union of cliques of the cover, no link joins two components, and each
+    component is connected (checked by a breadth-first search of our own)."""
+    graph = communication_graph(instance)
+    comps = connected_groups(graph)
+    assert sorted(i for c in comps for i in c) == list(range(instance.n_robots))
+    where = {i: k for k, c in enumerate(comps) for i in c}
+    assert all(where[i] == where[j] for i, j in graph.edges)
+    for c in comps:
+        seen, todo = {c[0]}, [c[0]]
+        while todo:
+            v = todo.pop()
+            for w in graph.neighbors(v):
+                if w not in seen:
+                    seen.add(w)
+                    todo.append(w)
+        assert seen == set(c)
+    for clique in clique_cover(graph):
+        assert len({where[i] for i in clique}) == 1
+    assert len(comps) <= len(clique_cover(graph))
 
 
 def test_split_is_deterministic():

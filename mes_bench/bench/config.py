@@ -12,6 +12,8 @@ from mes_bench.solving.contract import Budget
 
 #: Ways to treat an instance's communication range (``--partition``).
 PARTITIONS = ("none", "voronoi", "both")
+#: Readings of a communication group (``--groups``; :data:`mes_bench.partition.GROUPINGS`).
+GROUPS = ("clique", "component")
 #: Where cells run (``--isolate``): "auto" runs a cell in a child process when its memory
 #: estimate is large or it crashed its process before, "always" every cell, "never" none.
 ISOLATION = ("auto", "always", "never")
@@ -69,6 +71,8 @@ class RunConfig:
     #: applies to instances with a comm_range: "voronoi" solves each communication group alone,
     #: "none" the whole team, "both" both (the report gives the price of partitioning)
     partition: str = "voronoi"
+    #: a communication group is a clique of the graph ("clique") or a connected component ("component")
+    groups: str = "clique"
     jobs: int = 1
     scheduler: object = None  # a Dask scheduler address or Client
     #: a cell whose estimated memory exceeds this (bytes) is skipped; ``None``: no limit
@@ -96,6 +100,8 @@ class RunConfig:
             raise ValueError(f"unknown energy engine {self.energy_engine!r}; known: {', '.join(ENGINES)}")
         if self.partition not in PARTITIONS:
             raise ValueError(f"unknown partition {self.partition!r}; known: {', '.join(PARTITIONS)}")
+        if self.groups not in GROUPS:
+            raise ValueError(f"unknown grouping {self.groups!r}; known: {', '.join(GROUPS)}")
         if int(self.jobs) < 1:
             raise ValueError(f"jobs must be >= 1, got {self.jobs}")
         if self.memory_limit_bytes is not None and not int(self.memory_limit_bytes) >= 1:

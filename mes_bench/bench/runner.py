@@ -152,7 +152,8 @@ def prepare(loaded, config: RunConfig, on_table: Callable[[str], None] | None = 
             from mes_bench.partition import DEFAULT_BOUNDARY_CELLS, split
 
             # the boundaries are only drawn: traced once here when the run draws figures
-            part = split(inst, boundary_cells=DEFAULT_BOUNDARY_CELLS if config.figures else None)
+            part = split(inst, groups=config.groups,
+                         boundary_cells=DEFAULT_BOUNDARY_CELLS if config.figures else None)
             groups = [(g.instance, g.index, part) for g in part.groups if g.instance is not None]
             units = groups if config.partition == "voronoi" else units + groups
         planned.append((f, inst, units))

@@ -104,7 +104,8 @@ def partition_figure(instance: Instance, partition: Partition, path: str | Path,
     ax.legend(handles=handles, fontsize=8, loc="upper right", framealpha=0.9)
     if title is None:
         rng = "none" if instance.comm_range is None else f"{instance.comm_range:g} m"
-        title = (f"{instance.name}: {len(partition.groups)} groups (comm range {rng}), "
+        kind = "cliques" if partition.reading == "clique" else "connected components"
+        title = (f"{instance.name}: {len(partition.groups)} groups, {kind} (comm range {rng}), "
                  f"{len(partition.moves)} sensors moved")
     ax.set_title(title, fontsize=10)
     return save_figure(fig, path)

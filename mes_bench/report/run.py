@@ -268,8 +268,11 @@ def group_section(name: str, part, groups: pd.DataFrame | None, fig_rel: str | N
     A group's optimum is the optimum of that group's own problem (its robots, its sensors);
     their sum is the best plan within the partition, never the team's optimum.
     """
-    lines = [f"Split into {len(part.groups)} fully connected communication groups (clique cover, lower bound "
-             f"{part.cover_lower_bound}); each group with sensors was solved on its own. A group's optimum is "
+    how = (f"cliques: every two robots of a group in range; a clique cover, no cover has fewer than "
+           f"{part.cover_lower_bound}" if part.reading == "clique" else
+           "connected components: robots that reach each other, directly or by relay (`--groups component`)")
+    lines = [f"Split into {len(part.groups)} communication groups ({how}); each group with sensors was solved on "
+             f"its own. A group's optimum is "
              "that of its own robots and sensors; their sum is the best plan within the partition, not the "
              "whole team's optimum.", ""]
     lines.append("| group | robots | sensors | capacity | the group's optimum (J) | proved by |")

@@ -439,13 +439,19 @@ def claims(results: dict[str, CaseResult], summaries: dict[str, pd.DataFrame],
 
 
 def groups_figure(path: Path, seed: int) -> tuple[Path, str]:
-    """Fig. 1: a team split into communication groups with generalized Voronoi regions."""
+    """Fig. 1: a team split into communication groups with generalized Voronoi regions, under both readings
+    of "fully connected" (:data:`mes_bench.partition.GROUPINGS`): ``path`` (cliques) and, beside it,
+    ``<stem>_component.png`` (connected components)."""
 
     inst = generate_instance(12, 30, 3, seed=seed, comm_range=9.0, name="fig1_demo")
-    part = split(inst)
-    partition_figure(inst, part, path)
+    parts = {reading: split(inst, groups=reading) for reading in ("clique", "component")}
+    partition_figure(inst, parts["clique"], path)
+    partition_figure(inst, parts["component"], path.with_name(f"{path.stem}_component.png"))
+    sizes = {r: ", ".join(str(len(g.robots)) for g in p.groups) for r, p in parts.items()}
     return path, (f"generated instance (12 robots, 30 sensors, communication range 9 m, seed {seed}) split into "
-                  f"{len(part.groups)} fully connected groups")
+                  f"{len(parts['clique'].groups)} cliques (robots {sizes['clique']}; left, the default) and into "
+                  f"{len(parts['component'].groups)} connected components (robots {sizes['component']}; right, "
+                  "`--groups component`): the paper's \"communication graph is fully connected\" reads either way")
 
 
 # -- the whole reproduction ------------------------------------------------------------------
@@ -575,7 +581,7 @@ def render(results, summaries, frames, seeds, fig1_note: str, elapsed: float, ac
         L.append("")
     L.append("## Figures")
     L.append("")
-    L.append("![Fig. 1](figures/fig1_groups.png)")
+    L.append("![Fig. 1, cliques](figures/fig1_groups.png) ![Fig. 1, connected components](figures/fig1_groups_component.png)")
     L.append("")
     L.append(f"Fig. 1, splitting a team into communication groups and generalized Voronoi regions: {fig1_note}. "
              "The paper's cases have no communication range (one group).")

@@ -122,10 +122,24 @@ def test_partitioned_team_rows_add_up(tmp_path):
         assert sorted(s for r in routes.values() for s in r) == sorted(inst.sensor_ids)
     assert team.loc[team["solver"] == "milp", "gap"].iloc[0] == 0
     text = (out / "report.md").read_text()
-    assert "fully connected communication groups" in text and "_groups.png" in text
+    assert "communication groups (cliques: every two robots of a group in range" in text and "_groups.png" in text
     # with --partition none the same instance is one problem (and no worse: groups only restrict it)
     run([path], RunConfig(solvers=["milp"], partition="none", figures=False, planner="turn-line"), tmp_path / "whole",
         progress=False)
     whole = pd.read_csv(tmp_path / "whole" / "results.csv")
     assert whole["groups"].iloc[0] == 1
     assert whole["energy_j"].iloc[0] <= team.loc[team["solver"] == "milp", "energy_j"].iloc[0] + 1e-9
+    # --groups component: the groups are the graph's connected components, and the report says so
+    from mes_bench.partition import communication_graph, connected_groups
+
+    comps = connected_groups(communication_graph(inst))
+    run([path], RunConfig(solvers=["milp"], groups="component", figures=False, planner="turn-line"),
+        tmp_path / "comp", progress=False)
+    write_report(tmp_path / "comp")
+    cg = pd.read_csv(tmp_path / "comp" / "groups.csv")
+    ct = pd.read_csv(tmp_path / "comp" / "results.csv")
+    assert ct["groups"].iloc[0] == len(comps)
+    assert ct["energy_j"].iloc[0] == pytest.approx(cg["energy_j"].sum(), rel=1e-12)
+    assert whole["energy_j"].iloc[0] <= ct["energy_j"].iloc[0] + 1e-9
+    assert "connected components: robots that reach each other" in (tmp_path / "comp" / "report.md").read_text()
+

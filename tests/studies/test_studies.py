@@ -41,7 +41,8 @@ def test_reproduce_tiny_run(tmp_path):
     for n in (4, 5):
         caption = next(x for x in text.splitlines() if x.startswith(f"Fig. {n}, trajectories"))
         assert "the first run with an acceptable plan" in caption and "seed " in caption
-    for fig in ("fig1_groups", "fig2_case1_cost", "fig3_case2_cost", "fig4_case1_fp", "fig5_case2_jsfp"):
+    for fig in ("fig1_groups", "fig1_groups_component", "fig2_case1_cost", "fig3_case2_cost", "fig4_case1_fp",
+                "fig5_case2_jsfp"):
         assert png_ok(out / "figures" / f"{fig}.png") and f"figures/{fig}.png" in text
     df = pd.read_csv(out / "results.csv")
     assert set(df["instance"]) == {"case1", "case2"}
