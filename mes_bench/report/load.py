@@ -116,6 +116,17 @@ def load_results(path: str | Path) -> pd.DataFrame:
             bad(k, "acceptable", f"not true or false: {df['acceptable'][k]!r}")
     for k in df.index[df["acceptable"].map(_bool).fillna(False).astype(bool) & df["energy_j"].isna()]:
         bad(k, "energy_j", "empty for an acceptable plan")
+    for col in ("info", "options"):  # JSON objects that the reports read (empty: none)
+        for k, text in (df[col].items() if col in df else ()):
+            if isinstance(text, str) and text.strip():
+                try:
+                    ok = isinstance(json.loads(text), dict)
+                except ValueError:
+                    ok = False
+                if not ok:
+                    bad(k, col, f"not a JSON object: {text[:60]!r}")
+            elif not (text is None or isinstance(text, float) and math.isnan(text) or isinstance(text, str)):
+                bad(k, col, f"not a JSON object: {text!r}")
     if issues:
         more = len(issues) - MAX_ISSUES
         issues = issues[:MAX_ISSUES] + ([Issue("(file)", f"and {more} more issue(s)")] if more > 0 else [])
@@ -148,3 +159,13 @@ def record_references(record: dict) -> dict[str, dict]:
     """Instance -> the library reference a run record (``run.json``) holds for it, where it holds one."""
     return {name: e["library_reference"] for name, e in record.get("instances", {}).items()
             if isinstance(e, dict) and e.get("library_reference")}
+
+
+def info_reason(info) -> str:
+    """The ``reason`` a row's ``info`` (JSON text) records, e.g. why a solver was skipped; ``""`` without one
+    or for text that is not a JSON object."""
+    try:
+        reason = json.loads(info).get("reason") if isinstance(info, str) else None
+    except (ValueError, AttributeError):
+        reason = None
+    return str(reason) if reason else ""

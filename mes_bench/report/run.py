@@ -26,7 +26,7 @@ from mes_bench.fileio import atomic_write_text
 from mes_bench.instance import parse_instance
 from mes_bench.partition import Partition
 from mes_bench.provenance import now_utc
-from mes_bench.report.load import load_results, read_record, record_references
+from mes_bench.report.load import info_reason, load_results, read_record, record_references
 from mes_bench.results import REFERENCE_SOLVER, exact_disagreement, relative_gap
 from mes_bench.tours import tours_from_json
 from mes_bench.fileio import figure_stems
@@ -228,7 +228,7 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
         lines.append(f"- {md_code(e['solver'])} seed {e['seed']} failed: {md_text(e['error'])}")
     skipped = g[g["status"] == "skipped"]
     for _, e in skipped.drop_duplicates("solver").iterrows():
-        reason = json.loads(e["info"] or "{}").get("reason", "")
+        reason = info_reason(e["info"])
         lines.append(f"- {md_code(e['solver'])} skipped: {md_text(reason)}")
     if len(errs) or len(skipped):
         lines.append("")

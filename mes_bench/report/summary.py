@@ -36,7 +36,6 @@ Definitions (the report states them too):
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +45,7 @@ import pandas as pd
 
 from mes_bench.results import exact_disagreement, relative_gap
 from mes_bench.report.format import fmt_time, md_code, md_text
+from mes_bench.report.load import info_reason
 
 #: A run's report gets the section across instances from this many instances on.
 MIN_INSTANCES = 3
@@ -257,14 +257,8 @@ def across(df: pd.DataFrame, target_gap: float = TARGET_GAP, references: dict | 
 
 def _skip_reason(rows: pd.DataFrame) -> str:
     """The first skip reason recorded in the rows' ``info`` (``"skipped"`` without one)."""
-    for info in rows.get("info", pd.Series(dtype=object)):
-        try:
-            reason = json.loads(info).get("reason") if isinstance(info, str) else None
-        except (ValueError, AttributeError):
-            reason = None
-        if reason:
-            return str(reason)
-    return "skipped"
+    reasons = [r for r in map(info_reason, rows.get("info", pd.Series(dtype=object))) if r]
+    return reasons[0] if reasons else "skipped"
 
 
 def _pct(x: float) -> str:

@@ -151,6 +151,8 @@ def test_summary_command_writes_markdown_and_both_profiles(tmp_path, capsys):
     (lambda df: df.assign(energy_j=["lots"] + list(df["energy_j"][1:])), "line 2: energy_j", "not a number"),
     (lambda df: df.assign(kind=["magic"] + list(df["kind"][1:])), "line 2: kind", "unknown solver kind"),
     (lambda df: df.assign(acceptable=["maybe"] + list(df["acceptable"][1:])), "line 2: acceptable", "not true or false"),
+    (lambda df: df.assign(info=['{"reason": "cut'] + ["{}"] * (len(df) - 1)), "line 2: info", "not a JSON object"),
+    (lambda df: df.assign(options=["[1, 2]"] + ["{}"] * (len(df) - 1)), "line 2: options", "not a JSON object"),
 ])
 def test_summary_of_a_bad_results_table_exits_2_and_names_file_field_reason(tmp_path, capsys, edit, field, reason):
     run = tmp_path / "run"
