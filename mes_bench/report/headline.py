@@ -205,7 +205,7 @@ HEADLINE = (
     Row("The paper's learners at the same budgets (the best of them at 10 s)", "reports/anytime/report.md",
         _gaps(_best_learner)),
     Row("Instances where our best heuristic beats `pyvrp` (exact energies)", "reports/anytime/report.md", _contest),
-    Row("The paper's learners at scale: gap (E - bound) / E to `branch-price`'s bound", "reports/scale/report.md",
+    Row("The paper's learners at scale: bound gap (E - bound) / E to `branch-price`'s bound", "reports/scale/report.md",
         _learners_at_scale),
     Row("The seed paper's five claims: readings under which each is reproduced", "reports/paper/report.md", _claims),
 )
