@@ -651,7 +651,8 @@ def cmd_solvers(args) -> int:
     for name in solver_names():
         spec = solver_spec(name)
         opts = ", ".join(f"{k}={v!r}" for k, v in spec.defaults.items()) or "-"
-        print(f"{name:<18} {spec.kind:<10} {spec.description}  [options: {opts}]")
+        budgets = "; keeps battery budgets" if getattr(spec.cls, "honours_budgets", False) else ""
+        print(f"{name:<18} {spec.kind:<10} {spec.description}{budgets}  [options: {opts}]")
     return EXIT_OK
 
 

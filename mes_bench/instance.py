@@ -1,4 +1,4 @@
-"""Instance format v1: JSON, validated with pydantic, SI units.
+"""Instance formats v1 and v2: JSON, validated with pydantic, SI units.
 
 An instance file looks like::
 
@@ -45,7 +45,16 @@ field                           range                unit
 ``comm_range``                  ``(0, 1e7]``         m
 ``m_max``                       ``[1, 100000]``      sensors
 ``robots``, ``sensors``         1 to 100,000 items
+v2 ``robots[].battery_j``       ``(0, 1e18]``        J
+v2 ``sensors[].dwell_s``        ``[0, 1e6]``         s
+v2 ``sensors[].data_mb``        ``[0, 1e7]``         MB
+v2 ``download_mbps``            ``[1e-6, 1e6]``      Mbit/s
 ==============================  ===================  ==========
+
+Version 2 (``"schema_version": 2``) adds battery budgets and time at the sensors, all optional:
+a v1 file that uses one of them is refused with the field named; a sensor gives ``dwell_s`` or
+``data_mb``, not both, and ``data_mb`` needs the instance's ``download_mbps``
+(``docs/instance-format.md``).
 
 The ranges hold any wheeled robot from a desk toy to a truck (the defaults sit near
 their geometric middle) and keep every downstream quantity finite in float64: segments
@@ -86,7 +95,10 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstra
 from mes_bench.energy.model import DEFAULT_ENERGY, EnergyModel
 from mes_bench.errors import InputError, InputErrors, Issue
 
+#: The version the generators and importers write (the v2 fields are all optional; a file without them is v1).
 SCHEMA_VERSION = 1
+#: Every version this code reads: 1, and 2 (v1 plus battery budgets and time at the sensors).
+SCHEMA_VERSIONS = (1, 2)
 #: Two points closer than this (metres) are "the same point".
 SAME_POINT_M = 1e-6
 #: Default minimum turning radius of the car-like robot, metres (a Pioneer 3-DX-sized
@@ -116,6 +128,14 @@ TURN_RADIUS_RANGE_M = (1e-3, 1e3)
 LATERAL_ACCEL_RANGE_M_S2 = (1e-3, 1e3)
 #: Largest ``comm_range``, m (beyond the diagonal of the coordinate box: everyone talks).
 COMM_RANGE_MAX_M = 1e7
+#: v2: ``robots[].battery_j`` range, J (above 0; the top is far beyond any tour of the coordinate box).
+BATTERY_MAX_J = 1e18
+#: v2: ``sensors[].dwell_s`` range, s (0 to about 11.6 days).
+DWELL_MAX_S = 1e6
+#: v2: ``sensors[].data_mb`` range, MB (0 to 10 TB).
+DATA_MAX_MB = 1e7
+#: v2: ``download_mbps`` range, Mbit/s.
+RATE_RANGE_MBPS = (1e-6, 1e6)
 #: Most robots and most sensors in one instance (also the largest ``m_max``).
 MAX_ROBOTS = 100_000
 MAX_SENSORS = 100_000
@@ -154,20 +174,25 @@ class _Strict(BaseModel):
 
 
 class Robot(_Strict):
-    """A robot's start pose: position (m) and heading (rad, counter-clockwise from +x)."""
+    """A robot's start pose: position (m) and heading (rad, counter-clockwise from +x); v2: the most
+    energy one tour may use (``battery_j``, J; absent: unlimited)."""
 
     id: Id
     x: Coordinate
     y: Coordinate
     theta: Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi, description="rad")]
+    battery_j: Annotated[float, Field(gt=0, le=BATTERY_MAX_J, description="J")] | None = None
 
 
 class Sensor(_Strict):
-    """A wireless sensor node at a fixed position (m)."""
+    """A wireless sensor node at a fixed position (m); v2: the time a robot stops there, given as
+    ``dwell_s`` (s) or as the data to download, ``data_mb`` (MB, at the instance's ``download_mbps``)."""
 
     id: Id
     x: Coordinate
     y: Coordinate
+    dwell_s: Annotated[float, Field(ge=0, le=DWELL_MAX_S, description="s")] | None = None
+    data_mb: Annotated[float, Field(ge=0, le=DATA_MAX_MB, description="MB")] | None = None
 
 
 class EnergyParams(_Strict):
@@ -204,9 +229,9 @@ class VehicleParams(_Strict):
 
 
 class Instance(_Strict):
-    """A validated instance (schema version 1)."""
+    """A validated instance (schema version 1 or 2)."""
 
-    schema_version: Literal[1]
+    schema_version: Literal[1, 2]
     name: Annotated[str, StringConstraints(min_length=1, max_length=200), AfterValidator(_printable)] | None = None
     robots: Annotated[list[Robot], Field(min_length=1, max_length=MAX_ROBOTS)]
     sensors: Annotated[list[Sensor], Field(min_length=1, max_length=MAX_SENSORS)]
@@ -214,6 +239,8 @@ class Instance(_Strict):
     energy: EnergyParams = EnergyParams()
     vehicle: VehicleParams = VehicleParams()
     comm_range: Annotated[float, Field(gt=0, le=COMM_RANGE_MAX_M, description="m")] | None = None
+    download_mbps: Annotated[float, Field(ge=RATE_RANGE_MBPS[0], le=RATE_RANGE_MBPS[1],
+                                          description="Mbit/s")] | None = None
 
     # -- convenient arrays (cheap, derived) ------------------------------------------
     @property
@@ -243,9 +270,38 @@ class Instance(_Strict):
     def energy_model(self) -> EnergyModel:
         return self.energy.model()
 
+    # -- v2: budgets and time at the sensors -------------------------------------------
+    def dwell_s(self) -> np.ndarray:
+        """``(M,)`` seconds a robot stops at each sensor: its ``dwell_s``, else ``data_mb`` x 8 /
+        ``download_mbps`` (MB to Mbit), else 0 (a v1 instance: all 0)."""
+        out = np.zeros(self.n_sensors)
+        for j, s in enumerate(self.sensors):
+            if s.dwell_s is not None:
+                out[j] = s.dwell_s
+            elif s.data_mb is not None and self.download_mbps is not None:
+                out[j] = s.data_mb * 8.0 / self.download_mbps
+        return out
+
+    def dwell_energy_j(self) -> np.ndarray:
+        """``(M,)`` energy of the stop at each sensor, J: idle power ``c4`` times :meth:`dwell_s`."""
+        return self.energy.c4 * self.dwell_s()
+
+    def batteries_j(self) -> np.ndarray:
+        """``(N,)`` the most energy each robot's tour may use, J (``inf``: no budget)."""
+        return np.array([math.inf if r.battery_j is None else r.battery_j for r in self.robots], dtype=float)
+
+    @property
+    def has_dwell(self) -> bool:
+        return any(s.dwell_s or s.data_mb for s in self.sensors)
+
+    @property
+    def has_budgets(self) -> bool:
+        return any(r.battery_j is not None for r in self.robots)
+
     def content_hash(self) -> str:
-        """SHA-256 of everything that determines the action table (not name, comm_range)."""
-        payload = self.model_dump(mode="json", exclude={"name", "comm_range"})
+        """SHA-256 of everything that determines the action table (not name, comm_range; fields left
+        out are left out of the hash too, so a v1 file hashes as it always did)."""
+        payload = self.model_dump(mode="json", exclude={"name", "comm_range"}, exclude_none=True)
         text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -281,6 +337,9 @@ _RANGES = {
     "min_turn_radius": f"m, {_num(TURN_RADIUS_RANGE_M[0])} to {_num(TURN_RADIUS_RANGE_M[1])}",
     "max_lateral_accel": f"m/s^2, {_num(LATERAL_ACCEL_RANGE_M_S2[0])} to {_num(LATERAL_ACCEL_RANGE_M_S2[1])}",
     "comm_range": f"m, above 0 and at most {_num(COMM_RANGE_MAX_M)}",
+    "battery_j": f"J, above 0 and at most {_num(BATTERY_MAX_J)}", "dwell_s": f"s, 0 to {_num(DWELL_MAX_S)}",
+    "data_mb": f"MB, 0 to {_num(DATA_MAX_MB)}",
+    "download_mbps": f"Mbit/s, {_num(RATE_RANGE_MBPS[0])} to {_num(RATE_RANGE_MBPS[1])}",
     "m_max": f"sensors per robot, 1 to {MAX_SENSORS:,}",
 }
 
@@ -349,7 +408,7 @@ def _reason(err: dict) -> str:
         return f"must be a finite number, got {_short(value)}"
     if kind == "literal_error" and loc == ("schema_version",):
         return (f"unsupported schema_version {_short(value)}; this version of mes-bench reads "
-                f"{SCHEMA_VERSION}")
+                f"{' and '.join(str(v) for v in SCHEMA_VERSIONS)}")
     if kind == "string_pattern_mismatch":
         return (f"invalid id {_short(value)}: ids must be non-empty and contain no whitespace, "
                 "',' or '-' ('-' joins sensor ids in action names)")
@@ -468,12 +527,35 @@ def _semantic_issues(inst: Instance) -> list[Issue]:
     if total > len(pairs):
         issues.append(Issue("sensors", f"about {total:,} sensor-robot pairs are closer than {SAME_POINT_M:g} m "
                                        f"(the first {len(pairs)} are listed)"))
+    issues += _v2_issues(inst)
     n, m, k = inst.n_robots, inst.n_sensors, inst.m_max
     if k > m:
         issues.append(Issue("m_max", f"m_max {k} exceeds the number of sensors ({m})"))
     if n * k < m:
         issues.append(Issue("m_max", f"infeasible instance: {n} robots x m_max {k} = {n * k} "
                                      f"sensor visits < {m} sensors"))
+    return issues
+
+
+def _v2_issues(inst: Instance) -> list[Issue]:
+    """The v2 fields: only in a ``schema_version: 2`` file; a sensor's stop given one way; data without a rate."""
+    issues: list[Issue] = []
+    v2 = [(f"robots[{i}].battery_j", r.battery_j) for i, r in enumerate(inst.robots)]
+    v2 += [(f"sensors[{j}].{f}", getattr(s, f)) for j, s in enumerate(inst.sensors) for f in ("dwell_s", "data_mb")]
+    v2 += [("download_mbps", inst.download_mbps)]
+    if inst.schema_version == 1:
+        for field, value in v2:
+            if value is not None:
+                issues.append(Issue(field, "a schema_version 2 field (battery budgets, time at the sensors); "
+                                           "this file says schema_version 1"))
+        return issues
+    for j, s in enumerate(inst.sensors):
+        if s.dwell_s is not None and s.data_mb is not None:
+            issues.append(Issue(f"sensors[{j}]", f"sensor {s.id!r} gives both dwell_s and data_mb; give one "
+                                                 "(data_mb is turned into a dwell at download_mbps)"))
+        if s.data_mb is not None and inst.download_mbps is None:
+            issues.append(Issue(f"sensors[{j}].data_mb", f"sensor {s.id!r} has data to download but the instance "
+                                                         "has no download_mbps to download it at"))
     return issues
 
 
@@ -746,14 +828,17 @@ def load_instance(path: str | Path) -> Instance:
 
 
 def json_schema() -> dict:
-    """The JSON Schema of instance format v1 (what ``instances/schema.json`` holds)."""
+    """The JSON Schema of instance formats v1 and v2 (what ``instances/schema.json`` holds)."""
     schema = Instance.model_json_schema()
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
-    schema["$id"] = "https://mes-bench.invalid/schema/instance-v1.json"
+    schema["$id"] = "https://mes-bench.invalid/schema/instance-v2.json"
     schema["description"] = (
-        "mes-bench instance format v1 (SI units: m, rad, J, W, m/s). Cross-field rules "
+        "mes-bench instance format v1 and v2 (SI units: m, rad, J, W, m/s, s, MB, Mbit/s; v2 adds "
+        "robots[].battery_j, sensors[].dwell_s or data_mb, download_mbps). Cross-field rules "
         "not expressible here are checked by `mes-bench validate`: unique ids, distinct "
-        "sensor points, no sensor on a robot start, m_max <= sensors, robots x m_max >= sensors. "
+        "sensor points, no sensor on a robot start, m_max <= sensors, robots x m_max >= sensors, "
+        "v2 fields only with schema_version 2, one of dwell_s and data_mb per sensor, data_mb only with "
+        "download_mbps. "
         f"Files are at most {MAX_FILE_BYTES // 2**20} MiB of UTF-8, nested at most "
         f"{MAX_NESTING_DEPTH} levels, with number literals of at most {MAX_NUMBER_CHARS} characters."
     )

@@ -79,6 +79,14 @@ class Problem:
         self.robot_ids = list(table.robot_ids if table is not None else oracle.instance.robot_ids)
         self.sensor_ids = list(table.sensor_ids if table is not None else oracle.instance.sensor_ids)
         self.m_max = int(src.m_max)
+        #: ``(N,)`` the most energy each robot's tour may use, J (v2 ``battery_j``; ``inf``: none)
+        self.batteries_j = (oracle.instance.batteries_j() if oracle is not None
+                            else np.full(len(self.robot_ids), np.inf))
+
+    @property
+    def has_budgets(self) -> bool:
+        """Whether some robot's tour has a battery budget (v2 instances)."""
+        return bool(np.isfinite(self.batteries_j).any())
 
     #: The views derived from the action table alone (:meth:`table_views`), cached per problem.
     TABLE_VIEWS = ("incidence", "_sets", "set_id", "pruned")
@@ -157,18 +165,35 @@ class Problem:
         return np.bincount(np.asarray(flat, dtype=np.int64), minlength=self.n_sensors)
 
     def tours_acceptable(self, tours) -> bool:
-        return bool(np.all(self.tour_visits(tours) == 1))
+        """Every sensor visited exactly once, and no tour over its robot's battery budget (v2)."""
+        if not np.all(self.tour_visits(tours) == 1):
+            return False
+        return not self.has_budgets or not self.budget_violations(tours)
+
+    def budget_violations(self, tours) -> list[int]:
+        """Robots whose tour uses more energy than their battery budget (none without budgets)."""
+        if not self.has_budgets:
+            return []
+        over = self.tour_energies(tours) > self.batteries_j
+        return [int(r) for r in np.flatnonzero(over)]
+
+    def tour_energies(self, tours) -> np.ndarray:
+        """``(N,)`` each robot's tour energy (J): the oracle's (the table's without an oracle)."""
+        if self.oracle is None:
+            t = self.table
+            return np.array([t.energy_j[r, t.index_of(tour)] for r, tour in enumerate(tours)], dtype=float)
+        width = max([len(t) for t in tours] + [1])
+        seqs = np.full((len(tours), width), -1, dtype=np.int64)
+        for r, t in enumerate(tours):
+            seqs[r, :len(t)] = t
+        return self.oracle.tour_energies(np.arange(len(tours)), seqs)
 
     def tours_energy(self, tours) -> float:
         """Team energy (J) of a plan: the oracle's tour energies (the table's without an oracle)."""
         if self.oracle is None:
             t = self.table
             return float(sum(t.energy_j[r, t.index_of(tour)] for r, tour in enumerate(tours)))
-        width = max([len(t) for t in tours] + [1])
-        seqs = np.full((len(tours), width), -1, dtype=np.int64)
-        for r, t in enumerate(tours):
-            seqs[r, :len(t)] = t
-        return float(self.oracle.tour_energies(np.arange(len(tours)), seqs).sum())
+        return float(self.tour_energies(tours).sum())
 
     def rows_of(self, tours) -> np.ndarray:
         """Table rows of a plan's tours (the table must exist)."""

@@ -8,7 +8,8 @@ order (the ``routes`` column of ``results.csv``, and the files ``mes-bench run``
   :class:`~mes_bench.errors.InputError` naming the file, the field and the reason.
 * A plan that is not a solution gets every violation at once: an unknown robot or sensor, a tour
   longer than ``m_max``, a sensor visited twice, a sensor not visited
-  (:func:`mes_bench.partition.plan_issues`).
+  (:func:`mes_bench.partition.plan_issues`); for a v2 instance with battery budgets, a tour whose
+  energy, recomputed as below, is over its robot's ``battery_j``.
 * A solution's team energy and each robot's are recomputed here, by a fresh route oracle that
   plans every segment of the plan (never read from the file or a cache); with a
   ``references.csv`` (the library's table: beside the instance file, or given) that names the
@@ -150,6 +151,12 @@ def verify_plan(instance: Instance, routes: dict[str, list[str]], planner, *,
     if not verdict.feasible:
         return verdict
     verdict.robot_energy_j = robot_energies(instance, routes, RouteOracle(instance, planner))
+    batteries = dict(zip(instance.robot_ids, instance.batteries_j()))
+    over = [f"robot {rid!r}: its tour uses {e:,.6f} J, over its battery budget of {batteries[rid]:,.6f} J "
+            f"(battery_j)" for rid, e in verdict.robot_energy_j.items() if e > batteries[rid]]
+    if over:
+        verdict.issues = over
+        return verdict
     verdict.energy_j = float(sum(verdict.robot_energy_j.values()))
     if references is not None:
         verdict.reference = load_reference(instance.name, references)
@@ -173,8 +180,10 @@ def render(verdict: Verdict, instance_path: str, plan_path: str) -> str:
         proven = "proven optimal" if ref["status"] == "proven" else "best known, not proven optimal"
         lines.append(f"gap {100 * verdict.gap:.4f}% to the reference {ref['best_known_j']:,.6f} J ({proven}; "
                      f"{ref['file']})")
-    lines.append("robot  sensors  energy (J)")
+    budgets = dict(zip(inst.robot_ids, inst.batteries_j()))
+    lines.append("robot  sensors  energy (J)" + ("  budget (J)" if inst.has_budgets else ""))
     for rid in inst.robot_ids:
         if rid in verdict.robot_energy_j:
-            lines.append(f"{rid:<6} {len(verdict.routes[rid]):>7}  {verdict.robot_energy_j[rid]:,.6f}")
+            cap = f"  {budgets[rid]:,.6f}" if inst.has_budgets else ""
+            lines.append(f"{rid:<6} {len(verdict.routes[rid]):>7}  {verdict.robot_energy_j[rid]:,.6f}{cap}")
     return "\n".join(lines) + "\n"

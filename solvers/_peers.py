@@ -61,7 +61,7 @@ from importlib import import_module
 import numpy as np
 
 from mes_bench.problem import Problem
-from mes_bench.solving.base import SolverBase
+from mes_bench.solving.base import SolverBase, skip_reason
 from mes_bench.solving.contract import Budget, make_solution
 from mes_bench.solving.stop import Deadline
 from mes_bench.tours import home_code, none_code
@@ -584,7 +584,7 @@ class PeerSolver(SolverBase):
 
     # -- the solve -------------------------------------------------------------------------------
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
-        reason = self.skip(problem)
+        reason = skip_reason(self, problem)
         if reason is not None:  # called directly, not through the runner (which skips first)
             return make_solution(self, problem, "skipped", None, info={"reason": reason})
         deadline = Deadline(budget.time_limit_s)

@@ -376,9 +376,16 @@ def solve_model(problem: Problem, *, prune: bool, integer: bool, time_limit_s: f
         return SolvedModel(data, x, prob, info, time.perf_counter() - t0, 0.0)
     data = build_data(problem, prune=prune)
     x = cp.Variable(len(data.cost), boolean=True) if integer else cp.Variable(len(data.cost), nonneg=True)
-    prob = cp.Problem(cp.Minimize(data.cost @ x), [data.a_eq @ x == 1])
+    constraints = [data.a_eq @ x == 1]
+    # battery budgets (v2): a column whose tour is over its robot's budget is fixed at 0 (the pruned model
+    # stays exact: a set is within a budget exactly when its cheapest ordering is)
+    over = (np.flatnonzero(data.cost > np.repeat(problem.batteries_j, data.n_cols)) if problem.has_budgets
+            else np.zeros(0, dtype=np.int64))
+    if len(over):
+        constraints.append(x[over] == 0)
+    prob = cp.Problem(cp.Minimize(data.cost @ x), constraints)
     build_s = time.perf_counter() - t0
     run_s, compile_s, info = run_highs(prob, time_limit_s=time_limit_s, elapsed_s=build_s, **highs_options)
     info.update({"columns": int(len(data.cost)), "columns_per_robot": int(data.n_cols), "model_build_s": build_s,
-                 "model_nonzeros": nnz})
+                 "model_nonzeros": nnz, "columns_over_budget": int(len(over))})
     return SolvedModel(data, x, prob, info, build_s + compile_s, max(run_s - compile_s, 0.0))

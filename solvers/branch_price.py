@@ -99,7 +99,7 @@ from mes_bench.problem import Problem, nearest_sets
 from mes_bench.routes import Cuts, LabelLimitError, PricingTimeout
 from mes_bench.routes.orders import sets_per_call
 from mes_bench.routes.pricing import MAX_LABELS
-from mes_bench.solving.base import SolverBase
+from mes_bench.solving.base import SolverBase, skip_reason
 from mes_bench.solving.contract import Budget, make_solution
 from mes_bench.solving.sizes import planning_bytes
 from mes_bench.solving.stop import Deadline
@@ -493,7 +493,7 @@ class BranchPrice(SolverBase):
 
     # -- the search --------------------------------------------------------------------------
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
-        reason = self.skip(problem)
+        reason = skip_reason(self, problem)
         if reason is not None:  # called directly, not through the runner (which skips first)
             return make_solution(self, problem, "skipped", None, info={"reason": reason})
         deadline = Deadline(budget.time_limit_s)

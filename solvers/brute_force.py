@@ -25,6 +25,7 @@ class BruteForce(SolverBase):
     kind = "exact"
     deterministic = True
     defaults = {"max_joint": 20_000_000}
+    honours_budgets = True
     description = "exhaustive enumeration of the joint action space (small instances only)"
 
     def memory_bytes(self, sizes, *, table: bool = True) -> int:
@@ -41,6 +42,7 @@ class BruteForce(SolverBase):
             return make_solution(self, problem, "skipped", None, info={
                 "reason": f"joint space {n}^{N} = {joint:.3g} exceeds max_joint = {limit:.3g}"})
         E = problem.energy_j
+        batteries = problem.batteries_j  # v2 budgets (inf: none): a joint action over one is no plan
         sizes = problem.table.sizes.astype(np.int64)
         masks = problem.table.masks  # (n, W)
         full = np.zeros(masks.shape[1], dtype=np.uint64)
@@ -61,7 +63,8 @@ class BruteForce(SolverBase):
                     ok_idx = np.flatnonzero(np.all(cover == full, axis=1))
                     if len(ok_idx):
                         d = d[ok_idx]
-                        e = E[np.arange(N)[None, :], d].sum(axis=1)
+                        tours = E[np.arange(N)[None, :], d]  # (k, N)
+                        e = np.where((tours <= batteries[None, :]).all(axis=1), tours.sum(axis=1), math.inf)
                         k = int(np.argmin(e))
                         if e[k] < best_e:
                             best_e, best_j = float(e[k]), int(j[ok][ok_idx[k]])

@@ -108,7 +108,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mes_bench.actions import ActionTable
-from mes_bench.solving.base import SolverBase
+from mes_bench.solving.base import SolverBase, skip_reason
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.restarts import best_of_runs, plan_better
 from mes_bench.solving.stop import Deadline
@@ -344,7 +344,7 @@ class CBBA(SolverBase):
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         o = self.options
-        reason = self.skip(problem)
+        reason = skip_reason(self, problem)
         if reason is not None:
             return make_solution(self, problem, "skipped", None, info={"reason": reason})
         mode = actions_mode(self, problem)

@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from mes_bench.problem import Problem
-from mes_bench.solving.base import SolverBase
+from mes_bench.solving.base import SolverBase, skip_reason
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.stop import Deadline
 from mes_bench.solving.actions import actions_mode, actions_skip, check_actions_option
@@ -77,7 +77,7 @@ class GreedyInsertion(SolverBase):
         return actions_skip(self, problem)
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
-        reason = self.skip(problem)
+        reason = skip_reason(self, problem)
         if reason is not None:
             return make_solution(self, problem, "skipped", None, info={"reason": reason})
         mode = actions_mode(self, problem)

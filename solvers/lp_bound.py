@@ -25,6 +25,7 @@ class LpBound(SolverBase):
     kind = "bound"
     deterministic = True
     defaults = {}
+    honours_budgets = True
     description = "LP relaxation of the set-partitioning model (lower bound)"
 
     @classmethod

@@ -56,7 +56,7 @@ import math
 
 import numpy as np
 
-from mes_bench.solving.base import SolverBase
+from mes_bench.solving.base import SolverBase, skip_reason
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.problem import Problem
 from mes_bench.solvers._setpart import solve_model, warmup_cvxpy_highs
@@ -159,6 +159,10 @@ class LpRound(SolverBase):
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         import cvxpy as cp
+
+        reason = skip_reason(self, problem)
+        if reason is not None:  # called directly, not through the runner (which skips first)
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
 
         with Stopwatch() as sw:
             m = solve_model(problem, prune=True, integer=False, time_limit_s=budget.time_limit_s)

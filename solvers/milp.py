@@ -33,6 +33,7 @@ class _SetPartitionMilp(SolverBase):
     kind = "exact"
     deterministic = True
     prune = True
+    honours_budgets = True
     defaults = {"presolve": "off"}
 
     @classmethod

@@ -81,8 +81,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from mes_bench.solving.base import SolverBase
-from mes_bench.solving.contract import Budget
+from mes_bench.solving.base import SolverBase, skip_reason
+from mes_bench.solving.contract import Budget, make_solution
 from mes_bench.problem import Problem
 from mes_bench.solvers._setpart import MILP_PER_COLUMN, MILP_PER_NONZERO, exact_solution, run_highs, warmup_cvxpy_highs
 from mes_bench.solving.sizes import Sizes
@@ -301,6 +301,10 @@ class MilpCompact(SolverBase):
 
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
         import cvxpy as cp
+
+        reason = skip_reason(self, problem)
+        if reason is not None:  # called directly, not through the runner (which skips first)
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
 
         t0 = time.perf_counter()
         data = build_data(problem)

@@ -209,7 +209,8 @@ def test_bad_ids(tmp_path, bad_id):
 
 
 def test_unsupported_schema_version(tmp_path):
-    assert "unsupported schema_version 2" in errors_of(tmp_path, mutate(schema_version=2))
+    assert "unsupported schema_version 3; this version of mes-bench reads 1 and 2" in errors_of(
+        tmp_path, mutate(schema_version=3))
 
 
 def test_empty_lists(tmp_path):
@@ -427,11 +428,17 @@ def test_every_numeric_field_has_a_documented_range():
     assert {"Robot.x", "Sensor.y", "Robot.theta", "EnergyParams.c1", "EnergyParams.v_max",
             "VehicleParams.min_turn_radius", "VehicleParams.max_lateral_accel", "Instance.comm_range",
             "Instance.m_max"} <= set(props)
+    assert {"Robot.battery_j", "Sensor.dwell_s", "Sensor.data_mb", "Instance.download_mbps"} <= set(props)
     for name, prop in props.items():
         if name == "Instance.schema_version":
             continue
         assert "minimum" in prop or "exclusiveMinimum" in prop, name
         assert "maximum" in prop, name
+        if name == "Robot.battery_j":
+            # a budget is only compared with tour energies, which reach about 1e16 J at the corners of the
+            # box: its top must lie above them (else a large instance could not state a loose budget)
+            assert 1e16 <= prop["maximum"] <= 1e18, name
+            continue
         assert prop.get("maximum") < 1e8, name
     for items in ("robots", "sensors"):
         assert schema["properties"][items]["maxItems"] == MAX_SENSORS

@@ -23,6 +23,7 @@ import numpy as np
 from mes_bench.bench.config import RunConfig
 from mes_bench.bench.memory import reads_table, skip_reason, solver_bytes
 from mes_bench.solving.sizes import Sizes
+from mes_bench.solving.base import skip_reason as solver_skip_reason
 from mes_bench.instance import Instance
 from mes_bench.problem import Problem
 from mes_bench.registry import get_solver, solver_spec
@@ -249,7 +250,7 @@ def run_cell(prep: Prepared, solver_name: str, seed: int, config: RunConfig) -> 
     t0 = time.perf_counter()
     sol = None
     try:
-        reason, extra = solver.skip(problem), {}
+        reason, extra = solver_skip_reason(solver, problem), {}
         if reason is None:
             too_big = memory_skip(solver, prep, config)
             if too_big is not None:

@@ -112,6 +112,21 @@ def load_instances(paths: list[str | Path]) -> list[tuple[Path, Instance]]:
     return loaded
 
 
+def budget_check(loaded: list[tuple[Path, Instance]], config: RunConfig) -> None:
+    """Refuse the instances whose battery budgets (v2) provably leave no plan, before any work: every file
+    with its sensors and robots named (:func:`mes_bench.routes.budgets.budget_issues`)."""
+    from mes_bench.routes.budgets import budget_issues
+
+    errors = []
+    for f, inst in loaded:
+        if inst.has_budgets:
+            issues = budget_issues(inst, RouteOracle(inst, make_planner(config.planner, inst, config.energy_engine)))
+            if issues:
+                errors.append(InputError(f, issues))
+    if errors:
+        raise InputErrors(errors)
+
+
 def resolve_solvers(names: list[str]) -> tuple[list[str], bool]:
     """Check names; add the reference MILP if no exact solver is selected.
 
@@ -520,6 +535,7 @@ def run(paths: list[str | Path], config: RunConfig, out_dir: str | Path, *, prog
     if why is not None:
         raise SchedulerError(f"--scheduler {config.scheduler}: {why}; nothing was run")
     refs = library_references(loaded)  # a damaged references table is bad input: refused before any work
+    budget_check(loaded, config)
     solvers, added = resolve_solvers(config.solvers)
     chosen = [solver_for(name, config) for name in solvers]  # options are valid
     try:

@@ -186,6 +186,24 @@ def _gap_header(s: pd.DataFrame) -> str:
     return "Delta (bound gap where only a bound is known)"
 
 
+def _budget_lines(g: pd.DataFrame) -> list[str]:
+    """With battery budgets (v2): whether they bound the best acceptable plan (its tours within 1% of their
+    budget, from the row's ``info``); nothing for an instance without budgets."""
+    plans = g[g["acceptable"].astype(bool) & g["energy_j"].notna() & (g["partition"].fillna("none") == "none")]
+    if not len(plans):
+        return []
+    best = plans.loc[plans["energy_j"].idxmin()]
+    try:
+        info = json.loads(best["info"] or "{}")
+    except (TypeError, ValueError):
+        return []
+    near = info.get("tours_within_1pct_of_budget")
+    if near is None:
+        return []
+    return [f"Battery budgets: {int(near)} of the best plan's tours ({md_code(best['solver'])}) use at least 99% of "
+            f"their robot's battery_j" + (" (the budgets bind)." if near else " (no budget is close to binding)."), ""]
+
+
 def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: str | None,
                      library_reference: dict | None = None, caption: str | None = None) -> str:
     r0 = g.iloc[0]
@@ -202,6 +220,7 @@ def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: 
     lines.append("")
     lines.extend(_optimum_lines(g, library_reference))
     lines.append("")
+    lines.extend(_budget_lines(g))
     inst_summary = summary[summary["instance"] == r0["instance"]]
     parts = [p for p in ("none", "voronoi") if (inst_summary["partition"] == p).any()]
     for part in parts:
@@ -398,7 +417,7 @@ def render_report(df: pd.DataFrame, out_dir: str | Path, record: dict, *, groups
                         title=f"{inst_name}: {drawn['what']} ({drawn['solver']}, {drawn['energy_j']:.1f} J)")
         caption = None
         if fig_rel:
-            caption = (f"{md_text(inst_name)}: robots at their start poses (arrows), sensors (squares) and the tours of "
+            caption = (f"{md_text(inst_name)}: robots at their start poses (arrows), sensors (squares) and the "
                        f"{md_text(drawn['what'])} ({md_code(drawn['solver'])}, {drawn['energy_j']:.1f} J), one colour "
                        "per robot, each tour's energy in the legend.")
         lines.append(instance_section(g, summary, instance, fig_rel, entry.get("library_reference"), caption))

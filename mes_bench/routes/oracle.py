@@ -73,6 +73,10 @@ class RouteOracle:
             # the Dubins distance only shrinks with the radius: the smaller one is safe
             radius = min(radius, float(planner.min_turn_radius))
         self.bounds = SegmentBounds(model, self.homes, self.sensor_xy, radius, mode, resolve_slack(planner))
+        # v2: the stop at a sensor (idle power x dwell) belongs to the segment that arrives there, so
+        # every energy and bound read from the memos includes it (``None``: no stops, the v1 model)
+        dwell = float(model.c4) * np.asarray(instance.dwell_s(), dtype=float) if instance.has_dwell else None
+        self.dwell_j = None if dwell is None else np.append(dwell, np.zeros(2))  # home and none: no stop
         self._planned = 0          # distinct poses sent to the planner
         self._deadline = None      # the deadline of the search under way (best_routes), if any
         self._planning_s = 0.0
@@ -198,9 +202,14 @@ class RouteOracle:
         return values
 
     def _compute_bounds(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        starts, goals = segment_poses(*self.bound_memo.decode(kind, idx), self.homes, self.sensor_xy)
+        robot, a, b, c = self.bound_memo.decode(kind, idx)
+        starts, goals = segment_poses(robot, a, b, c, self.homes, self.sensor_xy)
         self._bounds += len(kind)
-        return self.bounds.segments(starts, goals)
+        return self._with_stop(self.bounds.segments(starts, goals), b)
+
+    def _with_stop(self, energy: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Segment energies (or bounds) of segments arriving at node ``b``, with the stop there (v2)."""
+        return energy if self.dwell_j is None else energy + self.dwell_j[b]
 
     @contextmanager
     def planning_deadline(self, deadline):
@@ -238,7 +247,7 @@ class RouteOracle:
                 raise ValueError(f"planner {getattr(self.planner, 'name', '?')!r} returned invalid energies")
             parts.append(energy)
         energy = np.concatenate(parts) if parts else np.zeros(0)
-        return energy[inv.reshape(-1)]
+        return self._with_stop(energy[inv.reshape(-1)], b)
 
     # -- tours ----------------------------------------------------------------------------------
     def tour_energies(self, robot, seqs) -> np.ndarray:

@@ -37,6 +37,14 @@ from mes_bench.solving.sizes import Sizes
 from mes_bench.solving.contract import Budget, Solution
 
 
+def skip_reason(solver, problem: Problem) -> str | None:
+    """Why ``solver`` declines ``problem``: battery budgets it does not honour, else its own :meth:`SolverBase.skip`."""
+    if problem.has_budgets and not getattr(solver, "honours_budgets", False):
+        return (f"{solver.name} does not keep tours within battery budgets (the instance's battery_j); "
+                "the solvers that do: mes-bench solvers")
+    return solver.skip(problem)
+
+
 class SolverBase:
     """Base of the project's solvers (module docstring).
 
@@ -54,6 +62,9 @@ class SolverBase:
     prefers_table: bool = False
     defaults: dict[str, Any] = {}
     description: str = ""
+    #: Whether every plan it returns keeps each tour within its robot's battery budget (v2 ``battery_j``);
+    #: one that does not is skipped on problems with budgets (:func:`skip_reason`).
+    honours_budgets: bool = False
 
     def __init__(self, name: str | None = None, **options: Any):
         if name is not None:

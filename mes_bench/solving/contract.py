@@ -108,6 +108,11 @@ def make_solution(solver, problem: Problem, status: str, actions=None, *, tours=
         acceptable = problem.tours_acceptable(tours)
     else:
         energy, acceptable = math.nan, False
+    if tours is not None and problem.has_budgets:  # were the budgets binding? (v2 battery_j)
+        used = problem.tour_energies(tours)
+        kw["info"] = {**(kw.get("info") or {}), "tours_over_budget": int(np.sum(used > problem.batteries_j)),
+                      "tours_within_1pct_of_budget": int(np.sum((used >= 0.99 * problem.batteries_j)
+                                                                & (used <= problem.batteries_j)))}
     return Solution(solver=solver.name, kind=solver.kind, status=status, actions=actions,
                     energy_j=energy, acceptable=acceptable, tours=tours, **kw)
 

@@ -9,7 +9,7 @@ import numpy as np
 from mes_bench.problem import nearest_sets, sensor_cost_scale
 from mes_bench.routes.sets import warmup_kernels
 from mes_bench.solving.actions import actions_mode, actions_skip, check_actions_option
-from mes_bench.solving.base import SolverBase
+from mes_bench.solving.base import SolverBase, skip_reason
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.learner import LEARNER_DEFAULTS
 from mes_bench.solving.restarts import best_of_runs
@@ -117,7 +117,7 @@ class CoalitionBR(SolverBase):
 
     def solve(self, problem, *, seed: int, budget: Budget):
         p = self.params
-        reason = self.skip(problem)
+        reason = skip_reason(self, problem)
         if reason is not None:
             return make_solution(self, problem, "skipped", None, info={"reason": reason})
         mode = actions_mode(self, problem)

@@ -1,0 +1,265 @@
+"""Instance format v2: battery budgets and time at the sensors (issue 26, items 1, 2 in part, 5).
+
+Independent checks: a stop's energy is idle power times its dwell, added to the tour (against the
+same tour of the v1 instance); with budgets, ``milp`` equals brute force on random small instances
+and every plan keeps its tours within the budgets; what no plan can do is refused before solving,
+with the sensors named; a v1 file means what it meant.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mes_bench.actions import build_action_table
+from mes_bench.cli import main
+from mes_bench.errors import InputError
+from mes_bench.instance import parse_instance
+from mes_bench.paths import make_planner
+from mes_bench.problem import Problem
+from mes_bench.registry import get_solver
+from mes_bench.routes import RouteOracle
+from mes_bench.routes.budgets import budget_issues, servable
+from mes_bench.solving.contract import Budget
+from tests.helpers import make_instance
+
+
+def v2(inst, *, batteries=None, dwell=None, data_mb=None, rate=None):
+    """``inst`` (v1) as a v2 instance with the given budgets (per robot), dwells or data (per sensor)."""
+    data = inst.model_dump(mode="json", exclude_none=True)
+    data["schema_version"] = 2
+    for i, r in enumerate(data["robots"]):
+        if batteries is not None and batteries[i] is not None:
+            r["battery_j"] = float(batteries[i])
+    for j, s in enumerate(data["sensors"]):
+        if dwell is not None:
+            s["dwell_s"] = float(dwell[j])
+        if data_mb is not None:
+            s["data_mb"] = float(data_mb[j])
+    if rate is not None:
+        data["download_mbps"] = float(rate)
+    return parse_instance(data)
+
+
+def problem_of(inst, planner="turn-line"):
+    pl = make_planner(planner, inst)
+    oracle = RouteOracle(inst, pl)
+    table = build_action_table(inst, pl, use_cache=False, oracle=oracle)
+    return Problem(table, inst.name, oracle=oracle)
+
+
+# -- the format --------------------------------------------------------------------------------
+
+def test_v2_fields_are_refused_in_a_v1_file_with_the_field_named():
+    data = make_instance(2, 3, 2, seed=1).model_dump(mode="json", exclude_none=True)
+    data["robots"][1]["battery_j"] = 50.0
+    data["sensors"][2]["dwell_s"] = 3.0
+    with pytest.raises(InputError) as exc:
+        parse_instance(data)
+    fields = [i.field for i in exc.value.issues]
+    assert fields == ["robots[1].battery_j", "sensors[2].dwell_s"]
+    assert "schema_version 2" in exc.value.issues[0].reason
+
+
+@pytest.mark.parametrize("edit, field, reason", [
+    (lambda d: d["robots"][0].update(battery_j=0.0), "robots[0].battery_j", "greater than 0"),
+    (lambda d: d["sensors"][0].update(dwell_s=-1.0), "sensors[0].dwell_s", "greater than or equal to 0"),
+    (lambda d: d["sensors"][1].update(dwell_s=2.0, data_mb=1.0), "sensors[1]", "gives both dwell_s and data_mb"),
+    (lambda d: d["sensors"][2].update(data_mb=1.0), "sensors[2].data_mb", "no download_mbps"),
+    (lambda d: d.update(download_mbps=0.0), "download_mbps", "greater than or equal to"),
+])
+def test_bad_v2_fields_name_field_and_reason(edit, field, reason):
+    data = make_instance(2, 3, 2, seed=1).model_dump(mode="json", exclude_none=True)
+    data["schema_version"] = 2
+    edit(data)
+    with pytest.raises(InputError) as exc:
+        parse_instance(data)
+    assert any(i.field == field and reason in i.reason for i in exc.value.issues), exc.value.issues
+
+
+def test_a_v1_instance_hashes_and_serialises_as_before_and_v2_without_fields_means_the_same():
+    inst = make_instance(3, 5, 2, seed=2)
+    text = inst.to_json()
+    assert "battery_j" not in text and "dwell_s" not in text and "download_mbps" not in text
+    same = v2(inst)
+    assert np.all(same.dwell_s() == 0) and np.all(np.isinf(same.batteries_j())) and not same.has_budgets
+    p1, p2 = problem_of(inst), problem_of(same)
+    assert np.array_equal(p1.energy_j, p2.energy_j)  # bit for bit: no stop, no budget
+
+
+# -- time at the sensors -------------------------------------------------------------------------
+
+def test_a_stop_costs_idle_power_times_its_dwell_on_every_tour_through_it():
+    inst = make_instance(2, 4, 3, seed=3)
+    dwell = np.array([0.0, 2.5, 10.0, 1.0])
+    with_stops = v2(inst, dwell=dwell)
+    base, stops = problem_of(inst), problem_of(with_stops)
+    c4 = inst.energy.c4
+    table = base.table
+    added = np.array([c4 * dwell[[s for s in seq if s >= 0]].sum() for seq in table.seqs])
+    assert np.allclose(stops.energy_j, base.energy_j + added[None, :], rtol=1e-12, atol=1e-9)
+    # data to download: 8 bits a byte at the instance's rate, the same stop
+    mb = dwell * 4.0 / 8.0  # at 4 Mbit/s: the same seconds
+    assert np.allclose(v2(inst, data_mb=mb, rate=4.0).dwell_s(), dwell, rtol=1e-15)
+    # the oracle's bounds stay below the energies with the stops in both
+    oracle = stops.oracle
+    lb, _ = oracle.trusted_tour_lower_bounds(np.zeros(len(table.seqs), dtype=np.int64),
+                                             table.seqs.astype(np.int64))
+    assert np.all(lb <= stops.energy_j[0] * (1 + 1e-12))
+
+
+# -- budgets ---------------------------------------------------------------------------------
+
+def budgeted(seed, share=0.7, dwell=False):
+    """A small instance whose budgets bind: each robot's budget ``share`` of the dearest tour of the
+    unbudgeted optimum (so that plan breaks some budget)."""
+    inst = make_instance(3, 6, 3, seed=seed)
+    base = problem_of(inst)
+    opt = get_solver("milp").solve(base, seed=0, budget=Budget(time_limit_s=60))
+    dearest = float(base.tour_energies(opt.tours).max())
+    stops = np.linspace(0.0, 3.0, inst.n_sensors) if dwell else None
+    return v2(inst, batteries=[share * dearest + (c4_stops(inst, stops) if dwell else 0.0)] * inst.n_robots,
+              dwell=stops), opt
+
+
+def c4_stops(inst, stops):
+    return inst.energy.c4 * float(np.max(stops)) * inst.m_max
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("dwell", [False, True])
+def test_with_budgets_milp_equals_brute_force_and_keeps_every_tour_within_its_budget(seed, dwell):
+    inst, unbudgeted = budgeted(seed, dwell=dwell)
+    p = problem_of(inst)
+    if budget_issues(inst, p.oracle):
+        pytest.skip("this draw is provably infeasible")
+    m = get_solver("milp").solve(p, seed=0, budget=Budget(time_limit_s=60))
+    b = get_solver("brute-force").solve(p, seed=0, budget=Budget(time_limit_s=60))
+    assert m.status == b.status
+    if m.status == "infeasible":
+        return
+    assert m.status == "optimal" and m.acceptable and b.acceptable
+    assert m.energy_j == pytest.approx(b.energy_j, rel=1e-9)
+    for sol in (m, b):
+        assert np.all(p.tour_energies(sol.tours) <= p.batteries_j)
+        assert p.budget_violations(sol.tours) == []
+    if not dwell:  # the budget binds: the unbudgeted optimum breaks it, and the budgeted one costs more
+        assert p.budget_violations(unbudgeted.tours)
+        assert m.energy_j >= unbudgeted.energy_j - 1e-9
+    # the LP bound is a bound of the budgeted problem
+    lb = get_solver("lp-bound").solve(p, seed=0, budget=Budget(time_limit_s=60))
+    assert lb.lower_bound_j <= m.energy_j * (1 + 1e-9)
+
+
+def test_a_plan_over_a_budget_is_not_acceptable_and_solvers_that_ignore_budgets_are_skipped():
+    inst, unbudgeted = budgeted(0)
+    p = problem_of(inst)
+    assert not p.tours_acceptable(unbudgeted.tours) and p.budget_violations(unbudgeted.tours)
+    for name in ("greedy", "coalition-br", "branch-price", "fictitious-play", "milp-compact"):
+        sol = get_solver(name).solve(p, seed=0, budget=Budget(time_limit_s=10))
+        assert sol.status == "skipped" and "battery budgets" in sol.info["reason"], name
+
+
+# -- what no plan can do ---------------------------------------------------------------------
+
+def line_instance(batteries, m_max=2):
+    """Robots A (0, 0) and B (0, 1), sensors on the x axis at 4, 8, 12, 40 m."""
+    data = {"schema_version": 2, "name": "line", "m_max": m_max,
+            "robots": [{"id": "A", "x": 0.0, "y": 0.0, "theta": 0.0}, {"id": "B", "x": 0.0, "y": 1.0, "theta": 0.0}],
+            "sensors": [{"id": f"T{k}", "x": float(x), "y": 0.0} for k, x in enumerate((4, 8, 12, 40))]}
+    for r, b in zip(data["robots"], batteries):
+        if b is not None:
+            r["battery_j"] = float(b)
+    return parse_instance(data)
+
+
+def legs(inst):
+    oracle = RouteOracle(inst, make_planner("turn-line", inst))
+    return 2 * oracle.bounds.pairs()[1], oracle
+
+
+def test_a_sensor_no_robot_can_reach_within_its_budget_is_named():
+    need, _ = legs(line_instance([None, None]))
+    cap = float(need[:, 2].max() * 1.01)  # both reach T0-T2 on straight legs, neither T3 at 40 m
+    inst = line_instance([cap, cap])
+    _, oracle = legs(inst)
+    ok = servable(inst, oracle)
+    assert ok[:, :3].all() and not ok[:, 3].any()
+    issues = budget_issues(inst, oracle)
+    assert [i.field for i in issues] == ["sensors[3]"] and "'T3'" in issues[0].reason
+
+
+def test_a_team_whose_budgets_cannot_cover_every_sensor_within_m_max_is_refused():
+    need, _ = legs(line_instance([None, None]))
+    # A reaches every sensor, B only T0: B serves at most 1 and A at most m_max = 2, so 3 of 4
+    inst = line_instance([float(need[0].max() * 1.01), float(need[1, 0] * 1.01)])
+    _, oracle = legs(inst)
+    ok = servable(inst, oracle)
+    assert ok[0].all() and ok[1].tolist() == [True, False, False, False]
+    issues = budget_issues(inst, oracle)
+    assert len(issues) == 1 and "at most 3 of the 4 sensors" in issues[0].reason
+    assert budget_issues(line_instance([float(need[0].max() * 1.01), None]), oracle) == []  # B unlimited
+
+
+def test_run_refuses_an_instance_no_plan_can_serve_before_any_solving(tmp_path, capsys):
+    need, _ = legs(line_instance([None, None]))
+    cap = float(need[:, 2].max() * 1.01)
+    path = tmp_path / "line.json"
+    path.write_text(line_instance([cap, cap]).to_json())
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--solvers", "milp", "--planner", "turn-line", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: sensors[3]: no robot can serve sensor 'T3'" in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_verify_names_a_tour_over_its_budget(tmp_path, capsys):
+    inst, unbudgeted = budgeted(1)
+    p = problem_of(inst)
+    over = p.budget_violations(unbudgeted.tours)
+    assert over
+    ipath, plan = tmp_path / "i.json", tmp_path / "p.json"
+    ipath.write_text(inst.to_json())
+    plan.write_text(json.dumps({"routes": p.routes_of(unbudgeted.tours)}))
+    assert main(["verify", str(ipath), str(plan), "--planner", "turn-line"]) == 1
+    out = capsys.readouterr().out
+    for r in over:
+        assert f"robot {inst.robot_ids[r]!r}: its tour uses" in out and "over its battery budget" in out
+    assert math.isfinite(p.batteries_j[over[0]])
+
+
+def test_a_run_on_a_budgeted_instance_says_whether_the_budgets_bind_and_no_row_breaks_one(tmp_path):
+    """`mes-bench run` on a budget instance: exact solvers agree, the skipped ones say why, no acceptable
+    row breaks a budget (each plan re-checked here through a fresh oracle), and the report says the budgets bind."""
+    import pandas as pd
+
+    for seed in range(10):  # the first draw whose budgets bind and leave a plan
+        inst, unbudgeted = budgeted(seed)
+        p = problem_of(inst)
+        if p.budget_violations(unbudgeted.tours) and get_solver("milp").solve(
+                p, seed=0, budget=Budget(time_limit_s=60)).status == "optimal":
+            break
+    else:
+        pytest.fail("no draw of ten has binding, feasible budgets")
+    path = tmp_path / "b.json"
+    path.write_text(inst.to_json())
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--solvers", "milp,brute-force,greedy", "--planner", "turn-line",
+                 "--no-figures", "--quiet", "--out", str(out)]) == 0
+    df = pd.read_csv(out / "results.csv")
+    rows = {r["solver"]: r for _, r in df.iterrows()}
+    assert rows["milp"]["status"] == rows["brute-force"]["status"] == "optimal"
+    assert rows["milp"]["energy_j"] == pytest.approx(rows["brute-force"]["energy_j"], rel=1e-9)
+    assert rows["greedy"]["status"] == "skipped"
+    fresh = problem_of(inst)
+    index = {s: j for j, s in enumerate(inst.sensor_ids)}
+    for _, r in df[df["acceptable"].astype(bool)].iterrows():
+        routes = json.loads(r["routes"])
+        tours = [tuple(index[s] for s in routes.get(rid, [])) for rid in inst.robot_ids]
+        assert fresh.budget_violations(tours) == []
+    near = json.loads(rows["milp"]["info"])["tours_within_1pct_of_budget"]
+    text = (out / "report.md").read_text()
+    assert f"Battery budgets: {near} of the best plan's tours" in text
