@@ -534,8 +534,18 @@ def cmd_reproduce(args) -> int:
 def cmd_bench_report(args) -> int:
     from mes_bench.report.bench import load_benchmarks, render
 
-    text = render(load_benchmarks(args.json), source=str(args.json), out=str(args.out) if args.out else None,
-                  written_by=args.written_by)
+    files = list(args.json)
+    written = list(args.written_by or [])
+    if len(files) > 1 and written and len(written) != len(files):
+        _err(f"--written-by: given {len(written)} times for {len(files)} files; give it once per file, in order, "
+             "or not at all")
+        return EXIT_BAD_INPUT
+    data = [load_benchmarks(f) for f in files]
+    out = str(args.out) if args.out else None
+    if len(files) == 1:
+        text = render(data[0], source=str(files[0]), out=out, written_by=written[0] if written else None)
+    else:
+        text = render(data, source=[str(f) for f in files], out=out, written_by=written or [None] * len(files))
     return _emit(text, args.out)
 
 
@@ -852,11 +862,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_reproduce)
 
-    sp = sub.add_parser("bench-report", help="turn a pytest-benchmark JSON file into a markdown table")
-    sp.add_argument("json", metavar="BENCH.json")
+    sp = sub.add_parser("bench-report", help="turn pytest-benchmark JSON files into markdown tables")
+    sp.add_argument("json", metavar="BENCH.json", nargs="+",
+                    help="one file, or several: a later file's run of a benchmark replaces an earlier one's")
     sp.add_argument("--out", default=None, metavar="FILE.md")
-    sp.add_argument("--written-by", default=None, metavar="COMMAND",
-                    help="the pytest command that wrote the JSON file, for the header (default: the whole benchmark run)")
+    sp.add_argument("--written-by", default=None, metavar="COMMAND", action="append",
+                    help="the pytest command that wrote the JSON file, for the header (default: the whole benchmark "
+                         "run); once per file, in order")
     sp.set_defaults(func=cmd_bench_report)
 
     sp = sub.add_parser("summary", help="a finished run across its instances: performance and gap profiles, "

@@ -80,40 +80,83 @@ def load_benchmarks(path: str | Path) -> dict:
     return data
 
 
-def render(data: dict, source: str = "", out: str | None = None, written_by: str | None = None) -> str:
+def _provenance(data: dict) -> str:
+    info, commit = data.get("machine_info", {}), data.get("commit_info", {})
+    cpu = info.get("cpu", {}).get("brand_raw") or info.get("processor") or "?"
+    return (f"{data.get('datetime', '?')}; Python {info.get('python_version', '?')} on {cpu}; "
+            f"commit `{str(commit.get('id', '?'))[:12]}`{' (dirty)' if commit.get('dirty') else ''}")
+
+
+def _key(b: dict) -> str:
+    return str(b.get("fullname") or b["name"])
+
+
+def merge(parts: list[dict]) -> tuple[list[dict], list[int]]:
+    """The benchmarks of several runs' files, a later file's benchmark replacing an earlier one of the
+    same test (``fullname``), in the first file's order with the new ones after; and for each, the index
+    of the file it comes from."""
+    where: dict[str, tuple[int, dict]] = {}
+    order: list[str] = []
+    for k, data in enumerate(parts):
+        for b in data["benchmarks"]:
+            key = _key(b)
+            if key not in where:
+                order.append(key)
+            where[key] = (k, b)
+    return [where[key][1] for key in order], [where[key][0] for key in order]
+
+
+def render(data: dict | list[dict], source: str | list[str] = "", out: str | None = None,
+           written_by: str | list[str | None] | None = None) -> str:
     """Markdown: one table per benchmark group, rows sorted by their headline time (:func:`_own_time`,
     else the median).
 
     With ``source`` the header states how the file was made: the pytest-benchmark command that
     wrote it (``written_by``; default the whole benchmark run) and the ``bench-report`` command that
-    rendered it (to ``out``).
+    rendered it (to ``out``). Several files (lists of data, sources and commands, in order) are
+    merged by :func:`merge`: a later file's run of a benchmark replaces an earlier one, and each
+    group says which file (commit, date) its rows come from.
     """
-    info = data.get("machine_info", {})
-    commit = data.get("commit_info", {})
+    parts = data if isinstance(data, list) else [data]
+    sources = source if isinstance(source, list) else [source]
+    wrote_by = written_by if isinstance(written_by, list) else [written_by] * len(parts)
     lines = ["# Benchmarks", ""]
-    cpu = info.get("cpu", {}).get("brand_raw") or info.get("processor") or "?"
-    if source:
-        render_cmd = f"mes-bench bench-report {source}" + (f" --out {out}" if out else "") + \
-            (f" --written-by '{written_by}'" if written_by else "")
-        wrote = written_by or f"pytest benchmarks --benchmark-only --benchmark-json={source}"
-        lines.append(f"From `{source}`, written by `{wrote}` and rendered by `{render_cmd}`.")
+    if sources and sources[0]:
+        render_cmd = "mes-bench bench-report " + " ".join(sources) + (f" --out {out}" if out else "") + "".join(
+            f" --written-by '{w}'" for w in wrote_by if w)
+        wrote = [w or f"pytest benchmarks --benchmark-only --benchmark-json={src}" for src, w in zip(sources, wrote_by)]
+        made = [f"`{src}`, written by `{w}` ({_provenance(d)})" for src, d, w in zip(sources, parts, wrote)]
+        if len(parts) == 1:
+            lines.append(f"From `{sources[0]}`, written by `{wrote[0]}` and rendered by `{render_cmd}`.")
+            lines.append(_provenance(parts[0]) + ".")
+        else:
+            lines.append(f"Rendered by `{render_cmd}` from {len(parts)} files, a later file's run of a benchmark "
+                         "replacing an earlier one (each group names its file):")
+            lines.append("")
+            lines += [f"{k + 1}. {m}" for k, m in enumerate(made)]
     else:
         lines.append("")
-    lines.append(f"{data.get('datetime', '?')}; Python {info.get('python_version', '?')} on {cpu}; "
-                 f"commit `{str(commit.get('id', '?'))[:12]}`{' (dirty)' if commit.get('dirty') else ''}.")
+        lines.append(_provenance(parts[0]) + ".")
     lines.append("")
+    benchmarks, origin = merge(parts)
     groups: dict[str, list] = {}
-    for b in data["benchmarks"]:
-        groups.setdefault(_group(b), []).append(b)
+    for b, k in zip(benchmarks, origin):
+        groups.setdefault(_group(b), []).append((b, k))
     lines.append("`time` is the solver's own time where a benchmark times a whole process in one round (its "
                  "`wall_s` or `solve_s`; the process's time is in `process`), else pytest-benchmark's median. "
                  "A few `extra_info` keys are columns; the JSON file holds every one.")
     lines.append("")
-    for group, items in groups.items():
+    for group, tagged in groups.items():
+        items = [b for b, _ in tagged]
         extra = _extra_columns(items)
         own = any(_own_time(b) is not None for b in items)
         lines.append(f"## {group}")
         lines.append("")
+        if len(parts) > 1:
+            files = sorted({k for _, k in tagged})
+            lines.append("From " + ", ".join(f"file {k + 1} (`{sources[k]}`)" if sources and sources[0]
+                                             else f"file {k + 1}" for k in files) + ".")
+            lines.append("")
         head = ["benchmark", "time"] + (["process"] if own else []) + ["IQR", "min", "rounds"] + [EXTRA_HEADERS.get(k, k) for k in extra]
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "---|" * len(head))

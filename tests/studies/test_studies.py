@@ -120,3 +120,28 @@ def test_bench_report_headlines_the_solvers_own_time_and_groups_every_benchmark(
     assert "## limits: test_p" in out and "## x: test_q" in out
     assert "| `test_p[x]` | 2.10 s | 4.80 s |" in out and out.index("test_p[x]") < out.index("test_p[y]")
     assert "| `test_q` | 100.0 ms |" in out  # many rounds: pytest-benchmark's median, not one round's wall_s
+
+
+def test_bench_report_merges_files_a_later_run_replacing_an_earlier_one(tmp_path, capsys):
+    """Two files: a benchmark the second ran again shows the second's numbers and names its file; one it
+    did not run keeps the first's; a new one is added; the header names both files and commits."""
+    def bench(commit, rows):
+        return {"machine_info": {"python_version": "3.11"}, "commit_info": {"id": commit}, "datetime": commit,
+                "benchmarks": [{"name": n, "fullname": f"benchmarks/test_bench_x.py::{n}", "group": g,
+                                "stats": {"median": t, "iqr": 0.0, "min": t, "rounds": 3},
+                                "extra_info": {"delta": d}} for n, g, t, d in rows]}
+    old = bench("aaaa", [("test_a", "g1", 0.002, 0.05), ("test_b", "g2", 0.004, 0.1)])
+    new = bench("bbbb", [("test_a", "g1", 0.001, 0.01), ("test_c", "g3", 0.003, 0.0)])
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    (tmp_path / "new.json").write_text(json.dumps(new))
+    assert main(["bench-report", str(tmp_path / "old.json"), str(tmp_path / "new.json")]) == 0
+    out = capsys.readouterr().out
+    assert "1. `" in out and "commit `aaaa`" in out and "2. `" in out and "commit `bbbb`" in out
+    g1 = out[out.index("## g1"):out.index("## g2")]
+    assert "| `test_a` | 1.0 ms |" in g1 and "| 0.01 |" in g1 and "file 2" in g1 and "0.05" not in g1
+    g2 = out[out.index("## g2"):out.index("## g3")]
+    assert "| `test_b` |" in g2 and "file 1" in g2
+    assert "## g3" in out and "| `test_c` |" in out
+    # --written-by once per file, or a clear error
+    assert main(["bench-report", str(tmp_path / "old.json"), str(tmp_path / "new.json"), "--written-by", "x"]) == 2
+    assert "once per file" in capsys.readouterr().err
