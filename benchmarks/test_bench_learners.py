@@ -176,6 +176,9 @@ def test_one_iteration_cbba(benchmark, problem):
 
 
 SIDE_BY_SIDE = [n for n in solver_names() if n != "brute-force"]
+#: The limit of a solver that runs until its limit whatever it has found (the peers, by default): the
+#: others get 120 s, which none needs here.
+ANYTIME_LIMIT_S = 1.0
 
 
 @pytest.mark.benchmark(group="10 x 20 x 3, every solver")
@@ -185,8 +188,10 @@ def test_solver_side_by_side(benchmark, problem_with_oracle, optimum, name):
     solver_class(name).warmup()
     seeds = iter(range(1000))
     slow = name.startswith("milp") or name in ("log-linear", "best-response")
-    sol = benchmark.pedantic(lambda: get_solver(name).solve(problem, seed=next(seeds), budget=Budget(time_limit_s=120)),
+    limit = ANYTIME_LIMIT_S if get_solver(name).is_anytime() else 120.0
+    sol = benchmark.pedantic(lambda: get_solver(name).solve(problem, seed=next(seeds), budget=Budget(time_limit_s=limit)),
                              rounds=3 if slow else 5, iterations=1, warmup_rounds=0)
+    benchmark.extra_info["time_limit_s"] = limit
     if sol.actions is not None and sol.acceptable:
         benchmark.extra_info["delta"] = abs(sol.energy_j - optimum) / max(sol.energy_j, optimum)
     benchmark.extra_info["acceptable"] = bool(sol.acceptable)
