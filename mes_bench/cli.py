@@ -468,9 +468,16 @@ def cmd_plan(args) -> int:
         kinds = "".join("S" if type(p).__name__ == "Line" else ("L" if p.sweep > 0 else "R") for p in plan.pieces)
         print(f"{stops[k] + ' -> ' + stops[k + 1]:<16} {plan.length_m:>11.3f} {plan.duration_s:>9.3f} "
               f"{plan.energy_j:>11.3f}  {kinds}")
-    total = sum(p.energy_j for p in plans)
-    print(f"{'total':<16} {sum(p.length_m for p in plans):>11.3f} {sum(p.duration_s for p in plans):>9.3f} "
-          f"{total:>11.3f}")
+    total, seconds = sum(p.energy_j for p in plans), sum(p.duration_s for p in plans)
+    if inst.has_dwell and seq:  # v2: the stops at the sensors, idle power x dwell (as every energy counts them)
+        model = getattr(planner, "energy", None) or inst.energy_model()
+        dwell = float(inst.dwell_s()[list(seq)].sum())
+        print(f"{'stops':<16} {'':>11} {dwell:>9.3f} {float(model.c4) * dwell:>11.3f}")
+        total, seconds = total + float(model.c4) * dwell, seconds + dwell
+    print(f"{'total':<16} {sum(p.length_m for p in plans):>11.3f} {seconds:>9.3f} {total:>11.3f}")
+    if inst.has_budgets:
+        print(f"battery budget {inst.robots[robot].battery_j or float('inf'):,.3f} J"
+              + (": over it" if total > (inst.robots[robot].battery_j or float("inf")) else ""))
     if args.out:
         try:
             plan_figure(inst, args.robot, route, plans, args.out)

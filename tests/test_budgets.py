@@ -263,3 +263,19 @@ def test_a_run_on_a_budgeted_instance_says_whether_the_budgets_bind_and_no_row_b
     near = json.loads(rows["milp"]["info"])["tours_within_1pct_of_budget"]
     text = (out / "report.md").read_text()
     assert f"Battery budgets: {near} of the best plan's tours" in text
+
+
+def test_plan_prints_the_stops_and_a_total_equal_to_the_oracles(tmp_path, capsys):
+    inst = v2(make_instance(2, 4, 3, seed=3), dwell=[0.0, 2.5, 10.0, 1.0], batteries=[1e6, None])
+    path = tmp_path / "d.json"
+    path.write_text(inst.to_json())
+    route = [inst.sensor_ids[j] for j in (2, 0, 1)]
+    assert main(["plan", str(path), "--robot", inst.robot_ids[0], "--route", ",".join(route),
+                 "--planner", "turn-line"]) == 0
+    out = capsys.readouterr().out
+    stops = next(x for x in out.splitlines() if x.startswith("stops"))
+    assert float(stops.split()[1]) == pytest.approx(12.5)
+    total = float(next(x for x in out.splitlines() if x.startswith("total")).split()[-1])
+    oracle = RouteOracle(inst, make_planner("turn-line", inst))
+    assert total == pytest.approx(oracle.tour_energy(0, [2, 0, 1]), rel=1e-6)
+    assert "battery budget 1,000,000.000 J" in out
