@@ -448,6 +448,7 @@ def cmd_plan(args) -> int:
     from mes_bench.instance import load_instance
     from mes_bench.paths import make_planner
     from mes_bench.plotting.maps import plan_figure
+    from mes_bench.routes.oracle import stop_energies_j
     from mes_bench.tours import route_indices, tour_plans
 
     if args.out and _unusable_output(args.out):  # before any planning
@@ -469,15 +470,15 @@ def cmd_plan(args) -> int:
         print(f"{stops[k] + ' -> ' + stops[k + 1]:<16} {plan.length_m:>11.3f} {plan.duration_s:>9.3f} "
               f"{plan.energy_j:>11.3f}  {kinds}")
     total, seconds = sum(p.energy_j for p in plans), sum(p.duration_s for p in plans)
-    if inst.has_dwell and seq:  # v2: the stops at the sensors, idle power x dwell (as every energy counts them)
-        model = getattr(planner, "energy", None) or inst.energy_model()
-        dwell = float(inst.dwell_s()[list(seq)].sum())
-        print(f"{'stops':<16} {'':>11} {dwell:>9.3f} {float(model.c4) * dwell:>11.3f}")
-        total, seconds = total + float(model.c4) * dwell, seconds + dwell
+    stop_j = stop_energies_j(inst, planner)
+    if stop_j is not None and seq:  # v2: the stops at the sensors (as every energy counts them)
+        dwell, energy = float(inst.dwell_s()[list(seq)].sum()), float(stop_j[list(seq)].sum())
+        print(f"{'stops':<16} {'':>11} {dwell:>9.3f} {energy:>11.3f}")
+        total, seconds = total + energy, seconds + dwell
     print(f"{'total':<16} {sum(p.length_m for p in plans):>11.3f} {seconds:>9.3f} {total:>11.3f}")
     if inst.has_budgets:
-        print(f"battery budget {inst.robots[robot].battery_j or float('inf'):,.3f} J"
-              + (": over it" if total > (inst.robots[robot].battery_j or float("inf")) else ""))
+        battery = float(inst.batteries_j()[robot])
+        print(f"battery budget {battery:,.3f} J" + (": over it" if total > battery else ""))
     if args.out:
         try:
             plan_figure(inst, args.robot, route, plans, args.out)

@@ -282,10 +282,6 @@ class Instance(_Strict):
                 out[j] = s.data_mb * 8.0 / self.download_mbps
         return out
 
-    def dwell_energy_j(self) -> np.ndarray:
-        """``(M,)`` energy of the stop at each sensor, J: idle power ``c4`` times :meth:`dwell_s`."""
-        return self.energy.c4 * self.dwell_s()
-
     def batteries_j(self) -> np.ndarray:
         """``(N,)`` the most energy each robot's tour may use, J (``inf``: no budget)."""
         return np.array([math.inf if r.battery_j is None else r.battery_j for r in self.robots], dtype=float)

@@ -164,32 +164,39 @@ class Problem:
         flat = [s for t in tours for s in t]
         return np.bincount(np.asarray(flat, dtype=np.int64), minlength=self.n_sensors)
 
-    def tours_acceptable(self, tours) -> bool:
-        """Every sensor visited exactly once, and no tour over its robot's battery budget (v2)."""
+    def tours_acceptable(self, tours, energies: np.ndarray | None = None) -> bool:
+        """Every sensor visited exactly once, and no tour over its robot's battery budget (v2); ``energies``:
+        the tours' :meth:`tour_energies`, where the caller has them."""
         if not np.all(self.tour_visits(tours) == 1):
             return False
-        return not self.has_budgets or not self.budget_violations(tours)
+        return not self.budget_violations(tours, energies)
 
-    def budget_violations(self, tours) -> list[int]:
+    def budget_violations(self, tours, energies: np.ndarray | None = None) -> list[int]:
         """Robots whose tour uses more energy than their battery budget (none without budgets)."""
         if not self.has_budgets:
             return []
-        over = self.tour_energies(tours) > self.batteries_j
-        return [int(r) for r in np.flatnonzero(over)]
+        used = self.tour_energies(tours) if energies is None else energies
+        return [int(r) for r in np.flatnonzero(used > self.batteries_j)]
+
+    @staticmethod
+    def padded(tours) -> np.ndarray:
+        """Tours as one ``(N, width)`` ``int64`` array, ``-1``-padded (width at least 1)."""
+        width = max([len(t) for t in tours] + [1])
+        seqs = np.full((len(tours), width), -1, dtype=np.int64)
+        for r, t in enumerate(tours):
+            seqs[r, :len(t)] = t
+        return seqs
 
     def tour_energies(self, tours) -> np.ndarray:
         """``(N,)`` each robot's tour energy (J): the oracle's (the table's without an oracle)."""
         if self.oracle is None:
             t = self.table
             return np.array([t.energy_j[r, t.index_of(tour)] for r, tour in enumerate(tours)], dtype=float)
-        width = max([len(t) for t in tours] + [1])
-        seqs = np.full((len(tours), width), -1, dtype=np.int64)
-        for r, t in enumerate(tours):
-            seqs[r, :len(t)] = t
-        return self.oracle.tour_energies(np.arange(len(tours)), seqs)
+        return self.oracle.tour_energies(np.arange(len(tours)), self.padded(tours))
 
     def tours_energy(self, tours) -> float:
-        """Team energy (J) of a plan: the oracle's tour energies (the table's without an oracle)."""
+        """Team energy (J) of a plan: the oracle's tour energies (the table's without an oracle, added in
+        Python's order, which numpy's pairwise sum of :meth:`tour_energies` would not keep bit for bit)."""
         if self.oracle is None:
             t = self.table
             return float(sum(t.energy_j[r, t.index_of(tour)] for r, tour in enumerate(tours)))
@@ -197,11 +204,7 @@ class Problem:
 
     def rows_of(self, tours) -> np.ndarray:
         """Table rows of a plan's tours (the table must exist)."""
-        width = max([len(t) for t in tours] + [1])
-        seqs = np.full((len(tours), width), -1, dtype=np.int64)
-        for r, t in enumerate(tours):
-            seqs[r, :len(t)] = t
-        return self.table.indices_of(seqs)
+        return self.table.indices_of(self.padded(tours))
 
     def routes_of(self, tours) -> dict[str, list[str]]:
         """Robot id -> sensor ids, in visiting order."""

@@ -390,14 +390,6 @@ def _valid_plan(tours, n_sensors: int, m_max: int) -> bool:
     return sorted(flat) == list(range(n_sensors)) and all(len(t) <= m_max for t in tours)
 
 
-def _pad(tours) -> np.ndarray:
-    width = max([len(t) for t in tours] + [1])
-    arr = np.full((len(tours), width), -1, dtype=np.int64)
-    for i, t in enumerate(tours):
-        arr[i, :len(t)] = t
-    return arr
-
-
 def repair(oracle, tours: list[list[int]], m_max: int) -> tuple[list[list[int]], dict]:
     """A plan that visits every sensor once within ``m_max`` per robot, from one that may not.
 
@@ -423,7 +415,7 @@ def repair(oracle, tours: list[list[int]], m_max: int) -> tuple[list[list[int]],
     for r, t in enumerate(out):
         while len(t) > m_max:
             cands = [t[:i] + t[i + 1:] for i in range(len(t))]
-            e = oracle.tour_energies(r, _pad(cands))
+            e = oracle.tour_energies(r, Problem.padded(cands))
             i = int(np.argmin(e))
             seen.discard(t[i])
             t = cands[i]
@@ -440,8 +432,8 @@ def repair(oracle, tours: list[list[int]], m_max: int) -> tuple[list[list[int]],
         if not cands:
             break  # no room left: the plan stays unacceptable (cannot happen for valid instances)
         robots_a = np.asarray(robots, dtype=np.int64)
-        base = oracle.tour_energies(np.arange(len(out)), _pad(out))
-        delta = oracle.tour_energies(robots_a, _pad(cands)) - base[robots_a]
+        base = oracle.tour_energies(np.arange(len(out)), Problem.padded(out))
+        delta = oracle.tour_energies(robots_a, Problem.padded(cands)) - base[robots_a]
         j = int(np.argmin(delta))
         out[robots[j]] = cands[j]
         inserted += 1
@@ -455,7 +447,7 @@ def cheaper_directions(oracle, tours: list[list[int]]) -> tuple[list[tuple[int, 
     """
     n = len(tours)
     both = [list(t) for t in tours] + [list(reversed(t)) for t in tours]
-    e = oracle.tour_energies(np.concatenate([np.arange(n), np.arange(n)]), _pad(both)).reshape(2, n).T
+    e = oracle.tour_energies(np.concatenate([np.arange(n), np.arange(n)]), Problem.padded(both)).reshape(2, n).T
     rev = e[:, 1] < e[:, 0]
     out = [tuple(reversed(t)) if rev[i] else tuple(t) for i, t in enumerate(tours)]
     return out, int(rev.sum()), e

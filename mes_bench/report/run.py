@@ -193,11 +193,8 @@ def _budget_lines(g: pd.DataFrame) -> list[str]:
     if not len(plans):
         return []
     best = plans.loc[plans["energy_j"].idxmin()]
-    try:
-        info = json.loads(best["info"] or "{}")
-    except (TypeError, ValueError):
-        return []
-    near = info.get("tours_within_1pct_of_budget")
+    text = best["info"]  # a JSON object or empty: load_results checked
+    near = (json.loads(text) if isinstance(text, str) and text.strip() else {}).get("tours_within_1pct_of_budget")
     if near is None:
         return []
     return [f"Battery budgets: {int(near)} of the best plan's tours ({md_code(best['solver'])}) use at least 99% of "

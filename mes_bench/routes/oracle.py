@@ -27,6 +27,16 @@ from mes_bench.tours import sequence_triples
 PLAN_CHUNK = 1500
 
 
+def stop_energies_j(instance, planner) -> np.ndarray | None:
+    """``(M,)`` the energy of the stop at each sensor (v2 dwell), J: the idle power ``c4`` of the energy
+    model the segments are planned with (the planner's, else the instance's) times the dwell; ``None``
+    for an instance without stops."""
+    if not instance.has_dwell:
+        return None
+    model = getattr(planner, "energy", None) or instance.energy_model()
+    return float(model.c4) * np.asarray(instance.dwell_s(), dtype=float)
+
+
 class RouteOracle:
     """Segments, tours, orderings and prize-collecting routes of one instance under one planner.
 
@@ -73,10 +83,10 @@ class RouteOracle:
             # the Dubins distance only shrinks with the radius: the smaller one is safe
             radius = min(radius, float(planner.min_turn_radius))
         self.bounds = SegmentBounds(model, self.homes, self.sensor_xy, radius, mode, resolve_slack(planner))
-        # v2: the stop at a sensor (idle power x dwell) belongs to the segment that arrives there, so
-        # every energy and bound read from the memos includes it (``None``: no stops, the v1 model)
-        dwell = float(model.c4) * np.asarray(instance.dwell_s(), dtype=float) if instance.has_dwell else None
-        self.dwell_j = None if dwell is None else np.append(dwell, np.zeros(2))  # home and none: no stop
+        # v2: the stop at a sensor belongs to the segment that arrives there, so every energy and bound
+        # read from the memos includes it (``None``: no stops, the v1 model); home and none: no stop
+        stops = stop_energies_j(instance, planner)
+        self.dwell_j = None if stops is None else np.append(stops, np.zeros(2))
         self._planned = 0          # distinct poses sent to the planner
         self._deadline = None      # the deadline of the search under way (best_routes), if any
         self._planning_s = 0.0

@@ -37,12 +37,17 @@ from mes_bench.solving.sizes import Sizes
 from mes_bench.solving.contract import Budget, Solution
 
 
-def skip_reason(solver, problem: Problem) -> str | None:
-    """Why ``solver`` declines ``problem``: battery budgets it does not honour, else its own :meth:`SolverBase.skip`."""
+def budget_reason(solver, problem: Problem) -> str | None:
+    """Why ``solver`` declines ``problem`` for its battery budgets (v2), if it does not keep them."""
     if problem.has_budgets and not getattr(solver, "honours_budgets", False):
         return (f"{solver.name} does not keep tours within battery budgets (the instance's battery_j); "
                 "the solvers that do: mes-bench solvers")
-    return solver.skip(problem)
+    return None
+
+
+def skip_reason(solver, problem: Problem) -> str | None:
+    """Why ``solver`` declines ``problem``: :func:`budget_reason`, else its own :meth:`SolverBase.skip`."""
+    return budget_reason(solver, problem) or solver.skip(problem)
 
 
 class SolverBase:

@@ -105,14 +105,14 @@ def make_solution(solver, problem: Problem, status: str, actions=None, *, tours=
     if tours is not None:
         # the table is the oracle materialised: a table lookup where the rows are known
         energy = problem.team_energy(actions) if actions is not None else problem.tours_energy(tours)
-        acceptable = problem.tours_acceptable(tours)
+        used = problem.tour_energies(tours) if problem.has_budgets else None
+        acceptable = problem.tours_acceptable(tours, used)
+        if used is not None:  # were the budgets binding? (v2 battery_j)
+            kw["info"] = {**(kw.get("info") or {}), "tours_over_budget": int(np.sum(used > problem.batteries_j)),
+                          "tours_within_1pct_of_budget": int(np.sum((used >= 0.99 * problem.batteries_j)
+                                                                    & (used <= problem.batteries_j)))}
     else:
         energy, acceptable = math.nan, False
-    if tours is not None and problem.has_budgets:  # were the budgets binding? (v2 battery_j)
-        used = problem.tour_energies(tours)
-        kw["info"] = {**(kw.get("info") or {}), "tours_over_budget": int(np.sum(used > problem.batteries_j)),
-                      "tours_within_1pct_of_budget": int(np.sum((used >= 0.99 * problem.batteries_j)
-                                                                & (used <= problem.batteries_j)))}
     return Solution(solver=solver.name, kind=solver.kind, status=status, actions=actions,
                     energy_j=energy, acceptable=acceptable, tours=tours, **kw)
 

@@ -74,7 +74,7 @@ import numpy as np
 
 from mes_bench.actions import build_action_table
 from mes_bench.solving.actions import actions_mode, check_actions_option
-from mes_bench.solving.base import SolverBase, skip_reason
+from mes_bench.solving.base import SolverBase, budget_reason
 from mes_bench.solving.contract import Budget, Stopwatch, make_solution
 from mes_bench.solving.restarts import best_of_runs, plan_better
 from mes_bench.solving.stop import Deadline, StoppingRule
@@ -371,8 +371,9 @@ class Learner(SolverBase):
         rng = np.random.default_rng(seed)
         deadline = Deadline(budget.time_limit_s)
         mode = self.mode(problem)
-        if problem.has_budgets and not self.honours_budgets:  # called directly (the runner skips first)
-            return make_solution(self, problem, "skipped", None, info={"reason": skip_reason(self, problem)})
+        reason = budget_reason(self, problem)
+        if reason is not None:  # called directly (the runner skips first)
+            return make_solution(self, problem, "skipped", None, info={"reason": reason})
         reason = self.skip(problem)
         if mode == "oracle" and reason is not None:
             raise ValueError(reason)

@@ -37,7 +37,7 @@ from mes_bench.bench.runner import execute_cells, load_instances, prepare
 from mes_bench.bench.store import clear_outputs
 from mes_bench.fileio import atomic_write_text
 from mes_bench.generate import generate_instance
-from mes_bench.partition import split
+from mes_bench.partition import GROUPINGS, split
 from mes_bench.plotting.paper import cost_figure, trajectory_figure
 from mes_bench.plotting.partition import partition_figure
 from mes_bench.provenance import command_line, git_commit, machine, now_utc, package_versions
@@ -444,7 +444,7 @@ def groups_figure(path: Path, seed: int) -> tuple[Path, str]:
     ``<stem>_component.png`` (connected components)."""
 
     inst = generate_instance(12, 30, 3, seed=seed, comm_range=9.0, name="fig1_demo")
-    parts = {reading: split(inst, groups=reading) for reading in ("clique", "component")}
+    parts = {reading: split(inst, groups=reading) for reading in GROUPINGS}
     partition_figure(inst, parts["clique"], path)
     partition_figure(inst, parts["component"], path.with_name(f"{path.stem}_component.png"))
     sizes = {r: ", ".join(str(len(g.robots)) for g in p.groups) for r, p in parts.items()}

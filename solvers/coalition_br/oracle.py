@@ -144,11 +144,7 @@ class OraclePricer:
             best = lb.reshape(len(rows), len(perms)).argmin(axis=1)
             for b, r in enumerate(rows):
                 tours[r] = tuple(int(x) for x in base[b, perms[best[b]]])
-        width = max([len(t) for t in tours] + [1])
-        seqs = np.full((len(tours), width), -1, dtype=np.int64)
-        for r, t in enumerate(tours):
-            seqs[r, :len(t)] = t
-        return tours, oracle.tour_energies(np.arange(len(tours)), seqs)
+        return tours, self.problem.tour_energies(tours)
 
     def is_nash(self, sets, penalty: float) -> bool:
         """No robot gains more than ``1e-9`` (relative) by a lone deviation under the marginal utility.
