@@ -74,6 +74,15 @@ bound is below the incumbent (status ``optimal``) or on the time limit (status
 ``time_limit``, with the incumbent, ``lower_bound_j`` the smallest open bound, and the proven
 gap in ``info``).
 
+**Battery budgets** (v2 ``battery_j``). Pricing returns only routes within their robot's budget
+(energy is a resource of the labelling: :mod:`mes_bench.routes.pricing`), so every column, the
+enumeration's routes and every plan keep to them; the nearest start's tours over a budget are not
+columns. Where that start breaks a budget the search has no incumbent at first: tolerances and the
+artificials' cap then scale with the nearest plan's energy, and a node whose converged LP still
+flies artificials at the cap is infeasible (``info["infeasible_nodes"]``). A search that ends with
+every node infeasible proves status ``infeasible``; one stopped on the clock before any plan is
+``no_solution``, with the bound it proved.
+
 The action table is never built; ``--time-limit`` bounds the whole solve, segment planning
 included (the deadline is checked between pricing calls, LPs and nodes). Pricing has a memory
 budget (option ``max_labels``, the labels of one level of the oracle's search), which never ends
@@ -223,6 +232,7 @@ class _Master:
     N: int
     M: int
     art_cost: float  # the artificials' starting cost (every row)
+    ref: float = 1.0  # the nearest-robot plan's energy: the scale of tolerances while there is no incumbent
     robots: list = field(default_factory=list)     # robot of each route column
     sets: list = field(default_factory=list)       # frozenset of sensors of each route column
     orders: list = field(default_factory=list)     # the ordering
@@ -251,6 +261,10 @@ class _Master:
         self.n_art = n
         self.trios: list[tuple[int, int, int]] = []  # subset-row cuts, rows N + M + c
         self.trio_inc = np.zeros((self.M, 0), dtype=np.int8)  # sensor x cut incidence
+
+    def scale(self, inc_cost: float) -> float:
+        """The energy scale of tolerances and of the artificials' cap: the incumbent's, else :attr:`ref`."""
+        return max(inc_cost, 1.0) if math.isfinite(inc_cost) else self.ref
 
     def add(self, robot: int, order: tuple, cost: float) -> bool:
         key = (robot, frozenset(order))
@@ -446,6 +460,7 @@ class BranchPrice(SolverBase):
     kind = "exact"
     deterministic = True
     needs_table = False
+    honours_budgets = True
     defaults = {"columns": 8, "mip_every": 20, "mip_time_share": 0.2, "max_labels": MAX_LABELS,
                 "artificial_cost": 3.0, "dive_time_share": 0.3, "start": "ruin", "start_share": 0.25,
                 "enumerate_columns": 200_000, "enumerate_time_share": 0.25, "max_cuts": 1000}
@@ -503,8 +518,11 @@ class BranchPrice(SolverBase):
         N, M = problem.n_robots, problem.n_sensors
         clock = {key: 0.0 for key in ("pricing_s", "lp_s", "mip_s", "dive_s", "start_s", "enumerate_s", "cuts_s")}
         nearest = nearest_start(problem, deadline)
+        near_energies = problem.tour_energies(nearest)
         near_cost = problem.tours_energy(nearest)
-        inc_tours, inc_cost = nearest, near_cost
+        fits = near_energies <= problem.batteries_j  # battery budgets (v2): the tours that may be columns
+        # a nearest plan over some budget is no incumbent: the search starts without one (inc_cost inf)
+        inc_tours, inc_cost = (nearest, near_cost) if fits.all() else (None, math.inf)
         trace: list[tuple[float, float, float]] = [(time.perf_counter() - t0, inc_cost, -math.inf)]
         t = time.perf_counter()
         found = self._start_plan(problem, seed, deadline)
@@ -515,19 +533,20 @@ class BranchPrice(SolverBase):
         start_cost = inc_cost
         # the artificials' cost follows the nearest-robot plan whatever the start: the duals it caps
         # (module docstring) do not depend on how good the first incumbent is
-        master = _Master(N, M, art_cost=float(self.options["artificial_cost"]) * max(near_cost, 1.0) / max(M, 1))
+        master = _Master(N, M, art_cost=float(self.options["artificial_cost"]) * max(near_cost, 1.0) / max(M, 1),
+                         ref=max(near_cost, 1.0))
         for r in range(N):
             master.add(r, (), 0.0)
-            if nearest[r]:
-                master.add(r, nearest[r], oracle.tour_energy(r, nearest[r]))
+            if nearest[r] and fits[r]:
+                master.add(r, nearest[r], float(near_energies[r]))
         # the start plan's routes join the master only once the root has converged: a good plan among
         # the first columns makes the first LPs sit at its degenerate vertex, whose duals (measured on
         # long_34x200, m_max 8) made the root's pricing run out of time where it converged without them
-        late = [(r, t) for r, t in enumerate(inc_tours) if t and t != nearest[r]]
+        late = [(r, t) for r, t in enumerate(inc_tours or ()) if t and t != nearest[r]]
         build_s = time.perf_counter() - t0
         counters = {"rounds": 0, "nodes": 0, "mips": 0, "dive_nodes": 0, "stopped_by": None, "label_limit_hits": 0,
                     "heuristic_pricings": 0, "relaxed_nodes": 0, "enumerations": 0, "enumerated_routes": 0,
-                    "enumeration": None, "cuts": 0, "cut_rounds": 0}
+                    "enumeration": None, "cuts": 0, "cut_rounds": 0, "infeasible_nodes": 0}
         heap: list = [(-math.inf, 0, _Node(-math.inf, ()))]
         serial = 1  # trace: (seconds, incumbent, global lower bound), from the nearest-robot plan on
         root_lb = -math.inf
@@ -543,7 +562,7 @@ class BranchPrice(SolverBase):
         def enumerate_now() -> bool:
             """Close the search by enumeration (:meth:`_enumerate`) if the root gap shrank enough since the last try."""
             nonlocal inc_cost, inc_tours, enum_gap, enum_lower
-            if root is None or not self.options["enumerate_columns"]:
+            if root is None or not self.options["enumerate_columns"] or not math.isfinite(inc_cost):
                 return False
             gap = inc_cost - (root.value - TOL * max(inc_cost, 1.0) * N)
             if not 0 < gap <= ENUM_RETRY * enum_gap:
@@ -575,6 +594,14 @@ class BranchPrice(SolverBase):
             if node.depth == 0 and cg.done and cg.exact and int(self.options["max_cuts"]) > 0:
                 cg = self._cut_rounds(problem, master, cg, inc_cost, deadline, clock, counters)
             lb = max(cg.lower, node.bound)
+            if cg.done and cg.exact and not math.isfinite(inc_cost) and cg.art.sum() > 1e-9:
+                # no plan to prune against yet: a converged LP that still needs artificials at the cap
+                # is infeasible (module docstring), what the bound would say against any incumbent
+                counters["infeasible_nodes"] += 1
+                if node.depth == 0:
+                    root_lb = lb
+                record(min([b for b, _, _ in heap] + relaxed + [math.inf]))
+                continue
             if node.depth == 0:
                 root_lb = lb
                 root = cg if cg.done and cg.exact else None
@@ -612,23 +639,27 @@ class BranchPrice(SolverBase):
         open_bounds += [] if closed else [b for b in relaxed if b < inc_cost * (1 - TOL)]
         if open_bounds and enum_lower < inc_cost * (1 - TOL):
             lower = max(min(open_bounds), enum_lower)
-            status = "time_limit"
+            status = "time_limit" if inc_tours is not None else "no_solution"
             if not stopped:
                 counters["stopped_by"] = "label limit: nodes left unresolved by heuristic pricing"
             counters["stopped_by"] = counters["stopped_by"] or "time limit"
+        elif inc_tours is None:  # every node infeasible: no plan keeps to the budgets
+            lower, status = math.inf, "infeasible"
         else:
             lower = inc_cost
             status = "optimal"
         lower = min(lower, inc_cost) if math.isfinite(lower) else None
         record(lower if lower is not None else -math.inf)
         st = oracle.stats()
-        gap = (inc_cost - lower) / inc_cost if lower is not None and inc_cost > 0 else None
+        gap = (inc_cost - lower) / inc_cost if lower is not None and math.isfinite(inc_cost) and inc_cost > 0 else None
         within = [t for t, inc, lb in trace if inc > 0 and math.isfinite(lb) and (inc - lb) / inc <= 0.01]
         info = {**counters, "columns": len(master.robots), "open_nodes": len(open_bounds), "lp_retries": master.retries,
                 "proven_gap": gap, "root_lower_bound_j": root_lb if math.isfinite(root_lb) else None,
-                "start_energy_j": start_cost, "nearest_start_energy_j": near_cost,
+                "start_energy_j": start_cost if math.isfinite(start_cost) else None, "nearest_start_energy_j": near_cost,
+                "nearest_start_over_budget": int((~fits).sum()),
                 "time_to_1pct_s": within[0] if within else None,
-                "gap_trace": [[round(t, 4), inc, lb if math.isfinite(lb) else None] for t, inc, lb in trace],
+                "gap_trace": [[round(t, 4), inc if math.isfinite(inc) else None, lb if math.isfinite(lb) else None]
+                              for t, inc, lb in trace],
                 "segments_planned": st["segments_planned"] - st0["segments_planned"],
                 "share_of_possible_segments": st["share_of_possible"],
                 "planning_s": st["planning_s"] - st0["planning_s"], **clock}
@@ -763,12 +794,12 @@ class BranchPrice(SolverBase):
         when the last round priced some robot only heuristically (:meth:`_price`): the LP may
         then not be optimal over every route, and the bound holds the relaxed terms.
         """
-        art_cap = BIG_CAP * max(inc_cost, 1.0) if art_cap is None else art_cap
+        scale = master.scale(inc_cost)
+        art_cap = BIG_CAP * scale if art_cap is None else art_cap
         oracle = problem.oracle
         N, M = problem.n_robots, problem.n_sensors
         forbidden, required = decision_masks(decisions, N, M)
         master.apply(decisions)
-        scale = max(inc_cost, 1.0)
         best_lb = -math.inf
         while True:
             if deadline.expired():
@@ -1060,7 +1091,7 @@ class BranchPrice(SolverBase):
         t = time.perf_counter()
         N = master.N
         _, _, x = master.partition_mip(master.robots, master.sets, master.costs, min(left, 3600.0),
-                                       objective_bound=inc_cost)
+                                       objective_bound=inc_cost if math.isfinite(inc_cost) else None)
         clock["mip_s"] += time.perf_counter() - t
         counters["mips"] += 1
         if x is None:

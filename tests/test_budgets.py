@@ -129,21 +129,26 @@ def c4_stops(inst, stops):
     return inst.energy.c4 * float(np.max(stops)) * inst.m_max
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(8))
 @pytest.mark.parametrize("dwell", [False, True])
-def test_with_budgets_milp_equals_brute_force_and_keeps_every_tour_within_its_budget(seed, dwell):
+def test_with_budgets_milp_branch_price_and_brute_force_agree_and_keep_every_tour_within_its_budget(seed, dwell):
     inst, unbudgeted = budgeted(seed, dwell=dwell)
     p = problem_of(inst)
     if budget_issues(inst, p.oracle):
         pytest.skip("this draw is provably infeasible")
     m = get_solver("milp").solve(p, seed=0, budget=Budget(time_limit_s=60))
     b = get_solver("brute-force").solve(p, seed=0, budget=Budget(time_limit_s=60))
-    assert m.status == b.status
+    # branch-price on a fresh oracle: the labelling's budget pruning, not the table's filter
+    bp = get_solver("branch-price").solve(problem_of(inst), seed=0, budget=Budget(time_limit_s=60))
+    assert m.status == b.status == bp.status
     if m.status == "infeasible":
+        assert bp.tours is None and bp.lower_bound_j is None
         return
-    assert m.status == "optimal" and m.acceptable and b.acceptable
+    assert m.status == "optimal" and m.acceptable and b.acceptable and bp.acceptable
     assert m.energy_j == pytest.approx(b.energy_j, rel=1e-9)
-    for sol in (m, b):
+    assert bp.energy_j == pytest.approx(m.energy_j, rel=1e-9)
+    assert bp.lower_bound_j == pytest.approx(bp.energy_j, rel=1e-9)
+    for sol in (m, b, bp):
         assert np.all(p.tour_energies(sol.tours) <= p.batteries_j)
         assert p.budget_violations(sol.tours) == []
     if not dwell:  # the budget binds: the unbudgeted optimum breaks it, and the budgeted one costs more
@@ -154,11 +159,41 @@ def test_with_budgets_milp_equals_brute_force_and_keeps_every_tour_within_its_bu
     assert lb.lower_bound_j <= m.energy_j * (1 + 1e-9)
 
 
+@pytest.mark.parametrize("seed", range(12))
+def test_branch_price_with_budgets_equals_milp_and_brute_force_on_random_shapes(seed):
+    """Random sizes, budgets at random quantiles of each robot's tour energies (some robots without one),
+    stops in half the draws: branch-price's status and energy equal milp's (optimal or infeasible) and,
+    where it runs, brute force's."""
+    rng = np.random.default_rng(2600 + seed)
+    M = int(rng.integers(4, 9))
+    K = int(rng.integers(2, min(4, M) + 1))
+    N = max(int(rng.integers(2, 4)), -(-M // K))
+    inst = make_instance(N, M, K, seed=seed)
+    e = problem_of(inst).table.energy_j[:, 1:]
+    q = float(rng.choice([0.05, 0.2, 0.4, 0.7]))
+    batteries = [float(np.quantile(e[r], q)) if rng.random() < 0.8 else None for r in range(N)]
+    inst = v2(inst, batteries=batteries, dwell=rng.uniform(0, 10, M) if seed % 2 else None)
+    p = problem_of(inst)
+    if budget_issues(inst, p.oracle):
+        pytest.skip("this draw is refused before solving")
+    m = get_solver("milp").solve(p, seed=0, budget=Budget(time_limit_s=60))
+    bp = get_solver("branch-price").solve(problem_of(inst), seed=0, budget=Budget(time_limit_s=60))
+    assert bp.status == m.status and m.status in ("optimal", "infeasible")
+    b = get_solver("brute-force").solve(p, seed=0, budget=Budget(time_limit_s=60))
+    if b.status != "skipped":
+        assert b.status == m.status
+    if m.status == "optimal":
+        assert bp.energy_j == pytest.approx(m.energy_j, rel=1e-9) and bp.acceptable
+        assert p.budget_violations(bp.tours) == []
+        if b.status != "skipped":
+            assert b.energy_j == pytest.approx(m.energy_j, rel=1e-9)
+
+
 def test_a_plan_over_a_budget_is_not_acceptable_and_solvers_that_ignore_budgets_are_skipped():
     inst, unbudgeted = budgeted(0)
     p = problem_of(inst)
     assert not p.tours_acceptable(unbudgeted.tours) and p.budget_violations(unbudgeted.tours)
-    for name in ("greedy", "coalition-br", "branch-price", "fictitious-play", "milp-compact"):
+    for name in ("greedy", "coalition-br", "fictitious-play", "milp-compact"):
         sol = get_solver(name).solve(p, seed=0, budget=Budget(time_limit_s=10))
         assert sol.status == "skipped" and "battery budgets" in sol.info["reason"], name
 
@@ -202,6 +237,20 @@ def test_a_team_whose_budgets_cannot_cover_every_sensor_within_m_max_is_refused(
     issues = budget_issues(inst, oracle)
     assert len(issues) == 1 and "at most 3 of the 4 sensors" in issues[0].reason
     assert budget_issues(line_instance([float(need[0].max() * 1.01), None]), oracle) == []  # B unlimited
+
+
+def test_budgets_that_pass_the_checks_but_leave_no_plan_are_proven_infeasible_by_every_exact_solver():
+    """Budgets of the straight legs to the farthest sensor pass both checks (they are necessary conditions),
+    but the turns at the sensors cost more: milp, brute force and branch-price (whose nearest start then
+    breaks a budget, so it searches without an incumbent) all prove that no plan exists."""
+    need, _ = legs(line_instance([None, None]))
+    cap = float(need.max() * 1.0001)
+    inst = line_instance([cap, cap])
+    assert budget_issues(inst, legs(inst)[1]) == []
+    for name in ("milp", "brute-force", "branch-price"):
+        sol = get_solver(name).solve(problem_of(inst), seed=0, budget=Budget(time_limit_s=30))
+        assert sol.status == "infeasible" and sol.tours is None and sol.lower_bound_j is None, name
+    assert sol.info["nearest_start_over_budget"] > 0 and sol.info["infeasible_nodes"] >= 1
 
 
 def test_run_refuses_an_instance_no_plan_can_serve_before_any_solving(tmp_path, capsys):

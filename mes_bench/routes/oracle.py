@@ -87,6 +87,8 @@ class RouteOracle:
         # read from the memos includes it (``None``: no stops, the v1 model); home and none: no stop
         stops = stop_energies_j(instance, planner)
         self.dwell_j = None if stops is None else np.append(stops, np.zeros(2))
+        #: ``(N,)`` each robot's battery budget, J (v2 ``battery_j``; ``inf``: none): :meth:`best_routes` keeps to it
+        self.batteries_j = np.asarray(instance.batteries_j(), dtype=float)
         self._planned = 0          # distinct poses sent to the planner
         self._deadline = None      # the deadline of the search under way (best_routes), if any
         self._planning_s = 0.0
@@ -95,7 +97,7 @@ class RouteOracle:
         self._bounds = 0
         self._pricing = {"calls": 0, "seconds": 0.0, "labels": 0, "labels_pruned": 0, "labels_dominated": 0,
                          "candidates": 0, "pruned_pair_bound": 0, "pruned_segment_bound": 0, "pruned_exact": 0,
-                         "closings": 0, "closings_pruned": 0, "closings_ahead": 0, "seeds": 0}
+                         "closings": 0, "closings_pruned": 0, "closings_ahead": 0, "seeds": 0, "pruned_budget": 0}
         self.last_pricing: dict = {}
         self._set_costs = None
 
@@ -392,7 +394,8 @@ class RouteOracle:
         Maximises ``sum of prizes[s] over the route - its energy`` over elementary routes of
         ``0..min(m_max, max_len)`` sensors from the robot's start and back, never visiting a
         forbidden sensor and visiting every required one; labelling with dominance and
-        bound-based pruning (:mod:`mes_bench.routes.pricing`).
+        bound-based pruning (:mod:`mes_bench.routes.pricing`). A robot with a battery budget
+        (:attr:`batteries_j`) gets only routes whose energy is within it.
 
         Parameters
         ----------

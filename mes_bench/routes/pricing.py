@@ -56,6 +56,16 @@ Every pruned route has value ``< tau`` and ``tau`` only grows, so the answer is 
 Required sensors prune a label that cannot visit the missing ones within its remaining
 capacity, and a route closes only once all are visited.
 
+Battery budgets (v2 ``battery_j``). Energy is a resource: a route whose energy exceeds its
+robot's budget is not a route, so it never enters the pool (nor sets ``tau``), and a label
+whose determined energy plus an admissible bound on the rest already exceeds it is dropped.
+The rest of a route standing at ``(a -> b)`` costs at least ``P(a, b)`` plus the stop at
+``b`` (the pending segment) plus ``P(b, home)``: any walk from ``b`` home is at least the
+straight leg, since ``E_line`` is monotone and subadditive (:mod:`mes_bench.routes.budgets`).
+Candidates and closings are dropped the same way before they are planned. Dominance stays
+exact: two labels it compares have the same prizes and the same completions, so the one of
+higher value has the lower energy and is within budget whenever the other is.
+
 Seeds. Level by level, ``tau`` would stay weak until the longest routes close (with
 large prizes, the best routes are the longest). So before the search a beam over the
 same labels, with every energy replaced by its bound (nothing planned), proposes
@@ -211,10 +221,16 @@ def value_bounds(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.nda
 
 
 class _Pool:
-    """The best ``k`` closed routes of each robot, in the tie order."""
+    """The best ``k`` closed routes of each robot, in the tie order.
 
-    def __init__(self, n: int, k: int, width: int):
+    ``budget``: ``(n,)`` each robot's battery budget (``None``: none). A route over it is not
+    added; one within round-off of it is re-priced first by ``reprice(robot, seqs)`` (the
+    tour energies the caller's plan will be judged by), so the pool agrees with them exactly.
+    """
+
+    def __init__(self, n: int, k: int, width: int, budget: np.ndarray | None = None, reprice=None):
         self.n, self.k, self.width = n, k, width
+        self.budget, self.reprice = budget, reprice
         self.robot = np.zeros(0, dtype=np.int64)
         self.seq = np.zeros((0, width), dtype=np.int64)
         self.psum = np.zeros(0)
@@ -222,6 +238,14 @@ class _Pool:
         self.tau = np.full(n, -np.inf)
 
     def add(self, robot, seq, psum, energy) -> None:
+        if len(robot) and self.budget is not None:
+            lim = self.budget[robot]
+            near = np.isfinite(lim) & (np.abs(energy - lim) <= 1e-9 * np.maximum(1.0, np.abs(lim)))
+            if near.any():
+                energy = np.array(energy, dtype=float)
+                energy[near] = self.reprice(robot[near], seq[near])
+            ok = energy <= lim
+            robot, seq, psum, energy = robot[ok], seq[ok], psum[ok], energy[ok]
         if len(robot) == 0:
             return
         pad = np.full((len(seq), self.width), -1, dtype=np.int64)
@@ -377,7 +401,15 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
     p_ss, p_home_all = oracle.bounds.pairs()
     p_home = p_home_all[robots]
     need = required.sum(axis=1)
-    pool = _Pool(R, k, max(cap, 1))
+    budget = oracle.batteries_j[robots]
+    if np.isfinite(budget).any():  # module docstring: labels beyond it are dropped, with a margin for round-off
+        slack = budget + 1e-9 * np.maximum(1.0, np.abs(budget))
+        stop = np.zeros(M) if oracle.dwell_j is None else oracle.dwell_j[:M]
+        pool = _Pool(R, k, max(cap, 1), budget, lambda rb, sq: oracle._tour_energies(robots[rb], sq))
+    else:
+        slack = budget = None
+        pool = _Pool(R, k, max(cap, 1))
+    st["pruned_budget"] = 0
     empty_ok = (need == 0) & (min_value <= 0)
     pool.add(np.flatnonzero(empty_ok), np.zeros((int(empty_ok.sum()), 0), dtype=np.int64),
              np.zeros(int(empty_ok.sum())), np.zeros(int(empty_ok.sum())))
@@ -424,6 +456,10 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         missing = need[rob] - required[rob[:, None], nodes].sum(axis=1)
         thr = threshold()
         keep = (psum - e - pend + g >= thr[rob]) & (missing <= r_rem)
+        if slack is not None:
+            over = e + pend + stop[b] + p_home[rob, b] > slack[rob]
+            st["pruned_budget"] += int((keep & over).sum())
+            keep &= ~over
         st["labels_pruned"] += int((~keep).sum())
         rob, nodes, psum, e, a, b, missing, pend, g = (
             x[keep] for x in (rob, nodes, psum, e, a, b, missing, pend, g))
@@ -434,9 +470,12 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         # level's batch, at level 1 they join this level's batch (or are planned alone at cap 1)
         cl = np.flatnonzero(missing == 0)
         if len(cl):
-            ub = (psum[cl] - e[cl] - oracle._bound(gr[cl], a[cl], b[cl], np.full(len(cl), H))
-                  - p_home[rob[cl], b[cl]])
-            ok = ub >= thr[rob[cl]]
+            lb_cl = e[cl] + oracle._bound(gr[cl], a[cl], b[cl], np.full(len(cl), H)) + p_home[rob[cl], b[cl]]
+            ok = psum[cl] - lb_cl >= thr[rob[cl]]
+            if slack is not None:
+                over = lb_cl > slack[rob[cl]]
+                st["pruned_budget"] += int((ok & over).sum())
+                ok &= ~over
             st["closings_pruned"] += int((~ok).sum())
             cl = cl[ok]
         nc = len(cl)
@@ -456,15 +495,22 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         sb = oracle._bound(gr[lab], a[lab], b[lab], nn)
         ok = psum[lab] - e[lab] - sb + G >= thr[rob[lab]]
         st["pruned_segment_bound"] += int((~ok).sum())
+        if slack is not None:
+            over = e[lab] + sb + p_ss[b[lab], nn] + stop[nn] + p_home[rob[lab], nn] > slack[rob[lab]]
+            st["pruned_budget"] += int((ok & over).sum())
+            ok &= ~over
         lab, nn, G, sb = lab[ok], nn[ok], G[ok], sb[ok]
         # closings of the new labels, planned ahead in the same batch if their bound passes
         bl = b[lab]
         ahead = np.flatnonzero(missing[lab] - required[rob[lab], nn] == 0)
         if len(ahead):
             la = lab[ahead]
-            ub = (psum[la] + prizes[rob[la], nn[ahead]] - e[la] - sb[ahead]
-                  - oracle._bound(gr[la], bl[ahead], nn[ahead], np.full(len(ahead), H)) - p_home[rob[la], nn[ahead]])
-            ahead = ahead[ub >= thr[rob[la]]]
+            lb_a = (e[la] + sb[ahead] + oracle._bound(gr[la], bl[ahead], nn[ahead], np.full(len(ahead), H))
+                    + p_home[rob[la], nn[ahead]])
+            ok = psum[la] + prizes[rob[la], nn[ahead]] - lb_a >= thr[rob[la]]
+            if slack is not None:
+                ok &= lb_a <= slack[rob[la]]
+            ahead = ahead[ok]
         na = len(ahead)
         st["closings_ahead"] += na
         ra = gr[lab[ahead]]
@@ -497,7 +543,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         st["labels"] += len(rob)
         st["max_level_labels"] = max(st["max_level_labels"], len(rob))
         level += 1
-    out = _finish(oracle, robots, prizes, pool, k, min_value, cuts)
+    out = _finish(oracle, robots, prizes, pool, k, min_value, cuts, budget)
     st["segments_planned"] = oracle._planned - planned0
     st["planning_s"] = oracle._planning_s - plan_s0
     st["seconds"] = time.perf_counter() - t0
@@ -656,8 +702,9 @@ def _valid_hints(hints, allowed: np.ndarray, required: np.ndarray, cap: int):
     return rob[ok], out
 
 
-def _finish(oracle, robots, prizes, pool, k, min_value, cuts=None) -> list[list[Route]]:
-    """Re-price the pool's routes exactly as the action table adds them; sort; filter."""
+def _finish(oracle, robots, prizes, pool, k, min_value, cuts=None, budget=None) -> list[list[Route]]:
+    """Re-price the pool's routes exactly as the action table adds them; sort; filter (by value, and by
+    the battery ``budget`` where there is one)."""
     R = len(robots)
     out: list[list[Route]] = [[] for _ in range(R)]
     if not len(pool.robot):
@@ -669,7 +716,7 @@ def _finish(oracle, robots, prizes, pool, k, min_value, cuts=None) -> list[list[
                        + (length, -value, pool.robot))
     for i in order:
         r = int(pool.robot[i])
-        if value[i] >= min_value[r] and len(out[r]) < k:
+        if value[i] >= min_value[r] and len(out[r]) < k and (budget is None or energy[i] <= budget[r]):
             seq = tuple(int(x) for x in pool.seq[i, :length[i]])
             out[r].append(Route(int(robots[r]), seq, float(energy[i]), float(value[i])))
     return out

@@ -24,10 +24,12 @@ def cut_penalties(table, cuts) -> np.ndarray:
     return out
 
 
-def brute_best(table, robot, prizes, k=1, forbidden=(), required=(), max_len=None, min_value=-np.inf, cuts=()):
+def brute_best(table, robot, prizes, k=1, forbidden=(), required=(), max_len=None, min_value=-np.inf, cuts=(),
+               budget=np.inf):
     """The ``k`` best actions as ``[(value, seq)]`` under the oracle's rules and tie order.
 
-    ``cuts``: ``[(triple, dual <= 0)]``, subset-row penalties on the values.
+    ``cuts``: ``[(triple, dual <= 0)]``, subset-row penalties on the values; ``budget``: the robot's
+    battery budget (actions of more energy are left out).
     """
     sizes = table.sizes
     cap = table.m_max if max_len is None else max_len
@@ -38,6 +40,8 @@ def brute_best(table, robot, prizes, k=1, forbidden=(), required=(), max_len=Non
     for i in range(table.n_actions):
         seq = tuple(table.sequence(i))
         if sizes[i] > cap or set(seq) & set(forbidden) or not set(required) <= set(seq):
+            continue
+        if table.energy_j[robot, i] > budget:
             continue
         if values[i] >= min_value:
             rows.append((float(values[i]), seq))

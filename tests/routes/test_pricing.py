@@ -319,3 +319,41 @@ def test_bad_cuts_are_named():
         Cuts(np.array([[0, 1, 1]]), np.array([-1.0]), 4)
     with pytest.raises(ValueError, match="triples"):
         Cuts(np.array([[0, 1, 2]]), np.array([-1.0, -2.0]), 4)
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_best_routes_within_battery_budgets_equal_brute_force(seed):
+    """Energy as a resource (v2 budgets, with stops at the sensors in half the cases): the labelling's
+    budget pruning and dominance stay exact against brute force over the budget-filtered table, for
+    budgets from below the cheapest tour to above the dearest, including one equal to a tour's energy."""
+    from tests.test_budgets import v2
+
+    rng = np.random.default_rng(900 + seed)
+    M = int(rng.integers(3, 8))
+    K = int(rng.integers(2, min(4, M) + 1))
+    N = max(int(rng.integers(1, 4)), -(-M // K))
+    base = make_instance(N, M, K, seed=seed)
+    dwell = rng.uniform(0, 20, M) if seed % 2 else None
+    plain = v2(base, dwell=dwell)
+    table0, _, _, scale = _setup(plain, "turn-line", seed)
+    e = table0.energy_j[:, 1:]
+    batteries = [float(rng.choice([np.quantile(e[r], q) for q in (0.0, 0.2, 0.5, 0.9)] + [e[r].max() * 2]))
+                 for r in range(N)]
+    batteries[0] = float(table0.energy_j[0, int(rng.integers(1, table0.n_actions))])  # a budget met exactly
+    inst = v2(base, batteries=batteries, dwell=dwell)
+    table, oracle, rng, scale = _setup(inst, "turn-line", seed)
+    assert np.array_equal(table.energy_j, table0.energy_j)  # budgets change no energy
+    tol = 1e-9 * scale
+    pruned = 0
+    for q in range(8):
+        robot = int(rng.integers(N))
+        prizes = _prizes(rng, scale, M, ["normal", "large", "tied", "negative"][q % 4])
+        k = int(rng.choice([1, 3, 10]))
+        required = [int(rng.integers(M))] if q % 4 == 2 else []
+        got = oracle.best_routes(robot, prizes, k=k, required=required)
+        pruned += oracle.last_pricing["pruned_budget"]
+        expected = brute_best(table, robot, prizes, k, (), required, None, -math.inf, budget=batteries[robot])
+        _check(got, expected, table, robot, tol)
+        assert all(r.energy_j <= batteries[robot] for r in got)
+    if seed == 0:
+        assert pruned > 0  # the resource bound does prune on these budgets
