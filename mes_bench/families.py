@@ -16,6 +16,13 @@ of :func:`mes_bench.generate.default_side`.
 * ``tight``: uniform, with ``N = ceil(M / m_max)`` so that the robots' slots ``N m_max`` are the
   sensors (no slack);
 * ``long``: uniform, ``m_max = 8`` with ``N = ceil(M / 6)`` robots (long tours);
+* ``budget``: uniform, ``m_max = 6`` with ``N = ceil(M / 3)`` robots, and a battery budget per robot
+  (v2) that binds yet leaves a plan: the larger of the robot's tour in a witness plan of 3 sensors
+  per robot and the fleet's median witness tour, priced by the continuous planner
+  (:func:`mes_bench.routes.budgets.witness_budgets`);
+* ``mule``: ``budget`` with data to download at every sensor (data mules): log-normal volumes
+  (median 10 MB, sigma 1, within 0.5-500 MB) at 4 Mbit/s, a stop of 20 s at the median, costing idle
+  power; the witness plan's tours include their stops;
 * ``light`` and ``heavy``: uniform, with the energy model of a light (3 kg, faster gear, 2 W idle)
   or heavy (40 kg, 12 W idle) robot from :meth:`~mes_bench.energy.model.EnergyModel.from_dc_motor`
   (the default robot is the Pioneer-class one of ``uniform``).
@@ -57,6 +64,8 @@ class Family:
     robots_for: Callable | None = None
     #: the family's own ``m_max`` (``long``), else ``None``
     m_max: int | None = None
+    #: battery budgets from a witness plan (:func:`~mes_bench.routes.budgets.witness_budgets`) after ``make``
+    budgets: bool = False
 
 
 def _separated(rng: np.random.Generator, draw: Callable[[int], np.ndarray], n: int, min_sep: float,
@@ -150,6 +159,25 @@ def _motor(kind):
     return make
 
 
+#: The ``mule`` family's data volumes (log-normal, MB: median, sigma, clipped range) and link rate (Mbit/s).
+MULE_DATA_MB = (10.0, 1.0, (0.5, 500.0))
+MULE_RATE_MBPS = 4.0
+
+
+def _uniform(N, M, m_max, rng):
+    side = default_side(N, M)
+    pts = _separated(rng, _uniform_box(rng, side), N + M, 0.5 * side / math.sqrt(N + M))
+    return pts[:N], pts[N:], {}
+
+
+def _mule(N, M, m_max, rng):
+    robots, sensors, _ = _uniform(N, M, m_max, rng)
+    median, sigma, (lo, hi) = MULE_DATA_MB
+    data = np.round(np.clip(median * np.exp(sigma * rng.standard_normal(M)), lo, hi), 3)
+    return robots, sensors, {"schema_version": 2, "download_mbps": MULE_RATE_MBPS,
+                             "sensor_fields": [{"data_mb": float(v)} for v in data]}
+
+
 FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("uniform", "robots and sensors uniform in a square", None),
     Family("clustered", "sensors in Gaussian clusters (about sqrt(M), spread side/12), robots uniform", _clustered),
@@ -161,6 +189,11 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
            robots_for=lambda M, m: -(-M // m)),
     Family("long", "uniform with m_max 8 and N = ceil(M / 6): long tours", None,
            robots_for=lambda M, m: -(-M // 6), m_max=8),
+    Family("budget", "uniform with m_max 6, N = ceil(M / 3) and battery budgets from a 3-a-robot witness plan "
+                     "(they bind, and a plan exists)", _uniform, robots_for=lambda M, m: -(-M // 3), m_max=6,
+           budgets=True),
+    Family("mule", "budget with data to download at each sensor (median 10 MB at 4 Mbit/s: 20 s stops)", _mule,
+           robots_for=lambda M, m: -(-M // 3), m_max=6, budgets=True),
     Family("light", "uniform, a light robot (3 kg, 2 W idle, 1.5 m/s) from DC-motor constants", _motor("light")),
     Family("heavy", "uniform, a heavy robot (40 kg, 12 W idle, 0.9 m/s) from DC-motor constants", _motor("heavy")),
 )}
@@ -204,4 +237,9 @@ def family_instance(family: str, n_sensors: int, m_max: int | None, seed: int, *
     rng = np.random.default_rng([seed, list(FAMILIES).index(family)])
     robots, sensors, extra = fam.make(n_robots, n_sensors, m, rng)
     theta = np.round(rng.uniform(-math.pi, math.pi, size=n_robots), 4)
-    return points_instance(name, robots, theta, sensors, m, source=f"generated {family} instance", **extra)
+    inst = points_instance(name, robots, theta, sensors, m, source=f"generated {family} instance", **extra)
+    if fam.budgets:
+        from mes_bench.routes.budgets import witness_budgets
+
+        inst = witness_budgets(inst)
+    return inst

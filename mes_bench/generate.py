@@ -171,12 +171,15 @@ def generate_instance(n_robots: int, n_sensors: int, m_max: int, seed: int, *, s
 def points_instance(name: str, robot_xy: np.ndarray, theta: np.ndarray, sensor_xy: np.ndarray, m_max: int, *,
                     source: str, **fields) -> Instance:
     """A validated instance of robots ``A1..AN`` at ``robot_xy`` with headings ``theta`` and sensors
-    ``T1..TM`` at ``sensor_xy`` (``fields``: further instance fields, as ``energy`` or ``comm_range``)."""
+    ``T1..TM`` at ``sensor_xy`` (``fields``: further instance fields, as ``energy``, ``comm_range`` or
+    ``schema_version``; ``sensor_fields``: one dict of further fields per sensor, as v2 ``data_mb``)."""
+    per_sensor = fields.pop("sensor_fields", None) or [{}] * len(sensor_xy)
     data = {
         "schema_version": SCHEMA_VERSION, "name": name,
         "robots": [{"id": f"A{i + 1}", "x": float(x), "y": float(y), "theta": float(t)}
                    for i, ((x, y), t) in enumerate(zip(robot_xy, theta))],
-        "sensors": [{"id": f"T{j + 1}", "x": float(x), "y": float(y)} for j, (x, y) in enumerate(sensor_xy)],
+        "sensors": [{"id": f"T{j + 1}", "x": float(x), "y": float(y), **extra}
+                    for j, ((x, y), extra) in enumerate(zip(sensor_xy, per_sensor))],
         "m_max": m_max, **fields,
     }
     return parse_instance(data, source=source)

@@ -111,6 +111,32 @@ def test_a_stop_costs_idle_power_times_its_dwell_on_every_tour_through_it():
     assert np.all(lb <= stops.energy_j[0] * (1 + 1e-12))
 
 
+def test_the_heading_free_bounds_count_the_stops_and_stay_below_the_energies():
+    """With stops, the pool bound of a sensor set is its bound without stops plus the stops of its
+    sensors, still below the set's exact energy; pricing's planning-free value bound stays above the best
+    route's value (a bound that left the stops out would sit a whole stop above every prize)."""
+    from mes_bench.routes.sets import SetCosts
+
+    inst = make_instance(3, 8, 4, seed=5)
+    stops = np.linspace(5.0, 60.0, 8)
+    plain, dwelt = problem_of(inst), problem_of(v2(inst, dwell=stops))
+    pool = np.array([[0, 2, 3, 5, 6]])
+    lb0 = SetCosts(plain.oracle).pool_bounds(pool, np.array([1]))[0]
+    sc = SetCosts(dwelt.oracle)
+    lb1 = sc.pool_bounds(pool, np.array([1]))[0]
+    c4 = dwelt.oracle.dwell_j[0] / stops[0]
+    for m in range(1, 32):
+        sub = tuple(int(pool[0, t]) for t in range(5) if (m >> t) & 1)
+        if len(sub) <= 4:
+            assert lb1[m] == pytest.approx(lb0[m] + c4 * stops[list(sub)].sum(), rel=1e-12)
+            assert lb1[m] <= sc.energy([(1, sub)])[0] * (1 + 1e-12)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        prizes = rng.uniform(0, 3, 8) * float(dwelt.table.energy_j[:, 1:].mean())
+        best = [dwelt.oracle.best_routes(r, prizes)[0].value for r in range(3)]
+        assert np.all(dwelt.oracle.route_value_bounds(range(3), prizes) >= np.array(best) - 1e-9)
+
+
 # -- budgets ---------------------------------------------------------------------------------
 
 def budgeted(seed, share=0.7, dwell=False):

@@ -81,3 +81,46 @@ def _unassigned(ok: np.ndarray, m_max: int) -> list[int]:
     if int(value) == M:
         return []
     return [s for s in range(M) if flow[("s", s)]["sink"] < 1]
+
+
+#: Witness budgets (:func:`witness_budgets`): sensors per robot in the witness plan.
+WITNESS_SLOTS = 3
+
+
+def witness_budgets(instance, planner: str = "continuous", slots: int = WITNESS_SLOTS):
+    """``instance`` with battery budgets that bind yet provably leave a plan: the budget families' rule.
+
+    The witness plan gives each sensor, nearest robot first (:func:`~mes_bench.problem.nearest_sets`),
+    to its nearest robot with fewer than ``slots`` sensors, and flies each set in its cheapest order
+    under ``planner``. Each robot's budget is the larger of its witness tour's energy and the fleet's
+    median witness tour (robots that fly one), rounded up to 0.1 J plus 0.1 J: the witness keeps
+    every budget, so a plan exists under that planner, and with ``m_max`` above ``slots`` the
+    unbudgeted optimum's long tours break them.
+    """
+    import math
+
+    from mes_bench.paths import make_planner
+    from mes_bench.problem import Problem, nearest_sets
+    from mes_bench.routes.oracle import RouteOracle
+
+    if not 1 <= slots <= instance.m_max or slots * instance.n_robots < instance.n_sensors:
+        raise ValueError(f"witness budgets: {slots} slots a robot cannot hold {instance.n_sensors} sensors "
+                         f"on {instance.n_robots} robots with m_max {instance.m_max}")
+    narrow = instance.model_copy(update={"m_max": slots})
+    oracle = RouteOracle(narrow, make_planner(planner, narrow))
+    sets = nearest_sets(Problem(None, narrow.name, oracle=oracle))
+    busy = [r for r in range(instance.n_robots) if sets[r]]
+    width = max(len(sets[r]) for r in busy)
+    arr = np.full((len(busy), width), -1, dtype=np.int64)
+    for i, r in enumerate(busy):
+        arr[i, :len(sets[r])] = sets[r]
+    energy = np.zeros(instance.n_robots)
+    energy[busy] = oracle.cheapest_orders(np.array(busy), arr)[0]
+    fleet = float(np.median(energy[busy]))
+    data = instance.model_dump(mode="json", exclude_none=True)
+    data["schema_version"] = 2
+    for r, robot in enumerate(data["robots"]):
+        robot["battery_j"] = math.ceil(max(energy[r], fleet) * 10.0) / 10.0 + 0.1
+    from mes_bench.instance import parse_instance
+
+    return parse_instance(data, source=f"{instance.name} with witness budgets")

@@ -35,7 +35,8 @@ bounds on segment energies (:mod:`mes_bench.routes.bounds`):
 * the completion bound ``g_r(b | a)``: the best value of the rest of a route standing at
   ``b`` (arrived from ``a``) with at most ``r`` more sensors, relaxed to *non-elementary*
   walks that never return at once to the node they came from (2-cycle elimination),
-  priced with the heading-free pair bounds ``P``: a backward dynamic programme over
+  priced with the heading-free pair bounds ``P`` (:func:`pair_bounds`: a segment's includes
+  the stop at the sensor it arrives at, v2): a backward dynamic programme over
   ``(node, remaining capacity)``, ``O(cap M^2)`` per call::
 
       g_0(b | a) = -P(b, home)
@@ -59,7 +60,7 @@ capacity, and a route closes only once all are visited.
 Battery budgets (v2 ``battery_j``). Energy is a resource: a route whose energy exceeds its
 robot's budget is not a route, so it never enters the pool (nor sets ``tau``), and a label
 whose determined energy plus an admissible bound on the rest already exceeds it is dropped.
-The rest of a route standing at ``(a -> b)`` costs at least ``P(a, b)`` plus the stop at
+The rest of a route standing at ``(a -> b)`` costs at least ``P(a, b)`` with the stop at
 ``b`` (the pending segment) plus ``P(b, home)``: any walk from ``b`` home is at least the
 straight leg, since ``E_line`` is monotone and subadditive (:mod:`mes_bench.routes.budgets`).
 Candidates and closings are dropped the same way before they are planned. Dominance stays
@@ -200,6 +201,24 @@ def completion_bounds(prizes: np.ndarray, allowed: np.ndarray, p_ss: np.ndarray,
     return f1, s1, f2
 
 
+def pair_bounds(oracle, robots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The heading-free pair bounds as the labelling uses them: ``(into, out, back)``.
+
+    ``into[a, b]`` (``(M, M)``) bounds a segment from sensor ``a`` to sensor ``b`` with the stop
+    at ``b`` (v2 dwell), ``out[i, b]`` (``(R, M)``) one from robot ``robots[i]``'s start to ``b``
+    with the stop at ``b``, ``back[i, b]`` one from ``b`` to that start (no stop at home). Without
+    stops ``into`` is the oracle's sensor-to-sensor matrix and ``out`` is ``back``. Every segment's
+    energy includes the stop at the sensor it arrives at, so leaving the stops out would only weaken
+    the bounds; with long stops it leaves every prize looking worth its stop and nothing is pruned.
+    """
+    p_ss, p_home_all = oracle.bounds.pairs()
+    back = p_home_all[robots]
+    if oracle.dwell_j is None:
+        return p_ss, back, back
+    stop = oracle.dwell_j[:p_ss.shape[0]]
+    return p_ss + stop[None, :], back + stop[None, :], back
+
+
 def value_bounds(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndarray, cap: int) -> np.ndarray:
     """An upper bound on each robot's best route value, without labelling or planning.
 
@@ -213,10 +232,9 @@ def value_bounds(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.nda
     cap_eff = min(int(cap), M)
     if R == 0 or cap_eff < 1:
         return out
-    p_ss, p_home_all = oracle.bounds.pairs()
-    p_home = p_home_all[robots]
-    f1, _, _ = completion_bounds(prizes, allowed, p_ss, p_home, cap_eff)
-    first = np.where(allowed, prizes - p_home + f1[cap_eff - 1], -np.inf)
+    p_ss, p_out, p_back = pair_bounds(oracle, robots)
+    f1, _, _ = completion_bounds(prizes, allowed, p_ss, p_back, cap_eff)
+    first = np.where(allowed, prizes - p_out + f1[cap_eff - 1], -np.inf)
     return np.maximum(out, first.max(axis=1))
 
 
@@ -398,13 +416,11 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
     st = {"levels": 0, "labels": 0, "labels_pruned": 0, "labels_dominated": 0, "candidates": 0,
           "pruned_pair_bound": 0, "pruned_segment_bound": 0, "pruned_exact": 0, "closings": 0,
           "closings_pruned": 0, "closings_ahead": 0, "max_level_labels": 0}
-    p_ss, p_home_all = oracle.bounds.pairs()
-    p_home = p_home_all[robots]
+    p_ss, p_out, p_home = pair_bounds(oracle, robots)  # p_home: the way back (module docstring)
     need = required.sum(axis=1)
     budget = oracle.batteries_j[robots]
     if np.isfinite(budget).any():  # module docstring: labels beyond it are dropped, with a margin for round-off
         slack = budget + 1e-9 * np.maximum(1.0, np.abs(budget))
-        stop = np.zeros(M) if oracle.dwell_j is None else oracle.dwell_j[:M]
         pool = _Pool(R, k, max(cap, 1), budget, lambda rb, sq: oracle._tour_energies(robots[rb], sq))
     else:
         slack = budget = None
@@ -428,7 +444,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         if len(rob) > max_labels:
             raise LabelLimitError(f"best_routes: level 1 holds {len(rob):,} labels (max_labels {max_labels:,})")
         seed_rob, seed_seq = _seeds(oracle, robots, prizes, allowed, required, need, cap_eff, f1, s1, f2, p_ss,
-                                    p_home, n_keep=k + SEED_EXTRA)
+                                    p_out, p_home, n_keep=k + SEED_EXTRA)
         hint_rob, hint_seq = _valid_hints(hints, allowed, required, cap_eff)
         if len(hint_rob):
             seed_rob, seed_seq = np.concatenate([seed_rob, hint_rob]), np.concatenate([seed_seq, hint_seq])
@@ -451,13 +467,13 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
             pend = p_ss[a, b]
         else:
             a = np.full(len(rob), H)
-            pend = p_home[rob, b]
+            pend = p_out[rob, b]
         g = np.where(s1[r_rem, rob, b] == a, f2[r_rem, rob, b], f1[r_rem, rob, b])
         missing = need[rob] - required[rob[:, None], nodes].sum(axis=1)
         thr = threshold()
         keep = (psum - e - pend + g >= thr[rob]) & (missing <= r_rem)
         if slack is not None:
-            over = e + pend + stop[b] + p_home[rob, b] > slack[rob]
+            over = e + pend + p_home[rob, b] > slack[rob]
             st["pruned_budget"] += int((keep & over).sum())
             keep &= ~over
         st["labels_pruned"] += int((~keep).sum())
@@ -496,7 +512,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         ok = psum[lab] - e[lab] - sb + G >= thr[rob[lab]]
         st["pruned_segment_bound"] += int((~ok).sum())
         if slack is not None:
-            over = e[lab] + sb + p_ss[b[lab], nn] + stop[nn] + p_home[rob[lab], nn] > slack[rob[lab]]
+            over = e[lab] + sb + p_ss[b[lab], nn] + p_home[rob[lab], nn] > slack[rob[lab]]
             st["pruned_budget"] += int((ok & over).sum())
             ok &= ~over
         lab, nn, G, sb = lab[ok], nn[ok], G[ok], sb[ok]
@@ -610,7 +626,7 @@ def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required
     return np.concatenate(labs), np.concatenate(ns).astype(np.int64), np.concatenate(Gs)
 
 
-def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_ss, p_home, n_keep):
+def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_ss, p_out, p_home, n_keep):
     """Promising routes found without planning, to give ``tau`` a real value from the first level.
 
     A beam search over the same labels, with every segment energy replaced by its
@@ -633,7 +649,7 @@ def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_s
         r_rem = cap - level
         b = nodes[:, -1]
         a = nodes[:, -2] if level >= 2 else np.full(len(rob), H)
-        pend = p_ss[a, b] if level >= 2 else p_home[rob, b]
+        pend = p_ss[a, b] if level >= 2 else p_out[rob, b]
         g = np.where(s1[r_rem, rob, b] == a, f2[r_rem, rob, b], f1[r_rem, rob, b])
         missing = need[rob] - required[rob[:, None], nodes].sum(axis=1)
         U = np.where(missing <= r_rem, psum - lb - pend + g, -np.inf)

@@ -158,7 +158,8 @@ class SetCosts:
             ``(B, 2^p)``: entry ``m`` bounds the least tour energy of the subset whose bit
             ``t`` selects ``pools[:, t]``; ``inf`` beyond ``m_max`` sensors, 0 for the empty set.
             It is the cheapest ordering under the pair bounds (a DP over subsets and the
-            last sensor), each segment ``p -> q`` bounded by ``E_line(|p - q|)``.
+            last sensor), each segment ``p -> q`` bounded by ``E_line(|p - q|)``, plus the
+            stops at the subset's sensors (v2 dwell).
         """
         pools = np.asarray(pools, dtype=np.int64)
         B, p = pools.shape
@@ -171,6 +172,10 @@ class SetCosts:
         D = np.ascontiguousarray(p_ss[pools[:, :, None], pools[:, None, :]])   # (B, a, b') sensor a -> sensor b'
         h = np.ascontiguousarray(p_hs[np.asarray(robots, dtype=np.int64)[:, None], pools])  # (B, p) home <-> sensor
         _pool_dp(D, h, int(self.K), out)
+        if self.oracle.dwell_j is not None:  # v2: each subset's tour also stops at each of its sensors
+            stops = self.oracle.dwell_j[pools]  # (B, p)
+            bits = (np.arange(1 << p)[:, None] >> np.arange(p)[None, :]) & 1  # (2^p, p)
+            out += stops @ bits.T.astype(float)
         return out
 
     def _prepare(self, keys) -> None:
