@@ -19,7 +19,7 @@ of :func:`mes_bench.generate.default_side`.
 * ``budget``: uniform, ``m_max = 6`` with ``N = ceil(M / 3)`` robots, and a battery budget per robot
   (v2) that binds yet leaves a plan: the larger of the robot's tour in a witness plan of 3 sensors
   per robot and the fleet's median witness tour, priced by the continuous planner
-  (:func:`mes_bench.routes.budgets.witness_budgets`);
+  (:func:`witness_budgets`);
 * ``mule``: ``budget`` with data to download at every sensor (data mules): log-normal volumes
   (median 10 MB, sigma 1, within 0.5-500 MB) at 4 Mbit/s, a stop of 20 s at the median, costing idle
   power; the witness plan's tours include their stops;
@@ -41,7 +41,7 @@ import numpy as np
 from mes_bench.energy.model import DEFAULT_MOTOR, EnergyModel
 from mes_bench.errors import InputError, Issue
 from mes_bench.generate import check_arguments, default_side, generate_instance, points_instance
-from mes_bench.instance import Instance
+from mes_bench.instance import Instance, parse_instance
 
 #: Robots other than the default (Pioneer-class) one: a light and a heavy DC-motor robot.
 MOTORS = {
@@ -64,7 +64,7 @@ class Family:
     robots_for: Callable | None = None
     #: the family's own ``m_max`` (``long``), else ``None``
     m_max: int | None = None
-    #: battery budgets from a witness plan (:func:`~mes_bench.routes.budgets.witness_budgets`) after ``make``
+    #: battery budgets from a witness plan (:func:`witness_budgets`) after ``make``
     budgets: bool = False
 
 
@@ -159,6 +159,8 @@ def _motor(kind):
     return make
 
 
+#: Families are drawn with ``default_rng([seed, index in FAMILIES])``: a new family goes last, or the
+#: instances of the families after it change.
 #: The ``mule`` family's data volumes (log-normal, MB: median, sigma, clipped range) and link rate (Mbit/s).
 MULE_DATA_MB = (10.0, 1.0, (0.5, 500.0))
 MULE_RATE_MBPS = 4.0
@@ -189,14 +191,53 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
            robots_for=lambda M, m: -(-M // m)),
     Family("long", "uniform with m_max 8 and N = ceil(M / 6): long tours", None,
            robots_for=lambda M, m: -(-M // 6), m_max=8),
+    Family("light", "uniform, a light robot (3 kg, 2 W idle, 1.5 m/s) from DC-motor constants", _motor("light")),
+    Family("heavy", "uniform, a heavy robot (40 kg, 12 W idle, 0.9 m/s) from DC-motor constants", _motor("heavy")),
     Family("budget", "uniform with m_max 6, N = ceil(M / 3) and battery budgets from a 3-a-robot witness plan "
                      "(they bind, and a plan exists)", _uniform, robots_for=lambda M, m: -(-M // 3), m_max=6,
            budgets=True),
     Family("mule", "budget with data to download at each sensor (median 10 MB at 4 Mbit/s: 20 s stops)", _mule,
            robots_for=lambda M, m: -(-M // 3), m_max=6, budgets=True),
-    Family("light", "uniform, a light robot (3 kg, 2 W idle, 1.5 m/s) from DC-motor constants", _motor("light")),
-    Family("heavy", "uniform, a heavy robot (40 kg, 12 W idle, 0.9 m/s) from DC-motor constants", _motor("heavy")),
 )}
+
+
+#: Witness budgets (:func:`witness_budgets`): sensors per robot in the witness plan.
+WITNESS_SLOTS = 3
+
+
+def witness_budgets(instance, planner: str = "continuous", slots: int = WITNESS_SLOTS):
+    """``instance`` with battery budgets that bind yet provably leave a plan: the budget families' rule.
+
+    The witness plan gives each sensor, nearest robot first (:func:`~mes_bench.problem.nearest_sets`),
+    to its nearest robot with fewer than ``slots`` sensors, and flies each set in its cheapest order
+    under ``planner``. Each robot's budget is the larger of its witness tour's energy and the fleet's
+    median witness tour (robots that fly one), rounded up to 0.1 J plus 0.1 J: the witness keeps
+    every budget, so a plan exists under that planner, and with ``m_max`` above ``slots`` the
+    unbudgeted optimum's long tours break them.
+    """
+    from mes_bench.paths import make_planner
+    from mes_bench.problem import Problem, nearest_sets
+    from mes_bench.routes.oracle import RouteOracle
+
+    if not 1 <= slots <= instance.m_max or slots * instance.n_robots < instance.n_sensors:
+        raise ValueError(f"witness budgets: {slots} slots a robot cannot hold {instance.n_sensors} sensors "
+                         f"on {instance.n_robots} robots with m_max {instance.m_max}")
+    narrow = instance.model_copy(update={"m_max": slots})
+    oracle = RouteOracle(narrow, make_planner(planner, narrow))
+    sets = nearest_sets(Problem(None, narrow.name, oracle=oracle))
+    busy = [r for r in range(instance.n_robots) if sets[r]]
+    width = max(len(sets[r]) for r in busy)
+    arr = np.full((len(busy), width), -1, dtype=np.int64)
+    for i, r in enumerate(busy):
+        arr[i, :len(sets[r])] = sets[r]
+    energy = np.zeros(instance.n_robots)
+    energy[busy] = oracle.cheapest_orders(np.array(busy), arr)[0]
+    fleet = float(np.median(energy[busy]))
+    data = instance.model_dump(mode="json", exclude_none=True)
+    data["schema_version"] = 2
+    for r, robot in enumerate(data["robots"]):
+        robot["battery_j"] = math.ceil(max(energy[r], fleet) * 10.0) / 10.0 + 0.1
+    return parse_instance(data, source=f"{instance.name} with witness budgets")
 
 
 def family_of(name: str) -> str:
@@ -239,7 +280,5 @@ def family_instance(family: str, n_sensors: int, m_max: int | None, seed: int, *
     theta = np.round(rng.uniform(-math.pi, math.pi, size=n_robots), 4)
     inst = points_instance(name, robots, theta, sensors, m, source=f"generated {family} instance", **extra)
     if fam.budgets:
-        from mes_bench.routes.budgets import witness_budgets
-
         inst = witness_budgets(inst)
     return inst

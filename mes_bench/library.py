@@ -57,7 +57,7 @@ class Entry:
 
 def _spec() -> tuple[Entry, ...]:
     out = []
-    for fam in ("uniform", "clustered", "depot", "ring", "tight", "long", "light", "heavy"):
+    for fam in ("uniform", "clustered", "depot", "ring", "tight", "long", "light", "heavy", "budget", "mule"):
         out += [Entry(fam, 16), Entry(fam, 24), Entry(fam, 80), Entry(fam, 200)]
     out += [Entry(f, 40) for f in ("uniform", "clustered", "depot", "ring")]
     out += [Entry("tight", 120), Entry("heavy", 120)]
@@ -65,7 +65,7 @@ def _spec() -> tuple[Entry, ...]:
     return tuple(out)
 
 
-#: The library: 8 families at 16, 24 (small: the action table fits where m_max allows), 80 (medium)
+#: The library: 10 families at 16, 24 (small: the action table fits where m_max allows), 80 (medium)
 #: and 200 (large) sensors, 40 sensors for four of them, 120 for two, and two huge instances.
 SPEC = _spec()
 

@@ -62,6 +62,23 @@ def _cheapest_insertion(D, H, r, tour, n, s):  # pragma: no cover - compiled
     return bd, bp
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _pen(c, b, charge, w):  # pragma: no cover - compiled
+    """A tour's cost with its robot's budget ``b`` (:class:`~mes_bench.routes.budgets.Penalty`'s rule)."""
+    return c + charge + w * (c - b) if c > b else c
+
+
+@njit(cache=True, nogil=True)
+def _total(rcost, B, charge, w, budgeted):  # pragma: no cover - compiled
+    """The plan's cost: the tours' sum, each penalised over its budget when ``budgeted``."""
+    if not budgeted:
+        return rcost.sum()
+    t = 0.0
+    for r in range(len(rcost)):
+        t += _pen(rcost[r], B[r], charge, w)
+    return t
+
+
 @njit(cache=True, nogil=True)
 def _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost):  # pragma: no cover - compiled
     """Robot ``r`` into the step's undo log (its row saved once per step); returns the log's new length."""
@@ -77,14 +94,16 @@ def _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost):  # p
 
 @njit(cache=True, nogil=True)
 def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_lens, best_cost, U, temps, qmin,
-                  qmax):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it against Python
+                  qmax, B, charge, w, budgeted):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
     """Run ``len(U)`` steps from the plan ``(tours, lens)``; the current and best plans are updated in place.
 
     ``D`` (M, M) sensor-sensor and ``H`` (N, M) home-sensor bounds; ``near[s]`` the sensors
     by distance from ``s`` (``s`` first); ``tours`` (N, K) sensor indices, ``lens`` (N,),
     ``rcost`` (N,) each tour's cost, ``owner`` (M,) each sensor's robot; ``best_cost`` a
     one-element array. Row ``U[i]`` holds step ``i``'s uniforms: seed, ``q``, acceptance,
-    then one sort key per removed sensor. Returns the number of accepted steps.
+    then one sort key per removed sensor. Returns the number of accepted steps. With ``budgeted``,
+    plan costs are penalised over the budgets ``B`` (``_pen``) and a sensor goes where its
+    penalised marginal cost is least; else they are the tours' sums, as without budgets.
 
     A step changes the current plan in place and keeps the rows of the robots it touches
     (an undo log): a rejected step restores them, an accepted one recomputes their costs
@@ -100,7 +119,7 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
     save_t = np.empty((N, Kc), dtype=np.int64)
     save_l = np.empty(N, dtype=np.int64)
     save_c = np.empty(N)
-    cur = rcost.sum()
+    cur = _total(rcost, B, charge, w, budgeted)
     accepted = 0
     for it in range(U.shape[0]):
         nt = 0
@@ -140,6 +159,8 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
                 if lens[r] >= K:
                     continue
                 d, p = _cheapest_insertion(D, H, r, tours[r], lens[r], s)
+                if budgeted:
+                    d = _pen(rcost[r] + d, B[r], charge, w) - _pen(rcost[r], B[r], charge, w)
                 if d < bd:
                     bd, br, bp = d, r, p
             nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
@@ -148,14 +169,17 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
                 tours[br, j] = tours[br, j - 1]
             tours[br, bp] = s
             lens[br] = n + 1
-            rcost[br] += bd
+            if budgeted:  # bd was the penalised marginal cost: the tour's own cost afresh
+                rcost[br] = _tour_cost(D, H, br, tours[br], n + 1)
+            else:
+                rcost[br] += bd
             owner[s] = br
-        new = rcost.sum()
+        new = _total(rcost, B, charge, w, budgeted)
         if new < cur - temps[it] * np.log(max(U[it, 2], 1e-300)):
             for t in range(nt):
                 r = touched[t]
                 rcost[r] = _tour_cost(D, H, r, tours[r], lens[r])
-            cur = rcost.sum()
+            cur = _total(rcost, B, charge, w, budgeted)
             accepted += 1
             if cur < best_cost[0]:
                 best_cost[0] = cur
@@ -189,7 +213,7 @@ def warmup() -> None:
     tours = np.array([[0, 1]], dtype=np.int64)
     ruin_recreate(D, H, 2, np.array([[0, 1], [1, 0]], dtype=np.int64), tours, np.array([2]), np.array([2.0]),
                   np.zeros(2, dtype=np.int64), tours.copy(), np.array([2]), np.array([2.0]), np.full((1, 5), 0.5),
-                  np.ones(1), 1, 2)
+                  np.ones(1), 1, 2, np.full(1, np.inf), 0.0, 0.0, False)
 
 
 def tour_costs(D, H, tours, lens) -> np.ndarray:
@@ -204,7 +228,7 @@ def tour_costs(D, H, tours, lens) -> np.ndarray:
 
 def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int, *, t0: float, t1: float,
                       qmin: int, qmax: int, chains: int = 1, deadline=None,
-                      fill: bool = False) -> tuple[list[tuple[int, ...]], dict]:
+                      fill: bool = False, penalty=None) -> tuple[list[tuple[int, ...]], dict]:
     """The cheapest plan (under the bounds) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
@@ -238,6 +262,9 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         from the chain's measured pace), to at most ``steps``. Where the clock does not bind,
         nothing changes. Without ``fill``, a chain the clock cuts ends the stage with its
         schedule unfinished.
+    penalty
+        A :class:`~mes_bench.routes.budgets.Penalty` (battery budgets): plans are priced with
+        each tour's bound penalised over its robot's budget; ``None``: the bounds' sums.
 
     Returns
     -------
@@ -258,7 +285,11 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         owner[t] = r
     info = {"ruin_steps": 0, "ruin_accepted": 0, "ruin_chains": 0}
     rcost = tour_costs(D, H, tours, lens)
-    info["ruin_start_bound"] = info["ruin_best_bound"] = float(rcost.sum())
+    budgeted = penalty is not None
+    B = np.ascontiguousarray(penalty.budget if budgeted else np.full(N, np.inf), dtype=float)
+    charge, weight = (penalty.charge, penalty.weight) if budgeted else (0.0, 0.0)
+    start_cost = float(penalty(rcost, np.arange(N)).sum()) if budgeted else float(rcost.sum())
+    info["ruin_start_bound"] = info["ruin_best_bound"] = start_cost
     qmax = int(min(max(qmax, 1), M))
     qmin = int(min(max(qmin, 1), qmax))
     if M == 0 or steps <= 0 or np.any(owner < 0) or (deadline is not None and deadline.expired()):
@@ -266,7 +297,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     Dn = D.copy()
     np.fill_diagonal(Dn, -1.0)  # each sensor first in its own neighbour list
     near = np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :qmax])
-    best_t, best_l, best_c = tours.copy(), lens.copy(), np.array([rcost.sum()])
+    best_t, best_l, best_c = tours.copy(), lens.copy(), np.array([start_cost if budgeted else rcost.sum()])
     unit = temperature_scale(H)
 
     def temps(at, n):  # the geometric schedule's steps at .. at + n - 1 (per chunk: no array of every step)
@@ -300,7 +331,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
             U = rng.random((n, 3 + qmax))
             begun = time.perf_counter()
             info["ruin_accepted"] += int(ruin_recreate(D, H, K, near, t, ln, c, o, best_t, best_l, best_c,
-                                                       U, temps(at, n), qmin, qmax))
+                                                       U, temps(at, n), qmin, qmax, B, charge, weight, budgeted))
             took = time.perf_counter() - begun
             spent += took
             if rate is None:

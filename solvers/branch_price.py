@@ -233,6 +233,7 @@ class _Master:
     M: int
     art_cost: float  # the artificials' starting cost (every row)
     ref: float = 1.0  # the nearest-robot plan's energy: the scale of tolerances while there is no incumbent
+    stops: np.ndarray | None = None  # v2: each sensor's stop energy, added to its row's artificial
     robots: list = field(default_factory=list)     # robot of each route column
     sets: list = field(default_factory=list)       # frozenset of sensors of each route column
     orders: list = field(default_factory=list)     # the ordering
@@ -256,6 +257,8 @@ class _Master:
         # artificials: one per row (robot rows need them when a branch forbids a robot's empty route)
         idx = np.arange(n, dtype=np.int32)
         self.art_costs = np.full(n, float(self.art_cost))
+        if self.stops is not None:  # every plan pays a sensor's stop: its artificial prices the travel above it
+            self.art_costs[self.N:] += self.stops
         self.cover = np.zeros((64, self.M), dtype=bool)  # column x sensor incidence (rows past the count unused)
         h.addCols(n, self.art_costs, np.zeros(n), np.full(n, self.inf), n, idx, idx, np.ones(n))
         self.n_art = n
@@ -533,8 +536,12 @@ class BranchPrice(SolverBase):
         start_cost = inc_cost
         # the artificials' cost follows the nearest-robot plan whatever the start: the duals it caps
         # (module docstring) do not depend on how good the first incumbent is
-        master = _Master(N, M, art_cost=float(self.options["artificial_cost"]) * max(near_cost, 1.0) / max(M, 1),
-                         ref=max(near_cost, 1.0))
+        # with stops (v2) the artificials price the travel per sensor, above each sensor's own stop: a cap of
+        # three times the mean stop and travel left every route worth its prizes and labels without end
+        stops = None if oracle.dwell_j is None else oracle.dwell_j[:M]
+        travel = near_cost - (0.0 if stops is None else float(stops.sum()))
+        master = _Master(N, M, art_cost=float(self.options["artificial_cost"]) * max(travel, 1.0) / max(M, 1),
+                         ref=max(near_cost, 1.0), stops=stops)
         for r in range(N):
             master.add(r, (), 0.0)
             if nearest[r] and fits[r]:

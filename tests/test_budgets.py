@@ -215,11 +215,31 @@ def test_branch_price_with_budgets_equals_milp_and_brute_force_on_random_shapes(
             assert b.energy_j == pytest.approx(m.energy_j, rel=1e-9)
 
 
+@pytest.mark.parametrize("seed", range(12))
+def test_the_local_searches_keep_the_budgets_and_never_beat_the_budgeted_optimum(seed):
+    """coalition-br (table and oracle modes) and coalition-rr price tours over a budget with a penalty:
+    on binding budgets each ends within every budget (re-checked here) and no lower than milp's optimum."""
+    inst, unbudgeted = budgeted(seed, share=0.8)
+    p = problem_of(inst)
+    if budget_issues(inst, p.oracle):
+        pytest.skip("this draw is refused before solving")
+    opt = get_solver("milp").solve(p, seed=0, budget=Budget(time_limit_s=60))
+    if opt.status != "optimal":
+        pytest.skip("no plan keeps these budgets")
+    assert p.budget_violations(unbudgeted.tours)  # the budgets bind
+    for name, options in (("coalition-br", {"actions": "table"}), ("coalition-br", {"actions": "oracle"}),
+                          ("coalition-rr", {})):
+        sol = get_solver(name, **options).solve(problem_of(inst), seed=seed, budget=Budget(time_limit_s=5))
+        assert sol.acceptable and p.budget_violations(sol.tours) == [], (name, options)
+        assert sol.energy_j >= opt.energy_j * (1 - 1e-9), (name, options)
+        assert sol.info["tours_over_budget"] == 0
+
+
 def test_a_plan_over_a_budget_is_not_acceptable_and_solvers_that_ignore_budgets_are_skipped():
     inst, unbudgeted = budgeted(0)
     p = problem_of(inst)
     assert not p.tours_acceptable(unbudgeted.tours) and p.budget_violations(unbudgeted.tours)
-    for name in ("greedy", "coalition-br", "fictitious-play", "milp-compact"):
+    for name in ("greedy", "fictitious-play", "milp-compact"):
         sol = get_solver(name).solve(p, seed=0, budget=Budget(time_limit_s=10))
         assert sol.status == "skipped" and "battery budgets" in sol.info["reason"], name
 

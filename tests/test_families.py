@@ -66,3 +66,41 @@ def test_bad_family_arguments_name_the_field():
         family_instance("uniform", 10, 3, 1, n_robots=2)  # 2 x 3 slots < 10 sensors
     with pytest.raises(InputError, match="--sensors"):
         family_instance("ring", 0, 3, 1)
+
+
+def test_the_budget_families_have_budgets_that_bind_yet_leave_a_plan():
+    """budget and mule: every robot has a battery budget, mule sensors have data to download; the witness
+    plan (3 sensors a robot, nearest first) keeps every budget when priced by a fresh oracle, so a plan
+    exists, and the unbudgeted optimum (branch-price, proven) breaks some budget: the budgets bind."""
+    from mes_bench.paths import make_planner
+    from mes_bench.problem import Problem, nearest_sets
+    from mes_bench.registry import get_solver
+    from mes_bench.routes import RouteOracle
+    from mes_bench.solving.contract import Budget
+
+    for family in ("budget", "mule"):
+        inst = family_instance(family, 16, None, 3)
+        assert inst.m_max == 6 and inst.n_robots == 6 and inst.has_budgets
+        B = inst.batteries_j()
+        assert np.all(np.isfinite(B)) and np.all(B > 0)
+        if family == "mule":
+            stops = inst.dwell_s()
+            assert np.all(stops > 0) and 5.0 < float(np.median(stops)) < 80.0
+        else:
+            assert not inst.has_dwell
+        narrow = inst.model_copy(update={"m_max": 3})
+        oracle = RouteOracle(narrow, make_planner("continuous", narrow))
+        sets = nearest_sets(Problem(None, narrow.name, oracle=oracle))
+        assert max(len(s) for s in sets) <= 3
+        witness = [oracle.cheapest_order(r, s)[0] if s else 0.0 for r, s in enumerate(sets)]
+        assert np.all(np.array(witness) <= B)
+        data = inst.model_dump(mode="json", exclude_none=True)
+        for r in data["robots"]:
+            del r["battery_j"]
+        free = parse_instance(data)
+        p = Problem(None, free.name, oracle=RouteOracle(free, make_planner("continuous", free)))
+        opt = get_solver("branch-price").solve(p, seed=0, budget=Budget(time_limit_s=60))
+        assert opt.status == "optimal"
+        assert np.any(p.tour_energies(opt.tours) > B)
+    with pytest.raises(InputError, match="--m-max"):
+        family_instance("budget", 16, 4, 1)

@@ -24,10 +24,10 @@ STACK = [
     ("paths",),                                          # segment planners
     ("instance", "tours"),                               # the instance format; the heading rule
     ("generate", "partition", "importers"),              # random instances, groups, other formats
-    ("families",),                                       # instance families (built on generate)
     ("routes",),                                         # the route oracle
     ("actions",),                                        # action tables
     ("problem",),                                        # what a solver sees
+    ("families",),                                       # instance families (on generate; budgets priced)
     ("game",),                                           # utilities, games, equilibria
     ("solving",),                                        # the solver contract and shared loops
     ("solvers",),                                        # the plug-ins

@@ -83,44 +83,37 @@ def _unassigned(ok: np.ndarray, m_max: int) -> list[int]:
     return [s for s in range(M) if flow[("s", s)]["sink"] < 1]
 
 
-#: Witness budgets (:func:`witness_budgets`): sensors per robot in the witness plan.
-WITNESS_SLOTS = 3
+#: A joule over a budget costs this many more in :class:`Penalty` (besides its fixed charge).
+OVER_WEIGHT = 10.0
 
 
-def witness_budgets(instance, planner: str = "continuous", slots: int = WITNESS_SLOTS):
-    """``instance`` with battery budgets that bind yet provably leave a plan: the budget families' rule.
+class Penalty:
+    """Battery budgets as the local searches price them: a tour over its robot's budget costs its energy plus
+    a fixed charge plus :data:`OVER_WEIGHT` per joule over; a tour within it costs its energy.
 
-    The witness plan gives each sensor, nearest robot first (:func:`~mes_bench.problem.nearest_sets`),
-    to its nearest robot with fewer than ``slots`` sensors, and flies each set in its cheapest order
-    under ``planner``. Each robot's budget is the larger of its witness tour's energy and the fleet's
-    median witness tour (robots that fly one), rounded up to 0.1 J plus 0.1 J: the witness keeps
-    every budget, so a plan exists under that planner, and with ``m_max`` above ``slots`` the
-    unbudgeted optimum's long tours break them.
+    The charge is a statistic of the instance: ``m_max`` times the dearest sensor to visit alone under the
+    pair bounds (``max_s min_r 2 E_line(|home_r - s|)``), more than moving a tour's sensors to other robots
+    costs on the bounds, so a search that can end within every budget prefers to. The penalised cost
+    increases with the energy, so a lower bound on a tour's energy penalised is a lower bound on its
+    penalised cost: the searches' bound filters stay valid.
     """
-    import math
 
-    from mes_bench.paths import make_planner
-    from mes_bench.problem import Problem, nearest_sets
-    from mes_bench.routes.oracle import RouteOracle
+    def __init__(self, budget: np.ndarray, charge: float, weight: float = OVER_WEIGHT):
+        self.budget = np.asarray(budget, dtype=float)
+        self.charge, self.weight = float(charge), float(weight)
 
-    if not 1 <= slots <= instance.m_max or slots * instance.n_robots < instance.n_sensors:
-        raise ValueError(f"witness budgets: {slots} slots a robot cannot hold {instance.n_sensors} sensors "
-                         f"on {instance.n_robots} robots with m_max {instance.m_max}")
-    narrow = instance.model_copy(update={"m_max": slots})
-    oracle = RouteOracle(narrow, make_planner(planner, narrow))
-    sets = nearest_sets(Problem(None, narrow.name, oracle=oracle))
-    busy = [r for r in range(instance.n_robots) if sets[r]]
-    width = max(len(sets[r]) for r in busy)
-    arr = np.full((len(busy), width), -1, dtype=np.int64)
-    for i, r in enumerate(busy):
-        arr[i, :len(sets[r])] = sets[r]
-    energy = np.zeros(instance.n_robots)
-    energy[busy] = oracle.cheapest_orders(np.array(busy), arr)[0]
-    fleet = float(np.median(energy[busy]))
-    data = instance.model_dump(mode="json", exclude_none=True)
-    data["schema_version"] = 2
-    for r, robot in enumerate(data["robots"]):
-        robot["battery_j"] = math.ceil(max(energy[r], fleet) * 10.0) / 10.0 + 0.1
-    from mes_bench.instance import parse_instance
+    @classmethod
+    def of(cls, problem) -> "Penalty | None":
+        """The penalty of ``problem``'s budgets, or ``None`` where it has none (its costs stay energies)."""
+        if not problem.has_budgets or problem.oracle is None:
+            return None
+        _, p_hs = problem.oracle.bounds.pairs()
+        alone = float(np.max(np.min(2.0 * p_hs, axis=0))) if p_hs.size else 0.0
+        return cls(problem.batteries_j, problem.m_max * alone)
 
-    return parse_instance(data, source=f"{instance.name} with witness budgets")
+    def __call__(self, energy, robots) -> np.ndarray:
+        """The penalised costs of tours of ``energy`` (J) flown by ``robots`` (broadcast together)."""
+        e = np.asarray(energy, dtype=float)
+        b = self.budget[np.asarray(robots)]
+        with np.errstate(invalid="ignore"):  # inf - inf where neither is over: not the value taken
+            return np.where(e > b, e + self.charge + self.weight * (e - b), e)

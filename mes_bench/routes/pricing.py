@@ -63,7 +63,12 @@ whose determined energy plus an admissible bound on the rest already exceeds it 
 The rest of a route standing at ``(a -> b)`` costs at least ``P(a, b)`` with the stop at
 ``b`` (the pending segment) plus ``P(b, home)``: any walk from ``b`` home is at least the
 straight leg, since ``E_line`` is monotone and subadditive (:mod:`mes_bench.routes.budgets`).
-Candidates and closings are dropped the same way before they are planned. Dominance stays
+Candidates and closings are dropped the same way before they are planned. The value bound,
+which knows no budget, is tightened by Lagrangian relaxation: for ``lambda >= 0`` every route
+within budget ``B`` has ``value <= sum p - E + lambda (B - E)``, so a label is also dropped when
+``psum - (1 + lambda)(e + P(a, b)) + (1 + lambda) g'(b | a) + lambda B < tau``, ``g'`` the
+completion bound under the prizes ``p / (1 + lambda)`` (one per multiplier in :data:`LAGRANGE`;
+without it, labels whose prizes lie beyond their budget all survive to the budget test). Dominance stays
 exact: two labels it compares have the same prizes and the same completions, so the one of
 higher value has the lower energy and is within budget whenever the other is.
 
@@ -112,6 +117,8 @@ _CHUNK = 1 << 21
 BEAM_WIDTH, BEAM_FAN = 32, 4
 #: Seed routes priced per robot beyond the ``k`` wanted.
 SEED_EXTRA = 2
+#: Battery budgets: the multipliers of the budget's Lagrangian bounds on a label (module docstring).
+LAGRANGE = (0.5, 2.0)
 
 
 class LabelLimitError(TooLargeError):
@@ -436,6 +443,12 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
     cap_eff = min(cap, int(allowed.sum(axis=1).max()) if R else 0)
     if cap_eff >= 1:
         f1, s1, f2 = completion_bounds(prizes, allowed, p_ss, p_home, cap_eff)
+        lagrange = []  # budgets: (lambda, its completion bounds) of the relaxed bounds (module docstring)
+        if slack is not None:
+            bounded = np.isfinite(budget)
+            for lam in LAGRANGE:
+                scaled = np.where(bounded[:, None], prizes / (1.0 + lam), prizes)
+                lagrange.append((np.where(bounded, lam, 0.0), completion_bounds(scaled, allowed, p_ss, p_home, cap_eff)))
         rob, s = np.nonzero(allowed)
         nodes = s[:, None].astype(np.int64)
         psum = prizes[rob, s]
@@ -444,7 +457,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         if len(rob) > max_labels:
             raise LabelLimitError(f"best_routes: level 1 holds {len(rob):,} labels (max_labels {max_labels:,})")
         seed_rob, seed_seq = _seeds(oracle, robots, prizes, allowed, required, need, cap_eff, f1, s1, f2, p_ss,
-                                    p_out, p_home, n_keep=k + SEED_EXTRA)
+                                    p_out, p_home, n_keep=k + SEED_EXTRA, slack=slack)
         hint_rob, hint_seq = _valid_hints(hints, allowed, required, cap_eff)
         if len(hint_rob):
             seed_rob, seed_seq = np.concatenate([seed_rob, hint_rob]), np.concatenate([seed_seq, hint_seq])
@@ -472,6 +485,14 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         missing = need[rob] - required[rob[:, None], nodes].sum(axis=1)
         thr = threshold()
         keep = (psum - e - pend + g >= thr[rob]) & (missing <= r_rem)
+        for lam_r, (lf1, ls1, lf2) in lagrange:
+            lam = lam_r[rob]
+            gl = np.where(ls1[r_rem, rob, b] == a, lf2[r_rem, rob, b], lf1[r_rem, rob, b])
+            with np.errstate(invalid="ignore"):  # robots without a budget: lambda 0, the bound above
+                ub = psum - (1.0 + lam) * (e + pend) + (1.0 + lam) * gl + np.where(lam > 0, lam * budget[rob], 0.0)
+            cut = keep & (ub < thr[rob])
+            st["pruned_budget"] += int(cut.sum())
+            keep &= ~cut
         if slack is not None:
             over = e + pend + p_home[rob, b] > slack[rob]
             st["pruned_budget"] += int((keep & over).sum())
@@ -506,8 +527,9 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         if level == cap_eff:
             break
         # extensions: pair bound, then segment bound
+        room = None if slack is None else slack[rob] - e - pend  # the energy a label may still spend
         lab, nn, G = _extensions(rob, nodes, psum - e - pend, missing, r_rem, thr, prizes, allowed, required,
-                                 p_ss, f1, s1, f2, max_labels, st)
+                                 p_ss, f1, s1, f2, max_labels, st, room, p_home)
         sb = oracle._bound(gr[lab], a[lab], b[lab], nn)
         ok = psum[lab] - e[lab] - sb + G >= thr[rob[lab]]
         st["pruned_segment_bound"] += int((~ok).sum())
@@ -593,8 +615,13 @@ def _prize_sums(prizes, rob, seqs, cuts: Cuts | None = None):
 
 
 def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required, p_ss, f1, s1, f2,
-                max_labels, st):
-    """Candidate extensions ``(label, n)`` whose pair bound reaches the threshold, and their ``G``."""
+                max_labels, st, room=None, p_home=None):
+    """Candidate extensions ``(label, n)`` whose pair bound reaches the threshold, and their ``G``.
+
+    ``room``: ``(L,)`` each label's budget left after its determined energy and its pending segment's
+    bound (battery budgets); a candidate whose pair bounds on to ``n`` and home from ``n`` (``p_home``)
+    exceed it is no candidate (counted in ``pruned_budget``), so it neither counts against
+    ``max_labels`` nor is planned."""
     M = prizes.shape[1]
     L = len(rob)
     G_rows, inv = _g_rows(rob, nodes[:, -1], r_rem, prizes, allowed, p_ss, f1, s1, f2)
@@ -607,6 +634,10 @@ def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required
         U = base[sl, None] + rows
         np.put_along_axis(U, nodes[sl], -np.inf, axis=1)  # elementary
         ok = np.isfinite(U) & (U >= thr[rob[sl], None])
+        if room is not None:
+            fits = p_ss[nodes[sl, -1]] + p_home[rob[sl]] <= room[sl, None]
+            st["pruned_budget"] += int((ok & ~fits).sum())
+            ok &= fits
         tight = missing[sl] >= r_rem  # must take a required sensor now
         if tight.any():
             ok[tight] &= required[rob[sl][tight]]
@@ -626,7 +657,7 @@ def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required
     return np.concatenate(labs), np.concatenate(ns).astype(np.int64), np.concatenate(Gs)
 
 
-def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_ss, p_out, p_home, n_keep):
+def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_ss, p_out, p_home, n_keep, slack=None):
     """Promising routes found without planning, to give ``tau`` a real value from the first level.
 
     A beam search over the same labels, with every segment energy replaced by its
@@ -634,6 +665,9 @@ def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_s
     each extended by its ``fan`` best next sensors. Returns the ``n_keep`` routes of each
     robot with the best optimistic value, as ``(robot, seqs)``; their exact energies are
     planned with the first level's closings, and as real routes they make a valid ``tau``.
+    With battery budgets (``slack``: each robot's, with its round-off margin) the beam keeps only
+    labels and routes whose energy bound is within it: a seed over budget never enters the pool,
+    and a beam of such seeds would leave ``tau`` at its floor.
     """
     M = prizes.shape[1]
     H = M
@@ -653,6 +687,8 @@ def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_s
         g = np.where(s1[r_rem, rob, b] == a, f2[r_rem, rob, b], f1[r_rem, rob, b])
         missing = need[rob] - required[rob[:, None], nodes].sum(axis=1)
         U = np.where(missing <= r_rem, psum - lb - pend + g, -np.inf)
+        if slack is not None:
+            U = np.where(lb + pend + p_home[rob, b] <= slack[rob], U, -np.inf)
         order = np.lexsort((-U, rob))
         first = np.r_[0, np.flatnonzero(rob[order][1:] != rob[order][:-1]) + 1]
         rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
@@ -663,10 +699,14 @@ def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_s
         gr = robots[rob]
         cl = np.flatnonzero(missing == 0)
         if len(cl):
-            val = psum[cl] - lb[cl] - oracle._bound(gr[cl], a[cl], b[cl], np.full(len(cl), H)) - p_home[rob[cl], b[cl]]
+            energy = lb[cl] + oracle._bound(gr[cl], a[cl], b[cl], np.full(len(cl), H)) + p_home[rob[cl], b[cl]]
+            val = psum[cl] - energy
+            if slack is not None:
+                val = np.where(energy <= slack[rob[cl]], val, -np.inf)
             pad = np.full((len(cl), cap), -1, dtype=np.int64)
             pad[:, :level] = nodes[cl]
-            found.append((rob[cl], pad, val))
+            ok = np.isfinite(val)
+            found.append((rob[cl][ok], pad[ok], val[ok]))
         if level == cap:
             break
         rows, inv = _g_rows(rob, b, r_rem, prizes, allowed, p_ss, f1, s1, f2)

@@ -9,6 +9,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from mes_bench.problem import Problem
+from mes_bench.routes.budgets import Penalty
 from mes_bench.routes.orders import permutations, sets_per_call
 from mes_bench.routes.sets import SetCosts, pool_layout
 from mes_bench.solvers.coalition_br.common import Stopped, objects
@@ -49,12 +50,17 @@ class OraclePricer:
     cheapest in the order of :class:`TablePricer`) as over the pruned table.
 
     ``level = "bounds"``: the split's cost is its ``lbp`` (the presolve phase; nothing planned).
+
+    Battery budgets (v2): every cost, exact or bound, is penalised over its robot's budget
+    (:class:`~mes_bench.routes.budgets.Penalty`: increasing in the energy, so penalised bounds
+    still bound penalised costs and the search stays the exact best split of the penalised costs).
     """
 
     def __init__(self, problem: Problem, costs: SetCosts | None = None):
         self.problem = problem
         self.K, self.M, self.N = problem.m_max, problem.n_sensors, problem.n_robots
         self.costs_ = costs or problem.oracle.set_costs
+        self.penalty = Penalty.of(problem)
         self.level = "exact"
         self.deadline = None  # set by the solve: checked between rounds of exact pricing
         self._start = dict(self.costs_.counters)  # the shared memo's counters: this solve's share only
@@ -72,6 +78,10 @@ class OraclePricer:
         finally:
             self.level = previous
 
+    def _pen(self, values, robots):
+        """``values`` (energies or their bounds) of tours of ``robots``, penalised over the budgets."""
+        return values if self.penalty is None else self.penalty(values, robots)
+
     def from_sets(self, sets) -> np.ndarray:
         return objects([tuple(sorted(int(s) for s in t)) for t in sets])
 
@@ -81,7 +91,7 @@ class OraclePricer:
     def costs(self, sets, robots) -> np.ndarray:
         keys = [(int(r), t) for r, t in zip(robots, sets)]
         if self.level == "exact":
-            return self.costs_.energy(keys)
+            return self._pen(self.costs_.energy(keys), np.asarray(robots, dtype=np.int64))
         out = np.zeros(len(keys))
         by_p: dict[int, list[int]] = {}
         for n, (_, t) in enumerate(keys):
@@ -90,8 +100,9 @@ class OraclePricer:
             if p == 0:
                 continue
             pools = np.array([keys[n][1] for n in rows], dtype=np.int64)
-            lb = self.costs_.pool_bounds(pools, np.array([keys[n][0] for n in rows]))
-            out[rows] = lb[:, -1]
+            rob = np.array([keys[n][0] for n in rows])
+            lb = self.costs_.pool_bounds(pools, rob)
+            out[rows] = self._pen(lb[:, -1], rob)
         return out
 
     def start_costs(self, sets, robots) -> np.ndarray:
@@ -106,7 +117,7 @@ class OraclePricer:
             if self.deadline is not None and self.deadline.expired():
                 raise Stopped
             out[a:a + step] = self.costs_.energy(keys[a:a + step])
-        return out
+        return self._pen(out, np.asarray(robots, dtype=np.int64))
 
     def orders(self, sets) -> list[tuple[int, ...]]:
         return [self.costs_.order((r, t)) for r, t in enumerate(sets)]
@@ -144,7 +155,7 @@ class OraclePricer:
             best = lb.reshape(len(rows), len(perms)).argmin(axis=1)
             for b, r in enumerate(rows):
                 tours[r] = tuple(int(x) for x in base[b, perms[best[b]]])
-        return tours, self.problem.tour_energies(tours)
+        return tours, self._pen(self.problem.tour_energies(tours), np.arange(len(sets)))
 
     def is_nash(self, sets, penalty: float) -> bool:
         """No robot gains more than ``1e-9`` (relative) by a lone deviation under the marginal utility.
@@ -206,6 +217,8 @@ class OraclePricer:
             rows = np.array(rows)
             P = np.array([pools[k] for k in rows], dtype=np.int64)
             lbi, lbj = self._pool_bounds(P, I[rows]), self._pool_bounds(P, J[rows])
+            if self.penalty is not None:
+                lbi, lbj = self._pen(lbi, I[rows][:, None]), self._pen(lbj, J[rows][:, None])
             pop, _ = pool_layout(p, self.K)
             full = (1 << p) - 1
             masks = np.flatnonzero((pop <= self.K) & (p - pop <= self.K))
@@ -270,7 +283,7 @@ class OraclePricer:
                 pos[k] = stop
             if batch:
                 keys = [x for _, _, ka, kb in batch for x in (ka, kb)]
-                lbd = sc.ordering_bound(keys).reshape(-1, 2).sum(axis=1)
+                lbd = self._pen(sc.ordering_bound(keys), np.array([r for r, _ in keys])).reshape(-1, 2).sum(axis=1)
                 self.counters["splits_checked"] += len(batch)
                 need = [x for q, (k, _, ka, kb) in enumerate(batch) if lbd[q] <= best_val[k]
                         for x in (ka, kb)]
@@ -283,7 +296,10 @@ class OraclePricer:
                     if lbd[q] > best_val[k]:
                         continue
                     self.counters["splits_priced"] += 1
-                    val = sc.energy_of(ka) + sc.energy_of(kb)
+                    if self.penalty is None:
+                        val = sc.energy_of(ka) + sc.energy_of(kb)
+                    else:
+                        val = float(self._pen(sc.energy_of(ka), ka[0]) + self._pen(sc.energy_of(kb), kb[0]))
                     bm = best_mask[k]
                     if val < best_val[k] or (val == best_val[k] and bm is not None and m < bm):
                         best_val[k], best_mask[k] = val, m

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from mes_bench.problem import nearest_sets, sensor_cost_scale
+from mes_bench.routes.budgets import Penalty
 from mes_bench.routes.sets import warmup_kernels
 from mes_bench.solving.actions import actions_mode, actions_skip, check_actions_option
 from mes_bench.solving.base import SolverBase, skip_reason
@@ -44,12 +45,39 @@ MAX_RUNS = 16
 AGREE = 2
 
 
+def ruin_penalty(problem, D, H) -> Penalty | None:
+    """The budgets as the ruin stage prices them on the bounds, or ``None`` without budgets.
+
+    The stage's tour costs are pair bounds, below the exact energies; budgets compared with them as they
+    are would let the stage end on plans whose exact tours break them, which the exact pair descent often
+    cannot repair (a robot over budget whose partners are all near theirs). So each budget is scaled by
+    ``rho``, the ratio of bound to exact energy over the nearest-robot plan's tours in insertion order (a
+    statistic of the instance: 0.86-0.96 on the library's families; stops counted in both).
+    """
+    from mes_bench.solvers._ruin import insertion_order, tour_costs
+
+    penalty = Penalty.of(problem)
+    if penalty is None:
+        return None
+    sets = nearest_sets(problem)
+    tours = [insertion_order(D, H, r, t) for r, t in enumerate(sets)]
+    seqs = problem.padded(tours)
+    lens = np.array([len(t) for t in tours], dtype=np.int64)
+    bound = tour_costs(D, H, seqs, lens)
+    if problem.oracle.dwell_j is not None:
+        bound = bound + np.array([problem.oracle.dwell_j[list(t)].sum() for t in tours])
+    exact = problem.tour_energies(tours)
+    rho = float(bound.sum() / exact.sum()) if exact.sum() > 0 else 1.0
+    return Penalty(penalty.budget * min(rho, 1.0), penalty.charge, penalty.weight)
+
+
 class CoalitionBR(SolverBase):
     name = "coalition-br"
     kind = "local-search"
     description = "two-robot coalitional best response (pairwise re-split; two-route exchange) with kicks"
     needs_table = False
     prefers_table = True
+    honours_budgets = True  # budgets penalise the costs (mes_bench.routes.budgets.Penalty); a plan over one is flagged
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
                 "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
@@ -93,13 +121,18 @@ class CoalitionBR(SolverBase):
             return None
         D, H = problem.oracle.set_costs.pair_bounds()
         steps = rp.steps * problem.n_sensors
+        penalty = ruin_penalty(problem, D, H)
+        if problem.oracle.dwell_j is not None:  # v2 stops: half of each stop on each leg at it, so a tour's cost
+            w = problem.oracle.dwell_j[:problem.n_sensors]  # holds its stops (the bounds stay symmetric)
+            D, H = D + 0.5 * (w[:, None] + w[None, :]), H + 0.5 * w[None, :]
 
         def stage(start, rng):
             # at most a share of the time left: the exact descent needs the rest
             left = deadline.remaining()
             clock = Deadline(None if math.isinf(left) else rp.share * left)
             return _ruin.ruin_and_recreate(D, H, problem.m_max, start, rng, steps, t0=rp.t0, t1=rp.t1,
-                                           qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock, fill=rp.fill)
+                                           qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock, fill=rp.fill,
+                                           penalty=penalty)
 
         return stage
 
@@ -218,7 +251,9 @@ class CoalitionBR(SolverBase):
             info.update(pricer.stats())
             plan = {"tours": tours}
         trace = np.array(best["trace"])
+        # with budgets the trace holds penalised costs: a point is a plan within every budget only where
+        # nothing was penalised, which the trace does not record, so only the final plan is judged
         return make_solution(self, problem, best["status"], **plan, iterations=len(trace),
-                             converged_at=best["converged_at"], trace_energy=trace,
-                             trace_acceptable=np.ones(len(trace), dtype=bool),
+                             converged_at=best["converged_at"], trace_energy=None if problem.has_budgets else trace,
+                             trace_acceptable=None if problem.has_budgets else np.ones(len(trace), dtype=bool),
                              build_s=build_s, solve_s=sw.s - build_s, info=info)

@@ -7,6 +7,7 @@ import numpy as np
 from numba import njit
 
 from mes_bench.problem import Problem
+from mes_bench.routes.budgets import Penalty
 
 #: Most sensors of table mode (sensor sets as 64-bit masks).
 TABLE_MAX_SENSORS = 62
@@ -31,6 +32,9 @@ class TablePricer:
             s = pr.set_seqs[:, col]
             set_masks |= np.where(s >= 0, np.left_shift(np.int64(1), np.maximum(s, 0).astype(np.int64)), 0)
         self.pr, self.E, self.K, self.M = pr, pr.energy_j, K, M
+        penalty = Penalty.of(problem)
+        if penalty is not None:  # battery budgets: each set's cost penalised over its robot's budget
+            self.E = penalty(pr.energy_j, np.arange(problem.n_robots)[:, None])
         width = 2 * K
         self.width = width
         patterns = ((np.arange(2 ** width)[:, None] >> np.arange(width)) & 1).astype(np.int64)

@@ -25,15 +25,17 @@ def _random_bounds(rng, N, M):
     return D, H
 
 
-def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax):
-    """The kernel's steps written again in plain Python over lists (same rules, same tie breaks)."""
+def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None):
+    """The kernel's steps written again in plain Python over lists (same rules, same tie breaks);
+    ``pen(r, c)``: a tour's cost with its budget (battery budgets), ``None``: the plain sums."""
     N = len(lens)
     cur = [list(tours[r, :lens[r]]) for r in range(N)]
+    priced = pen or (lambda r, c: c)
 
     def cost(r, t):
         return 0.0 if not t else H[r, t[0]] + H[r, t[-1]] + sum(D[a, b] for a, b in zip(t, t[1:]))
 
-    total = sum(cost(r, t) for r, t in enumerate(cur))
+    total = sum(priced(r, cost(r, t)) for r, t in enumerate(cur))
     best, best_total = [list(t) for t in cur], total
     for it in range(len(U)):
         work = [list(t) for t in cur]
@@ -51,6 +53,19 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax):
             for r, t in enumerate(work):
                 if len(t) >= K:
                     continue
+                if pen is not None:  # the robot's cheapest position, then its penalised marginal cost
+                    ext = [None] + t + [None]
+                    rd, rp = math.inf, -1
+                    for p in range(len(t) + 1):
+                        a, b = ext[p], ext[p + 1]
+                        d = ((H[r, s] if a is None else D[a, s]) + (H[r, s] if b is None else D[s, b])
+                             - (0.0 if not t else (H[r, b] if a is None else H[r, a] if b is None else D[a, b])))
+                        if d < rd:
+                            rd, rp = d, p
+                    d = pen(r, wc[r] + rd) - pen(r, wc[r])
+                    if d < bd:
+                        bd, br, bp = d, r, rp
+                    continue
                 ext = [None] + t + [None]  # None: home
                 for p in range(len(t) + 1):
                     a, b = ext[p], ext[p + 1]
@@ -61,11 +76,11 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax):
                     if d < bd:
                         bd, br, bp = d, r, p
             work[br].insert(bp, s)
-            wc[br] += bd
-        new = sum(wc)
+            wc[br] = cost(br, work[br]) if pen is not None else wc[br] + bd
+        new = sum(priced(r, c) for r, c in enumerate(wc))
         if new < total - temps[it] * np.log(max(U[it, 2], 1e-300)):
             cur = work
-            total = sum(cost(r, t) for r, t in enumerate(cur))
+            total = sum(priced(r, cost(r, t)) for r, t in enumerate(cur))
             if total < best_total:
                 best, best_total = [list(t) for t in cur], total
     return best, best_total
@@ -94,7 +109,8 @@ def test_kernel_follows_the_plain_python_steps(seed):
     want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax)
     bt, bl, bc = tours.copy(), lens.copy(), np.array([rc.sum()])
     t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
-    _ruin.ruin_recreate(D, H, K, near, t, ln, c, o, bt, bl, bc, U, temps, qmin, qmax)
+    _ruin.ruin_recreate(D, H, K, near, t, ln, c, o, bt, bl, bc, U, temps, qmin, qmax, np.full(N, np.inf), 0.0, 0.0,
+                        False)
     assert [list(bt[r, :bl[r]]) for r in range(N)] == want
     assert bc[0] == pytest.approx(want_total, rel=1e-12)
     assert bc[0] == pytest.approx(_ruin.tour_costs(D, H, bt, bl).sum(), rel=1e-12)
@@ -261,3 +277,40 @@ def test_numpy_numbers_are_accepted_as_ruin_options():
     solver = get_solver("coalition-br", presolve="ruin", ruin_t0=np.float32(0.5), ruin_t1=np.float64(0.01),
                         ruin_share=np.float32(0.5))
     assert solver.options["ruin_t0"] == np.float32(0.5)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_kernel_with_battery_budgets_follows_the_plain_python_steps(seed):
+    """Budgets (the Penalty rule on the bounds, a budget at the median tour so that it binds): the same
+    steps as the plain-Python reference, and the reported cost is the best plan's penalised cost."""
+    from mes_bench.routes.budgets import Penalty
+
+    rng = np.random.default_rng(70 + seed)
+    N, M, K = int(rng.integers(2, 6)), int(rng.integers(4, 14)), int(rng.integers(2, 5))
+    K = max(K, -(-M // N))
+    D, H = _random_bounds(rng, N, M)
+    owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
+    tours = np.full((N, K), -1, dtype=np.int64)
+    lens = np.zeros(N, dtype=np.int64)
+    for r in range(N):
+        t = np.flatnonzero(owner == r)
+        tours[r, :len(t)], lens[r] = t, len(t)
+    rc = _ruin.tour_costs(D, H, tours, lens)
+    pen = Penalty(np.full(N, float(np.median(rc[rc > 0])) if (rc > 0).any() else 1.0), 5.0 * rc.max())
+    qmin, qmax = 1, min(M, 4)
+    Dn = D.copy()
+    np.fill_diagonal(Dn, -1.0)
+    near = np.argsort(Dn, axis=1, kind="stable")[:, :qmax]
+    steps = 300
+    U = rng.random((steps, 3 + qmax))
+    temps = 0.3 * rc.sum() / M * (0.01 ** (np.arange(steps) / (steps - 1)))
+    want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax,
+                                  pen=lambda r, c: float(pen(c, r)))
+    start = float(pen(rc, np.arange(N)).sum())
+    bt, bl, bc = tours.copy(), lens.copy(), np.array([start])
+    t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
+    _ruin.ruin_recreate(D, H, K, near, t, ln, c, o, bt, bl, bc, U, temps, qmin, qmax, pen.budget, pen.charge,
+                        pen.weight, True)
+    assert [list(bt[r, :bl[r]]) for r in range(N)] == want
+    assert bc[0] == pytest.approx(want_total, rel=1e-12)
+    assert bc[0] == pytest.approx(pen(_ruin.tour_costs(D, H, bt, bl), np.arange(N)).sum(), rel=1e-12)
