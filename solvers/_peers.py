@@ -43,6 +43,12 @@ the plan optimal under the rounded costs is at most ``(M + N) / scale`` J above 
 optimum under the exact ones (:func:`integer_costs` returns that bound; with
 :data:`UNITS` ``= 10^7`` it is ``(M + N) 10^-7`` of the largest arc).
 
+**Battery budgets** (v2) are a second capacity on the graph's integer costs, each robot's
+budget in the same units (:func:`with_budgets`: PyVRP's ``max_distance``, OR-Tools' energy
+dimension). On the ``line`` graph the costs are a relaxation, so a plan within them may still
+break a budget in exact energies: :func:`budget_repair` moves sensors off such tours where
+another robot has room and budget, and a plan it cannot mend is flagged (not acceptable).
+
 **After the peer.** The returned routes are decoded to tours (the sensor at the head of
 each node), repaired where the peer broke a constraint (:func:`repair`: a sensor visited
 twice keeps its first visit, an overfull tour drops the sensors whose removal saves the
@@ -55,7 +61,7 @@ energy of a plan is always the oracle's, never the peer's objective (which is ke
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import import_module
 
 import numpy as np
@@ -350,6 +356,19 @@ class IntegerCosts:
     scale: float
     forbidden: int
     bound_j: float
+    #: battery budgets (v2) in the same units, one per vehicle (``None``: no budgets; a robot without one:
+    #: the largest int64), floored: a route of arcs within it is within the budget on this graph's costs
+    budgets: np.ndarray | None = None
+
+
+def with_budgets(costs: IntegerCosts, batteries_j: np.ndarray) -> IntegerCosts:
+    """``costs`` carrying the robots' battery budgets in its units (:attr:`IntegerCosts.budgets`)."""
+    b = np.asarray(batteries_j, dtype=float)
+    if not np.isfinite(b).any():
+        return costs
+    top = np.iinfo(np.int64).max
+    units = np.where(np.isfinite(b), np.floor(np.where(np.isfinite(b), b, 0.0) * costs.scale), top)
+    return replace(costs, budgets=np.minimum(units, top).astype(np.int64))
 
 
 def integer_costs(graph: Graph, n_robots: int, n_sensors: int) -> IntegerCosts:
@@ -440,6 +459,50 @@ def repair(oracle, tours: list[list[int]], m_max: int) -> tuple[list[list[int]],
     return out, {"duplicates": dupes, "dropped": dropped, "inserted": inserted}
 
 
+def budget_repair(oracle, tours: list[tuple[int, ...]], m_max: int, batteries_j: np.ndarray):
+    """A plan within the battery budgets where moving sensors makes one, from one that may break them.
+
+    Each tour over its robot's budget (exact energies, the oracle's) drops, one at a time, the sensor
+    whose removal saves the most until it fits; each dropped sensor then goes to the cheapest position
+    (over every robot with room) that keeps that robot within its budget, or, where none does, to the
+    cheapest position at all (the plan then stays over a budget and is flagged by the caller). Returns
+    the tours and ``{"budget_dropped", "budget_unplaced"}``.
+    """
+    B = np.asarray(batteries_j, dtype=float)
+    out = [list(t) for t in tours]
+    energy = oracle.tour_energies(np.arange(len(out)), Problem.padded(out))
+    dropped: list[int] = []
+    for r in np.flatnonzero(energy > B):
+        t = out[r]
+        while t and energy[r] > B[r]:
+            cands = [t[:i] + t[i + 1:] for i in range(len(t))]
+            e = oracle.tour_energies(np.full(len(cands), r), Problem.padded(cands))
+            i = int(np.argmin(e))
+            dropped.append(t[i])
+            t, energy[r] = cands[i], float(e[i])
+        out[int(r)] = t
+    unplaced = 0
+    for s in dropped:
+        robots, cands = [], []
+        for r, t in enumerate(out):
+            if len(t) < m_max:
+                for pos in range(len(t) + 1):
+                    robots.append(r)
+                    cands.append(t[:pos] + [s] + t[pos:])
+        if not cands:
+            break
+        rob = np.asarray(robots, dtype=np.int64)
+        e = oracle.tour_energies(rob, Problem.padded(cands))
+        fits = e <= B[rob]
+        delta = np.where(fits, e - energy[rob], np.inf)
+        if not fits.any():
+            unplaced += 1
+            delta = e - energy[rob]
+        j = int(np.argmin(delta))
+        out[robots[j]], energy[robots[j]] = cands[j], float(e[j])
+    return [tuple(t) for t in out], {"budget_dropped": len(dropped), "budget_unplaced": unplaced}
+
+
 def cheaper_directions(oracle, tours: list[list[int]]) -> tuple[list[tuple[int, ...]], int, np.ndarray]:
     """Each tour priced forward and reversed by the oracle (one batch); the cheaper kept (ties: forward).
 
@@ -462,6 +525,7 @@ class PeerSolver(SolverBase):
 
     kind = "heuristic"
     needs_table = False
+    honours_budgets = True  # a capacity on the graph's costs, then budget_repair on the exact energies
     package: tuple[str, str] = ("", "")
 
     def __init__(self, **options):
@@ -555,7 +619,7 @@ class PeerSolver(SolverBase):
         a valid plan (the arc-state search then starts from the peer's own first solution)."""
         t = time.perf_counter()
         line = line_graph(oracle)
-        lc = integer_costs(line, oracle.n_robots, oracle.n_sensors)
+        lc = with_budgets(integer_costs(line, oracle.n_robots, oracle.n_sensors), oracle.batteries_j)
         share = None if time_s is None else WARM_SHARE * time_s
         routes, stopped, run_info = self._run(line, lc, m_max, share, seed, None)
         info = {"stopped_by": stopped, "seconds": None, **{k: v for k, v in run_info.items() if k != "peer_objective"}}
@@ -594,7 +658,7 @@ class PeerSolver(SolverBase):
         if model == "none":
             return make_solution(self, problem, "no_solution", build_s=time.perf_counter() - t0, info=info)
         graph = line_graph(oracle) if model == "line" else arc_state_graph(oracle, *prepared)
-        costs = integer_costs(graph, N, M)
+        costs = with_budgets(integer_costs(graph, N, M), problem.batteries_j)
         build_s = time.perf_counter() - t0
         info.update({"nodes": graph.n, "segments": graph.segments,
                      "segments_planned_for_graph": oracle.stats()["segments_planned"] - planned0,
@@ -630,6 +694,12 @@ class PeerSolver(SolverBase):
         tours, n_rev, both = cheaper_directions(oracle, tours)
         info["reversed_tours"] = n_rev
         info["energy_as_returned_j"] = float(both[:, 0].sum()) if info["peer_plan_valid"] else None
+        if problem.has_budgets:  # the graph's costs are not the energies (line: a relaxation): re-checked
+            tours, bfix = budget_repair(oracle, tours, k, problem.batteries_j)
+            info["repaired"].update(bfix)
+            if bfix["budget_dropped"]:
+                tours, more, _ = cheaper_directions(oracle, [list(t) for t in tours])
+                info["reversed_tours"] += more
         status = "time_limit" if stopped_by == "time_limit" else "done"
         return make_solution(self, problem, status, tours=tours, build_s=build_s,
                              solve_s=time.perf_counter() - t0 - build_s, info=info)

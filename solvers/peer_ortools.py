@@ -102,6 +102,8 @@ class ORToolsPeer(PeerSolver):
         routing.SetArcCostEvaluatorOfAllVehicles(arc)
         count = routing.RegisterUnaryTransitVector([0] * N + [1] * (n - N))
         routing.AddDimensionWithVehicleCapacity(count, 0, [int(m_max)] * N, True, "count")
+        if costs.budgets is not None:  # battery budgets: the arcs' energies, at most the budget per vehicle
+            routing.AddDimensionWithVehicleCapacity(arc, 0, [int(b) for b in costs.budgets], True, "energy")
         if graph.groups is not None:
             for members in graph.groups:
                 routing.AddDisjunction([manager.NodeToIndex(int(v)) for v in members])  # no penalty: exactly one

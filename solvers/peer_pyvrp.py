@@ -111,7 +111,9 @@ class PyVRPPeer(PeerSolver):
         d = int(self.options["demand"])
         locations = [Location(float(x), float(y)) for x, y in graph.xy]
         depots = [Depot(location=r) for r in range(N)]
-        vehicles = [VehicleType(1, capacity=[d * m_max], start_depot=r, end_depot=r) for r in range(N)]
+        limits = {} if costs.budgets is None else {r: {"max_distance": int(costs.budgets[r])} for r in range(N)}
+        vehicles = [VehicleType(1, capacity=[d * m_max], start_depot=r, end_depot=r, **limits.get(r, {}))
+                    for r in range(N)]
         if graph.groups is None:
             clients = [Client(location=v, delivery=[d]) for v in range(N, n)]
             groups = []

@@ -235,6 +235,46 @@ def test_the_local_searches_keep_the_budgets_and_never_beat_the_budgeted_optimum
         assert sol.info["tours_over_budget"] == 0
 
 
+@pytest.mark.parametrize("name", ["pyvrp", "ortools"])
+def test_the_peers_carry_the_budgets_and_mend_or_flag_their_plans(name):
+    """The peers get the budgets as a capacity on their costs; their plans, re-priced, are mended by
+    moving sensors where another robot has room and budget, and any plan marked acceptable keeps every
+    budget (re-checked here) and costs no less than milp's budgeted optimum."""
+    pytest.importorskip(name)
+    done = 0
+    for seed in range(12):
+        inst, _ = budgeted(seed, share=0.9)
+        p = problem_of(inst)
+        if budget_issues(inst, p.oracle):
+            continue
+        opt = get_solver("milp").solve(p, seed=0, budget=Budget(time_limit_s=60))
+        if opt.status != "optimal":
+            continue
+        sol = get_solver(name).solve(problem_of(inst), seed=0, budget=Budget(time_limit_s=1))
+        assert "budget_dropped" in sol.info["repaired"]
+        if sol.acceptable:
+            assert p.budget_violations(sol.tours) == [] and sol.energy_j >= opt.energy_j * (1 - 1e-9)
+            done += 1
+        else:
+            assert sol.info["tours_over_budget"] > 0 or not np.all(p.tour_visits(sol.tours) == 1)
+    assert done >= 3
+
+
+def test_budget_repair_moves_a_sensor_off_a_tour_over_its_budget():
+    from mes_bench.solvers._peers import budget_repair
+
+    need, oracle = legs(line_instance([None, None]))
+    # A flies T0, T1, T2 (m_max 3); its budget allows two of them, B (unlimited, empty) takes the third
+    inst = line_instance([None, None], m_max=3)
+    _, oracle = legs(inst)
+    full = oracle.tour_energy(0, (0, 1, 2))
+    two = min(oracle.tour_energy(0, t) for t in ((0, 1), (1, 2), (0, 2)))
+    tours, fix = budget_repair(oracle, [(0, 1, 2), (3,)], 3, np.array([0.5 * (full + two), np.inf]))
+    assert fix == {"budget_dropped": 1, "budget_unplaced": 0}
+    assert len(tours[0]) == 2 and len(tours[1]) == 2 and sorted(tours[0] + tours[1]) == [0, 1, 2, 3]
+    assert oracle.tour_energy(0, tours[0]) <= 0.5 * (full + two)
+
+
 def test_a_plan_over_a_budget_is_not_acceptable_and_solvers_that_ignore_budgets_are_skipped():
     inst, unbudgeted = budgeted(0)
     p = problem_of(inst)
