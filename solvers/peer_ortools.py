@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from mes_bench.solvers._peers import Graph, IntegerCosts, PeerSolver
 
 METAHEURISTICS = ("guided_local_search", "greedy_descent", "simulated_annealing", "tabu_search",
@@ -43,6 +45,10 @@ AUTO_SOLUTION_LIMIT = {"line": 100, "arc-state": 10}
 STATUS_NAMES = {0: "ROUTING_NOT_SOLVED", 1: "ROUTING_SUCCESS", 2: "ROUTING_PARTIAL_SUCCESS_LOCAL_OPTIMUM_NOT_REACHED",
                 3: "ROUTING_FAIL", 4: "ROUTING_FAIL_TIMEOUT", 5: "ROUTING_INVALID", 6: "ROUTING_INFEASIBLE",
                 7: "ROUTING_OPTIMAL"}
+
+
+#: Cost units per unit of energy over a vehicle's budget (the soft upper bound of the energy dimension).
+BUDGET_PENALTY = 100
 
 
 class ORToolsPeer(PeerSolver):
@@ -102,8 +108,13 @@ class ORToolsPeer(PeerSolver):
         routing.SetArcCostEvaluatorOfAllVehicles(arc)
         count = routing.RegisterUnaryTransitVector([0] * N + [1] * (n - N))
         routing.AddDimensionWithVehicleCapacity(count, 0, [int(m_max)] * N, True, "count")
-        if costs.budgets is not None:  # battery budgets: the arcs' energies, at most the budget per vehicle
-            routing.AddDimensionWithVehicleCapacity(arc, 0, [int(b) for b in costs.budgets], True, "energy")
+        if costs.budgets is not None:  # battery budgets: the arcs' energies, soft-capped at each vehicle's budget
+            # (a hard capacity left the first-solution strategies without any plan on a 6 x 16 budget instance)
+            routing.AddDimension(arc, 0, 2 ** 62, True, "energy")
+            energy = routing.GetDimensionOrDie("energy")
+            for r, b in enumerate(costs.budgets):
+                if b < np.iinfo(np.int64).max:
+                    energy.SetCumulVarSoftUpperBound(routing.End(r), int(b), BUDGET_PENALTY)
         if graph.groups is not None:
             for members in graph.groups:
                 routing.AddDisjunction([manager.NodeToIndex(int(v)) for v in members])  # no penalty: exactly one

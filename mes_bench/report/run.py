@@ -198,7 +198,7 @@ def _budget_lines(g: pd.DataFrame) -> list[str]:
     if near is None:
         return []
     return [f"Battery budgets: {int(near)} of the best plan's tours ({md_code(best['solver'])}) use at least 99% of "
-            f"their robot's battery_j" + (" (the budgets bind)." if near else " (no budget is close to binding)."), ""]
+            f"their robot's battery_j" + (" (those budgets bind)." if near else " (none is within 1% of its budget)."), ""]
 
 
 def instance_section(g: pd.DataFrame, summary: pd.DataFrame, instance, fig_rel: str | None,
