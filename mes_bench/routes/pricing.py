@@ -634,14 +634,16 @@ def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required
         U = base[sl, None] + rows
         np.put_along_axis(U, nodes[sl], -np.inf, axis=1)  # elementary
         ok = np.isfinite(U) & (U >= thr[rob[sl], None])
+        over = 0
         if room is not None:
             fits = p_ss[nodes[sl, -1]] + p_home[rob[sl]] <= room[sl, None]
-            st["pruned_budget"] += int((ok & ~fits).sum())
+            over = int((ok & ~fits).sum())
+            st["pruned_budget"] += over
             ok &= fits
         tight = missing[sl] >= r_rem  # must take a required sensor now
         if tight.any():
             ok[tight] &= required[rob[sl][tight]]
-        st["pruned_pair_bound"] += int(np.isfinite(U).sum() - ok.sum())
+        st["pruned_pair_bound"] += int(np.isfinite(U).sum() - ok.sum()) - over
         li, ni = np.nonzero(ok)
         labs.append(li + lo)
         ns.append(ni)
