@@ -3,7 +3,7 @@
 Start with every robot idle. Repeatedly take the cheapest single insertion (robot
 with spare capacity, unvisited sensor, position in its sequence), priced as
 ``E[r, new sequence] - E[r, current sequence]``. Stops when every sensor is visited;
-always ends acceptable because ``robots x m_max >= sensors``. Deterministic; ties go to
+without budgets it always ends acceptable because ``robots x m_max >= sensors``. Deterministic; ties go to
 the lowest robot, sensor and position.
 
 Energies come from the action table (``actions="table"``) or from the route oracle
@@ -22,6 +22,10 @@ candidate's tour is planned only while its bound could still beat the cheapest e
 insertion. The step taken is the lowest-indexed exact minimum with no bound below or equal
 to it left unplanned, so the plan is the one full pricing gives, bit for bit, while far
 fewer segments are planned (most insertions are far from any tour and never planned).
+
+Battery budgets (v2): an insertion whose tour would use more than its robot's budget is not
+one (its bound over the budget is enough to say so); where no insertion is left, the plan stays
+incomplete (not acceptable).
 
 Time limit: the clock is checked before every step; when it runs out the partial plan is
 returned with status ``time_limit`` (not acceptable: some sensors are not visited).
@@ -66,6 +70,7 @@ class GreedyInsertion(SolverBase):
     deterministic = True
     needs_table = False
     prefers_table = True
+    honours_budgets = True
     defaults = {"actions": "auto"}
     description = "cheapest-insertion construction over the action table or the route oracle"
 
@@ -93,6 +98,7 @@ class GreedyInsertion(SolverBase):
 
             exact = np.ones((N, M, K), dtype=bool)     # oracle mode: which costs are planned, not bounds
             oracle = problem.oracle
+            B = problem.batteries_j  # battery budgets (v2): an insertion over its robot's is not one
 
             def price(r: int) -> None:
                 L = len(seqs[r])
@@ -111,6 +117,7 @@ class GreedyInsertion(SolverBase):
                     new[ok] = lower
                     exact[r] = True
                     exact[r][ok] = known
+                new[new > B[r]] = np.inf  # a bound over the budget: so is the energy
                 cost[r] = new - base[r]
 
             def settle(live: np.ndarray) -> None:
@@ -133,6 +140,7 @@ class GreedyInsertion(SolverBase):
                         tour = seqs[rq]
                         cand[q, :len(tour) + 1] = tour[:pq] + [sq] + tour[pq:]  # sq inserted before position pq
                     e = oracle.trusted_tour_energies(r.astype(np.int64), cand)
+                    e[e > B[r]] = np.inf
                     cost[r, s, pos] = e - base[r]
                     live[r, s, pos] = cost[r, s, pos]
                     exact[r, s, pos] = True
@@ -151,7 +159,7 @@ class GreedyInsertion(SolverBase):
                 if mode == "oracle":
                     settle(live)
                 k = int(np.argmin(live))                 # first minimum: lowest robot, sensor, position
-                if not np.isfinite(live.flat[k]):        # cannot happen for validated instances
+                if not np.isfinite(live.flat[k]):  # no insertion keeps a budget: the plan stays incomplete
                     break
                 r, s, pos = np.unravel_index(k, live.shape)
                 r, s, pos = int(r), int(s), int(pos)

@@ -228,8 +228,11 @@ def test_the_local_searches_keep_the_budgets_and_never_beat_the_budgeted_optimum
         pytest.skip("no plan keeps these budgets")
     assert p.budget_violations(unbudgeted.tours)  # the budgets bind
     for name, options in (("coalition-br", {"actions": "table"}), ("coalition-br", {"actions": "oracle"}),
-                          ("coalition-rr", {})):
+                          ("coalition-rr", {}), ("greedy", {"actions": "table"}), ("greedy", {"actions": "oracle"})):
         sol = get_solver(name, **options).solve(problem_of(inst), seed=seed, budget=Budget(time_limit_s=5))
+        if name == "greedy" and not sol.acceptable:  # a construction may paint itself into a corner
+            assert not np.all(p.tour_visits(sol.tours) == 1) and p.budget_violations(sol.tours) == []
+            continue
         assert sol.acceptable and p.budget_violations(sol.tours) == [], (name, options)
         assert sol.energy_j >= opt.energy_j * (1 - 1e-9), (name, options)
         assert sol.info["tours_over_budget"] == 0
@@ -279,7 +282,7 @@ def test_a_plan_over_a_budget_is_not_acceptable_and_solvers_that_ignore_budgets_
     inst, unbudgeted = budgeted(0)
     p = problem_of(inst)
     assert not p.tours_acceptable(unbudgeted.tours) and p.budget_violations(unbudgeted.tours)
-    for name in ("greedy", "fictitious-play", "milp-compact"):
+    for name in ("fictitious-play", "milp-compact", "cbba"):
         sol = get_solver(name).solve(p, seed=0, budget=Budget(time_limit_s=10))
         assert sol.status == "skipped" and "battery budgets" in sol.info["reason"], name
 
@@ -382,13 +385,13 @@ def test_a_run_on_a_budgeted_instance_says_whether_the_budgets_bind_and_no_row_b
     path = tmp_path / "b.json"
     path.write_text(inst.to_json())
     out = tmp_path / "out"
-    assert main(["run", str(path), "--solvers", "milp,brute-force,greedy", "--planner", "turn-line",
+    assert main(["run", str(path), "--solvers", "milp,brute-force,greedy,fictitious-play", "--planner", "turn-line",
                  "--no-figures", "--quiet", "--out", str(out)]) == 0
     df = pd.read_csv(out / "results.csv")
     rows = {r["solver"]: r for _, r in df.iterrows()}
     assert rows["milp"]["status"] == rows["brute-force"]["status"] == "optimal"
     assert rows["milp"]["energy_j"] == pytest.approx(rows["brute-force"]["energy_j"], rel=1e-9)
-    assert rows["greedy"]["status"] == "skipped"
+    assert rows["fictitious-play"]["status"] == "skipped"
     fresh = problem_of(inst)
     index = {s: j for j, s in enumerate(inst.sensor_ids)}
     for _, r in df[df["acceptable"].astype(bool)].iterrows():
