@@ -24,8 +24,8 @@ to it left unplanned, so the plan is the one full pricing gives, bit for bit, wh
 fewer segments are planned (most insertions are far from any tour and never planned).
 
 Battery budgets (v2): an insertion whose tour would use more than its robot's budget is not
-one (its bound over the budget is enough to say so); where no insertion is left, the plan stays
-incomplete (not acceptable).
+one (its bound over the budget is enough to say so); where no insertion is left, the solve ends
+with status ``no_solution`` (a construction can paint itself into that corner).
 
 Time limit: the clock is checked before every step; when it runs out the partial plan is
 returned with status ``time_limit`` (not acceptable: some sensors are not visited).
@@ -159,7 +159,8 @@ class GreedyInsertion(SolverBase):
                 if mode == "oracle":
                     settle(live)
                 k = int(np.argmin(live))                 # first minimum: lowest robot, sensor, position
-                if not np.isfinite(live.flat[k]):  # no insertion keeps a budget: the plan stays incomplete
+                if not np.isfinite(live.flat[k]):  # no insertion keeps a budget: no plan
+                    status = "no_solution"
                     break
                 r, s, pos = np.unravel_index(k, live.shape)
                 r, s, pos = int(r), int(s), int(pos)
@@ -172,5 +173,9 @@ class GreedyInsertion(SolverBase):
                 steps += 1
                 price(r)
         tours = [tuple(t) for t in seqs]
+        if status == "no_solution":
+            return make_solution(self, problem, status, iterations=steps, solve_s=sw.s, info={
+                "actions": mode, "reason": f"after {steps} insertions no insertion of the {int((~visited).sum())} "
+                                           "sensors left keeps its robot within its battery budget"})
         return make_solution(self, problem, status, tours=tours, iterations=steps, solve_s=sw.s,
                              info={"actions": mode})

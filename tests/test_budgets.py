@@ -230,8 +230,8 @@ def test_the_local_searches_keep_the_budgets_and_never_beat_the_budgeted_optimum
     for name, options in (("coalition-br", {"actions": "table"}), ("coalition-br", {"actions": "oracle"}),
                           ("coalition-rr", {}), ("greedy", {"actions": "table"}), ("greedy", {"actions": "oracle"})):
         sol = get_solver(name, **options).solve(problem_of(inst), seed=seed, budget=Budget(time_limit_s=5))
-        if name == "greedy" and not sol.acceptable:  # a construction may paint itself into a corner
-            assert not np.all(p.tour_visits(sol.tours) == 1) and p.budget_violations(sol.tours) == []
+        if name == "greedy" and sol.status == "no_solution":  # a construction may paint itself into a corner
+            assert sol.tours is None and "battery budget" in sol.info["reason"]
             continue
         assert sol.acceptable and p.budget_violations(sol.tours) == [], (name, options)
         assert sol.energy_j >= opt.energy_j * (1 - 1e-9), (name, options)
