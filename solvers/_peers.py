@@ -409,6 +409,17 @@ def _valid_plan(tours, n_sensors: int, m_max: int) -> bool:
     return sorted(flat) == list(range(n_sensors)) and all(len(t) <= m_max for t in tours)
 
 
+def insertions(tours: list[list[int]], s: int, m_max: int) -> tuple[list[int], list[list[int]]]:
+    """Every insertion of sensor ``s`` into a tour with room: ``(robot of each, the tour with s inserted)``."""
+    robots, cands = [], []
+    for r, t in enumerate(tours):
+        if len(t) < m_max:
+            for pos in range(len(t) + 1):
+                robots.append(r)
+                cands.append(t[:pos] + [s] + t[pos:])
+    return robots, cands
+
+
 def repair(oracle, tours: list[list[int]], m_max: int) -> tuple[list[list[int]], dict]:
     """A plan that visits every sensor once within ``m_max`` per robot, from one that may not.
 
@@ -442,12 +453,7 @@ def repair(oracle, tours: list[list[int]], m_max: int) -> tuple[list[list[int]],
         out[r] = t
     inserted = 0
     for s in [s for s in range(M) if s not in seen]:
-        robots, cands = [], []
-        for r, t in enumerate(out):
-            if len(t) < m_max:
-                for pos in range(len(t) + 1):
-                    robots.append(r)
-                    cands.append(t[:pos] + [s] + t[pos:])
+        robots, cands = insertions(out, s, m_max)
         if not cands:
             break  # no room left: the plan stays unacceptable (cannot happen for valid instances)
         robots_a = np.asarray(robots, dtype=np.int64)
@@ -483,12 +489,7 @@ def budget_repair(oracle, tours: list[tuple[int, ...]], m_max: int, batteries_j:
         out[int(r)] = t
     unplaced = 0
     for s in dropped:
-        robots, cands = [], []
-        for r, t in enumerate(out):
-            if len(t) < m_max:
-                for pos in range(len(t) + 1):
-                    robots.append(r)
-                    cands.append(t[:pos] + [s] + t[pos:])
+        robots, cands = insertions(out, s, m_max)
         if not cands:
             break
         rob = np.asarray(robots, dtype=np.int64)

@@ -86,10 +86,9 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None):
     return best, best_total
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_kernel_follows_the_plain_python_steps(seed):
-    rng = np.random.default_rng(seed)
-    N, M, K = int(rng.integers(2, 6)), int(rng.integers(3, 14)), int(rng.integers(2, 5))
+def _kernel_case(rng, min_sensors: int = 3):
+    """A random start for the kernel: sizes, bounds, a plan and its bookkeeping, the uniforms of 300 steps."""
+    N, M, K = int(rng.integers(2, 6)), int(rng.integers(min_sensors, 14)), int(rng.integers(2, 5))
     K = max(K, -(-M // N))
     D, H = _random_bounds(rng, N, M)
     owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
@@ -106,6 +105,12 @@ def test_kernel_follows_the_plain_python_steps(seed):
     U = rng.random((steps, 3 + qmax))
     rc = _ruin.tour_costs(D, H, tours, lens)
     temps = 0.3 * rc.sum() / M * (0.01 ** (np.arange(steps) / (steps - 1)))
+    return N, M, K, D, H, owner, tours, lens, qmin, qmax, near, U, rc, temps
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_kernel_follows_the_plain_python_steps(seed):
+    N, M, K, D, H, owner, tours, lens, qmin, qmax, near, U, rc, temps = _kernel_case(np.random.default_rng(seed))
     want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax)
     bt, bl, bc = tours.copy(), lens.copy(), np.array([rc.sum()])
     t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
@@ -285,25 +290,9 @@ def test_the_kernel_with_battery_budgets_follows_the_plain_python_steps(seed):
     steps as the plain-Python reference, and the reported cost is the best plan's penalised cost."""
     from mes_bench.routes.budgets import Penalty
 
-    rng = np.random.default_rng(70 + seed)
-    N, M, K = int(rng.integers(2, 6)), int(rng.integers(4, 14)), int(rng.integers(2, 5))
-    K = max(K, -(-M // N))
-    D, H = _random_bounds(rng, N, M)
-    owner = rng.permutation(np.repeat(np.arange(N), K))[:M]
-    tours = np.full((N, K), -1, dtype=np.int64)
-    lens = np.zeros(N, dtype=np.int64)
-    for r in range(N):
-        t = np.flatnonzero(owner == r)
-        tours[r, :len(t)], lens[r] = t, len(t)
-    rc = _ruin.tour_costs(D, H, tours, lens)
+    N, M, K, D, H, owner, tours, lens, qmin, qmax, near, U, rc, temps = _kernel_case(
+        np.random.default_rng(70 + seed), min_sensors=4)
     pen = Penalty(np.full(N, float(np.median(rc[rc > 0])) if (rc > 0).any() else 1.0), 5.0 * rc.max())
-    qmin, qmax = 1, min(M, 4)
-    Dn = D.copy()
-    np.fill_diagonal(Dn, -1.0)
-    near = np.argsort(Dn, axis=1, kind="stable")[:, :qmax]
-    steps = 300
-    U = rng.random((steps, 3 + qmax))
-    temps = 0.3 * rc.sum() / M * (0.01 ** (np.arange(steps) / (steps - 1)))
     want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax,
                                   pen=lambda r, c: float(pen(c, r)))
     start = float(pen(rc, np.arange(N)).sum())
