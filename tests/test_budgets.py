@@ -228,18 +228,61 @@ def test_the_local_searches_keep_the_budgets_and_never_beat_the_budgeted_optimum
         pytest.skip("no plan keeps these budgets")
     assert p.budget_violations(unbudgeted.tours)  # the budgets bind
     for name, options in (("coalition-br", {"actions": "table"}), ("coalition-br", {"actions": "oracle"}),
-                          ("coalition-rr", {})):
+                          ("coalition-rr", {}), ("greedy", {"actions": "table"}), ("greedy", {"actions": "oracle"})):
         sol = get_solver(name, **options).solve(problem_of(inst), seed=seed, budget=Budget(time_limit_s=5))
+        if name == "greedy" and sol.status == "no_solution":  # a construction may paint itself into a corner
+            assert sol.tours is None and "battery budget" in sol.info["reason"]
+            continue
         assert sol.acceptable and p.budget_violations(sol.tours) == [], (name, options)
         assert sol.energy_j >= opt.energy_j * (1 - 1e-9), (name, options)
         assert sol.info["tours_over_budget"] == 0
+
+
+@pytest.mark.parametrize("name", ["pyvrp", "ortools"])
+def test_the_peers_carry_the_budgets_and_mend_or_flag_their_plans(name):
+    """The peers get the budgets as a capacity on their costs; their plans, re-priced, are mended by
+    moving sensors where another robot has room and budget, and any plan marked acceptable keeps every
+    budget (re-checked here) and costs no less than milp's budgeted optimum."""
+    pytest.importorskip(name)
+    done = 0
+    for seed in range(12):
+        inst, _ = budgeted(seed, share=0.9)
+        p = problem_of(inst)
+        if budget_issues(inst, p.oracle):
+            continue
+        opt = get_solver("milp").solve(p, seed=0, budget=Budget(time_limit_s=60))
+        if opt.status != "optimal":
+            continue
+        sol = get_solver(name).solve(problem_of(inst), seed=0, budget=Budget(time_limit_s=1))
+        assert "budget_dropped" in sol.info["repaired"]
+        if sol.acceptable:
+            assert p.budget_violations(sol.tours) == [] and sol.energy_j >= opt.energy_j * (1 - 1e-9)
+            done += 1
+        else:
+            assert sol.info["tours_over_budget"] > 0 or not np.all(p.tour_visits(sol.tours) == 1)
+    assert done >= 3
+
+
+def test_budget_repair_moves_a_sensor_off_a_tour_over_its_budget():
+    from mes_bench.solvers._peers import budget_repair
+
+    need, oracle = legs(line_instance([None, None]))
+    # A flies T0, T1, T2 (m_max 3); its budget allows two of them, B (unlimited, empty) takes the third
+    inst = line_instance([None, None], m_max=3)
+    _, oracle = legs(inst)
+    full = oracle.tour_energy(0, (0, 1, 2))
+    two = min(oracle.tour_energy(0, t) for t in ((0, 1), (1, 2), (0, 2)))
+    tours, fix = budget_repair(oracle, [(0, 1, 2), (3,)], 3, np.array([0.5 * (full + two), np.inf]))
+    assert fix == {"budget_dropped": 1, "budget_unplaced": 0}
+    assert len(tours[0]) == 2 and len(tours[1]) == 2 and sorted(tours[0] + tours[1]) == [0, 1, 2, 3]
+    assert oracle.tour_energy(0, tours[0]) <= 0.5 * (full + two)
 
 
 def test_a_plan_over_a_budget_is_not_acceptable_and_solvers_that_ignore_budgets_are_skipped():
     inst, unbudgeted = budgeted(0)
     p = problem_of(inst)
     assert not p.tours_acceptable(unbudgeted.tours) and p.budget_violations(unbudgeted.tours)
-    for name in ("greedy", "fictitious-play", "milp-compact"):
+    for name in ("fictitious-play", "milp-compact", "cbba"):
         sol = get_solver(name).solve(p, seed=0, budget=Budget(time_limit_s=10))
         assert sol.status == "skipped" and "battery budgets" in sol.info["reason"], name
 
@@ -342,13 +385,13 @@ def test_a_run_on_a_budgeted_instance_says_whether_the_budgets_bind_and_no_row_b
     path = tmp_path / "b.json"
     path.write_text(inst.to_json())
     out = tmp_path / "out"
-    assert main(["run", str(path), "--solvers", "milp,brute-force,greedy", "--planner", "turn-line",
+    assert main(["run", str(path), "--solvers", "milp,brute-force,greedy,fictitious-play", "--planner", "turn-line",
                  "--no-figures", "--quiet", "--out", str(out)]) == 0
     df = pd.read_csv(out / "results.csv")
     rows = {r["solver"]: r for _, r in df.iterrows()}
     assert rows["milp"]["status"] == rows["brute-force"]["status"] == "optimal"
     assert rows["milp"]["energy_j"] == pytest.approx(rows["brute-force"]["energy_j"], rel=1e-9)
-    assert rows["greedy"]["status"] == "skipped"
+    assert rows["fictitious-play"]["status"] == "skipped"
     fresh = problem_of(inst)
     index = {s: j for j, s in enumerate(inst.sensor_ids)}
     for _, r in df[df["acceptable"].astype(bool)].iterrows():
