@@ -8,8 +8,9 @@ A practitioner hands our problem to a vehicle-routing solver as a multi-depot VR
 ``line``
     Nodes: the ``N`` depots, then the ``M`` sensors. Arc ``i -> j`` costs the straight-line
     rest-to-rest energy of the Euclidean distance (:func:`mes_bench.energy.analytic.line_energy`
-    with the planner's energy model): a relaxation (no turns, no heading), symmetric, so a
-    returned tour's direction is arbitrary.
+    with the planner's energy model), plus the stop at ``j`` (v2 dwell): a relaxation (no
+    turns, no heading) whose tours cost the same either way round, so a returned tour's
+    direction is arbitrary.
 ``arc-state``
     Exact costs. Nodes: the depots, then *arc-states* ``(i -> j)``, "at ``j``, arrived from
     ``i``": ``(H_r -> s)`` for each robot ``r`` and sensor ``s`` (its first sensor), then
@@ -183,6 +184,8 @@ def line_graph(oracle) -> Graph:
     d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
     energy, _ = line_energy(_energy_model(oracle), d.reshape(-1))
     cost = np.where(d.reshape(-1) > 0, energy, 0.0).reshape(d.shape)
+    if oracle.dwell_j is not None:  # v2: an arc into a sensor stops there, as the oracle's segments do (so
+        cost[:, N:] += oracle.dwell_j[:M][None, :]  # a route's cost bounds its tour's energy, budgets and all)
     cost[:N, :N] = np.inf  # depot to another depot: never an arc of a route
     cost[np.arange(N), np.arange(N)] = 0.0  # an idle vehicle
     head = np.concatenate([np.full(N, -1), np.arange(M)]).astype(np.int64)
@@ -620,7 +623,7 @@ class PeerSolver(SolverBase):
         a valid plan (the arc-state search then starts from the peer's own first solution)."""
         t = time.perf_counter()
         line = line_graph(oracle)
-        lc = with_budgets(integer_costs(line, oracle.n_robots, oracle.n_sensors), oracle.batteries_j)
+        lc = with_budgets(integer_costs(line, oracle.n_robots, oracle.n_sensors), self._line_budgets)
         share = None if time_s is None else WARM_SHARE * time_s
         routes, stopped, run_info = self._run(line, lc, m_max, share, seed, None)
         info = {"stopped_by": stopped, "seconds": None, **{k: v for k, v in run_info.items() if k != "peer_objective"}}
@@ -638,6 +641,21 @@ class PeerSolver(SolverBase):
             info["energy_j"] = energy
         info["seconds"] = time.perf_counter() - t
         return out, info
+
+    def _budgets(self, problem: Problem, model: str) -> np.ndarray:
+        """The budgets the peer gets on ``model``'s costs: as they are on the exact ``arc-state`` graph; on
+        the ``line`` relaxation scaled by the instance's bound-to-exact ratio
+        (:func:`~mes_bench.solvers._ruin.bound_ratio`: a plan of line costs within the budgets as they are
+        broke them in exact energies on every mule instance of the library). Kept for the warm start."""
+        B = problem.batteries_j
+        if problem.has_budgets:
+            from mes_bench.solvers._ruin import bound_ratio
+
+            D, H = problem.oracle.set_costs.pair_bounds()
+            self._line_budgets = B * bound_ratio(problem, D, H)
+        else:
+            self._line_budgets = B
+        return self._line_budgets if model == "line" else B
 
     # -- the solve -------------------------------------------------------------------------------
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
@@ -659,7 +677,7 @@ class PeerSolver(SolverBase):
         if model == "none":
             return make_solution(self, problem, "no_solution", build_s=time.perf_counter() - t0, info=info)
         graph = line_graph(oracle) if model == "line" else arc_state_graph(oracle, *prepared)
-        costs = with_budgets(integer_costs(graph, N, M), problem.batteries_j)
+        costs = with_budgets(integer_costs(graph, N, M), self._budgets(problem, model))
         build_s = time.perf_counter() - t0
         info.update({"nodes": graph.n, "segments": graph.segments,
                      "segments_planned_for_graph": oracle.stats()["segments_planned"] - planned0,

@@ -46,29 +46,15 @@ AGREE = 2
 
 
 def ruin_penalty(problem, D, H) -> Penalty | None:
-    """The budgets as the ruin stage prices them on the bounds, or ``None`` without budgets.
-
-    The stage's tour costs are pair bounds, below the exact energies; budgets compared with them as they
-    are would let the stage end on plans whose exact tours break them, which the exact pair descent often
-    cannot repair (a robot over budget whose partners are all near theirs). So each budget is scaled by
-    ``rho``, the ratio of bound to exact energy over the nearest-robot plan's tours in insertion order (a
-    statistic of the instance: 0.86-0.96 on the library's families; stops counted in both).
-    """
-    from mes_bench.solvers._ruin import insertion_order, tour_costs
-
+    """The budgets as the ruin stage prices them on the bounds, or ``None`` without budgets: each scaled by
+    the instance's ratio of bound to exact energy (:func:`~mes_bench.solvers._ruin.bound_ratio`), since
+    budgets compared with the bounds as they are would let the stage end on plans whose exact tours break
+    them, which the exact pair descent often cannot repair (a robot over budget whose partners are all
+    near theirs)."""
     penalty = Penalty.of(problem)
     if penalty is None:
         return None
-    sets = nearest_sets(problem)
-    tours = [insertion_order(D, H, r, t) for r, t in enumerate(sets)]
-    seqs = problem.padded(tours)
-    lens = np.array([len(t) for t in tours], dtype=np.int64)
-    bound = tour_costs(D, H, seqs, lens)
-    if problem.oracle.dwell_j is not None:
-        bound = bound + np.array([problem.oracle.dwell_j[list(t)].sum() for t in tours])
-    exact = problem.tour_energies(tours)
-    rho = float(bound.sum() / exact.sum()) if exact.sum() > 0 else 1.0
-    return Penalty(penalty.budget * min(rho, 1.0), penalty.charge, penalty.weight)
+    return Penalty(penalty.budget * _ruin.bound_ratio(problem, D, H), penalty.charge, penalty.weight)
 
 
 class CoalitionBR(SolverBase):
