@@ -226,12 +226,8 @@ def witness_budgets(instance, planner: str = "continuous", slots: int = WITNESS_
     oracle = RouteOracle(narrow, make_planner(planner, narrow))
     sets = nearest_sets(Problem(None, narrow.name, oracle=oracle))
     busy = [r for r in range(instance.n_robots) if sets[r]]
-    width = max(len(sets[r]) for r in busy)
-    arr = np.full((len(busy), width), -1, dtype=np.int64)
-    for i, r in enumerate(busy):
-        arr[i, :len(sets[r])] = sets[r]
     energy = np.zeros(instance.n_robots)
-    energy[busy] = oracle.cheapest_orders(np.array(busy), arr)[0]
+    energy[busy] = oracle.cheapest_orders(np.array(busy), Problem.padded([sets[r] for r in busy]))[0]
     fleet = float(np.median(energy[busy]))
     data = instance.model_dump(mode="json", exclude_none=True)
     data["schema_version"] = 2

@@ -617,13 +617,14 @@ class PeerSolver(SolverBase):
         unknown = 1.0 - float(st.get("share_of_possible", 0.0))
         return per * n_segments * max(0.0, unknown)
 
-    def _warm_start(self, oracle, graph: Graph, m_max: int, time_s: float | None, seed: int):
+    def _warm_start(self, oracle, graph: Graph, m_max: int, time_s: float | None, seed: int,
+                    line_budgets: np.ndarray):
         """The line model's plan as arc-state routes, each tour in its cheaper direction (exact
         costs of the arc-state graph): ``(routes | None, info)``; ``None`` if the line plan is not
         a valid plan (the arc-state search then starts from the peer's own first solution)."""
         t = time.perf_counter()
         line = line_graph(oracle)
-        lc = with_budgets(integer_costs(line, oracle.n_robots, oracle.n_sensors), self._line_budgets)
+        lc = with_budgets(integer_costs(line, oracle.n_robots, oracle.n_sensors), line_budgets)
         share = None if time_s is None else WARM_SHARE * time_s
         routes, stopped, run_info = self._run(line, lc, m_max, share, seed, None)
         info = {"stopped_by": stopped, "seconds": None, **{k: v for k, v in run_info.items() if k != "peer_objective"}}
@@ -642,20 +643,18 @@ class PeerSolver(SolverBase):
         info["seconds"] = time.perf_counter() - t
         return out, info
 
-    def _budgets(self, problem: Problem, model: str) -> np.ndarray:
-        """The budgets the peer gets on ``model``'s costs: as they are on the exact ``arc-state`` graph; on
-        the ``line`` relaxation scaled by the instance's bound-to-exact ratio
-        (:func:`~mes_bench.solvers._ruin.bound_ratio`: a plan of line costs within the budgets as they are
-        broke them in exact energies on every mule instance of the library). Kept for the warm start."""
-        B = problem.batteries_j
-        if problem.has_budgets:
-            from mes_bench.solvers._ruin import bound_ratio
+    @staticmethod
+    def _line_budgets(problem: Problem) -> np.ndarray:
+        """The budgets the peer gets on the ``line`` relaxation's costs: scaled by the instance's
+        bound-to-exact ratio (:func:`~mes_bench.solvers._ruin.bound_ratio`: a plan of line costs within the
+        budgets as they are broke them in exact energies on every mule instance of the library). On the
+        exact ``arc-state`` graph the budgets are taken as they are."""
+        if not problem.has_budgets:
+            return problem.batteries_j
+        from mes_bench.solvers._ruin import bound_ratio
 
-            D, H = problem.oracle.set_costs.pair_bounds()
-            self._line_budgets = B * bound_ratio(problem, D, H)
-        else:
-            self._line_budgets = B
-        return self._line_budgets if model == "line" else B
+        D, H = problem.oracle.set_costs.pair_bounds()
+        return problem.batteries_j * bound_ratio(problem, D, H)
 
     # -- the solve -------------------------------------------------------------------------------
     def solve(self, problem: Problem, *, seed: int, budget: Budget):
@@ -677,7 +676,9 @@ class PeerSolver(SolverBase):
         if model == "none":
             return make_solution(self, problem, "no_solution", build_s=time.perf_counter() - t0, info=info)
         graph = line_graph(oracle) if model == "line" else arc_state_graph(oracle, *prepared)
-        costs = with_budgets(integer_costs(graph, N, M), self._budgets(problem, model))
+        warm = model == "arc-state" and self.options["warm_start"]  # the warm start runs on the line graph
+        line_budgets = self._line_budgets(problem) if model == "line" or warm else None
+        costs = with_budgets(integer_costs(graph, N, M), line_budgets if model == "line" else problem.batteries_j)
         build_s = time.perf_counter() - t0
         info.update({"nodes": graph.n, "segments": graph.segments,
                      "segments_planned_for_graph": oracle.stats()["segments_planned"] - planned0,
@@ -692,8 +693,8 @@ class PeerSolver(SolverBase):
                                   f"({build_s:.3g} s of {budget.time_limit_s:.3g} s)")
                 return make_solution(self, problem, "no_solution", build_s=build_s, info=info)
         initial = None
-        if model == "arc-state" and self.options["warm_start"]:
-            initial, info["warm_start"] = self._warm_start(oracle, graph, k, time_s, seed)
+        if warm:
+            initial, info["warm_start"] = self._warm_start(oracle, graph, k, time_s, seed, line_budgets)
         t1 = time.perf_counter()
         left = None if time_s is None else time_s - (t1 - t0 - build_s)
         routes, stopped_by, peer_info = self._run(graph, costs, k, left, seed, initial)

@@ -522,7 +522,7 @@ class BranchPrice(SolverBase):
         clock = {key: 0.0 for key in ("pricing_s", "lp_s", "mip_s", "dive_s", "start_s", "enumerate_s", "cuts_s")}
         nearest = nearest_start(problem, deadline)
         near_energies = problem.tour_energies(nearest)
-        near_cost = problem.tours_energy(nearest)
+        near_cost = float(near_energies.sum())  # = problem.tours_energy(nearest), without pricing the tours again
         fits = near_energies <= problem.batteries_j  # battery budgets (v2): the tours that may be columns
         # a nearest plan over some budget is no incumbent: the search starts without one (inc_cost inf)
         inc_tours, inc_cost = (nearest, near_cost) if fits.all() else (None, math.inf)

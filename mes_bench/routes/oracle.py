@@ -100,6 +100,7 @@ class RouteOracle:
                          "closings": 0, "closings_pruned": 0, "closings_ahead": 0, "seeds": 0, "pruned_budget": 0}
         self.last_pricing: dict = {}
         self._set_costs = None
+        self._stop_pairs = None
 
     # -- construction from a cached table ---------------------------------------------------
     @classmethod
@@ -183,6 +184,20 @@ class RouteOracle:
 
             self._set_costs = SetCosts(self)
         return self._set_costs
+
+    def stop_pair_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The heading-free pair bounds with the stops (v2): ``(into (M, M), out (N, M), back (N, M))``, a
+        segment into a sensor (from a sensor, from a start) with the stop there, and one from a sensor back
+        to a start; without stops the bounds' own matrices (``out`` is ``back``). Computed once per oracle:
+        pricing reads them on every call."""
+        if self._stop_pairs is None:
+            p_ss, p_hs = self.bounds.pairs()
+            if self.dwell_j is None:
+                self._stop_pairs = (p_ss, p_hs, p_hs)
+            else:
+                stop = self.dwell_j[:self.n_sensors][None, :]
+                self._stop_pairs = (p_ss + stop, p_hs + stop, p_hs)
+        return self._stop_pairs
 
     def _bound(self, robot, a, b, c) -> np.ndarray:
         """Segment bounds of trusted triples, 1-D (memoised like the energies)."""

@@ -218,12 +218,8 @@ def pair_bounds(oracle, robots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     energy includes the stop at the sensor it arrives at, so leaving the stops out would only weaken
     the bounds; with long stops it leaves every prize looking worth its stop and nothing is pruned.
     """
-    p_ss, p_home_all = oracle.bounds.pairs()
-    back = p_home_all[robots]
-    if oracle.dwell_j is None:
-        return p_ss, back, back
-    stop = oracle.dwell_j[:p_ss.shape[0]]
-    return p_ss + stop[None, :], back + stop[None, :], back
+    into, out_all, back_all = oracle.stop_pair_bounds()
+    return into, out_all[robots], back_all[robots]
 
 
 def value_bounds(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndarray, cap: int) -> np.ndarray:
@@ -369,6 +365,14 @@ class Cuts:
         return out
 
 
+def _within(ok, lower, limit, st):
+    """``ok`` less the entries whose energy ``lower`` bound exceeds ``limit`` (battery budgets), counting those
+    it drops in ``st["pruned_budget"]``."""
+    over = lower > limit
+    st["pruned_budget"] += int((ok & over).sum())
+    return ok & ~over
+
+
 def _dominance(rob, nodes, psum, e, k):
     """Keep the best ``k`` labels per (robot, visited set, last two nodes) (module docstring)."""
     n, L = nodes.shape
@@ -494,9 +498,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
             st["pruned_budget"] += int(cut.sum())
             keep &= ~cut
         if slack is not None:
-            over = e + pend + p_home[rob, b] > slack[rob]
-            st["pruned_budget"] += int((keep & over).sum())
-            keep &= ~over
+            keep = _within(keep, e + pend + p_home[rob, b], slack[rob], st)
         st["labels_pruned"] += int((~keep).sum())
         rob, nodes, psum, e, a, b, missing, pend, g = (
             x[keep] for x in (rob, nodes, psum, e, a, b, missing, pend, g))
@@ -510,9 +512,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
             lb_cl = e[cl] + oracle._bound(gr[cl], a[cl], b[cl], np.full(len(cl), H)) + p_home[rob[cl], b[cl]]
             ok = psum[cl] - lb_cl >= thr[rob[cl]]
             if slack is not None:
-                over = lb_cl > slack[rob[cl]]
-                st["pruned_budget"] += int((ok & over).sum())
-                ok &= ~over
+                ok = _within(ok, lb_cl, slack[rob[cl]], st)
             st["closings_pruned"] += int((~ok).sum())
             cl = cl[ok]
         nc = len(cl)
@@ -534,9 +534,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         ok = psum[lab] - e[lab] - sb + G >= thr[rob[lab]]
         st["pruned_segment_bound"] += int((~ok).sum())
         if slack is not None:
-            over = e[lab] + sb + p_ss[b[lab], nn] + p_home[rob[lab], nn] > slack[rob[lab]]
-            st["pruned_budget"] += int((ok & over).sum())
-            ok &= ~over
+            ok = _within(ok, e[lab] + sb + p_ss[b[lab], nn] + p_home[rob[lab], nn], slack[rob[lab]], st)
         lab, nn, G, sb = lab[ok], nn[ok], G[ok], sb[ok]
         # closings of the new labels, planned ahead in the same batch if their bound passes
         bl = b[lab]
@@ -634,16 +632,13 @@ def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required
         U = base[sl, None] + rows
         np.put_along_axis(U, nodes[sl], -np.inf, axis=1)  # elementary
         ok = np.isfinite(U) & (U >= thr[rob[sl], None])
-        over = 0
+        before = st["pruned_budget"]
         if room is not None:
-            fits = p_ss[nodes[sl, -1]] + p_home[rob[sl]] <= room[sl, None]
-            over = int((ok & ~fits).sum())
-            st["pruned_budget"] += over
-            ok &= fits
+            ok = _within(ok, p_ss[nodes[sl, -1]] + p_home[rob[sl]], room[sl, None], st)
         tight = missing[sl] >= r_rem  # must take a required sensor now
         if tight.any():
             ok[tight] &= required[rob[sl][tight]]
-        st["pruned_pair_bound"] += int(np.isfinite(U).sum() - ok.sum()) - over
+        st["pruned_pair_bound"] += int(np.isfinite(U).sum() - ok.sum()) - (st["pruned_budget"] - before)
         li, ni = np.nonzero(ok)
         labs.append(li + lo)
         ns.append(ni)

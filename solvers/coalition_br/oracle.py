@@ -285,21 +285,23 @@ class OraclePricer:
                 keys = [x for _, _, ka, kb in batch for x in (ka, kb)]
                 lbd = self._pen(sc.ordering_bound(keys), np.array([r for r, _ in keys])).reshape(-1, 2).sum(axis=1)
                 self.counters["splits_checked"] += len(batch)
-                need = [x for q, (k, _, ka, kb) in enumerate(batch) if lbd[q] <= best_val[k]
-                        for x in (ka, kb)]
+                live = [q for q, (k, _, _, _) in enumerate(batch) if lbd[q] <= best_val[k]]
+                need = [x for q in live for x in batch[q][2:]]
                 # a cold oracle plans segments here: in slices, the clock checked between them
                 for at in range(0, len(need), ENERGY_SLICE):
                     if at and self.deadline is not None and self.deadline.expired():
                         raise Stopped
                     sc.energy(need[at:at + ENERGY_SLICE])
+                cost_of = None  # budgets: each live split's cost, its two sides penalised at once
+                if self.penalty is not None:
+                    both = self.penalty(np.array([sc.energy_of(x) for x in need], dtype=float),
+                                        np.array([r for r, _ in need], dtype=np.int64))
+                    cost_of = dict(zip(live, (both[0::2] + both[1::2]).tolist()))
                 for q, (k, m, ka, kb) in enumerate(batch):
                     if lbd[q] > best_val[k]:
                         continue
                     self.counters["splits_priced"] += 1
-                    if self.penalty is None:
-                        val = sc.energy_of(ka) + sc.energy_of(kb)
-                    else:
-                        val = float(self._pen(sc.energy_of(ka), ka[0]) + self._pen(sc.energy_of(kb), kb[0]))
+                    val = sc.energy_of(ka) + sc.energy_of(kb) if cost_of is None else cost_of[q]
                     bm = best_mask[k]
                     if val < best_val[k] or (val == best_val[k] and bm is not None and m < bm):
                         best_val[k], best_mask[k] = val, m
