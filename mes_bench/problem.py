@@ -272,8 +272,13 @@ class Problem:
         return np.bincount(s, minlength=self.n_sensors)
 
     def is_acceptable(self, actions: np.ndarray) -> bool:
-        """Every sensor visited exactly once."""
-        return bool(np.all(self.visits(actions) == 1))
+        """Every sensor visited exactly once, and no action over its robot's battery budget (v2)."""
+        if not np.all(self.visits(actions) == 1):
+            return False
+        if not self.has_budgets:
+            return True
+        a = np.asarray(actions, dtype=np.int64)
+        return bool(np.all(self.table.energy_j[np.arange(self.n_robots), a] <= self.batteries_j))
 
     def team_energy(self, actions: np.ndarray) -> float:
         """Total energy (J) of a joint action: the sum of each robot's action energy."""

@@ -69,6 +69,12 @@ score. Every bid stays at least ``s > 0``, so free tasks are still always wanted
 converged on all 60 instances in at most 5 iterations. ``bid_warping=False`` gives the
 plain algorithm, bounded by ``max_iter``.
 
+Battery budgets (v2 ``battery_j``): an insertion whose tour would use more than the robot's
+budget is not offered (its cost is ``inf``, like a task already held), so no path ever breaks a
+budget; a path that releases tasks returns to the path it had before adding them, within budget.
+The reward argument above then no longer ensures coverage: a fixed point may leave a sensor that
+no robot can add within its budget and ``m_max`` (the plan is then not acceptable).
+
 Output: each robot flies its path (a table row; an empty bundle is row 0). The trace
 holds, per iteration, the team energy of the current assignment and whether it is
 acceptable (sensors without a winner count as not visited).
@@ -157,8 +163,9 @@ def insertion_table(table: ActionTable) -> np.ndarray:
     return out
 
 
-def insertion_costs(ins: np.ndarray, energy_r: np.ndarray, row: int) -> tuple[np.ndarray, np.ndarray]:
-    """Cheapest insertion of every task into one robot's path.
+def insertion_costs(ins: np.ndarray, energy_r: np.ndarray, row: int,
+                    battery_j: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Cheapest insertion of every task into one robot's path (within its battery budget).
 
     Parameters
     ----------
@@ -168,16 +175,20 @@ def insertion_costs(ins: np.ndarray, energy_r: np.ndarray, row: int) -> tuple[np
         ``(n,)`` the robot's row of the action table's energies, J.
     row
         Table row of the robot's current path (shorter than ``m_max``).
+    battery_j
+        The robot's battery budget (v2): an insertion whose tour would use more is no insertion.
 
     Returns
     -------
     cost, position
-        ``(M,)`` ``min_n E(p (+)_n j) - E(p)`` (``inf`` for tasks already in the path)
+        ``(M,)`` ``min_n E(p (+)_n j) - E(p)`` (``inf`` for tasks already in the path, or
+        that no position fits within the budget)
         and the position achieving it (lowest on ties; ``-1`` for tasks in the path).
         The marginal score of the bundle phase is ``R - cost``.
     """
     cand = ins[row]                                             # (M, K)
     e = np.where(cand >= 0, energy_r[cand], np.inf)
+    e[e > battery_j] = np.inf
     position = e.argmin(axis=1)
     cost = e[np.arange(len(e)), position] - energy_r[row]
     position = np.where(np.isfinite(cost), position, -1)
@@ -200,7 +211,8 @@ class _Run:
     cycle_period: int | None = None
 
 
-def oracle_insertion_costs(oracle, robot: int, path: list[int], base: float) -> tuple[np.ndarray, np.ndarray]:
+def oracle_insertion_costs(oracle, robot: int, path: list[int], base: float,
+                           battery_j: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """:func:`insertion_costs` through the route oracle: every insertion priced in one batch.
 
     ``base`` is the oracle's energy of ``path``. Same positions and ties as the table form
@@ -214,6 +226,7 @@ def oracle_insertion_costs(oracle, robot: int, path: list[int], base: float) -> 
     e = np.full((M, L + 1), np.inf)
     if free.any():
         e[free] = oracle.tour_energies(robot, cand[free].reshape(-1, L + 1)).reshape(-1, L + 1)
+    e[e > battery_j] = np.inf
     position = e.argmin(axis=1)
     cost = e[np.arange(M), position] - base
     position = np.where(np.isfinite(cost), position, -1)
@@ -252,10 +265,11 @@ class _Market:
         E = self.problem.energy_j[i] if ins is not None else None
         added = False
         while len(bundle) < self.m_max:
+            B = float(self.problem.batteries_j[i])
             if ins is not None:
-                cost, position = insertion_costs(ins, E, int(self.rows[i]))
+                cost, position = insertion_costs(ins, E, int(self.rows[i]), B)
             else:
-                cost, position = oracle_insertion_costs(self.oracle, i, self.paths[i], float(self.base[i]))
+                cost, position = oracle_insertion_costs(self.oracle, i, self.paths[i], float(self.base[i]), B)
             c = self.reward - cost                                   # -inf for held tasks
             bid = np.minimum(c, self.bids[i, bundle[-1]]) if self.warping and bundle else c
             rank_z = np.where(z >= 0, self.agent_rank[np.maximum(z, 0)], len(self.rows))
@@ -319,6 +333,7 @@ class CBBA(SolverBase):
 
     name = "cbba"
     kind = "learner"
+    honours_budgets = True  # an insertion over the robot's battery budget is not offered (module docstring)
     needs_table = False
     prefers_table = True
     defaults = {"max_iter": 200, "restarts": 1, "bid_warping": True, "actions": "auto"}

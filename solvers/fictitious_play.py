@@ -87,9 +87,7 @@ class FictitiousPlay(Learner):
             q1 = np.zeros(game.M)
             for k in range(len(others)):
                 q1 += p[others[k]] * np.prod(np.delete(q, k, axis=0), axis=0)
-            g = np.zeros(game.M + 1)
-            g[: game.M] = q0 - q1
-            return -game.E[i] + game.penalty * g[game.seqs].sum(axis=1)
+            return game.marginal_from_terms(i, q0 - q1)
         others = [j for j in range(game.N) if j != i]
         supports = [np.flatnonzero(sigma[j] > SUPPORT_EPS) for j in others]
         size = int(np.prod([len(s) for s in supports], dtype=float))

@@ -23,6 +23,12 @@
 
    Set energies come from the pruned table, and each robot then flies its cheapest
    ordering of its set. Identical roundings are repaired once.
+
+   Battery budgets (v2): the LP's columns over a budget are fixed at 0, so every sampled set
+   is within its robot's budget; an insertion is made only where the new set stays within
+   the budget, and a rounding whose repair leaves a sensor unplaceable, or a set over its
+   budget (a removal can in principle cost more), is dropped. If every rounding is dropped
+   the status is ``no_solution`` (``info["roundings_over_budget"]`` counts them).
 4. The cheapest repaired plan is returned (the first round reaching it on ties).
 
 Needs the action table (``needs_table`` stays ``True``; the runner skips it, with the
@@ -100,6 +106,7 @@ class _Repair:
     def __init__(self, problem: Problem):
         pr = problem.pruned
         self.energy = pr.energy_j                     # (N, S)
+        self.batteries_j = problem.batteries_j        # (N,) v2 budgets (inf: none)
         self.m_max = problem.table.m_max
         self.n_sensors = problem.n_sensors
         self.set_masks = [sum(1 << int(s) for s in row[row >= 0]) for row in pr.set_seqs]
@@ -108,11 +115,13 @@ class _Repair:
     def energy_of(self, r: int, mask: int) -> float:
         return float(self.energy[r, self.set_of_mask[mask]])
 
-    def __call__(self, columns: np.ndarray) -> tuple[np.ndarray, int]:
+    def __call__(self, columns: np.ndarray) -> tuple[np.ndarray | None, int]:
         """Sensor set ids of the repaired plan of one rounding and the number of repair moves.
 
-        Ties go to the lowest robot, then the lowest sensor.
+        Ties go to the lowest robot, then the lowest sensor. ``None`` for the sets where no plan
+        within the battery budgets comes out of the repair.
         """
+        B = self.batteries_j
         masks = [self.set_masks[int(c)] for c in columns]
         robots, sensors = range(len(masks)), range(self.n_sensors)
         moves = 0
@@ -129,13 +138,20 @@ class _Repair:
         for m in masks:
             covered |= m
         missing = [s for s in sensors if not (covered >> s) & 1]
-        while missing:  # uncovered sensors: cheapest insertion into a robot with room
-            _, r, s = min((self.energy_of(r, masks[r] | (1 << s)) - self.energy_of(r, masks[r]), r, s)
-                          for r in robots if masks[r].bit_count() < self.m_max for s in missing)
+        while missing:  # uncovered sensors: cheapest insertion into a robot with room (and budget)
+            options = [(self.energy_of(r, masks[r] | (1 << s)) - self.energy_of(r, masks[r]), r, s)
+                       for r in robots if masks[r].bit_count() < self.m_max for s in missing
+                       if self.energy_of(r, masks[r] | (1 << s)) <= B[r]]
+            if not options:
+                return None, moves
+            _, r, s = min(options)
             masks[r] |= 1 << s
             missing.remove(s)
             moves += 1
-        return np.array([self.set_of_mask[m] for m in masks], dtype=np.int64), moves
+        sets = np.array([self.set_of_mask[m] for m in masks], dtype=np.int64)
+        if np.any(self.energy[np.arange(len(masks)), sets] > B):
+            return None, moves
+        return sets, moves
 
 
 class LpRound(SolverBase):
@@ -144,6 +160,7 @@ class LpRound(SolverBase):
     name = "lp-round"
     kind = "heuristic"
     deterministic = False
+    honours_budgets = True  # over-budget columns fixed at 0; the repair inserts within budget (module docstring)
     defaults = {"rounds": 64}
     description = "LP relaxation (HiGHS via cvxpy), randomized rounding and repair"
 
@@ -204,7 +221,8 @@ class LpRound(SolverBase):
             key = tuple(samples[k].tolist())
             if key not in repaired:
                 sets, moves = repair(samples[k])
-                repaired[key] = (float(repair.energy[robots, sets].sum()), sets, moves)
+                energy = math.inf if sets is None else float(repair.energy[robots, sets].sum())
+                repaired[key] = (energy, sets, moves)
             energy, sets, moves = repaired[key]
             run = k + 1
             if energy < best_energy:
@@ -213,5 +231,10 @@ class LpRound(SolverBase):
                 break
         info.update({"rounds_run": run, "distinct_roundings": len(repaired), "best_round": best_round,
                      "best_round_repairs": best_moves})
+        if problem.has_budgets:
+            info["roundings_over_budget"] = int(sum(v[1] is None for v in repaired.values()))
+        if best_sets is None:  # every rounding's repair broke a budget
+            info["reason"] = "no rounding could be repaired within the battery budgets"
+            return None, "no_solution"
         actions = data.col_action[robots, best_sets]
         return actions, ("done" if run == rounds else "time_limit")

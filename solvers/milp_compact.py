@@ -40,6 +40,8 @@ With ``y[r, s] = sum_a x[r, a, s]`` (robot ``r`` visits ``s``), ``u[r] = sum_s x
     (MTZ) p[i] - p[j] + Q X[i, j] + (Q - 2) X[j, i] <= Q - 1    for arcs i -> j in S
                                               (Miller-Tucker-Zemlin, lifted as by
                                               Desrochers and Laporte)
+    (B)   sum_T E_r z[r, .] + sum_R E_r x[r, .] <= B_r    robot r's tour within its battery
+                                              budget (v2 ``battery_j``; only robots with one)
 
 Why this is exact. (L1) and (L2) summed over their free index are flow conservation
 at every sensor for every robot, hence also at home: a robot that leaves returns
@@ -126,6 +128,14 @@ class CompactData:
     n_robots: int
     n_sensors: int
     m_max: int
+
+    def robot_rows(self, cost: np.ndarray, robots: np.ndarray) -> sp.csr_matrix:
+        """``(len(robots), len(cost))``: row ``k`` holds ``cost`` on robot ``robots[k]``'s block, 0 elsewhere
+        (``cost`` is ``cost_x`` or ``cost_z``; robot ``r``'s block is ``r * len(cost) / N`` onwards)."""
+        per = len(cost) // self.n_robots
+        cols = (np.asarray(robots, dtype=np.int64)[:, None] * per + np.arange(per)[None, :]).reshape(-1)
+        rows = np.repeat(np.arange(len(robots)), per)
+        return sp.csr_matrix((cost[cols], (rows, cols)), shape=(len(robots), len(cost)))
 
     def decode(self, x: np.ndarray | None) -> list[list[int]] | None:
         """Each robot's sensor sequence from an arc vector, or ``None`` if it is not tours.
@@ -281,6 +291,7 @@ class MilpCompact(SolverBase):
     name = "milp-compact"
     kind = "exact"
     deterministic = True
+    honours_budgets = True  # (B): each capped robot's tour energy, the objective's own terms, within its budget
     #: Slower than ``milp`` on every instance measured (docs/design-measurements.md), so plain
     #: runs leave it out; the scale study and the reproduction run it, and
     #: ``--solvers milp-compact`` selects it.
@@ -311,9 +322,13 @@ class MilpCompact(SolverBase):
         x = cp.Variable(len(data.cost_x), boolean=True)
         z = cp.Variable(len(data.cost_z), nonneg=True)
         p = cp.Variable(data.n_sensors, bounds=[1.0, float(data.m_max)])
-        prob = cp.Problem(cp.Minimize(data.cost_x @ x + data.cost_z @ z),
-                          [data.eq_x @ x + data.eq_z @ z == data.eq_b,
-                           data.ub_x @ x + data.ub_z @ z + data.ub_p @ p <= data.ub_b])
+        constraints = [data.eq_x @ x + data.eq_z @ z == data.eq_b,
+                       data.ub_x @ x + data.ub_z @ z + data.ub_p @ p <= data.ub_b]
+        capped = np.flatnonzero(np.isfinite(problem.batteries_j))
+        if len(capped):  # (B) battery budgets (v2): each capped robot's share of the objective
+            bx, bz = data.robot_rows(data.cost_x, capped), data.robot_rows(data.cost_z, capped)
+            constraints.append(bx @ x + bz @ z <= problem.batteries_j[capped])
+        prob = cp.Problem(cp.Minimize(data.cost_x @ x + data.cost_z @ z), constraints)
         model_build_s = time.perf_counter() - t0
         run_s, compile_s, info = run_highs(prob, time_limit_s=budget.time_limit_s, elapsed_s=model_build_s,
                                            mip_rel_gap=0.0, presolve=self.options["presolve"],

@@ -282,9 +282,144 @@ def test_a_plan_over_a_budget_is_not_acceptable_and_solvers_that_ignore_budgets_
     inst, unbudgeted = budgeted(0)
     p = problem_of(inst)
     assert not p.tours_acceptable(unbudgeted.tours) and p.budget_violations(unbudgeted.tours)
-    for name in ("fictitious-play", "milp-compact", "cbba"):
-        sol = get_solver(name).solve(p, seed=0, budget=Budget(time_limit_s=10))
-        assert sol.status == "skipped" and "battery budgets" in sol.info["reason"], name
+    assert not p.is_acceptable(p.rows_of(unbudgeted.tours))  # the table's check says the same
+    from mes_bench.registry import solver_names, solver_spec
+    from mes_bench.solving.base import SolverBase, skip_reason
+
+    assert all(solver_spec(n).cls.honours_budgets for n in solver_names())  # every registered solver keeps them
+
+    class Blind(SolverBase):  # a solver that does not say it keeps budgets is skipped on them, with the reason
+        name, kind = "blind", "heuristic"
+
+    reason = skip_reason(Blind(), p)
+    assert reason is not None and "battery budgets" in reason
+    assert skip_reason(Blind(), problem_of(make_instance(3, 6, 3, seed=0))) is None
+
+
+@pytest.mark.parametrize("dwell", [False, True])
+def test_milp_compact_with_budgets_equals_milp(dwell):
+    """The compact MILP's budget rows (B) are each robot's share of its objective: the same optimum as
+    milp's filtered columns, or the same proof that no plan exists, with stops or without."""
+    seen = set()
+    for seed in range(6):
+        inst, _ = budgeted(seed, share=0.9, dwell=dwell)
+        p = problem_of(inst)
+        if budget_issues(inst, p.oracle):
+            continue
+        m = get_solver("milp").solve(p, seed=0, budget=Budget(time_limit_s=60))
+        c = get_solver("milp-compact").solve(p, seed=0, budget=Budget(time_limit_s=60))
+        assert c.status == m.status, seed
+        seen.add(m.status)
+        if m.status == "optimal":
+            assert c.energy_j == pytest.approx(m.energy_j, rel=1e-7) and p.budget_violations(c.tours) == []
+    assert "optimal" in seen
+
+
+@pytest.mark.parametrize("name,mode", [("cbba", "table"), ("cbba", "oracle"), ("lp-round", None)])
+def test_cbba_and_lp_round_keep_every_tour_within_its_budget(name, mode):
+    """cbba offers no insertion over a budget and lp-round's LP and repair keep them: every plan they
+    return is within every budget (re-checked here) and no acceptable one beats milp's optimum."""
+    options = {} if mode is None else {"actions": mode}
+    done = 0
+    for inst, p, opt in binding_cases(4):
+        sol = get_solver(name, **options).solve(p, seed=1, budget=Budget(time_limit_s=30))
+        if sol.tours is None:
+            assert sol.status == "no_solution" and "battery budgets" in sol.info["reason"]
+            continue
+        assert p.budget_violations(sol.tours) == [], inst.name
+        if sol.acceptable:
+            assert sol.energy_j >= opt.energy_j * (1 - 1e-9)
+            done += 1
+    assert done >= 1
+
+
+# -- the learners ------------------------------------------------------------------------------
+
+LEARNERS = ["best-response", "fictitious-play", "geometric-fp-0.3", "jsfp-inertia", "jsfp-marden", "log-linear"]
+#: short runs (the ramp ends at iteration 4, convergence after 3 unchanged iterations)
+FAST = {"penalty_ramp": 4, "patience": 3}
+
+
+def binding_cases(count, share=0.9):
+    """The first ``count`` budgeted draws whose budgets bind and leave a plan, with their optima."""
+    out = []
+    for seed in range(40):
+        inst, unbudgeted = budgeted(seed, share=share)
+        p = problem_of(inst)
+        if budget_issues(inst, p.oracle) or not p.budget_violations(unbudgeted.tours):
+            continue
+        opt = get_solver("milp").solve(p, seed=0, budget=Budget(time_limit_s=60))
+        if opt.status == "optimal":
+            out.append((inst, p, opt))
+        if len(out) == count:
+            return out
+    pytest.fail(f"fewer than {count} of 40 draws have binding, feasible budgets")
+
+
+@pytest.fixture(scope="module")
+def cases():
+    return binding_cases(3)
+
+
+@pytest.mark.parametrize("utility", ["marginal", "paper", "paper-gated", "paper-global"])
+@pytest.mark.parametrize("name", LEARNERS)
+def test_every_learner_keeps_every_tour_within_its_budget_in_both_modes(name, utility, cases):
+    """Over-budget actions are no actions: under every reading, from the random start to the finish, no
+    learner ends with a tour over its budget (re-checked here), and an acceptable plan costs no less than
+    milp's budgeted optimum. Without the budgets, the same runs break them (so the test can fail)."""
+    if utility != "marginal" and name in ("jsfp-inertia", "jsfp-marden"):
+        modes = ["table"]  # the paper's readings have no oracle mode for the JSFPs
+    else:
+        modes = ["table", "oracle"]
+    broke = 0
+    for k, (inst, p, opt) in enumerate(cases):
+        for mode in modes:
+            sol = get_solver(name, actions=mode, utility=utility, **FAST).solve(
+                p, seed=k, budget=Budget(time_limit_s=60, max_iter=30))
+            assert sol.tours is not None and p.budget_violations(sol.tours) == [], (k, mode)
+            assert sol.info["tours_over_budget"] == 0
+            if sol.acceptable:
+                assert sol.energy_j >= opt.energy_j * (1 - 1e-9), (k, mode)
+        free = get_solver(name, actions="table", utility=utility, **FAST).solve(
+            problem_of(inst.model_copy(update={"schema_version": 1, "robots": [
+                r.model_copy(update={"battery_j": None}) for r in inst.robots]})),
+            seed=k, budget=Budget(time_limit_s=60, max_iter=30))
+        broke += bool(p.budget_violations(free.tours))
+    if utility == "marginal":  # the other readings may stay within the budgets by themselves
+        assert broke >= 1
+
+
+@pytest.mark.parametrize("name", ["best-response", "fictitious-play", "jsfp-marden"])
+def test_with_budgets_oracle_mode_still_follows_the_table_modes_trajectory(name, cases):
+    """The oracle's best routes keep the budgets and the table game masks the actions over them: the
+    same game, so the same trace, iteration for iteration, the same plan and status (the random start
+    cut to its longest prefix within budget in both modes)."""
+    for k, (_, p, _) in enumerate(cases):
+        budget = Budget(time_limit_s=120, max_iter=30)
+        t = get_solver(name, actions="table", **FAST).solve(p, seed=k, budget=budget)
+        o = get_solver(name, actions="oracle", **FAST).solve(p, seed=k, budget=budget)
+        np.testing.assert_array_equal(o.trace_energy, t.trace_energy)
+        assert o.tours == t.tours and (o.status, o.iterations) == (t.status, t.iterations)
+
+
+def test_the_random_start_is_the_draw_cut_to_its_longest_prefix_within_budget(cases):
+    from mes_bench.game import Game, RouteGame
+
+    learner = get_solver("best-response")
+    for k, (_, p, _) in enumerate(cases):
+        game, routes = Game(p), RouteGame(p)
+        a = learner.initial(game, np.random.default_rng(k))
+        draw = np.random.default_rng(k).integers(game.n, size=game.N)
+        assert learner.initial(routes, np.random.default_rng(k)) == tuple(p.tours_of(a))  # the same in both modes
+        E = p.table.energy_j
+        cut = 0
+        for i in range(game.N):
+            start, drawn = p.table.sequence(int(a[i])), p.table.sequence(int(draw[i]))
+            assert E[i, a[i]] <= p.batteries_j[i] and tuple(drawn[:len(start)]) == tuple(start)
+            if len(start) < len(drawn):  # cut: the next longer prefix is over the budget
+                cut += 1
+                assert E[i, p.table.index_of(drawn[:len(start) + 1])] > p.batteries_j[i]
+        assert 0 < cut
 
 
 # -- what no plan can do ---------------------------------------------------------------------
@@ -391,7 +526,7 @@ def test_a_run_on_a_budgeted_instance_says_whether_the_budgets_bind_and_no_row_b
     rows = {r["solver"]: r for _, r in df.iterrows()}
     assert rows["milp"]["status"] == rows["brute-force"]["status"] == "optimal"
     assert rows["milp"]["energy_j"] == pytest.approx(rows["brute-force"]["energy_j"], rel=1e-9)
-    assert rows["fictitious-play"]["status"] == "skipped"
+    assert rows["fictitious-play"]["status"] != "skipped"  # the learners keep the budgets
     fresh = problem_of(inst)
     index = {s: j for j, s in enumerate(inst.sensor_ids)}
     for _, r in df[df["acceptable"].astype(bool)].iterrows():
@@ -417,3 +552,25 @@ def test_plan_prints_the_stops_and_a_total_equal_to_the_oracles(tmp_path, capsys
     oracle = RouteOracle(inst, make_planner("turn-line", inst))
     assert total == pytest.approx(oracle.tour_energy(0, [2, 0, 1]), rel=1e-6)
     assert "battery budget 1,000,000.000 J" in out
+
+
+@pytest.mark.parametrize("utility", ["marginal", "paper", "paper-gated", "paper-global"])
+def test_the_route_game_values_every_action_as_the_masked_table_game_does(utility, cases):
+    """Both games give an action over its robot's budget OVER_BUDGET and every other its utility: the
+    same value for every row of the table, against a random joint action within budget."""
+    from mes_bench.game import Game, RouteGame
+    from mes_bench.game.utilities import OVER_BUDGET
+
+    learner = get_solver("best-response")
+    for k, (_, p, _) in enumerate(cases):
+        table, routes = Game(p, utility, penalty=50.0), RouteGame(p, utility, penalty=50.0)
+        a = learner.initial(table, np.random.default_rng(k))
+        ra = tuple(p.tours_of(a))
+        for i in range(p.n_robots):
+            u = table.utilities(i, a)
+            over = p.table.energy_j[i] > p.batteries_j[i]
+            assert over.any() and np.all(u[over] == OVER_BUDGET) and np.all(u[~over] > OVER_BUDGET)
+            got = np.array([routes.utility_of(i, p.table.sequence(x), ra) for x in range(p.n_actions)])
+            np.testing.assert_allclose(got, u, rtol=1e-12)
+            best, value, _ = routes.best_reply(i, ra)
+            assert value == pytest.approx(u.max(), rel=1e-12) and not routes.over_budget(i, best)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mes_bench.game.routes import OutOfTime
-from mes_bench.game.utilities import sensor_terms, utility_rule
+from mes_bench.game.utilities import OVER_BUDGET, sensor_terms, utility_rule
 from mes_bench.problem import Problem
 
 
@@ -59,6 +59,22 @@ class Game:
         with np.errstate(divide="ignore"):
             self.ratio = np.where(self.E > 0, self.P[:, None] / np.where(self.E > 0, self.E, 1.0), 0.0)
         self._bits = t.masks[:, 0].copy() if self.M <= 64 else None
+        #: battery budgets (v2): ``(N, n)`` whether each action is within its robot's budget, or ``None``
+        self.budgeted = self.problem.has_budgets
+        self.allowed = self.E <= self.problem.batteries_j[:, None] if self.budgeted else None
+
+    def within_budget(self, a: np.ndarray) -> np.ndarray:
+        """``(N,)`` whether each robot's action of joint action ``a`` is within its battery budget."""
+        a = np.asarray(a, dtype=np.int64)
+        return np.ones(len(a), dtype=bool) if self.allowed is None else self.allowed[np.arange(len(a)), a]
+
+    def over_budget(self, i: int, x: int) -> bool:
+        """Whether action ``x`` of robot ``i`` is over its battery budget."""
+        return self.allowed is not None and not bool(self.allowed[i, int(x)])
+
+    def _budgeted(self, i: int, u: np.ndarray) -> np.ndarray:
+        """``u`` with robot ``i``'s actions over its budget at :data:`OVER_BUDGET` (module docstring)."""
+        return u if self.allowed is None else np.where(self.allowed[i], u, OVER_BUDGET)
 
     # -- counts ------------------------------------------------------------------------------
     def counts(self, a: np.ndarray) -> np.ndarray:
@@ -83,7 +99,7 @@ class Game:
         C = self.penalty if penalty is None else penalty
         padded = np.zeros(self.M + 1)
         padded[: self.M] = g
-        return -self.E[i] + C * padded[self.seqs].sum(axis=1)
+        return self._budgeted(i, -self.E[i] + C * padded[self.seqs].sum(axis=1))
 
     def acceptable_with(self, c_other: np.ndarray) -> np.ndarray:
         """Whether each action completes an acceptable joint action with the others' counts."""
@@ -110,7 +126,7 @@ class Game:
         """
         self.check_time()
         C = self.penalty if penalty is None else penalty
-        return self.rule.values(self, i, c_other, C, others_ratio)
+        return self._budgeted(i, self.rule.values(self, i, c_other, C, others_ratio))
 
     def check_time(self) -> None:
         """Raise :class:`OutOfTime` once the game's deadline (if any) has expired."""

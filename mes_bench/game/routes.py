@@ -66,7 +66,7 @@ import time
 import numpy as np
 
 from mes_bench.actions import count_actions, enumerate_sequences
-from mes_bench.game.utilities import sensor_terms, utility_rule
+from mes_bench.game.utilities import OVER_BUDGET, sensor_terms, utility_rule
 from mes_bench.problem import Problem
 from mes_bench.routes import PricingTimeout
 from mes_bench.tours import home_code, none_code
@@ -220,6 +220,20 @@ class RouteGame:
         self._P: np.ndarray | None = None
         self.P_exact: bool | None = None
         self.counters = {"oracle_calls": 0, "robots_priced": 0, "cache_hits": 0, "oracle_s": 0.0}
+        #: battery budgets (v2): routes over their robot's are worth :data:`OVER_BUDGET` (the oracle's
+        #: best routes are within them already)
+        self.batteries_j = problem.batteries_j
+        self.budgeted = problem.has_budgets
+
+    def over_budget(self, i: int, route) -> bool:
+        """Whether ``route`` of robot ``i`` is over its battery budget."""
+        return self.budgeted and self.energy_of(i, tuple(route)) > self.batteries_j[i]
+
+    def within_budget(self, a) -> np.ndarray:
+        """``(N,)`` whether each robot's route of joint action ``a`` is within its battery budget."""
+        if not self.budgeted:
+            return np.ones(len(a), dtype=bool)
+        return self.route_energies(range(len(a)), a) <= self.batteries_j[: len(a)]
 
     # -- joint actions --------------------------------------------------------------------------
     def initial(self, rows) -> tuple[Route, ...]:
@@ -294,7 +308,8 @@ class RouteGame:
         return float(self.energies(a).sum())
 
     def acceptable(self, a) -> bool:
-        return bool(np.all(self.counts(a) == 1))
+        """Every sensor visited exactly once, and no route over its robot's battery budget (v2)."""
+        return bool(np.all(self.counts(a) == 1)) and bool(np.all(self.within_budget(a)))
 
     # -- the oracle, cached -------------------------------------------------------------------------
     def _key(self, i, k, prizes, mv, forbidden, required):
@@ -370,6 +385,8 @@ class RouteGame:
             for v in terms[row, list(x)].tolist() if x else ():
                 s += v
             out[row] = -energy[row] + C * s
+        if self.budgeted:
+            out[energy > self.batteries_j[np.asarray(robots, dtype=np.int64)]] = OVER_BUDGET
         return out
 
     def best_linear(self, a, terms: np.ndarray, C: float, robots=None):
@@ -478,6 +495,8 @@ class RouteGame:
         route = tuple(route)
         c_other = self.others(i, a) if c_other is None else c_other
         name = self.rule.name
+        if self.over_budget(i, route):
+            return OVER_BUDGET
         if name == "marginal":
             return float(self.linear_values([i], [route], self.sensor_terms(c_other)[None, :], self.penalty)[0])
         if name == "paper":
@@ -513,6 +532,10 @@ class RouteGame:
                 best = ()
             else:
                 best = self.oracle.cheapest_order(i, free.tolist())[1]
+                if self.over_budget(i, best):
+                    # no completion within the budget: every route is unacceptable, worth -E (gated,
+                    # the empty route is best) or -C (global, the current route is as good as any)
+                    best = tuple(a[i]) if name == "paper-global" else ()
         return best, self.utility_of(i, best, a, c_other), cur
 
     def _cheapest_avoiding(self, i: int, occupied: np.ndarray) -> Route:
@@ -528,7 +551,8 @@ class RouteGame:
         cap = float(self.route_energies([i] * len(free), [(int(s),) for s in free]).min())
         mv = np.array([-cap - MIN_VALUE_MARGIN * max(1.0, cap)])
         found = self.best_prized([i], np.zeros((1, self.M)), k=2, min_value=mv, forbidden=occupied[None, :])[0]
-        return next(seq for seq, _, _ in found if seq)
+        # with budgets, every free single-sensor tour may be over the robot's: then only the empty route is
+        return next((seq for seq, _, _ in found if seq), ())
 
     def best_replies(self, a, robots=None) -> list[tuple[Route, float, float]]:
         """:meth:`best_reply` of every robot in ``robots`` (default all) to the joint action ``a``."""

@@ -23,11 +23,20 @@ E_i(x)`` (0 for the empty action). ``C`` is the penalty (J per sensor).
     ``U_i(x) = -E_i(x) + C sum_{s in x} g(s)`` with ``g(s) = +1`` if no one else visits ``s``,
     ``-1`` if exactly one other robot does, ``0`` if two or more do. Linear in per-sensor terms,
     an exact potential game with potential ``W``.
+
+Battery budgets (v2 ``battery_j``): an action over its robot's budget is no action of the robot.
+Every reading gives it :data:`OVER_BUDGET`, below any utility an action within budget can have
+(the empty action always is), so no best reply, softmax draw or average picks it; ``P_i`` stays
+the normaliser it is without budgets (the most expensive action, within budget or not).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+#: The utility of an action over its robot's battery budget: below every other, and finite, so that
+#: averaged utilities (JSFP's memory) and softmax weights stay defined (``-inf - -inf`` is ``nan``).
+OVER_BUDGET = -1e300
 
 
 def sensor_terms(c_other: np.ndarray) -> np.ndarray:

@@ -138,6 +138,7 @@ class Learner(SolverBase):
 
     kind = "learner"
     deterministic = False
+    honours_budgets = True  # over-budget actions are worth OVER_BUDGET; the random start is within budget
     stop_at_equilibrium = False
     needs_table = False
     prefers_table = True
@@ -242,14 +243,31 @@ class Learner(SolverBase):
         Both modes draw the same integers (``rng.integers(n, size=N)``), so for one seed they
         start from the same joint action. Beyond ``2^63`` actions per robot (no table could
         exist) a length is drawn with weight ``M!/(M-k)!``, then the sensors in random order.
+        With battery budgets (v2), a robot whose draw is over its budget starts on the longest
+        prefix of it within the budget (the empty tour always is): the same draws, the same start
+        in both modes, and the start of an instance whose draws all fit is the unbudgeted one.
         """
-        if not getattr(game, "over_routes", False):
-            return rng.integers(game.n, size=game.N)
-        if game.n < 2**63:
-            return game.initial(rng.integers(game.n, size=game.N))
-        weights = np.array([math.perm(game.M, k) for k in range(min(game.m_max, game.M) + 1)], dtype=float)
-        lengths = rng.choice(len(weights), size=game.N, p=weights / weights.sum())
-        return tuple(tuple(int(s) for s in rng.choice(game.M, size=k, replace=False)) for k in lengths)
+        routes = getattr(game, "over_routes", False)
+        if not routes:
+            a = rng.integers(game.n, size=game.N)
+        elif game.n < 2**63:
+            a = game.initial(rng.integers(game.n, size=game.N))
+        else:
+            weights = np.array([math.perm(game.M, k) for k in range(min(game.m_max, game.M) + 1)], dtype=float)
+            lengths = rng.choice(len(weights), size=game.N, p=weights / weights.sum())
+            a = tuple(tuple(int(s) for s in rng.choice(game.M, size=k, replace=False)) for k in lengths)
+        if not game.budgeted:
+            return a
+        a = list(a)
+        table = None if routes else game.problem.table
+        for i in np.flatnonzero(~game.within_budget(a)):
+            tour = list(a[i]) if routes else list(table.sequence(int(a[i])))
+            x = a[i]
+            while tour and game.over_budget(i, x):
+                tour.pop()
+                x = tuple(tour) if routes else table.index_of(tuple(tour))
+            a[i] = x
+        return tuple(a) if routes else np.asarray(a, dtype=np.int64)
 
     def run_once(self, game, rng: np.random.Generator, max_iter: int, patience: int,
                  scale: float, deadline: Deadline) -> Run:
