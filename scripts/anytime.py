@@ -3,7 +3,7 @@
 Usage::
 
     python scripts/anytime.py [--budgets 1,3,10] [--seeds 1] [--solvers ...] [--min-sensors 80]
-                              [--out reports/anytime] [--rows FILE.csv]
+                              [--families ...] [--out reports/anytime] [--rows FILE.csv] [--add]
 
 Every cell is one solver, one instance, one seed and one budget, run on a cold route oracle
 (``continuous`` planner, no action table) in this process, one cell at a time. Its energy is
@@ -16,6 +16,10 @@ also read off its own gap trace at each budget of its longest run.
 
 The rows go to ``runs.csv`` in the output folder (``--rows`` re-renders a report from such a
 file without running anything); the report (``report.md``) and its figure are written from them.
+``--add`` keeps the folder's earlier rows that this run does not measure again (same instance,
+solver, seed and budget) and their provenance (``measured.txt``, one line per run), so a run can
+add a budget or a solver to a report without running the rest again. A cell no run measured is
+left out of every median and of the contest with ``pyvrp``.
 """
 
 from __future__ import annotations
@@ -51,8 +55,9 @@ FIELDS = ("instance", "family", "n_sensors", "solver", "kind", "seed", "budget_s
           "gap", "source")
 
 
-def cases(lib: Path, min_sensors: int):
-    out = [(inst, float(ref["best_known_j"])) for _, inst, ref in reference_cases(lib, min_sensors=min_sensors)]
+def cases(lib: Path, min_sensors: int, families=None):
+    out = [(inst, float(ref["best_known_j"]))
+           for _, inst, ref in reference_cases(lib, min_sensors=min_sensors, families=families)]
     return sorted(out, key=lambda c: (c[0].n_sensors, c[0].name))
 
 
@@ -71,7 +76,7 @@ def measure(args) -> list[dict]:
     rows = []
     for name in args.solvers:
         solver_spec(name).cls.warmup()
-    for inst, best in cases(lib, args.min_sensors):
+    for inst, best in cases(lib, args.min_sensors, args.families):
         for solver in args.solvers:
             kind = solver_spec(solver).kind
             seeds = 1 if get_solver(solver).is_deterministic() else args.seeds
@@ -226,8 +231,12 @@ def report(rows, out: Path, header: str) -> Path:
         for b in budgets:
             win = lose = tie = 0
             for i in instances:
-                o = min(med(s, i, b) for s in ours)
+                measured = [med(s, i, b) for s in ours]
+                measured = [x for x in measured if not math.isnan(x)]
                 p = med("pyvrp", i, b)
+                if not measured or math.isnan(p):  # a cell no run measured: no contest
+                    continue
+                o = min(measured)
                 if abs(o - p) <= 1e-4 or (math.isinf(o) and math.isinf(p)):
                     tie += 1
                 elif o < p:
@@ -255,9 +264,13 @@ def main(argv=None) -> int:
     ap.add_argument("--min-sensors", type=int, default=80, help="smallest instance, sensors (default 80)")
     ap.add_argument("--out", default=str(ROOT / "reports" / "anytime"), help="output folder")
     ap.add_argument("--rows", default=None, help="render the report from this runs.csv without running")
+    ap.add_argument("--families", default=None, help="comma-separated library families (default: every one)")
+    ap.add_argument("--add", action="store_true",
+                    help="keep the output folder's rows this run does not measure again (module docstring)")
     args = ap.parse_args(argv)
     args.budgets = [float(x) for x in args.budgets.split(",")]
     args.solvers = [s.strip() for s in args.solvers.split(",") if s.strip()]
+    args.families = tuple(f.strip() for f in args.families.split(",") if f.strip()) if args.families else None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.rows:
@@ -269,12 +282,19 @@ def main(argv=None) -> int:
     else:
         began = now_utc()
         rows = measure(args)
-        write_rows(rows, out / "runs.csv")
         header = (f"Written by `python scripts/anytime.py --budgets {','.join(f'{b:g}' for b in args.budgets)} "
-                  f"--seeds {args.seeds} --solvers {','.join(args.solvers)} --min-sensors {args.min_sensors}` "
-                  f"at commit `{git_commit()}`, {machine()}, started {began}: one cell at a time on a cold "
-                  f"route oracle (`continuous` planner, no action table); gaps against the best-known values of "
-                  f"`instances/lib/references.csv`; the rows are in `runs.csv`.")
+                  f"--seeds {args.seeds} --solvers {','.join(args.solvers)} --min-sensors {args.min_sensors}"
+                  f"{' --families ' + ','.join(args.families) if args.families else ''}{' --add' if args.add else ''}` at commit `{git_commit()}`, {machine()}, started {began}: one "
+                  f"cell at a time on a cold route oracle (`continuous` planner, no action table); gaps against the "
+                  f"best-known values of `instances/lib/references.csv`; the rows are in `runs.csv`.")
+        if args.add and (out / "runs.csv").exists():
+            key = lambda r: (r["instance"], r["solver"], int(r["seed"]), float(r["budget_s"]))  # noqa: E731
+            fresh = {key(r) for r in rows}
+            rows = [r for r in read_rows(out / "runs.csv") if key(r) not in fresh] + rows
+            before = out / "measured.txt"
+            earlier = before.read_text(encoding="utf-8").strip() if before.exists() else ""
+            header = (earlier + " " if earlier else "") + f"Added rows: {header}"
+        write_rows(rows, out / "runs.csv")
         (out / "measured.txt").write_text(header + "\n", encoding="utf-8")
     print(report(rows, out, header))
     return 0

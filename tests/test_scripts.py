@@ -76,3 +76,35 @@ def test_anytime_report_by_family_and_peers_are_not_ours(tmp_path):
     assert anytime.is_peer("ortools") and anytime.is_peer("pyvrp-capped") and not anytime.is_peer("greedy")
     assert "the best of `greedy` (heuristic)" in text
     assert "| 1 s | 2 | 1 | 0 | 67% |" in text
+
+
+def test_a_budget_measured_on_some_instances_only_leaves_the_others_out_of_its_medians_and_contest(tmp_path):
+    anytime = _load("anytime")
+    cells = {("coalition-rr", "uniform_a", 10.0, 0): 0.008, ("pyvrp", "uniform_a", 10.0, 0): 0.001,
+             ("coalition-rr", "ring_b", 10.0, 0): 0.004, ("pyvrp", "ring_b", 10.0, 0): 0.006,
+             # 60 s on ring_b only: the contest at 60 s has one instance, not a loss for the missing one
+             ("coalition-rr", "ring_b", 60.0, 0): 0.001, ("pyvrp", "ring_b", 60.0, 0): 0.003}
+    text = anytime.report(_rows(cells), tmp_path, "header").read_text()
+    assert "| 60 s | 1 | 0 | 0 | 100% |" in text and "| 10 s | 1 | 1 | 0 | 50% |" in text
+    assert "| `coalition-rr` | heuristic | 0.60% / 0.80% / 0 | 0.10% / 0.10% / 0 |" in text
+
+
+def test_add_keeps_the_rows_and_provenance_a_run_does_not_replace(tmp_path, monkeypatch):
+    anytime = _load("anytime")
+    old = _rows({("coalition-rr", "ring_b", 10.0, 0): 0.004, ("coalition-rr", "ring_b", 60.0, 0): 0.009,
+                 ("pyvrp", "ring_b", 10.0, 0): 0.006})
+    anytime.write_rows(old, tmp_path / "runs.csv")
+    (tmp_path / "measured.txt").write_text("Written by the first run.\n")
+    new = _rows({("coalition-rr", "ring_b", 60.0, 0): 0.001, ("pyvrp", "ring_b", 60.0, 0): 0.003})
+    monkeypatch.setattr(anytime, "measure", lambda args: [dict(r) for r in new])
+    assert anytime.main(["--budgets", "60", "--solvers", "coalition-rr,pyvrp", "--out", str(tmp_path), "--add"]) == 0
+    rows = anytime.read_rows(tmp_path / "runs.csv")
+    got = {(r["solver"], r["budget_s"]): r["gap"] for r in rows}
+    assert len(rows) == 4 and got[("coalition-rr", 60.0)] == pytest.approx(0.001)  # replaced, not doubled
+    assert got[("coalition-rr", 10.0)] == pytest.approx(0.004) and got[("pyvrp", 10.0)] == pytest.approx(0.006)
+    measured = (tmp_path / "measured.txt").read_text()
+    assert measured.startswith("Written by the first run. Added rows: Written by `python scripts/anytime.py "
+                               "--budgets 60 ") and "--add`" in measured
+    monkeypatch.setattr(anytime, "measure", lambda args: [dict(r) for r in new])
+    anytime.main(["--budgets", "60", "--solvers", "coalition-rr,pyvrp", "--out", str(tmp_path)])
+    assert len(anytime.read_rows(tmp_path / "runs.csv")) == 2  # without --add the folder holds this run alone
