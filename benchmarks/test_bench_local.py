@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 
 from mes_bench.actions import build_action_table
+from mes_bench.bench.cell import warm_oracle
 from mes_bench.instance import load_instance
 from mes_bench.paths import make_planner
 from mes_bench.problem import Problem
@@ -108,6 +109,7 @@ def test_coalition_br_big_time_limit(benchmark):
 
     inst = load_instance(BIG)
     solver_class("coalition-br").warmup()
+    warm_oracle(RouteOracle(inst, make_planner("continuous", inst)))  # the planner's kernels, outside the rounds
     walls, runs = [], []
 
     def run():
@@ -129,6 +131,7 @@ def test_coalition_rr_big(benchmark):
 
     inst = load_instance(BIG)
     solver_class("coalition-rr").warmup()
+    warm_oracle(RouteOracle(inst, make_planner("continuous", inst)))  # the planner's kernels, outside the rounds
     walls, runs = [], []
     seeds = iter(range(5))
 

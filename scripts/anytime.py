@@ -36,6 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mes_bench.bench.cell import warm_oracle  # noqa: E402
 from mes_bench.families import family_of  # noqa: E402
 from mes_bench.library import reference_cases  # noqa: E402
 from mes_bench.paths import make_planner  # noqa: E402
@@ -63,6 +64,7 @@ def cases(lib: Path, min_sensors: int, families=None):
 
 def run_cell(inst, solver: str, seed: int, budget: float):
     problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("continuous", inst)))
+    warm_oracle(problem.oracle)  # the planner's compiled kernels, loaded before the first timed solve
     began = time.perf_counter()
     sol = get_solver(solver).solve(problem, seed=seed, budget=Budget(time_limit_s=budget))
     wall = time.perf_counter() - began

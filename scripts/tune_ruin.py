@@ -29,6 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mes_bench.bench.cell import warm_oracle  # noqa: E402
 from mes_bench.library import reference_cases  # noqa: E402
 from mes_bench.paths import make_planner  # noqa: E402
 from mes_bench.problem import Problem  # noqa: E402
@@ -59,6 +60,7 @@ def instances(families, lib: Path):
 
 def run(inst, options: dict, seed: int, budget: float) -> tuple[float, float]:
     oracle = RouteOracle(inst, make_planner("continuous", inst))
+    warm_oracle(oracle)  # the planner's compiled kernels, loaded before the first timed solve
     problem = Problem(None, inst.name, oracle=oracle)
     began = time.perf_counter()
     sol = get_solver("coalition-rr", **options).solve(problem, seed=seed, budget=Budget(time_limit_s=budget))

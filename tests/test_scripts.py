@@ -108,3 +108,25 @@ def test_add_keeps_the_rows_and_provenance_a_run_does_not_replace(tmp_path, monk
     monkeypatch.setattr(anytime, "measure", lambda args: [dict(r) for r in new])
     anytime.main(["--budgets", "60", "--solvers", "coalition-rr,pyvrp", "--out", str(tmp_path)])
     assert len(anytime.read_rows(tmp_path / "runs.csv")) == 2  # without --add the folder holds this run alone
+
+
+def test_a_cell_warms_the_planner_before_its_clock_starts(monkeypatch):
+    """The first timed solve of a process must not pay the planner's compile (it took a 1 s cell 17 s)."""
+    from tests.helpers import make_instance
+
+    anytime = _load("anytime")
+    events = []
+    monkeypatch.setattr(anytime, "warm_oracle", lambda oracle: events.append(("warm", oracle)))
+
+    class Fake:
+        def solve(self, problem, *, seed, budget):
+            events.append(("solve", problem.oracle))
+            from mes_bench.solving.contract import make_solution
+
+            return make_solution(self, problem, "done", tours=[()] * problem.n_robots)
+
+        name, kind = "fake", "heuristic"
+
+    monkeypatch.setattr(anytime, "get_solver", lambda name: Fake())
+    anytime.run_cell(make_instance(2, 3, 2, seed=0), "fake", 0, 1.0)
+    assert [e[0] for e in events] == ["warm", "solve"] and events[0][1] is events[1][1]

@@ -222,7 +222,12 @@ def warm_planner(prep: Prepared) -> None:
     inside its timed solve. The planner's own :meth:`~mes_bench.paths.Planner.warmup` and the
     bounds' plan throwaway segments, not through the oracle, so no memo or counter changes.
     """
-    oracle = prep.problem.oracle if prep.problem is not None else None
+    warm_oracle(prep.problem.oracle if prep.problem is not None else None)
+
+
+def warm_oracle(oracle) -> None:
+    """:func:`warm_planner` for a route oracle (``None``: nothing to warm): what a script that times
+    solves on its own oracles calls before the first one."""
     planner = getattr(oracle, "planner", None)
     key = type(planner)
     if planner is None or key in _WARM_PLANNERS:
