@@ -126,7 +126,8 @@ class LabelLimitError(TooLargeError):
 
 
 class PricingTimeout(TimeoutError):
-    """The deadline given to :meth:`~mes_bench.routes.RouteOracle.best_routes` expired between two levels."""
+    """The deadline given to :meth:`~mes_bench.routes.RouteOracle.best_routes` expired: in its bounds, its
+    seeding beam, between two levels or between two planner chunks."""
 
 
 @dataclass(frozen=True)
@@ -158,7 +159,7 @@ def _eps(tau: np.ndarray) -> np.ndarray:
 
 
 def completion_bounds(prizes: np.ndarray, allowed: np.ndarray, p_ss: np.ndarray, p_home: np.ndarray,
-                      cap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      cap: int, deadline=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Backward 2-cycle-free completion bounds (module docstring).
 
     Parameters
@@ -169,6 +170,9 @@ def completion_bounds(prizes: np.ndarray, allowed: np.ndarray, p_ss: np.ndarray,
         ``(M, M)`` and ``(R, M)`` pair bounds (``p_ss`` with an infinite diagonal).
     cap
         Most sensors on a route.
+    deadline
+        Checked between chunks of robots (:class:`PricingTimeout`): at 334 x 1000 the bounds alone
+        took 1.4 s, with nothing planned.
 
     Returns
     -------
@@ -187,6 +191,8 @@ def completion_bounds(prizes: np.ndarray, allowed: np.ndarray, p_ss: np.ndarray,
         return f1, s1, f2
     chunk = max(1, (1 << 14) // (M * M))
     for lo in range(0, R, chunk):
+        if deadline is not None and deadline.expired():
+            raise PricingTimeout("best_routes: the deadline expired in the completion bounds")
         sl = slice(lo, lo + chunk)
         W = np.where(allowed[sl, None, :], prizes[sl, None, :] - p_ss[None, :, :], -np.inf)  # (R', b, n)
         rr, nn = np.meshgrid(np.arange(W.shape[0]), np.arange(M), indexing="ij")
@@ -446,13 +452,14 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
 
     cap_eff = min(cap, int(allowed.sum(axis=1).max()) if R else 0)
     if cap_eff >= 1:
-        f1, s1, f2 = completion_bounds(prizes, allowed, p_ss, p_home, cap_eff)
+        f1, s1, f2 = completion_bounds(prizes, allowed, p_ss, p_home, cap_eff, deadline)
         lagrange = []  # budgets: (lambda, its completion bounds) of the relaxed bounds (module docstring)
         if slack is not None:
             bounded = np.isfinite(budget)
             for lam in LAGRANGE:
                 scaled = np.where(bounded[:, None], prizes / (1.0 + lam), prizes)
-                lagrange.append((np.where(bounded, lam, 0.0), completion_bounds(scaled, allowed, p_ss, p_home, cap_eff)))
+                lagrange.append((np.where(bounded, lam, 0.0),
+                                 completion_bounds(scaled, allowed, p_ss, p_home, cap_eff, deadline)))
         rob, s = np.nonzero(allowed)
         nodes = s[:, None].astype(np.int64)
         psum = prizes[rob, s]
@@ -461,7 +468,7 @@ def best_routes(oracle, robots: np.ndarray, prizes: np.ndarray, allowed: np.ndar
         if len(rob) > max_labels:
             raise LabelLimitError(f"best_routes: level 1 holds {len(rob):,} labels (max_labels {max_labels:,})")
         seed_rob, seed_seq = _seeds(oracle, robots, prizes, allowed, required, need, cap_eff, f1, s1, f2, p_ss,
-                                    p_out, p_home, n_keep=k + SEED_EXTRA, slack=slack)
+                                    p_out, p_home, n_keep=k + SEED_EXTRA, slack=slack, deadline=deadline)
         hint_rob, hint_seq = _valid_hints(hints, allowed, required, cap_eff)
         if len(hint_rob):
             seed_rob, seed_seq = np.concatenate([seed_rob, hint_rob]), np.concatenate([seed_seq, hint_seq])
@@ -654,7 +661,8 @@ def _extensions(rob, nodes, base, missing, r_rem, thr, prizes, allowed, required
     return np.concatenate(labs), np.concatenate(ns).astype(np.int64), np.concatenate(Gs)
 
 
-def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_ss, p_out, p_home, n_keep, slack=None):
+def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_ss, p_out, p_home, n_keep, slack=None,
+           deadline=None):
     """Promising routes found without planning, to give ``tau`` a real value from the first level.
 
     A beam search over the same labels, with every segment energy replaced by its
@@ -664,7 +672,8 @@ def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_s
     planned with the first level's closings, and as real routes they make a valid ``tau``.
     With battery budgets (``slack``: each robot's, with its round-off margin) the beam keeps only
     labels and routes whose energy bound is within it: a seed over budget never enters the pool,
-    and a beam of such seeds would leave ``tau`` at its floor.
+    and a beam of such seeds would leave ``tau`` at its floor. ``deadline`` is checked before each level
+    (:class:`PricingTimeout`).
     """
     M = prizes.shape[1]
     H = M
@@ -677,6 +686,8 @@ def _seeds(oracle, robots, prizes, allowed, required, need, cap, f1, s1, f2, p_s
     for level in range(1, cap + 1):
         if not len(rob):
             break
+        if deadline is not None and deadline.expired():
+            raise PricingTimeout(f"best_routes: the deadline expired in the seeding beam, level {level}")
         r_rem = cap - level
         b = nodes[:, -1]
         a = nodes[:, -2] if level >= 2 else np.full(len(rob), H)

@@ -290,6 +290,38 @@ def test_a_deadline_stops_a_long_planner_batch_between_chunks(monkeypatch):
     assert oracle._deadline is None  # the search's deadline does not outlive it
 
 
+def test_an_expired_deadline_stops_best_routes_before_its_bounds_and_plans_nothing():
+    """The deadline is checked in the completion bounds and the seeding beam too, not only between levels:
+    at 334 x 1000 the bounds and the beam took 1.7 s of a learner's 1 s before the first check."""
+    from mes_bench.routes import PricingTimeout
+    import mes_bench.routes.pricing as pricing_module
+
+    class Expired:
+        def expired(self):
+            return True
+
+    inst = make_instance(3, 9, 3, 5)
+    oracle = RouteOracle(inst, make_planner("turn-line", inst))
+    with pytest.raises(PricingTimeout, match="completion bounds"):
+        oracle.best_routes([0, 1, 2], np.full(9, 1e3), k=2, deadline=Expired())
+    assert oracle.stats()["segments_planned"] == 0
+
+    class AfterBounds:  # expires once the completion bounds are done: the beam's first check stops it
+        def __init__(self):
+            self.calls = 0
+
+        def expired(self):
+            self.calls += 1
+            return self.calls > 1
+
+    with pytest.raises(PricingTimeout, match="seeding beam"):
+        oracle.best_routes([0], np.full(9, 1e3), k=2, deadline=AfterBounds())
+    assert oracle.stats()["segments_planned"] == 0
+    f1, _, _ = pricing_module.completion_bounds(np.ones((1, 3)), np.ones((1, 3), dtype=bool),
+                                                np.full((3, 3), 0.5), np.zeros((1, 3)), 2)  # no deadline: runs
+    assert f1.shape == (2, 1, 3)
+
+
 @pytest.mark.parametrize("seed", range(16))
 def test_best_routes_with_subset_row_cuts_equal_brute_force(seed):
     """Cut penalties depend on the visited set: the labelling stays exact against brute force."""
