@@ -8,6 +8,7 @@ with the sensors named; a v1 file means what it meant.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -574,3 +575,26 @@ def test_the_route_game_values_every_action_as_the_masked_table_game_does(utilit
             np.testing.assert_allclose(got, u, rtol=1e-12)
             best, value, _ = routes.best_reply(i, ra)
             assert value == pytest.approx(u.max(), rel=1e-12) and not routes.over_budget(i, best)
+
+
+def test_the_ruin_stages_budgets_are_calibrated_on_each_robots_last_tour():
+    """Between coalition-rr's nearest runs, a robot flying a tour gets its budget times that tour's own ratio of
+    bound to exact energy (at most its budget); a robot without a tour, or without a budget, keeps its
+    previous one. The ratio is recomputed here from the pair bounds, independently of the solver's code."""
+    from mes_bench.solvers.coalition_br.solver import calibrated_penalty, ruin_penalty
+
+    inst, _ = budgeted(0, share=0.9)
+    p = problem_of(inst)
+    D, H = p.oracle.set_costs.pair_bounds()
+    first = ruin_penalty(p, D, H)
+    assert np.allclose(first.budget / p.batteries_j, first.budget[0] / p.batteries_j[0])  # one ratio for all
+    sets = [(0, 1), (), (2, 3, 4, 5)]
+    energies = p.oracle.set_costs.energy([(r, t) for r, t in enumerate(sets)])
+    new = calibrated_penalty(p, first, sets, energies)
+    assert new.budget[1] == first.budget[1] and (new.charge, new.weight) == (first.charge, first.weight)
+    for r in (0, 2):
+        best = min(H[r, o[0]] + H[r, o[-1]] + sum(D[a, b] for a, b in zip(o, o[1:]))
+                   for o in itertools.permutations(sets[r]))  # the cheapest bound ordering bounds insertion's
+        ratio = new.budget[r] / p.batteries_j[r]
+        assert best / energies[r] - 1e-12 <= ratio <= 1.0
+        assert ratio != pytest.approx(first.budget[r] / p.batteries_j[r], rel=1e-6)  # it did change

@@ -57,6 +57,28 @@ def ruin_penalty(problem, D, H) -> Penalty | None:
     return Penalty(penalty.budget * _ruin.bound_ratio(problem, D, H), penalty.charge, penalty.weight)
 
 
+def calibrated_penalty(problem, previous: Penalty, sets, energies) -> Penalty:
+    """The ruin stage's budgets after a run, calibrated on the run's exact plan: robot ``r`` flying a tour
+    gets ``B_r`` times that tour's own ratio of bound to exact energy (at most 1), the others keep theirs.
+
+    :func:`ruin_penalty`'s single ratio is the nearest plan's mean; a tour whose ratio is above it (few
+    turns) is held below its budget on the bounds, one whose ratio is below it is let over (on
+    ``budget_27x80`` every seed ended on the same plan 1.77% above the optimum). The next run prices
+    each robot's budget as its last tour did: a statistic of the plan, not a tuned constant."""
+    D, H = problem.oracle.set_costs.pair_bounds()
+    budget = previous.budget.copy()
+    B = problem.batteries_j
+    for r, t in enumerate(sets):
+        if not t or not np.isfinite(B[r]) or not energies[r] > 0:
+            continue
+        order = _ruin.insertion_order(D, H, r, list(t))
+        bound = _ruin.tour_costs(D, H[r:r + 1], problem.padded([order]), np.array([len(order)]))[0]
+        if problem.oracle.dwell_j is not None:
+            bound += float(problem.oracle.dwell_j[list(t)].sum())
+        budget[r] = B[r] * min(1.0, bound / energies[r])
+    return Penalty(budget, previous.charge, previous.weight)
+
+
 class CoalitionBR(SolverBase):
     name = "coalition-br"
     kind = "local-search"
@@ -100,14 +122,17 @@ class CoalitionBR(SolverBase):
                     "which this problem has not")
         return None
 
-    def ruin(self, problem, deadline):
-        """The ``presolve = "ruin"`` stage, ``start, rng -> (sets, counters)`` (package docstring), or ``None``."""
+    def ruin(self, problem, deadline, penalty=None):
+        """The ``presolve = "ruin"`` stage, ``start, rng -> (sets, counters)`` (package docstring), or ``None``.
+
+        ``penalty``: the budgets the stage prices on the bounds (:func:`ruin_penalty` by default;
+        :func:`calibrated_penalty` between the nearest runs)."""
         rp = self.params.ruin
         if rp is None:
             return None
         D, H = problem.oracle.set_costs.pair_bounds()
         steps = rp.steps * problem.n_sensors
-        penalty = ruin_penalty(problem, D, H)
+        penalty = ruin_penalty(problem, D, H) if penalty is None else penalty
         if problem.oracle.dwell_j is not None:  # v2 stops: half of each stop on each leg at it, so a tour's cost
             w = problem.oracle.dwell_j[:problem.n_sensors]  # holds its stops (the bounds stay symmetric)
             D, H = D + 0.5 * (w[:, None] + w[None, :]), H + 0.5 * w[None, :]
@@ -120,6 +145,7 @@ class CoalitionBR(SolverBase):
                                            qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock, fill=rp.fill,
                                            penalty=penalty)
 
+        stage.penalty = penalty
         return stage
 
     def nearest_runs(self, problem, deadline) -> int:
@@ -167,17 +193,25 @@ class CoalitionBR(SolverBase):
             keep = p.keep_kicking == "auto" and deadline.limit_s is not None
             kept = []
 
+            stages = {"penalty": getattr(ruin, "penalty", None)}  # budgets: the ruin stage's, calibrated per run
+
             def one_run(k):
                 if k < extra:  # run k of the nearest runs: the time left ("auto") or an equal share of it
                     left = deadline.remaining()
                     split = p.ruin is not None and p.ruin.runs is not None
                     clock = deadline if extra == 1 or not split or math.isinf(left) else Deadline(left / (extra - k))
                     pricer.deadline = clock
-                    return Run(pricer, I, J, N, M, K, nearest_rngs[k], max_moves, p.nearest_kicks, p.kick_robots,
-                               clock, presolve, start=first, ruin=ruin if clock is deadline else self.ruin(problem, clock),
-                               layout=layout,
-                               extend=projection(restarts, deadline, kept) if keep and k == extra - 1 else None
-                               ).result()
+                    stage = ruin if clock is deadline and stages["penalty"] is getattr(ruin, "penalty", None) \
+                        else self.ruin(problem, clock, stages["penalty"])
+                    out = Run(pricer, I, J, N, M, K, nearest_rngs[k], max_moves, p.nearest_kicks, p.kick_robots,
+                              clock, presolve, start=first, ruin=stage, layout=layout,
+                              extend=projection(restarts, deadline, kept) if keep and k == extra - 1 else None
+                              ).result()
+                    if stages["penalty"] is not None and out.get("sets") is not None:
+                        sets = pricer.to_sets(out["sets"])
+                        energies = problem.oracle.set_costs.energy([(r, tuple(sorted(t))) for r, t in enumerate(sets)])
+                        stages["penalty"] = calibrated_penalty(problem, stages["penalty"], sets, energies)
+                    return out
                 pricer.deadline = deadline
                 return Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
                            p.kicks, p.kick_robots, deadline, presolve, ruin=ruin, layout=layout).result()
