@@ -189,19 +189,29 @@ def report(rows, out: Path, header: str) -> Path:
 
     lines.append("\n## Time to within 1% and 2%\n")
     lines.append("The smallest budget of the sweep at which the instance's median gap is within the "
-                 "threshold (`>` the largest budget where none is); median and worst over instances.\n")
+                 "threshold; `> X s` where some instance never is, X the least of those instances' largest "
+                 "measured budgets (a budget not measured on an instance is no evidence either way); median "
+                 "and worst over instances.\n")
     lines.append("| solver | within 1% of best-known: median / worst | within 2% of best-known: median / worst |")
     lines.append("|---|---|---|")
     for s in solvers:
         cells = []
         for thr in (0.01, 0.02):
-            reach = []
+            reach, tried = [], []
             for i in instances:
-                ok = [b for b in budgets if med(s, i, b) <= thr]
+                measured = [b for b in budgets if not math.isnan(med(s, i, b))]
+                if not measured:
+                    continue
+                ok = [b for b in measured if med(s, i, b) <= thr]
                 reach.append(min(ok) if ok else math.inf)
+                if not ok:
+                    tried.append(max(measured))
+            if not reach:
+                cells.append("- / -")
+                continue
             reach = np.array(reach)
             m, w = float(np.median(reach)), float(reach.max())
-            cells.append(f"{m:g} s / {w:g} s".replace("inf s", f"> {budgets[-1]:g} s"))
+            cells.append(f"{m:g} s / {w:g} s".replace("inf s", f"> {min(tried, default=0):g} s"))
         lines.append(f"| `{s}` | " + " | ".join(cells) + " |")
 
     families = list(dict.fromkeys(r["family"] for r in rows))

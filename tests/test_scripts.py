@@ -86,6 +86,12 @@ def test_a_budget_measured_on_some_instances_only_leaves_the_others_out_of_its_m
              ("coalition-rr", "ring_b", 60.0, 0): 0.001, ("pyvrp", "ring_b", 60.0, 0): 0.003}
     text = anytime.report(_rows(cells), tmp_path, "header").read_text()
     assert "| 60 s | 1 | 0 | 0 | 100% |" in text and "| 10 s | 1 | 1 | 0 | 50% |" in text
+    # never within 2%: one instance measured up to 60 s, one up to 10 s only: "> 10 s" is all that is known
+    never = _rows({("coalition-rr", "tight_c", 10.0, 0): 0.05, ("coalition-rr", "tight_c", 60.0, 0): 0.03,
+                   ("coalition-rr", "long_d", 10.0, 0): 0.04})
+    assert "| `coalition-rr` | > 10 s / > 10 s | > 10 s / > 10 s |" in anytime.report(never, tmp_path, "h").read_text()
+    once = _rows({("coalition-rr", "tight_c", 10.0, 0): 0.05, ("coalition-rr", "tight_c", 60.0, 0): 0.03})
+    assert "| `coalition-rr` | > 60 s / > 60 s | > 60 s / > 60 s |" in anytime.report(once, tmp_path, "h").read_text()
     assert "| `coalition-rr` | heuristic | 0.60% / 0.80% / 0 | 0.10% / 0.10% / 0 |" in text
 
 
