@@ -468,22 +468,31 @@ def repair(oracle, tours: list[list[int]], m_max: int) -> tuple[list[list[int]],
     return out, {"duplicates": dupes, "dropped": dropped, "inserted": inserted}
 
 
-def budget_repair(oracle, tours: list[tuple[int, ...]], m_max: int, batteries_j: np.ndarray):
+def budget_repair(oracle, tours: list[tuple[int, ...]], m_max: int, batteries_j: np.ndarray, deadline=None):
     """A plan within the battery budgets where moving sensors makes one, from one that may break them.
 
     Each tour over its robot's budget (exact energies, the oracle's) drops, one at a time, the sensor
     whose removal saves the most until it fits; each dropped sensor then goes to the cheapest position
     (over every robot with room) that keeps that robot within its budget, or, where none does, to the
     cheapest position at all (the plan then stays over a budget and is flagged by the caller). Returns
-    the tours and ``{"budget_dropped", "budget_unplaced"}``.
+    the tours and ``{"budget_dropped", "budget_unplaced", "budget_stopped"}``. ``deadline`` is checked
+    before each move (each prices new tours, planning their segments on a cold oracle: 11 tours over
+    budget on ``mule_67x200`` took 1.5 s past a 4 s limit); once it has expired the repair stops and the
+    plan it was given is returned as it was (complete, and flagged where it breaks a budget).
     """
     B = np.asarray(batteries_j, dtype=float)
     out = [list(t) for t in tours]
     energy = oracle.tour_energies(np.arange(len(out)), Problem.padded(out))
+
+    def stopped():
+        return {"budget_dropped": 0, "budget_unplaced": 0, "budget_stopped": True}
+
     dropped: list[int] = []
     for r in np.flatnonzero(energy > B):
         t = out[r]
         while t and energy[r] > B[r]:
+            if deadline is not None and deadline.expired():
+                return [tuple(t) for t in tours], stopped()
             cands = [t[:i] + t[i + 1:] for i in range(len(t))]
             e = oracle.tour_energies(np.full(len(cands), r), Problem.padded(cands))
             i = int(np.argmin(e))
@@ -492,6 +501,8 @@ def budget_repair(oracle, tours: list[tuple[int, ...]], m_max: int, batteries_j:
         out[int(r)] = t
     unplaced = 0
     for s in dropped:
+        if deadline is not None and deadline.expired():
+            return [tuple(t) for t in tours], stopped()
         robots, cands = insertions(out, s, m_max)
         if not cands:
             break
@@ -504,7 +515,8 @@ def budget_repair(oracle, tours: list[tuple[int, ...]], m_max: int, batteries_j:
             delta = e - energy[rob]
         j = int(np.argmin(delta))
         out[robots[j]], energy[robots[j]] = cands[j], float(e[j])
-    return [tuple(t) for t in out], {"budget_dropped": len(dropped), "budget_unplaced": unplaced}
+    return [tuple(t) for t in out], {"budget_dropped": len(dropped), "budget_unplaced": unplaced,
+                                     "budget_stopped": False}
 
 
 def cheaper_directions(oracle, tours: list[list[int]]) -> tuple[list[tuple[int, ...]], int, np.ndarray]:
@@ -715,7 +727,7 @@ class PeerSolver(SolverBase):
         info["reversed_tours"] = n_rev
         info["energy_as_returned_j"] = float(both[:, 0].sum()) if info["peer_plan_valid"] else None
         if problem.has_budgets:  # the graph's costs are not the energies (line: a relaxation): re-checked
-            tours, bfix = budget_repair(oracle, tours, k, problem.batteries_j)
+            tours, bfix = budget_repair(oracle, tours, k, problem.batteries_j, deadline)
             info["repaired"].update(bfix)
             if bfix["budget_dropped"]:
                 tours, more, _ = cheaper_directions(oracle, [list(t) for t in tours])

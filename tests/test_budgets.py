@@ -274,9 +274,23 @@ def test_budget_repair_moves_a_sensor_off_a_tour_over_its_budget():
     full = oracle.tour_energy(0, (0, 1, 2))
     two = min(oracle.tour_energy(0, t) for t in ((0, 1), (1, 2), (0, 2)))
     tours, fix = budget_repair(oracle, [(0, 1, 2), (3,)], 3, np.array([0.5 * (full + two), np.inf]))
-    assert fix == {"budget_dropped": 1, "budget_unplaced": 0}
+    assert fix == {"budget_dropped": 1, "budget_unplaced": 0, "budget_stopped": False}
     assert len(tours[0]) == 2 and len(tours[1]) == 2 and sorted(tours[0] + tours[1]) == [0, 1, 2, 3]
     assert oracle.tour_energy(0, tours[0]) <= 0.5 * (full + two)
+
+    class AfterCalls:  # expires after n checks: the repair stops and hands back the plan it was given
+        def __init__(self, n):
+            self.n = n
+
+        def expired(self):
+            self.n -= 1
+            return self.n < 0
+
+    budgets = np.array([0.5 * (full + two), np.inf])
+    for n in (0, 1):  # before the drop, and before the drop's re-insertion
+        back, fix = budget_repair(oracle, [(0, 1, 2), (3,)], 3, budgets, AfterCalls(n))
+        assert back == [(0, 1, 2), (3,)] and fix["budget_stopped"] and fix["budget_dropped"] == 0
+    assert budget_repair(oracle, [(0, 1, 2), (3,)], 3, budgets, AfterCalls(2))[0] == tours  # time enough
 
 
 def test_a_plan_over_a_budget_is_not_acceptable_and_solvers_that_ignore_budgets_are_skipped():
