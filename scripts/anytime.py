@@ -296,7 +296,8 @@ def main(argv=None) -> int:
         rows = measure(args)
         header = (f"Written by `python scripts/anytime.py --budgets {','.join(f'{b:g}' for b in args.budgets)} "
                   f"--seeds {args.seeds} --solvers {','.join(args.solvers)} --min-sensors {args.min_sensors}"
-                  f"{' --families ' + ','.join(args.families) if args.families else ''}{' --add' if args.add else ''}` at commit `{git_commit()}`, {machine()}, started {began}: one "
+                  f"{' --families ' + ','.join(args.families) if args.families else ''}"
+                  f"{' --add' if args.add else ''}` at commit `{git_commit()}`, {machine()}, started {began}: one "
                   f"cell at a time on a cold route oracle (`continuous` planner, no action table); gaps against the "
                   f"best-known values of `instances/lib/references.csv`; the rows are in `runs.csv`.")
         if args.add and (out / "runs.csv").exists():

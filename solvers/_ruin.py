@@ -358,17 +358,24 @@ def insertion_order(D, H, r: int, sensors) -> list[int]:
     return [int(s) for s in tour[:len(todo)]]
 
 
+def insertion_bounds(problem, D, H, sets) -> tuple[list[list[int]], np.ndarray]:
+    """Each robot's set (one per robot) in insertion order on the pair bounds, and that tour's bound,
+    the stops at its sensors included (v2 dwell): ``(tours, (N,) bounds)``."""
+    tours = [insertion_order(D, H, r, list(t)) for r, t in enumerate(sets)]
+    lens = np.array([len(t) for t in tours], dtype=np.int64)
+    bound = tour_costs(D, H, problem.padded(tours), lens)
+    if problem.oracle.dwell_j is not None:
+        bound = bound + np.array([problem.oracle.dwell_j[list(t)].sum() for t in tours])
+    return tours, bound
+
+
 def bound_ratio(problem, D, H) -> float:
     """The ratio (at most 1) of the pair bounds' cost to the exact energy over the nearest-robot plan's tours in
     insertion order, stops counted in both: a statistic of the instance (0.86-0.96 on the library's
     families) by which budgets are scaled where plans are priced on the bounds."""
     from mes_bench.problem import nearest_sets
 
-    tours = [insertion_order(D, H, r, t) for r, t in enumerate(nearest_sets(problem))]
-    lens = np.array([len(t) for t in tours], dtype=np.int64)
-    bound = tour_costs(D, H, problem.padded(tours), lens)
-    if problem.oracle.dwell_j is not None:
-        bound = bound + np.array([problem.oracle.dwell_j[list(t)].sum() for t in tours])
+    tours, bound = insertion_bounds(problem, D, H, nearest_sets(problem))
     exact = problem.tour_energies(tours)
     return min(float(bound.sum() / exact.sum()), 1.0) if exact.sum() > 0 else 1.0
 

@@ -233,7 +233,7 @@ class RouteGame:
         """``(N,)`` whether each robot's route of joint action ``a`` is within its battery budget."""
         if not self.budgeted:
             return np.ones(len(a), dtype=bool)
-        return self.route_energies(range(len(a)), a) <= self.batteries_j[: len(a)]
+        return self.route_energies(range(self.N), a) <= self.batteries_j
 
     # -- joint actions --------------------------------------------------------------------------
     def initial(self, rows) -> tuple[Route, ...]:

@@ -66,16 +66,11 @@ def calibrated_penalty(problem, previous: Penalty, sets, energies) -> Penalty:
     ``budget_27x80`` every seed ended on the same plan 1.77% above the optimum). The next run prices
     each robot's budget as its last tour did: a statistic of the plan, not a tuned constant."""
     D, H = problem.oracle.set_costs.pair_bounds()
-    budget = previous.budget.copy()
+    _, bound = _ruin.insertion_bounds(problem, D, H, sets)
     B = problem.batteries_j
-    for r, t in enumerate(sets):
-        if not t or not np.isfinite(B[r]) or not energies[r] > 0:
-            continue
-        order = _ruin.insertion_order(D, H, r, list(t))
-        bound = _ruin.tour_costs(D, H[r:r + 1], problem.padded([order]), np.array([len(order)]))[0]
-        if problem.oracle.dwell_j is not None:
-            bound += float(problem.oracle.dwell_j[list(t)].sum())
-        budget[r] = B[r] * min(1.0, bound / energies[r])
+    flown = np.array([len(t) > 0 for t in sets]) & np.isfinite(B) & (energies > 0)
+    budget = previous.budget.copy()
+    budget[flown] = B[flown] * np.minimum(1.0, bound[flown] / energies[flown])
     return Penalty(budget, previous.charge, previous.weight)
 
 
@@ -201,14 +196,13 @@ class CoalitionBR(SolverBase):
                     split = p.ruin is not None and p.ruin.runs is not None
                     clock = deadline if extra == 1 or not split or math.isinf(left) else Deadline(left / (extra - k))
                     pricer.deadline = clock
-                    stage = ruin if clock is deadline and stages["penalty"] is getattr(ruin, "penalty", None) \
-                        else self.ruin(problem, clock, stages["penalty"])
                     out = Run(pricer, I, J, N, M, K, nearest_rngs[k], max_moves, p.nearest_kicks, p.kick_robots,
-                              clock, presolve, start=first, ruin=stage, layout=layout,
+                              clock, presolve, start=first, ruin=self.ruin(problem, clock, stages["penalty"]),
+                              layout=layout,
                               extend=projection(restarts, deadline, kept) if keep and k == extra - 1 else None
                               ).result()
-                    if stages["penalty"] is not None and out.get("sets") is not None:
-                        sets = pricer.to_sets(out["sets"])
+                    if stages["penalty"] is not None and k < extra - 1 and out.get("sets") is not None:
+                        sets = pricer.to_sets(out["sets"])  # the next nearest run's budgets, from this plan
                         energies = problem.oracle.set_costs.energy([(r, tuple(sorted(t))) for r, t in enumerate(sets)])
                         stages["penalty"] = calibrated_penalty(problem, stages["penalty"], sets, energies)
                     return out
