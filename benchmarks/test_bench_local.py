@@ -85,6 +85,7 @@ def test_r10x20(benchmark, name, mode):
 @pytest.mark.benchmark(group="big_50x200, one pricing of every candidate pair (oracle)")
 def test_pair_pricing_big(benchmark):
     from mes_bench.solvers.coalition_br import OraclePricer, neighbour_pairs
+    from mes_bench.solvers.coalition_br.store import SetStore
 
     inst = load_instance(BIG)
     problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("continuous", inst)))
@@ -95,10 +96,13 @@ def test_pair_pricing_big(benchmark):
     sets = pricer.from_sets([tuple(np.flatnonzero(owner == r).tolist()) for r in range(N)])
     cost = pricer.costs(sets, np.arange(N))
     I, J = neighbour_pairs(problem, 10)
-    pricer.price(I, J, sets, cost)  # warm: segments planned, set energies memoised
+    pricer.price(I, J, sets, cost)  # warm: segments planned, set energies memoised by SetCosts
+
+    def fresh_store():  # each round decides every split again: only SetCosts' energies are warm
+        pricer.store = SetStore(K)
+
     before = dict(pricer.stats())
-    benchmark.pedantic(pricer.price, args=(I, J, sets, cost), setup=pricer._pair_memo.clear, rounds=5,
-                       iterations=1)
+    benchmark.pedantic(pricer.price, args=(I, J, sets, cost), setup=fresh_store, rounds=5, iterations=1)
     after = pricer.stats()
     benchmark.extra_info.update({"pairs": int(len(I)), **{k: (v - before[k]) / 5 for k, v in after.items()}})
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from mes_bench.paths.geometry import Pose
 
@@ -49,22 +50,41 @@ def sequence_triples(seqs: np.ndarray, n_sensors: int) -> tuple[np.ndarray, np.n
         ``(n, m_max + 1)`` bool; segment ``j`` exists iff ``j <= k`` (``k`` sensors),
         except that the empty sequence has no segment at all.
     """
-    seqs = np.asarray(seqs, dtype=np.int64)
+    seqs = np.ascontiguousarray(seqs, dtype=np.int64)
     n, m_max = seqs.shape
-    H, NONE = home_code(n_sensors), none_code(n_sensors)
-    k = (seqs >= 0).sum(axis=1)
-    # nodes: home, s_1..s_k, home, none, none...
-    nodes = np.full((n, m_max + 3), NONE, dtype=np.int64)
-    nodes[:, 0] = H
-    body = np.where(seqs >= 0, seqs, NONE)
-    nodes[:, 1:m_max + 1] = body
-    rows = np.arange(n)
-    nodes[rows, k + 1] = H
-    j = np.arange(m_max + 1)
-    triples = np.stack([nodes[:, j], nodes[:, j + 1], nodes[:, j + 2]], axis=-1)
-    valid = (j[None, :] <= k[:, None]) & (k[:, None] > 0)
-    triples[~valid] = NONE
+    triples = np.empty((n, m_max + 1, 3), dtype=np.int64)
+    valid = np.empty((n, m_max + 1), dtype=np.bool_)
+    _sequence_triples(seqs, home_code(n_sensors), none_code(n_sensors), triples, valid)
     return triples, valid
+
+
+@njit(cache=True, nogil=True)
+def _sequence_triples(seqs, H, NONE, triples, valid):  # pragma: no cover - compiled; tests/test_tours.py checks it
+    """:func:`sequence_triples` row by row: nodes ``home, s_1..s_k, home, none, ...`` (a ``-1`` anywhere is
+    ``none``, ``k`` counts the sensors), segment ``j`` the nodes ``j, j + 1, j + 2`` where ``j <= k`` and
+    ``k > 0``, all ``none`` elsewhere (integers only: the numpy form's values exactly)."""
+    n, m = seqs.shape
+    nodes = np.empty(m + 3, dtype=np.int64)
+    for r in range(n):
+        k = 0
+        nodes[0] = H
+        for t in range(m):
+            s = seqs[r, t]
+            if s >= 0:
+                k += 1
+                nodes[1 + t] = s
+            else:
+                nodes[1 + t] = NONE
+        nodes[m + 1] = NONE
+        nodes[m + 2] = NONE
+        nodes[k + 1] = H
+        for j in range(m + 1):
+            ok = j <= k and k > 0
+            valid[r, j] = ok
+            if ok:
+                triples[r, j, 0], triples[r, j, 1], triples[r, j, 2] = nodes[j], nodes[j + 1], nodes[j + 2]
+            else:
+                triples[r, j, 0] = triples[r, j, 1] = triples[r, j, 2] = NONE
 
 
 def triple_poses(triples: np.ndarray, home: np.ndarray, sensor_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

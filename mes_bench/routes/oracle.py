@@ -211,6 +211,10 @@ class RouteOracle:
         kind, idx = self.memo.keys(robot, a, b, c, check=False)
         return self._lookup(kind, idx)
 
+    def count_lookups(self, n: int) -> None:
+        """Count ``n`` segment energies read from the memo by compiled code (``stats()["lookups"]``)."""
+        self._lookups += n
+
     def _lookup(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
         self._lookups += len(idx)
         return self._memoised(self.memo, kind, idx, self._plan)

@@ -26,6 +26,7 @@ import math
 import mmap
 
 import numpy as np
+from numba import njit
 
 from mes_bench.tours import home_code, none_code
 
@@ -103,6 +104,58 @@ class _Table:
         self.count += len(idx)
 
 
+@njit(cache=True, nogil=True)
+def kind_of(a, b, c, H):  # pragma: no cover - compiled; tests/test_segments.py checks it
+    """A triple's kind: first where ``a`` is home, else back where ``b`` is, else last where ``c`` is, else interior."""
+    return FIRST if a == H else (BACK if b == H else (LAST if c == H else INTERIOR))
+
+
+@njit(cache=True, nogil=True)
+def index_of(k, r, a, b, c, M):  # pragma: no cover - compiled; tests/test_segments.py checks it
+    """A triple's index in its kind's table (:meth:`SegmentMemo.keys`)."""
+    if k == INTERIOR:
+        return (a * M + b) * M + c
+    if k == FIRST:
+        return (r * M + b) * (M + 1) + c  # c = H is column M
+    if k == LAST:
+        return (r * M + a) * M + b
+    return r * M + a
+
+
+@njit(cache=True, nogil=True)
+def _key_kind(a, b, c, H, kind):  # pragma: no cover - compiled
+    for q in range(len(a)):
+        kind[q] = kind_of(a[q], b[q], c[q], H)
+
+
+@njit(cache=True, nogil=True)
+def _key_index(kind, r, a, b, c, M, idx):  # pragma: no cover - compiled
+    for q in range(len(a)):
+        idx[q] = index_of(kind[q], r[q], a[q], b[q], c[q], M)
+
+
+@njit(cache=True, nogil=True)
+def dense_value(t, i, a0, k0, a1, k1, a2, k2, a3, k3, made):  # pragma: no cover - compiled
+    """The value stored at index ``i`` of dense table ``t`` (:meth:`SegmentMemo.dense`), ``nan`` where none is
+    (or the table is not made yet)."""
+    if not made[t]:
+        return np.nan
+    if t == 0:
+        return a0[i] if k0[i] else np.nan
+    if t == 1:
+        return a1[i] if k1[i] else np.nan
+    if t == 2:
+        return a2[i] if k2[i] else np.nan
+    return a3[i] if k3[i] else np.nan
+
+
+@njit(cache=True, nogil=True)
+def _get_dense(kind, idx, a0, k0, a1, k1, a2, k2, a3, k3, made, out):  # pragma: no cover - compiled
+    """:meth:`SegmentMemo.get` over dense tables."""
+    for q in range(len(idx)):
+        out[q] = dense_value(kind[q], idx[q], a0, k0, a1, k1, a2, k2, a3, k3, made)
+
+
 class SegmentMemo:
     """Planned energies of segment triples, per kind (see the module docstring).
 
@@ -139,8 +192,9 @@ class SegmentMemo:
             for name, x in (("robot", robot), ("a", a), ("b", b), ("c", c)):
                 if x.size and not np.issubdtype(x.dtype, np.integer):
                     raise ValueError(f"segment {name} must be integer node codes, got dtype {x.dtype}")
-        robot, a, b, c = (x.reshape(-1).astype(np.int64, copy=False) for x in (robot, a, b, c))
-        kind = np.where(a == H, FIRST, np.where(b == H, BACK, np.where(c == H, LAST, INTERIOR))).astype(np.int8)
+        robot, a, b, c = (np.ascontiguousarray(x.reshape(-1), dtype=np.int64) for x in (robot, a, b, c))
+        kind = np.empty(len(a), dtype=np.int8)
+        _key_kind(a, b, c, H, kind)
         if check and a.size:
             if robot.min() < 0 or robot.max() >= N:
                 raise ValueError(f"robot indices must lie in [0, {N}), got {sorted(set(robot.tolist()))[:5]}")
@@ -155,10 +209,8 @@ class SegmentMemo:
                     f"({int(a[i])}, {int(b[i])}, {int(c[i])}) is not a tour segment of {M} sensors (home = {H}, "
                     f"none = {NONE}): expected (s, t, u), (H, s, t), (H, s, H), (s, t, H) or (s, H, none) "
                     "with distinct sensors")
-        r = robot
-        idx = np.where(kind == INTERIOR, (a * M + b) * M + c,
-                       np.where(kind == FIRST, (r * M + b) * (M + 1) + c,  # c = H is column M
-                                np.where(kind == LAST, (r * M + a) * M + b, r * M + a)))
+        idx = np.empty(len(a), dtype=np.int64)
+        _key_index(kind, robot, a, b, c, M, idx)
         return kind, idx
 
     @staticmethod
@@ -169,7 +221,24 @@ class SegmentMemo:
         _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
         return first, inverse.reshape(-1)
 
+    def dense(self) -> tuple | None:
+        """The tables as compiled code reads them (:func:`dense_value`): each kind's values and stored mask
+        (placeholders where a table is not made yet), then which are made; ``None`` unless every table is
+        dense."""
+        if not all(t.dense for t in self.tables):
+            return None
+        empty, no = np.zeros(1), np.zeros(1, dtype=np.bool_)
+        out: list = []
+        for t in self.tables:
+            out += [t._array, t._known] if t._array is not None else [empty, no]
+        return (*out, np.array([t._array is not None for t in self.tables]))
+
     def get(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        dense = self.dense() if kind.ndim == 1 else None
+        if dense is not None:  # compiled: one pass over the keys
+            out = np.empty(len(idx))
+            _get_dense(kind, np.ascontiguousarray(idx, dtype=np.int64), *dense, out)
+            return out
         out = np.empty(idx.shape)
         for k, table in enumerate(self.tables):
             sel = kind == k

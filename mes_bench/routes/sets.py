@@ -18,7 +18,9 @@ sorted tuple)``, planning as few segments as it can:
   (:meth:`~mes_bench.routes.RouteOracle.cheapest_orders`, every segment of the set planned).
 
 Work is batched: all sets asked for at once share one bound computation and one planner
-batch per round of exact pricing. Two cheaper bounds serve as filters before any planning:
+batch per round of exact pricing. Where the oracle's segment memos are dense, the sets whose
+segments are all held are bounded and priced in compiled code
+(:mod:`~mes_bench.routes.set_kernels`, the same values bit for bit); the rest go this way. Two cheaper bounds serve as filters before any planning:
 :meth:`SetCosts.ordering_bound` (the least ordering bound above, ``lbd``) and
 :meth:`SetCosts.pool_bounds` (``lbp``, heading-free: the cheapest ordering under the
 oracle's pair bounds ``E_line(|p - q|)``, for every subset of a pool at once by a DP over
@@ -32,6 +34,7 @@ import math
 import numpy as np
 from numba import njit
 
+from mes_bench.routes import set_kernels
 from mes_bench.routes.orders import ENUMERATE_MAX, permutations
 from mes_bench.tours import sequence_triples
 
@@ -66,32 +69,36 @@ def _pool_dp(D, h, K, out):  # pragma: no cover - compiled; tests/solvers/test_c
     n = 1 << p
     G = np.empty((n, p))
     for b in range(B):
-        G[:, :] = np.inf
         for t in range(p):
             G[1 << t, t] = h[b, t]
         for m in range(1, n):
-            c = 0
-            x = m
-            while x:
-                c += x & 1
-                x >>= 1
+            c = _popcount(m)
             if c > K:
                 out[b, m] = np.inf
                 continue
-            if c >= 2:
-                for t in range(p):
-                    if not (m >> t) & 1:
-                        continue
-                    pm = m ^ (1 << t)
+            if c >= 2:  # over the set bits only
+                x = m
+                while x:
+                    low = x & -x
+                    x ^= low
+                    t = _lowest(low)
+                    pm = m ^ low
                     best = np.inf
-                    for q in range(p):
-                        if (pm >> q) & 1:
-                            v = G[pm, q] + D[b, q, t]
-                            if v < best:
-                                best = v
+                    y = pm
+                    while y:
+                        lq = y & -y
+                        y ^= lq
+                        q = _lowest(lq)
+                        v = G[pm, q] + D[b, q, t]
+                        if v < best:
+                            best = v
                     G[m, t] = best
             lb = np.inf
-            for t in range(p):
+            x = m
+            while x:
+                low = x & -x
+                x ^= low
+                t = _lowest(low)
                 v = G[m, t] + h[b, t]
                 if v < lb:
                     lb = v
@@ -99,10 +106,36 @@ def _pool_dp(D, h, K, out):  # pragma: no cover - compiled; tests/solvers/test_c
         out[b, 0] = 0.0
 
 
+#: Popcounts and lowest-bit positions of the bytes (the subset DP's bit loops).
+_POP8 = np.array([bin(m).count("1") for m in range(256)], dtype=np.int64)
+_LOW8 = np.array([(m & -m).bit_length() - 1 if m else 8 for m in range(256)], dtype=np.int64)
+
+
+@njit(cache=True, nogil=True)
+def _popcount(m):  # pragma: no cover - compiled
+    c = 0
+    while m:
+        c += _POP8[m & 255]
+        m >>= 8
+    return c
+
+
+@njit(cache=True, nogil=True)
+def _lowest(bit):  # pragma: no cover - compiled
+    """The position of the single set bit of ``bit``."""
+    t = 0
+    while not bit & 255:
+        bit >>= 8
+        t += 8
+    return t + _LOW8[bit & 255]
+
+
 def warmup_kernels() -> None:
-    """Compile (or load from numba's cache) the pool-bound kernel outside any timed solve."""
+    """Compile (or load from numba's cache) the pool-bound kernel and the dense set kernels
+    (:mod:`~mes_bench.routes.set_kernels`) outside any timed solve."""
     out = np.zeros((1, 4))
     _pool_dp(np.zeros((1, 2, 2)), np.zeros((1, 2)), 2, out)
+    set_kernels.warmup()
 
 
 class SetCosts:
@@ -199,6 +232,20 @@ class SetCosts:
             perms = permutations(k)
             sets = np.array([key[1] for key in group], dtype=np.int64)
             robots = np.array([key[0] for key in group], dtype=np.int64)
+            dense = self.oracle.bound_memo.dense()
+            if dense is not None:  # compiled, from the memo; the sets it misses go on below
+                lb = np.empty((len(group), len(perms)))
+                ok = np.empty(len(group), dtype=np.bool_)
+                set_kernels.perm_bounds(robots, sets, perms, M, *dense, lb, ok)
+                for n in np.flatnonzero(ok).tolist():
+                    key = group[n]
+                    self._perm_lb[key] = lb[n]
+                    self._lbd[key] = float(lb[n].min())
+                self.counters["sets_bounded"] += int(ok.sum())
+                if ok.all():
+                    continue
+                group = [key for key, hit in zip(group, ok.tolist()) if not hit]
+                sets, robots = sets[~ok], robots[~ok]
             seqs = sets[:, perms].reshape(-1, k)
             trip, valid = sequence_triples(seqs, M)          # (n k!, k + 1, 3); all valid (k >= 1)
             rob = np.repeat(robots, len(perms) * (k + 1))
@@ -242,6 +289,39 @@ class SetCosts:
             self._compute([key])
         return self._exact[key][1]
 
+    def _cheapest_dense(self, small) -> list:
+        """The exact energies of the sets whose orderings' segments are all in the oracle's dense memo
+        (:func:`~mes_bench.routes.set_kernels.cheapest`, the same values as the loop of :meth:`_compute`);
+        returns the others. Only where every set has at most ``m_max`` sensors: the loop then sums each
+        tour over ``m_max + 1`` positions, as the kernel does."""
+        dense = self.oracle.memo.dense()
+        if dense is None or any(len(key[1]) > self.K for key in small):
+            return small
+        by_k: dict[int, list] = {}
+        for key in small:
+            by_k.setdefault(len(key[1]), []).append(key)
+        rest = []
+        counts = np.zeros(2, dtype=np.int64)
+        for k, group in by_k.items():
+            perms = permutations(k)
+            sets = np.array([key[1] for key in group], dtype=np.int64)
+            robots = np.array([key[0] for key in group], dtype=np.int64)
+            lb = np.array([self._perm_lb[key] for key in group])
+            energy, best = np.empty(len(group)), np.empty(len(group), dtype=np.int64)
+            ok = np.empty(len(group), dtype=np.bool_)
+            set_kernels.cheapest(robots, sets, lb, perms, self.M, self.K, self.chunk, *dense, energy, best, ok,
+                                 counts)
+            for n, key in enumerate(group):
+                if ok[n]:
+                    perm = perms[best[n]]
+                    self._exact[key] = (float(energy[n]), tuple(int(key[1][t]) for t in perm))
+                else:
+                    rest.append(key)
+            self.counters["sets_exact"] += int(ok.sum())
+        self.counters["orderings_priced"] += int(counts[0])
+        self.oracle.count_lookups(int(counts[1]))
+        return rest
+
     def _compute(self, todo) -> None:
         oracle = self.oracle
         big = [key for key in todo if len(key[1]) > ENUMERATE_MAX]
@@ -261,6 +341,9 @@ class SetCosts:
         if not small:
             return
         self._prepare(small)
+        small = self._cheapest_dense(small)
+        if not small:
+            return
         # per key: orderings by (bound, index); price them in rounds until the next bound exceeds the best
         order = {key: np.lexsort((np.arange(len(self._perm_lb[key])), self._perm_lb[key])) for key in small}
         pos = dict.fromkeys(small, 0)

@@ -1,14 +1,36 @@
-"""What the parts of coalition-br share: the gain tolerance, candidate pairs and their layout,
+"""What the parts of coalition-br share: the gain tolerance and the next move, candidate pairs and their layout,
 the stop signal of a pricing call and object arrays of sensor sets."""
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from mes_bench.problem import Problem
 
 #: A move must save more than this share of the plan (and of 1 J) to count as an improvement.
 GAIN_TOL = 1e-9
+
+
+@njit(cache=True, nogil=True)
+def next_move(gain, cost, tol, n, moves_left, chunk):  # pragma: no cover - compiled
+    """The compiled descents' next pair: ``(k, code)``, the pair of the largest gain (first of ties) with code
+    -1, or code 0 no pair gains more than ``tol`` of the plan (and of 1 J), 1 ``moves_left`` moves made, 2
+    ``chunk`` made (the caller checks its clock)."""
+    k = 0
+    for q in range(1, len(gain)):
+        if gain[q] > gain[k]:
+            k = q
+    tot = 0.0
+    for r in range(len(cost)):
+        tot += cost[r]
+    if gain[k] <= tol * max(1.0, tot):
+        return k, 0
+    if n >= moves_left:
+        return k, 1
+    if n >= chunk:
+        return k, 2
+    return k, -1
 
 
 def neighbour_pairs(problem: Problem, k: int) -> tuple[np.ndarray, np.ndarray]:

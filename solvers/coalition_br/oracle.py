@@ -12,7 +12,9 @@ from mes_bench.problem import Problem
 from mes_bench.routes.budgets import Penalty
 from mes_bench.routes.orders import permutations, sets_per_call
 from mes_bench.routes.sets import SetCosts, pool_layout
-from mes_bench.solvers.coalition_br.common import Stopped, objects
+from mes_bench.solvers.coalition_br import oracle_kernel as kern
+from mes_bench.solvers.coalition_br.common import GAIN_TOL, Stopped, objects
+from mes_bench.solvers.coalition_br.store import SetStore
 
 #: Sets priced per call of the exact set costs in the oracle pricer (the clock is checked between calls).
 ENERGY_SLICE = 64
@@ -23,10 +25,18 @@ POOL_CHUNK_WORK = 1 << 24
 #: every ordering (720 orderings of 7 segment bounds at 6), larger ones by insertion.
 QUICK_ENUMERATE = 6
 
-#: The exact best re-split of a pair, memoised per route oracle (its :class:`SetCosts`) like the set
-#: energies it is computed from: ``(i, j, set_i, set_j) -> (gain, set_i', set_j')``. It is a function of
-#: the instance and the planner alone, so every solve on one oracle shares it; a cold cell has its own.
-_PAIR_MEMOS: "weakref.WeakKeyDictionary[SetCosts, dict]" = weakref.WeakKeyDictionary()
+#: Candidate splits kept per pair between the calls of one search (:mod:`.oracle_kernel`; doubled where a
+#: search needs more).
+KEPT_SPLITS = 64
+#: Splits a pair may ask for in its first round of requests, doubled every round it stays pending. Chosen
+#: on uniform_27x80 and clustered_27x80 (quota 1, 2, 4, 8 or all: 1 the fastest or within 5%), held out
+#: on ring_27x80 (1 the fastest) and long_14x80 (within 17% of the fastest, 8); plans do not depend on it.
+REQUEST_QUOTA = 1
+#: Requests (sets the store does not hold) gathered before the kernel hands them over.
+REQUEST_ROWS = 4096
+#: The compiled store of each route oracle's set costs (:class:`~.store.SetStore`), shared by every solve on
+#: it as the set costs are: a function of the instance and the planner alone; a cold cell has its own.
+_STORES: "weakref.WeakKeyDictionary[SetCosts, SetStore]" = weakref.WeakKeyDictionary()
 
 
 @functools.lru_cache(maxsize=1 << 18)
@@ -47,7 +57,10 @@ class OraclePricer:
     increasing order of that bound, each first against the sum of the two sets' ordering
     bounds (``lbd``) and then exactly, until the next bound exceeds the best split found.
     The result is the exact best split, the same (bit for bit, ties included: the first
-    cheapest in the order of :class:`TablePricer`) as over the pruned table.
+    cheapest in the order of :class:`TablePricer`) as over the pruned table. This level runs
+    compiled (:mod:`~mes_bench.solvers.coalition_br.oracle_kernel`) over a store of the set
+    costs (:class:`~mes_bench.solvers.coalition_br.store.SetStore`); the sets it does not hold
+    are priced by :class:`~mes_bench.routes.sets.SetCosts` in batches between kernel calls.
 
     ``level = "bounds"``: the split's cost is its ``lbp`` (the presolve phase; nothing planned).
 
@@ -64,9 +77,21 @@ class OraclePricer:
         self.level = "exact"
         self.deadline = None  # set by the solve: checked between rounds of exact pricing
         self._start = dict(self.costs_.counters)  # the shared memo's counters: this solve's share only
-        self._pair_memo: dict = _PAIR_MEMOS.setdefault(self.costs_, {})
-        self.counters = {"pairs_memo": 0, "pairs_priced": 0, "splits_bounded": 0, "splits_candidate": 0, "splits_checked": 0,
-                         "splits_priced": 0}
+        self.store = _STORES.get(self.costs_)
+        if self.store is None:
+            self.store = _STORES[self.costs_] = SetStore(self.K)
+        self.counters = {"pairs_priced": 0, "splits_bounded": 0, "splits_candidate": 0, "splits_checked": 0,
+                         "splits_priced": 0, "set_requests": 0}
+        self._kernel_counters = np.zeros(len(kern.COUNTERS), dtype=np.int64)
+        self._kept = KEPT_SPLITS
+        self.quota = REQUEST_QUOTA
+        p_ss, p_hs = self.costs_.pair_bounds()
+        dwell = problem.oracle.dwell_j
+        budget = np.full(self.N, np.inf) if self.penalty is None else np.asarray(self.penalty.budget, dtype=float)
+        self._fixed = (np.ascontiguousarray(p_ss, dtype=float), np.ascontiguousarray(p_hs, dtype=float),
+                       np.zeros(1) if dwell is None else np.ascontiguousarray(dwell, dtype=float), dwell is not None,
+                       budget, 0.0 if self.penalty is None else self.penalty.charge,
+                       0.0 if self.penalty is None else self.penalty.weight)
 
     @contextmanager
     def on_bounds(self):
@@ -175,29 +200,116 @@ class OraclePricer:
         return bool(np.all(top <= u + 1e-9 * np.maximum(1.0, np.abs(u))))
 
     def stats(self) -> dict:
-        return {**self.counters, **{k: v - self._start.get(k, 0) for k, v in self.costs_.counters.items()}}
+        own = dict(self.counters)
+        for name, v in zip(kern.COUNTERS, self._kernel_counters.tolist()):
+            own[name] += v
+        return {**own, **{k: v - self._start.get(k, 0) for k, v in self.costs_.counters.items()}}
+
+    #: :meth:`descend` serves the exact level (:class:`~mes_bench.solvers.coalition_br.run.Run` asks)
+    compiled = True
 
     def price(self, I, J, sets, cost):
-        """Gain and best split ``(set_i, set_j)`` of each pair (see the class docstring).
-
-        At the exact level the answer of a pair is a function of its two robots and their
-        two sets alone (``cost`` holds their exact energies), so it is memoised by
-        ``(i, j, set_i, set_j)`` per route oracle (:data:`_PAIR_MEMOS`): restarts, kicks and later
-        solves on the same oracle revisit pair states.
-        """
+        """Gain and best split ``(set_i, set_j)`` of each pair (see the class docstring): no gain and the
+        pair's own sets where no split is cheaper."""
         if self.level != "exact":
             return self._price(I, J, sets, cost)
-        n = len(I)
-        keys = [(int(i), int(j), sets[i], sets[j]) for i, j in zip(I, J)]
-        memo = self._pair_memo
-        miss = np.array([k for k in range(n) if keys[k] not in memo], dtype=np.int64)
-        self.counters["pairs_memo"] += n - len(miss)
-        if len(miss):
-            g, a, b = self._price(np.asarray(I)[miss], np.asarray(J)[miss], sets, cost)
-            for q, k in enumerate(miss.tolist()):
-                memo[keys[k]] = (float(g[q]), a[q], b[q])
-        gain = np.array([memo[key][0] for key in keys]) if n else np.zeros(0)
-        return gain, objects([memo[key][1] for key in keys]), objects([memo[key][2] for key in keys])
+        I, J = np.asarray(I, dtype=np.int64), np.asarray(J, dtype=np.int64)
+        gain, mask = np.zeros(len(I)), np.zeros(len(I), dtype=np.int64)
+        self.descend(I, J, sets, np.asarray(cost, dtype=float), gain, mask, np.ones(len(I), dtype=bool), 0, 0)
+        split_a, split_b = objects(list(sets[I])), objects(list(sets[J]))
+        for k in np.flatnonzero(gain > 0).tolist():
+            split_a[k], split_b[k] = split_of(tuple(sorted(sets[I[k]] + sets[J[k]])), int(mask[k]))
+        return gain, split_a, split_b
+
+    def matrix(self, sets) -> tuple[np.ndarray, np.ndarray]:
+        """The sets as the kernels hold them: ``(N, m_max)`` sorted sensors, ``-1`` padded, and their sizes."""
+        S = np.full((len(sets), self.K), -1, dtype=np.int64)
+        cnt = np.array([len(t) for t in sets], dtype=np.int64)
+        for r, t in enumerate(sets):
+            S[r, :len(t)] = t
+        return S, cnt
+
+    def descend(self, I, J, sets, cost, gain, mask, dirty, moves_left, chunk, logs=None) -> tuple[int, int]:
+        """At most ``chunk`` moves of the exact pair descent, in place (:func:`~.oracle_kernel.oracle_descend`
+        with the requests answered in between); returns ``(moves, code)``: ``CONVERGED``, ``MOVES_SPENT`` or
+        ``CHUNK_SPENT``.
+
+        ``gain`` and ``mask`` hold each pair's gain and best split (a mask over its pool), valid where
+        ``dirty`` is false; ``sets`` and ``cost`` (penalised) are updated move by move, so a
+        :class:`Stopped` raised while sets are priced (the clock is checked before each batch, and
+        between pool-bound chunks of about :data:`POOL_CHUNK_WORK` steps) leaves the plan reached.
+        ``logs``: four arrays of at least ``chunk`` entries for the moves (robots and new costs).
+        """
+        S, cnt = self.matrix(sets)
+        P = len(I)
+        if logs is None:
+            logs = [np.empty(max(1, chunk), dtype=np.int64), np.empty(max(1, chunk), dtype=np.int64),
+                    np.empty(max(1, chunk)), np.empty(max(1, chunk))]
+        cmask = np.empty((P, self._kept), dtype=np.int64)
+        ctot = np.empty((P, self._kept))
+        cn = np.full(P, -1, dtype=np.int64)
+        ctrunc = np.full(P, np.inf)
+        cq = np.zeros(P, dtype=np.int64)
+        rkeys = np.empty((REQUEST_ROWS, 2 * (self.K + 1)), dtype=np.int64)
+        rbest = np.empty(REQUEST_ROWS)
+        rn = np.zeros(1, dtype=np.int64)
+        st = self.store
+        moves = 0
+        while True:
+            rn[0] = 0
+            n, code = kern.oracle_descend(
+                I, J, S, cnt, cost, gain, mask, dirty, cmask, ctot, cn, ctrunc, cq, st.keys, st.lbd, st.energy,
+                *self._fixed, self.K, GAIN_TOL, moves_left - moves, chunk - moves, POOL_CHUNK_WORK, self.quota,
+                rkeys, rbest, rn, logs[0][moves:], logs[1][moves:], logs[2][moves:], logs[3][moves:],
+                self._kernel_counters)
+            for r in {int(x) for x in logs[0][moves:moves + n]} | {int(x) for x in logs[1][moves:moves + n]}:
+                sets[r] = tuple(int(s) for s in S[r, :cnt[r]])
+            moves += n
+            if code == kern.REQUESTS:
+                try:
+                    self._answer(rkeys[:rn[0]], rbest[:rn[0]])
+                except Stopped:
+                    raise Stopped(moves) from None  # the moves made so far: the caller traces them
+            elif code == kern.WORK_SPENT:
+                if self.deadline is not None and self.deadline.expired():
+                    raise Stopped(moves)
+            elif code == kern.OVERFLOW:  # a search needs more kept splits: widen, and bound the dirty pairs again
+                self._kept *= 2
+                cmask = np.empty((P, self._kept), dtype=np.int64)
+                ctot = np.empty((P, self._kept))
+                cn[:] = -1
+            else:
+                return moves, code
+
+    def _answer(self, rows, best) -> None:
+        """Settle the requested splits as the Python search did and store what was learnt: both sides'
+        ordering bounds (the exact energy where known), then the exact energies of the splits whose
+        penalised bounds are not above the pair's best cost, in slices of :data:`ENERGY_SLICE` sets with
+        the clock checked before each (a cold oracle plans segments here)."""
+        if self.deadline is not None and self.deadline.expired():
+            raise Stopped
+        sc, W = self.costs_, self.K + 1
+        rows = rows.tolist()
+        keys = {}
+        for row in rows:
+            for at in (0, W):
+                keys.setdefault((row[at], tuple(s for s in row[at + 1:at + W] if s >= 0)), row[at:at + W])
+        self.counters["set_requests"] += len(keys)
+        order = list(keys)
+        lbd = dict(zip(order, sc.ordering_bound(order).tolist()))
+        sides = [((row[0], tuple(s for s in row[1:W] if s >= 0)), (row[W], tuple(s for s in row[W + 1:] if s >= 0)))
+                 for row in rows]
+        pen = self._pen(np.array([[lbd[a], lbd[b]] for a, b in sides]), np.array([[a[0], b[0]] for a, b in sides]))
+        live = pen.sum(axis=1) <= best
+        need = list(dict.fromkeys(k for (a, b), ok in zip(sides, live.tolist()) if ok for k in (a, b)
+                                  if not sc.known(k)))
+        for at in range(0, len(need), ENERGY_SLICE):
+            if at and self.deadline is not None and self.deadline.expired():
+                raise Stopped
+            sc.energy(need[at:at + ENERGY_SLICE])
+        energy = np.array([sc.energy_of(k) if sc.known(k) else np.nan for k in order])
+        self.store.put(np.array([keys[k] for k in order], dtype=np.int64),
+                       np.where(np.isnan(energy), [lbd[k] for k in order], energy), energy)
 
     def _price(self, I, J, sets, cost):
         n = len(I)
@@ -210,7 +322,6 @@ class OraclePricer:
         by_p: dict[int, list[int]] = {}
         for k, pool in enumerate(pools):
             by_p.setdefault(len(pool), []).append(k)
-        work = []  # exact level: (k, candidate masks by bound, their bounds)
         for p, rows in by_p.items():
             if p == 0:
                 continue
@@ -224,21 +335,11 @@ class OraclePricer:
             masks = np.flatnonzero((pop <= self.K) & (p - pop <= self.K))
             tot = lbi[:, masks] + lbj[:, full ^ masks]                     # (B, splits)
             self.counters["splits_bounded"] += tot.size
-            if self.level == "bounds":
-                best = np.argmin(tot, axis=1)
-                c = tot[np.arange(len(rows)), best]
-                gain[rows] = cost[I[rows]] + cost[J[rows]] - c
-                for b, k in enumerate(rows):
-                    split_a[k], split_b[k] = split_of(pools[k], int(masks[best[b]]))
-                continue
-            cur = cost[I[rows]] + cost[J[rows]]
+            best = np.argmin(tot, axis=1)
+            c = tot[np.arange(len(rows)), best]
+            gain[rows] = cost[I[rows]] + cost[J[rows]] - c
             for b, k in enumerate(rows):
-                sel = np.flatnonzero(tot[b] < cur[b])
-                if len(sel):
-                    by = sel[np.lexsort((sel, tot[b, sel]))]
-                    work.append((int(k), masks[by], tot[b, by]))
-        if work:
-            self._exact_splits(work, pools, I, J, cost, gain, split_a, split_b)
+                split_a[k], split_b[k] = split_of(pools[k], int(masks[best[b]]))
         return gain, split_a, split_b
 
     def _pool_bounds(self, P, robots) -> np.ndarray:
@@ -253,69 +354,3 @@ class OraclePricer:
                 raise Stopped
             out[a:a + step] = self.costs_.pool_bounds(P[a:a + step], robots[a:a + step])
         return out
-
-    def _exact_splits(self, work, pools, I, J, cost, gain, split_a, split_b) -> None:
-        """The exact best split of each pair in ``work``, in rounds of batched bounds and energies."""
-        sc = self.costs_
-        best_val = {k: float(cost[I[k]] + cost[J[k]]) for k, _, _ in work}
-        best_mask: dict[int, int | None] = {k: None for k, _, _ in work}
-        pos = {k: 0 for k, _, _ in work}
-        self.counters["splits_candidate"] += sum(len(m) for _, m, _ in work)
-
-        def sides(k, m):
-            a, b = split_of(pools[k], m)
-            return (int(I[k]), a), (int(J[k]), b)
-
-        open_ = list(work)
-        chunk = 1
-        while open_:
-            if self.deadline is not None and self.deadline.expired():
-                raise Stopped  # a cold oracle plans segments here: the clock is checked per round
-            batch = []  # (k, mask, key_a, key_b)
-            for k, masks, tots in open_:
-                start = pos[k]
-                stop = min(len(masks), start + chunk)
-                for q in range(start, stop):
-                    if tots[q] > best_val[k]:
-                        stop = q
-                        break
-                    batch.append((k, int(masks[q]), *sides(k, int(masks[q]))))
-                pos[k] = stop
-            if batch:
-                keys = [x for _, _, ka, kb in batch for x in (ka, kb)]
-                lbd = self._pen(sc.ordering_bound(keys), np.array([r for r, _ in keys])).reshape(-1, 2).sum(axis=1)
-                self.counters["splits_checked"] += len(batch)
-                live = [q for q, (k, _, _, _) in enumerate(batch) if lbd[q] <= best_val[k]]
-                need = [x for q in live for x in batch[q][2:]]
-                # a cold oracle plans segments here: in slices, the clock checked between them
-                for at in range(0, len(need), ENERGY_SLICE):
-                    if at and self.deadline is not None and self.deadline.expired():
-                        raise Stopped
-                    sc.energy(need[at:at + ENERGY_SLICE])
-                cost_of = None  # budgets: each live split's cost, its two sides penalised at once
-                if self.penalty is not None:
-                    both = self.penalty(np.array([sc.energy_of(x) for x in need], dtype=float),
-                                        np.array([r for r, _ in need], dtype=np.int64))
-                    cost_of = dict(zip(live, (both[0::2] + both[1::2]).tolist()))
-                for q, (k, m, ka, kb) in enumerate(batch):
-                    if lbd[q] > best_val[k]:
-                        continue
-                    self.counters["splits_priced"] += 1
-                    val = sc.energy_of(ka) + sc.energy_of(kb) if cost_of is None else cost_of[q]
-                    bm = best_mask[k]
-                    if val < best_val[k] or (val == best_val[k] and bm is not None and m < bm):
-                        best_val[k], best_mask[k] = val, m
-            still = []
-            for item in open_:
-                k, masks, tots = item
-                if pos[k] < len(masks) and tots[pos[k]] <= best_val[k]:
-                    still.append(item)
-            open_ = still
-            chunk *= 2
-        for k, _, _ in work:
-            m = best_mask[k]
-            if m is None:
-                continue
-            (_, a), (_, b) = sides(k, m)
-            gain[k] = float(cost[I[k]] + cost[J[k]]) - best_val[k]
-            split_a[k], split_b[k] = a, b

@@ -74,11 +74,14 @@ class Run:
                     "moves": 0, "presolve_moves": self.presolve_moves, "status": self.status, "converged_at": 0,
                     "kicks": 0, "accepted": 0, "ruin": self.ruin_info}
         try:
-            state = (sets, cost, *pricer.price(self.I, self.J, sets, cost)) if self.status == "converged" else None
-            if state is not None:
-                state = self._descend(pricer, *state)
-            else:
+            if self.status != "converged":
                 state = (sets, cost)
+            elif self._compiled(pricer):  # every pair is searched by the kernel's first call
+                P = len(self.I)
+                state = self._descend(pricer, sets, cost, np.zeros(P), np.zeros(P, dtype=np.int64),
+                                      np.zeros(P, dtype=np.int64), touched=robots)
+            else:
+                state = self._descend(pricer, sets, cost, *pricer.price(self.I, self.J, sets, cost))
         except Stopped:  # moves apply in place, so (sets, cost) is the plan reached so far
             self.status = "time_limit"
             state = (sets, cost)
@@ -127,9 +130,19 @@ class Run:
         cost[group] = pricer.costs(sets[group], np.array(group))
         return group
 
+    @staticmethod
+    def _compiled(pricer) -> bool:
+        """Whether ``pricer`` descends compiled at its current level (the oracle pricer's exact level)."""
+        return getattr(pricer, "compiled", False) and pricer.level == "exact"
+
     def _descend(self, pricer, sets, cost, gain, split_a, split_b, touched=None, floor=math.inf, record=True):
-        """Best-improvement pair moves until no pair improves (or a limit); updates in place."""
+        """Best-improvement pair moves until no pair improves (or a limit); updates in place.
+
+        With the compiled oracle pricer, ``split_a`` holds each pair's best split as a mask over its pool
+        (``split_b`` is unused), as :meth:`~mes_bench.solvers.coalition_br.oracle.OraclePricer.descend` keeps it."""
         I, J = self.I, self.J
+        if self._compiled(pricer):
+            return self._descend_oracle(pricer, sets, cost, gain, split_a, split_b, touched, floor, record)
         if touched is not None:  # the pairs with a robot in touched
             hit = np.flatnonzero(self.incidence[touched].any(axis=0))
             gain[hit], split_a[hit], split_b[hit] = pricer.price(I[hit], J[hit], sets, cost)
@@ -176,8 +189,7 @@ class Run:
         """
         I, J = np.asarray(self.I, dtype=np.int64), np.asarray(self.J, dtype=np.int64)
         look = pricer.lookup()
-        logs = [np.empty(TABLE_CHUNK, dtype=np.int64), np.empty(TABLE_CHUNK, dtype=np.int64),
-                np.empty(TABLE_CHUNK), np.empty(TABLE_CHUNK)]
+        logs = self._logs()
         moves = 0
         while len(I):
             if self._next_move(gain, cost, moves) is None:
@@ -186,19 +198,59 @@ class Run:
             n, code = table_descend(I, J, sets, cost, gain, split_a, split_b, *look, self.K, self.M, GAIN_TOL,
                                      self.max_moves - moves, TABLE_CHUNK, *logs)
             moves += n
-            if record:
-                self.moves += n
-                for q in range(n):
-                    before[logs[0][q]], before[logs[1][q]] = logs[2][q], logs[3][q]
-                    self.trace.append(min(floor, float(before.sum())))  # the run's best plan so far
-            else:
-                self.presolve_moves += n
-            if code == 0:
-                break
-            if code == 1:
-                self.status = "max_iter"
+            if self._chunk_done(n, code, logs, before, floor, record):
                 break
         return sets, cost, gain, split_a, split_b
+
+    def _descend_oracle(self, pricer, sets, cost, gain, mask, spare, touched, floor, record):
+        """:meth:`_descend` through the oracle pricer's compiled descent: the same moves in the same order.
+
+        The pairs with a robot in ``touched`` are searched first (all of them at a run's start); the
+        clock is checked between chunks of :data:`TABLE_CHUNK` moves and, inside the pricer, before each
+        batch of sets it prices (:class:`Stopped`: the moves made so far stay applied)."""
+        I, J = np.asarray(self.I, dtype=np.int64), np.asarray(self.J, dtype=np.int64)
+        dirty = np.zeros(len(I), dtype=bool) if touched is None else self.incidence[touched].any(axis=0)
+        logs = self._logs()
+        moves = 0
+        while len(I):
+            before = cost.copy()
+            try:
+                n, code = pricer.descend(I, J, sets, cost, gain, mask, dirty, self.max_moves - moves, TABLE_CHUNK,
+                                         logs)
+            except Stopped as stop:  # the moves made before it are traced as the Python loop traced them
+                self._record(stop.args[0] if stop.args else 0, logs, before, floor, record)
+                raise
+            moves += n
+            if self._chunk_done(n, code, logs, before, floor, record):
+                break
+            if self.deadline.expired():
+                self.status = "time_limit"
+                break
+        return sets, cost, gain, mask, spare
+
+    @staticmethod
+    def _logs() -> list[np.ndarray]:
+        """The compiled descents' move log: the pair's robots and their new costs, :data:`TABLE_CHUNK` moves."""
+        return [np.empty(TABLE_CHUNK, dtype=np.int64), np.empty(TABLE_CHUNK, dtype=np.int64),
+                np.empty(TABLE_CHUNK), np.empty(TABLE_CHUNK)]
+
+    def _chunk_done(self, n, code, logs, before, floor, record) -> bool:
+        """Trace a compiled chunk's ``n`` moves; whether the descent ends there (code 0: no pair gains; 1:
+        ``max_moves`` spent, the status says so)."""
+        self._record(n, logs, before, floor, record)
+        if code == 1:
+            self.status = "max_iter"
+        return code in (0, 1)
+
+    def _record(self, n, logs, before, floor, record) -> None:
+        """Count ``n`` logged moves and trace each (``before``: the costs before them), as the Python loop does."""
+        if record:
+            self.moves += n
+            for q in range(n):
+                before[logs[0][q]], before[logs[1][q]] = logs[2][q], logs[3][q]
+                self.trace.append(min(floor, float(before.sum())))  # the run's best plan so far
+        else:
+            self.presolve_moves += n
 
 
 def projection(restarts: int, deadline: Deadline, kept: list):

@@ -18,6 +18,8 @@ from mes_bench.solving.stop import Deadline
 from mes_bench.solvers import _ruin
 from mes_bench.solvers.coalition_br.common import GAIN_TOL, neighbour_pairs, pair_layout
 from mes_bench.solvers.coalition_br.oracle import OraclePricer
+from mes_bench.solvers.coalition_br.oracle_kernel import warmup as oracle_warmup
+from mes_bench.solvers.coalition_br.store import warmup as store_warmup
 from mes_bench.solvers.coalition_br.params import Params
 from mes_bench.solvers.coalition_br.run import Run, projection
 from mes_bench.solvers.coalition_br.table import TABLE_MAX_SENSORS, TablePricer, table_descend, table_price
@@ -95,7 +97,9 @@ class CoalitionBR(SolverBase):
 
     @classmethod
     def warmup(cls) -> None:
-        warmup_kernels()  # the compiled pool bounds of the oracle pricer
+        warmup_kernels()  # the compiled pool bounds of the oracle pricer, its store and its descent
+        store_warmup()
+        oracle_warmup()
         _ruin.warmup()
         z = np.zeros(1, dtype=np.int64)  # the table pricer's kernels, both lookups
         for dense in (True, False):

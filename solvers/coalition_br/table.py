@@ -8,6 +8,7 @@ from numba import njit
 
 from mes_bench.problem import Problem
 from mes_bench.routes.budgets import Penalty
+from mes_bench.solvers.coalition_br.common import next_move
 
 #: Most sensors of table mode (sensor sets as 64-bit masks).
 TABLE_MAX_SENSORS = 62
@@ -170,19 +171,9 @@ def table_descend(I, J, masks, cost, gain, out_a, out_b, E, is_dense, dense, srt
     P = len(I)
     n = 0
     while P > 0:
-        k = 0
-        for q in range(1, P):
-            if gain[q] > gain[k]:
-                k = q
-        tot = 0.0
-        for r in range(len(cost)):
-            tot += cost[r]
-        if gain[k] <= tol * max(1.0, tot):
-            return n, 0
-        if n >= moves_left:
-            return n, 1
-        if n >= chunk:
-            return n, 2
+        k, code = next_move(gain, cost, tol, n, moves_left, chunk)
+        if code >= 0:
+            return n, code
         i, j = I[k], J[k]
         masks[i], masks[j] = out_a[k], out_b[k]
         cost[i] = E[i, _table_id(masks[i], is_dense, dense, srt, order)]

@@ -158,3 +158,67 @@ def test_tour_lower_bounds_plan_nothing_never_exceed_and_are_exact_once_planned(
     lower2, exact2 = oracle.trusted_tour_lower_bounds(robot, seqs)
     assert exact2.all()
     np.testing.assert_array_equal(lower2, energy)
+
+
+def _numpy_triples(seqs, M):
+    """:func:`sequence_triples` in numpy (the form the compiled one replaced), kept as the reference."""
+    seqs = np.asarray(seqs, dtype=np.int64)
+    n, m_max = seqs.shape
+    H, NONE = M, M + 1
+    k = (seqs >= 0).sum(axis=1)
+    nodes = np.full((n, m_max + 3), NONE, dtype=np.int64)
+    nodes[:, 0] = H
+    nodes[:, 1:m_max + 1] = np.where(seqs >= 0, seqs, NONE)
+    nodes[np.arange(n), k + 1] = H
+    j = np.arange(m_max + 1)
+    triples = np.stack([nodes[:, j], nodes[:, j + 1], nodes[:, j + 2]], axis=-1)
+    valid = (j[None, :] <= k[:, None]) & (k[:, None] > 0)
+    triples[~valid] = NONE
+    return triples, valid
+
+
+def _numpy_keys(robot, a, b, c, M):
+    """:meth:`SegmentMemo.keys`' kinds and indices in numpy (the replaced form), the reference."""
+    H = M
+    kind = np.where(a == H, 1, np.where(b == H, 3, np.where(c == H, 2, 0)))
+    idx = np.where(kind == 0, (a * M + b) * M + c,
+                   np.where(kind == 1, (robot * M + b) * (M + 1) + c,
+                            np.where(kind == 2, (robot * M + a) * M + b, robot * M + a)))
+    return kind, idx
+
+
+def test_compiled_triples_keys_and_lookups_are_the_numpy_forms():
+    """The compiled segment triples, memo keys and dense lookups give exactly what the numpy forms gave:
+    every shape of sequence (empty, full, padded) over several widths, every kind of triple, stored and
+    unstored entries, and tables not made yet (``nan``)."""
+    rng = np.random.default_rng(11)
+    for M, width in ((5, 3), (9, 5), (12, 8)):
+        seqs = np.full((300, width), -1, dtype=np.int64)
+        for r in range(300):
+            k = int(rng.integers(0, width + 1))
+            seqs[r, :k] = rng.choice(M, size=k, replace=False)
+        got, want = sequence_triples(seqs, M), _numpy_triples(seqs, M)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        N = 4
+        memo = SegmentMemo(N, M)
+        triples, valid = got
+        codes = triples[valid]
+        robot = rng.integers(0, N, size=len(codes))
+        kind, idx = memo.keys(robot, codes[:, 0], codes[:, 1], codes[:, 2])
+        wk, wi = _numpy_keys(robot, codes[:, 0], codes[:, 1], codes[:, 2], M)
+        assert np.array_equal(kind, wk) and np.array_equal(idx, wi)
+        assert set(kind.tolist()) == {0, 1, 2, 3}
+        assert np.isnan(memo.get(kind, idx)).all()                       # no table made yet
+        first, _ = memo.distinct(kind, idx)
+        some = first[rng.random(len(first)) < 0.5]
+        some = some[kind[some] != 2]                                    # the "last" table stays unmade
+        memo.set(kind[some], idx[some], rng.random(len(some)))
+        stored = {(int(k), int(i)): v for k, i, v in zip(kind[some], idx[some], memo.get(kind[some], idx[some]))}
+        out = memo.get(kind, idx)
+        for q, (k, i) in enumerate(zip(kind.tolist(), idx.tolist())):
+            assert out[q] == stored[(k, i)] if (k, i) in stored else np.isnan(out[q])
+        loop = np.empty(len(idx))                                        # the per-kind path, table by table
+        for k, table in enumerate(memo.tables):
+            sel = kind == k
+            loop[sel] = table.get(idx[sel])
+        np.testing.assert_array_equal(out, loop)

@@ -324,22 +324,22 @@ def test_info_says_which_parameters_were_used_and_where_each_came_from():
     json.dumps(sol.info)                                                           # it goes into results.csv
 
 
-def test_pair_resplits_are_shared_by_the_solves_of_one_oracle_and_change_no_plan():
-    """The exact best re-split of a pair is memoised per route oracle: a second solve on the same
-    oracle finds pair states already priced (memo hits it could not have alone) and returns the
+def test_the_set_store_is_shared_by_the_solves_of_one_oracle_and_changes_no_plan():
+    """The compiled store of set costs lives per route oracle: a second solve on the same oracle asks
+    :class:`SetCosts` for fewer sets (the store already holds what the first priced) and returns the
     same plan as a solve on a fresh oracle of the same instance."""
-    from mes_bench.solvers.coalition_br.oracle import _PAIR_MEMOS
+    from mes_bench.solvers.coalition_br.oracle import _STORES
 
     shared = small_problem(6, 14, 3, seed=3, table=False)
     solver = get_solver("coalition-br", actions="oracle")
     budget = Budget(time_limit_s=60)
-    solver.solve(shared, seed=0, budget=budget)
-    memo = _PAIR_MEMOS[shared.oracle.set_costs]
-    assert memo  # filled by the first solve
+    first = solver.solve(shared, seed=0, budget=budget)
+    store = _STORES[shared.oracle.set_costs]
+    assert store.size > 0 and first.info["set_requests"] > 0  # filled by the first solve
     second = solver.solve(shared, seed=1, budget=budget)
     fresh = solver.solve(small_problem(6, 14, 3, seed=3, table=False), seed=1, budget=budget)
     assert second.tours == fresh.tours and second.energy_j == fresh.energy_j
-    assert second.info["pairs_memo"] > fresh.info["pairs_memo"]
+    assert second.info["set_requests"] < fresh.info["set_requests"]
 
 
 def test_runs_from_the_nearest_start_follow_the_option_the_limit_and_the_restarts():
