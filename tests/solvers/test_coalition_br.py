@@ -342,6 +342,23 @@ def test_the_set_store_is_shared_by_the_solves_of_one_oracle_and_changes_no_plan
     assert second.info["set_requests"] < fresh.info["set_requests"]
 
 
+def test_the_request_quota_changes_the_work_not_the_plan(monkeypatch):
+    """A pending pair's first round of requests (REQUEST_QUOTA) sets how many sets are priced, never the plan:
+    one split at a time and every candidate at once give the same tours, energy and trace."""
+    from mes_bench.solvers.coalition_br import oracle as cbo
+
+    out = {}
+    for quota in (1, 1 << 20):
+        monkeypatch.setattr(cbo, "REQUEST_QUOTA", quota)
+        sol = get_solver("coalition-br", actions="oracle", restarts=2).solve(
+            small_problem(6, 14, 3, seed=5, table=False), seed=0, budget=Budget(time_limit_s=60))
+        out[quota] = sol
+    a, b = out.values()
+    assert a.tours == b.tours and a.energy_j == b.energy_j
+    np.testing.assert_array_equal(a.trace_energy, b.trace_energy)
+    assert a.info["set_requests"] < b.info["set_requests"]
+
+
 def test_runs_from_the_nearest_start_follow_the_option_the_limit_and_the_restarts():
     """``ruin_runs = "auto"``: up to MAX_RUNS under a limit (each on the time left), one without a limit
     or with random restarts; a given number as given; bad values refused."""
