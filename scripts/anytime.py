@@ -134,6 +134,13 @@ def _pct(x: float) -> str:
     return "-" if not math.isfinite(x) else f"{100 * x:.2f}%"
 
 
+def _rank(solver: str) -> tuple[int, bool]:
+    """A solver's place in the report: the order of :data:`SOLVERS` (a derived row such as
+    ``branch-price (trace)`` after its solver), whatever order a run added the rows in."""
+    base = solver.split(" (")[0]
+    return (SOLVERS.index(base) if base in SOLVERS else len(SOLVERS), base != solver)
+
+
 def report(rows, out: Path, header: str) -> Path:
     import matplotlib
 
@@ -141,6 +148,7 @@ def report(rows, out: Path, header: str) -> Path:
     import matplotlib.pyplot as plt
 
     budgets = sorted({r["budget_s"] for r in rows if r["source"] == "run"})
+    rows = sorted(rows, key=lambda r: _rank(r["solver"]))  # stable: each solver's rows keep their order
     solvers = list(dict.fromkeys(r["solver"] for r in rows))
     instances = list(dict.fromkeys(r["instance"] for r in rows))
     gap = {}
