@@ -3,7 +3,9 @@
 Usage: ``python scripts/tune_ruin.py [--budget 10] [--seeds 3] [--quick] > docs/ruin-tuning.md`` (the
 temperatures, one run) and ``python scripts/tune_ruin.py --runs [...] > docs/ruin-runs.md`` (the seconds
 per sensor of one of the independent runs the clock could be split into equally; measured, the split
-did not beat one run on the test families, and the default runs on the time left instead).
+did not beat one run on the test families, and the default runs on the time left instead), and
+``python scripts/tune_ruin.py --removal [...] > docs/ruin-removal.md`` (the removal sizes ``ruin_q`` and
+the ruin stage's share of the time).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -50,6 +52,10 @@ FIXED = {"ruin_chains": 1, "ruin_share": 0.8, "ruin_fill": True, "ruin_steps": 2
 #: ``--runs``: seconds per sensor of one run (``None``: one run, the clock not split), the temperatures
 #: at their defaults
 RUN_S = (None, 1 / 40, 1 / 60, 1 / 80, 1 / 120, 1 / 160)
+#: ``--removal``: how many sensors a ruin removes (``ruin_q``, drawn from the range) and the share of the time
+#: the ruin stage takes (``ruin_share``), every other option at its default
+Q = ((3, 10), (5, 15), (8, 25))
+SHARE = (0.6, 0.8, 0.95)
 OLD = {"ruin_chains": 4, "ruin_share": 0.5, "ruin_fill": False, "ruin_steps": 400, "ruin_t0": 0.4, "ruin_t1": 0.008}
 
 
@@ -124,6 +130,43 @@ def tune_runs(args, train, test, seeds) -> int:
     return 0
 
 
+def tune_removal(args, train, test, seeds) -> int:
+    grid = list(itertools.product(Q, SHARE))[:1 if args.quick else None]
+    ruin = get_solver("coalition-rr").params.ruin
+    current = (tuple(ruin.q), float(ruin.share))
+    print("# coalition-rr's removal sizes and ruin share: chosen on some families, reported on the others\n")
+    print(f"Written by `python scripts/tune_ruin.py --removal --budget {args.budget:g} --seeds {seeds}` at commit "
+          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
+          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
+          f"`coalition-rr`'s default (temperatures: `docs/ruin-tuning.md`; runs on the time left).\n")
+    print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
+    print(f"- test families: {', '.join(TEST)} ({', '.join(i.name for i, _ in test)})")
+    print(f"- grid: `ruin_q` in {[list(q) for q in Q]}, `ruin_share` in {list(SHARE)}; the defaults before: "
+          f"`ruin_q = {list(current[0])}`, `ruin_share = {current[1]:g}`\n")
+    print("## Training\n")
+    print("| setting | median gap | worst gap | median wall (s) |")
+    print("|---|---|---|---|")
+    scores = []
+    for q, share in grid:
+        gaps, walls = measure(train, {"ruin_q": q, "ruin_share": share}, seeds, args.budget)
+        scores.append(((float(np.median(gaps)), float(gaps.max())), (q, share)))
+        print(row(f"q {q[0]}-{q[1]}, share {share:g}" + (" (the defaults)" if (q, share) == current else ""),
+                  gaps, walls), flush=True)
+    (_, (q, share)) = min(scores)
+    print(f"\nChosen: `ruin_q = {list(q)}`, `ruin_share = {share:g}` (lowest median training gap; ties: the lower "
+          f"worst gap).\n")
+    print("## Test (families that took no part in the choice)\n")
+    print("| setting | median gap | worst gap | median wall (s) |")
+    print("|---|---|---|---|")
+    rows = [(f"chosen (q {q[0]}-{q[1]}, share {share:g})", (q, share))]
+    if (q, share) != current:
+        rows.append((f"the defaults before (q {current[0][0]}-{current[0][1]}, share {current[1]:g})", current))
+    for label, setting in rows:
+        gaps, walls = measure(test, {"ruin_q": setting[0], "ruin_share": setting[1]}, seeds, args.budget)
+        print(row(label, gaps, walls), flush=True)
+    return 0
+
+
 def row(label, gaps, walls):
     return f"| {label} | {np.median(gaps):.2f}% | {gaps.max():.2f}% | {np.median(walls):.1f} |"
 
@@ -134,6 +177,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3, help="seeds per instance (default 3)")
     ap.add_argument("--quick", action="store_true", help="one seed and the first grid point only (a smoke run)")
     ap.add_argument("--runs", action="store_true", help="tune the length of a run of an equal split instead")
+    ap.add_argument("--removal", action="store_true", help="tune the removal sizes and the ruin share instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds
@@ -142,6 +186,8 @@ def main(argv=None) -> int:
     train, test = instances(TRAIN, lib), instances(TEST, lib)
     if args.runs:
         return tune_runs(args, train, test, seeds)
+    if args.removal:
+        return tune_removal(args, train, test, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
     print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
           f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
