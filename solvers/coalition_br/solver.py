@@ -25,15 +25,18 @@ from mes_bench.solvers.coalition_br.run import Run, projection
 from mes_bench.solvers.coalition_br.table import TABLE_MAX_SENSORS, TablePricer, table_descend, table_price
 
 
-#: Where each option's default comes from (``info["parameters_from"]``): the ruin stage's temperatures and
-#: share were chosen by a committed script on some library families and checked on the others; the rest
+#: Where each option's default comes from (``info["parameters_from"]``): the ruin stage's temperatures,
+#: share and removal sizes were chosen by a committed script on some library families and checked on the
+#: others; the rest
 #: are the solver's own defaults, not tuned on an instance.
 PARAMETER_SOURCES = {
     "ruin_t0": "scripts/tune_ruin.py (tuned on clustered, uniform, heavy, light; checked on depot, ring, tight, "
                "long: docs/ruin-tuning.md)",
     "ruin_t1": "scripts/tune_ruin.py (as ruin_t0)",
     "ruin_share": "docs/coalition-br.md, one chain that fills the clock (measured on clustered_67x200, "
-                  "uniform_67x200: training families)",
+                  "uniform_67x200: training families); scripts/tune_ruin.py --removal with ruin_q (the training "
+                  "families' choice lost on the test families: docs/ruin-removal.md)",
+    "ruin_q": "scripts/tune_ruin.py --removal (as ruin_share: docs/ruin-removal.md)",
     "ruin_fill": "docs/coalition-br.md (as ruin_share)",
     "ruin_runs": "docs/coalition-br.md: runs on the time left (an equal split, tuned by scripts/tune_ruin.py --runs "
                  "on clustered, uniform, heavy, light, did not beat one run on depot, ring, tight, long: docs/ruin-runs.md)",

@@ -321,6 +321,7 @@ def test_info_says_which_parameters_were_used_and_where_each_came_from():
     assert params["ruin_t1"] == 0.01 and params["presolve"] == "ruin" and params["ruin_q"] == [5, 15]
     assert source["ruin_t1"] == "given" and source["presolve"] == "given"       # coalition-rr's preset sets it
     assert "scripts/tune_ruin.py" in source["ruin_t0"] and source["kicks"] == "default"
+    assert "docs/ruin-removal.md" in source["ruin_q"]                              # tuned, and where
     json.dumps(sol.info)                                                           # it goes into results.csv
 
 
