@@ -33,6 +33,8 @@ import numpy as np
 
 from numba import njit
 
+from mes_bench.routes.budgets import penalised
+
 
 @njit(cache=True, nogil=True)
 def _tour_cost(D, H, r, tour, n):  # pragma: no cover - compiled
@@ -62,12 +64,6 @@ def _cheapest_insertion(D, H, r, tour, n, s):  # pragma: no cover - compiled
     return bd, bp
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _pen(c, b, charge, w):  # pragma: no cover - compiled
-    """A tour's cost with its robot's budget ``b`` (:class:`~mes_bench.routes.budgets.Penalty`'s rule)."""
-    return c + charge + w * (c - b) if c > b else c
-
-
 @njit(cache=True, nogil=True)
 def _total(rcost, B, charge, w, budgeted):  # pragma: no cover - compiled
     """The plan's cost: the tours' sum, each penalised over its budget when ``budgeted``."""
@@ -75,7 +71,7 @@ def _total(rcost, B, charge, w, budgeted):  # pragma: no cover - compiled
         return rcost.sum()
     t = 0.0
     for r in range(len(rcost)):
-        t += _pen(rcost[r], B[r], charge, w)
+        t += penalised(rcost[r], B[r], charge, w)
     return t
 
 
@@ -102,7 +98,7 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
     ``rcost`` (N,) each tour's cost, ``owner`` (M,) each sensor's robot; ``best_cost`` a
     one-element array. Row ``U[i]`` holds step ``i``'s uniforms: seed, ``q``, acceptance,
     then one sort key per removed sensor. Returns the number of accepted steps. With ``budgeted``,
-    plan costs are penalised over the budgets ``B`` (``_pen``) and a sensor goes where its
+    plan costs are penalised over the budgets ``B`` (:func:`~mes_bench.routes.budgets.penalised`) and a sensor goes where its
     penalised marginal cost is least; else they are the tours' sums, as without budgets.
 
     A step changes the current plan in place and keeps the rows of the robots it touches
@@ -160,7 +156,7 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
                     continue
                 d, p = _cheapest_insertion(D, H, r, tours[r], lens[r], s)
                 if budgeted:
-                    d = _pen(rcost[r] + d, B[r], charge, w) - _pen(rcost[r], B[r], charge, w)
+                    d = penalised(rcost[r] + d, B[r], charge, w) - penalised(rcost[r], B[r], charge, w)
                 if d < bd:
                     bd, br, bp = d, r, p
             nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)

@@ -17,6 +17,7 @@ may still have no plan (the bounds are not the energies); the exact solvers then
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from mes_bench.errors import Issue
 
@@ -85,6 +86,13 @@ def _unassigned(ok: np.ndarray, m_max: int) -> list[int]:
 
 #: A joule over a budget costs this many more in :class:`Penalty` (besides its fixed charge).
 OVER_WEIGHT = 10.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def penalised(e, b, charge, weight):  # pragma: no cover - compiled; tests/test_budgets.py checks the kernels using it
+    """:class:`Penalty`'s cost of one tour of energy ``e`` under budget ``b``, for compiled code (the same
+    floating-point operations as :meth:`Penalty.__call__`)."""
+    return e + charge + weight * (e - b) if e > b else e
 
 
 class Penalty:

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from mes_bench.routes.budgets import penalised
 from mes_bench.routes.sets import _pool_dp
 from mes_bench.solvers.coalition_br.common import next_move
 from mes_bench.solvers.coalition_br.store import find
@@ -40,14 +41,6 @@ from mes_bench.solvers.coalition_br.store import find
 CONVERGED, MOVES_SPENT, CHUNK_SPENT, REQUESTS, WORK_SPENT, OVERFLOW = 0, 1, 2, 3, 4, 5
 #: Pair-search counters (``counters`` of :func:`oracle_descend`), in this order.
 COUNTERS = ("pairs_priced", "splits_bounded", "splits_candidate", "splits_checked", "splits_priced")
-
-
-@njit(cache=True, nogil=True)
-def _pen(e, b, charge, weight):  # pragma: no cover - compiled
-    """:class:`~mes_bench.routes.budgets.Penalty`'s cost of a tour of energy ``e`` under budget ``b``."""
-    if e > b:
-        return e + charge + weight * (e - b)
-    return e
 
 
 @njit(cache=True, nogil=True)
@@ -97,7 +90,7 @@ def _bounds(r, pool, p, K, p_ss, p_hs, dwell, has_dwell, b, charge, weight):  # 
                 for t in range(p):
                     if (m >> t) & 1:
                         v += dwell[pool[t]]
-            lb[m] = _pen(v, b, charge, weight)
+            lb[m] = penalised(v, b, charge, weight)
     return lb
 
 
@@ -183,8 +176,8 @@ def _search(q, i, j, pool, p, mine, cur, cmask, ctot, cn, ctrunc, cq, skeys, slb
             _request(i, sa, na, j, sb, nb, best, rkeys, rbest, rn)
             continue
         ea, eb = senergy[ka], senergy[kb]
-        la = _pen(ea if not np.isnan(ea) else slbd[ka], bi, charge, weight)
-        lb = _pen(eb if not np.isnan(eb) else slbd[kb], bj, charge, weight)
+        la = penalised(ea if not np.isnan(ea) else slbd[ka], bi, charge, weight)
+        lb = penalised(eb if not np.isnan(eb) else slbd[kb], bj, charge, weight)
         checked += 1
         if la + lb > best:
             continue
@@ -194,7 +187,7 @@ def _search(q, i, j, pool, p, mine, cur, cmask, ctot, cn, ctrunc, cq, skeys, slb
             _request(i, sa, na, j, sb, nb, best, rkeys, rbest, rn)
             continue
         priced += 1
-        val = _pen(ea, bi, charge, weight) + _pen(eb, bj, charge, weight)
+        val = penalised(ea, bi, charge, weight) + penalised(eb, bj, charge, weight)
         if val < best or (val == best and bm >= 0 and m < bm):
             best, bm = val, m
     if pending:
@@ -275,8 +268,8 @@ def oracle_descend(I, J, S, cnt, cost, gain, bmask, dirty, cmask, ctot, cn, ctru
             S[j, t] = sb[t] if t < cnt[j] else -1
         ki = find(skeys, i, sa, cnt[i])
         kj = find(skeys, j, sb, cnt[j])
-        cost[i] = _pen(senergy[ki], budget[i], charge, weight)
-        cost[j] = _pen(senergy[kj], budget[j], charge, weight)
+        cost[i] = penalised(senergy[ki], budget[i], charge, weight)
+        cost[j] = penalised(senergy[kj], budget[j], charge, weight)
         log_i[n], log_j[n], log_ci[n], log_cj[n] = i, j, cost[i], cost[j]
         n += 1
         for q in range(P):
