@@ -5,7 +5,9 @@ temperatures, one run) and ``python scripts/tune_ruin.py --runs [...] > docs/rui
 per sensor of one of the independent runs the clock could be split into equally; measured, the split
 did not beat one run on the test families, and the default runs on the time left instead), and
 ``python scripts/tune_ruin.py --removal [...] > docs/ruin-removal.md`` (the removal sizes ``ruin_q`` and
-the ruin stage's share of the time).
+the ruin stage's share of the time), and ``python scripts/tune_ruin.py --costs [...] > docs/ruin-costs.md``
+(what the stage prices tours with, ``ruin_costs``, and how many robots its recreate offers a sensor to,
+``ruin_granular``, on the library's instances of 80-250 sensors: :data:`COST_SIZES`).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -56,12 +58,17 @@ RUN_S = (None, 1 / 40, 1 / 60, 1 / 80, 1 / 120, 1 / 160)
 #: the ruin stage takes (``ruin_share``), every other option at its default
 Q = ((3, 10), (5, 15), (8, 25))
 SHARE = (0.6, 0.8, 0.95)
+#: ``--costs``: the ruin stage's tour costs (the bounds, or the bounds with turn surcharges) and the granular
+#: recreate's nearest sensors as multiples of ``m_max`` (0: every robot), on instances of 80-250 sensors
+COSTS = ("bounds", "turns")
+GRANULAR_TOURS = (0, 2, 4)
+COST_SIZES = (80, 250)
 OLD = {"ruin_chains": 4, "ruin_share": 0.5, "ruin_fill": False, "ruin_steps": 400, "ruin_t0": 0.4, "ruin_t1": 0.008}
 
 
-def instances(families, lib: Path):
+def instances(families, lib: Path, sizes=SIZES):
     return [(inst, float(ref["best_known_j"]))
-            for _, inst, ref in reference_cases(lib, min_sensors=SIZES[0], max_sensors=SIZES[1], families=families)]
+            for _, inst, ref in reference_cases(lib, min_sensors=sizes[0], max_sensors=sizes[1], families=families)]
 
 
 def run(inst, options: dict, seed: int, budget: float) -> tuple[float, float]:
@@ -167,6 +174,56 @@ def tune_removal(args, train, test, seeds) -> int:
     return 0
 
 
+def measure_costs(cases, costs, tours, seeds, budget):
+    """:func:`measure` with ``ruin_costs = costs`` and ``ruin_granular = tours x m_max`` of each instance."""
+    gaps, walls = [], []
+    for inst, best in cases:
+        g, w = measure([(inst, best)], {"ruin_costs": costs, "ruin_granular": tours * inst.m_max}, seeds, budget)
+        gaps.extend(g)
+        walls.extend(w)
+    return np.array(gaps), np.array(walls)
+
+
+def _costs_label(costs, tours) -> str:
+    return f"{costs}, " + ("every robot" if tours == 0 else f"granular {tours} x m_max")
+
+
+def tune_costs(args, lib, seeds) -> int:
+    grid = list(itertools.product(COSTS, GRANULAR_TOURS))[:1 if args.quick else None]
+    train, test = instances(TRAIN, lib, COST_SIZES), instances(TEST, lib, COST_SIZES)
+    before = ("bounds", 0)
+    print("# coalition-rr's ruin costs and granular recreate: chosen on some families, reported on the others\n")
+    print(f"Written by `python scripts/tune_ruin.py --costs --budget {args.budget:g} --seeds {seeds}` at commit "
+          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
+          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
+          f"`coalition-rr`'s default. `ruin_costs`: `bounds` prices a tour by its pair bounds, `turns` adds the "
+          f"turn surcharges (`mes_bench/routes/turns.py`); `ruin_granular`: a removed sensor is offered to the "
+          f"robots owning one of its `g` nearest sensors and those of its `ceil(g / m_max)` nearest homes "
+          f"(0: to every robot).\n")
+    print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
+    print(f"- test families: {', '.join(TEST)} ({', '.join(i.name for i, _ in test)})")
+    print(f"- grid: `ruin_costs` in {list(COSTS)}, `ruin_granular` in {list(GRANULAR_TOURS)} x m_max; before: "
+          f"{_costs_label(*before)}\n")
+    print("## Training\n")
+    print("| setting | median gap | worst gap | median wall (s) |")
+    print("|---|---|---|---|")
+    scores = []
+    for costs, tours in grid:
+        gaps, walls = measure_costs(train, costs, tours, seeds, args.budget)
+        scores.append(((float(np.median(gaps)), float(gaps.max())), (costs, tours)))
+        print(row(_costs_label(costs, tours) + (" (before)" if (costs, tours) == before else ""), gaps, walls),
+              flush=True)
+    (_, chosen) = min(scores)
+    print(f"\nChosen: {_costs_label(*chosen)} (lowest median training gap; ties: the lower worst gap).\n")
+    print("## Test (families that took no part in the choice)\n")
+    print("| setting | median gap | worst gap | median wall (s) |")
+    print("|---|---|---|---|")
+    for setting in dict.fromkeys((chosen, before)):
+        gaps, walls = measure_costs(test, *setting, seeds, args.budget)
+        print(row(("chosen: " if setting == chosen else "before: ") + _costs_label(*setting), gaps, walls), flush=True)
+    return 0
+
+
 def row(label, gaps, walls):
     return f"| {label} | {np.median(gaps):.2f}% | {gaps.max():.2f}% | {np.median(walls):.1f} |"
 
@@ -178,6 +235,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="one seed and the first grid point only (a smoke run)")
     ap.add_argument("--runs", action="store_true", help="tune the length of a run of an equal split instead")
     ap.add_argument("--removal", action="store_true", help="tune the removal sizes and the ruin share instead")
+    ap.add_argument("--costs", action="store_true", help="tune the ruin costs and the granular recreate instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds
@@ -188,6 +246,8 @@ def main(argv=None) -> int:
         return tune_runs(args, train, test, seeds)
     if args.removal:
         return tune_removal(args, train, test, seeds)
+    if args.costs:
+        return tune_costs(args, lib, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
     print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
           f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "

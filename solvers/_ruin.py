@@ -34,33 +34,62 @@ import numpy as np
 from numba import njit
 
 from mes_bench.routes.budgets import penalised
+from mes_bench.routes.turns import TurnTable, no_turns, start_turn, tour_surcharge, turn
 
 
 @njit(cache=True, nogil=True)
-def _tour_cost(D, H, r, tour, n):  # pragma: no cover - compiled
+def _tour_cost(D, H, T, turns, r, tour, n):  # pragma: no cover - compiled
+    """Robot ``r``'s tour cost: its pair bounds, plus its turn surcharges when ``turns`` (``T`` the
+    :class:`~mes_bench.routes.turns.TurnTable`'s kernel arguments)."""
     if n == 0:
         return 0.0
     c = H[r, tour[0]] + H[r, tour[n - 1]]
     for k in range(n - 1):
         c += D[tour[k], tour[k + 1]]
+    if turns:
+        c += tour_surcharge(T[0], T[1], T[2], T[3], D.shape[0], r, tour, n)
     return c
 
 
 @njit(cache=True, nogil=True, inline="always")  # inlined in the kernel: a call per robot cost 2x
-def _cheapest_insertion(D, H, r, tour, n, s):  # pragma: no cover - compiled
+def _cheapest_insertion(D, H, T, turns, r, tour, n, s):  # pragma: no cover - compiled
     """``(cost, position)`` of the cheapest insertion of sensor ``s`` into robot ``r``'s tour of ``n``
-    sensors (the first cheapest position, home end first; ``2 H[r, s]`` into an empty tour)."""
+    sensors (the first cheapest position, home end first; ``2 H[r, s]`` into an empty tour), with the
+    change of the turn surcharges at the sensors on either side and at ``s`` when ``turns``."""
+    M = D.shape[0]
+    h = M + r
     if n == 0:
-        return 2.0 * H[r, s], 0
-    bd = H[r, s] + D[s, tour[0]] - H[r, tour[0]]                      # before the first
+        d = 2.0 * H[r, s]
+        if turns:
+            d += start_turn(T[0], T[1], T[2], T[3], M, r, s) + turn(T[0], T[1], T[2], h, s, h)
+        return d, 0
+    bd = np.inf
     bp = 0
-    for p in range(1, n):                                             # between p - 1 and p
-        d = D[tour[p - 1], s] + D[s, tour[p]] - D[tour[p - 1], tour[p]]
+    for p in range(n + 1):  # between a (home for p = 0) and b (home for p = n)
+        if p == 0:
+            a = h
+            b = tour[0]
+            d = H[r, s] + D[s, b] - H[r, b]
+        elif p == n:
+            a = tour[n - 1]
+            b = h
+            d = D[a, s] + H[r, s] - H[r, a]
+        else:
+            a = tour[p - 1]
+            b = tour[p]
+            d = D[a, s] + D[s, b] - D[a, b]
+        if turns:
+            if p == 0:  # the start turn now faces s
+                d += start_turn(T[0], T[1], T[2], T[3], M, r, s) - start_turn(T[0], T[1], T[2], T[3], M, r, b)
+            else:  # a now faces s
+                z = h if p == 1 else tour[p - 2]
+                d += turn(T[0], T[1], T[2], z, a, s) - turn(T[0], T[1], T[2], z, a, b)
+            d += turn(T[0], T[1], T[2], a, s, b)
+            if p < n:  # b is now reached from s
+                c = h if p + 1 == n else tour[p + 1]
+                d += turn(T[0], T[1], T[2], s, b, c) - turn(T[0], T[1], T[2], a, b, c)
         if d < bd:
             bd, bp = d, p
-    d = D[tour[n - 1], s] + H[r, s] - H[r, tour[n - 1]]               # after the last
-    if d < bd:
-        bd, bp = d, n
     return bd, bp
 
 
@@ -89,15 +118,19 @@ def _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost):  # p
 
 
 @njit(cache=True, nogil=True)
-def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_lens, best_cost, U, temps, qmin,
-                  qmax, B, charge, w, budgeted):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
+def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, owner, best_tours, best_lens, best_cost,
+                  U, temps, qmin, qmax, B, charge, w, budgeted):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
     """Run ``len(U)`` steps from the plan ``(tours, lens)``; the current and best plans are updated in place.
 
     ``D`` (M, M) sensor-sensor and ``H`` (N, M) home-sensor bounds; ``near[s]`` the sensors
     by distance from ``s`` (``s`` first); ``tours`` (N, K) sensor indices, ``lens`` (N,),
     ``rcost`` (N,) each tour's cost, ``owner`` (M,) each sensor's robot; ``best_cost`` a
     one-element array. Row ``U[i]`` holds step ``i``'s uniforms: seed, ``q``, acceptance,
-    then one sort key per removed sensor. Returns the number of accepted steps. With ``budgeted``,
+    then one sort key per removed sensor. ``T, turns``: the turn surcharges' arguments and whether
+    tours pay them (:mod:`mes_bench.routes.turns`). Granular recreate: a removed sensor ``s`` is
+    offered to the robots that own one of ``cnear[s]`` (its nearest sensors) or whose homes are
+    ``hnear[s]`` (the nearest), and to every robot where none of them has room or both arrays have
+    no columns. Returns the number of accepted steps. With ``budgeted``,
     plan costs are penalised over the budgets ``B`` (:func:`~mes_bench.routes.budgets.penalised`) and a sensor goes where its
     penalised marginal cost is least; else they are the tours' sums, as without budgets.
 
@@ -115,6 +148,8 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
     save_t = np.empty((N, Kc), dtype=np.int64)
     save_l = np.empty(N, dtype=np.int64)
     save_c = np.empty(N)
+    cand = np.empty(cnear.shape[1] + hnear.shape[1], dtype=np.int64)
+    cmark = np.zeros(N, dtype=np.bool_)
     cur = _total(rcost, B, charge, w, budgeted)
     accepted = 0
     for it in range(U.shape[0]):
@@ -135,7 +170,7 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
             for j in range(p, n - 1):
                 tours[r, j] = tours[r, j + 1]
             lens[r] = n - 1
-            rcost[r] = _tour_cost(D, H, r, tours[r], n - 1)
+            rcost[r] = _tour_cost(D, H, T, turns, r, tours[r], n - 1)
             owner[s] = -1
         # a random order of the removed sensors: insertion sort of their keys (stable, q is small)
         for k in range(q):
@@ -151,14 +186,33 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
             bd = np.inf
             br = -1
             bp = -1
-            for r in range(N):
+            nc = 0  # granular: the owners of s's nearest sensors, then the robots with the nearest homes
+            for k2 in range(cnear.shape[1] + hnear.shape[1]):
+                r = owner[cnear[s, k2]] if k2 < cnear.shape[1] else hnear[s, k2 - cnear.shape[1]]
+                if r >= 0 and not cmark[r]:
+                    cmark[r] = True
+                    cand[nc] = r
+                    nc += 1
+            for i in range(nc):
+                cmark[cand[i]] = False
+            for i in range(nc if nc else N):  # every robot without candidates, or where none has room
+                r = cand[i] if nc else i
                 if lens[r] >= K:
                     continue
-                d, p = _cheapest_insertion(D, H, r, tours[r], lens[r], s)
+                d, p = _cheapest_insertion(D, H, T, turns, r, tours[r], lens[r], s)
                 if budgeted:
                     d = penalised(rcost[r] + d, B[r], charge, w) - penalised(rcost[r], B[r], charge, w)
                 if d < bd:
                     bd, br, bp = d, r, p
+            if br < 0:
+                for r in range(N):
+                    if lens[r] >= K:
+                        continue
+                    d, p = _cheapest_insertion(D, H, T, turns, r, tours[r], lens[r], s)
+                    if budgeted:
+                        d = penalised(rcost[r] + d, B[r], charge, w) - penalised(rcost[r], B[r], charge, w)
+                    if d < bd:
+                        bd, br, bp = d, r, p
             nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
             n = lens[br]
             for j in range(n, bp, -1):
@@ -166,7 +220,7 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
             tours[br, bp] = s
             lens[br] = n + 1
             if budgeted:  # bd was the penalised marginal cost: the tour's own cost afresh
-                rcost[br] = _tour_cost(D, H, br, tours[br], n + 1)
+                rcost[br] = _tour_cost(D, H, T, turns, br, tours[br], n + 1)
             else:
                 rcost[br] += bd
             owner[s] = br
@@ -174,7 +228,7 @@ def ruin_recreate(D, H, K, near, tours, lens, rcost, owner, best_tours, best_len
         if new < cur - temps[it] * np.log(max(U[it, 2], 1e-300)):
             for t in range(nt):
                 r = touched[t]
-                rcost[r] = _tour_cost(D, H, r, tours[r], lens[r])
+                rcost[r] = _tour_cost(D, H, T, turns, r, tours[r], lens[r])
             cur = _total(rcost, B, charge, w, budgeted)
             accepted += 1
             if cur < best_cost[0]:
@@ -207,25 +261,55 @@ def warmup() -> None:
     D = np.zeros((2, 2))
     H = np.ones((1, 2))
     tours = np.array([[0, 1]], dtype=np.int64)
-    ruin_recreate(D, H, 2, np.array([[0, 1], [1, 0]], dtype=np.int64), tours, np.array([2]), np.array([2.0]),
-                  np.zeros(2, dtype=np.int64), tours.copy(), np.array([2]), np.array([2.0]), np.full((1, 5), 0.5),
-                  np.ones(1), 1, 2, np.full(1, np.inf), 0.0, 0.0, False)
+    fake = TurnTable(np.zeros((2, 2)), np.ones(2), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(1), 0)
+    T = fake.kernel_args()
+    insertion_order(D, H, 0, [0, 1], fake)  # the Python-level calls' own specialisations
+    tour_costs(D, H, tours, np.array([2]), fake)
+    for turns in (False, True):
+        ruin_recreate(D, H, T, turns, 2, np.array([[0, 1], [1, 0]], dtype=np.int64), *granular_lists(D, H, 2, 1),
+                      tours.copy(), np.array([2]),
+                      np.array([2.0]), np.zeros(2, dtype=np.int64), tours.copy(), np.array([2]), np.array([2.0]),
+                      np.full((1, 5), 0.5), np.ones(1), 1, 2, np.full(1, np.inf), 0.0, 0.0, False)
 
 
-def tour_costs(D, H, tours, lens) -> np.ndarray:
-    """Each robot's tour cost under the bounds (a plain-Python reference of the kernel's)."""
+def granular_lists(D, H, K: int, granular: int) -> tuple[np.ndarray, np.ndarray]:
+    """The granular recreate's candidate lists: ``(M, g)`` each sensor's ``g = min(granular, M - 1)`` nearest
+    other sensors (their owners are offered it) and ``(M, h)`` the robots of its ``h = ceil(g / K)`` nearest
+    homes (robots with room but no sensor near); both without columns for ``granular = 0`` (every robot)."""
+    N, M = H.shape
+    g = int(min(max(granular, 0), max(M - 1, 0)))
+    if g == 0:
+        return np.zeros((M, 0), dtype=np.int64), np.zeros((M, 0), dtype=np.int64)
+    Dn = np.array(D, dtype=float)
+    np.fill_diagonal(Dn, np.inf)
+    cnear = np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :g], dtype=np.int64)
+    h = min(-(-g // max(K, 1)), N)
+    hnear = np.ascontiguousarray(np.argsort(H, axis=0, kind="stable")[:h].T, dtype=np.int64)
+    return cnear, hnear
+
+
+def _turn_args(turns) -> tuple:
+    """The kernels' ``(T, turns)`` for a :class:`~mes_bench.routes.turns.TurnTable` or ``None``."""
+    return (no_turns(), False) if turns is None else (turns.kernel_args(), True)
+
+
+def tour_costs(D, H, tours, lens, turns=None) -> np.ndarray:
+    """Each robot's tour cost under the bounds (a plain-Python sum of the pairs), plus its turn
+    surcharges (:func:`mes_bench.routes.turns.tour_surcharge`) with a ``turns`` table."""
     out = np.zeros(len(lens))
     for r in range(len(lens)):
         t = [int(s) for s in tours[r, :lens[r]]]
         if t:
             out[r] = H[r, t[0]] + H[r, t[-1]] + sum(D[a, b] for a, b in zip(t, t[1:]))
+            if turns is not None:
+                out[r] += tour_surcharge(*turns.kernel_args(), D.shape[0], r, np.asarray(t, dtype=np.int64), len(t))
     return out
 
 
 def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int, *, t0: float, t1: float,
                       qmin: int, qmax: int, chains: int = 1, deadline=None,
-                      fill: bool = False, penalty=None) -> tuple[list[tuple[int, ...]], dict]:
-    """The cheapest plan (under the bounds) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
+                      fill: bool = False, penalty=None, turns=None, granular: int = 0) -> tuple[list[tuple[int, ...]], dict]:
+    """The cheapest plan (under the bounds, with ``turns`` their turn surcharges) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
     ----------
@@ -261,6 +345,11 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     penalty
         A :class:`~mes_bench.routes.budgets.Penalty` (battery budgets): plans are priced with
         each tour's bound penalised over its robot's budget; ``None``: the bounds' sums.
+    turns
+        A :class:`~mes_bench.routes.turns.TurnTable`: every tour costs its bounds plus its turn
+        surcharges (the insertions, the starts' order and the budgets alike); ``None``: the bounds.
+    granular
+        Sensors whose robots a removed sensor is offered to (:func:`granular_lists`); 0: every robot.
 
     Returns
     -------
@@ -275,12 +364,13 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     lens = np.zeros(N, dtype=np.int64)
     owner = np.full(M, -1, dtype=np.int64)
     for r, t in enumerate(start):
-        t = insertion_order(D, H, r, t)
+        t = insertion_order(D, H, r, t, turns)
         tours[r, :len(t)] = t
         lens[r] = len(t)
         owner[t] = r
     info = {"ruin_steps": 0, "ruin_accepted": 0, "ruin_chains": 0}
-    rcost = tour_costs(D, H, tours, lens)
+    rcost = tour_costs(D, H, tours, lens, turns)
+    T, use_turns = _turn_args(turns)
     budgeted = penalty is not None
     B = np.ascontiguousarray(penalty.budget if budgeted else np.full(N, np.inf), dtype=float)
     charge, weight = (penalty.charge, penalty.weight) if budgeted else (0.0, 0.0)
@@ -293,6 +383,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     Dn = D.copy()
     np.fill_diagonal(Dn, -1.0)  # each sensor first in its own neighbour list
     near = np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :qmax])
+    cnear, hnear = granular_lists(D, H, K, granular)
     best_t, best_l, best_c = tours.copy(), lens.copy(), np.array([start_cost if budgeted else rcost.sum()])
     unit = temperature_scale(H)
 
@@ -326,7 +417,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
             # one draw per chunk: the uniforms a step sees do not depend on the chunks (row-major draws)
             U = rng.random((n, 3 + qmax))
             begun = time.perf_counter()
-            info["ruin_accepted"] += int(ruin_recreate(D, H, K, near, t, ln, c, o, best_t, best_l, best_c,
+            info["ruin_accepted"] += int(ruin_recreate(D, H, T, use_turns, K, near, cnear, hnear, t, ln, c, o, best_t, best_l, best_c,
                                                        U, temps(at, n), qmin, qmax, B, charge, weight, budgeted))
             took = time.perf_counter() - begun
             spent += took
@@ -341,39 +432,45 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     return [tuple(sorted(t)) for t in _rows(best_t, best_l)], info
 
 
-def insertion_order(D, H, r: int, sensors) -> list[int]:
+def insertion_order(D, H, r: int, sensors, turns=None) -> list[int]:
     """A visiting order of ``sensors`` for robot ``r``: farthest from home first (ties by index), each
-    inserted where it costs least on the bounds (the kernel's rule); independent of the order
-    ``sensors`` come in."""
+    inserted where it costs least on the bounds, with ``turns`` their turn surcharges (the kernel's
+    rule); independent of the order ``sensors`` come in."""
+    T, use_turns = _turn_args(turns)
     todo = sorted((int(x) for x in sensors), key=lambda x: (-H[r, x], x))
     tour = np.full(max(len(todo), 1), -1, dtype=np.int64)
     for n, s in enumerate(todo):
-        _, p = _cheapest_insertion(D, H, r, tour, n, s)
+        _, p = _cheapest_insertion(D, H, T, use_turns, r, tour, n, s)
         tour[p + 1:n + 1] = tour[p:n].copy()
         tour[p] = s
     return [int(s) for s in tour[:len(todo)]]
 
 
-def insertion_bounds(problem, D, H, sets) -> tuple[list[list[int]], np.ndarray]:
+def insertion_bounds(problem, D, H, sets, turns=None) -> tuple[list[list[int]], np.ndarray]:
     """Each robot's set (one per robot) in insertion order on the pair bounds, and that tour's bound,
-    the stops at its sensors included (v2 dwell): ``(tours, (N,) bounds)``."""
-    tours = [insertion_order(D, H, r, list(t)) for r, t in enumerate(sets)]
+    the stops at its sensors included (v2 dwell): ``(tours, (N,) bounds)``; with ``turns`` the order and
+    the cost are the turn-aware ones (:func:`tour_costs`)."""
+    tours = [insertion_order(D, H, r, list(t), turns) for r, t in enumerate(sets)]
     lens = np.array([len(t) for t in tours], dtype=np.int64)
-    bound = tour_costs(D, H, problem.padded(tours), lens)
+    bound = tour_costs(D, H, problem.padded(tours), lens, turns)
     if problem.oracle.dwell_j is not None:
         bound = bound + np.array([problem.oracle.dwell_j[list(t)].sum() for t in tours])
     return tours, bound
 
 
-def bound_ratio(problem, D, H) -> float:
+def bound_ratio(problem, D, H, turns=None) -> float:
     """The ratio (at most 1) of the pair bounds' cost to the exact energy over the nearest-robot plan's tours in
     insertion order, stops counted in both: a statistic of the instance (0.86-0.96 on the library's
-    families) by which budgets are scaled where plans are priced on the bounds."""
+    families) by which budgets are scaled where plans are priced on the bounds. With ``turns``, the
+    ratio of the turn-aware cost (not a bound: it may be a little above 1, and is not clipped)."""
     from mes_bench.problem import nearest_sets
 
-    tours, bound = insertion_bounds(problem, D, H, nearest_sets(problem))
+    tours, bound = insertion_bounds(problem, D, H, nearest_sets(problem), turns)
     exact = problem.tour_energies(tours)
-    return min(float(bound.sum() / exact.sum()), 1.0) if exact.sum() > 0 else 1.0
+    if exact.sum() <= 0:
+        return 1.0
+    ratio = float(bound.sum() / exact.sum())
+    return ratio if turns is not None else min(ratio, 1.0)
 
 
 def temperature_scale(H) -> float:

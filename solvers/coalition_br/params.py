@@ -11,6 +11,8 @@ import numpy as np
 PRESOLVE = ("auto", "none", "bounds", "ruin")
 STARTS = ("nearest", "random")
 KEEP_KICKING = ("auto", "no")
+#: What the ruin stage prices tours with (:mod:`mes_bench.routes.turns`).
+RUIN_COSTS = ("auto", "turns", "bounds")
 
 _REAL = (int, float, np.integer, np.floating)
 
@@ -35,6 +37,10 @@ class RuinParams:
     #: independent runs from the nearest start the clock is split into equally (``None``: runs on the
     #: time left, :meth:`~mes_bench.solvers.coalition_br.solver.CoalitionBR.nearest_runs`)
     runs: int | None = 1
+    #: ``"turns"``, ``"bounds"`` or ``"auto"`` (:data:`RUIN_COSTS`)
+    costs: str = "bounds"
+    #: the granular recreate's nearest sensors (``solvers._ruin.granular_lists``; 0: every robot)
+    granular: int = 0
 
 
 @dataclass(frozen=True)
@@ -93,9 +99,15 @@ class Params:
         runs = o["ruin_runs"]
         if not (runs == "auto" or (_is_int(runs) and runs >= 1)):
             raise ValueError(f"solver {name!r}: ruin_runs must be 'auto' or an integer >= 1, got {runs!r}")
+        if o["ruin_costs"] not in RUIN_COSTS:
+            raise ValueError(f"solver {name!r}: ruin_costs must be one of {', '.join(RUIN_COSTS)}, "
+                             f"got {o['ruin_costs']!r}")
+        g = o["ruin_granular"]
+        if not (_is_int(g) and g >= 0):
+            raise ValueError(f"solver {name!r}: ruin_granular must be an integer >= 0, got {g!r}")
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
                           (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"]),
-                          None if runs == "auto" else int(runs)) if o["presolve"] == "ruin" else None
+                          None if runs == "auto" else int(runs), o["ruin_costs"], int(g)) if o["presolve"] == "ruin" else None
         return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
                    kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),
                    presolve=o["presolve"], start=o["start"],

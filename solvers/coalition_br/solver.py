@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from mes_bench.problem import nearest_sets, sensor_cost_scale
+from mes_bench.routes import turns as turns_mod
 from mes_bench.routes.budgets import Penalty
 from mes_bench.routes.sets import warmup_kernels
 from mes_bench.solving.actions import actions_mode, actions_skip, check_actions_option
@@ -48,34 +49,43 @@ MAX_RUNS = 16
 #: enough: on clustered_27x80 and heavy_27x80 at 10 s the second run re-found the first's plan, 0.31-0.41%
 #: above the best-known one, where five runs of an equal split reached 0.09-0.12%).
 AGREE = 2
+#: ``ruin_costs = "auto"`` builds the turn table (:mod:`mes_bench.routes.turns`) where the planner predicts it
+#: within this share of the ruin stage's time (its own ``segment_s`` is a cautious estimate: 1e-4 s a
+#: segment predicts 0.1 s for a table that takes about 25 ms, so it is built from a budget of about 1 s)
+TURNS_SHARE = 0.15
+#: ... and, without a time limit, within this many seconds.
+TURNS_MAX_S = 2.0
 
 
-def ruin_penalty(problem, D, H) -> Penalty | None:
-    """The budgets as the ruin stage prices them on the bounds, or ``None`` without budgets: each scaled by
-    the instance's ratio of bound to exact energy (:func:`~mes_bench.solvers._ruin.bound_ratio`), since
+def ruin_penalty(problem, D, H, turns=None) -> Penalty | None:
+    """The budgets as the ruin stage prices them on the bounds (with ``turns``, on the turn-aware costs), or
+    ``None`` without budgets: each scaled by the instance's ratio of that cost to exact energy
+    (:func:`~mes_bench.solvers._ruin.bound_ratio`), since
     budgets compared with the bounds as they are would let the stage end on plans whose exact tours break
     them, which the exact pair descent often cannot repair (a robot over budget whose partners are all
     near theirs)."""
     penalty = Penalty.of(problem)
     if penalty is None:
         return None
-    return Penalty(penalty.budget * _ruin.bound_ratio(problem, D, H), penalty.charge, penalty.weight)
+    return Penalty(penalty.budget * _ruin.bound_ratio(problem, D, H, turns), penalty.charge, penalty.weight)
 
 
-def calibrated_penalty(problem, previous: Penalty, sets, energies) -> Penalty:
+def calibrated_penalty(problem, previous: Penalty, sets, energies, turns=None) -> Penalty:
     """The ruin stage's budgets after a run, calibrated on the run's exact plan: robot ``r`` flying a tour
     gets ``B_r`` times that tour's own ratio of bound to exact energy (at most 1), the others keep theirs.
 
     :func:`ruin_penalty`'s single ratio is the nearest plan's mean; a tour whose ratio is above it (few
     turns) is held below its budget on the bounds, one whose ratio is below it is let over (on
     ``budget_27x80`` every seed ended on the same plan 1.77% above the optimum). The next run prices
-    each robot's budget as its last tour did: a statistic of the plan, not a tuned constant."""
+    each robot's budget as its last tour did: a statistic of the plan, not a tuned constant. With ``turns``
+    the ratio is the turn-aware cost's (not clipped at 1: that cost is no bound)."""
     D, H = problem.oracle.set_costs.pair_bounds()
-    _, bound = _ruin.insertion_bounds(problem, D, H, sets)
+    _, bound = _ruin.insertion_bounds(problem, D, H, sets, turns)
     B = problem.batteries_j
     flown = np.array([len(t) > 0 for t in sets]) & np.isfinite(B) & (energies > 0)
     budget = previous.budget.copy()
-    budget[flown] = B[flown] * np.minimum(1.0, bound[flown] / energies[flown])
+    ratio = bound[flown] / energies[flown]
+    budget[flown] = B[flown] * (ratio if turns is not None else np.minimum(1.0, ratio))
     return Penalty(budget, previous.charge, previous.weight)
 
 
@@ -90,7 +100,8 @@ class CoalitionBR(SolverBase):
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
                 "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
-                "ruin_fill": True, "ruin_runs": "auto"}
+                "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "bounds",
+                "ruin_granular": 0}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -122,19 +133,42 @@ class CoalitionBR(SolverBase):
         if self.params.presolve in ("bounds", "ruin") and problem.oracle is None:
             return (f"coalition-br with presolve={self.params.presolve} needs the route oracle (segment bounds), "
                     "which this problem has not")
+        if self.params.ruin is not None and self.params.ruin.costs == "turns" \
+                and math.isinf(turns_mod.predicted_s(problem.oracle)):
+            return (f"ruin_costs = turns needs a planner of {', '.join(turns_mod.POSE_PLANNERS)} (turn surcharges "
+                    f"from relative poses), got {getattr(problem.oracle.planner, 'name', '?')}; use ruin_costs = bounds")
         return None
 
-    def ruin(self, problem, deadline, penalty=None):
+    def ruin_turns(self, problem, deadline):
+        """``(table, why)``: the :class:`~mes_bench.routes.turns.TurnTable` the ruin stage prices tours with, or
+        ``None`` (the bounds alone), and why. ``ruin_costs = "auto"``: the table where the planner prices
+        poses (:data:`~mes_bench.routes.turns.POSE_PLANNERS`) and predicts it (``segment_s`` a segment) within
+        :data:`TURNS_SHARE` of the stage's time, or within :data:`TURNS_MAX_S` without a limit: a decision
+        from the planner's own estimate and the budget, not the clock."""
+        rp = self.params.ruin
+        if rp is None or rp.costs == "bounds":
+            return None, "ruin_costs = bounds" if rp is not None else "no ruin stage"
+        predicted = turns_mod.predicted_s(problem.oracle)
+        if math.isinf(predicted):
+            return None, (f"the {getattr(problem.oracle.planner, 'name', '?')} planner: turn surcharges need one of "
+                          f"{', '.join(turns_mod.POSE_PLANNERS)}")
+        left = deadline.remaining()
+        room = TURNS_MAX_S if math.isinf(left) else TURNS_SHARE * rp.share * left
+        if rp.costs == "auto" and predicted > room:
+            return None, f"the table is predicted to take {predicted:.3g} s, more than {room:.3g} s"
+        return turns_mod.turn_table(problem.oracle), "turn surcharges"
+
+    def ruin(self, problem, deadline, penalty=None, turns=None):
         """The ``presolve = "ruin"`` stage, ``start, rng -> (sets, counters)`` (package docstring), or ``None``.
 
-        ``penalty``: the budgets the stage prices on the bounds (:func:`ruin_penalty` by default;
-        :func:`calibrated_penalty` between the nearest runs)."""
+        ``penalty``: the budgets the stage prices (:func:`ruin_penalty` by default; :func:`calibrated_penalty`
+        between the nearest runs); ``turns``: the turn surcharges it adds to the bounds (:meth:`ruin_turns`)."""
         rp = self.params.ruin
         if rp is None:
             return None
         D, H = problem.oracle.set_costs.pair_bounds()
         steps = rp.steps * problem.n_sensors
-        penalty = ruin_penalty(problem, D, H) if penalty is None else penalty
+        penalty = ruin_penalty(problem, D, H, turns) if penalty is None else penalty
         if problem.oracle.dwell_j is not None:  # v2 stops: half of each stop on each leg at it, so a tour's cost
             w = problem.oracle.dwell_j[:problem.n_sensors]  # holds its stops (the bounds stay symmetric)
             D, H = D + 0.5 * (w[:, None] + w[None, :]), H + 0.5 * w[None, :]
@@ -145,7 +179,7 @@ class CoalitionBR(SolverBase):
             clock = Deadline(None if math.isinf(left) else rp.share * left)
             return _ruin.ruin_and_recreate(D, H, problem.m_max, start, rng, steps, t0=rp.t0, t1=rp.t1,
                                            qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock, fill=rp.fill,
-                                           penalty=penalty)
+                                           penalty=penalty, turns=turns, granular=rp.granular)
 
         stage.penalty = penalty
         return stage
@@ -178,7 +212,8 @@ class CoalitionBR(SolverBase):
             presolve = None
             if p.presolve_used(mode):
                 presolve = pricer if mode == "oracle" else OraclePricer(problem)
-            ruin = self.ruin(problem, deadline)
+            turns, turns_why = self.ruin_turns(problem, deadline)
+            ruin = self.ruin(problem, deadline, turns=turns)
             I, J = neighbour_pairs(problem, p.neighbours)
             layout = pair_layout(I, J, N)
             build_s = sw.elapsed()
@@ -204,14 +239,14 @@ class CoalitionBR(SolverBase):
                     clock = deadline if extra == 1 or not split or math.isinf(left) else Deadline(left / (extra - k))
                     pricer.deadline = clock
                     out = Run(pricer, I, J, N, M, K, nearest_rngs[k], max_moves, p.nearest_kicks, p.kick_robots,
-                              clock, presolve, start=first, ruin=self.ruin(problem, clock, stages["penalty"]),
+                              clock, presolve, start=first, ruin=self.ruin(problem, clock, stages["penalty"], turns),
                               layout=layout,
                               extend=projection(restarts, deadline, kept) if keep and k == extra - 1 else None
                               ).result()
                     if stages["penalty"] is not None and k < extra - 1 and out.get("sets") is not None:
                         sets = pricer.to_sets(out["sets"])  # the next nearest run's budgets, from this plan
                         energies = problem.oracle.set_costs.energy([(r, tuple(sorted(t))) for r, t in enumerate(sets)])
-                        stages["penalty"] = calibrated_penalty(problem, stages["penalty"], sets, energies)
+                        stages["penalty"] = calibrated_penalty(problem, stages["penalty"], sets, energies, turns)
                     return out
                 pricer.deadline = deadline
                 return Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
@@ -250,6 +285,8 @@ class CoalitionBR(SolverBase):
                 "kicks_accepted": best["accepted"], "utility": "marginal", "actions": mode,
                 "start": "nearest" if first is not None else "random",
                 "kept_kicking": bool(kept), "pairs": int(len(I)), **best["ruin"],
+                **({"ruin_costs": "turns" if turns is not None else "bounds", "ruin_costs_why": turns_why}
+                   if p.ruin is not None else {}),
                 "parameters": {k: (list(v) if isinstance(v, tuple) else v) for k, v in sorted(self.options.items())},
                 "parameters_from": {k: ("given" if self.options[k] != self.defaults[k] else
                                         PARAMETER_SOURCES.get(k, "default"))

@@ -14,6 +14,9 @@ from mes_bench.solving.stop import Deadline
 from mes_bench.solvers import _ruin
 from mes_bench.testing import small_problem
 
+#: the kernel's turn arguments without turns (the bounds alone)
+_NO_TURNS = (_ruin.no_turns(), False)
+
 
 def _random_bounds(rng, N, M):
     """Bounds of random points (a convex function of distance, like ``E_line``) and a random acceptable plan."""
@@ -25,15 +28,22 @@ def _random_bounds(rng, N, M):
     return D, H
 
 
-def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None):
+def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granular=None):
     """The kernel's steps written again in plain Python over lists (same rules, same tie breaks);
-    ``pen(r, c)``: a tour's cost with its budget (battery budgets), ``None``: the plain sums."""
+    ``pen(r, c)``: a tour's cost with its budget (battery budgets), ``None``: the plain sums;
+    ``granular = (cnear, hnear)``: a sensor is offered to its near sensors' owners and near homes' robots
+    first (every robot where none of them has room)."""
     N = len(lens)
     cur = [list(tours[r, :lens[r]]) for r in range(N)]
     priced = pen or (lambda r, c: c)
 
-    def cost(r, t):
-        return 0.0 if not t else H[r, t[0]] + H[r, t[-1]] + sum(D[a, b] for a, b in zip(t, t[1:]))
+    def cost(r, t):  # summed in the kernel's order (a near-tie of two plans' costs must round alike)
+        if not t:
+            return 0.0
+        c = H[r, t[0]] + H[r, t[-1]]
+        for a, b in zip(t, t[1:]):
+            c += D[a, b]
+        return c
 
     total = sum(priced(r, cost(r, t)) for r, t in enumerate(cur))
     best, best_total = [list(t) for t in cur], total
@@ -47,10 +57,18 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None):
             r = next(r for r, t in enumerate(work) if s in t)
             work[r].remove(s)
             wc[r] = cost(r, work[r])
-        for k in np.argsort(U[it, 3:3 + q]):
+        for k in np.argsort(U[it, 3:3 + q], kind="stable"):
             s = removed[k]
             bd, br, bp = math.inf, -1, -1
-            for r, t in enumerate(work):
+            offered = list(range(N))
+            if granular is not None:
+                cnear, hnear = granular
+                owners = [next((r for r, t in enumerate(work) if x in t), -1) for x in cnear[s]]
+                offered = list(dict.fromkeys(r for r in [*owners, *hnear[s]] if r >= 0))
+                if not any(len(work[r]) < K for r in offered):
+                    offered = list(range(N))
+            for r in offered:
+                t = work[r]
                 if len(t) >= K:
                     continue
                 if pen is not None:  # the robot's cheapest position, then its penalised marginal cost
@@ -114,7 +132,7 @@ def test_kernel_follows_the_plain_python_steps(seed):
     want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax)
     bt, bl, bc = tours.copy(), lens.copy(), np.array([rc.sum()])
     t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
-    _ruin.ruin_recreate(D, H, K, near, t, ln, c, o, bt, bl, bc, U, temps, qmin, qmax, np.full(N, np.inf), 0.0, 0.0,
+    _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, *_ruin.granular_lists(D, H, K, 0), t, ln, c, o, bt, bl, bc, U, temps, qmin, qmax, np.full(N, np.inf), 0.0, 0.0,
                         False)
     assert [list(bt[r, :bl[r]]) for r in range(N)] == want
     assert bc[0] == pytest.approx(want_total, rel=1e-12)
@@ -272,7 +290,9 @@ def test_presolve_ruin_needs_the_oracle():
 @pytest.mark.parametrize("options", [{"ruin_steps": -1}, {"ruin_steps": 1.5}, {"ruin_t0": 0.001, "ruin_t1": 0.01},
                                      {"ruin_t1": 0}, {"ruin_q": (0, 3)}, {"ruin_q": (4, 2)}, {"ruin_q": 5},
                                      {"ruin_share": 0}, {"ruin_share": 1.5}, {"ruin_chains": 0},
-                                     {"ruin_t0": True, "ruin_t1": True}, {"ruin_share": True}, {"restarts": 0, "start": "random"}])
+                                     {"ruin_t0": True, "ruin_t1": True}, {"ruin_share": True}, {"restarts": 0, "start": "random"},
+                                     {"ruin_granular": -1}, {"ruin_granular": 1.5}, {"ruin_granular": True},
+                                     {"ruin_costs": "exact"}])
 def test_bad_ruin_options_raise(options):
     with pytest.raises(ValueError):
         get_solver("coalition-br", **options)
@@ -298,8 +318,136 @@ def test_the_kernel_with_battery_budgets_follows_the_plain_python_steps(seed):
     start = float(pen(rc, np.arange(N)).sum())
     bt, bl, bc = tours.copy(), lens.copy(), np.array([start])
     t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
-    _ruin.ruin_recreate(D, H, K, near, t, ln, c, o, bt, bl, bc, U, temps, qmin, qmax, pen.budget, pen.charge,
+    _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, *_ruin.granular_lists(D, H, K, 0), t, ln, c, o, bt, bl, bc, U, temps, qmin, qmax, pen.budget, pen.charge,
                         pen.weight, True)
     assert [list(bt[r, :bl[r]]) for r in range(N)] == want
     assert bc[0] == pytest.approx(want_total, rel=1e-12)
     assert bc[0] == pytest.approx(pen(_ruin.tour_costs(D, H, bt, bl), np.arange(N)).sum(), rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def turned():
+    """A continuous-planner oracle's bounds and turn table (6 robots, 24 sensors, m_max 4)."""
+    from mes_bench.generate import generate_instance
+    from mes_bench.paths import make_planner
+    from mes_bench.routes import RouteOracle
+    from mes_bench.routes.turns import turn_table
+
+    inst = generate_instance(6, 24, 4, 9)
+    oracle = RouteOracle(inst, make_planner("continuous", inst))
+    D, H = oracle.set_costs.pair_bounds()
+    return oracle, D, H, turn_table(oracle)
+
+
+def test_the_turn_aware_insertion_is_the_cheapest_position_by_whole_tour_costs(turned):
+    _, D, H, tab = turned
+    T = tab.kernel_args()
+    rng = np.random.default_rng(5)
+    N, M = H.shape
+    for _ in range(200):
+        r, n = int(rng.integers(N)), int(rng.integers(0, 5))
+        perm = rng.permutation(M)
+        tour = np.full(6, -1, dtype=np.int64)
+        tour[:n] = perm[:n]
+        s = int(perm[n])
+        d, p = _ruin._cheapest_insertion(D, H, T, True, r, tour, n, s)
+        base = _ruin.tour_costs(D, H, tour[None, :], np.array([n]), tab)  # robot 0's row: re-index below
+        row = np.full((N, 6), -1, dtype=np.int64)
+        row[r] = tour
+        lens = np.zeros(N, dtype=np.int64)
+        lens[r] = n
+        base = _ruin.tour_costs(D, H, row, lens, tab)[r]
+        deltas = []
+        for q in range(n + 1):
+            row[r, :n + 1] = np.insert(tour[:n], q, s)
+            lens[r] = n + 1
+            deltas.append(_ruin.tour_costs(D, H, row, lens, tab)[r] - base)
+        assert d == pytest.approx(min(deltas), rel=1e-9, abs=1e-9)
+        assert p == int(np.argmin(deltas))
+
+
+def test_the_kernel_with_turns_keeps_its_costs_as_the_turn_aware_tour_costs(turned):
+    oracle, D, H, tab = turned
+    from mes_bench.problem import Problem, nearest_sets
+
+    problem = Problem(None, "t", oracle=oracle)
+    start = nearest_sets(problem)
+    N, M = H.shape
+    K = oracle.m_max
+    tours = np.full((N, K), -1, dtype=np.int64)
+    lens = np.zeros(N, dtype=np.int64)
+    owner = np.full(M, -1, dtype=np.int64)
+    for r, t in enumerate(start):
+        t = _ruin.insertion_order(D, H, r, t, tab)
+        tours[r, :len(t)], lens[r] = t, len(t)
+        owner[t] = r
+    rc = _ruin.tour_costs(D, H, tours, lens, tab)
+    assert rc.sum() > _ruin.tour_costs(D, H, tours, lens).sum()  # turning costs something
+    qmax = 5
+    Dn = D.copy()
+    np.fill_diagonal(Dn, -1.0)
+    near = np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :qmax])
+    rng = np.random.default_rng(2)
+    U = rng.random((400, 3 + qmax))
+    temps = 0.05 * rc.sum() / M * (0.01 ** (np.arange(400) / 399))
+    bt, bl, bc = tours.copy(), lens.copy(), np.array([rc.sum()])
+    t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.copy()
+    _ruin.ruin_recreate(D, H, tab.kernel_args(), True, K, near, *_ruin.granular_lists(D, H, K, 0), t, ln, c, o, bt, bl, bc, U, temps, 1, qmax,
+                        np.full(N, np.inf), 0.0, 0.0, False)
+    assert bc[0] < rc.sum()
+    assert bc[0] == pytest.approx(_ruin.tour_costs(D, H, bt, bl, tab).sum(), rel=1e-12)
+    np.testing.assert_allclose(c, _ruin.tour_costs(D, H, t, ln, tab), rtol=1e-12)
+    assert all(o[s] == r for r in range(N) for s in t[r, :ln[r]])
+    assert sorted(int(s) for r in range(N) for s in bt[r, :bl[r]]) == list(range(M))
+
+
+def test_the_turn_aware_cost_is_nearer_the_exact_energy_than_the_bounds(turned):
+    """What the surcharges are for: on the nearest plan, the turn-aware tour costs are within 1% of the
+    tours' energies, where the bounds are several per cent below them."""
+    oracle, D, H, tab = turned
+    from mes_bench.problem import Problem, nearest_sets
+
+    problem = Problem(None, "t", oracle=oracle)
+    tours, turned_cost = _ruin.insertion_bounds(problem, D, H, nearest_sets(problem), tab)
+    exact = problem.tour_energies(tours).sum()
+    _, bound = _ruin.insertion_bounds(problem, D, H, [sorted(t) for t in tours])
+    assert abs(turned_cost.sum() / exact - 1) < 0.01
+    assert bound.sum() / exact < 0.98
+    assert _ruin.bound_ratio(problem, D, H, tab) == pytest.approx(turned_cost.sum() / exact, rel=1e-12)
+
+
+def test_ruin_costs_auto_uses_turns_with_the_continuous_planner_and_says_why(turned):
+    oracle, *_ = turned
+    from mes_bench.problem import Problem
+    from mes_bench.routes import RouteOracle
+
+    problem = Problem(None, "t", oracle=RouteOracle(oracle.instance, oracle.planner))
+    sol = get_solver("coalition-rr", ruin_costs="auto").solve(problem, seed=0, budget=Budget(time_limit_s=20))
+    assert sol.info["ruin_costs"] == "turns" and sol.acceptable
+    bounds = get_solver("coalition-rr", ruin_costs="bounds").solve(problem, seed=0, budget=Budget(time_limit_s=20))
+    assert bounds.info["ruin_costs"] == "bounds" and bounds.info["ruin_costs_why"] == "ruin_costs = bounds"
+    # the turn-line planner prices no turns at sensors: auto falls back to the bounds, turns is refused
+    line = small_problem(3, 6, 3, 1, table=False)
+    sol = get_solver("coalition-rr", ruin_costs="auto").solve(line, seed=0, budget=Budget(time_limit_s=20))
+    assert sol.info["ruin_costs"] == "bounds" and "turn-line planner" in sol.info["ruin_costs_why"]
+    reason = get_solver("coalition-rr", ruin_costs="turns").skip(line)
+    assert reason is not None and "ruin_costs = turns" in reason
+    with pytest.raises(ValueError, match="ruin_costs"):
+        get_solver("coalition-rr", ruin_costs="exact")
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("granular", [1, 3, 6])
+def test_the_granular_kernel_follows_the_plain_python_steps(seed, granular):
+    N, M, K, D, H, owner, tours, lens, qmin, qmax, near, U, rc, temps = _kernel_case(np.random.default_rng(40 + seed))
+    cnear, hnear = _ruin.granular_lists(D, H, K, granular)
+    assert cnear.shape == (M, min(granular, M - 1)) and hnear.shape == (M, min(-(-cnear.shape[1] // K), N))
+    assert all(s not in cnear[s] for s in range(M))
+    want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, granular=(cnear, hnear))
+    bt, bl, bc = tours.copy(), lens.copy(), np.array([rc.sum()])
+    t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
+    _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, cnear, hnear, t, ln, c, o, bt, bl, bc, U, temps, qmin, qmax,
+                        np.full(N, np.inf), 0.0, 0.0, False)
+    assert [list(bt[r, :bl[r]]) for r in range(N)] == want
+    assert bc[0] == pytest.approx(want_total, rel=1e-12)
+    assert sorted(int(s) for r in range(N) for s in t[r, :ln[r]]) == list(range(M))
