@@ -13,6 +13,10 @@ STARTS = ("nearest", "random")
 KEEP_KICKING = ("auto", "no")
 #: What the ruin stage prices tours with (:mod:`mes_bench.routes.turns`).
 RUIN_COSTS = ("auto", "turns", "bounds")
+#: ``ruin_granular = "auto"``: a removed sensor is offered to the owners of its ``GRANULAR_TOURS x m_max``
+#: nearest sensors (about that many tours' worth) and to the robots of its ``GRANULAR_TOURS`` nearest homes:
+#: chosen by ``scripts/tune_ruin.py --costs`` (docs/ruin-costs.md)
+GRANULAR_TOURS = 2
 
 _REAL = (int, float, np.integer, np.floating)
 
@@ -39,8 +43,13 @@ class RuinParams:
     runs: int | None = 1
     #: ``"turns"``, ``"bounds"`` or ``"auto"`` (:data:`RUIN_COSTS`)
     costs: str = "bounds"
-    #: the granular recreate's nearest sensors (``solvers._ruin.granular_lists``; 0: every robot)
-    granular: int = 0
+    #: the granular recreate's nearest sensors (``solvers._ruin.granular_lists``; 0: every robot; ``None``:
+    #: ``"auto"``, :data:`GRANULAR_TOURS` x ``m_max``)
+    granular: int | None = 0
+
+    def granular_for(self, m_max: int) -> int:
+        """The granular recreate's nearest sensors on an instance of ``m_max``."""
+        return GRANULAR_TOURS * int(m_max) if self.granular is None else self.granular
 
 
 @dataclass(frozen=True)
@@ -103,11 +112,12 @@ class Params:
             raise ValueError(f"solver {name!r}: ruin_costs must be one of {', '.join(RUIN_COSTS)}, "
                              f"got {o['ruin_costs']!r}")
         g = o["ruin_granular"]
-        if not (_is_int(g) and g >= 0):
-            raise ValueError(f"solver {name!r}: ruin_granular must be an integer >= 0, got {g!r}")
+        if not (g == "auto" or (_is_int(g) and g >= 0)):
+            raise ValueError(f"solver {name!r}: ruin_granular must be 'auto' or an integer >= 0, got {g!r}")
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
                           (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"]),
-                          None if runs == "auto" else int(runs), o["ruin_costs"], int(g)) if o["presolve"] == "ruin" else None
+                          None if runs == "auto" else int(runs), o["ruin_costs"],
+                          None if g == "auto" else int(g)) if o["presolve"] == "ruin" else None
         return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
                    kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),
                    presolve=o["presolve"], start=o["start"],

@@ -41,6 +41,10 @@ PARAMETER_SOURCES = {
     "ruin_fill": "docs/coalition-br.md (as ruin_share)",
     "ruin_runs": "docs/coalition-br.md: runs on the time left (an equal split, tuned by scripts/tune_ruin.py --runs "
                  "on clustered, uniform, heavy, light, did not beat one run on depot, ring, tight, long: docs/ruin-runs.md)",
+    "ruin_granular": "scripts/tune_ruin.py --costs (tuned on clustered, uniform, heavy, light at 80-250 sensors; "
+                     "checked on depot, ring, tight, long: docs/ruin-costs.md)",
+    "ruin_costs": "scripts/tune_ruin.py --costs (as ruin_granular: the turn surcharges lost on the training "
+                  "families at 10 s)",
 }
 #: ``ruin_runs = "auto"``: the most runs from the nearest start, each on the time the runs before it left
 #: (the first has the whole clock; a run that ends early leaves the rest to the next).
@@ -101,7 +105,7 @@ class CoalitionBR(SolverBase):
                 "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
                 "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "bounds",
-                "ruin_granular": 0}
+                "ruin_granular": "auto"}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -179,7 +183,8 @@ class CoalitionBR(SolverBase):
             clock = Deadline(None if math.isinf(left) else rp.share * left)
             return _ruin.ruin_and_recreate(D, H, problem.m_max, start, rng, steps, t0=rp.t0, t1=rp.t1,
                                            qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock, fill=rp.fill,
-                                           penalty=penalty, turns=turns, granular=rp.granular)
+                                           penalty=penalty, turns=turns,
+                                           granular=rp.granular_for(problem.m_max))
 
         stage.penalty = penalty
         return stage

@@ -451,3 +451,15 @@ def test_the_granular_kernel_follows_the_plain_python_steps(seed, granular):
     assert [list(bt[r, :bl[r]]) for r in range(N)] == want
     assert bc[0] == pytest.approx(want_total, rel=1e-12)
     assert sorted(int(s) for r in range(N) for s in t[r, :ln[r]]) == list(range(M))
+
+
+def test_ruin_granular_auto_offers_a_sensor_to_two_tours_worth_of_neighbours():
+    from mes_bench.solvers.coalition_br.params import GRANULAR_TOURS
+
+    rp = get_solver("coalition-rr").params.ruin
+    assert rp.granular is None and GRANULAR_TOURS == 2
+    assert rp.granular_for(4) == 8 and rp.granular_for(8) == 16
+    assert get_solver("coalition-rr", ruin_granular=0).params.ruin.granular_for(4) == 0
+    sol = get_solver("coalition-rr").solve(small_problem(4, 8, 2, 2, table=False), seed=1,
+                                           budget=Budget(time_limit_s=30))
+    assert sol.acceptable and "tune_ruin.py --costs" in sol.info["parameters_from"]["ruin_granular"]
