@@ -232,6 +232,9 @@ def warm_oracle(oracle) -> None:
     key = type(planner)
     if planner is None or key in _WARM_PLANNERS:
         return
+    from mes_bench.routes.segments import warmup as segments_warmup
+
+    segments_warmup()  # the memo's compiled keys and reads: every solver's first lookups
     _WARM_PLANNERS.add(key)
     try:
         planner.warmup()

@@ -310,3 +310,15 @@ def segment_poses(robot, a, b, c, homes: np.ndarray, sensor_xy: np.ndarray) -> t
     start_th = np.where(a == H, homes[robot, 2], th_ab)
     goal_th = np.where(b == H, th_ab, th_bc)
     return np.column_stack([pa, start_th]), np.column_stack([pb, goal_th])
+
+
+def warmup() -> None:
+    """Compile (or load from numba's cache) the memo's key and dense-read kernels and the tours' triples
+    (:func:`mes_bench.tours.sequence_triples`) on a throwaway memo, outside any timed solve."""
+    from mes_bench.tours import sequence_triples
+
+    memo = SegmentMemo(1, 2)
+    triples, _ = sequence_triples(np.array([[0, 1]], dtype=np.int64), 2)
+    t = triples.reshape(-1, 3)
+    kind, idx = memo.keys(np.zeros(len(t), dtype=np.int64), t[:, 0], t[:, 1], t[:, 2])
+    memo.get(kind, idx)

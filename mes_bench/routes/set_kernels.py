@@ -142,6 +142,9 @@ def warmup() -> None:
     tables = [np.zeros(1), np.zeros(1, dtype=np.bool_)] * 4 + [np.zeros(4, dtype=np.bool_)]
     robots, sets, perms = np.zeros(1, dtype=i64), np.zeros((1, 1), dtype=i64), np.zeros((1, 1), dtype=i64)
     lb = np.zeros((1, 1))
-    perm_bounds(robots, sets, perms, 1, *tables, lb, np.zeros(1, dtype=np.bool_))
-    cheapest(robots, sets, lb, perms, 1, 1, 2, *tables, np.zeros(1), np.zeros(1, dtype=i64),
-             np.zeros(1, dtype=np.bool_), np.zeros(2, dtype=i64))
+    frozen = perms.copy()
+    frozen.setflags(write=False)  # orders.permutations' cached tables are read-only, a row selection of one is not
+    for table in (perms, frozen):
+        perm_bounds(robots, sets, table, 1, *tables, lb, np.zeros(1, dtype=np.bool_))
+        cheapest(robots, sets, lb, table, 1, 1, 2, *tables, np.zeros(1), np.zeros(1, dtype=i64),
+                 np.zeros(1, dtype=np.bool_), np.zeros(2, dtype=i64))

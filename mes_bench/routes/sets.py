@@ -35,6 +35,7 @@ import numpy as np
 from numba import njit
 
 from mes_bench.routes import set_kernels
+from mes_bench.routes.segments import warmup as segments_warmup
 from mes_bench.routes.orders import ENUMERATE_MAX, permutations
 from mes_bench.tours import sequence_triples
 
@@ -136,6 +137,7 @@ def warmup_kernels() -> None:
     out = np.zeros((1, 4))
     _pool_dp(np.zeros((1, 2, 2)), np.zeros((1, 2)), 2, out)
     set_kernels.warmup()
+    segments_warmup()  # the memo's keys and dense reads, and the tours' triples, every solve's first lookups
 
 
 class SetCosts:

@@ -37,11 +37,13 @@ def neighbour_pairs(problem: Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Candidate pairs ``(I, J)``, ``I < J``: ``j`` among the ``k`` robots nearest to ``i``'s home or vice versa.
 
     All pairs when ``N <= k + 1`` or when the problem has no geometry (a table alone).
-    Distances are between start positions; ties go to the lower index. Sorted by ``(I, J)``.
+    Distances are between start positions; ties go to the lower index. Sorted by ``(I, J)``. Both
+    contiguous int64 arrays, whichever the case (the compiled descents are compiled for that layout
+    once, outside the timed solves).
     """
     N = problem.n_robots
     if N <= k + 1 or problem.oracle is None:
-        return np.triu_indices(N, k=1)
+        return tuple(np.ascontiguousarray(x, dtype=np.int64) for x in np.triu_indices(N, k=1))
     homes = problem.oracle.instance.robot_poses()[:, :2]
     d = np.hypot(homes[:, None, 0] - homes[None, :, 0], homes[:, None, 1] - homes[None, :, 1])
     np.fill_diagonal(d, np.inf)
@@ -50,7 +52,7 @@ def neighbour_pairs(problem: Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
     adj[np.repeat(np.arange(N), k), near.reshape(-1)] = True
     adj |= adj.T
     I, J = np.nonzero(np.triu(adj, k=1))
-    return I, J
+    return np.ascontiguousarray(I, dtype=np.int64), np.ascontiguousarray(J, dtype=np.int64)
 
 
 def pair_layout(I, J, N: int):

@@ -93,3 +93,23 @@ def test_a_set_larger_than_m_max_goes_the_python_way():
         sc.energy(keys)
     np.testing.assert_array_equal(fast.energy(keys), slow.energy(keys))
     assert fast._cheapest_dense(keys) == keys  # handed back whole
+
+
+def test_the_warmups_compile_what_a_solve_calls():
+    """A compile inside a timed solve costs seconds on a fresh install: the warm-ups cover the argument
+    types the solvers pass (read-only permutation tables as `orders.permutations` caches them, memo keys)."""
+    from mes_bench.routes import segments
+    from mes_bench.routes.orders import permutations
+    from mes_bench.routes.sets import warmup_kernels
+
+    warmup_kernels()
+    before = {f: len(f.signatures) for f in (set_kernels.perm_bounds, set_kernels.cheapest, segments._key_kind,
+                                            segments._key_index, segments._get_dense)}
+    assert all(n >= 1 for n in before.values())
+    perms = permutations(2)
+    assert not perms.flags.writeable
+    i64 = np.int64
+    tables = [np.zeros(1), np.zeros(1, dtype=np.bool_)] * 4 + [np.zeros(4, dtype=np.bool_)]
+    set_kernels.perm_bounds(np.zeros(1, dtype=i64), np.zeros((1, 2), dtype=i64), perms, 2, *tables, np.zeros((1, 2)),
+                            np.zeros(1, dtype=np.bool_))
+    assert len(set_kernels.perm_bounds.signatures) == before[set_kernels.perm_bounds]

@@ -417,3 +417,14 @@ def test_the_quick_plan_orders_each_set_by_its_least_lower_bound_and_prices_it_a
     for r, t in enumerate(sets):
         assert sorted(tours[r]) == sorted(t)
         assert energy[r] == pytest.approx(problem.oracle.tour_energy(r, tours[r]), rel=1e-12)
+
+
+@pytest.mark.parametrize("k", [1, 10])
+def test_candidate_pairs_are_contiguous_int64_whichever_the_rule(k):
+    """Both rules (every pair; the nearest homes) give the layout the compiled descent was warmed up for."""
+    from mes_bench.solvers.coalition_br.common import neighbour_pairs
+
+    I, J = neighbour_pairs(small_problem(4, 8, 2, 2, table=False), k)
+    for x in (I, J):
+        assert x.dtype == np.int64 and x.flags.c_contiguous
+    assert len(I) and np.all(I < J)
