@@ -195,17 +195,12 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
                     nc += 1
             for i in range(nc):
                 cmark[cand[i]] = False
-            for i in range(nc if nc else N):  # every robot without candidates, or where none has room
-                r = cand[i] if nc else i
-                if lens[r] >= K:
-                    continue
-                d, p = _cheapest_insertion(D, H, T, turns, r, tours[r], lens[r], s)
-                if budgeted:
-                    d = penalised(rcost[r] + d, B[r], charge, w) - penalised(rcost[r], B[r], charge, w)
-                if d < bd:
-                    bd, br, bp = d, r, p
-            if br < 0:
-                for r in range(N):
+            for sweep in range(2):  # the candidates (every robot without any), then every robot if none had room
+                if sweep and (br >= 0 or nc == 0):
+                    break
+                listed = nc > 0 and sweep == 0
+                for i in range(nc if listed else N):
+                    r = cand[i] if listed else i
                     if lens[r] >= K:
                         continue
                     d, p = _cheapest_insertion(D, H, T, turns, r, tours[r], lens[r], s)
