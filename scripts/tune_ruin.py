@@ -118,9 +118,7 @@ def tune_runs(args, train, test, seeds) -> int:
     print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
     print(f"- test families: {', '.join(TEST)} ({', '.join(i.name for i, _ in test)})")
     print(f"- grid: s in {', '.join(_label(x) for x in grid)}\n")
-    print("## Training\n")
-    print("| seconds per sensor of a run | median gap | worst gap | median wall (s) |")
-    print("|---|---|---|---|")
+    table("Training", "seconds per sensor of a run")
     scores = []
     for k, per in enumerate(grid):
         gaps, walls = measure_runs(train, per, seeds, args.budget)
@@ -128,9 +126,7 @@ def tune_runs(args, train, test, seeds) -> int:
         print(row(_label(per), gaps, walls), flush=True)
     chosen = grid[min(scores)[1]]
     print(f"\nChosen: {_label(chosen)} (lowest median training gap; ties: the lower worst gap).\n")
-    print("## Test (families that took no part in the choice)\n")
-    print("| seconds per sensor of a run | median gap | worst gap | median wall (s) |")
-    print("|---|---|---|---|")
+    table(HELD_OUT, "seconds per sensor of a run")
     for per in dict.fromkeys((chosen, None)):
         gaps, walls = measure_runs(test, per, seeds, args.budget)
         print(row(("chosen: " if per == chosen else "") + _label(per), gaps, walls), flush=True)
@@ -150,9 +146,7 @@ def tune_removal(args, train, test, seeds) -> int:
     print(f"- test families: {', '.join(TEST)} ({', '.join(i.name for i, _ in test)})")
     print(f"- grid: `ruin_q` in {[list(q) for q in Q]}, `ruin_share` in {list(SHARE)}; the defaults before: "
           f"`ruin_q = {list(current[0])}`, `ruin_share = {current[1]:g}`\n")
-    print("## Training\n")
-    print("| setting | median gap | worst gap | median wall (s) |")
-    print("|---|---|---|---|")
+    table("Training")
     scores = []
     for q, share in grid:
         gaps, walls = measure(train, {"ruin_q": q, "ruin_share": share}, seeds, args.budget)
@@ -162,9 +156,7 @@ def tune_removal(args, train, test, seeds) -> int:
     (_, (q, share)) = min(scores)
     print(f"\nChosen: `ruin_q = {list(q)}`, `ruin_share = {share:g}` (lowest median training gap; ties: the lower "
           f"worst gap).\n")
-    print("## Test (families that took no part in the choice)\n")
-    print("| setting | median gap | worst gap | median wall (s) |")
-    print("|---|---|---|---|")
+    table(HELD_OUT)
     rows = [(f"chosen (q {q[0]}-{q[1]}, share {share:g})", (q, share))]
     if (q, share) != current:
         rows.append((f"the defaults before (q {current[0][0]}-{current[0][1]}, share {current[1]:g})", current))
@@ -204,9 +196,7 @@ def tune_costs(args, lib, seeds) -> int:
     print(f"- test families: {', '.join(TEST)} ({', '.join(i.name for i, _ in test)})")
     print(f"- grid: `ruin_costs` in {list(COSTS)}, `ruin_granular` in {list(GRANULAR_TOURS)} x m_max; before: "
           f"{_costs_label(*before)}\n")
-    print("## Training\n")
-    print("| setting | median gap | worst gap | median wall (s) |")
-    print("|---|---|---|---|")
+    table("Training")
     scores = []
     for costs, tours in grid:
         gaps, walls = measure_costs(train, costs, tours, seeds, args.budget)
@@ -215,13 +205,22 @@ def tune_costs(args, lib, seeds) -> int:
               flush=True)
     (_, chosen) = min(scores)
     print(f"\nChosen: {_costs_label(*chosen)} (lowest median training gap; ties: the lower worst gap).\n")
-    print("## Test (families that took no part in the choice)\n")
-    print("| setting | median gap | worst gap | median wall (s) |")
-    print("|---|---|---|---|")
+    table(HELD_OUT)
     for setting in dict.fromkeys((chosen, before)):
         gaps, walls = measure_costs(test, *setting, seeds, args.budget)
         print(row(("chosen: " if setting == chosen else "before: ") + _costs_label(*setting), gaps, walls), flush=True)
     return 0
+
+
+#: the heading of every report's second table
+HELD_OUT = "Test (families that took no part in the choice)"
+
+
+def table(title: str, first: str = "setting") -> None:
+    """A section's heading and its table's header: one row per setting (:func:`row`)."""
+    print(f"## {title}\n")
+    print(f"| {first} | median gap | worst gap | median wall (s) |")
+    print("|---|---|---|---|")
 
 
 def row(label, gaps, walls):
@@ -255,9 +254,7 @@ def main(argv=None) -> int:
     print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
     print(f"- test families: {', '.join(TEST)} ({', '.join(i.name for i, _ in test)})")
     print(f"- fixed: {FIXED}; grid: `ruin_t0` in {list(T0)}, `ruin_t1` in {list(T1)}\n")
-    print("## Training\n")
-    print("| setting | median gap | worst gap | median wall (s) |")
-    print("|---|---|---|---|")
+    table("Training")
     scores = []
     for t0, t1 in grid:
         options = {**FIXED, "ruin_t0": t0, "ruin_t1": t1}
@@ -268,9 +265,7 @@ def main(argv=None) -> int:
     print(row("old defaults (4 chains, half the time, t0 0.4, t1 0.008)", gaps, walls))
     (_, (t0, t1)) = min(scores)
     print(f"\nChosen: `ruin_t0 = {t0:g}`, `ruin_t1 = {t1:g}` (lowest median training gap).\n")
-    print("## Test (families that took no part in the choice)\n")
-    print("| setting | median gap | worst gap | median wall (s) |")
-    print("|---|---|---|---|")
+    table(HELD_OUT)
     for label, options in ((f"chosen (t0 {t0:g}, t1 {t1:g})", {**FIXED, "ruin_t0": t0, "ruin_t1": t1}),
                            ("old defaults", OLD)):
         gaps, walls = measure(test, options, seeds, args.budget)

@@ -267,17 +267,24 @@ def warmup() -> None:
                       np.full((1, 5), 0.5), np.ones(1), 1, 2, np.full(1, np.inf), 0.0, 0.0, False)
 
 
-def granular_lists(D, H, K: int, granular: int) -> tuple[np.ndarray, np.ndarray]:
+def nearest_first(D, width: int) -> np.ndarray:
+    """``(M, width)`` each sensor's sensors by bound, itself first (ties by index): the ruin's neighbour lists."""
+    Dn = np.array(D, dtype=float)
+    np.fill_diagonal(Dn, -1.0)
+    return np.argsort(Dn, axis=1, kind="stable")[:, :width]
+
+
+def granular_lists(D, H, K: int, granular: int, order=None) -> tuple[np.ndarray, np.ndarray]:
     """The granular recreate's candidate lists: ``(M, g)`` each sensor's ``g = min(granular, M - 1)`` nearest
     other sensors (their owners are offered it) and ``(M, h)`` the robots of its ``h = ceil(g / K)`` nearest
-    homes (robots with room but no sensor near); both without columns for ``granular = 0`` (every robot)."""
+    homes (robots with room but no sensor near); both without columns for ``granular = 0`` (every robot).
+    ``order``: :func:`nearest_first` of ``D`` at least ``g + 1`` wide, where the caller has it."""
     N, M = H.shape
     g = int(min(max(granular, 0), max(M - 1, 0)))
     if g == 0:
         return np.zeros((M, 0), dtype=np.int64), np.zeros((M, 0), dtype=np.int64)
-    Dn = np.array(D, dtype=float)
-    np.fill_diagonal(Dn, np.inf)
-    cnear = np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :g], dtype=np.int64)
+    order = nearest_first(D, g + 1) if order is None else order
+    cnear = np.ascontiguousarray(order[:, 1:g + 1], dtype=np.int64)
     h = min(-(-g // max(K, 1)), N)
     hnear = np.ascontiguousarray(np.argsort(H, axis=0, kind="stable")[:h].T, dtype=np.int64)
     return cnear, hnear
@@ -375,10 +382,9 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     qmin = int(min(max(qmin, 1), qmax))
     if M == 0 or steps <= 0 or np.any(owner < 0) or (deadline is not None and deadline.expired()):
         return [tuple(sorted(t)) for t in _rows(tours, lens)], info
-    Dn = D.copy()
-    np.fill_diagonal(Dn, -1.0)  # each sensor first in its own neighbour list
-    near = np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :qmax])
-    cnear, hnear = granular_lists(D, H, K, granular)
+    order = nearest_first(D, max(qmax, granular + 1))  # one sort for the ruin's and the recreate's lists
+    near = np.ascontiguousarray(order[:, :qmax])
+    cnear, hnear = granular_lists(D, H, K, granular, order)
     best_t, best_l, best_c = tours.copy(), lens.copy(), np.array([start_cost if budgeted else rcost.sum()])
     unit = temperature_scale(H)
 

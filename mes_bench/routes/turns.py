@@ -105,7 +105,7 @@ def turn_table(oracle) -> TurnTable:
     positive = dist[dist > 0]
     lo = float(positive.min()) if positive.size else 1.0
     hi = max(float(positive.max()) if positive.size else 1.0, lo) * 1.01
-    lengths = np.geomspace(lo, hi * (1 + 1e-9) if hi <= lo else hi, GRID_L)
+    lengths = np.geomspace(lo, hi, GRID_L)  # hi > lo: the factor 1.01
     turns = np.linspace(0.0, math.pi, GRID_A)
     L, A = np.meshgrid(lengths, turns, indexing="ij")
     goals = np.column_stack([L.ravel(), np.zeros(L.size), A.ravel()])
@@ -113,8 +113,7 @@ def turn_table(oracle) -> TurnTable:
     g = np.asarray(energy, dtype=float).reshape(L.shape)
     table = np.ascontiguousarray(np.maximum(g - g[:, :1], 0.0))  # a turn never pays back
     step = math.log(lengths[1] / lengths[0])
-    with np.errstate(divide="ignore"):
-        row = (np.log(np.maximum(dist, lo)) - math.log(lo)) / step
+    row = (np.log(np.maximum(dist, lo)) - math.log(lo)) / step
     row = np.ascontiguousarray(np.clip(row, 0.0, GRID_L - 1.0))
     theta = np.ascontiguousarray(np.arctan2(dy, dx))
     out = TurnTable(table, lengths, row, theta, np.ascontiguousarray(oracle.homes[:, 2], dtype=float), int(L.size))

@@ -463,3 +463,22 @@ def test_ruin_granular_auto_offers_a_sensor_to_two_tours_worth_of_neighbours():
     sol = get_solver("coalition-rr").solve(small_problem(4, 8, 2, 2, table=False), seed=1,
                                            budget=Budget(time_limit_s=30))
     assert sol.acceptable and "tune_ruin.py --costs" in sol.info["parameters_from"]["ruin_granular"]
+
+
+def test_one_neighbour_sort_serves_the_ruin_and_the_granular_lists():
+    """ruin_and_recreate sorts once (:func:`nearest_first`, each sensor first) and hands the sort to
+    granular_lists: the same lists as its own sort, ties and coincident sensors included."""
+    rng = np.random.default_rng(3)
+    M, N, K = 30, 7, 4
+    D = rng.integers(0, 5, (M, M)).astype(float)  # many ties, zeros off the diagonal
+    D = D + D.T
+    np.fill_diagonal(D, np.inf)
+    H = rng.integers(1, 9, (N, M)).astype(float)
+    order = _ruin.nearest_first(D, 12)
+    assert np.array_equal(order[:, 0], np.arange(M))
+    for g in (1, 8, 11):
+        own = _ruin.granular_lists(D, H, K, g)
+        shared = _ruin.granular_lists(D, H, K, g, order)
+        assert all(np.array_equal(a, b) and b.flags.c_contiguous for a, b in zip(own, shared))
+        others = np.argsort(D, axis=1, kind="stable")[:, :g]  # the diagonal (inf) last: the other sensors in order
+        assert np.array_equal(shared[0], others)
