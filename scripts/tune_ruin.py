@@ -7,7 +7,10 @@ did not beat one run on the test families, and the default runs on the time left
 ``python scripts/tune_ruin.py --removal [...] > docs/ruin-removal.md`` (the removal sizes ``ruin_q`` and
 the ruin stage's share of the time), and ``python scripts/tune_ruin.py --costs [...] > docs/ruin-costs.md``
 (what the stage prices tours with, ``ruin_costs``, and how many robots its recreate offers a sensor to,
-``ruin_granular``, on the library's instances of 80-250 sensors: :data:`COST_SIZES`).
+``ruin_granular``, on the library's instances of 80-250 sensors: :data:`COST_SIZES`), and
+``python scripts/tune_ruin.py --stages [...] > docs/ruin-stages.md`` (the share of each chain on the
+bounds alone before the turn surcharges take over, ``ruin_turns_from``; the test families are
+:data:`TEST` and :data:`STAGE_TEST_MORE`).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -63,6 +66,11 @@ SHARE = (0.6, 0.8, 0.95)
 COSTS = ("bounds", "turns")
 GRANULAR_TOURS = (0, 2, 4)
 COST_SIZES = (80, 250)
+#: ``--stages``: ``ruin_costs = turns`` from these shares of each chain's schedule on (the bounds alone before
+#: them), against the bounds alone (``None``); tested on :data:`TEST` and these families too (battery budgets,
+#: which took no part in any choice of the ruin stage)
+TURNS_FROM = (None, 0.0, 0.5, 0.75)
+STAGE_TEST_MORE = ("budget", "mule")
 OLD = {"ruin_chains": 4, "ruin_share": 0.5, "ruin_fill": False, "ruin_steps": 400, "ruin_t0": 0.4, "ruin_t1": 0.008}
 
 
@@ -212,6 +220,57 @@ def tune_costs(args, lib, seeds) -> int:
     return 0
 
 
+def _stage_options(share) -> dict:
+    return {"ruin_costs": "bounds"} if share is None else {"ruin_costs": "turns", "ruin_turns_from": share}
+
+
+def _stage_label(share) -> str:
+    if share is None:
+        return "the bounds alone"
+    return "the turn surcharges throughout" if share == 0 else f"the bounds, then the turn surcharges from {share:g}"
+
+
+def tune_stages(args, lib, seeds) -> int:
+    grid = list(TURNS_FROM)[:1 if args.quick else None]
+    train = instances(TRAIN, lib, COST_SIZES)
+    test = instances(TEST + STAGE_TEST_MORE, lib, COST_SIZES)
+    before = get_solver("coalition-rr").options
+    before = None if before["ruin_costs"] == "bounds" else float(before["ruin_turns_from"])
+    print("# coalition-rr's ruin stages: the bounds, then the turn surcharges; chosen on some families, "
+          "reported on the others\n")
+    print(f"Written by `python scripts/tune_ruin.py --stages --budget {args.budget:g} --seeds {seeds}` at commit "
+          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
+          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
+          f"`coalition-rr`'s default. The bounds price a step fast and the turn surcharges "
+          f"(`mes_bench/routes/turns.py`) price it nearer the exact energy at about 1.7 times the time: "
+          f"`ruin_turns_from` is the share of each chain's schedule on the bounds alone before the surcharges "
+          f"take over (`ruin_costs = turns`).\n")
+    print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
+    print(f"- test families: {', '.join(TEST + STAGE_TEST_MORE)} ({', '.join(i.name for i, _ in test)})")
+    print(f"- grid: {', '.join(_stage_label(x) for x in grid)}; before: {_stage_label(before)}\n")
+    table("Training")
+    scores = []
+    for share in grid:
+        gaps, walls = measure(train, _stage_options(share), seeds, args.budget)
+        scores.append(((float(np.median(gaps)), float(gaps.max())), -1 if share is None else share))
+        print(row(_stage_label(share) + (" (before)" if share == before else ""), gaps, walls), flush=True)
+    (_, chosen) = min(scores)
+    chosen = None if chosen == -1 else chosen
+    print(f"\nChosen: {_stage_label(chosen)} (lowest median training gap; ties: the lower worst gap).\n")
+    table(HELD_OUT)
+    per = {}
+    for share in dict.fromkeys((chosen, before)):
+        gaps, walls = measure(test, _stage_options(share), seeds, args.budget)
+        per[share] = np.median(gaps.reshape(len(test), seeds), axis=1)
+        print(row(("chosen: " if share == chosen else "before: ") + _stage_label(share), gaps, walls), flush=True)
+    print("\n### Per test instance (median gap over seeds)\n")
+    print("| instance | " + " | ".join(_stage_label(x) for x in per) + " |")
+    print("|---|" + "---|" * len(per))
+    for k, (inst, _) in enumerate(test):
+        print(f"| {inst.name} | " + " | ".join(f"{v[k]:.2f}%" for v in per.values()) + " |")
+    return 0
+
+
 #: the heading of every report's second table
 HELD_OUT = "Test (families that took no part in the choice)"
 
@@ -235,6 +294,7 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", action="store_true", help="tune the length of a run of an equal split instead")
     ap.add_argument("--removal", action="store_true", help="tune the removal sizes and the ruin share instead")
     ap.add_argument("--costs", action="store_true", help="tune the ruin costs and the granular recreate instead")
+    ap.add_argument("--stages", action="store_true", help="tune when the turn surcharges take over instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds
@@ -247,6 +307,8 @@ def main(argv=None) -> int:
         return tune_removal(args, train, test, seeds)
     if args.costs:
         return tune_costs(args, lib, seeds)
+    if args.stages:
+        return tune_stages(args, lib, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
     print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
           f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "

@@ -310,7 +310,8 @@ def tour_costs(D, H, tours, lens, turns=None) -> np.ndarray:
 
 def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int, *, t0: float, t1: float,
                       qmin: int, qmax: int, chains: int = 1, deadline=None,
-                      fill: bool = False, penalty=None, turns=None, granular: int = 0) -> tuple[list[tuple[int, ...]], dict]:
+                      fill: bool = False, penalty=None, turns=None, granular: int = 0, turns_from: float = 0.0,
+                      turns_penalty=None) -> tuple[list[tuple[int, ...]], dict]:
     """The cheapest plan (under the bounds, with ``turns`` their turn surcharges) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
@@ -352,6 +353,14 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         surcharges (the insertions, the starts' order and the budgets alike); ``None``: the bounds.
     granular
         Sensors whose robots a removed sensor is offered to (:func:`granular_lists`); 0: every robot.
+    turns_from
+        With ``turns``: the share of each chain's schedule priced on the bounds alone before the turn
+        surcharges take over (0: every step pays them). The chain goes on from its current plan,
+        re-priced; only plans of the turn-aware steps compete for the best plan, so every chain's best
+        is priced alike. Under ``fill`` the steps left are re-projected from the pace since the switch.
+    turns_penalty
+        With ``turns_from > 0`` and budgets: ``penalty``'s budgets as the turn-aware steps price them
+        (``penalty`` is then the bounds' own); ``None``: ``penalty`` for both.
 
     Returns
     -------
@@ -362,19 +371,22 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     N, M = H.shape
     D = np.ascontiguousarray(D, dtype=float)
     H = np.ascontiguousarray(H, dtype=float)
+    staged = turns is not None and turns_from > 0
+    first = None if staged else turns  # what the first steps (all steps, unstaged) price tours with
     tours = np.full((N, max(K, 1)), -1, dtype=np.int64)
     lens = np.zeros(N, dtype=np.int64)
     owner = np.full(M, -1, dtype=np.int64)
     for r, t in enumerate(start):
-        t = insertion_order(D, H, r, t, turns)
+        t = insertion_order(D, H, r, t, first)
         tours[r, :len(t)] = t
         lens[r] = len(t)
         owner[t] = r
     info = {"ruin_steps": 0, "ruin_accepted": 0, "ruin_chains": 0}
-    rcost = tour_costs(D, H, tours, lens, turns)
-    T, use_turns = _turn_args(turns)
+    rcost = tour_costs(D, H, tours, lens, first)
+    T, use_turns = _turn_args(first)
     budgeted = penalty is not None
     B = np.ascontiguousarray(penalty.budget if budgeted else np.full(N, np.inf), dtype=float)
+    B2 = np.ascontiguousarray(turns_penalty.budget, dtype=float) if budgeted and turns_penalty is not None else B
     charge, weight = (penalty.charge, penalty.weight) if budgeted else (0.0, 0.0)
     start_cost = float(penalty(rcost, np.arange(N)).sum()) if budgeted else float(rcost.sum())
     info["ruin_start_bound"] = info["ruin_best_bound"] = start_cost
@@ -386,6 +398,8 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     near = np.ascontiguousarray(order[:, :qmax])
     cnear, hnear = granular_lists(D, H, K, granular, order)
     best_t, best_l, best_c = tours.copy(), lens.copy(), np.array([start_cost if budgeted else rcost.sum()])
+    if staged:  # the best plan is the turn-aware steps' own: no plan has been priced with the turns yet
+        best_c[0] = np.inf
     unit = temperature_scale(H)
 
     def temps(at, n):  # the geometric schedule's steps at .. at + n - 1 (per chunk: no array of every step)
@@ -405,21 +419,39 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         chain_s = deadline.remaining() / (chains - chain) if fill else math.inf  # this chain's share of the time
         began = time.perf_counter()
         spent = 0.0  # seconds in the kernel, this chain
+        phase = (T, use_turns, B, best_t, best_l, best_c)  # the steps' costs, budgets and best plan
+        if staged:  # the bounds' steps keep a best plan of their own, which nothing reads
+            phase = (T, use_turns, B, best_t.copy(), best_l.copy(), np.array([np.inf]))
+        since = (0, 0.0)  # the steps and seconds before the pace the projection follows
         while at < steps:
             if timed and deadline.expired():
                 break
+            if staged and not phase[1] and at >= turns_from * steps:  # the turn surcharges take over
+                Tt = turns.kernel_args()
+                c[:] = _priced(D, H, Tt, t, ln)
+                if math.isfinite(phase[5][0]):  # the bounds' best plan, re-priced, competes too
+                    bc = float(_total(_priced(D, H, Tt, phase[3], phase[4]), B2, charge, weight, budgeted))
+                    if bc < best_c[0]:
+                        best_c[0] = bc
+                        best_t[:, :], best_l[:] = phase[3], phase[4]
+                phase = (Tt, True, B2, best_t, best_l, best_c)
+                since, rate = (at, spent), None  # the pace is measured again: the turn-aware steps are slower
             n = CHUNK
             if timed:  # a first small chunk, then chunks of at most half the time left at the measured pace
                 n = FIRST_CHUNK if rate is None else int(min(CHUNK, max(MIN_CHUNK, 0.5 * rate * deadline.remaining())))
-            if fill and at:  # the schedule stretched over the chain's share at the chain's pace, up to the cap
+            if fill and at > since[0]:  # the schedule stretched over the chain's share at its pace, up to the cap
                 left = chain_s - (time.perf_counter() - began)
-                steps = int(min(cap, max(at + 1, at + at / max(spent, 1e-9) * left)))
+                pace = (at - since[0]) / max(spent - since[1], 1e-9)
+                steps = int(min(cap, max(at + 1, at + pace * left)))
             n = min(n, steps - at)
+            if staged and not phase[1]:  # the switch falls between chunks
+                n = max(1, min(n, math.ceil(turns_from * steps) - at))
             # one draw per chunk: the uniforms a step sees do not depend on the chunks (row-major draws)
             U = rng.random((n, 3 + qmax))
             begun = time.perf_counter()
-            info["ruin_accepted"] += int(ruin_recreate(D, H, T, use_turns, K, near, cnear, hnear, t, ln, c, o, best_t, best_l, best_c,
-                                                       U, temps(at, n), qmin, qmax, B, charge, weight, budgeted))
+            info["ruin_accepted"] += int(ruin_recreate(D, H, phase[0], phase[1], K, near, cnear, hnear, t, ln, c, o,
+                                                       phase[3], phase[4], phase[5], U, temps(at, n), qmin, qmax,
+                                                       phase[2], charge, weight, budgeted))
             took = time.perf_counter() - begun
             spent += took
             if rate is None:
@@ -429,8 +461,17 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         if at < steps and not fill:
             break
         steps = cap
+    if staged and not math.isfinite(best_c[0]):  # the clock ended every chain before its turn-aware steps
+        best_t, best_l, best_c = phase[3], phase[4], phase[5]
+        if not math.isfinite(best_c[0]):
+            best_t, best_l, best_c = tours, lens, np.array([start_cost])
     info["ruin_best_bound"] = float(best_c[0])
     return [tuple(sorted(t)) for t in _rows(best_t, best_l)], info
+
+
+def _priced(D, H, T, tours, lens) -> np.ndarray:
+    """Each row's turn-aware tour cost as the kernel prices it (``T``: a turn table's kernel arguments)."""
+    return np.array([_tour_cost(D, H, T, True, r, tours[r], lens[r]) for r in range(len(lens))])
 
 
 def insertion_order(D, H, r: int, sensors, turns=None) -> list[int]:

@@ -46,6 +46,8 @@ class RuinParams:
     #: the granular recreate's nearest sensors (``solvers._ruin.granular_lists``; 0: every robot; ``None``:
     #: ``"auto"``, :data:`GRANULAR_TOURS` x ``m_max``)
     granular: int | None = 0
+    #: with turn surcharges: the share of each chain's schedule on the bounds alone before they take over
+    turns_from: float = 0.0
 
     def granular_for(self, m_max: int) -> int:
         """The granular recreate's nearest sensors on an instance of ``m_max``."""
@@ -114,10 +116,13 @@ class Params:
         g = o["ruin_granular"]
         if not (g == "auto" or (_is_int(g) and g >= 0)):
             raise ValueError(f"solver {name!r}: ruin_granular must be 'auto' or an integer >= 0, got {g!r}")
+        tf = o["ruin_turns_from"]
+        if not (isinstance(tf, _REAL) and not isinstance(tf, bool) and 0 <= tf < 1):
+            raise ValueError(f"solver {name!r}: ruin_turns_from must be a number in [0, 1), got {tf!r}")
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
                           (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"]),
                           None if runs == "auto" else int(runs), o["ruin_costs"],
-                          None if g == "auto" else int(g)) if o["presolve"] == "ruin" else None
+                          None if g == "auto" else int(g), float(tf)) if o["presolve"] == "ruin" else None
         return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
                    kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),
                    presolve=o["presolve"], start=o["start"],

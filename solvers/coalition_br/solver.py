@@ -105,7 +105,7 @@ class CoalitionBR(SolverBase):
                 "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
                 "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "bounds",
-                "ruin_granular": "auto"}
+                "ruin_granular": "auto", "ruin_turns_from": 0.0}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -162,17 +162,40 @@ class CoalitionBR(SolverBase):
             return None, f"the table is predicted to take {predicted:.3g} s, more than {room:.3g} s"
         return turns_mod.turn_table(problem.oracle), "turn surcharges"
 
+    def staged(self, turns) -> bool:
+        """Whether the ruin stage's chains begin on the bounds alone and take the turn surcharges later."""
+        return turns is not None and self.params.ruin is not None and self.params.ruin.turns_from > 0
+
+    def ruin_penalties(self, problem, turns=None) -> tuple:
+        """The budgets the ruin stage prices, one per kind of its steps' costs: ``(first, turn-aware)``
+        (:func:`ruin_penalty`; the second ``None`` unless the chains are staged, :meth:`staged`)."""
+        D, H = problem.oracle.set_costs.pair_bounds()
+        if self.staged(turns):
+            return ruin_penalty(problem, D, H), ruin_penalty(problem, D, H, turns)
+        return ruin_penalty(problem, D, H, turns), None
+
+    def calibrated_penalties(self, problem, previous: tuple, sets, energies, turns=None) -> tuple:
+        """:func:`calibrated_penalty` of each of :meth:`ruin_penalties`' budgets, on its own costs."""
+        first, later = previous
+        if first is None:
+            return previous
+        if later is None:
+            return calibrated_penalty(problem, first, sets, energies, turns), None
+        return (calibrated_penalty(problem, first, sets, energies),
+                calibrated_penalty(problem, later, sets, energies, turns))
+
     def ruin(self, problem, deadline, penalty=None, turns=None):
         """The ``presolve = "ruin"`` stage, ``start, rng -> (sets, counters)`` (package docstring), or ``None``.
 
-        ``penalty``: the budgets the stage prices (:func:`ruin_penalty` by default; :func:`calibrated_penalty`
-        between the nearest runs); ``turns``: the turn surcharges it adds to the bounds (:meth:`ruin_turns`)."""
+        ``penalty``: the budgets the stage prices, a pair (:meth:`ruin_penalties` by default;
+        :meth:`calibrated_penalties` between the nearest runs); ``turns``: the turn surcharges it adds to
+        the bounds (:meth:`ruin_turns`), from ``ruin_turns_from`` of each chain on."""
         rp = self.params.ruin
         if rp is None:
             return None
         D, H = problem.oracle.set_costs.pair_bounds()
         steps = rp.steps * problem.n_sensors
-        penalty = ruin_penalty(problem, D, H, turns) if penalty is None else penalty
+        penalty = self.ruin_penalties(problem, turns) if penalty is None else penalty
         if problem.oracle.dwell_j is not None:  # v2 stops: half of each stop on each leg at it, so a tour's cost
             w = problem.oracle.dwell_j[:problem.n_sensors]  # holds its stops (the bounds stay symmetric)
             D, H = D + 0.5 * (w[:, None] + w[None, :]), H + 0.5 * w[None, :]
@@ -183,8 +206,8 @@ class CoalitionBR(SolverBase):
             clock = Deadline(None if math.isinf(left) else rp.share * left)
             return _ruin.ruin_and_recreate(D, H, problem.m_max, start, rng, steps, t0=rp.t0, t1=rp.t1,
                                            qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock, fill=rp.fill,
-                                           penalty=penalty, turns=turns,
-                                           granular=rp.granular_for(problem.m_max))
+                                           penalty=penalty[0], turns=turns, turns_from=rp.turns_from,
+                                           turns_penalty=penalty[1], granular=rp.granular_for(problem.m_max))
 
         stage.penalty = penalty
         return stage
@@ -248,10 +271,11 @@ class CoalitionBR(SolverBase):
                               layout=layout,
                               extend=projection(restarts, deadline, kept) if keep and k == extra - 1 else None
                               ).result()
-                    if stages["penalty"] is not None and k < extra - 1 and out.get("sets") is not None:
+                    if stages["penalty"] is not None and stages["penalty"][0] is not None and k < extra - 1 \
+                            and out.get("sets") is not None:
                         sets = pricer.to_sets(out["sets"])  # the next nearest run's budgets, from this plan
                         energies = problem.oracle.set_costs.energy([(r, tuple(sorted(t))) for r, t in enumerate(sets)])
-                        stages["penalty"] = calibrated_penalty(problem, stages["penalty"], sets, energies, turns)
+                        stages["penalty"] = self.calibrated_penalties(problem, stages["penalty"], sets, energies, turns)
                     return out
                 pricer.deadline = deadline
                 return Run(pricer, I, J, N, M, K, np.random.default_rng(rng.integers(2**63)), max_moves,
