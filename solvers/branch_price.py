@@ -126,9 +126,10 @@ ENUM_RETRY = 0.7
 #: MIP then closed in 265 s in one of three 600 s runs and not at all in two, where with this start it
 #: closes in 72 s (HiGHS's time on the enumerated routes varies widely with the columns; docs/branch-price.md).
 #: Its recreate offers a sensor to every robot (``ruin_granular = 0``), as when this start was measured; the
-#: granular recreate of ``coalition-rr``'s defaults was chosen on ``coalition-rr``'s runs, not on this start.
+#: granular recreate of ``coalition-rr``'s defaults was chosen on ``coalition-rr``'s runs, not on this start,
+#: and so were its turn surcharges: this start prices its steps on the bounds alone.
 START_OPTIONS = {"ruin_chains": 4, "ruin_steps": 400, "ruin_share": 0.5, "ruin_fill": False, "ruin_t1": 0.008,
-                 "ruin_runs": 1, "ruin_granular": 0}
+                 "ruin_runs": 1, "ruin_granular": 0, "ruin_costs": "bounds"}
 #: Bytes per unit of the label budget (a level's candidate extensions, the first count to reach
 #: ``max_labels``, with their labels: robot, nodes, sums, pending arcs, bounds, the dominance
 #: sort's keys): tracemalloc peaks of 350-355 B per candidate (6 x 40, m_max 8, random prizes,

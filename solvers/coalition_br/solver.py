@@ -43,8 +43,9 @@ PARAMETER_SOURCES = {
                  "on clustered, uniform, heavy, light, did not beat one run on depot, ring, tight, long: docs/ruin-runs.md)",
     "ruin_granular": "scripts/tune_ruin.py --costs (tuned on clustered, uniform, heavy, light at 80-250 sensors; "
                      "checked on depot, ring, tight, long: docs/ruin-costs.md)",
-    "ruin_costs": "scripts/tune_ruin.py --costs (as ruin_granular: the turn surcharges lost on the training "
-                  "families at 10 s)",
+    "ruin_costs": "scripts/tune_ruin.py --stages with ruin_turns_from (tuned on clustered, uniform, heavy, light "
+                  "at 80-250 sensors; checked on depot, ring, tight, long, budget, mule: docs/ruin-stages.md)",
+    "ruin_turns_from": "scripts/tune_ruin.py --stages (as ruin_costs: docs/ruin-stages.md)",
 }
 #: ``ruin_runs = "auto"``: the most runs from the nearest start, each on the time the runs before it left
 #: (the first has the whole clock; a run that ends early leaves the rest to the next).
@@ -104,8 +105,8 @@ class CoalitionBR(SolverBase):
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
                 "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
-                "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "bounds",
-                "ruin_granular": "auto", "ruin_turns_from": 0.0}
+                "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "auto",
+                "ruin_granular": "auto", "ruin_turns_from": 0.75}
 
     def __init__(self, **options):
         super().__init__(**options)

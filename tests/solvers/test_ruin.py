@@ -482,3 +482,121 @@ def test_one_neighbour_sort_serves_the_ruin_and_the_granular_lists():
         assert all(np.array_equal(a, b) and b.flags.c_contiguous for a, b in zip(own, shared))
         others = np.argsort(D, axis=1, kind="stable")[:, :g]  # the diagonal (inf) last: the other sensors in order
         assert np.array_equal(shared[0], others)
+
+
+def _turned_start(oracle, D, H):
+    """The nearest plan of ``turned`` as sets, and a neighbour list of 5."""
+    from mes_bench.problem import Problem, nearest_sets
+
+    return nearest_sets(Problem(None, "t", oracle=oracle)), 5
+
+
+@pytest.mark.parametrize("share", [0.5, 0.99])
+@pytest.mark.parametrize("budgets", [False, True])
+def test_a_staged_chain_is_the_bounds_chain_then_the_turn_aware_chain_from_its_plan(turned, budgets, share):
+    """``turns_from``: the first share of the steps on the bounds alone (their own best plan), then the
+    chain's current plan re-priced with the surcharges and the rest of the steps on them (with budgets, the
+    turn-aware budgets), the bounds' best plan re-priced competing for the best. Written again here from
+    two kernel calls over the same uniforms."""
+    from mes_bench.routes.budgets import Penalty
+
+    oracle, D, H, tab = turned
+    start, qmax = _turned_start(oracle, D, H)
+    N, M = H.shape
+    K = oracle.m_max
+    steps, t0, t1 = 600, 0.4, 0.002
+    pen = pen2 = None
+    if budgets:
+        rc0 = _ruin.tour_costs(D, H, *_rows_of(D, H, K, start, None))
+        pen = Penalty(np.full(N, float(np.median(rc0[rc0 > 0]))), 3.0 * rc0.max())
+        pen2 = Penalty(pen.budget * 1.05, pen.charge, pen.weight)
+    sets, info = _ruin.ruin_and_recreate(D, H, K, start, np.random.default_rng(4), steps, t0=t0, t1=t1, qmin=1,
+                                         qmax=qmax, turns=tab, turns_from=share, penalty=pen, turns_penalty=pen2)
+    # the same chain from two kernel calls
+    tours, lens = _rows_of(D, H, K, start, None)
+    owner = np.full(M, -1, dtype=np.int64)
+    for r in range(N):
+        owner[tours[r, :lens[r]]] = r
+    U = np.random.default_rng(4).random((steps, 3 + qmax))
+    unit = _ruin.temperature_scale(H)
+    temps = unit * t0 * (t1 / t0) ** (np.arange(steps) / (steps - 1))
+    near = np.ascontiguousarray(_ruin.nearest_first(D, qmax))
+    cn, hn = _ruin.granular_lists(D, H, K, 0)
+    B = pen.budget if budgets else np.full(N, np.inf)
+    B2 = pen2.budget if budgets else B
+    ch, w = (pen.charge, pen.weight) if budgets else (0.0, 0.0)
+    c = _ruin.tour_costs(D, H, tours, lens)
+    half = math.ceil(share * steps)
+    bt, bl, bc = tours.copy(), lens.copy(), np.array([np.inf])
+    _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, cn, hn, tours, lens, c, owner, bt, bl, bc, U[:half], temps[:half],
+                        1, qmax, B, ch, w, budgets)
+    c = _ruin.tour_costs(D, H, tours, lens, tab)
+
+    def total(tt, ll):
+        cost = _ruin.tour_costs(D, H, tt, ll, tab)
+        return float(pen2(cost, np.arange(N)).sum()) if budgets else float(cost.sum())
+
+    best_t, best_l, best_c = bt.copy(), bl.copy(), np.array([total(bt, bl)])
+    _ruin.ruin_recreate(D, H, tab.kernel_args(), True, K, near, cn, hn, tours, lens, c, owner, best_t, best_l, best_c,
+                        U[half:], temps[half:], 1, qmax, B2, ch, w, budgets)
+    assert sets == [tuple(sorted(int(s) for s in best_t[r, :best_l[r]])) for r in range(N)]
+    assert info["ruin_best_bound"] == pytest.approx(best_c[0], rel=1e-9)
+    assert info["ruin_best_bound"] == pytest.approx(total(best_t, best_l), rel=1e-9)  # priced with the turns
+    assert info["ruin_best_bound"] <= total(bt, bl) * (1 + 1e-12)  # the bounds' best, re-priced, competed
+    assert info["ruin_steps"] == steps
+
+
+def _rows_of(D, H, K, sets, turns):
+    N = H.shape[0]
+    tours = np.full((N, K), -1, dtype=np.int64)
+    lens = np.zeros(N, dtype=np.int64)
+    for r, t in enumerate(sets):
+        t = _ruin.insertion_order(D, H, r, t, turns)
+        tours[r, :len(t)], lens[r] = t, len(t)
+    return tours, lens
+
+
+class _Expiring:
+    """A deadline with a limit that expires after its first ``checks`` checks."""
+
+    limit_s = 1.0
+
+    def __init__(self, checks):
+        self.checks = checks
+
+    def expired(self):
+        self.checks -= 1
+        return self.checks < 0
+
+    def remaining(self):
+        return 0.0 if self.checks < 0 else 1.0
+
+
+def test_a_staged_chain_the_clock_ends_before_the_turns_returns_its_bounds_best(turned):
+    oracle, D, H, tab = turned
+    start, qmax = _turned_start(oracle, D, H)
+    tours, lens = _rows_of(D, H, oracle.m_max, start, None)
+    first = float(_ruin.tour_costs(D, H, tours, lens).sum())
+    sets, info = _ruin.ruin_and_recreate(D, H, oracle.m_max, start, np.random.default_rng(1), 10 ** 6, t0=0.4,
+                                         t1=0.002, qmin=1, qmax=qmax, turns=tab, turns_from=0.5,
+                                         deadline=_Expiring(2))
+    assert info["ruin_steps"] == _ruin.FIRST_CHUNK  # one chunk, all of it on the bounds
+    assert math.isfinite(info["ruin_best_bound"]) and info["ruin_best_bound"] < first
+    assert sorted(s for t in sets for s in t) == list(range(H.shape[1]))
+    assert sets != [tuple(sorted(t)) for t in start]  # the bounds' best plan, not the start
+
+
+def test_coalition_rr_with_staged_costs_is_acceptable_and_says_so(turned):
+    oracle, *_ = turned
+    from mes_bench.problem import Problem
+    from mes_bench.routes import RouteOracle
+
+    problem = Problem(None, "t", oracle=RouteOracle(oracle.instance, oracle.planner))
+    sol = get_solver("coalition-rr", ruin_costs="turns", ruin_turns_from=0.5).solve(
+        problem, seed=0, budget=Budget(time_limit_s=20))
+    assert sol.acceptable and sol.info["ruin_costs"] == "turns"
+    assert sol.info["parameters"]["ruin_turns_from"] == 0.5
+    assert sol.info["parameters_from"]["ruin_turns_from"] == "given"
+    for bad in (-0.1, 1, 1.5, True, "half"):
+        with pytest.raises(ValueError, match="ruin_turns_from"):
+            get_solver("coalition-rr", ruin_turns_from=bad)
