@@ -271,7 +271,7 @@ def nearest_first(D, width: int) -> np.ndarray:
     """``(M, width)`` each sensor's sensors by bound, itself first (ties by index): the ruin's neighbour lists."""
     Dn = np.array(D, dtype=float)
     np.fill_diagonal(Dn, -1.0)
-    return np.argsort(Dn, axis=1, kind="stable")[:, :width]
+    return np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :width])  # the full sort not kept
 
 
 def granular_lists(D, H, K: int, granular: int, order=None) -> tuple[np.ndarray, np.ndarray]:

@@ -44,6 +44,18 @@ from numba import njit
 #: median on uniform_67x200 and heavy_27x80 (docstring).
 GRID_L = 40
 GRID_A = 25
+#: Bytes per node pair (``(M + N)^2`` of them, homes among the nodes) the table keeps (``row`` and ``theta``,
+#: float64) and the most its build holds at once (those two and ``dx``, whose array becomes ``row``, and a
+#: one-byte mask): :func:`table_bytes`.
+TABLE_KEPT_BYTES = 16
+TABLE_BUILD_BYTES = 25
+#: ... and the planner's batch of the table's ``GRID_L x GRID_A`` segments, whatever the sizes (measured
+#: about 1 MiB), with a margin.
+TABLE_FIXED_BYTES = 4 * 1024 ** 2
+#: Seconds per node pair of the table's geometry (directions, lengths as grid rows): measured 32-75 ns on
+#: this project's 2-core machine at 300-3,000 nodes (0.25 s for the whole table of clustered_334x1000,
+#: where the planner's estimate alone said 0.1 s), rounded up.
+PAIR_S = 1e-7
 #: Planners whose segment energy depends only on the two poses' relative position (the table's premise).
 POSE_PLANNERS = ("continuous",)
 
@@ -76,11 +88,19 @@ def no_turns() -> tuple:
 
 
 def predicted_s(oracle) -> float:
-    """Seconds the planner predicts for the table (``segment_s`` a segment; ``inf`` when it cannot say)."""
+    """Seconds predicted for the table: the planner's for its segments (``segment_s`` a segment; ``inf``
+    when it cannot say) and :data:`PAIR_S` a node pair for its geometry."""
     if getattr(oracle.planner, "name", None) not in POSE_PLANNERS:
         return math.inf
     per = getattr(oracle.planner, "segment_s", None)
-    return GRID_L * GRID_A * float(per) if isinstance(per, (int, float)) else math.inf
+    if not isinstance(per, (int, float)):
+        return math.inf
+    return GRID_L * GRID_A * float(per) + PAIR_S * (oracle.n_robots + oracle.n_sensors) ** 2
+
+
+def table_bytes(n_robots: int, n_sensors: int) -> int:
+    """The most memory :func:`turn_table` holds at once for an oracle of these sizes (its node-pair arrays)."""
+    return int(TABLE_BUILD_BYTES * (n_robots + n_sensors) ** 2 + TABLE_FIXED_BYTES)
 
 
 def turn_table(oracle) -> TurnTable:
@@ -99,12 +119,16 @@ def turn_table(oracle) -> TurnTable:
         raise ValueError(f"turn surcharges need a planner of {', '.join(POSE_PLANNERS)}; got {name!r}")
     M, N = oracle.n_sensors, oracle.n_robots
     xy = np.vstack([oracle.sensor_xy, oracle.homes[:, :2]]).astype(float)
+    # three (M + N)^2 arrays at most (TABLE_BUILD_BYTES a pair): the distances become the rows in place
     dx = xy[None, :, 0] - xy[:, None, 0]
     dy = xy[None, :, 1] - xy[:, None, 1]
-    dist = np.hypot(dx, dy)
-    positive = dist[dist > 0]
-    lo = float(positive.min()) if positive.size else 1.0
-    hi = max(float(positive.max()) if positive.size else 1.0, lo) * 1.01
+    theta = np.ascontiguousarray(np.arctan2(dy, dx))
+    dist = np.hypot(dx, dy, out=dx)
+    del dy
+    positive = dist > 0
+    lo = float(np.min(dist, where=positive, initial=np.inf)) if positive.any() else 1.0
+    hi = max(float(dist.max()) if positive.any() else 1.0, lo) * 1.01
+    del positive
     lengths = np.geomspace(lo, hi, GRID_L)  # hi > lo: the factor 1.01
     turns = np.linspace(0.0, math.pi, GRID_A)
     L, A = np.meshgrid(lengths, turns, indexing="ij")
@@ -113,9 +137,11 @@ def turn_table(oracle) -> TurnTable:
     g = np.asarray(energy, dtype=float).reshape(L.shape)
     table = np.ascontiguousarray(np.maximum(g - g[:, :1], 0.0))  # a turn never pays back
     step = math.log(lengths[1] / lengths[0])
-    row = (np.log(np.maximum(dist, lo)) - math.log(lo)) / step
-    row = np.ascontiguousarray(np.clip(row, 0.0, GRID_L - 1.0))
-    theta = np.ascontiguousarray(np.arctan2(dy, dx))
+    row = np.maximum(dist, lo, out=dist)
+    np.log(row, out=row)
+    row -= math.log(lo)
+    row /= step
+    row = np.ascontiguousarray(np.clip(row, 0.0, GRID_L - 1.0, out=row))
     out = TurnTable(table, lengths, row, theta, np.ascontiguousarray(oracle.homes[:, 2], dtype=float), int(L.size))
     oracle._turn_table = out
     return out

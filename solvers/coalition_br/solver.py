@@ -47,6 +47,11 @@ PARAMETER_SOURCES = {
                   "at 80-250 sensors; checked on depot, ring, tight, long, budget, mule: docs/ruin-stages.md)",
     "ruin_turns_from": "scripts/tune_ruin.py --stages (as ruin_costs: docs/ruin-stages.md)",
 }
+#: Bytes per sensor pair the ruin stage holds at most: the oracle's pair bounds and their finite copy
+#: (:meth:`~mes_bench.routes.sets.SetCosts.pair_bounds`), the copy with the stops, the neighbour sort's
+#: copy and its int64 order (:func:`~mes_bench.solvers._ruin.nearest_first`), float64 each, with a margin
+#: for the bounds' temporaries (checked against a tracemalloc peak: tests/solvers/test_ruin.py).
+RUIN_PAIR_BYTES = 64
 #: ``ruin_runs = "auto"``: the most runs from the nearest start, each on the time the runs before it left
 #: (the first has the whole clock; a run that ends early leaves the rest to the next).
 MAX_RUNS = 16
@@ -107,6 +112,19 @@ class CoalitionBR(SolverBase):
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
                 "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "auto",
                 "ruin_granular": "auto", "ruin_turns_from": 0.75}
+
+    def memory_bytes(self, sizes, *, table: bool = True) -> int | None:
+        """With the ruin stage: the run's rule for what the solver reads (:mod:`mes_bench.bench.memory`) plus
+        the stage's sensor-pair arrays (:data:`RUIN_PAIR_BYTES`) and, unless it prices on the bounds
+        alone, the turn table's node-pair arrays (:func:`mes_bench.routes.turns.table_bytes`)."""
+        if self.params.ruin is None:
+            return None
+        from mes_bench.bench.memory import oracle_bytes, table_views_bytes
+
+        N, M = sizes.n_robots, sizes.n_sensors
+        own = table_views_bytes(sizes) if table else oracle_bytes(sizes)
+        turns = 0 if self.params.ruin.costs == "bounds" else turns_mod.table_bytes(N, M)
+        return int(own + RUIN_PAIR_BYTES * M * M + turns)
 
     def __init__(self, **options):
         super().__init__(**options)

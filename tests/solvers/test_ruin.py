@@ -600,3 +600,55 @@ def test_coalition_rr_with_staged_costs_is_acceptable_and_says_so(turned):
     for bad in (-0.1, 1, 1.5, True, "half"):
         with pytest.raises(ValueError, match="ruin_turns_from"):
             get_solver("coalition-rr", ruin_turns_from=bad)
+
+
+def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
+    """What the stage allocates grows with the sensor pairs and the turn table's with the node pairs: their
+    tracemalloc peaks on a 100 x 360 oracle (the pair bounds, the stops' copy, the neighbour sort, a short
+    chain; the table's build) stay within the terms :meth:`CoalitionBR.memory_bytes` adds for them."""
+    import tracemalloc
+
+    from mes_bench.generate import generate_instance
+    from mes_bench.paths import make_planner
+    from mes_bench.problem import Problem, nearest_sets
+    from mes_bench.routes import RouteOracle
+    from mes_bench.routes.turns import table_bytes, turn_table
+    from mes_bench.solvers.coalition_br.solver import RUIN_PAIR_BYTES
+    from mes_bench.solving.sizes import Sizes
+
+    def stage(oracle):
+        D, H = oracle.set_costs.pair_bounds()
+        D = D + 0.5  # the stage's copy with stops
+        start = nearest_sets(Problem(None, "m", oracle=oracle))
+        _ruin.ruin_and_recreate(D, H, 4, start, np.random.default_rng(0), 2000, t0=0.4, t1=0.002, qmin=5, qmax=15,
+                                granular=8)
+
+    small = generate_instance(6, 24, 4, 1)  # imports and compiled kernels first: not the stage's data
+    small = RouteOracle(small, make_planner("continuous", small))
+    stage(small)
+    turn_table(small)
+    inst = generate_instance(100, 360, 4, 3)
+    oracle = RouteOracle(inst, make_planner("continuous", inst))
+    N, M = 100, 360
+    tracemalloc.start()
+    try:
+        base, _ = tracemalloc.get_traced_memory()
+        stage(oracle)
+        now, ruin_peak = tracemalloc.get_traced_memory()
+        ruin_peak -= base
+        tracemalloc.reset_peak()
+        turn_table(oracle)
+        _, turn_peak = tracemalloc.get_traced_memory()
+        turn_peak -= now
+    finally:
+        tracemalloc.stop()
+    assert ruin_peak <= RUIN_PAIR_BYTES * M * M
+    assert ruin_peak >= 0.3 * RUIN_PAIR_BYTES * M * M  # the term is of the size of what is allocated
+    # the table's build: its node-pair arrays and the planner's batch of its segments
+    assert turn_peak <= table_bytes(N, M)
+    assert turn_peak >= 0.5 * table_bytes(N, M)
+    solver = get_solver("coalition-rr")
+    bounds = get_solver("coalition-rr", ruin_costs="bounds")
+    sizes = Sizes(N, M, 4)
+    assert solver.memory_bytes(sizes, table=False) - bounds.memory_bytes(sizes, table=False) == table_bytes(N, M)
+    assert get_solver("coalition-br").memory_bytes(sizes, table=False) is None  # no ruin stage: the run's rule
