@@ -122,7 +122,8 @@ def solver_bytes(solver, s: Sizes, *, has_table: bool = True, time_limit_s: floa
 
     A solver's :meth:`~mes_bench.solving.base.SolverBase.memory_bytes` gives its working memory
     beyond a table it reads (which this function adds); where it gives ``None``, table-reading
-    solvers get :func:`table_views_bytes` and the others :func:`oracle_bytes`. A solver without
+    solvers get :func:`table_views_bytes` and the others :func:`oracle_bytes`, each plus the solver's
+    :meth:`~mes_bench.solving.base.SolverBase.extra_memory_bytes`. A solver without
     the table holds the oracle's memos (:func:`memo_bytes`), which grow with its ``time_limit_s``.
     """
     table = reads_table(solver, has_table)
@@ -130,10 +131,10 @@ def solver_bytes(solver, s: Sizes, *, has_table: bool = True, time_limit_s: floa
     own = hook(s, table=table) if hook is not None else None
     if own is not None:
         own = int(own)
-    elif table:
-        own = table_views_bytes(s)
     else:
-        own = oracle_bytes(s)
+        own = table_views_bytes(s) if table else oracle_bytes(s)
+        extra = getattr(solver, "extra_memory_bytes", None)
+        own += int(extra(s, table=table)) if extra is not None else 0
     return int((table_bytes(s) if table else memo_bytes(s, time_limit_s)) + own + CELL_FIXED)
 
 

@@ -113,6 +113,11 @@ class SolverBase:
         """
         return None
 
+    def extra_memory_bytes(self, sizes: Sizes, *, table: bool = True) -> int:
+        """Working memory (bytes) a solver that keeps the run's rule (:meth:`memory_bytes` ``None``)
+        allocates beyond it: arrays of its own that grow with the sizes (0 by default)."""
+        return 0
+
     @classmethod
     def warmup(cls) -> None:
         """Pay one-time costs (heavy imports, solver start-up) before any timed solve."""

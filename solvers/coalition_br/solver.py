@@ -113,18 +113,15 @@ class CoalitionBR(SolverBase):
                 "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "auto",
                 "ruin_granular": "auto", "ruin_turns_from": 0.75}
 
-    def memory_bytes(self, sizes, *, table: bool = True) -> int | None:
-        """With the ruin stage: the run's rule for what the solver reads (:mod:`mes_bench.bench.memory`) plus
-        the stage's sensor-pair arrays (:data:`RUIN_PAIR_BYTES`) and, unless it prices on the bounds
-        alone, the turn table's node-pair arrays (:func:`mes_bench.routes.turns.table_bytes`)."""
+    def extra_memory_bytes(self, sizes, *, table: bool = True) -> int:
+        """With the ruin stage, beyond the run's rule for what the solver reads: the stage's sensor-pair
+        arrays (:data:`RUIN_PAIR_BYTES`) and, unless it prices on the bounds alone, the turn table's
+        node-pair arrays (:func:`mes_bench.routes.turns.table_bytes`)."""
         if self.params.ruin is None:
-            return None
-        from mes_bench.bench.memory import oracle_bytes, table_views_bytes
-
+            return 0
         N, M = sizes.n_robots, sizes.n_sensors
-        own = table_views_bytes(sizes) if table else oracle_bytes(sizes)
         turns = 0 if self.params.ruin.costs == "bounds" else turns_mod.table_bytes(N, M)
-        return int(own + RUIN_PAIR_BYTES * M * M + turns)
+        return int(RUIN_PAIR_BYTES * M * M + turns)
 
     def __init__(self, **options):
         super().__init__(**options)

@@ -647,8 +647,11 @@ def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
     # the table's build: its node-pair arrays and the planner's batch of its segments
     assert turn_peak <= table_bytes(N, M)
     assert turn_peak >= 0.5 * table_bytes(N, M)
-    solver = get_solver("coalition-rr")
-    bounds = get_solver("coalition-rr", ruin_costs="bounds")
+    from mes_bench.bench.memory import solver_bytes
+
     sizes = Sizes(N, M, 4)
-    assert solver.memory_bytes(sizes, table=False) - bounds.memory_bytes(sizes, table=False) == table_bytes(N, M)
-    assert get_solver("coalition-br").memory_bytes(sizes, table=False) is None  # no ruin stage: the run's rule
+    rr, bounds, br = (solver_bytes(get_solver(name, **o), sizes, has_table=False, time_limit_s=10.0)
+                      for name, o in (("coalition-rr", {}), ("coalition-rr", {"ruin_costs": "bounds"}),
+                                      ("coalition-br", {})))
+    assert rr - bounds == table_bytes(N, M)
+    assert bounds - br == RUIN_PAIR_BYTES * M * M  # coalition-br without the ruin stage: the run's rule alone
