@@ -104,7 +104,10 @@ def test_greedy_at_250_sensors(benchmark, family):
         return sol
 
     sol = benchmark.pedantic(run, setup=setup, rounds=3, iterations=1)
-    assert sol.acceptable and sol.info["actions"] == "oracle"
-    benchmark.extra_info.update({"instance": inst.name, "runs": runs,
+    # with battery budgets a construction can paint itself into a corner (``no_solution``: greedy's
+    # docstring); it must still end on its own, not on the clock
+    assert sol.info["actions"] == "oracle" and sol.status in ("done", "no_solution")
+    assert sol.acceptable or inst.has_budgets
+    benchmark.extra_info.update({"instance": inst.name, "runs": runs, "status": sol.status,
                                  "median_solve_s": float(np.median([r["solve_s"] for r in runs])),
                                  "within_1s": bool(np.median([r["solve_s"] for r in runs]) <= 1.0)})
