@@ -250,12 +250,11 @@ def tune_stages(args, lib, seeds) -> int:
     print(f"- grid: {', '.join(_stage_label(x) for x in grid)}; before: {_stage_label(before)}\n")
     table("Training")
     scores = []
-    for share in grid:
+    for k, share in enumerate(grid):
         gaps, walls = measure(train, _stage_options(share), seeds, args.budget)
-        scores.append(((float(np.median(gaps)), float(gaps.max())), -1 if share is None else share))
+        scores.append(((float(np.median(gaps)), float(gaps.max())), k))
         print(row(_stage_label(share) + (" (before)" if share == before else ""), gaps, walls), flush=True)
-    (_, chosen) = min(scores)
-    chosen = None if chosen == -1 else chosen
+    chosen = grid[min(scores)[1]]
     print(f"\nChosen: {_stage_label(chosen)} (lowest median training gap; ties: the lower worst gap).\n")
     table(HELD_OUT)
     per = {}

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -308,6 +309,18 @@ def tour_costs(D, H, tours, lens, turns=None) -> np.ndarray:
     return out
 
 
+class _Phase(NamedTuple):
+    """What a chain's steps price with (the turn table's kernel arguments, whether tours pay the surcharges,
+    the budgets) and the best plan they update in place."""
+
+    T: tuple
+    turns: bool
+    B: np.ndarray
+    best_t: np.ndarray
+    best_l: np.ndarray
+    best_c: np.ndarray
+
+
 def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int, *, t0: float, t1: float,
                       qmin: int, qmax: int, chains: int = 1, deadline=None,
                       fill: bool = False, penalty=None, turns=None, granular: int = 0, turns_from: float = 0.0,
@@ -419,22 +432,22 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         chain_s = deadline.remaining() / (chains - chain) if fill else math.inf  # this chain's share of the time
         began = time.perf_counter()
         spent = 0.0  # seconds in the kernel, this chain
-        phase = (T, use_turns, B, best_t, best_l, best_c)  # the steps' costs, budgets and best plan
-        if staged:  # the bounds' steps keep a best plan of their own, which nothing reads
-            phase = (T, use_turns, B, best_t.copy(), best_l.copy(), np.array([np.inf]))
+        phase = _Phase(T, use_turns, B, best_t, best_l, best_c)
+        if staged:  # the bounds' steps keep a best plan of their own, read only at the switch
+            phase = _Phase(T, use_turns, B, best_t.copy(), best_l.copy(), np.array([np.inf]))
         since = (0, 0.0)  # the steps and seconds before the pace the projection follows
         while at < steps:
             if timed and deadline.expired():
                 break
-            if staged and not phase[1] and at >= turns_from * steps:  # the turn surcharges take over
+            if staged and not phase.turns and at >= turns_from * steps:  # the turn surcharges take over
                 Tt = turns.kernel_args()
                 c[:] = _priced(D, H, Tt, t, ln)
-                if math.isfinite(phase[5][0]):  # the bounds' best plan, re-priced, competes too
-                    bc = float(_total(_priced(D, H, Tt, phase[3], phase[4]), B2, charge, weight, budgeted))
+                if math.isfinite(phase.best_c[0]):  # the bounds' best plan, re-priced, competes too
+                    bc = float(_total(_priced(D, H, Tt, phase.best_t, phase.best_l), B2, charge, weight, budgeted))
                     if bc < best_c[0]:
                         best_c[0] = bc
-                        best_t[:, :], best_l[:] = phase[3], phase[4]
-                phase = (Tt, True, B2, best_t, best_l, best_c)
+                        best_t[:, :], best_l[:] = phase.best_t, phase.best_l
+                phase = _Phase(Tt, True, B2, best_t, best_l, best_c)
                 since, rate = (at, spent), None  # the pace is measured again: the turn-aware steps are slower
             n = CHUNK
             if timed:  # a first small chunk, then chunks of at most half the time left at the measured pace
@@ -444,14 +457,14 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
                 pace = (at - since[0]) / max(spent - since[1], 1e-9)
                 steps = int(min(cap, max(at + 1, at + pace * left)))
             n = min(n, steps - at)
-            if staged and not phase[1]:  # the switch falls between chunks
+            if staged and not phase.turns:  # the switch falls between chunks
                 n = max(1, min(n, math.ceil(turns_from * steps) - at))
             # one draw per chunk: the uniforms a step sees do not depend on the chunks (row-major draws)
             U = rng.random((n, 3 + qmax))
             begun = time.perf_counter()
-            info["ruin_accepted"] += int(ruin_recreate(D, H, phase[0], phase[1], K, near, cnear, hnear, t, ln, c, o,
-                                                       phase[3], phase[4], phase[5], U, temps(at, n), qmin, qmax,
-                                                       phase[2], charge, weight, budgeted))
+            info["ruin_accepted"] += int(ruin_recreate(D, H, phase.T, phase.turns, K, near, cnear, hnear, t, ln, c, o,
+                                                       phase.best_t, phase.best_l, phase.best_c, U, temps(at, n),
+                                                       qmin, qmax, phase.B, charge, weight, budgeted))
             took = time.perf_counter() - begun
             spent += took
             if rate is None:
@@ -462,7 +475,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
             break
         steps = cap
     if staged and not math.isfinite(best_c[0]):  # the clock ended every chain before its turn-aware steps
-        best_t, best_l, best_c = phase[3], phase[4], phase[5]
+        best_t, best_l, best_c = phase.best_t, phase.best_l, phase.best_c
         if not math.isfinite(best_c[0]):
             best_t, best_l, best_c = tours, lens, np.array([start_cost])
     info["ruin_best_bound"] = float(best_c[0])

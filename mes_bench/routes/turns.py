@@ -44,10 +44,9 @@ from numba import njit
 #: median on uniform_67x200 and heavy_27x80 (docstring).
 GRID_L = 40
 GRID_A = 25
-#: Bytes per node pair (``(M + N)^2`` of them, homes among the nodes) the table keeps (``row`` and ``theta``,
-#: float64) and the most its build holds at once (those two and ``dx``, whose array becomes ``row``, and a
-#: one-byte mask): :func:`table_bytes`.
-TABLE_KEPT_BYTES = 16
+#: Bytes per node pair (``(M + N)^2`` of them, homes among the nodes) the table's build holds at most
+#: (:func:`table_bytes`): three float64 arrays (``theta``, ``dx``, whose array becomes ``row``, and ``dy``),
+#: then, once ``dy`` is freed, a one-byte mask beside the two it keeps; 25 covers either.
 TABLE_BUILD_BYTES = 25
 #: ... and the planner's batch of the table's ``GRID_L x GRID_A`` segments, whatever the sizes (measured
 #: about 1 MiB), with a margin.

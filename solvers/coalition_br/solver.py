@@ -191,10 +191,9 @@ class CoalitionBR(SolverBase):
         return ruin_penalty(problem, D, H, turns), None
 
     def calibrated_penalties(self, problem, previous: tuple, sets, energies, turns=None) -> tuple:
-        """:func:`calibrated_penalty` of each of :meth:`ruin_penalties`' budgets, on its own costs."""
+        """:func:`calibrated_penalty` of each of :meth:`ruin_penalties`' budgets (there are budgets), on its own
+        costs."""
         first, later = previous
-        if first is None:
-            return previous
         if later is None:
             return calibrated_penalty(problem, first, sets, energies, turns), None
         return (calibrated_penalty(problem, first, sets, energies),

@@ -484,11 +484,11 @@ def test_one_neighbour_sort_serves_the_ruin_and_the_granular_lists():
         assert np.array_equal(shared[0], others)
 
 
-def _turned_start(oracle, D, H):
-    """The nearest plan of ``turned`` as sets, and a neighbour list of 5."""
+def _nearest_start(oracle):
+    """The nearest plan of ``turned``'s oracle, as sets."""
     from mes_bench.problem import Problem, nearest_sets
 
-    return nearest_sets(Problem(None, "t", oracle=oracle)), 5
+    return nearest_sets(Problem(None, "t", oracle=oracle))
 
 
 @pytest.mark.parametrize("share", [0.5, 0.99])
@@ -501,7 +501,7 @@ def test_a_staged_chain_is_the_bounds_chain_then_the_turn_aware_chain_from_its_p
     from mes_bench.routes.budgets import Penalty
 
     oracle, D, H, tab = turned
-    start, qmax = _turned_start(oracle, D, H)
+    start, qmax = _nearest_start(oracle), 5
     N, M = H.shape
     K = oracle.m_max
     steps, t0, t1 = 600, 0.4, 0.002
@@ -574,7 +574,7 @@ class _Expiring:
 
 def test_a_staged_chain_the_clock_ends_before_the_turns_returns_its_bounds_best(turned):
     oracle, D, H, tab = turned
-    start, qmax = _turned_start(oracle, D, H)
+    start, qmax = _nearest_start(oracle), 5
     tours, lens = _rows_of(D, H, oracle.m_max, start, None)
     first = float(_ruin.tour_costs(D, H, tours, lens).sum())
     sets, info = _ruin.ruin_and_recreate(D, H, oracle.m_max, start, np.random.default_rng(1), 10 ** 6, t0=0.4,
