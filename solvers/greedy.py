@@ -15,13 +15,16 @@ steps and re-priced only when its tour changes (the only robot whose costs chang
 visited sensor is struck out of every robot's costs), so a step prices at most one
 robot's ``M x m_max`` insertions.
 
-In oracle mode the insertions are priced lazily: a robot's candidates first get an
-admissible lower bound that plans nothing (:meth:`~mes_bench.routes.RouteOracle.trusted_tour_lower_bounds`:
-the tour's planned segments exactly, its new ones by their segment bounds), and a
-candidate's tour is planned only while its bound could still beat the cheapest exact
-insertion. The step taken is the lowest-indexed exact minimum with no bound below or equal
-to it left unplanned, so the plan is the one full pricing gives, bit for bit, while far
-fewer segments are planned (most insertions are far from any tour and never planned).
+In oracle mode the insertions are priced lazily, in three tiers of admissible lower bounds
+that plan nothing: first each candidate tour's heading-free pair bounds
+(:meth:`~mes_bench.routes.RouteOracle.stop_pair_bounds`, one vectorised sum per robot, less a
+relative :data:`PAIR_SLACK` against rounding), then, for a candidate whose pair bound could still
+beat the cheapest exact insertion, its segment bounds
+(:meth:`~mes_bench.routes.RouteOracle.trusted_tour_lower_bounds`: the tour's planned segments
+exactly, its new ones by their segment bounds), and a candidate's tour is planned only while that
+bound could still beat it. The step taken is the lowest-indexed exact minimum with no bound below
+or equal to it left unresolved, so the plan is the one full pricing gives, bit for bit, while far
+fewer segments are bounded and planned (most insertions are far from any tour).
 
 Battery budgets (v2): an insertion whose tour would use more than its robot's budget is not
 one (its bound over the budget is enough to say so); where no insertion is left, the solve ends
@@ -60,8 +63,47 @@ def insertion_sequences(seq: list[int], M: int, K: int) -> np.ndarray:
     return out
 
 
+def pair_bounds(into: np.ndarray, out: np.ndarray, back: np.ndarray, seq: list[int], K: int) -> np.ndarray:
+    """``(M, K)`` lower bounds on the energy of ``seq`` with sensor ``s`` inserted before position ``pos``
+    (``pos = len`` appends; columns past it repeat the append): the heading-free pair bounds of the new
+    tour's segments, ``into`` ``(M, M)`` sensor to sensor, ``out`` and ``back`` ``(M,)`` the robot's home to
+    and from each sensor (stops counted as in :meth:`~mes_bench.routes.RouteOracle.stop_pair_bounds`),
+    lowered by :data:`PAIR_SLACK` of themselves."""
+    M = into.shape[0]
+    L = len(seq)
+    t = np.asarray(seq, dtype=np.int64)
+    whole = 0.0 if L == 0 else out[t[0]] + back[t[-1]] + float(into[t[:-1], t[1:]].sum())
+    bound = np.empty((M, K))
+    for pos in range(K):
+        p = min(pos, L)
+        if L == 0:
+            d = out + back
+        elif p == 0:  # home -> s -> t[0]
+            d = out + into[:, t[0]] - out[t[0]]
+        elif p == L:  # t[-1] -> s -> home
+            d = into[t[-1], :] + back - back[t[-1]]
+        else:
+            d = into[t[p - 1], :] + into[:, t[p]] - into[t[p - 1], t[p]]
+        bound[:, pos] = whole + d
+    return bound * (1.0 - PAIR_SLACK)
+
+
+def lowest(values: np.ndarray, k: int) -> np.ndarray:
+    """Positions of ``k`` of the smallest ``values`` (``k < len(values)``; which of equal values is left to
+    the partition: the order candidates are resolved in does not change the step taken)."""
+    return np.argpartition(values, k - 1)[:k]
+
+
 #: Oracle mode: most candidate tours planned in one batch while settling a step.
 SETTLE_BATCH = 4
+#: Oracle mode: most candidates whose pair bounds are replaced by segment bounds in one batch, while no
+#: insertion is exact yet (after that, every candidate at or below the cheapest exact one at once).
+REFINE_BATCH = 256
+#: Oracle mode: the pair bounds' sum is lowered by this share of itself, so that its rounding (another
+#: order of additions than the tour energy's) cannot lift it above the energy.
+PAIR_SLACK = 1e-9
+#: Oracle mode tiers of a candidate's cost: a pair bound, a segment bound, the planned energy.
+PAIR, SEGMENT, EXACT = 0, 1, 2
 
 
 class GreedyInsertion(SolverBase):
@@ -92,58 +134,87 @@ class GreedyInsertion(SolverBase):
             table, E = problem.table, problem.energy_j
         with Stopwatch() as sw:
             seqs: list[list[int]] = [[] for _ in range(N)]
+            padded = np.full((N, K), -1, dtype=np.int64)  # oracle mode: the tours as rows, and their lengths
+            lengths = np.zeros(N, dtype=np.int64)
             base = np.zeros(N)                         # energy of each robot's current tour
             cost = np.full((N, M, K), np.inf)          # insertion costs, cached per robot
             visited = np.zeros(M, dtype=bool)
 
-            exact = np.ones((N, M, K), dtype=bool)     # oracle mode: which costs are planned, not bounds
+            tier = np.full((N, M, K), EXACT, dtype=np.int8)  # oracle mode: what each cost is (PAIR, SEGMENT, EXACT)
             oracle = problem.oracle
             B = problem.batteries_j  # battery budgets (v2): an insertion over its robot's is not one
+            if mode == "oracle":
+                into, out, back = oracle.stop_pair_bounds()
 
             def price(r: int) -> None:
                 L = len(seqs[r])
                 if L >= K:
                     cost[r] = np.inf
-                    exact[r] = True
+                    tier[r] = EXACT
                     return
-                cand = insertion_sequences(seqs[r], M, K)            # (M, K, L + 1)
                 ok = (np.arange(K) <= L)[None, :] & ~np.isin(np.arange(M), seqs[r])[:, None]
                 new = np.full((M, K), np.inf)
-                rows = cand[ok]
                 if mode == "table":
+                    rows = insertion_sequences(seqs[r], M, K)[ok]    # (M, K, L + 1) candidates
                     new[ok] = E[r, table.indices_of(rows)] if len(rows) else []
                 else:
-                    lower, known = oracle.trusted_tour_lower_bounds(np.full(len(rows), r, dtype=np.int64), rows)
-                    new[ok] = lower
-                    exact[r] = True
-                    exact[r][ok] = known
+                    new[:, :L + 1] = pair_bounds(into, out[r], back[r], seqs[r], K)[:, :L + 1]
+                    new[~ok] = np.inf
+                    tier[r] = EXACT
+                    tier[r][ok] = PAIR
                 new[new > B[r]] = np.inf  # a bound over the budget: so is the energy
                 cost[r] = new - base[r]
+
+            def candidates(flat: np.ndarray) -> tuple:
+                """``(r, s, pos, tours)``: the candidates at flat indices of ``cost``, their tours padded to ``K``."""
+                r, s, pos = np.unravel_index(flat, cost.shape)
+                col = np.arange(K)[None, :]
+                at = pos[:, None]  # s inserted before position pos: the tour's sensors before it, s, the rest
+                cand = padded[r[:, None], np.where(col < at, col, np.maximum(col - 1, 0))]
+                cand = np.where(col == at, s[:, None], cand)
+                cand = np.where(col > lengths[r][:, None], -1, cand)
+                return r.astype(np.int64), s, pos, cand
+
+            def refine(flat: np.ndarray, live: np.ndarray) -> None:
+                """Segment bounds for the candidates at ``flat`` (their pair bounds were below the cheapest exact
+                insertion): exact where every segment is planned."""
+                r, s, pos, cand = candidates(flat)
+                lower, known = oracle.trusted_tour_lower_bounds(r, cand, memoise=False)  # few are asked twice
+                lower[lower > B[r]] = np.inf
+                cost[r, s, pos] = lower - base[r]
+                live[r, s, pos] = cost[r, s, pos]
+                tier[r, s, pos] = np.where(known, EXACT, SEGMENT)
 
             def settle(live: np.ndarray) -> None:
                 """Plan candidates until the first minimum of ``live`` is exact and no bound at or
                 below it is left (oracle mode; ``live`` is updated with ``cost``)."""
-                while True:
-                    open_ = ~exact & np.isfinite(live)
-                    if not open_.any():
-                        return
-                    known = np.where(exact, live, np.inf)
-                    best = known.min()
-                    todo = np.flatnonzero(open_ & (live <= best))
-                    if todo.size == 0:
-                        return
-                    if todo.size > SETTLE_BATCH:
-                        todo = todo[np.argsort(live.flat[todo], kind="stable")[:SETTLE_BATCH]]
-                    r, s, pos = np.unravel_index(todo, live.shape)
-                    cand = np.full((len(todo), K), -1, dtype=np.int64)
-                    for q, (rq, sq, pq) in enumerate(zip(r.tolist(), s.tolist(), pos.tolist())):
-                        tour = seqs[rq]
-                        cand[q, :len(tour) + 1] = tour[:pq] + [sq] + tour[pq:]  # sq inserted before position pq
-                    e = oracle.trusted_tour_energies(r.astype(np.int64), cand)
-                    e[e > B[r]] = np.inf
-                    cost[r, s, pos] = e - base[r]
-                    live[r, s, pos] = cost[r, s, pos]
-                    exact[r, s, pos] = True
+                flat, kind = live.reshape(-1), tier.reshape(-1)  # views: updates through live, tier show
+                exact = kind == EXACT
+                best = flat[exact].min() if exact.any() else np.inf
+                # the open candidates at or below the cheapest exact insertion; best only falls and the costs
+                # outside todo do not change, so later rounds filter todo alone
+                todo = np.flatnonzero(~exact & (flat <= best) & np.isfinite(flat))
+                while todo.size:
+                    pairs = todo[kind[todo] == PAIR]
+                    if pairs.size:  # pair bounds first: segment bounds plan nothing
+                        if not np.isfinite(best) and pairs.size > REFINE_BATCH:
+                            pairs = pairs[lowest(flat[pairs], REFINE_BATCH)]
+                        refine(pairs, live)
+                        done = pairs
+                    else:
+                        done = todo
+                        if todo.size > SETTLE_BATCH:
+                            done = todo[lowest(flat[todo], SETTLE_BATCH)]
+                        r, s, pos, cand = candidates(done)
+                        e = oracle.trusted_tour_energies(r, cand)
+                        e[e > B[r]] = np.inf
+                        cost[r, s, pos] = e - base[r]
+                        live[r, s, pos] = cost[r, s, pos]
+                        tier[r, s, pos] = EXACT
+                    newly = done[kind[done] == EXACT]
+                    if newly.size:
+                        best = min(best, flat[newly].min())
+                    todo = todo[(kind[todo] != EXACT) & (flat[todo] <= best) & np.isfinite(flat[todo])]
 
             status, steps = "done", 0
             for r in range(N):
@@ -165,6 +236,8 @@ class GreedyInsertion(SolverBase):
                 r, s, pos = np.unravel_index(k, live.shape)
                 r, s, pos = int(r), int(s), int(pos)
                 seqs[r].insert(pos, s)
+                padded[r, :len(seqs[r])] = seqs[r]
+                lengths[r] = len(seqs[r])
                 if mode == "oracle":
                     base[r] = problem.oracle.tour_energy(r, seqs[r])   # exact, not a running sum
                 else:

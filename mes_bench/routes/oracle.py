@@ -171,7 +171,7 @@ class RouteOracle:
 
     @property
     def bounds_computed(self) -> int:
-        """Distinct segment bounds computed so far (they are memoised)."""
+        """Segment bounds computed so far (a memoised one once; see :meth:`trusted_tour_lower_bounds`)."""
         return self._bounds
 
     @property
@@ -233,9 +233,12 @@ class RouteOracle:
         return values
 
     def _compute_bounds(self, kind: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        robot, a, b, c = self.bound_memo.decode(kind, idx)
+        return self._bounds_of(*self.bound_memo.decode(kind, idx))
+
+    def _bounds_of(self, robot, a, b, c) -> np.ndarray:
+        """Segment bounds of trusted triples, computed (not read from the memo)."""
         starts, goals = segment_poses(robot, a, b, c, self.homes, self.sensor_xy)
-        self._bounds += len(kind)
+        self._bounds += len(a)
         return self._with_stop(self.bounds.segments(starts, goals), b)
 
     def _with_stop(self, energy: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -330,14 +333,17 @@ class RouteOracle:
         seg[valid] = self._energy(robot[rows], codes[:, 0], codes[:, 1], codes[:, 2])
         return seg.sum(axis=1)
 
-    def trusted_tour_lower_bounds(self, robot: np.ndarray, seqs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def trusted_tour_lower_bounds(self, robot: np.ndarray, seqs: np.ndarray, *,
+                                  memoise: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Admissible lower bounds on :meth:`tour_energies` of valid ``int64`` tours, planning nothing.
 
         Each segment counts its planned energy where the memo holds it and its segment bound
         otherwise, added left to right in the same positions as :meth:`tour_energies`. Rounded
         addition is monotone, so a bound is never above the tour's energy in floating point
         either, and it equals it bit for bit when every segment was planned: the second array
-        says which tours those are (their bound *is* their energy).
+        says which tours those are (their bound *is* their energy). ``memoise=False``: the segment
+        bounds are computed, not read from or stored in their memo (for a caller that asks for few
+        twice: storing them costs more than computing them again).
         """
         valid, rows, codes = self._tour_segments(seqs)
         kind, idx = self.memo.keys(robot[rows], codes[:, 0], codes[:, 1], codes[:, 2], check=False)
@@ -345,7 +351,8 @@ class RouteOracle:
         missing = np.isnan(known)
         if missing.any():
             m = np.flatnonzero(missing)
-            known[m] = self._bound(robot[rows[m]], codes[m, 0], codes[m, 1], codes[m, 2])
+            bound = self._bound if memoise else self._bounds_of
+            known[m] = bound(robot[rows[m]], codes[m, 0], codes[m, 1], codes[m, 2])
         seg = np.zeros(valid.shape)
         seg[valid] = known
         exact = np.ones(len(seqs), dtype=bool)

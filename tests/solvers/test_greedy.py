@@ -4,17 +4,24 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
+from mes_bench.families import FAMILIES, family_instance
+from mes_bench.paths import make_planner
+from mes_bench.problem import Problem
 from mes_bench.registry import get_solver
+from mes_bench.routes import RouteOracle
+from mes_bench.solvers.greedy import PAIR_SLACK, pair_bounds
 from mes_bench.solving.contract import Budget
 from mes_bench.testing import small_problem
 
 SHAPES = [((3, 6, 3), 1), ((4, 8, 3), 2), ((5, 9, 2), 3), ((2, 5, 3), 4)]
 
 
-def slow_greedy(oracle, N, M, K):
-    """Reference: every robot, sensor and position tried in that order, each tour priced alone."""
+def slow_greedy(oracle, N, M, K, budgets=None):
+    """Reference: every robot, sensor and position tried in that order, each tour priced alone; with
+    ``budgets`` a tour over its robot's is no insertion (``None``: no insertion is left)."""
     seqs = [[] for _ in range(N)]
     left = set(range(M))
     while left:
@@ -25,9 +32,13 @@ def slow_greedy(oracle, N, M, K):
             base = oracle.tour_energy(r, seqs[r])
             for s in sorted(left):
                 for pos in range(len(seqs[r]) + 1):
-                    delta = oracle.tour_energy(r, seqs[r][:pos] + [s] + seqs[r][pos:]) - base
-                    if delta < best[0]:
-                        best = (delta, r, s, pos)
+                    energy = oracle.tour_energy(r, seqs[r][:pos] + [s] + seqs[r][pos:])
+                    if budgets is not None and energy > budgets[r]:
+                        continue
+                    if energy - base < best[0]:
+                        best = (energy - base, r, s, pos)
+        if best[1] < 0:
+            return None
         _, r, s, pos = best
         seqs[r].insert(pos, s)
         left.discard(s)
@@ -77,3 +88,39 @@ def test_the_clock_is_checked_every_step():
     sol = get_solver("greedy").solve(problem, seed=0, budget=Budget(time_limit_s=1e-9))
     assert sol.status == "time_limit" and not sol.acceptable
     assert sol.iterations < 6
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_oracle_mode_follows_the_reference_on_every_family(family):
+    """The lazy tiers (pair bounds, segment bounds, planned energies) take the reference's steps on every
+    family's shape: one depot, stops at the sensors (mule), battery budgets (budget, mule; there the
+    reference may end without a plan too)."""
+    inst = family_instance(family, 14, None, 2)
+    problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("turn-line", inst)))
+    sol = get_solver("greedy").solve(problem, seed=0, budget=Budget())
+    want = slow_greedy(problem.oracle, problem.n_robots, problem.n_sensors, problem.m_max,
+                       problem.batteries_j if problem.has_budgets else None)
+    if want is None:
+        assert sol.status == "no_solution"
+    else:
+        assert sol.status == "done" and sol.tours == want
+
+
+@pytest.mark.parametrize("family", ["uniform", "depot", "mule"])
+def test_pair_bounds_are_below_every_insertion_energy(family):
+    """:func:`pair_bounds` of every insertion into a tour is at most the new tour's energy (stops included),
+    and is the pair bounds' sum of the new tour, less the slack."""
+    inst = family_instance(family, 12, None, 4)
+    problem = Problem(None, inst.name, oracle=RouteOracle(inst, make_planner("turn-line", inst)))
+    oracle, M, K = problem.oracle, problem.n_sensors, problem.m_max
+    into, out, back = oracle.stop_pair_bounds()
+    rng = np.random.default_rng(0)
+    for r in range(min(3, problem.n_robots)):
+        seq = [int(x) for x in rng.choice(M, size=r % K, replace=False)]
+        bound = pair_bounds(into, out[r], back[r], seq, K)
+        for s in sorted(set(range(M)) - set(seq)):
+            for pos in range(len(seq) + 1):
+                tour = seq[:pos] + [s] + seq[pos:]
+                whole = out[r, tour[0]] + back[r, tour[-1]] + sum(into[a, b] for a, b in zip(tour, tour[1:]))
+                assert bound[s, pos] <= oracle.tour_energy(r, tour)
+                assert bound[s, pos] == pytest.approx(whole * (1 - PAIR_SLACK), rel=1e-12)
