@@ -96,9 +96,13 @@ def lowest(values: np.ndarray, k: int) -> np.ndarray:
 
 #: Oracle mode: most candidate tours planned in one batch while settling a step.
 SETTLE_BATCH = 4
-#: Oracle mode: most candidates whose pair bounds are replaced by segment bounds in one batch, while no
-#: insertion is exact yet (after that, every candidate at or below the cheapest exact one at once).
+#: Oracle mode: most candidates whose pair bounds are replaced by segment bounds in one batch while no
+#: insertion is exact yet (after that, :data:`REFINE_CHUNK`).
 REFINE_BATCH = 256
+#: Oracle mode: most candidates given segment bounds in one batch afterwards (the clock is checked
+#: between batches: at 1,000 sensors the candidates at or below the first exact insertion number in the
+#: hundreds of thousands).
+REFINE_CHUNK = 4096
 #: Oracle mode: the pair bounds' sum is lowered by this share of itself, so that its rounding (another
 #: order of additions than the tour energy's) cannot lift it above the energy.
 PAIR_SLACK = 1e-9
@@ -185,9 +189,10 @@ class GreedyInsertion(SolverBase):
                 live[r, s, pos] = cost[r, s, pos]
                 tier[r, s, pos] = np.where(known, EXACT, SEGMENT)
 
-            def settle(live: np.ndarray) -> None:
+            def settle(live: np.ndarray) -> bool:
                 """Plan candidates until the first minimum of ``live`` is exact and no bound at or
-                below it is left (oracle mode; ``live`` is updated with ``cost``)."""
+                below it is left (oracle mode; ``live`` is updated with ``cost``); ``False`` where the
+                clock ran out first (it is checked before every batch)."""
                 flat, kind = live.reshape(-1), tier.reshape(-1)  # views: updates through live, tier show
                 exact = kind == EXACT
                 best = flat[exact].min() if exact.any() else np.inf
@@ -195,10 +200,13 @@ class GreedyInsertion(SolverBase):
                 # outside todo do not change, so later rounds filter todo alone
                 todo = np.flatnonzero(~exact & (flat <= best) & np.isfinite(flat))
                 while todo.size:
+                    if deadline.expired():
+                        return False
                     pairs = todo[kind[todo] == PAIR]
                     if pairs.size:  # pair bounds first: segment bounds plan nothing
-                        if not np.isfinite(best) and pairs.size > REFINE_BATCH:
-                            pairs = pairs[lowest(flat[pairs], REFINE_BATCH)]
+                        most = REFINE_BATCH if not np.isfinite(best) else REFINE_CHUNK
+                        if pairs.size > most:
+                            pairs = pairs[lowest(flat[pairs], most)]
                         refine(pairs, live)
                         done = pairs
                     else:
@@ -215,6 +223,7 @@ class GreedyInsertion(SolverBase):
                     if newly.size:
                         best = min(best, flat[newly].min())
                     todo = todo[(kind[todo] != EXACT) & (flat[todo] <= best) & np.isfinite(flat[todo])]
+                return True
 
             status, steps = "done", 0
             for r in range(N):
@@ -227,8 +236,9 @@ class GreedyInsertion(SolverBase):
                     status = "time_limit"
                     break
                 live = np.where(visited[None, :, None], np.inf, cost)
-                if mode == "oracle":
-                    settle(live)
+                if mode == "oracle" and not settle(live):
+                    status = "time_limit"
+                    break
                 k = int(np.argmin(live))                 # first minimum: lowest robot, sensor, position
                 if not np.isfinite(live.flat[k]):  # no insertion keeps a budget: no plan
                     status = "no_solution"
