@@ -124,3 +124,21 @@ def test_pair_bounds_are_below_every_insertion_energy(family):
                 whole = out[r, tour[0]] + back[r, tour[-1]] + sum(into[a, b] for a, b in zip(tour, tour[1:]))
                 assert bound[s, pos] <= oracle.tour_energy(r, tour)
                 assert bound[s, pos] == pytest.approx(whole * (1 - PAIR_SLACK), rel=1e-12)
+
+
+def test_the_clock_is_checked_while_a_step_settles(monkeypatch):
+    """A clock that runs out after the first pricing of every robot and the first step's check: the step's
+    settling stops before any insertion (at 1,000 sensors one settling prices hundreds of thousands of
+    candidates)."""
+    from mes_bench.solving import stop
+
+    problem = small_problem(4, 10, 3, seed=2, table=False)
+    calls = []
+
+    def expired(self):
+        calls.append(1)
+        return len(calls) > problem.n_robots + 1
+
+    monkeypatch.setattr(stop.Deadline, "expired", expired)
+    sol = get_solver("greedy").solve(problem, seed=0, budget=Budget(time_limit_s=60))
+    assert sol.status == "time_limit" and sol.iterations == 0 and not sol.acceptable
