@@ -71,6 +71,11 @@ COST_SIZES = (80, 250)
 #: which took no part in any choice of the ruin stage)
 TURNS_FROM = (None, 0.0, 0.5, 0.75)
 STAGE_TEST_MORE = ("budget", "mule")
+#: ``--race``: chains raced in each chain's place (``ruin_race``; 1: no race), each for ``RACE_AT`` of its
+#: schedule before the one with the cheapest plan goes on, on :data:`COST_SIZES`; tested on the families of
+#: ``--stages``
+RACE = (1, 2, 3)
+RACE_AT = 0.3
 OLD = {"ruin_chains": 4, "ruin_share": 0.5, "ruin_fill": False, "ruin_steps": 400, "ruin_t0": 0.4, "ruin_t1": 0.008}
 
 
@@ -270,6 +275,47 @@ def tune_stages(args, lib, seeds) -> int:
     return 0
 
 
+def _race_label(k) -> str:
+    return "one chain" if k == 1 else f"{k} chains raced to {RACE_AT:g} of the schedule"
+
+
+def tune_race(args, lib, seeds) -> int:
+    grid = list(RACE)[:1 if args.quick else None]
+    train = instances(TRAIN, lib, COST_SIZES)
+    test = instances(TEST + STAGE_TEST_MORE, lib, COST_SIZES)
+    before = int(get_solver("coalition-rr").options["ruin_race"])
+    print("# coalition-rr's raced chains: chosen on some families, reported on the others\n")
+    print(f"Written by `python scripts/tune_ruin.py --race --budget {args.budget:g} --seeds {seeds}` at commit "
+          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
+          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
+          f"`coalition-rr`'s default. `ruin_race = k`: each chain's place is taken by `k` chains from the start, "
+          f"each run to `ruin_race_at = {RACE_AT:g}` of its schedule, and the one with the cheapest plan goes on "
+          f"to the end (the `k` schedules stretched together over the chain's time).\n")
+    print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
+    print(f"- test families: {', '.join(TEST + STAGE_TEST_MORE)} ({', '.join(i.name for i, _ in test)})")
+    print(f"- grid: {', '.join(_race_label(k) for k in grid)}; before: {_race_label(before)}\n")
+    table("Training")
+    scores = []
+    for k, race in enumerate(grid):
+        gaps, walls = measure(train, {"ruin_race": race, "ruin_race_at": RACE_AT}, seeds, args.budget)
+        scores.append(((float(np.median(gaps)), float(gaps.max())), k))
+        print(row(_race_label(race) + (" (before)" if race == before else ""), gaps, walls), flush=True)
+    chosen = grid[min(scores)[1]]
+    print(f"\nChosen: {_race_label(chosen)} (lowest median training gap; ties: the lower worst gap).\n")
+    table(HELD_OUT)
+    per = {}
+    for race in dict.fromkeys((chosen, before)):
+        gaps, walls = measure(test, {"ruin_race": race, "ruin_race_at": RACE_AT}, seeds, args.budget)
+        per[race] = np.median(gaps.reshape(len(test), seeds), axis=1)
+        print(row(("chosen: " if race == chosen else "before: ") + _race_label(race), gaps, walls), flush=True)
+    print("\n### Per test instance (median gap over seeds)\n")
+    print("| instance | " + " | ".join(_race_label(x) for x in per) + " |")
+    print("|---|" + "---|" * len(per))
+    for k, (inst, _) in enumerate(test):
+        print(f"| {inst.name} | " + " | ".join(f"{v[k]:.2f}%" for v in per.values()) + " |")
+    return 0
+
+
 #: the heading of every report's second table
 HELD_OUT = "Test (families that took no part in the choice)"
 
@@ -294,6 +340,7 @@ def main(argv=None) -> int:
     ap.add_argument("--removal", action="store_true", help="tune the removal sizes and the ruin share instead")
     ap.add_argument("--costs", action="store_true", help="tune the ruin costs and the granular recreate instead")
     ap.add_argument("--stages", action="store_true", help="tune when the turn surcharges take over instead")
+    ap.add_argument("--race", action="store_true", help="tune how many chains are raced instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds
@@ -308,6 +355,8 @@ def main(argv=None) -> int:
         return tune_costs(args, lib, seeds)
     if args.stages:
         return tune_stages(args, lib, seeds)
+    if args.race:
+        return tune_race(args, lib, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
     print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
           f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "

@@ -309,6 +309,17 @@ def tour_costs(D, H, tours, lens, turns=None) -> np.ndarray:
     return out
 
 
+class _Chain:
+    """One annealing chain's state between chunks: its current plan (tours, lengths, costs, owners), what its
+    steps price with and its best plan (:class:`_Phase`), its schedule's length and position, and its pace
+    (steps and seconds before the pace the projection follows, its first chunk's rate, kernel seconds)."""
+
+    def __init__(self, t, ln, c, o, phase, steps):
+        self.t, self.ln, self.c, self.o, self.phase = t, ln, c, o, phase
+        self.steps, self.at = int(steps), 0
+        self.since, self.rate, self.spent, self.began = (0, 0.0), None, 0.0, 0.0
+
+
 class _Phase(NamedTuple):
     """What a chain's steps price with (the turn table's kernel arguments, whether tours pay the surcharges,
     the budgets) and the best plan they update in place."""
@@ -324,7 +335,7 @@ class _Phase(NamedTuple):
 def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int, *, t0: float, t1: float,
                       qmin: int, qmax: int, chains: int = 1, deadline=None,
                       fill: bool = False, penalty=None, turns=None, granular: int = 0, turns_from: float = 0.0,
-                      turns_penalty=None) -> tuple[list[tuple[int, ...]], dict]:
+                      turns_penalty=None, race: int = 1, race_at: float = 0.3) -> tuple[list[tuple[int, ...]], dict]:
     """The cheapest plan (under the bounds, with ``turns`` their turn surcharges) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
@@ -415,65 +426,101 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         best_c[0] = np.inf
     unit = temperature_scale(H)
 
-    def temps(at, n):  # the geometric schedule's steps at .. at + n - 1 (per chunk: no array of every step)
+    def temps(at, n, steps):  # a geometric schedule's steps at .. at + n - 1 (per chunk: no array of every step)
         return unit * t0 * (t1 / t0) ** (np.arange(at, at + n) / max(steps - 1, 1))
 
     timed = deadline is not None and deadline.limit_s is not None
     fill = bool(fill) and timed
     cap = steps
-    rate = None  # steps per second, measured on the first chunk
+    race = max(1, int(race))
+    race_at = float(race_at) if race > 1 else 0.0
+
+    def chain_state():
+        """A chain at its first step: the start plan, a best plan of its own, the pace not measured yet."""
+        own = _Phase(T, use_turns, B, best_t.copy(), best_l.copy(), np.array([np.inf]))
+        return _Chain(tours.copy(), lens.copy(), rcost.copy(), owner.copy(), own, cap)
+
+    def advance(st, until: float, chain_s: float, began: float) -> None:
+        """Steps of chain ``st`` until ``until`` of its schedule (1: the end), the clock or the cap; under
+        ``fill`` its schedule is stretched over ``chain_s`` seconds from ``began`` at its measured pace."""
+        while st.at < st.steps and st.at < until * st.steps:
+            if timed and deadline.expired():
+                return
+            if staged and not st.phase.turns and st.at >= turns_from * st.steps:  # the turn surcharges take over
+                Tt = turns.kernel_args()
+                st.c[:] = _priced(D, H, Tt, st.t, st.ln)
+                if math.isfinite(st.phase.best_c[0]):  # the bounds' best plan, re-priced, competes too
+                    bc = float(_total(_priced(D, H, Tt, st.phase.best_t, st.phase.best_l), B2, charge, weight,
+                                      budgeted))
+                    if bc < best_c[0]:
+                        best_c[0] = bc
+                        best_t[:, :], best_l[:] = st.phase.best_t, st.phase.best_l
+                st.phase = _Phase(Tt, True, B2, best_t, best_l, best_c)
+                st.since, st.rate = (st.at, st.spent), None  # the pace again: the turn-aware steps are slower
+            n = CHUNK
+            if timed:  # a first small chunk, then chunks of at most half the time left at the measured pace
+                n = FIRST_CHUNK if st.rate is None else int(min(CHUNK, max(MIN_CHUNK,
+                                                                           0.5 * st.rate * deadline.remaining())))
+            if fill and st.at > st.since[0]:  # the schedule stretched over the chain's share at its pace, to the cap
+                left = chain_s - (time.perf_counter() - began)
+                pace = (st.at - st.since[0]) / max(st.spent - st.since[1], 1e-9)
+                st.steps = int(min(cap, max(st.at + 1, st.at + pace * left)))
+            n = min(n, st.steps - st.at)
+            if until < 1.0:  # a race's cut falls between chunks
+                n = max(1, min(n, math.ceil(until * st.steps) - st.at))
+            if staged and not st.phase.turns:  # the switch falls between chunks
+                n = max(1, min(n, math.ceil(turns_from * st.steps) - st.at))
+            # one draw per chunk: the uniforms a step sees do not depend on the chunks (row-major draws)
+            U = rng.random((n, 3 + qmax))
+            begun = time.perf_counter()
+            info["ruin_accepted"] += int(ruin_recreate(D, H, st.phase.T, st.phase.turns, K, near, cnear, hnear, st.t,
+                                                       st.ln, st.c, st.o, st.phase.best_t, st.phase.best_l,
+                                                       st.phase.best_c, U, temps(st.at, n, st.steps), qmin, qmax, st.phase.B,
+                                                       charge, weight, budgeted))
+            took = time.perf_counter() - begun
+            st.spent += took
+            if st.rate is None:
+                st.rate = n / max(took, 1e-9)
+            info["ruin_steps"] += n
+            st.at += n
+
+    def keep(st) -> None:
+        """A chain's own best plan competes for the best (unstaged chains: every plan is priced alike)."""
+        if not staged and st.phase.best_c[0] < best_c[0]:
+            best_c[0] = st.phase.best_c[0]
+            best_t[:, :], best_l[:] = st.phase.best_t, st.phase.best_l
+
     chains = max(1, int(chains))
+    st = None
     for chain in range(chains):
         if info["ruin_chains"] and timed and deadline.expired():
             break
         info["ruin_chains"] += 1
-        t, ln, c, o = tours.copy(), lens.copy(), rcost.copy(), owner.copy()
-        at = 0
-        chain_s = deadline.remaining() / (chains - chain) if fill else math.inf  # this chain's share of the time
-        began = time.perf_counter()
-        spent = 0.0  # seconds in the kernel, this chain
-        phase = _Phase(T, use_turns, B, best_t, best_l, best_c)
-        if staged:  # the bounds' steps keep a best plan of their own, read only at the switch
-            phase = _Phase(T, use_turns, B, best_t.copy(), best_l.copy(), np.array([np.inf]))
-        since = (0, 0.0)  # the steps and seconds before the pace the projection follows
-        while at < steps:
-            if timed and deadline.expired():
+        left = deadline.remaining() / (chains - chain) if fill else math.inf  # this chain's share of the time
+        # the race: each racer's first race_at of a schedule stretched as if the survivor's whole chain,
+        # (1 + (race - 1) race_at) schedules in all, fill the share; the racer with the cheapest plan goes on
+        virtual = left / (1.0 + (race - 1) * race_at)
+        racers = []
+        for _ in range(race if race > 1 else 0):
+            if racers and timed and deadline.expired():
                 break
-            if staged and not phase.turns and at >= turns_from * steps:  # the turn surcharges take over
-                Tt = turns.kernel_args()
-                c[:] = _priced(D, H, Tt, t, ln)
-                if math.isfinite(phase.best_c[0]):  # the bounds' best plan, re-priced, competes too
-                    bc = float(_total(_priced(D, H, Tt, phase.best_t, phase.best_l), B2, charge, weight, budgeted))
-                    if bc < best_c[0]:
-                        best_c[0] = bc
-                        best_t[:, :], best_l[:] = phase.best_t, phase.best_l
-                phase = _Phase(Tt, True, B2, best_t, best_l, best_c)
-                since, rate = (at, spent), None  # the pace is measured again: the turn-aware steps are slower
-            n = CHUNK
-            if timed:  # a first small chunk, then chunks of at most half the time left at the measured pace
-                n = FIRST_CHUNK if rate is None else int(min(CHUNK, max(MIN_CHUNK, 0.5 * rate * deadline.remaining())))
-            if fill and at > since[0]:  # the schedule stretched over the chain's share at its pace, up to the cap
-                left = chain_s - (time.perf_counter() - began)
-                pace = (at - since[0]) / max(spent - since[1], 1e-9)
-                steps = int(min(cap, max(at + 1, at + pace * left)))
-            n = min(n, steps - at)
-            if staged and not phase.turns:  # the switch falls between chunks
-                n = max(1, min(n, math.ceil(turns_from * steps) - at))
-            # one draw per chunk: the uniforms a step sees do not depend on the chunks (row-major draws)
-            U = rng.random((n, 3 + qmax))
-            begun = time.perf_counter()
-            info["ruin_accepted"] += int(ruin_recreate(D, H, phase.T, phase.turns, K, near, cnear, hnear, t, ln, c, o,
-                                                       phase.best_t, phase.best_l, phase.best_c, U, temps(at, n),
-                                                       qmin, qmax, phase.B, charge, weight, budgeted))
-            took = time.perf_counter() - begun
-            spent += took
-            if rate is None:
-                rate = n / max(took, 1e-9)
-            info["ruin_steps"] += n
-            at += n
-        if at < steps and not fill:
+            st = chain_state()
+            advance(st, race_at, virtual, time.perf_counter())
+            keep(st)
+            racers.append(st)
+            info["ruin_raced"] = info.get("ruin_raced", 0) + 1
+        began = time.perf_counter()
+        if racers:  # the survivor's schedule goes on over the time left
+            st = min(racers, key=lambda x: x.phase.best_c[0])
+            chain_s = deadline.remaining() if fill else math.inf
+        else:
+            st = chain_state()
+            chain_s = left
+        advance(st, 1.0, chain_s, began)
+        keep(st)
+        if st.at < st.steps and not fill:
             break
-        steps = cap
+    phase = st.phase if st is not None else _Phase(T, use_turns, B, best_t, best_l, best_c)
     if staged and not math.isfinite(best_c[0]):  # the clock ended every chain before its turn-aware steps
         best_t, best_l, best_c = phase.best_t, phase.best_l, phase.best_c
         if not math.isfinite(best_c[0]):

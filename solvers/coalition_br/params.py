@@ -48,6 +48,10 @@ class RuinParams:
     granular: int | None = 0
     #: with turn surcharges: the share of each chain's schedule on the bounds alone before they take over
     turns_from: float = 0.0
+    #: chains raced from the start in each chain's place: each runs ``race_at`` of its schedule, the one
+    #: with the cheapest plan goes on (1: no race)
+    race: int = 1
+    race_at: float = 0.3
 
     def granular_for(self, m_max: int) -> int:
         """The granular recreate's nearest sensors on an instance of ``m_max``."""
@@ -119,10 +123,16 @@ class Params:
         tf = o["ruin_turns_from"]
         if not (isinstance(tf, _REAL) and not isinstance(tf, bool) and 0 <= tf < 1):
             raise ValueError(f"solver {name!r}: ruin_turns_from must be a number in [0, 1), got {tf!r}")
+        race, race_at = o["ruin_race"], o["ruin_race_at"]
+        if not (_is_int(race) and race >= 1):
+            raise ValueError(f"solver {name!r}: ruin_race must be an integer >= 1, got {race!r}")
+        if not (isinstance(race_at, _REAL) and not isinstance(race_at, bool) and 0 < race_at < 1):
+            raise ValueError(f"solver {name!r}: ruin_race_at must be a number in (0, 1), got {race_at!r}")
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
                           (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"]),
                           None if runs == "auto" else int(runs), o["ruin_costs"],
-                          None if g == "auto" else int(g), float(tf)) if o["presolve"] == "ruin" else None
+                          None if g == "auto" else int(g), float(tf), int(race), float(race_at)) \
+            if o["presolve"] == "ruin" else None
         return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
                    kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),
                    presolve=o["presolve"], start=o["start"],
