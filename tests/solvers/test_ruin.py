@@ -655,3 +655,61 @@ def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
                                       ("coalition-br", {})))
     assert rr - bounds == table_bytes(N, M)
     assert bounds - br == RUIN_PAIR_BYTES * M * M  # coalition-br without the ruin stage: the run's rule alone
+
+
+@pytest.mark.parametrize("race", [2, 3])
+def test_raced_chains_are_chains_from_the_start_and_the_best_goes_on(turned, race):
+    """``race = k``: ``k`` chains from the start, one after the other, each to ``race_at`` of the schedule
+    (its own best plan), then the one with the cheapest plan goes on from where it stopped to the end; the
+    best plan is the cheapest of the start, the racers' and the survivor's. Written again here from kernel
+    calls over the same uniforms (no clock: the steps are fixed)."""
+    oracle, D, H, _ = turned
+    start, qmax = _nearest_start(oracle), 5
+    N, M = H.shape
+    K = oracle.m_max
+    steps, t0, t1, share = 400, 0.4, 0.002, 0.3
+    sets, info = _ruin.ruin_and_recreate(D, H, K, start, np.random.default_rng(5), steps, t0=t0, t1=t1, qmin=1,
+                                         qmax=qmax, race=race, race_at=share)
+    rng = np.random.default_rng(5)
+    unit = _ruin.temperature_scale(H)
+    temps = unit * t0 * (t1 / t0) ** (np.arange(steps) / (steps - 1))
+    near = np.ascontiguousarray(_ruin.nearest_first(D, qmax))
+    cn, hn = _ruin.granular_lists(D, H, K, 0)
+    free = (np.full(N, np.inf), 0.0, 0.0, False)
+    tours0, lens0 = _rows_of(D, H, K, start, None)
+    owner0 = np.full(M, -1, dtype=np.int64)
+    for r in range(N):
+        owner0[tours0[r, :lens0[r]]] = r
+    cut = math.ceil(share * steps)
+    racers = []
+    for _ in range(race):
+        t, ln, o = tours0.copy(), lens0.copy(), owner0.copy()
+        c = _ruin.tour_costs(D, H, t, ln)
+        bt, bl, bc = t.copy(), ln.copy(), np.array([np.inf])
+        _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, cn, hn, t, ln, c, o, bt, bl, bc, rng.random((cut, 3 + qmax)),
+                            temps[:cut], 1, qmax, *free)
+        racers.append((t, ln, c, o, bt, bl, bc))
+    t, ln, c, o, bt, bl, bc = min(racers, key=lambda x: x[6][0])
+    _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, cn, hn, t, ln, c, o, bt, bl, bc,
+                        rng.random((steps - cut, 3 + qmax)), temps[cut:], 1, qmax, *free)
+    best = min([float(_ruin.tour_costs(D, H, tours0, lens0).sum())] + [x[6][0] for x in racers] + [bc[0]])
+    assert info["ruin_best_bound"] == pytest.approx(best, rel=1e-12)
+    assert info["ruin_raced"] == race and info["ruin_steps"] == race * cut + steps - cut
+    if best == bc[0]:
+        assert sets == [tuple(sorted(int(s) for s in bt[r, :bl[r]])) for r in range(N)]
+
+
+def test_coalition_rr_with_raced_chains_is_acceptable_and_its_options_are_checked(turned):
+    oracle, *_ = turned
+    from mes_bench.problem import Problem
+    from mes_bench.routes import RouteOracle
+
+    problem = Problem(None, "t", oracle=RouteOracle(oracle.instance, oracle.planner))
+    # no clock: one run, its race not cut (under a clock a later, shorter run's race may be)
+    sol = get_solver("coalition-rr", ruin_race=3, ruin_steps=2000).solve(problem, seed=0, budget=Budget())
+    assert sol.acceptable and sol.info["ruin_raced"] == 3
+    assert sol.info["parameters"]["ruin_race"] == 3 and sol.info["parameters_from"]["ruin_race"] == "given"
+    for key, bad in (("ruin_race", 0), ("ruin_race", 1.5), ("ruin_race", True), ("ruin_race_at", 0),
+                     ("ruin_race_at", 1), ("ruin_race_at", "half")):
+        with pytest.raises(ValueError, match=key):
+            get_solver("coalition-rr", **{key: bad})
