@@ -10,7 +10,9 @@ the ruin stage's share of the time), and ``python scripts/tune_ruin.py --costs [
 ``ruin_granular``, on the library's instances of 80-250 sensors: :data:`COST_SIZES`), and
 ``python scripts/tune_ruin.py --stages [...] > docs/ruin-stages.md`` (the share of each chain on the
 bounds alone before the turn surcharges take over, ``ruin_turns_from``; the test families are
-:data:`TEST` and :data:`STAGE_TEST_MORE`).
+:data:`TEST` and :data:`STAGE_TEST_MORE`), and ``python scripts/tune_ruin.py --race [...] > docs/ruin-race.md``
+(how many chains are raced to a share of their schedule before the cheapest goes on, ``ruin_race``; the
+same families as ``--stages``).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
