@@ -490,12 +490,20 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
             best_c[0] = st.phase.best_c[0]
             best_t[:, :], best_l[:] = st.phase.best_t, st.phase.best_l
 
+    def race_key(st) -> float:
+        """A racer's rank: its own best plan's cost, or, once its steps price the turn surcharges (a switch
+        before ``race_at``: its best is then the stage's, shared), its current plan's."""
+        if st.phase.best_c is not best_c:
+            return float(st.phase.best_c[0])
+        return float(_total(st.c, st.phase.B, charge, weight, budgeted))
+
     chains = max(1, int(chains))
     st = None
     for chain in range(chains):
         if info["ruin_chains"] and timed and deadline.expired():
             break
         info["ruin_chains"] += 1
+        chain_began = time.perf_counter()
         left = deadline.remaining() / (chains - chain) if fill else math.inf  # this chain's share of the time
         # the race: each racer's first race_at of a schedule stretched as if the survivor's whole chain,
         # (1 + (race - 1) race_at) schedules in all, fill the share; the racer with the cheapest plan goes on
@@ -510,9 +518,9 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
             racers.append(st)
             info["ruin_raced"] = info.get("ruin_raced", 0) + 1
         began = time.perf_counter()
-        if racers:  # the survivor's schedule goes on over the time left
-            st = min(racers, key=lambda x: x.phase.best_c[0])
-            chain_s = deadline.remaining() if fill else math.inf
+        if racers:  # the survivor's schedule goes on over what the racers left of the chain's share
+            st = min(racers, key=race_key)
+            chain_s = left - (began - chain_began)
         else:
             st = chain_state()
             chain_s = left
