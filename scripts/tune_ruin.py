@@ -255,22 +255,29 @@ def tune_stages(args, lib, seeds) -> int:
     print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
     print(f"- test families: {', '.join(TEST + STAGE_TEST_MORE)} ({', '.join(i.name for i, _ in test)})")
     print(f"- grid: {', '.join(_stage_label(x) for x in grid)}; before: {_stage_label(before)}\n")
+    return choose_and_test(grid, before, _stage_label, _stage_options, train, test, seeds, args.budget)
+
+
+def choose_and_test(grid, before, label, options, train, test, seeds, budget) -> int:
+    """The training table over ``grid`` (``options(x)`` the solver's options of a grid point, ``label(x)`` its
+    name), the choice (the lowest median training gap; ties: the lower worst gap), then the chosen point
+    and ``before`` on the test families, with a per-instance table."""
     table("Training")
     scores = []
-    for k, share in enumerate(grid):
-        gaps, walls = measure(train, _stage_options(share), seeds, args.budget)
+    for k, x in enumerate(grid):
+        gaps, walls = measure(train, options(x), seeds, budget)
         scores.append(((float(np.median(gaps)), float(gaps.max())), k))
-        print(row(_stage_label(share) + (" (before)" if share == before else ""), gaps, walls), flush=True)
+        print(row(label(x) + (" (before)" if x == before else ""), gaps, walls), flush=True)
     chosen = grid[min(scores)[1]]
-    print(f"\nChosen: {_stage_label(chosen)} (lowest median training gap; ties: the lower worst gap).\n")
+    print(f"\nChosen: {label(chosen)} (lowest median training gap; ties: the lower worst gap).\n")
     table(HELD_OUT)
     per = {}
-    for share in dict.fromkeys((chosen, before)):
-        gaps, walls = measure(test, _stage_options(share), seeds, args.budget)
-        per[share] = np.median(gaps.reshape(len(test), seeds), axis=1)
-        print(row(("chosen: " if share == chosen else "before: ") + _stage_label(share), gaps, walls), flush=True)
+    for x in dict.fromkeys((chosen, before)):
+        gaps, walls = measure(test, options(x), seeds, budget)
+        per[x] = np.median(gaps.reshape(len(test), seeds), axis=1)
+        print(row(("chosen: " if x == chosen else "before: ") + label(x), gaps, walls), flush=True)
     print("\n### Per test instance (median gap over seeds)\n")
-    print("| instance | " + " | ".join(_stage_label(x) for x in per) + " |")
+    print("| instance | " + " | ".join(label(x) for x in per) + " |")
     print("|---|" + "---|" * len(per))
     for k, (inst, _) in enumerate(test):
         print(f"| {inst.name} | " + " | ".join(f"{v[k]:.2f}%" for v in per.values()) + " |")
@@ -296,26 +303,8 @@ def tune_race(args, lib, seeds) -> int:
     print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
     print(f"- test families: {', '.join(TEST + STAGE_TEST_MORE)} ({', '.join(i.name for i, _ in test)})")
     print(f"- grid: {', '.join(_race_label(k) for k in grid)}; before: {_race_label(before)}\n")
-    table("Training")
-    scores = []
-    for k, race in enumerate(grid):
-        gaps, walls = measure(train, {"ruin_race": race, "ruin_race_at": RACE_AT}, seeds, args.budget)
-        scores.append(((float(np.median(gaps)), float(gaps.max())), k))
-        print(row(_race_label(race) + (" (before)" if race == before else ""), gaps, walls), flush=True)
-    chosen = grid[min(scores)[1]]
-    print(f"\nChosen: {_race_label(chosen)} (lowest median training gap; ties: the lower worst gap).\n")
-    table(HELD_OUT)
-    per = {}
-    for race in dict.fromkeys((chosen, before)):
-        gaps, walls = measure(test, {"ruin_race": race, "ruin_race_at": RACE_AT}, seeds, args.budget)
-        per[race] = np.median(gaps.reshape(len(test), seeds), axis=1)
-        print(row(("chosen: " if race == chosen else "before: ") + _race_label(race), gaps, walls), flush=True)
-    print("\n### Per test instance (median gap over seeds)\n")
-    print("| instance | " + " | ".join(_race_label(x) for x in per) + " |")
-    print("|---|" + "---|" * len(per))
-    for k, (inst, _) in enumerate(test):
-        print(f"| {inst.name} | " + " | ".join(f"{v[k]:.2f}%" for v in per.values()) + " |")
-    return 0
+    return choose_and_test(grid, before, _race_label, lambda race: {"ruin_race": race, "ruin_race_at": RACE_AT},
+                           train, test, seeds, args.budget)
 
 
 #: the heading of every report's second table
