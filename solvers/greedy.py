@@ -63,19 +63,17 @@ def insertion_sequences(seq: list[int], M: int, K: int) -> np.ndarray:
     return out
 
 
-def pair_bounds(into: np.ndarray, out: np.ndarray, back: np.ndarray, seq: list[int], K: int) -> np.ndarray:
-    """``(M, K)`` lower bounds on the energy of ``seq`` with sensor ``s`` inserted before position ``pos``
-    (``pos = len`` appends; columns past it repeat the append): the heading-free pair bounds of the new
-    tour's segments, ``into`` ``(M, M)`` sensor to sensor, ``out`` and ``back`` ``(M,)`` the robot's home to
+def pair_bounds(into: np.ndarray, out: np.ndarray, back: np.ndarray, seq: list[int]) -> np.ndarray:
+    """``(M, len + 1)`` lower bounds on the energy of ``seq`` with sensor ``s`` inserted before position
+    ``pos`` (``pos = len`` appends): the heading-free pair bounds of the new tour's segments, ``into`` ``(M, M)`` sensor to sensor, ``out`` and ``back`` ``(M,)`` the robot's home to
     and from each sensor (stops counted as in :meth:`~mes_bench.routes.RouteOracle.stop_pair_bounds`),
     lowered by :data:`PAIR_SLACK` of themselves."""
     M = into.shape[0]
     L = len(seq)
     t = np.asarray(seq, dtype=np.int64)
     whole = 0.0 if L == 0 else out[t[0]] + back[t[-1]] + float(into[t[:-1], t[1:]].sum())
-    bound = np.empty((M, K))
-    for pos in range(K):
-        p = min(pos, L)
+    bound = np.empty((M, L + 1))
+    for p in range(L + 1):
         if L == 0:
             d = out + back
         elif p == 0:  # home -> s -> t[0]
@@ -84,7 +82,7 @@ def pair_bounds(into: np.ndarray, out: np.ndarray, back: np.ndarray, seq: list[i
             d = into[t[-1], :] + back - back[t[-1]]
         else:
             d = into[t[p - 1], :] + into[:, t[p]] - into[t[p - 1], t[p]]
-        bound[:, pos] = whole + d
+        bound[:, p] = whole + d
     return bound * (1.0 - PAIR_SLACK)
 
 
@@ -138,8 +136,7 @@ class GreedyInsertion(SolverBase):
             table, E = problem.table, problem.energy_j
         with Stopwatch() as sw:
             seqs: list[list[int]] = [[] for _ in range(N)]
-            padded = np.full((N, K), -1, dtype=np.int64)  # oracle mode: the tours as rows, and their lengths
-            lengths = np.zeros(N, dtype=np.int64)
+            padded = np.full((N, K), -1, dtype=np.int64)  # the tours as rows, -1 after their last sensor
             base = np.zeros(N)                         # energy of each robot's current tour
             cost = np.full((N, M, K), np.inf)          # insertion costs, cached per robot
             visited = np.zeros(M, dtype=bool)
@@ -162,7 +159,7 @@ class GreedyInsertion(SolverBase):
                     rows = insertion_sequences(seqs[r], M, K)[ok]    # (M, K, L + 1) candidates
                     new[ok] = E[r, table.indices_of(rows)] if len(rows) else []
                 else:
-                    new[:, :L + 1] = pair_bounds(into, out[r], back[r], seqs[r], K)[:, :L + 1]
+                    new[:, :L + 1] = pair_bounds(into, out[r], back[r], seqs[r])
                     new[~ok] = np.inf
                     tier[r] = EXACT
                     tier[r][ok] = PAIR
@@ -174,20 +171,24 @@ class GreedyInsertion(SolverBase):
                 r, s, pos = np.unravel_index(flat, cost.shape)
                 col = np.arange(K)[None, :]
                 at = pos[:, None]  # s inserted before position pos: the tour's sensors before it, s, the rest
+                # (the rest shifted by one from the tour's padding: -1 past the new tour's end)
                 cand = padded[r[:, None], np.where(col < at, col, np.maximum(col - 1, 0))]
-                cand = np.where(col == at, s[:, None], cand)
-                cand = np.where(col > lengths[r][:, None], -1, cand)
-                return r.astype(np.int64), s, pos, cand
+                return r.astype(np.int64), s, pos, np.where(col == at, s[:, None], cand)
+
+            def store(r, s, pos, energy, kind, live: np.ndarray) -> None:
+                """Costs of the candidates ``(r, s, pos)`` from tour energies (or bounds) ``energy`` of tier
+                ``kind``; over the robot's budget, none."""
+                energy[energy > B[r]] = np.inf
+                cost[r, s, pos] = energy - base[r]
+                live[r, s, pos] = cost[r, s, pos]
+                tier[r, s, pos] = kind
 
             def refine(flat: np.ndarray, live: np.ndarray) -> None:
                 """Segment bounds for the candidates at ``flat`` (their pair bounds were below the cheapest exact
                 insertion): exact where every segment is planned."""
                 r, s, pos, cand = candidates(flat)
                 lower, known = oracle.trusted_tour_lower_bounds(r, cand, memoise=False)  # few are asked twice
-                lower[lower > B[r]] = np.inf
-                cost[r, s, pos] = lower - base[r]
-                live[r, s, pos] = cost[r, s, pos]
-                tier[r, s, pos] = np.where(known, EXACT, SEGMENT)
+                store(r, s, pos, lower, np.where(known, EXACT, SEGMENT), live)
 
             def settle(live: np.ndarray) -> bool:
                 """Plan candidates until the first minimum of ``live`` is exact and no bound at or
@@ -214,11 +215,7 @@ class GreedyInsertion(SolverBase):
                         if todo.size > SETTLE_BATCH:
                             done = todo[lowest(flat[todo], SETTLE_BATCH)]
                         r, s, pos, cand = candidates(done)
-                        e = oracle.trusted_tour_energies(r, cand)
-                        e[e > B[r]] = np.inf
-                        cost[r, s, pos] = e - base[r]
-                        live[r, s, pos] = cost[r, s, pos]
-                        tier[r, s, pos] = EXACT
+                        store(r, s, pos, oracle.trusted_tour_energies(r, cand), EXACT, live)
                     newly = done[kind[done] == EXACT]
                     if newly.size:
                         best = min(best, flat[newly].min())
@@ -247,7 +244,6 @@ class GreedyInsertion(SolverBase):
                 r, s, pos = int(r), int(s), int(pos)
                 seqs[r].insert(pos, s)
                 padded[r, :len(seqs[r])] = seqs[r]
-                lengths[r] = len(seqs[r])
                 if mode == "oracle":
                     base[r] = problem.oracle.tour_energy(r, seqs[r])   # exact, not a running sum
                 else:

@@ -117,7 +117,8 @@ def test_pair_bounds_are_below_every_insertion_energy(family):
     rng = np.random.default_rng(0)
     for r in range(min(3, problem.n_robots)):
         seq = [int(x) for x in rng.choice(M, size=r % K, replace=False)]
-        bound = pair_bounds(into, out[r], back[r], seq, K)
+        bound = pair_bounds(into, out[r], back[r], seq)
+        assert bound.shape == (M, len(seq) + 1)
         for s in sorted(set(range(M)) - set(seq)):
             for pos in range(len(seq) + 1):
                 tour = seq[:pos] + [s] + seq[pos:]
