@@ -317,7 +317,7 @@ class _Chain:
     def __init__(self, t, ln, c, o, phase, steps):
         self.t, self.ln, self.c, self.o, self.phase = t, ln, c, o, phase
         self.steps, self.at = int(steps), 0
-        self.since, self.rate, self.spent, self.began = (0, 0.0), None, 0.0, 0.0
+        self.since, self.rate, self.spent = (0, 0.0), None, 0.0
 
 
 class _Phase(NamedTuple):
@@ -385,12 +385,19 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     turns_penalty
         With ``turns_from > 0`` and budgets: ``penalty``'s budgets as the turn-aware steps price them
         (``penalty`` is then the bounds' own); ``None``: ``penalty`` for both.
+    race, race_at
+        With ``race > 1``, each chain's place is taken by ``race`` chains from ``start``, one after the
+        other, each run to ``race_at`` of its schedule (under ``fill`` the schedules stretched together
+        over the chain's share, about ``1 + (race - 1) race_at`` of them); the one with the cheapest plan
+        (its own best, or its current plan once it prices the turn surcharges) goes on to the end, and every
+        racer's best competes for the best as a chain's does.
 
     Returns
     -------
     The best plan's sensor sets (sorted tuples, one per robot) and counters
     ``{"ruin_steps", "ruin_accepted", "ruin_chains", "ruin_start_bound", "ruin_best_bound"}``
-    (``ruin_steps`` over every chain; ``ruin_chains`` the chains begun).
+    (``ruin_steps`` over every chain; ``ruin_chains`` the chains begun), with ``race > 1`` also
+    ``"ruin_raced"`` (the racers begun over every chain).
     """
     N, M = H.shape
     D = np.ascontiguousarray(D, dtype=float)
@@ -432,8 +439,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     timed = deadline is not None and deadline.limit_s is not None
     fill = bool(fill) and timed
     cap = steps
-    race = max(1, int(race))
-    race_at = float(race_at) if race > 1 else 0.0
+    race, race_at = max(1, int(race)), float(race_at)
 
     def chain_state():
         """A chain at its first step: the start plan, a best plan of its own, the pace not measured yet."""
@@ -509,7 +515,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         # (1 + (race - 1) race_at) schedules in all, fill the share; the racer with the cheapest plan goes on
         virtual = left / (1.0 + (race - 1) * race_at)
         racers = []
-        for _ in range(race if race > 1 else 0):
+        for _ in range(race if race > 1 else 0):  # one chain alone is no race
             if racers and timed and deadline.expired():
                 break
             st = chain_state()
