@@ -12,7 +12,8 @@ the ruin stage's share of the time), and ``python scripts/tune_ruin.py --costs [
 bounds alone before the turn surcharges take over, ``ruin_turns_from``; the test families are
 :data:`TEST` and :data:`STAGE_TEST_MORE`), and ``python scripts/tune_ruin.py --race [...] > docs/ruin-race.md``
 (how many chains are raced to a share of their schedule before the cheapest goes on, ``ruin_race``; the
-same families as ``--stages``).
+same families as ``--stages``), and ``python scripts/tune_ruin.py --budgets [...] > docs/ruin-budgets.md``
+(how the chains price battery budgets, ``ruin_budgets``: chosen on the ``budget`` family, reported on ``mule``).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -45,6 +46,8 @@ from mes_bench.problem import Problem  # noqa: E402
 from mes_bench.provenance import git_commit, now_utc  # noqa: E402
 from mes_bench.registry import get_solver  # noqa: E402
 from mes_bench.routes import RouteOracle  # noqa: E402
+from mes_bench.routes.budgets import OVER_WEIGHT  # noqa: E402
+from mes_bench.solvers import _ruin  # noqa: E402
 from mes_bench.solving.contract import Budget  # noqa: E402
 
 TRAIN = ("clustered", "uniform", "heavy", "light")
@@ -78,6 +81,11 @@ STAGE_TEST_MORE = ("budget", "mule")
 #: ``--stages``
 RACE = (1, 2, 3)
 RACE_AT = 0.3
+#: ``--budgets``: how the chains price battery budgets, chosen on :data:`BUDGET_TRAIN`, reported on
+#: :data:`BUDGET_TEST` (the library's only families with budgets)
+BUDGETS = ("charge", "soft")
+BUDGET_TRAIN = ("budget",)
+BUDGET_TEST = ("mule",)
 OLD = {"ruin_chains": 4, "ruin_share": 0.5, "ruin_fill": False, "ruin_steps": 400, "ruin_t0": 0.4, "ruin_t1": 0.008}
 
 
@@ -307,6 +315,31 @@ def tune_race(args, lib, seeds) -> int:
                            train, test, seeds, args.budget)
 
 
+def _budgets_label(kind) -> str:
+    return {"charge": "a fixed charge and weight (Penalty)", "soft": "soft: an adaptive weight, best within"}[kind]
+
+
+def tune_budgets(args, lib, seeds) -> int:
+    grid = list(BUDGETS)[:1 if args.quick else None]
+    train = instances(BUDGET_TRAIN, lib, COST_SIZES)
+    test = instances(BUDGET_TEST, lib, COST_SIZES)
+    before = get_solver("coalition-rr").options["ruin_budgets"]
+    print("# coalition-rr's budgets in the ruin chains: chosen on one family, reported on the other\n")
+    print(f"Written by `python scripts/tune_ruin.py --budgets --budget {args.budget:g} --seeds {seeds}` at commit "
+          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
+          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
+          f"`coalition-rr`'s default. `ruin_budgets = charge`: a tour over its (scaled) budget costs its bound "
+          f"plus a fixed charge plus {OVER_WEIGHT:g} per joule over; `soft`: no charge, a weight per joule over "
+          f"(first {_ruin.SOFT_WEIGHT:g}) that rises 1.2x after a chunk of steps of which fewer than "
+          f"{100 * _ruin.SOFT_TARGET:g}% ended within every budget and falls "
+          f"0.85x otherwise (Vidal et al. 2012's HGS), and only plans within every budget become the best.\n")
+    print(f"- training family: {', '.join(BUDGET_TRAIN)} ({', '.join(i.name for i, _ in train)})")
+    print(f"- test family: {', '.join(BUDGET_TEST)} ({', '.join(i.name for i, _ in test)})")
+    print(f"- grid: {', '.join(_budgets_label(k) for k in grid)}; before: {_budgets_label(before)}\n")
+    return choose_and_test(grid, before, _budgets_label, lambda kind: {"ruin_budgets": kind}, train, test, seeds,
+                           args.budget)
+
+
 #: the heading of every report's second table
 HELD_OUT = "Test (families that took no part in the choice)"
 
@@ -332,6 +365,7 @@ def main(argv=None) -> int:
     ap.add_argument("--costs", action="store_true", help="tune the ruin costs and the granular recreate instead")
     ap.add_argument("--stages", action="store_true", help="tune when the turn surcharges take over instead")
     ap.add_argument("--race", action="store_true", help="tune how many chains are raced instead")
+    ap.add_argument("--budgets", action="store_true", help="tune how the chains price battery budgets instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds
@@ -348,6 +382,8 @@ def main(argv=None) -> int:
         return tune_stages(args, lib, seeds)
     if args.race:
         return tune_race(args, lib, seeds)
+    if args.budgets:
+        return tune_budgets(args, lib, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
     print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
           f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "

@@ -106,6 +106,15 @@ def _total(rcost, B, charge, w, budgeted):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _within(rcost, B):  # pragma: no cover - compiled
+    """Whether every tour's cost is within its robot's budget."""
+    for r in range(len(rcost)):
+        if rcost[r] > B[r]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
 def _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost):  # pragma: no cover - compiled
     """Robot ``r`` into the step's undo log (its row saved once per step); returns the log's new length."""
     if not mark[r]:
@@ -120,7 +129,7 @@ def _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost):  # p
 
 @njit(cache=True, nogil=True)
 def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, owner, best_tours, best_lens, best_cost,
-                  U, temps, qmin, qmax, B, charge, w, budgeted):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
+                  U, temps, qmin, qmax, B, charge, w, budgeted, within=False, tally=None):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
     """Run ``len(U)`` steps from the plan ``(tours, lens)``; the current and best plans are updated in place.
 
     ``D`` (M, M) sensor-sensor and ``H`` (N, M) home-sensor bounds; ``near[s]`` the sensors
@@ -133,7 +142,9 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
     ``hnear[s]`` (the nearest), and to every robot where none of them has room or both arrays have
     no columns. Returns the number of accepted steps. With ``budgeted``,
     plan costs are penalised over the budgets ``B`` (:func:`~mes_bench.routes.budgets.penalised`) and a sensor goes where its
-    penalised marginal cost is least; else they are the tours' sums, as without budgets.
+    penalised marginal cost is least; else they are the tours' sums, as without budgets. With ``within`` (soft
+    budgets), only plans within every budget become the best plan, and a step that makes a new best one is
+    always taken; ``tally[0]`` (when given) counts the steps after which the current plan is within them.
 
     A step changes the current plan in place and keeps the rows of the robots it touches
     (an undo log): a rejected step restores them, an accepted one recomputes their costs
@@ -221,13 +232,15 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
                 rcost[br] += bd
             owner[s] = br
         new = _total(rcost, B, charge, w, budgeted)
-        if new < cur - temps[it] * np.log(max(U[it, 2], 1e-300)):
+        ok = not within or _within(rcost, B)
+        if new < cur - temps[it] * np.log(max(U[it, 2], 1e-300)) or (within and ok and new < best_cost[0]):
             for t in range(nt):
                 r = touched[t]
                 rcost[r] = _tour_cost(D, H, T, turns, r, tours[r], lens[r])
             cur = _total(rcost, B, charge, w, budgeted)
+            ok = not within or _within(rcost, B)
             accepted += 1
-            if cur < best_cost[0]:
+            if ok and cur < best_cost[0]:
                 best_cost[0] = cur
                 best_tours[:, :] = tours
                 best_lens[:] = lens
@@ -239,6 +252,9 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
                 rcost[r] = save_c[r]
             for k in range(q):
                 owner[removed[k]] = was[k]
+            ok = not within or _within(rcost, B)
+        if tally is not None and ok:
+            tally[0] += 1
         for t in range(nt):
             mark[touched[t]] = False
     return accepted
@@ -248,6 +264,10 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
 #: is :data:`FIRST_CHUNK` steps, and the others at most half the time left at its pace (at least
 #: :data:`MIN_CHUNK`).
 CHUNK = 4096
+#: Soft budgets (``soft``): the first weight of a joule over a budget, and the share of steps the weight's
+#: control aims to end within every budget (Vidal et al. 2012's HGS: 1.2x up below it, 0.85x down above).
+SOFT_WEIGHT = 1.0
+SOFT_TARGET = 0.2
 FIRST_CHUNK = 256
 MIN_CHUNK = 64
 
@@ -265,7 +285,8 @@ def warmup() -> None:
         ruin_recreate(D, H, T, turns, 2, np.array([[0, 1], [1, 0]], dtype=np.int64), *granular_lists(D, H, 2, 1),
                       tours.copy(), np.array([2]),
                       np.array([2.0]), np.zeros(2, dtype=np.int64), tours.copy(), np.array([2]), np.array([2.0]),
-                      np.full((1, 5), 0.5), np.ones(1), 1, 2, np.full(1, np.inf), 0.0, 0.0, False)
+                      np.full((1, 5), 0.5), np.ones(1), 1, 2, np.full(1, np.inf), 0.0, 0.0, False, False,
+                      np.zeros(1, dtype=np.int64))
 
 
 def nearest_first(D, width: int) -> np.ndarray:
@@ -335,7 +356,8 @@ class _Phase(NamedTuple):
 def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int, *, t0: float, t1: float,
                       qmin: int, qmax: int, chains: int = 1, deadline=None,
                       fill: bool = False, penalty=None, turns=None, granular: int = 0, turns_from: float = 0.0,
-                      turns_penalty=None, race: int = 1, race_at: float = 0.3) -> tuple[list[tuple[int, ...]], dict]:
+                      turns_penalty=None, race: int = 1, race_at: float = 0.3,
+                      soft: bool = False) -> tuple[list[tuple[int, ...]], dict]:
     """The cheapest plan (under the bounds, with ``turns`` their turn surcharges) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
@@ -391,6 +413,12 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         over the chain's share, about ``1 + (race - 1) race_at`` of them); the one with the cheapest plan
         (its own best, or its current plan once it prices the turn surcharges) goes on to the end, and every
         racer's best competes for the best as a chain's does.
+    soft
+        With ``penalty``: soft budgets. No fixed charge; a joule over a budget costs a weight that starts at
+        :data:`SOFT_WEIGHT` and, after every chunk, rises 1.2x where fewer than :data:`SOFT_TARGET` of its
+        steps ended within every budget and falls 0.85x where more did (within ``[1e-3, 1e3]``); only plans
+        within every budget become a chain's best. ``False``: :class:`~mes_bench.routes.budgets.Penalty`'s
+        charge and weight throughout.
 
     Returns
     -------
@@ -419,6 +447,11 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     B = np.ascontiguousarray(penalty.budget if budgeted else np.full(N, np.inf), dtype=float)
     B2 = np.ascontiguousarray(turns_penalty.budget, dtype=float) if budgeted and turns_penalty is not None else B
     charge, weight = (penalty.charge, penalty.weight) if budgeted else (0.0, 0.0)
+    soft = bool(soft) and budgeted
+    if soft:  # no fixed charge; the weight a joule over costs follows the share of steps within the budgets
+        charge, weight = 0.0, SOFT_WEIGHT
+    wv = [weight]
+    tally = np.zeros(1, dtype=np.int64)
     start_cost = float(penalty(rcost, np.arange(N)).sum()) if budgeted else float(rcost.sum())
     info["ruin_start_bound"] = info["ruin_best_bound"] = start_cost
     qmax = int(min(max(qmax, 1), M))
@@ -482,13 +515,16 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
             info["ruin_accepted"] += int(ruin_recreate(D, H, st.phase.T, st.phase.turns, K, near, cnear, hnear, st.t,
                                                        st.ln, st.c, st.o, st.phase.best_t, st.phase.best_l,
                                                        st.phase.best_c, U, temps(st.at, n, st.steps), qmin, qmax, st.phase.B,
-                                                       charge, weight, budgeted))
+                                                       charge, wv[0], budgeted, soft, tally))
             took = time.perf_counter() - begun
             st.spent += took
             if st.rate is None:
                 st.rate = n / max(took, 1e-9)
             info["ruin_steps"] += n
             st.at += n
+            if soft:  # Vidal et al. 2012's penalty control: about SOFT_TARGET of the plans within the budgets
+                wv[0] = min(max(wv[0] * (1.2 if tally[0] < SOFT_TARGET * n else 0.85), 1e-3), 1e3)
+                tally[0] = 0
 
     def keep(st) -> None:
         """A chain's own best plan competes for the best (unstaged chains: every plan is priced alike)."""

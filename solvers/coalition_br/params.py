@@ -13,6 +13,10 @@ STARTS = ("nearest", "random")
 KEEP_KICKING = ("auto", "no")
 #: What the ruin stage prices tours with (:mod:`mes_bench.routes.turns`).
 RUIN_COSTS = ("auto", "turns", "bounds")
+#: How the ruin stage's chains price battery budgets: ``"charge"``, :class:`~mes_bench.routes.budgets.Penalty`'s
+#: fixed charge and weight; ``"soft"``, a weight alone that follows the share of steps within the budgets, the
+#: best plan only among those within them (``solvers._ruin.ruin_and_recreate``'s ``soft``).
+RUIN_BUDGETS = ("charge", "soft")
 #: ``ruin_granular = "auto"``: a removed sensor is offered to the owners of its ``GRANULAR_TOURS x m_max``
 #: nearest sensors (about that many tours' worth) and to the robots of its ``GRANULAR_TOURS`` nearest homes:
 #: chosen by ``scripts/tune_ruin.py --costs`` (docs/ruin-costs.md)
@@ -52,6 +56,8 @@ class RuinParams:
     #: with the cheapest plan goes on (1: no race)
     race: int = 1
     race_at: float = 0.3
+    #: how the chains price battery budgets (:data:`RUIN_BUDGETS`)
+    budgets: str = "charge"
 
     def granular_for(self, m_max: int) -> int:
         """The granular recreate's nearest sensors on an instance of ``m_max``."""
@@ -128,10 +134,14 @@ class Params:
             raise ValueError(f"solver {name!r}: ruin_race must be an integer >= 1, got {race!r}")
         if not (isinstance(race_at, _REAL) and not isinstance(race_at, bool) and 0 < race_at < 1):
             raise ValueError(f"solver {name!r}: ruin_race_at must be a number in (0, 1), got {race_at!r}")
+        if o["ruin_budgets"] not in RUIN_BUDGETS:
+            raise ValueError(f"solver {name!r}: ruin_budgets must be one of {', '.join(RUIN_BUDGETS)}, "
+                             f"got {o['ruin_budgets']!r}")
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
                           (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"]),
                           None if runs == "auto" else int(runs), o["ruin_costs"],
-                          None if g == "auto" else int(g), float(tf), int(race), float(race_at)) \
+                          None if g == "auto" else int(g), float(tf), int(race), float(race_at),
+                          o["ruin_budgets"]) \
             if o["presolve"] == "ruin" else None
         return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
                    kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),

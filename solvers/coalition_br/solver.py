@@ -114,7 +114,8 @@ class CoalitionBR(SolverBase):
                 "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
                 "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "auto",
-                "ruin_granular": "auto", "ruin_turns_from": 0.75, "ruin_race": 1, "ruin_race_at": 0.3}
+                "ruin_granular": "auto", "ruin_turns_from": 0.75, "ruin_race": 1, "ruin_race_at": 0.3,
+                "ruin_budgets": "charge"}
 
     def extra_memory_bytes(self, sizes, *, table: bool = True) -> int:
         """With the ruin stage, beyond the run's rule for what the solver reads: the stage's sensor-pair
@@ -226,7 +227,7 @@ class CoalitionBR(SolverBase):
                                            qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock, fill=rp.fill,
                                            penalty=penalty[0], turns=turns, turns_from=rp.turns_from,
                                            turns_penalty=penalty[1], granular=rp.granular_for(problem.m_max),
-                                           race=rp.race, race_at=rp.race_at)
+                                           race=rp.race, race_at=rp.race_at, soft=rp.budgets == "soft")
 
         stage.penalty = penalty
         return stage
