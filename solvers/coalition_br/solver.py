@@ -49,6 +49,8 @@ PARAMETER_SOURCES = {
     "ruin_race": "scripts/tune_ruin.py --race (two raced chains won on clustered, uniform, heavy, light and lost on "
                  "depot, ring, tight, long, budget, mule: one chain kept; docs/ruin-race.md)",
     "ruin_race_at": "docs/ruin-race.md (not tuned: used only with ruin_race > 1)",
+    "ruin_budgets": "scripts/tune_ruin.py --budgets (soft budgets lost on the budget family, 1.32% against 0.87%: "
+                    "docs/ruin-budgets.md)",
 }
 #: Bytes per sensor pair the ruin stage holds at most: the oracle's pair bounds and their finite copy
 #: (:meth:`~mes_bench.routes.sets.SetCosts.pair_bounds`), the copy with the stops, the neighbour sort's

@@ -28,11 +28,13 @@ def _random_bounds(rng, N, M):
     return D, H
 
 
-def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granular=None):
+def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granular=None, within=None):
     """The kernel's steps written again in plain Python over lists (same rules, same tie breaks);
     ``pen(r, c)``: a tour's cost with its budget (battery budgets), ``None``: the plain sums;
     ``granular = (cnear, hnear)``: a sensor is offered to its near sensors' owners and near homes' robots
-    first (every robot where none of them has room)."""
+    first (every robot where none of them has room); ``within`` (budgets, with ``pen``): soft budgets, the best
+    plan only among those within every budget and a new such best always taken (returns also the steps after
+    which the current plan was within them)."""
     N = len(lens)
     cur = [list(tours[r, :lens[r]]) for r in range(N)]
     priced = pen or (lambda r, c: c)
@@ -47,6 +49,8 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granu
 
     total = sum(priced(r, cost(r, t)) for r, t in enumerate(cur))
     best, best_total = [list(t) for t in cur], total
+    inside = (lambda costs: True) if within is None else (lambda costs: all(c <= b for c, b in zip(costs, within)))
+    ok, tally = inside([cost(r, t) for r, t in enumerate(cur)]), 0
     for it in range(len(U)):
         work = [list(t) for t in cur]
         wc = [cost(r, t) for r, t in enumerate(work)]
@@ -96,12 +100,15 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granu
             work[br].insert(bp, s)
             wc[br] = cost(br, work[br]) if pen is not None else wc[br] + bd
         new = sum(priced(r, c) for r, c in enumerate(wc))
-        if new < total - temps[it] * np.log(max(U[it, 2], 1e-300)):
+        if new < total - temps[it] * np.log(max(U[it, 2], 1e-300)) or (
+                within is not None and inside(wc) and new < best_total):
             cur = work
             total = sum(priced(r, cost(r, t)) for r, t in enumerate(cur))
-            if total < best_total:
+            ok = inside([cost(r, t) for r, t in enumerate(cur)])
+            if ok and total < best_total:
                 best, best_total = [list(t) for t in cur], total
-    return best, best_total
+        tally += ok
+    return (best, best_total) if within is None else (best, best_total, tally)
 
 
 def _kernel_case(rng, min_sensors: int = 3):
@@ -292,7 +299,7 @@ def test_presolve_ruin_needs_the_oracle():
                                      {"ruin_share": 0}, {"ruin_share": 1.5}, {"ruin_chains": 0},
                                      {"ruin_t0": True, "ruin_t1": True}, {"ruin_share": True}, {"restarts": 0, "start": "random"},
                                      {"ruin_granular": -1}, {"ruin_granular": 1.5}, {"ruin_granular": True},
-                                     {"ruin_costs": "exact"}])
+                                     {"ruin_costs": "exact"}, {"ruin_budgets": "hard"}, {"ruin_budgets": True}])
 def test_bad_ruin_options_raise(options):
     with pytest.raises(ValueError):
         get_solver("coalition-br", **options)
@@ -323,6 +330,64 @@ def test_the_kernel_with_battery_budgets_follows_the_plain_python_steps(seed):
     assert [list(bt[r, :bl[r]]) for r in range(N)] == want
     assert bc[0] == pytest.approx(want_total, rel=1e-12)
     assert bc[0] == pytest.approx(pen(_ruin.tour_costs(D, H, bt, bl), np.arange(N)).sum(), rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_kernel_with_soft_budgets_follows_the_plain_python_steps(seed):
+    """Soft budgets (no charge, a light weight, so that the chain walks over them): the same steps as the
+    plain-Python reference, the best plan within every budget though the current one was not always, and the
+    tally of steps ending within them the reference's."""
+    from mes_bench.routes.budgets import Penalty
+
+    N, M, K, D, H, owner, tours, lens, qmin, qmax, near, U, rc, temps = _kernel_case(
+        np.random.default_rng(90 + seed), min_sensors=4)
+    # each robot's budget its start tour's cost: the start is within every budget, and a dearer tour breaks one
+    pen = Penalty(rc * (1.0 + 1e-9), 0.0, 1e-3)  # (a margin for the sums' rounding)
+    want, want_total, want_tally = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax,
+                                              pen=lambda r, c: float(pen(c, r)), within=pen.budget)
+    bt, bl, bc = tours.copy(), lens.copy(), np.array([float(pen(rc, np.arange(N)).sum())])
+    t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
+    tally = np.zeros(1, dtype=np.int64)
+    _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, *_ruin.granular_lists(D, H, K, 0), t, ln, c, o, bt, bl, bc, U,
+                        temps, qmin, qmax, pen.budget, pen.charge, pen.weight, True, True, tally)
+    assert [list(bt[r, :bl[r]]) for r in range(N)] == want
+    assert bc[0] == pytest.approx(want_total, rel=1e-12)
+    assert int(tally[0]) == want_tally
+    assert want_tally < len(U)  # the case walks over a budget
+    assert np.all(_ruin.tour_costs(D, H, bt, bl) <= pen.budget)
+
+
+def _cheapest(D, H, sets):
+    """Each set's cheapest tour cost over every visiting order (the plans come back as sets)."""
+    out = []
+    for r, t in enumerate(sets):
+        best = 0.0 if not t else math.inf
+        for p in itertools.permutations(t):
+            best = min(best, H[r, p[0]] + H[r, p[-1]] + sum(D[a, b] for a, b in zip(p, p[1:])))
+        out.append(best)
+    return np.array(out)
+
+
+def test_soft_budgets_end_within_them_where_the_charge_free_weight_alone_would_not():
+    """A budget every short tour keeps and a weight so light that, without the best-within rule, the cheapest
+    plan found breaks it: the soft chains' plan is within every budget, the same chains priced with the same
+    light weight as a charge-free Penalty end over one."""
+    from mes_bench.routes.budgets import Penalty
+
+    rng = np.random.default_rng(5)
+    N, M, K = 4, 16, 6
+    D, H = _random_bounds(rng, N, M)
+    # the start: a good plan of four sensors a robot; its dearest tour is every robot's budget, which the
+    # cheapest plan of up to six a robot breaks
+    start, _ = _ruin.ruin_and_recreate(D, H, 4, [list(range(r, M, N)) for r in range(N)], np.random.default_rng(0),
+                                       20000, t0=0.4, t1=0.002, qmin=2, qmax=6)
+    pen = Penalty(np.full(N, _cheapest(D, H, start).max() * 1.0001), 0.0, 1e-3)
+    kw = dict(t0=0.4, t1=0.002, qmin=2, qmax=6, penalty=pen)
+    soft, info = _ruin.ruin_and_recreate(D, H, K, start, np.random.default_rng(1), 20000, soft=True, **kw)
+    assert np.all(_cheapest(D, H, soft) <= pen.budget)
+    assert info["ruin_best_bound"] <= info["ruin_start_bound"]
+    light, _ = _ruin.ruin_and_recreate(D, H, K, start, np.random.default_rng(1), 20000, **kw)
+    assert np.any(_cheapest(D, H, light) > pen.budget)
 
 
 @pytest.fixture(scope="module")
