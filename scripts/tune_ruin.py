@@ -13,7 +13,9 @@ bounds alone before the turn surcharges take over, ``ruin_turns_from``; the test
 :data:`TEST` and :data:`STAGE_TEST_MORE`), and ``python scripts/tune_ruin.py --race [...] > docs/ruin-race.md``
 (how many chains are raced to a share of their schedule before the cheapest goes on, ``ruin_race``; the
 same families as ``--stages``), and ``python scripts/tune_ruin.py --budgets [...] > docs/ruin-budgets.md``
-(how the chains price battery budgets, ``ruin_budgets``: chosen on the ``budget`` family, reported on ``mule``).
+(how the chains price battery budgets, ``ruin_budgets``: chosen on the ``budget`` family, reported on ``mule``),
+and ``python scripts/tune_ruin.py --steps [...] > docs/ruin-steps.md`` (the cap on a chain's steps per sensor,
+``ruin_steps``, past which a run ends and leaves the time to the next: the same families as ``--stages``).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -81,6 +83,8 @@ STAGE_TEST_MORE = ("budget", "mule")
 #: ``--stages``
 RACE = (1, 2, 3)
 RACE_AT = 0.3
+#: ``--steps``: the cap on a chain's steps per sensor (the default first)
+STEPS = (20000, 5000, 2000)
 #: ``--budgets``: how the chains price battery budgets, chosen on :data:`BUDGET_TRAIN`, reported on
 #: :data:`BUDGET_TEST` (the library's only families with budgets)
 BUDGETS = ("charge", "soft")
@@ -315,6 +319,29 @@ def tune_race(args, lib, seeds) -> int:
                            train, test, seeds, args.budget)
 
 
+def _steps_label(steps) -> str:
+    return f"at most {steps:,} steps a sensor"
+
+
+def tune_steps(args, lib, seeds) -> int:
+    grid = list(STEPS)[:1 if args.quick else None]
+    train = instances(TRAIN, lib, COST_SIZES)
+    test = instances(TEST + STAGE_TEST_MORE, lib, COST_SIZES)
+    before = int(get_solver("coalition-rr").options["ruin_steps"])
+    print("# coalition-rr's chain length: chosen on some families, reported on the others\n")
+    print(f"Written by `python scripts/tune_ruin.py --steps --budget {args.budget:g} --seeds {seeds}` at commit "
+          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
+          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
+          f"`coalition-rr`'s default. `ruin_steps = s`: a chain stretches its schedule over its share of the "
+          f"clock but takes at most `s` x (sensors) steps; a run whose chain ends early leaves the time to "
+          f"another run from the nearest start (`ruin_runs = auto`).\n")
+    print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
+    print(f"- test families: {', '.join(TEST + STAGE_TEST_MORE)} ({', '.join(i.name for i, _ in test)})")
+    print(f"- grid: {', '.join(_steps_label(k) for k in grid)}; before: {_steps_label(before)}\n")
+    return choose_and_test(grid, before, _steps_label, lambda steps: {"ruin_steps": steps}, train, test, seeds,
+                           args.budget)
+
+
 def _budgets_label(kind) -> str:
     return {"charge": "a fixed charge and weight (Penalty)", "soft": "soft: an adaptive weight, best within"}[kind]
 
@@ -366,6 +393,7 @@ def main(argv=None) -> int:
     ap.add_argument("--stages", action="store_true", help="tune when the turn surcharges take over instead")
     ap.add_argument("--race", action="store_true", help="tune how many chains are raced instead")
     ap.add_argument("--budgets", action="store_true", help="tune how the chains price battery budgets instead")
+    ap.add_argument("--steps", action="store_true", help="tune the cap on a chain's steps per sensor instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds
@@ -384,6 +412,8 @@ def main(argv=None) -> int:
         return tune_race(args, lib, seeds)
     if args.budgets:
         return tune_budgets(args, lib, seeds)
+    if args.steps:
+        return tune_steps(args, lib, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
     print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
           f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
