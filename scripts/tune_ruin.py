@@ -15,7 +15,9 @@ bounds alone before the turn surcharges take over, ``ruin_turns_from``; the test
 same families as ``--stages``), and ``python scripts/tune_ruin.py --budgets [...] > docs/ruin-budgets.md``
 (how the chains price battery budgets, ``ruin_budgets``: chosen on the ``budget`` family, reported on ``mule``),
 and ``python scripts/tune_ruin.py --steps [...] > docs/ruin-steps.md`` (the cap on a chain's steps per sensor,
-``ruin_steps``, past which a run ends and leaves the time to the next: the same families as ``--stages``).
+``ruin_steps``, past which a run ends and leaves the time to the next: the same families as ``--stages``),
+and ``python scripts/tune_ruin.py --strings [...] > docs/ruin-strings.md`` (what a step removes, ``ruin_removal``:
+the seed's nearest sensors or SISR's strings; the same families as ``--stages``).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -85,6 +87,8 @@ RACE = (1, 2, 3)
 RACE_AT = 0.3
 #: ``--steps``: the cap on a chain's steps per sensor (the default first)
 STEPS = (20000, 5000, 2000)
+#: ``--strings``: what a ruin step removes (the default first)
+REMOVALS = ("radial", "strings")
 #: ``--budgets``: how the chains price battery budgets, chosen on :data:`BUDGET_TRAIN`, reported on
 #: :data:`BUDGET_TEST` (the library's only families with budgets)
 BUDGETS = ("charge", "soft")
@@ -296,75 +300,71 @@ def choose_and_test(grid, before, label, options, train, test, seeds, budget) ->
     return 0
 
 
-def _race_label(k) -> str:
-    return "one chain" if k == 1 else f"{k} chains raced to {RACE_AT:g} of the schedule"
+def one_option(args, lib, seeds, *, flag: str, option: str, title: str, what: str, grid, label, options=None,
+               train_fams=TRAIN, test_fams=TEST + STAGE_TEST_MORE) -> int:
+    """A report choosing one of coalition-rr's options (``option``, over ``grid``) on ``train_fams`` and reporting it
+    on ``test_fams`` at :data:`COST_SIZES`: the header (``title``, the command of ``flag``, ``what`` the setting
+    means), then :func:`choose_and_test`; ``options(x)``: the solver's options of a grid point (``{option: x}``)."""
+    grid = list(grid)[:1 if args.quick else None]
+    train = instances(train_fams, lib, COST_SIZES)
+    test = instances(test_fams, lib, COST_SIZES)
+    before = get_solver("coalition-rr").options[option]
+    split = "one family, reported on the other" if len(train_fams) == len(test_fams) == 1 else \
+        "some families, reported on the others"
+    print(f"# coalition-rr's {title}: chosen on {split}\n")
+    print(f"Written by `python scripts/tune_ruin.py {flag} --budget {args.budget:g} --seeds {seeds}` at commit "
+          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
+          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
+          f"`coalition-rr`'s default. {what}\n")
+    print(f"- training {'family' if len(train_fams) == 1 else 'families'}: {', '.join(train_fams)} "
+          f"({', '.join(i.name for i, _ in train)})")
+    print(f"- test {'family' if len(test_fams) == 1 else 'families'}: {', '.join(test_fams)} "
+          f"({', '.join(i.name for i, _ in test)})")
+    print(f"- grid: {', '.join(label(k) for k in grid)}; before: {label(before)}\n")
+    return choose_and_test(grid, before, label, options or (lambda x: {option: x}), train, test, seeds, args.budget)
 
 
 def tune_race(args, lib, seeds) -> int:
-    grid = list(RACE)[:1 if args.quick else None]
-    train = instances(TRAIN, lib, COST_SIZES)
-    test = instances(TEST + STAGE_TEST_MORE, lib, COST_SIZES)
-    before = int(get_solver("coalition-rr").options["ruin_race"])
-    print("# coalition-rr's raced chains: chosen on some families, reported on the others\n")
-    print(f"Written by `python scripts/tune_ruin.py --race --budget {args.budget:g} --seeds {seeds}` at commit "
-          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
-          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
-          f"`coalition-rr`'s default. `ruin_race = k`: each chain's place is taken by `k` chains from the start, "
-          f"each run to `ruin_race_at = {RACE_AT:g}` of its schedule, and the one with the cheapest plan goes on "
-          f"to the end (the `k` schedules stretched together over the chain's time).\n")
-    print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
-    print(f"- test families: {', '.join(TEST + STAGE_TEST_MORE)} ({', '.join(i.name for i, _ in test)})")
-    print(f"- grid: {', '.join(_race_label(k) for k in grid)}; before: {_race_label(before)}\n")
-    return choose_and_test(grid, before, _race_label, lambda race: {"ruin_race": race, "ruin_race_at": RACE_AT},
-                           train, test, seeds, args.budget)
-
-
-def _steps_label(steps) -> str:
-    return f"at most {steps:,} steps a sensor"
+    return one_option(
+        args, lib, seeds, flag="--race", option="ruin_race", title="raced chains", grid=RACE,
+        label=lambda k: "one chain" if k == 1 else f"{k} chains raced to {RACE_AT:g} of the schedule",
+        options=lambda race: {"ruin_race": race, "ruin_race_at": RACE_AT},
+        what=f"`ruin_race = k`: each chain's place is taken by `k` chains from the start, each run to "
+             f"`ruin_race_at = {RACE_AT:g}` of its schedule, and the one with the cheapest plan goes on to the end "
+             f"(the `k` schedules stretched together over the chain's time).")
 
 
 def tune_steps(args, lib, seeds) -> int:
-    grid = list(STEPS)[:1 if args.quick else None]
-    train = instances(TRAIN, lib, COST_SIZES)
-    test = instances(TEST + STAGE_TEST_MORE, lib, COST_SIZES)
-    before = int(get_solver("coalition-rr").options["ruin_steps"])
-    print("# coalition-rr's chain length: chosen on some families, reported on the others\n")
-    print(f"Written by `python scripts/tune_ruin.py --steps --budget {args.budget:g} --seeds {seeds}` at commit "
-          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
-          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
-          f"`coalition-rr`'s default. `ruin_steps = s`: a chain stretches its schedule over its share of the "
-          f"clock but takes at most `s` x (sensors) steps; a run whose chain ends early leaves the time to "
-          f"another run from the nearest start (`ruin_runs = auto`).\n")
-    print(f"- training families: {', '.join(TRAIN)} ({', '.join(i.name for i, _ in train)})")
-    print(f"- test families: {', '.join(TEST + STAGE_TEST_MORE)} ({', '.join(i.name for i, _ in test)})")
-    print(f"- grid: {', '.join(_steps_label(k) for k in grid)}; before: {_steps_label(before)}\n")
-    return choose_and_test(grid, before, _steps_label, lambda steps: {"ruin_steps": steps}, train, test, seeds,
-                           args.budget)
+    return one_option(
+        args, lib, seeds, flag="--steps", option="ruin_steps", title="chain length", grid=STEPS,
+        label=lambda steps: f"at most {steps:,} steps a sensor",
+        what="`ruin_steps = s`: a chain stretches its schedule over its share of the clock but takes at most `s` x "
+             "(sensors) steps; a run whose chain ends early leaves the time to another run from the nearest start "
+             "(`ruin_runs = auto`).")
 
 
-def _budgets_label(kind) -> str:
-    return {"charge": "a fixed charge and weight (Penalty)", "soft": "soft: an adaptive weight, best within"}[kind]
+def tune_strings(args, lib, seeds) -> int:
+    return one_option(
+        args, lib, seeds, flag="--strings", option="ruin_removal", title="ruin, the seed's nearest sensors or strings",
+        grid=REMOVALS,
+        label=lambda kind: {"radial": "radial: the seed and its nearest sensors", "strings": "strings (SISR)"}[kind],
+        what=f"`ruin_removal = radial`: a step removes a seed sensor and its nearest, `q` in `ruin_q`; `strings`: "
+             f"Christiaens and Vanden Berghe (2020)'s string removal, up to `4 c / (1 + l) - 1` tours near the seed "
+             f"each losing a string of at most `l` sensors (`c` the middle of `ruin_q`, `l` the mean tour's sensors, "
+             f"at most {_ruin.SISR_LMAX}) through a sensor of theirs.")
 
 
 def tune_budgets(args, lib, seeds) -> int:
-    grid = list(BUDGETS)[:1 if args.quick else None]
-    train = instances(BUDGET_TRAIN, lib, COST_SIZES)
-    test = instances(BUDGET_TEST, lib, COST_SIZES)
-    before = get_solver("coalition-rr").options["ruin_budgets"]
-    print("# coalition-rr's budgets in the ruin chains: chosen on one family, reported on the other\n")
-    print(f"Written by `python scripts/tune_ruin.py --budgets --budget {args.budget:g} --seeds {seeds}` at commit "
-          f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "
-          f"Gaps are against the best-known values of `instances/lib/references.csv`. Every other option is "
-          f"`coalition-rr`'s default. `ruin_budgets = charge`: a tour over its (scaled) budget costs its bound "
-          f"plus a fixed charge plus {OVER_WEIGHT:g} per joule over; `soft`: no charge, a weight per joule over "
-          f"(first {_ruin.SOFT_WEIGHT:g}) that rises 1.2x after a chunk of steps of which fewer than "
-          f"{100 * _ruin.SOFT_TARGET:g}% ended within every budget and falls "
-          f"0.85x otherwise (Vidal et al. 2012's HGS), and only plans within every budget become the best.\n")
-    print(f"- training family: {', '.join(BUDGET_TRAIN)} ({', '.join(i.name for i, _ in train)})")
-    print(f"- test family: {', '.join(BUDGET_TEST)} ({', '.join(i.name for i, _ in test)})")
-    print(f"- grid: {', '.join(_budgets_label(k) for k in grid)}; before: {_budgets_label(before)}\n")
-    return choose_and_test(grid, before, _budgets_label, lambda kind: {"ruin_budgets": kind}, train, test, seeds,
-                           args.budget)
+    return one_option(
+        args, lib, seeds, flag="--budgets", option="ruin_budgets", title="budgets in the ruin chains", grid=BUDGETS,
+        label=lambda kind: {"charge": "a fixed charge and weight (Penalty)",
+                            "soft": "soft: an adaptive weight, best within"}[kind],
+        train_fams=BUDGET_TRAIN, test_fams=BUDGET_TEST,
+        what=f"`ruin_budgets = charge`: a tour over its (scaled) budget costs its bound plus a fixed charge plus "
+             f"{OVER_WEIGHT:g} per joule over; `soft`: no charge, a weight per joule over (first "
+             f"{_ruin.SOFT_WEIGHT:g}) that rises 1.2x after a chunk of steps of which fewer than "
+             f"{100 * _ruin.SOFT_TARGET:g}% ended within every budget and falls 0.85x otherwise (Vidal et al. "
+             f"2012's HGS), and only plans within every budget become the best.")
 
 
 #: the heading of every report's second table
@@ -394,6 +394,7 @@ def main(argv=None) -> int:
     ap.add_argument("--race", action="store_true", help="tune how many chains are raced instead")
     ap.add_argument("--budgets", action="store_true", help="tune how the chains price battery budgets instead")
     ap.add_argument("--steps", action="store_true", help="tune the cap on a chain's steps per sensor instead")
+    ap.add_argument("--strings", action="store_true", help="tune what a ruin step removes instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds
@@ -414,6 +415,8 @@ def main(argv=None) -> int:
         return tune_budgets(args, lib, seeds)
     if args.steps:
         return tune_steps(args, lib, seeds)
+    if args.strings:
+        return tune_strings(args, lib, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
     print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
           f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "

@@ -128,8 +128,55 @@ def _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost):  # p
 
 
 @njit(cache=True, nogil=True)
+def _strings(D, H, T, turns, near, tours, lens, rcost, owner, removed, was, mark, touched, save_t, save_l, save_c, u, c,
+             kmax, lmax, cbar, rcap):  # pragma: no cover - compiled
+    """SISR's string removal (Christiaens and Vanden Berghe 2020) from seed ``c``: the strings' most sensors a tour
+    ``ls = min(lmax, mean sensors of a non-empty tour)``, ``ks = 1 + floor(u[1] (4 cbar / (1 + ls) - 1))``
+    strings (at most ``kmax``); walking ``near[c]``, each sensor still in a tour not ruined yet takes a string
+    of ``1 + floor(u (min(len, ls)))`` of that tour's sensors through it, placed uniformly among the windows that
+    hold it, until ``ks`` tours are ruined (or ``rcap`` sensors removed). Returns ``(removed, logged robots)``."""
+    N = tours.shape[0]
+    held, busy = 0, 0
+    for r in range(N):
+        if lens[r] > 0:
+            held += lens[r]
+            busy += 1
+    ls = min(float(lmax), held / max(busy, 1))
+    ks = min(max(1 + int(u[1] * (4.0 * cbar / (1.0 + ls) - 1.0)), 1), kmax)
+    q, nt, ns = 0, 0, 0
+    for k in range(near.shape[1]):
+        if ns >= ks or q >= rcap:
+            break
+        s = near[c, k]
+        r = owner[s]
+        if r < 0 or mark[r]:
+            continue
+        n = lens[r]
+        lt = min(1 + int(u[3 + 2 * ns] * min(float(n), ls)), n, rcap - q)
+        p = 0
+        while tours[r, p] != s:
+            p += 1
+        lo, hi = max(0, p - lt + 1), min(p, n - lt)
+        a = lo + min(int(u[4 + 2 * ns] * (hi - lo + 1)), hi - lo)
+        nt = _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
+        for j in range(a, a + lt):
+            x = tours[r, j]
+            removed[q] = x
+            was[q] = r
+            owner[x] = -1
+            q += 1
+        for j in range(a, n - lt):
+            tours[r, j] = tours[r, j + lt]
+        lens[r] = n - lt
+        rcost[r] = _tour_cost(D, H, T, turns, r, tours[r], n - lt)
+        ns += 1
+    return q, nt
+
+
+@njit(cache=True, nogil=True)
 def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, owner, best_tours, best_lens, best_cost,
-                  U, temps, qmin, qmax, B, charge, w, budgeted, within=False, tally=None):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
+                  U, temps, qmin, qmax, B, charge, w, budgeted, within=False, tally=None, kmax=0, lmax=0,
+                  cbar=0.0):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
     """Run ``len(U)`` steps from the plan ``(tours, lens)``; the current and best plans are updated in place.
 
     ``D`` (M, M) sensor-sensor and ``H`` (N, M) home-sensor bounds; ``near[s]`` the sensors
@@ -146,15 +193,22 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
     budgets), only plans within every budget become the best plan, and a step that makes a new best one is
     always taken; ``tally[0]`` (when given) counts the steps after which the current plan is within them.
 
+    With ``kmax > 0`` the ruin removes strings (SISR, :func:`sisr_sizes`) instead of the seed's ``q`` nearest
+    sensors: ``U[it, 1]`` draws the number of strings, ``U[it, 3 + 2 j]`` and ``U[it, 4 + 2 j]`` string ``j``'s
+    length and place, and the removed sensors' sort keys follow from column ``3 + 2 kmax``; ``near`` is then the
+    adjacency the strings' sensors are found in, ``qmin, qmax`` unused.
+
     A step changes the current plan in place and keeps the rows of the robots it touches
     (an undo log): a rejected step restores them, an accepted one recomputes their costs
     exactly (no running sums drift over many steps).
     """
     N = tours.shape[0]
     Kc = tours.shape[1]
-    removed = np.empty(qmax, dtype=np.int64)
-    order = np.empty(qmax, dtype=np.int64)
-    was = np.empty(qmax, dtype=np.int64)  # each removed sensor's robot before the step
+    ko = 3 + 2 * kmax  # the removed sensors' sort keys: the columns after the strings' draws
+    rcap = U.shape[1] - ko if kmax > 0 else qmax  # the most sensors a step removes
+    removed = np.empty(max(rcap, 1), dtype=np.int64)
+    order = np.empty(max(rcap, 1), dtype=np.int64)
+    was = np.empty(max(rcap, 1), dtype=np.int64)  # each removed sensor's robot before the step
     touched = np.empty(N, dtype=np.int64)
     mark = np.zeros(N, dtype=np.bool_)
     save_t = np.empty((N, Kc), dtype=np.int64)
@@ -167,9 +221,13 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
     for it in range(U.shape[0]):
         nt = 0
         c = min(int(U[it, 0] * near.shape[0]), near.shape[0] - 1)
-        q = qmin + min(int(U[it, 1] * (qmax - qmin + 1)), qmax - qmin)
+        if kmax > 0:  # strings (SISR): up to ks tours near the seed each lose a string through a sensor of theirs
+            q, nt = _strings(D, H, T, turns, near, tours, lens, rcost, owner, removed, was, mark, touched, save_t,
+                             save_l, save_c, U[it], c, kmax, lmax, cbar, rcap)
+        else:
+            q = qmin + min(int(U[it, 1] * (qmax - qmin + 1)), qmax - qmin)
         # ruin: the seed and its nearest sensors leave their tours
-        for k in range(q):
+        for k in range(q if kmax == 0 else 0):
             s = near[c, k]
             removed[k] = s
             r = owner[s]
@@ -187,8 +245,8 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
         # a random order of the removed sensors: insertion sort of their keys (stable, q is small)
         for k in range(q):
             j = k
-            key = U[it, 3 + k]
-            while j > 0 and U[it, 3 + order[j - 1]] > key:
+            key = U[it, ko + k]
+            while j > 0 and U[it, ko + order[j - 1]] > key:
                 order[j] = order[j - 1]
                 j -= 1
             order[j] = k
@@ -357,7 +415,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
                       qmin: int, qmax: int, chains: int = 1, deadline=None,
                       fill: bool = False, penalty=None, turns=None, granular: int = 0, turns_from: float = 0.0,
                       turns_penalty=None, race: int = 1, race_at: float = 0.3,
-                      soft: bool = False) -> tuple[list[tuple[int, ...]], dict]:
+                      soft: bool = False, strings: bool = False) -> tuple[list[tuple[int, ...]], dict]:
     """The cheapest plan (under the bounds, with ``turns`` their turn surcharges) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
@@ -419,6 +477,9 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         steps ended within every budget and falls 0.85x where more did (within ``[1e-3, 1e3]``); only plans
         within every budget become a chain's best. ``False``: :class:`~mes_bench.routes.budgets.Penalty`'s
         charge and weight throughout.
+    strings
+        The ruin removes strings of tours near the seed (SISR, :func:`sisr_sizes`: on average about the mean of
+        ``qmin, qmax`` sensors) instead of the seed's nearest sensors.
 
     Returns
     -------
@@ -458,8 +519,10 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     qmin = int(min(max(qmin, 1), qmax))
     if M == 0 or steps <= 0 or np.any(owner < 0) or (deadline is not None and deadline.expired()):
         return [tuple(sorted(t)) for t in _rows(tours, lens)], info
-    order = nearest_first(D, max(qmax, granular + 1))  # one sort for the ruin's and the recreate's lists
-    near = np.ascontiguousarray(order[:, :qmax])
+    kmax, lmax, cbar, rcap, width = sisr_sizes(qmin, qmax, K, M) if strings else (0, 0, 0.0, 0, qmax)
+    cols = 3 + 2 * kmax + (rcap if strings else qmax)  # a step's uniforms
+    order = nearest_first(D, max(width, granular + 1))  # one sort for the ruin's and the recreate's lists
+    near = np.ascontiguousarray(order[:, :width])
     cnear, hnear = granular_lists(D, H, K, granular, order)
     best_t, best_l, best_c = tours.copy(), lens.copy(), np.array([start_cost if budgeted else rcost.sum()])
     if staged:  # the best plan is the turn-aware steps' own: no plan has been priced with the turns yet
@@ -510,12 +573,12 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
             if staged and not st.phase.turns:  # the switch falls between chunks
                 n = max(1, min(n, math.ceil(turns_from * st.steps) - st.at))
             # one draw per chunk: the uniforms a step sees do not depend on the chunks (row-major draws)
-            U = rng.random((n, 3 + qmax))
+            U = rng.random((n, cols))
             begun = time.perf_counter()
             info["ruin_accepted"] += int(ruin_recreate(D, H, st.phase.T, st.phase.turns, K, near, cnear, hnear, st.t,
                                                        st.ln, st.c, st.o, st.phase.best_t, st.phase.best_l,
                                                        st.phase.best_c, U, temps(st.at, n, st.steps), qmin, qmax, st.phase.B,
-                                                       charge, wv[0], budgeted, soft, tally))
+                                                       charge, wv[0], budgeted, soft, tally, kmax, lmax, cbar))
             took = time.perf_counter() - begun
             st.spent += took
             if st.rate is None:
@@ -577,6 +640,22 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
             best_t, best_l, best_c = tours, lens, np.array([start_cost])
     info["ruin_best_bound"] = float(best_c[0])
     return [tuple(sorted(t)) for t in _rows(best_t, best_l)], info
+
+
+#: SISR's cap on a string's length (Christiaens and Vanden Berghe 2020's ``L_max``); below ``m_max`` it binds
+SISR_LMAX = 10
+
+
+def sisr_sizes(qmin: int, qmax: int, K: int, M: int) -> tuple[int, int, float, int, int]:
+    """The string removal's sizes: ``(kmax, lmax, cbar, rcap, width)``. ``cbar``, the sensors a step removes on
+    average (SISR's ``c-bar``), is the middle of ``[qmin, qmax]``; a string is at most ``lmax = min(SISR_LMAX,
+    m_max)`` long (and at most the mean tour, per step); ``kmax = floor(2 cbar)`` strings at most (SISR's
+    ``4 cbar / (1 + ls) - 1`` at ``ls = 1``, plus one); ``rcap = floor(4 cbar)`` sensors at most (``ks (ls + 1)``
+    never exceeds ``4 cbar``); ``width``: the seed's nearest sensors walked, ``kmax`` tours' worth."""
+    cbar = 0.5 * (qmin + qmax)
+    lmax = max(1, min(SISR_LMAX, int(K)))
+    kmax = max(1, int(2 * cbar))
+    return kmax, lmax, cbar, max(1, min(int(4 * cbar), M)), max(1, min(M, kmax * max(int(K), 1) + 1))
 
 
 def _priced(D, H, T, tours, lens) -> np.ndarray:

@@ -17,6 +17,9 @@ RUIN_COSTS = ("auto", "turns", "bounds")
 #: fixed charge and weight; ``"soft"``, a weight alone that follows the share of steps within the budgets, the
 #: best plan only among those within them (``solvers._ruin.ruin_and_recreate``'s ``soft``).
 RUIN_BUDGETS = ("charge", "soft")
+#: What a ruin step removes: ``"radial"``, the seed sensor and its nearest; ``"strings"``, strings of the tours
+#: near the seed (SISR, ``solvers._ruin.sisr_sizes``)
+RUIN_REMOVAL = ("radial", "strings")
 #: ``ruin_granular = "auto"``: a removed sensor is offered to the owners of its ``GRANULAR_TOURS x m_max``
 #: nearest sensors (about that many tours' worth) and to the robots of its ``GRANULAR_TOURS`` nearest homes:
 #: chosen by ``scripts/tune_ruin.py --costs`` (docs/ruin-costs.md)
@@ -58,6 +61,8 @@ class RuinParams:
     race_at: float = 0.3
     #: how the chains price battery budgets (:data:`RUIN_BUDGETS`)
     budgets: str = "charge"
+    #: what a step removes (:data:`RUIN_REMOVAL`)
+    removal: str = "radial"
 
     def granular_for(self, m_max: int) -> int:
         """The granular recreate's nearest sensors on an instance of ``m_max``."""
@@ -137,11 +142,14 @@ class Params:
         if o["ruin_budgets"] not in RUIN_BUDGETS:
             raise ValueError(f"solver {name!r}: ruin_budgets must be one of {', '.join(RUIN_BUDGETS)}, "
                              f"got {o['ruin_budgets']!r}")
+        if o["ruin_removal"] not in RUIN_REMOVAL:
+            raise ValueError(f"solver {name!r}: ruin_removal must be one of {', '.join(RUIN_REMOVAL)}, "
+                             f"got {o['ruin_removal']!r}")
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
                           (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"]),
                           None if runs == "auto" else int(runs), o["ruin_costs"],
                           None if g == "auto" else int(g), float(tf), int(race), float(race_at),
-                          o["ruin_budgets"]) \
+                          o["ruin_budgets"], o["ruin_removal"]) \
             if o["presolve"] == "ruin" else None
         return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
                    kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),

@@ -49,6 +49,8 @@ PARAMETER_SOURCES = {
     "ruin_race": "scripts/tune_ruin.py --race (two raced chains won on clustered, uniform, heavy, light and lost on "
                  "depot, ring, tight, long, budget, mule: one chain kept; docs/ruin-race.md)",
     "ruin_race_at": "docs/ruin-race.md (not tuned: used only with ruin_race > 1)",
+    "ruin_steps": "scripts/tune_ruin.py --steps (2,000 a sensor won on clustered, uniform, heavy, light at 80-250 "
+                  "sensors and held on depot, ring, tight, long, budget, mule: docs/ruin-steps.md)",
     "ruin_budgets": "scripts/tune_ruin.py --budgets (soft budgets lost on the budget family, 1.32% against 0.87%: "
                     "docs/ruin-budgets.md)",
 }
@@ -113,11 +115,11 @@ class CoalitionBR(SolverBase):
     honours_budgets = True  # budgets penalise the costs (mes_bench.routes.budgets.Penalty); a plan over one is flagged
     defaults = {"penalty": LEARNER_DEFAULTS["penalty"], "max_iter": LEARNER_DEFAULTS["max_iter"], "restarts": 15,
                 "kicks": 2, "kick_robots": 3, "neighbours": 10, "presolve": "none", "actions": "auto",
-                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 20000,
+                "start": "nearest", "nearest_kicks": None, "keep_kicking": "auto", "ruin_steps": 2000,
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
                 "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "auto",
                 "ruin_granular": "auto", "ruin_turns_from": 0.75, "ruin_race": 1, "ruin_race_at": 0.3,
-                "ruin_budgets": "charge"}
+                "ruin_budgets": "charge", "ruin_removal": "radial"}
 
     def extra_memory_bytes(self, sizes, *, table: bool = True) -> int:
         """With the ruin stage, beyond the run's rule for what the solver reads: the stage's sensor-pair
@@ -229,7 +231,8 @@ class CoalitionBR(SolverBase):
                                            qmin=rp.q[0], qmax=rp.q[1], chains=rp.chains, deadline=clock, fill=rp.fill,
                                            penalty=penalty[0], turns=turns, turns_from=rp.turns_from,
                                            turns_penalty=penalty[1], granular=rp.granular_for(problem.m_max),
-                                           race=rp.race, race_at=rp.race_at, soft=rp.budgets == "soft")
+                                           race=rp.race, race_at=rp.race_at, soft=rp.budgets == "soft",
+                                           strings=rp.removal == "strings")
 
         stage.penalty = penalty
         return stage

@@ -28,14 +28,40 @@ def _random_bounds(rng, N, M):
     return D, H
 
 
-def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granular=None, within=None):
+def _reference_strings(work, near, u, c, kmax, lmax, cbar, rcap):
+    """SISR's string removal from seed ``c`` written again over lists (:func:`~mes_bench.solvers._ruin._strings`):
+    the removed sensors in removal order; ``work`` loses them."""
+    busy = [t for t in work if t]
+    ls = min(float(lmax), sum(map(len, busy)) / max(len(busy), 1))
+    ks = min(max(1 + int(u[1] * (4.0 * cbar / (1.0 + ls) - 1.0)), 1), kmax)
+    removed, ruined = [], []
+    for s in near[c]:
+        if len(ruined) >= ks or len(removed) >= rcap:
+            break
+        r = next((r for r, t in enumerate(work) if s in t), None)
+        if r is None or r in ruined:
+            continue
+        t, j = work[r], len(ruined)
+        lt = min(1 + int(u[3 + 2 * j] * min(float(len(t)), ls)), len(t), rcap - len(removed))
+        p = t.index(s)
+        windows = list(range(max(0, p - lt + 1), min(p, len(t) - lt) + 1))  # the windows of lt holding s
+        a = windows[min(int(u[4 + 2 * j] * len(windows)), len(windows) - 1)]
+        removed += t[a:a + lt]
+        work[r] = t[:a] + t[a + lt:]
+        ruined.append(r)
+    return removed
+
+
+def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granular=None, within=None, strings=None):
     """The kernel's steps written again in plain Python over lists (same rules, same tie breaks);
     ``pen(r, c)``: a tour's cost with its budget (battery budgets), ``None``: the plain sums;
     ``granular = (cnear, hnear)``: a sensor is offered to its near sensors' owners and near homes' robots
     first (every robot where none of them has room); ``within`` (budgets, with ``pen``): soft budgets, the best
     plan only among those within every budget and a new such best always taken (returns also the steps after
-    which the current plan was within them)."""
+    which the current plan was within them); ``strings = (kmax, lmax, cbar)``: the ruin removes strings
+    (:func:`_reference_strings`), the sort keys after the strings' draws."""
     N = len(lens)
+    ko = 3 if strings is None else 3 + 2 * strings[0]
     cur = [list(tours[r, :lens[r]]) for r in range(N)]
     priced = pen or (lambda r, c: c)
 
@@ -55,13 +81,18 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granu
         work = [list(t) for t in cur]
         wc = [cost(r, t) for r, t in enumerate(work)]
         c = min(int(U[it, 0] * near.shape[0]), near.shape[0] - 1)
-        q = qmin + min(int(U[it, 1] * (qmax - qmin + 1)), qmax - qmin)
-        removed = [int(near[c, k]) for k in range(q)]
-        for s in removed:
-            r = next(r for r, t in enumerate(work) if s in t)
-            work[r].remove(s)
-            wc[r] = cost(r, work[r])
-        for k in np.argsort(U[it, 3:3 + q], kind="stable"):
+        if strings is None:
+            q = qmin + min(int(U[it, 1] * (qmax - qmin + 1)), qmax - qmin)
+            removed = [int(near[c, k]) for k in range(q)]
+            for s in removed:
+                r = next(r for r, t in enumerate(work) if s in t)
+                work[r].remove(s)
+                wc[r] = cost(r, work[r])
+        else:
+            removed = [int(s) for s in _reference_strings(work, near, U[it], c, *strings, U.shape[1] - ko)]
+            q = len(removed)
+            wc = [cost(r, t) for r, t in enumerate(work)]
+        for k in np.argsort(U[it, ko:ko + q], kind="stable"):
             s = removed[k]
             bd, br, bp = math.inf, -1, -1
             offered = list(range(N))
@@ -299,7 +330,8 @@ def test_presolve_ruin_needs_the_oracle():
                                      {"ruin_share": 0}, {"ruin_share": 1.5}, {"ruin_chains": 0},
                                      {"ruin_t0": True, "ruin_t1": True}, {"ruin_share": True}, {"restarts": 0, "start": "random"},
                                      {"ruin_granular": -1}, {"ruin_granular": 1.5}, {"ruin_granular": True},
-                                     {"ruin_costs": "exact"}, {"ruin_budgets": "hard"}, {"ruin_budgets": True}])
+                                     {"ruin_costs": "exact"}, {"ruin_budgets": "hard"}, {"ruin_budgets": True},
+                                     {"ruin_removal": "strand"}, {"ruin_removal": None}])
 def test_bad_ruin_options_raise(options):
     with pytest.raises(ValueError):
         get_solver("coalition-br", **options)
@@ -355,6 +387,78 @@ def test_the_kernel_with_soft_budgets_follows_the_plain_python_steps(seed):
     assert int(tally[0]) == want_tally
     assert want_tally < len(U)  # the case walks over a budget
     assert np.all(_ruin.tour_costs(D, H, bt, bl) <= pen.budget)
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("granular", [0, 3])
+def test_the_kernel_with_string_removal_follows_the_plain_python_steps(seed, granular):
+    """Strings (SISR) in place of the radial ruin: the same steps as the plain-Python reference."""
+    N, M, K, D, H, owner, tours, lens, qmin, qmax, near, U, rc, temps = _kernel_case(
+        np.random.default_rng(130 + seed), min_sensors=4)
+    qmin, qmax = 1, int(np.random.default_rng(seed).integers(2, 5))
+    kmax, lmax, cbar, rcap, width = _ruin.sisr_sizes(qmin, qmax, K, M)
+    near = _ruin.nearest_first(D, width)
+    U = np.random.default_rng(seed).random((300, 3 + 2 * kmax + rcap))
+    cnear, hnear = _ruin.granular_lists(D, H, K, granular)
+    want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax,
+                                  granular=(cnear, hnear) if granular else None, strings=(kmax, lmax, cbar))
+    bt, bl, bc = tours.copy(), lens.copy(), np.array([rc.sum()])
+    t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
+    accepted = _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, cnear, hnear, t, ln, c, o, bt, bl, bc, U, temps, qmin,
+                                   qmax, np.full(N, np.inf), 0.0, 0.0, False, False, None, kmax, lmax, cbar)
+    assert 0 < accepted < len(U)
+    assert [list(bt[r, :bl[r]]) for r in range(N)] == want
+    assert bc[0] == pytest.approx(want_total, rel=1e-12)
+    assert all(o[s] == r for r in range(N) for s in t[r, :ln[r]])
+    np.testing.assert_allclose(c, _ruin.tour_costs(D, H, t, ln), rtol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_string_removal_takes_windows_of_few_tours_and_never_needs_its_cap(seed):
+    """One removal at a time on random plans: each ruined tour loses one contiguous window through a sensor
+    the walk met, at most ``ks`` tours are ruined, and the sizes' cap on the removed sensors (``4 cbar``) is
+    never what ends a removal."""
+    rng = np.random.default_rng(170 + seed)
+    for _ in range(200):
+        N, M, K = int(rng.integers(2, 12)), int(rng.integers(4, 60)), int(rng.integers(1, 9))
+        K = max(K, -(-M // N))
+        D, H = _random_bounds(rng, N, M)
+        owner = rng.permutation(np.repeat(np.arange(N), K))[:M].astype(np.int64)
+        tours = np.full((N, K), -1, dtype=np.int64)
+        lens = np.zeros(N, dtype=np.int64)
+        for r in range(N):
+            x = rng.permutation(np.flatnonzero(owner == r))
+            tours[r, :len(x)], lens[r] = x, len(x)
+        q0, q1 = sorted(int(v) for v in rng.integers(1, 30, 2))
+        kmax, lmax, cbar, rcap, width = _ruin.sisr_sizes(q0, q1, K, M)
+        near = _ruin.nearest_first(D, width)
+        u = rng.random(3 + 2 * kmax + M)
+        c = int(rng.integers(M))
+        before = [list(tours[r, :lens[r]]) for r in range(N)]
+
+        def remove(cap):
+            t, ln, o, rc = tours.copy(), lens.copy(), owner.copy(), _ruin.tour_costs(D, H, tours, lens)
+            removed, was = np.empty(M, np.int64), np.empty(M, np.int64)
+            mark, touched = np.zeros(N, np.bool_), np.empty(N, np.int64)
+            q, nt = _ruin._strings(D, H, *_NO_TURNS, near, t, ln, rc, o, removed, was, mark, touched,
+                                   np.empty((N, K), np.int64), np.empty(N, np.int64), np.empty(N), u, c, kmax,
+                                   lmax, cbar, cap)
+            return t, ln, o, rc, removed[:q], was[:q], touched[:nt]
+
+        t, ln, o, rc, removed, was, touched = remove(rcap)
+        assert list(remove(M)[4]) == list(removed)  # the cap on the removed sensors never cuts a removal short
+        busy = [x for x in before if x]
+        ls = min(lmax, sum(map(len, busy)) / len(busy))
+        assert 1 <= len(touched) <= min(kmax, 1 + int(4 * cbar / (1 + ls) - 1))
+        assert sorted(touched) == sorted(set(was)) and was[list(removed).index(c)] == touched[0]  # the seed's tour first
+        for r in touched:
+            gone = [int(s) for s, w in zip(removed, was) if w == r]
+            x = before[r]
+            a = x.index(gone[0])
+            assert x[a:a + len(gone)] == gone and len(gone) <= min(len(x), ls + 1)
+            assert list(t[r, :ln[r]]) == x[:a] + x[a + len(gone):]
+        np.testing.assert_allclose(rc, _ruin.tour_costs(D, H, t, ln), rtol=1e-12)
+        assert all(o[s] == -1 for s in removed) and sum(ln) == M - len(removed)
 
 
 def _cheapest(D, H, sets):
