@@ -88,7 +88,7 @@ RACE_AT = 0.3
 #: ``--steps``: the cap on a chain's steps per sensor (the default first)
 STEPS = (20000, 5000, 2000)
 #: ``--strings``: what a ruin step removes (the default first)
-REMOVALS = ("radial", "strings")
+REMOVALS = ("radial", "strings", "mixed")
 #: ``--budgets``: how the chains price battery budgets, chosen on :data:`BUDGET_TRAIN`, reported on
 #: :data:`BUDGET_TEST` (the library's only families with budgets)
 BUDGETS = ("charge", "soft")
@@ -347,11 +347,13 @@ def tune_strings(args, lib, seeds) -> int:
     return one_option(
         args, lib, seeds, flag="--strings", option="ruin_removal", title="ruin, the seed's nearest sensors or strings",
         grid=REMOVALS,
-        label=lambda kind: {"radial": "radial: the seed and its nearest sensors", "strings": "strings (SISR)"}[kind],
+        label=lambda kind: {"radial": "radial: the seed and its nearest sensors", "strings": "strings (SISR)",
+                            "mixed": "mixed: strings on half of the steps"}[kind],
         what=f"`ruin_removal = radial`: a step removes a seed sensor and its nearest, `q` in `ruin_q`; `strings`: "
              f"Christiaens and Vanden Berghe (2020)'s string removal, up to `4 c / (1 + l) - 1` tours near the seed "
              f"each losing a string of at most `l` sensors (`c` the middle of `ruin_q`, `l` the mean tour's sensors, "
-             f"at most {_ruin.SISR_LMAX}) through a sensor of theirs.")
+             f"at most {_ruin.SISR_LMAX}) through a sensor of theirs; `mixed`: each step draws one of the two, "
+             f"strings with probability 1/2.")
 
 
 def tune_budgets(args, lib, seeds) -> int:
@@ -405,18 +407,10 @@ def main(argv=None) -> int:
         return tune_runs(args, train, test, seeds)
     if args.removal:
         return tune_removal(args, train, test, seeds)
-    if args.costs:
-        return tune_costs(args, lib, seeds)
-    if args.stages:
-        return tune_stages(args, lib, seeds)
-    if args.race:
-        return tune_race(args, lib, seeds)
-    if args.budgets:
-        return tune_budgets(args, lib, seeds)
-    if args.steps:
-        return tune_steps(args, lib, seeds)
-    if args.strings:
-        return tune_strings(args, lib, seeds)
+    for flag, tune in (("costs", tune_costs), ("stages", tune_stages), ("race", tune_race),
+                       ("budgets", tune_budgets), ("steps", tune_steps), ("strings", tune_strings)):
+        if getattr(args, flag):  # the reports over the library's instances of COST_SIZES
+            return tune(args, lib, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")
     print(f"Written by `python scripts/tune_ruin.py --budget {args.budget:g} --seeds {seeds}` at commit "
           f"`{git_commit()}`, {now_utc()}, one run at a time on a cold route oracle (`continuous` planner). "

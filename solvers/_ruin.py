@@ -152,12 +152,12 @@ def _strings(D, H, T, turns, near, tours, lens, rcost, owner, removed, was, mark
         if r < 0 or mark[r]:
             continue
         n = lens[r]
-        lt = min(1 + int(u[3 + 2 * ns] * min(float(n), ls)), n, rcap - q)
+        lt = min(1 + int(u[4 + 2 * ns] * min(float(n), ls)), n, rcap - q)
         p = 0
         while tours[r, p] != s:
             p += 1
         lo, hi = max(0, p - lt + 1), min(p, n - lt)
-        a = lo + min(int(u[4 + 2 * ns] * (hi - lo + 1)), hi - lo)
+        a = lo + min(int(u[5 + 2 * ns] * (hi - lo + 1)), hi - lo)
         nt = _log(r, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
         for j in range(a, a + lt):
             x = tours[r, j]
@@ -176,7 +176,7 @@ def _strings(D, H, T, turns, near, tours, lens, rcost, owner, removed, was, mark
 @njit(cache=True, nogil=True)
 def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, owner, best_tours, best_lens, best_cost,
                   U, temps, qmin, qmax, B, charge, w, budgeted, within=False, tally=None, kmax=0, lmax=0,
-                  cbar=0.0):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
+                  cbar=0.0, mix=1.0):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
     """Run ``len(U)`` steps from the plan ``(tours, lens)``; the current and best plans are updated in place.
 
     ``D`` (M, M) sensor-sensor and ``H`` (N, M) home-sensor bounds; ``near[s]`` the sensors
@@ -193,10 +193,10 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
     budgets), only plans within every budget become the best plan, and a step that makes a new best one is
     always taken; ``tally[0]`` (when given) counts the steps after which the current plan is within them.
 
-    With ``kmax > 0`` the ruin removes strings (SISR, :func:`sisr_sizes`) instead of the seed's ``q`` nearest
-    sensors: ``U[it, 1]`` draws the number of strings, ``U[it, 3 + 2 j]`` and ``U[it, 4 + 2 j]`` string ``j``'s
-    length and place, and the removed sensors' sort keys follow from column ``3 + 2 kmax``; ``near`` is then the
-    adjacency the strings' sensors are found in, ``qmin, qmax`` unused.
+    With ``kmax > 0`` a step whose ``U[it, 3]`` is below ``mix`` removes strings (SISR, :func:`sisr_sizes`) instead
+    of the seed's ``q`` nearest sensors: ``U[it, 1]`` draws the number of strings, ``U[it, 4 + 2 j]`` and
+    ``U[it, 5 + 2 j]`` string ``j``'s length and place; the removed sensors' sort keys then follow from column
+    ``4 + 2 kmax`` (else from 3), and ``near`` is the adjacency the strings' sensors are found in.
 
     A step changes the current plan in place and keeps the rows of the robots it touches
     (an undo log): a rejected step restores them, an accepted one recomputes their costs
@@ -204,11 +204,11 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
     """
     N = tours.shape[0]
     Kc = tours.shape[1]
-    ko = 3 + 2 * kmax  # the removed sensors' sort keys: the columns after the strings' draws
-    rcap = U.shape[1] - ko if kmax > 0 else qmax  # the most sensors a step removes
-    removed = np.empty(max(rcap, 1), dtype=np.int64)
-    order = np.empty(max(rcap, 1), dtype=np.int64)
-    was = np.empty(max(rcap, 1), dtype=np.int64)  # each removed sensor's robot before the step
+    ko = 4 + 2 * kmax if kmax > 0 else 3  # the removed sensors' sort keys: the columns after the strings' draws
+    rcap = U.shape[1] - ko if kmax > 0 else qmax  # the most sensors a string removal takes
+    removed = np.empty(max(rcap, qmax, 1), dtype=np.int64)
+    order = np.empty(max(rcap, qmax, 1), dtype=np.int64)
+    was = np.empty(max(rcap, qmax, 1), dtype=np.int64)  # each removed sensor's robot before the step
     touched = np.empty(N, dtype=np.int64)
     mark = np.zeros(N, dtype=np.bool_)
     save_t = np.empty((N, Kc), dtype=np.int64)
@@ -221,13 +221,14 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
     for it in range(U.shape[0]):
         nt = 0
         c = min(int(U[it, 0] * near.shape[0]), near.shape[0] - 1)
-        if kmax > 0:  # strings (SISR): up to ks tours near the seed each lose a string through a sensor of theirs
+        strung = kmax > 0 and U[it, 3] < mix
+        if strung:  # strings (SISR): up to ks tours near the seed each lose a string through a sensor of theirs
             q, nt = _strings(D, H, T, turns, near, tours, lens, rcost, owner, removed, was, mark, touched, save_t,
                              save_l, save_c, U[it], c, kmax, lmax, cbar, rcap)
         else:
             q = qmin + min(int(U[it, 1] * (qmax - qmin + 1)), qmax - qmin)
         # ruin: the seed and its nearest sensors leave their tours
-        for k in range(q if kmax == 0 else 0):
+        for k in range(0 if strung else q):
             s = near[c, k]
             removed[k] = s
             r = owner[s]
@@ -415,7 +416,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
                       qmin: int, qmax: int, chains: int = 1, deadline=None,
                       fill: bool = False, penalty=None, turns=None, granular: int = 0, turns_from: float = 0.0,
                       turns_penalty=None, race: int = 1, race_at: float = 0.3,
-                      soft: bool = False, strings: bool = False) -> tuple[list[tuple[int, ...]], dict]:
+                      soft: bool = False, strings: float = 0.0) -> tuple[list[tuple[int, ...]], dict]:
     """The cheapest plan (under the bounds, with ``turns`` their turn surcharges) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
@@ -478,8 +479,8 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         within every budget become a chain's best. ``False``: :class:`~mes_bench.routes.budgets.Penalty`'s
         charge and weight throughout.
     strings
-        The ruin removes strings of tours near the seed (SISR, :func:`sisr_sizes`: on average about the mean of
-        ``qmin, qmax`` sensors) instead of the seed's nearest sensors.
+        The share of steps whose ruin removes strings of tours near the seed (SISR, :func:`sisr_sizes`: on average
+        about the mean of ``qmin, qmax`` sensors) instead of the seed's nearest sensors (0: none, 1: every step).
 
     Returns
     -------
@@ -519,8 +520,9 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     qmin = int(min(max(qmin, 1), qmax))
     if M == 0 or steps <= 0 or np.any(owner < 0) or (deadline is not None and deadline.expired()):
         return [tuple(sorted(t)) for t in _rows(tours, lens)], info
-    kmax, lmax, cbar, rcap, width = sisr_sizes(qmin, qmax, K, M) if strings else (0, 0, 0.0, 0, qmax)
-    cols = 3 + 2 * kmax + (rcap if strings else qmax)  # a step's uniforms
+    strings = float(strings)
+    kmax, lmax, cbar, rcap, width = sisr_sizes(qmin, qmax, K, M) if strings > 0 else (0, 0, 0.0, 0, qmax)
+    cols = 4 + 2 * kmax + rcap if strings > 0 else 3 + qmax  # a step's uniforms (rcap >= qmax)
     order = nearest_first(D, max(width, granular + 1))  # one sort for the ruin's and the recreate's lists
     near = np.ascontiguousarray(order[:, :width])
     cnear, hnear = granular_lists(D, H, K, granular, order)
@@ -578,7 +580,8 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
             info["ruin_accepted"] += int(ruin_recreate(D, H, st.phase.T, st.phase.turns, K, near, cnear, hnear, st.t,
                                                        st.ln, st.c, st.o, st.phase.best_t, st.phase.best_l,
                                                        st.phase.best_c, U, temps(st.at, n, st.steps), qmin, qmax, st.phase.B,
-                                                       charge, wv[0], budgeted, soft, tally, kmax, lmax, cbar))
+                                                       charge, wv[0], budgeted, soft, tally, kmax, lmax, cbar,
+                                                       strings))
             took = time.perf_counter() - begun
             st.spent += took
             if st.rate is None:
@@ -647,7 +650,8 @@ SISR_LMAX = 10
 
 
 def sisr_sizes(qmin: int, qmax: int, K: int, M: int) -> tuple[int, int, float, int, int]:
-    """The string removal's sizes: ``(kmax, lmax, cbar, rcap, width)``. ``cbar``, the sensors a step removes on
+    """The string removal's sizes: ``(kmax, lmax, cbar, rcap, width)``; ``width >= qmax`` (a radial step's
+    sensors are among them too). ``cbar``, the sensors a step removes on
     average (SISR's ``c-bar``), is the middle of ``[qmin, qmax]``; a string is at most ``lmax = min(SISR_LMAX,
     m_max)`` long (and at most the mean tour, per step); ``kmax = floor(2 cbar)`` strings at most (SISR's
     ``4 cbar / (1 + ls) - 1`` at ``ls = 1``, plus one); ``rcap = floor(4 cbar)`` sensors at most (``ks (ls + 1)``

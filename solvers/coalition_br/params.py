@@ -18,8 +18,10 @@ RUIN_COSTS = ("auto", "turns", "bounds")
 #: best plan only among those within them (``solvers._ruin.ruin_and_recreate``'s ``soft``).
 RUIN_BUDGETS = ("charge", "soft")
 #: What a ruin step removes: ``"radial"``, the seed sensor and its nearest; ``"strings"``, strings of the tours
-#: near the seed (SISR, ``solvers._ruin.sisr_sizes``)
-RUIN_REMOVAL = ("radial", "strings")
+#: near the seed (SISR, ``solvers._ruin.sisr_sizes``); ``"mixed"``, strings on half of the steps (drawn per
+#: step). The share of steps with strings (``solvers._ruin.ruin_and_recreate``'s ``strings``):
+RUIN_STRINGS = {"radial": 0.0, "mixed": 0.5, "strings": 1.0}
+RUIN_REMOVAL = tuple(RUIN_STRINGS)
 #: ``ruin_granular = "auto"``: a removed sensor is offered to the owners of its ``GRANULAR_TOURS x m_max``
 #: nearest sensors (about that many tours' worth) and to the robots of its ``GRANULAR_TOURS`` nearest homes:
 #: chosen by ``scripts/tune_ruin.py --costs`` (docs/ruin-costs.md)
@@ -30,6 +32,12 @@ _REAL = (int, float, np.integer, np.floating)
 
 def _is_int(x) -> bool:
     return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+
+
+def _check_choice(name: str, o: dict, key: str, values: tuple) -> None:
+    """``ValueError`` naming option ``key`` unless its value is one of ``values``."""
+    if isinstance(o[key], bool) or o[key] not in values:
+        raise ValueError(f"solver {name!r}: {key} must be one of {', '.join(values)}, got {o[key]!r}")
 
 
 @dataclass(frozen=True)
@@ -92,8 +100,7 @@ class Params:
     @classmethod
     def from_options(cls, name: str, o: dict) -> "Params":
         """Check ``o`` (the solver's effective options) once; ``ValueError`` naming the option."""
-        if o["start"] not in STARTS:
-            raise ValueError(f"solver {name!r}: start must be one of {', '.join(STARTS)}, got {o['start']!r}")
+        _check_choice(name, o, "start", STARTS)
         lows = {"max_iter": 1, "restarts": 0 if o["start"] == "nearest" else 1,  # 0: the nearest run alone
                 "neighbours": 1, "kicks": 0, "kick_robots": 2, "ruin_steps": 0, "ruin_chains": 1}
         for key, low in lows.items():
@@ -104,11 +111,8 @@ class Params:
         k = o["nearest_kicks"]
         if k is not None and (not _is_int(k) or k < 0):
             raise ValueError(f"solver {name!r}: nearest_kicks must be an integer >= 0 or None, got {k!r}")
-        if o["keep_kicking"] not in KEEP_KICKING:
-            raise ValueError(f"solver {name!r}: keep_kicking must be one of {', '.join(KEEP_KICKING)}, "
-                             f"got {o['keep_kicking']!r}")
-        if o["presolve"] not in PRESOLVE:
-            raise ValueError(f"solver {name!r}: presolve must be one of {', '.join(PRESOLVE)}, got {o['presolve']!r}")
+        _check_choice(name, o, "keep_kicking", KEEP_KICKING)
+        _check_choice(name, o, "presolve", PRESOLVE)
         t0, t1 = o["ruin_t0"], o["ruin_t1"]
         if not (isinstance(t0, _REAL) and isinstance(t1, _REAL) and not isinstance(t0, bool)
                 and not isinstance(t1, bool) and 0 < t1 <= t0 < math.inf):
@@ -125,9 +129,7 @@ class Params:
         runs = o["ruin_runs"]
         if not (runs == "auto" or (_is_int(runs) and runs >= 1)):
             raise ValueError(f"solver {name!r}: ruin_runs must be 'auto' or an integer >= 1, got {runs!r}")
-        if o["ruin_costs"] not in RUIN_COSTS:
-            raise ValueError(f"solver {name!r}: ruin_costs must be one of {', '.join(RUIN_COSTS)}, "
-                             f"got {o['ruin_costs']!r}")
+        _check_choice(name, o, "ruin_costs", RUIN_COSTS)
         g = o["ruin_granular"]
         if not (g == "auto" or (_is_int(g) and g >= 0)):
             raise ValueError(f"solver {name!r}: ruin_granular must be 'auto' or an integer >= 0, got {g!r}")
@@ -139,12 +141,8 @@ class Params:
             raise ValueError(f"solver {name!r}: ruin_race must be an integer >= 1, got {race!r}")
         if not (isinstance(race_at, _REAL) and not isinstance(race_at, bool) and 0 < race_at < 1):
             raise ValueError(f"solver {name!r}: ruin_race_at must be a number in (0, 1), got {race_at!r}")
-        if o["ruin_budgets"] not in RUIN_BUDGETS:
-            raise ValueError(f"solver {name!r}: ruin_budgets must be one of {', '.join(RUIN_BUDGETS)}, "
-                             f"got {o['ruin_budgets']!r}")
-        if o["ruin_removal"] not in RUIN_REMOVAL:
-            raise ValueError(f"solver {name!r}: ruin_removal must be one of {', '.join(RUIN_REMOVAL)}, "
-                             f"got {o['ruin_removal']!r}")
+        _check_choice(name, o, "ruin_budgets", RUIN_BUDGETS)
+        _check_choice(name, o, "ruin_removal", RUIN_REMOVAL)
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
                           (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"]),
                           None if runs == "auto" else int(runs), o["ruin_costs"],

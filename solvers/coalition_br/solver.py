@@ -21,7 +21,7 @@ from mes_bench.solvers.coalition_br.common import GAIN_TOL, neighbour_pairs, pai
 from mes_bench.solvers.coalition_br.oracle import OraclePricer
 from mes_bench.solvers.coalition_br.oracle_kernel import warmup as oracle_warmup
 from mes_bench.solvers.coalition_br.store import warmup as store_warmup
-from mes_bench.solvers.coalition_br.params import Params
+from mes_bench.solvers.coalition_br.params import RUIN_STRINGS, Params
 from mes_bench.solvers.coalition_br.run import Run, projection
 from mes_bench.solvers.coalition_br.table import TABLE_MAX_SENSORS, TablePricer, table_descend, table_price
 
@@ -232,7 +232,7 @@ class CoalitionBR(SolverBase):
                                            penalty=penalty[0], turns=turns, turns_from=rp.turns_from,
                                            turns_penalty=penalty[1], granular=rp.granular_for(problem.m_max),
                                            race=rp.race, race_at=rp.race_at, soft=rp.budgets == "soft",
-                                           strings=rp.removal == "strings")
+                                           strings=RUIN_STRINGS[rp.removal])
 
         stage.penalty = penalty
         return stage

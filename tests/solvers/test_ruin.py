@@ -42,10 +42,10 @@ def _reference_strings(work, near, u, c, kmax, lmax, cbar, rcap):
         if r is None or r in ruined:
             continue
         t, j = work[r], len(ruined)
-        lt = min(1 + int(u[3 + 2 * j] * min(float(len(t)), ls)), len(t), rcap - len(removed))
+        lt = min(1 + int(u[4 + 2 * j] * min(float(len(t)), ls)), len(t), rcap - len(removed))
         p = t.index(s)
         windows = list(range(max(0, p - lt + 1), min(p, len(t) - lt) + 1))  # the windows of lt holding s
-        a = windows[min(int(u[4 + 2 * j] * len(windows)), len(windows) - 1)]
+        a = windows[min(int(u[5 + 2 * j] * len(windows)), len(windows) - 1)]
         removed += t[a:a + lt]
         work[r] = t[:a] + t[a + lt:]
         ruined.append(r)
@@ -58,10 +58,10 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granu
     ``granular = (cnear, hnear)``: a sensor is offered to its near sensors' owners and near homes' robots
     first (every robot where none of them has room); ``within`` (budgets, with ``pen``): soft budgets, the best
     plan only among those within every budget and a new such best always taken (returns also the steps after
-    which the current plan was within them); ``strings = (kmax, lmax, cbar)``: the ruin removes strings
-    (:func:`_reference_strings`), the sort keys after the strings' draws."""
+    which the current plan was within them); ``strings = (kmax, lmax, cbar, mix)``: a step whose ``U[it, 3]`` is
+    below ``mix`` removes strings (:func:`_reference_strings`), the sort keys after the strings' draws."""
     N = len(lens)
-    ko = 3 if strings is None else 3 + 2 * strings[0]
+    ko = 3 if strings is None else 4 + 2 * strings[0]
     cur = [list(tours[r, :lens[r]]) for r in range(N)]
     priced = pen or (lambda r, c: c)
 
@@ -81,7 +81,7 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granu
         work = [list(t) for t in cur]
         wc = [cost(r, t) for r, t in enumerate(work)]
         c = min(int(U[it, 0] * near.shape[0]), near.shape[0] - 1)
-        if strings is None:
+        if strings is None or U[it, 3] >= strings[3]:
             q = qmin + min(int(U[it, 1] * (qmax - qmin + 1)), qmax - qmin)
             removed = [int(near[c, k]) for k in range(q)]
             for s in removed:
@@ -89,7 +89,7 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granu
                 work[r].remove(s)
                 wc[r] = cost(r, work[r])
         else:
-            removed = [int(s) for s in _reference_strings(work, near, U[it], c, *strings, U.shape[1] - ko)]
+            removed = [int(s) for s in _reference_strings(work, near, U[it], c, *strings[:3], U.shape[1] - ko)]
             q = len(removed)
             wc = [cost(r, t) for r, t in enumerate(work)]
         for k in np.argsort(U[it, ko:ko + q], kind="stable"):
@@ -390,22 +390,23 @@ def test_the_kernel_with_soft_budgets_follows_the_plain_python_steps(seed):
 
 
 @pytest.mark.parametrize("seed", range(8))
-@pytest.mark.parametrize("granular", [0, 3])
-def test_the_kernel_with_string_removal_follows_the_plain_python_steps(seed, granular):
-    """Strings (SISR) in place of the radial ruin: the same steps as the plain-Python reference."""
+@pytest.mark.parametrize("granular,mix", [(0, 1.0), (3, 1.0), (3, 0.5)])
+def test_the_kernel_with_string_removal_follows_the_plain_python_steps(seed, granular, mix):
+    """Strings (SISR) in place of the radial ruin, on every step or on about half of them: the same steps as
+    the plain-Python reference."""
     N, M, K, D, H, owner, tours, lens, qmin, qmax, near, U, rc, temps = _kernel_case(
         np.random.default_rng(130 + seed), min_sensors=4)
     qmin, qmax = 1, int(np.random.default_rng(seed).integers(2, 5))
     kmax, lmax, cbar, rcap, width = _ruin.sisr_sizes(qmin, qmax, K, M)
     near = _ruin.nearest_first(D, width)
-    U = np.random.default_rng(seed).random((300, 3 + 2 * kmax + rcap))
+    U = np.random.default_rng(seed).random((300, 4 + 2 * kmax + rcap))
     cnear, hnear = _ruin.granular_lists(D, H, K, granular)
     want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax,
-                                  granular=(cnear, hnear) if granular else None, strings=(kmax, lmax, cbar))
+                                  granular=(cnear, hnear) if granular else None, strings=(kmax, lmax, cbar, mix))
     bt, bl, bc = tours.copy(), lens.copy(), np.array([rc.sum()])
     t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
     accepted = _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, cnear, hnear, t, ln, c, o, bt, bl, bc, U, temps, qmin,
-                                   qmax, np.full(N, np.inf), 0.0, 0.0, False, False, None, kmax, lmax, cbar)
+                                   qmax, np.full(N, np.inf), 0.0, 0.0, False, False, None, kmax, lmax, cbar, mix)
     assert 0 < accepted < len(U)
     assert [list(bt[r, :bl[r]]) for r in range(N)] == want
     assert bc[0] == pytest.approx(want_total, rel=1e-12)
@@ -432,7 +433,7 @@ def test_a_string_removal_takes_windows_of_few_tours_and_never_needs_its_cap(see
         q0, q1 = sorted(int(v) for v in rng.integers(1, 30, 2))
         kmax, lmax, cbar, rcap, width = _ruin.sisr_sizes(q0, q1, K, M)
         near = _ruin.nearest_first(D, width)
-        u = rng.random(3 + 2 * kmax + M)
+        u = rng.random(4 + 2 * kmax + M)
         c = int(rng.integers(M))
         before = [list(tours[r, :lens[r]]) for r in range(N)]
 
