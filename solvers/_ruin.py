@@ -345,7 +345,7 @@ def warmup() -> None:
                       tours.copy(), np.array([2]),
                       np.array([2.0]), np.zeros(2, dtype=np.int64), tours.copy(), np.array([2]), np.array([2.0]),
                       np.full((1, 5), 0.5), np.ones(1), 1, 2, np.full(1, np.inf), 0.0, 0.0, False, False,
-                      np.zeros(1, dtype=np.int64))
+                      np.zeros(1, dtype=np.int64), 0, 0, 0.0, 0.0)  # every argument given: the solves' own types
 
 
 def nearest_first(D, width: int) -> np.ndarray:

@@ -635,6 +635,23 @@ def test_ruin_granular_auto_offers_a_sensor_to_two_tours_worth_of_neighbours():
     assert sol.acceptable and "tune_ruin.py --costs" in sol.info["parameters_from"]["ruin_granular"]
 
 
+def test_the_warmup_compiles_the_kernel_the_stage_calls(turned):
+    """A timed solve must not compile: after :func:`~mes_bench.solvers._ruin.warmup`, the stage's calls (radial or
+    strings, with or without budgets and turns) add no specialisation of the kernel."""
+    from mes_bench.routes.budgets import Penalty
+
+    _, D, H, tab = turned
+    _ruin.warmup()
+    known = len(_ruin.ruin_recreate.signatures)
+    rng = np.random.default_rng(5)
+    start = [list(range(4 * r, 4 * r + 4)) for r in range(6)]
+    for turns, penalty, strings in itertools.product((None, tab), (None, Penalty(np.full(6, 50.0), 1.0, 1.0)),
+                                                     (0.0, 0.5, 1.0)):
+        _ruin.ruin_and_recreate(D, H, 4, start, rng, 50, t0=0.4, t1=0.002, qmin=2, qmax=4, penalty=penalty,
+                                turns=turns, strings=strings, soft=penalty is not None)
+    assert len(_ruin.ruin_recreate.signatures) == known
+
+
 def test_one_neighbour_sort_serves_the_ruin_and_the_granular_lists():
     """ruin_and_recreate sorts once (:func:`nearest_first`, each sensor first) and hands the sort to
     granular_lists: the same lists as its own sort, ties and coincident sensors included."""
