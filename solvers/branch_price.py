@@ -127,9 +127,10 @@ ENUM_RETRY = 0.7
 #: closes in 72 s (HiGHS's time on the enumerated routes varies widely with the columns; docs/branch-price.md).
 #: Its recreate offers a sensor to every robot (``ruin_granular = 0``), as when this start was measured; the
 #: granular recreate of ``coalition-rr``'s defaults was chosen on ``coalition-rr``'s runs, not on this start,
-#: and so were its turn surcharges: this start prices its steps on the bounds alone.
+#: and so were its turn surcharges and its string removal: this start prices its steps on the bounds alone
+#: and removes the seed's nearest sensors.
 START_OPTIONS = {"ruin_chains": 4, "ruin_steps": 400, "ruin_share": 0.5, "ruin_fill": False, "ruin_t1": 0.008,
-                 "ruin_runs": 1, "ruin_granular": 0, "ruin_costs": "bounds"}
+                 "ruin_runs": 1, "ruin_granular": 0, "ruin_costs": "bounds", "ruin_removal": "radial"}
 #: Bytes per unit of the label budget (a level's candidate extensions, the first count to reach
 #: ``max_labels``, with their labels: robot, nodes, sums, pending arcs, bounds, the dominance
 #: sort's keys): tracemalloc peaks of 350-355 B per candidate (6 x 40, m_max 8, random prizes,

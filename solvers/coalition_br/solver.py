@@ -51,6 +51,10 @@ PARAMETER_SOURCES = {
     "ruin_race_at": "docs/ruin-race.md (not tuned: used only with ruin_race > 1)",
     "ruin_steps": "scripts/tune_ruin.py --steps (2,000 a sensor won on clustered, uniform, heavy, light at 80-250 "
                   "sensors and held on depot, ring, tight, long, budget, mule: docs/ruin-steps.md)",
+    "ruin_removal": "scripts/tune_ruin.py --strings (strings on half of the steps tied the radial ruin's median on "
+                    "clustered, uniform, heavy, light and halved its worst gap, 1.43% against 3.20%; on depot, ring, "
+                    "tight, long, budget, mule median 0.52% against 0.48%, worst 1.78% against 2.23%: "
+                    "docs/ruin-strings.md)",
     "ruin_budgets": "scripts/tune_ruin.py --budgets (soft budgets lost on the budget family, 1.32% against 0.87%: "
                     "docs/ruin-budgets.md)",
 }
@@ -119,7 +123,7 @@ class CoalitionBR(SolverBase):
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
                 "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "auto",
                 "ruin_granular": "auto", "ruin_turns_from": 0.75, "ruin_race": 1, "ruin_race_at": 0.3,
-                "ruin_budgets": "charge", "ruin_removal": "radial"}
+                "ruin_budgets": "charge", "ruin_removal": "mixed"}
 
     def extra_memory_bytes(self, sizes, *, table: bool = True) -> int:
         """With the ruin stage, beyond the run's rule for what the solver reads: the stage's sensor-pair
