@@ -17,7 +17,7 @@ same families as ``--stages``), and ``python scripts/tune_ruin.py --budgets [...
 and ``python scripts/tune_ruin.py --steps [...] > docs/ruin-steps.md`` (the cap on a chain's steps per sensor,
 ``ruin_steps``, past which a run ends and leaves the time to the next: the same families as ``--stages``),
 and ``python scripts/tune_ruin.py --strings [...] > docs/ruin-strings.md`` (what a step removes, ``ruin_removal``:
-the seed's nearest sensors or SISR's strings; the same families as ``--stages``).
+the seed's nearest sensors, SISR's strings or a mix of the two; the same families as ``--stages``).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -85,9 +85,9 @@ STAGE_TEST_MORE = ("budget", "mule")
 #: ``--stages``
 RACE = (1, 2, 3)
 RACE_AT = 0.3
-#: ``--steps``: the cap on a chain's steps per sensor (the default first)
+#: ``--steps``: the cap on a chain's steps per sensor (first the default it was chosen against)
 STEPS = (20000, 5000, 2000)
-#: ``--strings``: what a ruin step removes (the default first)
+#: ``--strings``: what a ruin step removes (first the default it was chosen against)
 REMOVALS = ("radial", "strings", "mixed")
 #: ``--budgets``: how the chains price battery budgets, chosen on :data:`BUDGET_TRAIN`, reported on
 #: :data:`BUDGET_TEST` (the library's only families with budgets)

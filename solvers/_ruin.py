@@ -136,12 +136,11 @@ def _strings(D, H, T, turns, near, tours, lens, rcost, owner, removed, was, mark
     of ``1 + floor(u (min(len, ls)))`` of that tour's sensors through it, placed uniformly among the windows that
     hold it, until ``ks`` tours are ruined (or ``rcap`` sensors removed). Returns ``(removed, logged robots)``."""
     N = tours.shape[0]
-    held, busy = 0, 0
+    busy = 0  # the non-empty tours; between steps they hold every sensor
     for r in range(N):
         if lens[r] > 0:
-            held += lens[r]
             busy += 1
-    ls = min(float(lmax), held / max(busy, 1))
+    ls = min(float(lmax), owner.shape[0] / max(busy, 1))
     ks = min(max(1 + int(u[1] * (4.0 * cbar / (1.0 + ls) - 1.0)), 1), kmax)
     q, nt, ns = 0, 0, 0
     for k in range(near.shape[1]):
@@ -522,7 +521,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         return [tuple(sorted(t)) for t in _rows(tours, lens)], info
     strings = float(strings)
     kmax, lmax, cbar, rcap, width = sisr_sizes(qmin, qmax, K, M) if strings > 0 else (0, 0, 0.0, 0, qmax)
-    cols = 4 + 2 * kmax + rcap if strings > 0 else 3 + qmax  # a step's uniforms (rcap >= qmax)
+    cols = step_columns(qmin, qmax, K, M, strings)
     order = nearest_first(D, max(width, granular + 1))  # one sort for the ruin's and the recreate's lists
     near = np.ascontiguousarray(order[:, :width])
     cnear, hnear = granular_lists(D, H, K, granular, order)
@@ -660,6 +659,22 @@ def sisr_sizes(qmin: int, qmax: int, K: int, M: int) -> tuple[int, int, float, i
     lmax = max(1, min(SISR_LMAX, int(K)))
     kmax = max(1, int(2 * cbar))
     return kmax, lmax, cbar, max(1, min(int(4 * cbar), M)), max(1, min(M, kmax * max(int(K), 1) + 1))
+
+
+def step_columns(qmin: int, qmax: int, K: int, M: int, strings: float) -> int:
+    """The uniforms one step draws (a row of the kernel's ``U``): seed, ``q`` or the strings' count, acceptance,
+    then with ``strings > 0`` the choice of removal and two per string, then one sort key per removed sensor
+    (``rcap >= qmax``: :func:`sisr_sizes`)."""
+    if strings > 0:
+        kmax, _, _, rcap, _ = sisr_sizes(qmin, qmax, K, M)
+        return 4 + 2 * kmax + rcap
+    return 3 + qmax
+
+
+def chunk_bytes(qmin: int, qmax: int, K: int, M: int, strings: float) -> int:
+    """The most bytes a chain's uniforms and temperatures hold: two chunks of draws (the next is drawn while the
+    last one is still held) of :data:`CHUNK` rows of :func:`step_columns`, and a chunk's temperatures; float64."""
+    return 8 * CHUNK * (2 * step_columns(qmin, qmax, K, M, strings) + 1)
 
 
 def _priced(D, H, T, tours, lens) -> np.ndarray:

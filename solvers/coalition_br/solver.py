@@ -127,13 +127,16 @@ class CoalitionBR(SolverBase):
 
     def extra_memory_bytes(self, sizes, *, table: bool = True) -> int:
         """With the ruin stage, beyond the run's rule for what the solver reads: the stage's sensor-pair
-        arrays (:data:`RUIN_PAIR_BYTES`) and, unless it prices on the bounds alone, the turn table's
-        node-pair arrays (:func:`mes_bench.routes.turns.table_bytes`)."""
-        if self.params.ruin is None:
+        arrays (:data:`RUIN_PAIR_BYTES`), its chunks of uniforms (:func:`~mes_bench.solvers._ruin.chunk_bytes`)
+        and, unless it prices on the bounds alone, the turn table's node-pair arrays
+        (:func:`mes_bench.routes.turns.table_bytes`)."""
+        rp = self.params.ruin
+        if rp is None:
             return 0
         N, M = sizes.n_robots, sizes.n_sensors
-        turns = 0 if self.params.ruin.costs == "bounds" else turns_mod.table_bytes(N, M)
-        return int(RUIN_PAIR_BYTES * M * M + turns)
+        turns = 0 if rp.costs == "bounds" else turns_mod.table_bytes(N, M)
+        draws = _ruin.chunk_bytes(rp.q[0], rp.q[1], sizes.m_max, M, RUIN_STRINGS[rp.removal])
+        return int(RUIN_PAIR_BYTES * M * M + draws + turns)
 
     def __init__(self, **options):
         super().__init__(**options)

@@ -791,8 +791,10 @@ def test_coalition_rr_with_staged_costs_is_acceptable_and_says_so(turned):
 
 def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
     """What the stage allocates grows with the sensor pairs and the turn table's with the node pairs: their
-    tracemalloc peaks on a 100 x 360 oracle (the pair bounds, the stops' copy, the neighbour sort, a short
-    chain; the table's build) stay within the terms :meth:`CoalitionBR.memory_bytes` adds for them."""
+    tracemalloc peaks on a 100 x 360 oracle (the pair bounds, the stops' copy, the neighbour sort, two chunks of
+    coalition-rr's default removal; the table's build) stay within the terms :meth:`CoalitionBR.memory_bytes` adds
+    for them, and so does the stage's after the bounds on a 27 x 80 oracle, where the chunks of uniforms outweigh
+    the pairs."""
     import tracemalloc
 
     from mes_bench.generate import generate_instance
@@ -800,20 +802,38 @@ def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
     from mes_bench.problem import Problem, nearest_sets
     from mes_bench.routes import RouteOracle
     from mes_bench.routes.turns import table_bytes, turn_table
+    from mes_bench.solvers.coalition_br.params import RUIN_STRINGS
     from mes_bench.solvers.coalition_br.solver import RUIN_PAIR_BYTES
     from mes_bench.solving.sizes import Sizes
+
+    strings = RUIN_STRINGS[get_solver("coalition-rr").options["ruin_removal"]]
 
     def stage(oracle):
         D, H = oracle.set_costs.pair_bounds()
         D = D + 0.5  # the stage's copy with stops
         start = nearest_sets(Problem(None, "m", oracle=oracle))
-        _ruin.ruin_and_recreate(D, H, 4, start, np.random.default_rng(0), 2000, t0=0.4, t1=0.002, qmin=5, qmax=15,
-                                granular=8)
+        _ruin.ruin_and_recreate(D, H, 4, start, np.random.default_rng(0), 2 * _ruin.CHUNK, t0=0.4, t1=0.002,
+                                qmin=5, qmax=15, granular=8, strings=strings)
+
+    def estimate(M):  # the stage's terms of the estimate
+        return RUIN_PAIR_BYTES * M * M + _ruin.chunk_bytes(5, 15, 4, M, strings)
 
     small = generate_instance(6, 24, 4, 1)  # imports and compiled kernels first: not the stage's data
     small = RouteOracle(small, make_planner("continuous", small))
     stage(small)
     turn_table(small)
+    for n, m in ((27, 80), (100, 360)):  # the bounds made first: at 80 sensors the chunks' term is the one checked
+        few = generate_instance(n, m, 4, 3)
+        few = RouteOracle(few, make_planner("continuous", few))
+        few.set_costs.pair_bounds()
+        tracemalloc.start()
+        try:
+            base, _ = tracemalloc.get_traced_memory()
+            stage(few)
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+        assert peak - base <= estimate(m)
     inst = generate_instance(100, 360, 4, 3)
     oracle = RouteOracle(inst, make_planner("continuous", inst))
     N, M = 100, 360
@@ -829,8 +849,8 @@ def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
         turn_peak -= now
     finally:
         tracemalloc.stop()
-    assert ruin_peak <= RUIN_PAIR_BYTES * M * M
-    assert ruin_peak >= 0.3 * RUIN_PAIR_BYTES * M * M  # the term is of the size of what is allocated
+    assert ruin_peak <= estimate(M)
+    assert ruin_peak >= 0.3 * estimate(M)  # the terms are of the size of what is allocated
     # the table's build: its node-pair arrays and the planner's batch of its segments
     assert turn_peak <= table_bytes(N, M)
     assert turn_peak >= 0.5 * table_bytes(N, M)
@@ -841,7 +861,7 @@ def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
                       for name, o in (("coalition-rr", {}), ("coalition-rr", {"ruin_costs": "bounds"}),
                                       ("coalition-br", {})))
     assert rr - bounds == table_bytes(N, M)
-    assert bounds - br == RUIN_PAIR_BYTES * M * M  # coalition-br without the ruin stage: the run's rule alone
+    assert bounds - br == estimate(M)  # coalition-br without the ruin stage: the run's rule alone
 
 
 @pytest.mark.parametrize("race", [2, 3])
