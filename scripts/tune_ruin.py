@@ -17,7 +17,9 @@ same families as ``--stages``), and ``python scripts/tune_ruin.py --budgets [...
 and ``python scripts/tune_ruin.py --steps [...] > docs/ruin-steps.md`` (the cap on a chain's steps per sensor,
 ``ruin_steps``, past which a run ends and leaves the time to the next: the same families as ``--stages``),
 and ``python scripts/tune_ruin.py --strings [...] > docs/ruin-strings.md`` (what a step removes, ``ruin_removal``:
-the seed's nearest sensors, SISR's strings or a mix of the two; the same families as ``--stages``).
+the seed's nearest sensors, SISR's strings or a mix of the two; the same families as ``--stages``),
+and ``python scripts/tune_ruin.py --recreate [...] > docs/ruin-recreate.md`` (how a step puts the sensors back,
+``ruin_recreate``: greedy insertions in a random order, regret-2 or a mix; the same families as ``--stages``).
 
 The split is fixed here, before any measurement: the temperatures are chosen on the
 **training families** (:data:`TRAIN`) and the chosen setting is then reported on the
@@ -86,9 +88,11 @@ STAGE_TEST_MORE = ("budget", "mule")
 RACE = (1, 2, 3)
 RACE_AT = 0.3
 #: ``--steps``: the cap on a chain's steps per sensor (first the default it was chosen against)
-STEPS = (20000, 5000, 2000)
+STEPS = (2000, 1000, 500)
 #: ``--strings``: what a ruin step removes (first the default it was chosen against)
 REMOVALS = ("radial", "strings", "mixed")
+#: ``--recreate``: how a ruin step puts the sensors back (first the default it was chosen against)
+RECREATES = ("greedy", "regret", "mixed")
 #: ``--budgets``: how the chains price battery budgets, chosen on :data:`BUDGET_TRAIN`, reported on
 #: :data:`BUDGET_TEST` (the library's only families with budgets)
 BUDGETS = ("charge", "soft")
@@ -356,6 +360,19 @@ def tune_strings(args, lib, seeds) -> int:
              f"strings with probability 1/2.")
 
 
+def tune_recreate(args, lib, seeds) -> int:
+    return one_option(
+        args, lib, seeds, flag="--recreate", option="ruin_recreate", title="recreate, greedy or regret",
+        grid=RECREATES,
+        label=lambda kind: {"greedy": "greedy: a random order, each to its cheapest insertion",
+                            "regret": "regret-2", "mixed": "mixed: regret-2 on half of the steps"}[kind],
+        what="`ruin_recreate = greedy`: the removed sensors go back in a random order, each to its cheapest "
+             "insertion among the robots it is offered; `regret`: regret-2 (Potvin and Rousseau 1993; Ropke and "
+             "Pisinger 2006), the sensor whose second-cheapest robot costs most above its cheapest goes first "
+             "(fewer than two robots with room: first); `mixed`: each step draws one of the two, regret with "
+             "probability 1/2.")
+
+
 def tune_budgets(args, lib, seeds) -> int:
     return one_option(
         args, lib, seeds, flag="--budgets", option="ruin_budgets", title="budgets in the ruin chains", grid=BUDGETS,
@@ -397,6 +414,7 @@ def main(argv=None) -> int:
     ap.add_argument("--budgets", action="store_true", help="tune how the chains price battery budgets instead")
     ap.add_argument("--steps", action="store_true", help="tune the cap on a chain's steps per sensor instead")
     ap.add_argument("--strings", action="store_true", help="tune what a ruin step removes instead")
+    ap.add_argument("--recreate", action="store_true", help="tune how a ruin step puts the sensors back instead")
     args = ap.parse_args(argv)
     lib = ROOT / "instances" / "lib"
     seeds = 1 if args.quick else args.seeds
@@ -408,7 +426,8 @@ def main(argv=None) -> int:
     if args.removal:
         return tune_removal(args, train, test, seeds)
     for flag, tune in (("costs", tune_costs), ("stages", tune_stages), ("race", tune_race),
-                       ("budgets", tune_budgets), ("steps", tune_steps), ("strings", tune_strings)):
+                       ("budgets", tune_budgets), ("steps", tune_steps), ("strings", tune_strings),
+                       ("recreate", tune_recreate)):
         if getattr(args, flag):  # the reports over the library's instances of COST_SIZES
             return tune(args, lib, seeds)
     print("# coalition-rr's temperatures: chosen on some families, reported on the others\n")

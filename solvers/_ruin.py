@@ -172,10 +172,117 @@ def _strings(D, H, T, turns, near, tours, lens, rcost, owner, removed, was, mark
     return q, nt
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _bid(D, H, T, turns, K, tours, lens, rcost, r, s, B, charge, w, budgeted):  # pragma: no cover - compiled
+    """``(cost, position)`` of robot ``r``'s cheapest insertion of ``s`` as the recreate prices it (penalised
+    over its budget when ``budgeted``); ``(inf, -1)`` when its tour is full."""
+    if lens[r] >= K:
+        return np.inf, -1
+    d, p = _cheapest_insertion(D, H, T, turns, r, tours[r], lens[r], s)
+    if budgeted:
+        d = penalised(rcost[r] + d, B[r], charge, w) - penalised(rcost[r], B[r], charge, w)
+    return d, p
+
+
+@njit(cache=True, nogil=True)
+def _regret(D, H, T, turns, K, cnear, hnear, tours, lens, rcost, owner, removed, q, keys, B, charge, w, budgeted,
+            mark, touched, save_t, save_l, save_c, nt, cr, cn, ic, ip, done, cmark):  # pragma: no cover - compiled
+    """Regret-2 recreate (Potvin and Rousseau 1993; Ropke and Pisinger 2006's regret heuristics): the removed
+    sensors ``removed[:q]`` go, one at a time, the one whose second-cheapest robot costs most above its cheapest
+    first (a sensor with at most one robot with room ranks first; ties by ``keys``, the step's sort keys), each
+    to its cheapest insertion. A sensor's robots are the greedy recreate's: the owners of its ``cnear`` sensors
+    (each removed one's robot once it is back) and its ``hnear`` robots, every robot where none has room or
+    there are no lists. Bids are kept per (sensor, robot) and only a robot that gains a sensor is bid again.
+    ``cr, cn, ic, ip, done``: scratch rows, one per removed sensor. Returns the undo log's new length."""
+    N = tours.shape[0]
+    G = cnear.shape[1]
+    listed = G + hnear.shape[1] > 0
+    for k in range(q):
+        s = removed[k]
+        n = 0
+        if listed:
+            for k2 in range(G + hnear.shape[1]):
+                r = owner[cnear[s, k2]] if k2 < G else hnear[s, k2 - G]
+                if r >= 0 and not cmark[r]:
+                    cmark[r] = True
+                    cr[k, n] = r
+                    n += 1
+            for i in range(n):
+                cmark[cr[k, i]] = False
+        else:
+            for r in range(N):
+                cr[k, r] = r
+            n = N
+        cn[k] = n
+        for j in range(n):
+            ic[k, j], ip[k, j] = _bid(D, H, T, turns, K, tours, lens, rcost, cr[k, j], s, B, charge, w, budgeted)
+        done[k] = False
+    for _ in range(q):
+        bk = -1
+        breg = -np.inf
+        for k in range(q):
+            if done[k]:
+                continue
+            b1 = np.inf
+            b2 = np.inf
+            for j in range(cn[k]):
+                v = ic[k, j]
+                if v < b1:
+                    b2 = b1
+                    b1 = v
+                elif v < b2:
+                    b2 = v
+            reg = np.inf if b2 == np.inf else b2 - b1
+            if bk < 0 or reg > breg or (reg == breg and keys[k] < keys[bk]):
+                bk, breg = k, reg
+        s = removed[bk]
+        bd = np.inf
+        br = -1
+        bp = -1
+        for j in range(cn[bk]):
+            if ic[bk, j] < bd:
+                bd, br, bp = ic[bk, j], cr[bk, j], ip[bk, j]
+        if br < 0:  # none of its robots has room: every robot
+            for r in range(N):
+                d, p = _bid(D, H, T, turns, K, tours, lens, rcost, r, s, B, charge, w, budgeted)
+                if d < bd:
+                    bd, br, bp = d, r, p
+        nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
+        n = lens[br]
+        for j in range(n, bp, -1):
+            tours[br, j] = tours[br, j - 1]
+        tours[br, bp] = s
+        lens[br] = n + 1
+        if budgeted:
+            rcost[br] = _tour_cost(D, H, T, turns, br, tours[br], n + 1)
+        else:
+            rcost[br] += bd
+        owner[s] = br
+        done[bk] = True
+        for k in range(q):  # robot br's bids again; br joins the robots of the sensors s is near
+            if done[k]:
+                continue
+            x = removed[k]
+            found = False
+            for j in range(cn[k]):
+                if cr[k, j] == br:
+                    found = True
+                    ic[k, j], ip[k, j] = _bid(D, H, T, turns, K, tours, lens, rcost, br, x, B, charge, w, budgeted)
+            if not found and listed:
+                for k2 in range(G):
+                    if cnear[x, k2] == s:
+                        cr[k, cn[k]] = br
+                        ic[k, cn[k]], ip[k, cn[k]] = _bid(D, H, T, turns, K, tours, lens, rcost, br, x, B, charge, w,
+                                                          budgeted)
+                        cn[k] += 1
+                        break
+    return nt
+
+
 @njit(cache=True, nogil=True)
 def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, owner, best_tours, best_lens, best_cost,
                   U, temps, qmin, qmax, B, charge, w, budgeted, within=False, tally=None, kmax=0, lmax=0,
-                  cbar=0.0, mix=1.0):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
+                  cbar=0.0, mix=1.0, regret=0.0):  # pragma: no cover - compiled; tests/solvers/test_ruin.py checks it
     """Run ``len(U)`` steps from the plan ``(tours, lens)``; the current and best plans are updated in place.
 
     ``D`` (M, M) sensor-sensor and ``H`` (N, M) home-sensor bounds; ``near[s]`` the sensors
@@ -197,13 +304,18 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
     ``U[it, 5 + 2 j]`` string ``j``'s length and place; the removed sensors' sort keys then follow from column
     ``4 + 2 kmax`` (else from 3), and ``near`` is the adjacency the strings' sensors are found in.
 
+    With ``regret > 0`` the next column (``4 + 2 kmax``, else 3) draws the recreate: below ``regret`` the removed
+    sensors go back by regret-2 (:func:`_regret`, ties by their sort keys, which follow from the column after),
+    else in the sort keys' random order each to its cheapest insertion.
+
     A step changes the current plan in place and keeps the rows of the robots it touches
     (an undo log): a rejected step restores them, an accepted one recomputes their costs
     exactly (no running sums drift over many steps).
     """
     N = tours.shape[0]
     Kc = tours.shape[1]
-    ko = 4 + 2 * kmax if kmax > 0 else 3  # the removed sensors' sort keys: the columns after the strings' draws
+    kr = 4 + 2 * kmax if kmax > 0 else 3  # the recreate's draw (with regret > 0): after the strings' draws
+    ko = kr + 1 if regret > 0 else kr  # the removed sensors' sort keys: the columns after them
     rcap = U.shape[1] - ko if kmax > 0 else qmax  # the most sensors a string removal takes
     removed = np.empty(max(rcap, qmax, 1), dtype=np.int64)
     order = np.empty(max(rcap, qmax, 1), dtype=np.int64)
@@ -215,6 +327,13 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
     save_c = np.empty(N)
     cand = np.empty(cnear.shape[1] + hnear.shape[1], dtype=np.int64)
     cmark = np.zeros(N, dtype=np.bool_)
+    R = max(rcap, qmax, 1) if regret > 0 else 1  # the regret recreate's scratch rows: a sensor's robots and bids
+    W = (cnear.shape[1] + hnear.shape[1] if cnear.shape[1] + hnear.shape[1] > 0 else N) if regret > 0 else 1
+    cr = np.empty((R, W), dtype=np.int64)
+    cn = np.empty(R, dtype=np.int64)
+    ic = np.empty((R, W))
+    ip = np.empty((R, W), dtype=np.int64)
+    done = np.empty(R, dtype=np.bool_)
     cur = _total(rcost, B, charge, w, budgeted)
     accepted = 0
     for it in range(U.shape[0]):
@@ -242,8 +361,14 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
             lens[r] = n - 1
             rcost[r] = _tour_cost(D, H, T, turns, r, tours[r], n - 1)
             owner[s] = -1
+        if regret > 0 and U[it, kr] < regret:  # regret-2 recreate
+            nt = _regret(D, H, T, turns, K, cnear, hnear, tours, lens, rcost, owner, removed, q, U[it, ko:], B, charge,
+                         w, budgeted, mark, touched, save_t, save_l, save_c, nt, cr, cn, ic, ip, done, cmark)
+            q_random = 0
+        else:
+            q_random = q
         # a random order of the removed sensors: insertion sort of their keys (stable, q is small)
-        for k in range(q):
+        for k in range(q_random):
             j = k
             key = U[it, ko + k]
             while j > 0 and U[it, ko + order[j - 1]] > key:
@@ -251,7 +376,7 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
                 j -= 1
             order[j] = k
         # recreate: each removed sensor, in that order, to its cheapest insertion
-        for k in range(q):
+        for k in range(q_random):
             s = removed[order[k]]
             bd = np.inf
             br = -1
@@ -344,7 +469,7 @@ def warmup() -> None:
                       tours.copy(), np.array([2]),
                       np.array([2.0]), np.zeros(2, dtype=np.int64), tours.copy(), np.array([2]), np.array([2.0]),
                       np.full((1, 5), 0.5), np.ones(1), 1, 2, np.full(1, np.inf), 0.0, 0.0, False, False,
-                      np.zeros(1, dtype=np.int64), 0, 0, 0.0, 0.0)  # every argument given: the solves' own types
+                      np.zeros(1, dtype=np.int64), 0, 0, 0.0, 0.0, 0.0)  # every argument given: the solves' own types
 
 
 def nearest_first(D, width: int) -> np.ndarray:
@@ -415,7 +540,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
                       qmin: int, qmax: int, chains: int = 1, deadline=None,
                       fill: bool = False, penalty=None, turns=None, granular: int = 0, turns_from: float = 0.0,
                       turns_penalty=None, race: int = 1, race_at: float = 0.3,
-                      soft: bool = False, strings: float = 0.0) -> tuple[list[tuple[int, ...]], dict]:
+                      soft: bool = False, strings: float = 0.0, regret: float = 0.0) -> tuple[list[tuple[int, ...]], dict]:
     """The cheapest plan (under the bounds, with ``turns`` their turn surcharges) of ``chains`` annealing chains of ``steps`` steps each from ``start``.
 
     Parameters
@@ -480,6 +605,9 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
     strings
         The share of steps whose ruin removes strings of tours near the seed (SISR, :func:`sisr_sizes`: on average
         about the mean of ``qmin, qmax`` sensors) instead of the seed's nearest sensors (0: none, 1: every step).
+    regret
+        The share of steps whose recreate is regret-2 (:func:`_regret`: the sensor with the most to lose by
+        waiting goes back first) instead of the random order's cheapest insertions (0: none, 1: every step).
 
     Returns
     -------
@@ -521,7 +649,8 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
         return [tuple(sorted(t)) for t in _rows(tours, lens)], info
     strings = float(strings)
     kmax, lmax, cbar, rcap, width = sisr_sizes(qmin, qmax, K, M) if strings > 0 else (0, 0, 0.0, 0, qmax)
-    cols = step_columns(qmin, qmax, K, M, strings)
+    regret = float(regret)
+    cols = step_columns(qmin, qmax, K, M, strings, regret)
     order = nearest_first(D, max(width, granular + 1))  # one sort for the ruin's and the recreate's lists
     near = np.ascontiguousarray(order[:, :width])
     cnear, hnear = granular_lists(D, H, K, granular, order)
@@ -580,7 +709,7 @@ def ruin_and_recreate(D, H, K: int, start, rng: np.random.Generator, steps: int,
                                                        st.ln, st.c, st.o, st.phase.best_t, st.phase.best_l,
                                                        st.phase.best_c, U, temps(st.at, n, st.steps), qmin, qmax, st.phase.B,
                                                        charge, wv[0], budgeted, soft, tally, kmax, lmax, cbar,
-                                                       strings))
+                                                       strings, regret))
             took = time.perf_counter() - begun
             st.spent += took
             if st.rate is None:
@@ -661,20 +790,33 @@ def sisr_sizes(qmin: int, qmax: int, K: int, M: int) -> tuple[int, int, float, i
     return kmax, lmax, cbar, max(1, min(int(4 * cbar), M)), max(1, min(M, kmax * max(int(K), 1) + 1))
 
 
-def step_columns(qmin: int, qmax: int, K: int, M: int, strings: float) -> int:
+def step_columns(qmin: int, qmax: int, K: int, M: int, strings: float, regret: float = 0.0) -> int:
     """The uniforms one step draws (a row of the kernel's ``U``): seed, ``q`` or the strings' count, acceptance,
-    then with ``strings > 0`` the choice of removal and two per string, then one sort key per removed sensor
-    (``rcap >= qmax``: :func:`sisr_sizes`)."""
+    then with ``strings > 0`` the choice of removal and two per string, with ``regret > 0`` the choice of
+    recreate, then one sort key per removed sensor (``rcap >= qmax``: :func:`sisr_sizes`)."""
+    extra = 1 if regret > 0 else 0
     if strings > 0:
         kmax, _, _, rcap, _ = sisr_sizes(qmin, qmax, K, M)
-        return 4 + 2 * kmax + rcap
-    return 3 + qmax
+        return 4 + 2 * kmax + extra + rcap
+    return 3 + extra + qmax
 
 
-def chunk_bytes(qmin: int, qmax: int, K: int, M: int, strings: float) -> int:
+def chunk_bytes(qmin: int, qmax: int, K: int, M: int, strings: float, regret: float = 0.0) -> int:
     """The most bytes a chain's uniforms and temperatures hold: two chunks of draws (the next is drawn while the
     last one is still held) of :data:`CHUNK` rows of :func:`step_columns`, and a chunk's temperatures; float64."""
-    return 8 * CHUNK * (2 * step_columns(qmin, qmax, K, M, strings) + 1)
+    return 8 * CHUNK * (2 * step_columns(qmin, qmax, K, M, strings, regret) + 1)
+
+
+def regret_bytes(qmin: int, qmax: int, K: int, M: int, N: int, strings: float, regret: float, granular: int) -> int:
+    """The regret recreate's scratch rows in a kernel call (with ``regret > 0``): per removed sensor its robots,
+    bids and positions (``granular`` near sensors' owners and their homes' robots, or every robot), 8 bytes
+    each, and its count and flag."""
+    if regret <= 0:
+        return 0
+    rows = max(sisr_sizes(qmin, qmax, K, M)[3] if strings > 0 else 0, min(qmax, M), 1)
+    g = int(min(max(granular, 0), max(M - 1, 0)))
+    width = g + min(-(-g // max(K, 1)), N) if g > 0 else N
+    return rows * (24 * width + 9)
 
 
 def _priced(D, H, T, tours, lens) -> np.ndarray:

@@ -130,7 +130,8 @@ ENUM_RETRY = 0.7
 #: and so were its turn surcharges and its string removal: this start prices its steps on the bounds alone
 #: and removes the seed's nearest sensors.
 START_OPTIONS = {"ruin_chains": 4, "ruin_steps": 400, "ruin_share": 0.5, "ruin_fill": False, "ruin_t1": 0.008,
-                 "ruin_runs": 1, "ruin_granular": 0, "ruin_costs": "bounds", "ruin_removal": "radial"}
+                 "ruin_runs": 1, "ruin_granular": 0, "ruin_costs": "bounds", "ruin_removal": "radial",
+                 "ruin_recreate": "greedy"}
 #: Bytes per unit of the label budget (a level's candidate extensions, the first count to reach
 #: ``max_labels``, with their labels: robot, nodes, sums, pending arcs, bounds, the dominance
 #: sort's keys): tracemalloc peaks of 350-355 B per candidate (6 x 40, m_max 8, random prizes,

@@ -22,6 +22,12 @@ RUIN_BUDGETS = ("charge", "soft")
 #: step). The share of steps with strings (``solvers._ruin.ruin_and_recreate``'s ``strings``):
 RUIN_STRINGS = {"radial": 0.0, "mixed": 0.5, "strings": 1.0}
 RUIN_REMOVAL = tuple(RUIN_STRINGS)
+#: How a ruin step puts the removed sensors back: ``"greedy"``, in a random order each to its cheapest insertion;
+#: ``"regret"``, regret-2 (the sensor whose second-best robot costs most above its best goes first,
+#: ``solvers._ruin._regret``); ``"mixed"``, regret on half of the steps (drawn per step). The share of steps with
+#: regret (``solvers._ruin.ruin_and_recreate``'s ``regret``):
+RUIN_REGRET = {"greedy": 0.0, "mixed": 0.5, "regret": 1.0}
+RUIN_RECREATE = tuple(RUIN_REGRET)
 #: ``ruin_granular = "auto"``: a removed sensor is offered to the owners of its ``GRANULAR_TOURS x m_max``
 #: nearest sensors (about that many tours' worth) and to the robots of its ``GRANULAR_TOURS`` nearest homes:
 #: chosen by ``scripts/tune_ruin.py --costs`` (docs/ruin-costs.md)
@@ -71,6 +77,8 @@ class RuinParams:
     budgets: str = "charge"
     #: what a step removes (:data:`RUIN_REMOVAL`)
     removal: str = "radial"
+    #: how a step puts the sensors back (:data:`RUIN_RECREATE`)
+    recreate: str = "greedy"
 
     def granular_for(self, m_max: int) -> int:
         """The granular recreate's nearest sensors on an instance of ``m_max``."""
@@ -143,11 +151,12 @@ class Params:
             raise ValueError(f"solver {name!r}: ruin_race_at must be a number in (0, 1), got {race_at!r}")
         _check_choice(name, o, "ruin_budgets", RUIN_BUDGETS)
         _check_choice(name, o, "ruin_removal", RUIN_REMOVAL)
+        _check_choice(name, o, "ruin_recreate", RUIN_RECREATE)
         ruin = RuinParams(int(o["ruin_steps"]), int(o["ruin_chains"]), float(t0), float(t1),
                           (int(q[0]), int(q[1])), float(share), bool(o["ruin_fill"]),
                           None if runs == "auto" else int(runs), o["ruin_costs"],
                           None if g == "auto" else int(g), float(tf), int(race), float(race_at),
-                          o["ruin_budgets"], o["ruin_removal"]) \
+                          o["ruin_budgets"], o["ruin_removal"], o["ruin_recreate"]) \
             if o["presolve"] == "ruin" else None
         return cls(penalty=float(o["penalty"]), max_iter=int(o["max_iter"]), restarts=int(o["restarts"]),
                    kicks=int(o["kicks"]), kick_robots=int(o["kick_robots"]), neighbours=int(o["neighbours"]),

@@ -21,7 +21,7 @@ from mes_bench.solvers.coalition_br.common import GAIN_TOL, neighbour_pairs, pai
 from mes_bench.solvers.coalition_br.oracle import OraclePricer
 from mes_bench.solvers.coalition_br.oracle_kernel import warmup as oracle_warmup
 from mes_bench.solvers.coalition_br.store import warmup as store_warmup
-from mes_bench.solvers.coalition_br.params import RUIN_STRINGS, Params
+from mes_bench.solvers.coalition_br.params import RUIN_REGRET, RUIN_STRINGS, Params
 from mes_bench.solvers.coalition_br.run import Run, projection
 from mes_bench.solvers.coalition_br.table import TABLE_MAX_SENSORS, TablePricer, table_descend, table_price
 
@@ -55,6 +55,7 @@ PARAMETER_SOURCES = {
                     "clustered, uniform, heavy, light and halved its worst gap, 1.43% against 3.20%; on depot, ring, "
                     "tight, long, budget, mule median 0.52% against 0.48%, worst 1.78% against 2.23%: "
                     "docs/ruin-strings.md)",
+    "ruin_recreate": "default (regret-2 is an option: scripts/tune_ruin.py --recreate, docs/coalition-br.md)",
     "ruin_budgets": "scripts/tune_ruin.py --budgets (soft budgets lost on the budget family, 1.32% against 0.87%: "
                     "docs/ruin-budgets.md)",
 }
@@ -123,20 +124,22 @@ class CoalitionBR(SolverBase):
                 "ruin_chains": 1, "ruin_t0": 0.4, "ruin_t1": 0.002, "ruin_q": (5, 15), "ruin_share": 0.8,
                 "ruin_fill": True, "ruin_runs": "auto", "ruin_costs": "auto",
                 "ruin_granular": "auto", "ruin_turns_from": 0.75, "ruin_race": 1, "ruin_race_at": 0.3,
-                "ruin_budgets": "charge", "ruin_removal": "mixed"}
+                "ruin_budgets": "charge", "ruin_removal": "mixed", "ruin_recreate": "greedy"}
 
     def extra_memory_bytes(self, sizes, *, table: bool = True) -> int:
         """With the ruin stage, beyond the run's rule for what the solver reads: the stage's sensor-pair
-        arrays (:data:`RUIN_PAIR_BYTES`), its chunks of uniforms (:func:`~mes_bench.solvers._ruin.chunk_bytes`)
-        and, unless it prices on the bounds alone, the turn table's node-pair arrays
+        arrays (:data:`RUIN_PAIR_BYTES`), its chunks of uniforms (:func:`~mes_bench.solvers._ruin.chunk_bytes`),
+        the regret recreate's scratch rows (:func:`~mes_bench.solvers._ruin.regret_bytes`) and, unless it prices on the bounds alone, the turn table's node-pair arrays
         (:func:`mes_bench.routes.turns.table_bytes`)."""
         rp = self.params.ruin
         if rp is None:
             return 0
         N, M = sizes.n_robots, sizes.n_sensors
         turns = 0 if rp.costs == "bounds" else turns_mod.table_bytes(N, M)
-        draws = _ruin.chunk_bytes(rp.q[0], rp.q[1], sizes.m_max, M, RUIN_STRINGS[rp.removal])
-        return int(RUIN_PAIR_BYTES * M * M + draws + turns)
+        strings, regret = RUIN_STRINGS[rp.removal], RUIN_REGRET[rp.recreate]
+        draws = _ruin.chunk_bytes(rp.q[0], rp.q[1], sizes.m_max, M, strings, regret)
+        scratch = _ruin.regret_bytes(rp.q[0], rp.q[1], sizes.m_max, M, N, strings, regret, rp.granular_for(sizes.m_max))
+        return int(RUIN_PAIR_BYTES * M * M + draws + scratch + turns)
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -239,7 +242,7 @@ class CoalitionBR(SolverBase):
                                            penalty=penalty[0], turns=turns, turns_from=rp.turns_from,
                                            turns_penalty=penalty[1], granular=rp.granular_for(problem.m_max),
                                            race=rp.race, race_at=rp.race_at, soft=rp.budgets == "soft",
-                                           strings=RUIN_STRINGS[rp.removal])
+                                           strings=RUIN_STRINGS[rp.removal], regret=RUIN_REGRET[rp.recreate])
 
         stage.penalty = penalty
         return stage

@@ -52,16 +52,20 @@ def _reference_strings(work, near, u, c, kmax, lmax, cbar, rcap):
     return removed
 
 
-def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granular=None, within=None, strings=None):
+def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granular=None, within=None, strings=None,
+               regret=None):
     """The kernel's steps written again in plain Python over lists (same rules, same tie breaks);
     ``pen(r, c)``: a tour's cost with its budget (battery budgets), ``None``: the plain sums;
     ``granular = (cnear, hnear)``: a sensor is offered to its near sensors' owners and near homes' robots
     first (every robot where none of them has room); ``within`` (budgets, with ``pen``): soft budgets, the best
     plan only among those within every budget and a new such best always taken (returns also the steps after
     which the current plan was within them); ``strings = (kmax, lmax, cbar, mix)``: a step whose ``U[it, 3]`` is
-    below ``mix`` removes strings (:func:`_reference_strings`), the sort keys after the strings' draws."""
+    below ``mix`` removes strings (:func:`_reference_strings`), the sort keys after the strings' draws; ``regret``:
+    a step whose next column is below it puts the sensors back by regret-2 (:func:`_reference_regret`), the sort
+    keys one column later."""
     N = len(lens)
     ko = 3 if strings is None else 4 + 2 * strings[0]
+    kr, ko = ko, ko + (regret is not None)
     cur = [list(tours[r, :lens[r]]) for r in range(N)]
     priced = pen or (lambda r, c: c)
 
@@ -92,7 +96,9 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granu
             removed = [int(s) for s in _reference_strings(work, near, U[it], c, *strings[:3], U.shape[1] - ko)]
             q = len(removed)
             wc = [cost(r, t) for r, t in enumerate(work)]
-        for k in np.argsort(U[it, ko:ko + q], kind="stable"):
+        if regret is not None and U[it, kr] < regret:
+            _reference_regret(D, H, K, work, wc, removed, U[it, ko:ko + q], cost, pen, granular)
+        for k in (() if regret is not None and U[it, kr] < regret else np.argsort(U[it, ko:ko + q], kind="stable")):
             s = removed[k]
             bd, br, bp = math.inf, -1, -1
             offered = list(range(N))
@@ -140,6 +146,56 @@ def _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax, pen=None, granu
                 best, best_total = [list(t) for t in cur], total
         tally += ok
     return (best, best_total) if within is None else (best, best_total, tally)
+
+
+def _reference_regret(D, H, K, work, wc, removed, keys, cost, pen, granular):
+    """Regret-2 written again over lists, each bid afresh (:func:`~mes_bench.solvers._ruin._regret` keeps them):
+    ``work`` and its costs ``wc`` take the removed sensors back, the one whose second-cheapest robot costs most
+    above its cheapest first (fewer than two robots with room: first; ties by ``keys``), each to its cheapest
+    insertion among the robots it is offered (every robot where none has room)."""
+    N = len(work)
+
+    def offered(s):
+        if granular is None or granular[0].shape[1] + granular[1].shape[1] == 0:
+            return list(range(N))
+        cnear, hnear = granular
+        owners = [next((r for r, t in enumerate(work) if x in t), -1) for x in cnear[s]]
+        return list(dict.fromkeys(r for r in [*owners, *hnear[s]] if r >= 0))
+
+    def bid(r, s):  # the robot's cheapest position and what it costs (penalised with budgets)
+        t = work[r]
+        if len(t) >= K:
+            return math.inf, -1
+        ext = [None] + t + [None]
+        bd, bp = math.inf, -1
+        for p in range(len(t) + 1):
+            a, b = ext[p], ext[p + 1]
+            da = H[r, s] if a is None else D[a, s]
+            db = H[r, s] if b is None else D[s, b]
+            dab = 0.0 if a is None and b is None else (H[r, b] if a is None else H[r, a] if b is None else D[a, b])
+            d = da + db - dab if t else 2.0 * H[r, s]
+            if d < bd:
+                bd, bp = d, p
+        if pen is not None:
+            bd = pen(r, wc[r] + bd) - pen(r, wc[r])
+        return bd, bp
+
+    left = list(range(len(removed)))
+    while left:
+        def rank(k):
+            bids = sorted(bid(r, removed[k])[0] for r in offered(removed[k]))
+            b1, b2 = (bids + [math.inf, math.inf])[:2]
+            return (math.inf if b2 == math.inf else b2 - b1, -keys[k])
+
+        k = max(left, key=rank)
+        left.remove(k)
+        s = removed[k]
+        rows = [(bid(r, s), r) for r in offered(s)]
+        if not any(math.isfinite(b[0]) for b, _ in rows):
+            rows = [(bid(r, s), r) for r in range(N)]
+        (bd, bp), br = min(rows, key=lambda x: x[0][0])
+        work[br].insert(bp, s)
+        wc[br] = cost(br, work[br]) if pen is not None else wc[br] + bd
 
 
 def _kernel_case(rng, min_sensors: int = 3):
@@ -331,7 +387,8 @@ def test_presolve_ruin_needs_the_oracle():
                                      {"ruin_t0": True, "ruin_t1": True}, {"ruin_share": True}, {"restarts": 0, "start": "random"},
                                      {"ruin_granular": -1}, {"ruin_granular": 1.5}, {"ruin_granular": True},
                                      {"ruin_costs": "exact"}, {"ruin_budgets": "hard"}, {"ruin_budgets": True},
-                                     {"ruin_removal": "strand"}, {"ruin_removal": None}])
+                                     {"ruin_removal": "strand"}, {"ruin_removal": None},
+                                     {"ruin_recreate": "regret3"}, {"ruin_recreate": 1}])
 def test_bad_ruin_options_raise(options):
     with pytest.raises(ValueError):
         get_solver("coalition-br", **options)
@@ -412,6 +469,65 @@ def test_the_kernel_with_string_removal_follows_the_plain_python_steps(seed, gra
     assert bc[0] == pytest.approx(want_total, rel=1e-12)
     assert all(o[s] == r for r in range(N) for s in t[r, :ln[r]])
     np.testing.assert_allclose(c, _ruin.tour_costs(D, H, t, ln), rtol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("granular,mix,share,budgets", [(0, None, 1.0, False), (3, None, 1.0, False),
+                                                        (3, 0.5, 0.5, False), (0, None, 0.5, True),
+                                                        (3, 1.0, 1.0, True)])
+def test_the_kernel_with_regret_recreate_follows_the_plain_python_steps(seed, granular, mix, share, budgets):
+    """Regret-2 in place of the random order, on every step or on about half of them, after the radial or the
+    string removal, with or without granular lists and budgets: the same steps as the plain-Python reference,
+    which bids afresh where the kernel keeps its bids and bids again only for the robot that gained a sensor."""
+    from mes_bench.routes.budgets import Penalty
+
+    N, M, K, D, H, owner, tours, lens, qmin, qmax, near, U, rc, temps = _kernel_case(
+        np.random.default_rng(170 + seed), min_sensors=4)
+    kmax, lmax, cbar = 0, 0, 0.0
+    if mix is not None:
+        kmax, lmax, cbar, rcap, width = _ruin.sisr_sizes(qmin, qmax, K, M)
+        near = _ruin.nearest_first(D, width)
+    U = np.random.default_rng(seed).random((300, _ruin.step_columns(qmin, qmax, K, M, mix or 0.0, share)))
+    cnear, hnear = _ruin.granular_lists(D, H, K, granular)
+    pen = Penalty(np.full(N, float(np.median(rc[rc > 0]))), 5.0 * rc.max()) if budgets else None
+    want, want_total = _reference(D, H, K, near, tours, lens, U, temps, qmin, qmax,
+                                  pen=None if pen is None else (lambda r, c: float(pen(c, r))),
+                                  granular=(cnear, hnear), strings=None if mix is None else (kmax, lmax, cbar, mix),
+                                  regret=share)
+    start = float(pen(rc, np.arange(N)).sum()) if budgets else rc.sum()
+    bt, bl, bc = tours.copy(), lens.copy(), np.array([start])
+    t, ln, c, o = tours.copy(), lens.copy(), rc.copy(), owner.astype(np.int64).copy()
+    B, charge, w = (pen.budget, pen.charge, pen.weight) if budgets else (np.full(N, np.inf), 0.0, 0.0)
+    accepted = _ruin.ruin_recreate(D, H, *_NO_TURNS, K, near, cnear, hnear, t, ln, c, o, bt, bl, bc, U, temps, qmin,
+                                   qmax, B, charge, w, budgets, False, None, kmax, lmax, cbar, mix or 0.0, share)
+    assert accepted > 0
+    assert [list(bt[r, :bl[r]]) for r in range(N)] == want
+    assert bc[0] == pytest.approx(want_total, rel=1e-12)
+    assert all(o[s] == r for r in range(N) for s in t[r, :ln[r]])
+    assert sorted(int(s) for r in range(N) for s in t[r, :ln[r]]) == list(range(M))
+
+
+def test_regret_puts_first_the_sensor_with_most_to_lose_where_the_random_order_would_not():
+    """Two robots of one slot each and two sensors, both nearer robot 0: the random order placing sensor 1 first
+    gives it robot 0's slot and sends sensor 0 to robot 1 (24 J); regret places sensor 0 first, whose other robot
+    costs most above its best (18 J against sensor 1's 14 J), and pays 20 J."""
+    D = np.array([[np.inf, 1.0], [1.0, np.inf]])
+    H = np.array([[1.0, 2.0], [10.0, 9.0]])
+    near = np.array([[0, 1], [1, 0]], dtype=np.int64)
+    cnear, hnear = _ruin.granular_lists(D, H, 1, 0)
+    # one step from robot 0 with sensor 1, robot 1 with sensor 0: seed 0, q = 2 (both leave), any plan accepted
+    # (a huge temperature); then the recreate's draw (regret only) and the sort keys, sensor 1's first
+    plans = {}
+    for share, U in ((0.0, [0.0, 0.5, 0.5, 0.9, 0.1]), (1.0, [0.0, 0.5, 0.5, 0.9, 0.9, 0.1])):
+        t, ln, o = np.array([[1], [0]], dtype=np.int64), np.ones(2, dtype=np.int64), np.array([1, 0], dtype=np.int64)
+        c = _ruin.tour_costs(D, H, t, ln)
+        bt, bl, bc = t.copy(), ln.copy(), np.array([c.sum()])
+        _ruin.ruin_recreate(D, H, *_NO_TURNS, 1, near, cnear, hnear, t, ln, c, o, bt, bl, bc, np.array([U]),
+                            np.array([1e9]), 2, 2, np.full(2, np.inf), 0.0, 0.0, False, False, None, 0, 0, 0.0, 0.0,
+                            share)
+        plans[share] = ([int(x) for x in t[:, 0]], float(c.sum()))
+    assert plans[0.0] == ([1, 0], pytest.approx(24.0))
+    assert plans[1.0] == ([0, 1], pytest.approx(20.0))
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -645,10 +761,10 @@ def test_the_warmup_compiles_the_kernel_the_stage_calls(turned):
     known = len(_ruin.ruin_recreate.signatures)
     rng = np.random.default_rng(5)
     start = [list(range(4 * r, 4 * r + 4)) for r in range(6)]
-    for turns, penalty, strings in itertools.product((None, tab), (None, Penalty(np.full(6, 50.0), 1.0, 1.0)),
-                                                     (0.0, 0.5, 1.0)):
+    for turns, penalty, strings, regret in itertools.product((None, tab), (None, Penalty(np.full(6, 50.0), 1.0, 1.0)),
+                                                             (0.0, 0.5, 1.0), (0.0, 0.5)):
         _ruin.ruin_and_recreate(D, H, 4, start, rng, 50, t0=0.4, t1=0.002, qmin=2, qmax=4, penalty=penalty,
-                                turns=turns, strings=strings, soft=penalty is not None)
+                                turns=turns, strings=strings, soft=penalty is not None, regret=regret)
     assert len(_ruin.ruin_recreate.signatures) == known
 
 
@@ -802,21 +918,23 @@ def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
     from mes_bench.problem import Problem, nearest_sets
     from mes_bench.routes import RouteOracle
     from mes_bench.routes.turns import table_bytes, turn_table
-    from mes_bench.solvers.coalition_br.params import RUIN_STRINGS
+    from mes_bench.solvers.coalition_br.params import RUIN_REGRET, RUIN_STRINGS
     from mes_bench.solvers.coalition_br.solver import RUIN_PAIR_BYTES
     from mes_bench.solving.sizes import Sizes
 
-    strings = RUIN_STRINGS[get_solver("coalition-rr").options["ruin_removal"]]
+    defaults = get_solver("coalition-rr").options
+    strings, regret = RUIN_STRINGS[defaults["ruin_removal"]], RUIN_REGRET[defaults["ruin_recreate"]]
 
     def stage(oracle):
         D, H = oracle.set_costs.pair_bounds()
         D = D + 0.5  # the stage's copy with stops
         start = nearest_sets(Problem(None, "m", oracle=oracle))
         _ruin.ruin_and_recreate(D, H, 4, start, np.random.default_rng(0), 2 * _ruin.CHUNK, t0=0.4, t1=0.002,
-                                qmin=5, qmax=15, granular=8, strings=strings)
+                                qmin=5, qmax=15, granular=8, strings=strings, regret=regret)
 
-    def estimate(M):  # the stage's terms of the estimate
-        return RUIN_PAIR_BYTES * M * M + _ruin.chunk_bytes(5, 15, 4, M, strings)
+    def estimate(M, N):  # the stage's terms of the estimate
+        return (RUIN_PAIR_BYTES * M * M + _ruin.chunk_bytes(5, 15, 4, M, strings, regret)
+                + _ruin.regret_bytes(5, 15, 4, M, N, strings, regret, 8))
 
     small = generate_instance(6, 24, 4, 1)  # imports and compiled kernels first: not the stage's data
     small = RouteOracle(small, make_planner("continuous", small))
@@ -833,7 +951,7 @@ def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
             _, peak = tracemalloc.get_traced_memory()
         finally:
             tracemalloc.stop()
-        assert peak - base <= estimate(m)
+        assert peak - base <= estimate(m, n)
     inst = generate_instance(100, 360, 4, 3)
     oracle = RouteOracle(inst, make_planner("continuous", inst))
     N, M = 100, 360
@@ -849,8 +967,8 @@ def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
         turn_peak -= now
     finally:
         tracemalloc.stop()
-    assert ruin_peak <= estimate(M)
-    assert ruin_peak >= 0.3 * estimate(M)  # the terms are of the size of what is allocated
+    assert ruin_peak <= estimate(M, N)
+    assert ruin_peak >= 0.3 * estimate(M, N)  # the terms are of the size of what is allocated
     # the table's build: its node-pair arrays and the planner's batch of its segments
     assert turn_peak <= table_bytes(N, M)
     assert turn_peak >= 0.5 * table_bytes(N, M)
@@ -861,7 +979,7 @@ def test_the_memory_estimate_covers_the_ruin_stage_and_the_turn_table():
                       for name, o in (("coalition-rr", {}), ("coalition-rr", {"ruin_costs": "bounds"}),
                                       ("coalition-br", {})))
     assert rr - bounds == table_bytes(N, M)
-    assert bounds - br == estimate(M)  # coalition-br without the ruin stage: the run's rule alone
+    assert bounds - br == estimate(M, N)  # coalition-br without the ruin stage: the run's rule alone
 
 
 @pytest.mark.parametrize("race", [2, 3])
