@@ -78,9 +78,10 @@ COSTS = ("bounds", "turns")
 GRANULAR_TOURS = (0, 2, 4)
 COST_SIZES = (80, 250)
 #: ``--stages``: ``ruin_costs = turns`` from these shares of each chain's schedule on (the bounds alone before
-#: them), against the bounds alone (``None``); tested on :data:`TEST` and these families too (battery budgets,
-#: which took no part in any choice of the ruin stage)
-TURNS_FROM = (None, 0.0, 0.5, 0.75)
+#: them; the default first: the bounds alone, ``None``, lost on both splits at e7e68b5, docs/ruin-stages.md);
+#: tested on :data:`TEST` and these families too (battery budgets, which took no part in any choice of the
+#: ruin stage)
+TURNS_FROM = (0.75, 0.0, 0.5)
 STAGE_TEST_MORE = ("budget", "mule")
 #: ``--race``: chains raced in each chain's place (``ruin_race``; 1: no race), each for ``RACE_AT`` of its
 #: schedule before the one with the cheapest plan goes on, on :data:`COST_SIZES`; tested on the families of

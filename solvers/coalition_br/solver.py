@@ -50,7 +50,8 @@ PARAMETER_SOURCES = {
                  "depot, ring, tight, long, budget, mule: one chain kept; docs/ruin-race.md)",
     "ruin_race_at": "docs/ruin-race.md (not tuned: used only with ruin_race > 1)",
     "ruin_steps": "scripts/tune_ruin.py --steps (2,000 a sensor won on clustered, uniform, heavy, light at 80-250 "
-                  "sensors and held on depot, ring, tight, long, budget, mule: docs/ruin-steps.md)",
+                  "sensors and held on depot, ring, tight, long, budget, mule: docs/ruin-steps.md; 1,000 and 500 did not beat it: "
+                  "docs/ruin-steps-short.md)",
     "ruin_removal": "scripts/tune_ruin.py --strings (strings on half of the steps tied the radial ruin's median on "
                     "clustered, uniform, heavy, light and halved its worst gap, 1.43% against 3.20%; on depot, ring, "
                     "tight, long, budget, mule median 0.52% against 0.48%, worst 1.78% against 2.23%: "
