@@ -45,7 +45,8 @@ PARAMETER_SOURCES = {
                      "checked on depot, ring, tight, long: docs/ruin-costs.md)",
     "ruin_costs": "scripts/tune_ruin.py --stages with ruin_turns_from (tuned on clustered, uniform, heavy, light "
                   "at 80-250 sensors; checked on depot, ring, tight, long, budget, mule: docs/ruin-stages.md)",
-    "ruin_turns_from": "scripts/tune_ruin.py --stages (as ruin_costs: docs/ruin-stages.md)",
+    "ruin_turns_from": "scripts/tune_ruin.py --stages (as ruin_costs: docs/ruin-stages.md; tuned again, the training "
+                       "choice 0.5 lost on the test families: docs/ruin-stages-retune.md)",
     "ruin_race": "scripts/tune_ruin.py --race (two raced chains won on clustered, uniform, heavy, light and lost on "
                  "depot, ring, tight, long, budget, mule: one chain kept; docs/ruin-race.md)",
     "ruin_race_at": "docs/ruin-race.md (not tuned: used only with ruin_race > 1)",
