@@ -57,7 +57,8 @@ PARAMETER_SOURCES = {
                     "clustered, uniform, heavy, light and halved its worst gap, 1.43% against 3.20%; on depot, ring, "
                     "tight, long, budget, mule median 0.52% against 0.48%, worst 1.78% against 2.23%: "
                     "docs/ruin-strings.md)",
-    "ruin_recreate": "default (regret-2 is an option: scripts/tune_ruin.py --recreate, docs/coalition-br.md)",
+    "ruin_recreate": "scripts/tune_ruin.py --recreate (regret-2 and the mix lost on clustered, uniform, heavy, light: "
+                     "median 0.15% and 0.12% against 0.04%: docs/ruin-recreate.md)",
     "ruin_budgets": "scripts/tune_ruin.py --budgets (soft budgets lost on the budget family, 1.32% against 0.87%: "
                     "docs/ruin-budgets.md)",
 }
