@@ -184,6 +184,25 @@ def _bid(D, H, T, turns, K, tours, lens, rcost, r, s, B, charge, w, budgeted):  
     return d, p
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _insert(D, H, T, turns, tours, lens, rcost, owner, br, bp, bd, s, budgeted, nt, mark, touched, save_t, save_l,
+            save_c):  # pragma: no cover - compiled
+    """Sensor ``s`` into robot ``br``'s tour at position ``bp`` (``bd``: its marginal cost; with ``budgeted`` the
+    penalised one, so the tour's cost is summed afresh), the robot logged first; returns the log's new length."""
+    nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
+    n = lens[br]
+    for j in range(n, bp, -1):
+        tours[br, j] = tours[br, j - 1]
+    tours[br, bp] = s
+    lens[br] = n + 1
+    if budgeted:
+        rcost[br] = _tour_cost(D, H, T, turns, br, tours[br], n + 1)
+    else:
+        rcost[br] += bd
+    owner[s] = br
+    return nt
+
+
 @njit(cache=True, nogil=True)
 def _regret(D, H, T, turns, K, cnear, hnear, tours, lens, rcost, owner, removed, q, keys, B, charge, w, budgeted,
             mark, touched, save_t, save_l, save_c, nt, cr, cn, ic, ip, done, cmark):  # pragma: no cover - compiled
@@ -247,17 +266,8 @@ def _regret(D, H, T, turns, K, cnear, hnear, tours, lens, rcost, owner, removed,
                 d, p = _bid(D, H, T, turns, K, tours, lens, rcost, r, s, B, charge, w, budgeted)
                 if d < bd:
                     bd, br, bp = d, r, p
-        nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
-        n = lens[br]
-        for j in range(n, bp, -1):
-            tours[br, j] = tours[br, j - 1]
-        tours[br, bp] = s
-        lens[br] = n + 1
-        if budgeted:
-            rcost[br] = _tour_cost(D, H, T, turns, br, tours[br], n + 1)
-        else:
-            rcost[br] += bd
-        owner[s] = br
+        nt = _insert(D, H, T, turns, tours, lens, rcost, owner, br, bp, bd, s, budgeted, nt, mark, touched, save_t,
+                     save_l, save_c)
         done[bk] = True
         for k in range(q):  # robot br's bids again; br joins the robots of the sensors s is near
             if done[k]:
@@ -403,17 +413,8 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
                         d = penalised(rcost[r] + d, B[r], charge, w) - penalised(rcost[r], B[r], charge, w)
                     if d < bd:
                         bd, br, bp = d, r, p
-            nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
-            n = lens[br]
-            for j in range(n, bp, -1):
-                tours[br, j] = tours[br, j - 1]
-            tours[br, bp] = s
-            lens[br] = n + 1
-            if budgeted:  # bd was the penalised marginal cost: the tour's own cost afresh
-                rcost[br] = _tour_cost(D, H, T, turns, br, tours[br], n + 1)
-            else:
-                rcost[br] += bd
-            owner[s] = br
+            nt = _insert(D, H, T, turns, tours, lens, rcost, owner, br, bp, bd, s, budgeted, nt, mark, touched, save_t,
+                         save_l, save_c)
         new = _total(rcost, B, charge, w, budgeted)
         ok = not within or _within(rcost, B)
         if new < cur - temps[it] * np.log(max(U[it, 2], 1e-300)) or (within and ok and new < best_cost[0]):
