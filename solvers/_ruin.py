@@ -173,6 +173,23 @@ def _strings(D, H, T, turns, near, tours, lens, rcost, owner, removed, was, mark
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _offered(cnear, hnear, owner, s, cmark, out):  # pragma: no cover - compiled
+    """The granular recreate's robots for sensor ``s`` into ``out``, each once: the owners of its ``cnear`` sensors
+    (a removed one has none), then its ``hnear`` robots; returns how many (``cmark`` all False again after)."""
+    G = cnear.shape[1]
+    n = 0
+    for k2 in range(G + hnear.shape[1]):
+        r = owner[cnear[s, k2]] if k2 < G else hnear[s, k2 - G]
+        if r >= 0 and not cmark[r]:
+            cmark[r] = True
+            out[n] = r
+            n += 1
+    for i in range(n):
+        cmark[out[i]] = False
+    return n
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _bid(D, H, T, turns, K, tours, lens, rcost, r, s, B, charge, w, budgeted):  # pragma: no cover - compiled
     """``(cost, position)`` of robot ``r``'s cheapest insertion of ``s`` as the recreate prices it (penalised
     over its budget when ``budgeted``); ``(inf, -1)`` when its tour is full."""
@@ -218,16 +235,8 @@ def _regret(D, H, T, turns, K, cnear, hnear, tours, lens, rcost, owner, removed,
     listed = G + hnear.shape[1] > 0
     for k in range(q):
         s = removed[k]
-        n = 0
         if listed:
-            for k2 in range(G + hnear.shape[1]):
-                r = owner[cnear[s, k2]] if k2 < G else hnear[s, k2 - G]
-                if r >= 0 and not cmark[r]:
-                    cmark[r] = True
-                    cr[k, n] = r
-                    n += 1
-            for i in range(n):
-                cmark[cr[k, i]] = False
+            n = _offered(cnear, hnear, owner, s, cmark, cr[k])
         else:
             for r in range(N):
                 cr[k, r] = r
@@ -391,21 +400,14 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
             bd = np.inf
             br = -1
             bp = -1
-            nc = 0  # granular: the owners of s's nearest sensors, then the robots with the nearest homes
-            for k2 in range(cnear.shape[1] + hnear.shape[1]):
-                r = owner[cnear[s, k2]] if k2 < cnear.shape[1] else hnear[s, k2 - cnear.shape[1]]
-                if r >= 0 and not cmark[r]:
-                    cmark[r] = True
-                    cand[nc] = r
-                    nc += 1
-            for i in range(nc):
-                cmark[cand[i]] = False
+            nc = _offered(cnear, hnear, owner, s, cmark, cand)  # granular: near sensors' owners, near homes' robots
             for sweep in range(2):  # the candidates (every robot without any), then every robot if none had room
                 if sweep and (br >= 0 or nc == 0):
                     break
                 listed = nc > 0 and sweep == 0
                 for i in range(nc if listed else N):
                     r = cand[i] if listed else i
+                    # _bid's rule written out: through _bid this loop ran 1.7x slower (uniform_67x200, 100,000 steps)
                     if lens[r] >= K:
                         continue
                     d, p = _cheapest_insertion(D, H, T, turns, r, tours[r], lens[r], s)
@@ -480,18 +482,24 @@ def nearest_first(D, width: int) -> np.ndarray:
     return np.ascontiguousarray(np.argsort(Dn, axis=1, kind="stable")[:, :width])  # the full sort not kept
 
 
+def granular_widths(granular: int, K: int, N: int, M: int) -> tuple[int, int]:
+    """``(g, h)``: the granular recreate's near sensors a sensor has (``min(granular, M - 1)``) and near homes
+    (``ceil(g / K)``, at most ``N``; 0 with ``g``), :func:`granular_lists`' widths."""
+    g = int(min(max(granular, 0), max(M - 1, 0)))
+    return g, (min(-(-g // max(K, 1)), N) if g > 0 else 0)
+
+
 def granular_lists(D, H, K: int, granular: int, order=None) -> tuple[np.ndarray, np.ndarray]:
     """The granular recreate's candidate lists: ``(M, g)`` each sensor's ``g = min(granular, M - 1)`` nearest
     other sensors (their owners are offered it) and ``(M, h)`` the robots of its ``h = ceil(g / K)`` nearest
     homes (robots with room but no sensor near); both without columns for ``granular = 0`` (every robot).
     ``order``: :func:`nearest_first` of ``D`` at least ``g + 1`` wide, where the caller has it."""
     N, M = H.shape
-    g = int(min(max(granular, 0), max(M - 1, 0)))
+    g, h = granular_widths(granular, K, N, M)
     if g == 0:
         return np.zeros((M, 0), dtype=np.int64), np.zeros((M, 0), dtype=np.int64)
     order = nearest_first(D, g + 1) if order is None else order
     cnear = np.ascontiguousarray(order[:, 1:g + 1], dtype=np.int64)
-    h = min(-(-g // max(K, 1)), N)
     hnear = np.ascontiguousarray(np.argsort(H, axis=0, kind="stable")[:h].T, dtype=np.int64)
     return cnear, hnear
 
@@ -815,9 +823,8 @@ def regret_bytes(qmin: int, qmax: int, K: int, M: int, N: int, strings: float, r
     if regret <= 0:
         return 0
     rows = max(sisr_sizes(qmin, qmax, K, M)[3] if strings > 0 else 0, min(qmax, M), 1)
-    g = int(min(max(granular, 0), max(M - 1, 0)))
-    width = g + min(-(-g // max(K, 1)), N) if g > 0 else N
-    return rows * (24 * width + 9)
+    g, h = granular_widths(granular, K, N, M)
+    return rows * (24 * (g + h if g > 0 else N) + 9)
 
 
 def _priced(D, H, T, tours, lens) -> np.ndarray:
