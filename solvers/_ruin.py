@@ -175,7 +175,8 @@ def _strings(D, H, T, turns, near, tours, lens, rcost, owner, removed, was, mark
 @njit(cache=True, nogil=True, inline="always")
 def _offered(cnear, hnear, owner, s, cmark, out):  # pragma: no cover - compiled
     """The granular recreate's robots for sensor ``s`` into ``out``, each once: the owners of its ``cnear`` sensors
-    (a removed one has none), then its ``hnear`` robots; returns how many (``cmark`` all False again after)."""
+    (a removed one has none), then its ``hnear`` robots; returns how many (``cmark`` all False again after).
+    :func:`ruin_recreate`'s greedy loop writes this out (speed, its comment says)."""
     G = cnear.shape[1]
     n = 0
     for k2 in range(G + hnear.shape[1]):
@@ -205,7 +206,8 @@ def _bid(D, H, T, turns, K, tours, lens, rcost, r, s, B, charge, w, budgeted):  
 def _insert(D, H, T, turns, tours, lens, rcost, owner, br, bp, bd, s, budgeted, nt, mark, touched, save_t, save_l,
             save_c):  # pragma: no cover - compiled
     """Sensor ``s`` into robot ``br``'s tour at position ``bp`` (``bd``: its marginal cost; with ``budgeted`` the
-    penalised one, so the tour's cost is summed afresh), the robot logged first; returns the log's new length."""
+    penalised one, so the tour's cost is summed afresh), the robot logged first; returns the log's new length.
+    :func:`ruin_recreate`'s greedy loop writes this out (speed, its comment says)."""
     nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
     n = lens[br]
     for j in range(n, bp, -1):
@@ -394,20 +396,29 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
                 order[j] = order[j - 1]
                 j -= 1
             order[j] = k
-        # recreate: each removed sensor, in that order, to its cheapest insertion
+        # recreate: each removed sensor, in that order, to its cheapest insertion. _offered's, _bid's and _insert's
+        # rules are written out here, the kernel's hot loop: through the inline helpers it ran 1.2-1.7x slower
+        # (uniform_67x200, 100,000 steps, back to back against the loop as written)
         for k in range(q_random):
             s = removed[order[k]]
             bd = np.inf
             br = -1
             bp = -1
-            nc = _offered(cnear, hnear, owner, s, cmark, cand)  # granular: near sensors' owners, near homes' robots
+            nc = 0  # granular: the owners of s's nearest sensors, then the robots with the nearest homes
+            for k2 in range(cnear.shape[1] + hnear.shape[1]):
+                r = owner[cnear[s, k2]] if k2 < cnear.shape[1] else hnear[s, k2 - cnear.shape[1]]
+                if r >= 0 and not cmark[r]:
+                    cmark[r] = True
+                    cand[nc] = r
+                    nc += 1
+            for i in range(nc):
+                cmark[cand[i]] = False
             for sweep in range(2):  # the candidates (every robot without any), then every robot if none had room
                 if sweep and (br >= 0 or nc == 0):
                     break
                 listed = nc > 0 and sweep == 0
                 for i in range(nc if listed else N):
                     r = cand[i] if listed else i
-                    # _bid's rule written out: through _bid this loop ran 1.7x slower (uniform_67x200, 100,000 steps)
                     if lens[r] >= K:
                         continue
                     d, p = _cheapest_insertion(D, H, T, turns, r, tours[r], lens[r], s)
@@ -415,8 +426,17 @@ def ruin_recreate(D, H, T, turns, K, near, cnear, hnear, tours, lens, rcost, own
                         d = penalised(rcost[r] + d, B[r], charge, w) - penalised(rcost[r], B[r], charge, w)
                     if d < bd:
                         bd, br, bp = d, r, p
-            nt = _insert(D, H, T, turns, tours, lens, rcost, owner, br, bp, bd, s, budgeted, nt, mark, touched, save_t,
-                         save_l, save_c)
+            nt = _log(br, nt, mark, touched, save_t, save_l, save_c, tours, lens, rcost)
+            n = lens[br]
+            for j in range(n, bp, -1):
+                tours[br, j] = tours[br, j - 1]
+            tours[br, bp] = s
+            lens[br] = n + 1
+            if budgeted:  # bd was the penalised marginal cost: the tour's own cost afresh
+                rcost[br] = _tour_cost(D, H, T, turns, br, tours[br], n + 1)
+            else:
+                rcost[br] += bd
+            owner[s] = br
         new = _total(rcost, B, charge, w, budgeted)
         ok = not within or _within(rcost, B)
         if new < cur - temps[it] * np.log(max(U[it, 2], 1e-300)) or (within and ok and new < best_cost[0]):
